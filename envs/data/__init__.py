@@ -1,0 +1,1 @@
+"""Scene sources: plain JSON, the procedural generator, and (with their data) real logs."""

@@ -1,0 +1,358 @@
+"""Plain-JSON scenes, format `navsim_ref_scene/1` (`spec/vectors/README.md`), read and written.
+
+A file holds one scene plus candidate plans. Reading gives a `JsonScene`; writing it back gives
+the same JSON object (keys the format does not model are carried in `extra`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from envs.constants import CATEGORIES, KEYFRAME_DT
+from envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError
+
+FORMAT = "navsim_ref_scene/1"
+_AGENT_KEYS = {"track_id", "type", "length", "width", "height", "states"}
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A plan to score: 8 ego-frame poses, and optionally the plan made at the previous frame."""
+
+    name: str
+    poses: np.ndarray  # [8, 3]
+    previous_poses: Optional[np.ndarray] = None  # [8, 3] in the previous frame's ego frame
+
+
+@dataclass(frozen=True)
+class JsonScene:
+    scene: Scene
+    candidates: tuple[Candidate, ...]
+    description: str = ""
+    extra: dict = field(default_factory=dict)  # top-level keys outside the format
+    agent_extra: tuple[dict, ...] = ()  # per-agent keys outside the format
+    ego_history_keys: tuple[str, ...] = ()
+    map_connector_flags: bool = True  # whether the file spelled out `connector` on map elements
+    absent_keys: tuple[str, ...] = ()  # optional keys the file left out (written back left out)
+
+
+class JsonSceneError(SceneError):
+    """A JSON scene file is malformed; the message names the file and the key."""
+
+
+def load_json_scene(path: str | os.PathLike) -> JsonScene:
+    path = Path(path)
+    try:
+        with open(path, "r", encoding="utf-8") as handle:
+            data = json.load(handle)
+    except FileNotFoundError:
+        raise JsonSceneError(f"{path}: no such file") from None
+    except json.JSONDecodeError as error:
+        raise JsonSceneError(f"{path}: not valid JSON ({error})") from None
+    try:
+        return parse_json_scene(data)
+    except JsonSceneError as error:
+        raise JsonSceneError(f"{path}: {error}") from None
+    except SceneError as error:
+        raise JsonSceneError(f"{path}: {error}") from None
+
+
+def parse_json_scene(data: dict) -> JsonScene:
+    _require(isinstance(data, dict), "<root>", "must be an object")
+    _require(data.get("format") == FORMAT, "format", f"must be {FORMAT!r}, got {data.get('format')!r}")
+    name = _get(data, "name", str)
+    ego = _ego_state(_get(data, "ego", dict), "ego")
+    history = _get(data, "ego_history", list, default=[])
+    history_times = [float(_get(state, "t", (int, float), f"ego_history[{i}]")) for i, state in enumerate(history)]
+    history_states = [_ego_state(state, f"ego_history[{i}]") for i, state in enumerate(history)]
+    ego_times = np.array(history_times + [0.0])
+    ego_states = np.array(history_states + [ego]).reshape(-1, 7)
+    previous = data.get("previous_frame_ego")
+    previous_ego = None if previous is None else np.array(_ego_state(previous, "previous_frame_ego"))
+
+    agents = _get(data, "agents", list, default=[])
+    times = _agent_times(agents)
+    num_agents, num_times = len(agents), len(times)
+    poses = np.zeros((num_agents, num_times, 3))
+    velocities = np.zeros((num_agents, num_times, 2))
+    valid = np.zeros((num_agents, num_times), bool)
+    categories = np.zeros(num_agents, np.int64)
+    sizes = np.zeros((num_agents, 3))
+    ids, agent_extra = [], []
+    for i, agent in enumerate(agents):
+        where = f"agents[{i}]"
+        _require(isinstance(agent, dict), where, "must be an object")
+        ids.append(str(_get(agent, "track_id", (str, int), where)))
+        kind = _get(agent, "type", str, where)
+        _require(kind in CATEGORIES, f"{where}.type", f"unknown category {kind!r} (known: {CATEGORIES})")
+        categories[i] = CATEGORIES.index(kind)
+        sizes[i] = [
+            _get(agent, "length", (int, float), where),
+            _get(agent, "width", (int, float), where),
+            agent.get("height", float("nan")),
+        ]
+        for j, state in enumerate(_get(agent, "states", list, where)):
+            k = int(round(float(_get(state, "t", (int, float), f"{where}.states[{j}]")) / KEYFRAME_DT))
+            poses[i, k] = [state["x"], state["y"], state["heading"]]
+            velocities[i, k] = [state.get("vx", 0.0), state.get("vy", 0.0)]
+            valid[i, k] = True
+        agent_extra.append({key: value for key, value in agent.items() if key not in _AGENT_KEYS})
+    sizes[np.isnan(sizes)] = 0.0
+
+    lights = _get(data, "traffic_lights", list, default=[])
+    light_ids = tuple(str(_get(light, "lane_connector_id", (str, int), f"traffic_lights[{i}]")) for i, light in enumerate(lights))
+    light_red = np.array([[bool(light.get("red", False))] * num_times for light in lights], bool).reshape(len(lights), num_times)
+
+    human = data.get("human_trajectory")
+    candidates = tuple(
+        Candidate(
+            name=str(_get(c, "name", str, f"candidates[{i}]")),
+            poses=_poses(_get(c, "poses", list, f"candidates[{i}]"), f"candidates[{i}].poses"),
+            previous_poses=None
+            if c.get("previous_frame_poses") is None
+            else _poses(c["previous_frame_poses"], f"candidates[{i}].previous_frame_poses"),
+        )
+        for i, c in enumerate(_get(data, "candidates", list, default=[]))
+    )
+    scene = Scene(
+        token=name,
+        log_name=str(data.get("log_name", name)),
+        map_name=str(data.get("map_name", "json")),
+        source="json",
+        timestamp_us=int(_get(data, "timestamp_us", int, default=10_000_000)),
+        ego_times=ego_times,
+        ego_states=ego_states,
+        agent_ids=tuple(ids),
+        agent_categories=categories,
+        agent_sizes=sizes,
+        agent_times=times,
+        agent_poses=poses,
+        agent_velocities=velocities,
+        agent_valid=valid,
+        map=_map(_get(data, "map", dict)),
+        route_roadblock_ids=tuple(str(r) for r in _get(data, "route_roadblock_ids", list)),
+        traffic_light_ids=light_ids,
+        traffic_light_red=light_red,
+        human_future=None if human is None else _poses(human, "human_trajectory"),
+        previous_ego=previous_ego,
+        tags=tuple(str(t) for t in data.get("tags", [])),
+    ).validate()
+    known = {
+        "format", "name", "description", "tags", "timestamp_us", "velocity_frame", "vehicle", "ego",
+        "ego_history", "previous_frame_ego", "candidates", "human_trajectory", "agents", "map",
+        "route_roadblock_ids", "traffic_lights",
+    }
+    extra = {key: value for key, value in data.items() if key not in known}
+    for key in ("velocity_frame", "vehicle"):
+        if key in data:
+            extra[key] = data[key]
+    history_keys = tuple(history[0].keys()) if history else ()
+    flags = any("connector" in lane for lane in data["map"]["lanes"] + data["map"]["roadblocks"])
+    absent = tuple(key for key in ("description", "tags") if key not in data)
+    return JsonScene(scene, candidates, str(data.get("description", "")), extra, tuple(agent_extra), history_keys, flags, absent)
+
+
+def json_scene_to_dict(item: JsonScene) -> dict:
+    """The inverse of `parse_json_scene`."""
+    scene = item.scene
+    out: dict[str, Any] = {"format": FORMAT, "name": scene.token, "description": item.description, "tags": list(scene.tags)}
+    out["timestamp_us"] = scene.timestamp_us
+    for key in ("velocity_frame", "vehicle"):
+        if key in item.extra:
+            out[key] = item.extra[key]
+    out["ego"] = _ego_dict(scene.ego_states[-1])
+    out["ego_history"] = [{"t": float(t), **_ego_dict(s)} for t, s in zip(scene.ego_times[:-1], scene.ego_states[:-1])]
+    if scene.previous_ego is not None:
+        out["previous_frame_ego"] = {"t": -0.5, **_ego_dict(scene.previous_ego)}
+    out["map"] = _map_dict(scene.map, item.map_connector_flags)
+    out["route_roadblock_ids"] = list(scene.route_roadblock_ids)
+    out["traffic_lights"] = [
+        {"lane_connector_id": lid, "red": bool(red[0]) if red.size else False}
+        for lid, red in zip(scene.traffic_light_ids, scene.traffic_light_red)
+    ]
+    agents = []
+    for i, track in enumerate(scene.agent_ids):
+        agent = {
+            "track_id": track,
+            "type": CATEGORIES[scene.agent_categories[i]],
+            "length": float(scene.agent_sizes[i, 0]),
+            "width": float(scene.agent_sizes[i, 1]),
+            "height": float(scene.agent_sizes[i, 2]),
+        }
+        agent["states"] = [
+            {
+                "t": float(scene.agent_times[k]),
+                "x": float(scene.agent_poses[i, k, 0]),
+                "y": float(scene.agent_poses[i, k, 1]),
+                "heading": float(scene.agent_poses[i, k, 2]),
+                "vx": float(scene.agent_velocities[i, k, 0]),
+                "vy": float(scene.agent_velocities[i, k, 1]),
+            }
+            for k in np.flatnonzero(scene.agent_valid[i])
+        ]
+        if i < len(item.agent_extra):
+            agent.update(item.agent_extra[i])
+        agents.append(agent)
+    out["agents"] = agents
+    if scene.human_future is not None:
+        out["human_trajectory"] = scene.human_future.tolist()
+    candidates = []
+    for c in item.candidates:
+        entry: dict[str, Any] = {"name": c.name, "poses": c.poses.tolist()}
+        if c.previous_poses is not None:
+            entry["previous_frame_poses"] = c.previous_poses.tolist()
+        candidates.append(entry)
+    out["candidates"] = candidates
+    out.update({k: v for k, v in item.extra.items() if k not in ("velocity_frame", "vehicle")})
+    for key in item.absent_keys:
+        out.pop(key, None)
+    return out
+
+
+def write_json_scene(item: JsonScene, path: str | os.PathLike) -> None:
+    """Write atomically: a crash mid-write never leaves a half-written file behind."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            json.dump(json_scene_to_dict(item), stream)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _require(ok: bool, key: str, message: str) -> None:
+    if not ok:
+        raise JsonSceneError(f"key {key!r}: {message}")
+
+
+_MISSING = object()
+
+
+def _get(obj: dict, key: str, kind, where: str = "", default: Any = _MISSING) -> Any:
+    name = f"{where}.{key}" if where else key
+    _require(isinstance(obj, dict), where or "<root>", "must be an object")
+    if key not in obj:
+        _require(default is not _MISSING, name, "is missing")
+        return default
+    value = obj[key]
+    _require(isinstance(value, kind) and not isinstance(value, bool), name, f"has the wrong type {type(value).__name__}")
+    return value
+
+
+def _ego_state(obj: dict, where: str) -> list[float]:
+    values = [float(_get(obj, key, (int, float), where, default=0.0 if key in ("vy", "ax", "ay") else _MISSING)) for key in EGO_FIELDS]
+    _require(all(np.isfinite(values)), where, "holds NaN or inf")
+    return values
+
+
+def _ego_dict(state: np.ndarray) -> dict:
+    return {key: float(value) for key, value in zip(EGO_FIELDS, state)}
+
+
+def _poses(value: list, where: str) -> np.ndarray:
+    try:
+        poses = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise JsonSceneError(f"key {where!r}: must be a list of [x, y, heading]") from None
+    _require(poses.ndim == 2 and poses.shape[1] == 3, where, f"must be [N, 3], got shape {poses.shape}")
+    _require(bool(np.all(np.isfinite(poses))), where, "holds NaN or inf")
+    return poses
+
+
+def _agent_times(agents: list) -> np.ndarray:
+    last = 0
+    for agent in agents:
+        for state in agent.get("states", []) if isinstance(agent, dict) else []:
+            if isinstance(state, dict) and isinstance(state.get("t"), (int, float)):
+                last = max(last, int(round(state["t"] / KEYFRAME_DT)))
+    return np.arange(max(last, 10) + 1) * KEYFRAME_DT
+
+
+def _ring(value: list, where: str) -> np.ndarray:
+    try:
+        ring = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise JsonSceneError(f"key {where!r}: must be a list of [x, y]") from None
+    _require(ring.ndim == 2 and ring.shape[1] == 2 and len(ring) >= 3, where, f"must be [N>=3, 2], got {ring.shape}")
+    return ring
+
+
+def _map(obj: dict) -> MapData:
+    lanes = tuple(
+        Lane(
+            id=str(_get(lane, "id", (str, int), f"map.lanes[{i}]")),
+            roadblock_id=str(_get(lane, "roadblock_id", (str, int), f"map.lanes[{i}]")),
+            polygon=_ring(_get(lane, "polygon", list, f"map.lanes[{i}]"), f"map.lanes[{i}].polygon"),
+            centerline=np.asarray(_get(lane, "centerline", list, f"map.lanes[{i}]"), dtype=np.float64).reshape(-1, 2),
+            speed_limit_mps=None if lane.get("speed_limit_mps") is None else float(lane["speed_limit_mps"]),
+            incoming=tuple(str(x) for x in lane.get("incoming", [])),
+            outgoing=tuple(str(x) for x in lane.get("outgoing", [])),
+            connector=bool(lane.get("connector", False)),
+        )
+        for i, lane in enumerate(_get(obj, "lanes", list, "map"))
+    )
+    blocks = tuple(
+        Roadblock(
+            id=str(_get(block, "id", (str, int), f"map.roadblocks[{i}]")),
+            polygon=_ring(_get(block, "polygon", list, f"map.roadblocks[{i}]"), f"map.roadblocks[{i}].polygon"),
+            lanes=tuple(str(x) for x in block.get("lanes", [])),
+            incoming=tuple(str(x) for x in block.get("incoming", [])),
+            outgoing=tuple(str(x) for x in block.get("outgoing", [])),
+            connector=bool(block.get("connector", False)),
+        )
+        for i, block in enumerate(_get(obj, "roadblocks", list, "map"))
+    )
+    areas = {
+        key: tuple(
+            Area(str(_get(a, "id", (str, int), f"map.{key}[{i}]")), _ring(_get(a, "polygon", list, f"map.{key}[{i}]"), f"map.{key}[{i}].polygon"))
+            for i, a in enumerate(_get(obj, key, list, "map", default=[]))
+        )
+        for key in ("intersections", "carpark_areas")
+    }
+    return MapData(lanes, blocks, areas["intersections"], areas["carpark_areas"])
+
+
+def _map_dict(data: MapData, connector_flags: bool) -> dict:
+    out = {
+        "lanes": [
+            {
+                "id": lane.id,
+                "roadblock_id": lane.roadblock_id,
+                "polygon": lane.polygon.tolist(),
+                "centerline": lane.centerline.tolist(),
+                "speed_limit_mps": lane.speed_limit_mps,
+                "incoming": list(lane.incoming),
+                "outgoing": list(lane.outgoing),
+                "connector": lane.connector,
+            }
+            for lane in data.lanes
+        ],
+        "roadblocks": [
+            {
+                "id": block.id,
+                "polygon": block.polygon.tolist(),
+                "lanes": list(block.lanes),
+                "incoming": list(block.incoming),
+                "outgoing": list(block.outgoing),
+                "connector": block.connector,
+            }
+            for block in data.roadblocks
+        ],
+        "intersections": [{"id": a.id, "polygon": a.polygon.tolist()} for a in data.intersections],
+        "carpark_areas": [{"id": a.id, "polygon": a.polygon.tolist()} for a in data.carpark_areas],
+    }
+    if not connector_flags:
+        for element in out["lanes"] + out["roadblocks"]:
+            del element["connector"]
+    return out

@@ -1,0 +1,1 @@
+"""Reference planners that live beside the scorer (PDM-Closed, EP's normaliser)."""

@@ -1,0 +1,78 @@
+"""Separating-axis tests for the rectangles the scorer compares (ego box vs agent boxes).
+
+shapely's `intersects` on two rectangles is true when they share any point, touching included;
+for convex shapes that is exactly "no separating axis" with closed intervals.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, inline="always")
+def _separated_on(ax: float, ay: float, p, q) -> bool:
+    pmin = pmax = p[0, 0] * ax + p[0, 1] * ay
+    for i in range(1, p.shape[0]):
+        v = p[i, 0] * ax + p[i, 1] * ay
+        pmin = min(pmin, v)
+        pmax = max(pmax, v)
+    qmin = qmax = q[0, 0] * ax + q[0, 1] * ay
+    for i in range(1, q.shape[0]):
+        v = q[i, 0] * ax + q[i, 1] * ay
+        qmin = min(qmin, v)
+        qmax = max(qmax, v)
+    return pmax < qmin or qmax < pmin
+
+
+@numba.njit(cache=True)
+def _separated_by_edges_of(poly, p, q) -> bool:
+    n = poly.shape[0]
+    for i in range(n):
+        j = (i + 1) % n
+        ex, ey = poly[j, 0] - poly[i, 0], poly[j, 1] - poly[i, 1]
+        if ex == 0.0 and ey == 0.0:
+            continue
+        if _separated_on(-ey, ex, p, q):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def convex_intersects(p, q) -> bool:
+    """Whether convex polygons p [N, 2] and q [M, 2] (corners in order) share a point."""
+    return not (_separated_by_edges_of(p, p, q) or _separated_by_edges_of(q, p, q))
+
+
+@numba.njit(cache=True)
+def circles_apart(p, q) -> bool:
+    """Cheap reject: bounding circles around the corner means do not meet."""
+    pcx = pcy = qcx = qcy = 0.0
+    for i in range(p.shape[0]):
+        pcx += p[i, 0]
+        pcy += p[i, 1]
+    for i in range(q.shape[0]):
+        qcx += q[i, 0]
+        qcy += q[i, 1]
+    pcx /= p.shape[0]
+    pcy /= p.shape[0]
+    qcx /= q.shape[0]
+    qcy /= q.shape[0]
+    pr = qr = 0.0
+    for i in range(p.shape[0]):
+        pr = max(pr, (p[i, 0] - pcx) ** 2 + (p[i, 1] - pcy) ** 2)
+    for i in range(q.shape[0]):
+        qr = max(qr, (q[i, 0] - qcx) ** 2 + (q[i, 1] - qcy) ** 2)
+    d2 = (pcx - qcx) ** 2 + (pcy - qcy) ** 2
+    r = np.sqrt(pr) + np.sqrt(qr) + 1e-9
+    return d2 > r * r
+
+
+@numba.njit(cache=True, error_model="numpy")
+def relative_angle(x: float, y: float, heading: float, px: float, py: float) -> float:
+    """nuPlan's `_get_agent_relative_angle`: arccos of the ego heading vs the direction to a point
+    (NaN when the point is the rear axle itself, so neither "ahead" nor "behind")."""
+    dx, dy = px - x, py - y
+    norm = np.sqrt(dx * dx + dy * dy)
+    dot = np.cos(heading) * (dx / norm) + np.sin(heading) * (dy / norm)
+    return np.arccos(dot) if -1.0 <= dot <= 1.0 else np.nan

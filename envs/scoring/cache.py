@@ -1,0 +1,181 @@
+"""The scoring cache of one scene (NAVSIM's metric cache): route, centreline, drivable map,
+10 Hz agents, and the PDM-Closed reference rolled out and scored — built once, reused by every
+`score` call, so scoring K plans costs K rollouts and nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Optional
+
+import numpy as np
+import shapely
+
+from envs.constants import SIM_STATES, SIM_STEPS, V2_TTC_LAST_STEP, WEIGHT_COMFORT, WEIGHT_HISTORY_COMFORT
+from envs.constants import WEIGHT_LANE_KEEPING, WEIGHT_PROGRESS, WEIGHT_TTC
+from envs.geometry import ego_corners
+from envs.planning.pdm_closed import ProposalUnroller, extend_best, make_proposals, unroll_proposals
+from envs.scene import Scene
+from envs.scoring.drivable_map import DrivableMap, build_drivable_map
+from envs.scoring.metrics import MetricContext, plan_metrics
+from envs.scoring.observation import Observation, build_observation
+from envs.scoring.pdm_observation import planner_observation
+from envs.scoring.progress import ego_progress_v1, ego_progress_v2
+from envs.scoring.route import Centerline, RouteGraph
+from envs.scoring.traffic_lights import red_light_polygons
+from envs.simulation.reference import interpolate_poses, query_times_us
+from envs.simulation.rollout import simulate_plans, simulate_references
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A rolled-out reference (PDM-Closed or the human) and its metrics under one version."""
+
+    poses: np.ndarray  # [51, 3] planned poses at 0.1 s (global)
+    states: np.ndarray  # [41, 11] simulated
+    metrics: dict
+
+
+class ScoringCache:
+    """Everything `score` needs about a scene, computed lazily and kept."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.ego = scene.ego
+        self.graph = RouteGraph(scene.map)
+
+    @cached_property
+    def route_roadblock_ids(self) -> tuple[str, ...]:
+        return tuple(self.graph.correct_route(self.ego[:3], list(self.scene.route_roadblock_ids)))
+
+    @cached_property
+    def route_lane_ids(self) -> tuple[str, ...]:
+        return tuple(self.graph.route_lane_ids(list(self.route_roadblock_ids)))
+
+    @cached_property
+    def drivable(self) -> DrivableMap:
+        center = ego_corners(np.array(self.ego[0]), np.array(self.ego[1]), np.array(self.ego[2]))[4]
+        return build_drivable_map(self.scene.map, center)
+
+    @cached_property
+    def starting_lane(self) -> Optional[str]:
+        return self.graph.starting_lane(self.ego[:3], list(self.route_lane_ids), self.drivable)
+
+    @cached_property
+    def centerline(self) -> Centerline:
+        if self.starting_lane is None:
+            raise ValueError(f"scene {self.scene.token!r}: no on-route lane near the ego; cannot build a centreline")
+        lanes = self.graph.dijkstra(self.starting_lane, list(self.route_roadblock_ids), list(self.route_lane_ids))
+        return Centerline.from_states(self.graph.centerline_states(lanes))
+
+    def observation(self, version: str) -> Observation:
+        return self._observation_v1 if version == "v1" else self._observation_v2
+
+    @cached_property
+    def _observation_v1(self) -> Observation:
+        return build_observation(self.scene, horizon_s=5.0)
+
+    @cached_property
+    def _observation_v2(self) -> Observation:
+        """v2 one-stage log replay drops tracks whose box meets the ego box at t = 0."""
+        full = build_observation(self.scene, horizon_s=4.0)
+        ego_box = shapely.Polygon(ego_corners(np.array(self.ego[0]), np.array(self.ego[1]), np.array(self.ego[2]))[:4])
+        drop = full.valid[:, 0] & shapely.intersects(shapely.polygons(full.corners[:, 0]), ego_box) if self.scene.num_agents else None
+        return build_observation(self.scene, horizon_s=4.0, drop=drop)
+
+    @cached_property
+    def red_lights(self) -> tuple:
+        return tuple(red_light_polygons(self.scene, list(self.route_lane_ids), SIM_STATES))
+
+    @cached_property
+    def history_states(self) -> np.ndarray:
+        """v2 HC padding: logged ego states interpolated at 0.1 s over [-1.5 s, 0), last one dropped."""
+        times_us = np.round(self.scene.ego_times * 1e6).astype(np.int64) + self.scene.timestamp_us
+        if len(times_us) < 2:
+            return np.zeros((0, 11))
+        values = np.zeros((1, len(times_us), 11))
+        values[0, :, :7] = self.scene.ego_states
+        values[0, :, 2] = np.unwrap(self.scene.ego_states[:, 2])
+        sample = np.arange(times_us[0], times_us[-1], 100000)[:-1]
+        from envs.simulation.reference import interpolate_linear
+        from envs.geometry import principal_value
+
+        states = interpolate_linear(times_us, values, sample)[0]
+        states[:, 2] = principal_value(states[:, 2])
+        return states
+
+    def context(self, version: str, with_history: bool = True) -> MetricContext:
+        return MetricContext(
+            drivable=self.drivable,
+            route_lane_ids=frozenset(self.route_lane_ids),
+            centerline=self.centerline,
+            observation=self.observation(version),
+            ttc_last_step=SIM_STEPS if version == "v1" else V2_TTC_LAST_STEP,
+            red_lights=self.red_lights if version == "v2" else (),
+            history=self.history_states if (version == "v2" and with_history) else None,
+        )
+
+    def pdm_closed(self, version: str) -> Reference:
+        return self._pdm_v1 if version == "v1" else self._pdm_v2
+
+    @cached_property
+    def _pdm_v1(self) -> Reference:
+        return self._reference(self._plan_pdm_closed("v1"), "v1")
+
+    @cached_property
+    def _pdm_v2(self) -> Reference:
+        return self._reference(self._plan_pdm_closed("v2"), "v2")
+
+    def _reference(self, poses: np.ndarray, version: str) -> Reference:
+        knots = self.scene.timestamp_us + np.arange(len(poses), dtype=np.int64) * 100000
+        reference = interpolate_poses(knots, poses[None], query_times_us(self.scene.timestamp_us))
+        states = simulate_references(reference, self.ego)
+        return Reference(poses, states[0], plan_metrics(states, self.context(version), version))
+
+    def _plan_pdm_closed(self, version: str) -> np.ndarray:
+        """PDM-Closed's 5 s trajectory [51, 3] (global rear-axle poses at 0.1 s)."""
+        lane = self.scene.map.lane_by_id()[self.starting_lane]
+        lights = [(f"red_light_{lid}", shapely.Polygon(self.scene.map.lane_by_id()[lid].polygon)) for lid, red in zip(self.scene.traffic_light_ids, self.scene.traffic_light_red) if red.size and red[0] and lid in set(self.route_lane_ids) and lid in self.scene.map.lane_by_id()]
+        observation = planner_observation(self.scene, self.ego, lights)
+        proposals = make_proposals(self.centerline, lane.speed_limit_mps)
+        unroller = ProposalUnroller(proposals, observation, self.ego)
+        poses = unroll_proposals(unroller)
+        states = simulate_references(poses, self.ego)
+        steps = observation.objects.steps
+        red = tuple((shape, np.ones(steps, bool)) for _, shape in observation.red_lights)
+        ctx = MetricContext(
+            drivable=self.drivable,
+            route_lane_ids=frozenset(self.route_lane_ids),
+            centerline=self.centerline,
+            observation=observation.objects,
+            ttc_last_step=SIM_STEPS if version == "v1" else V2_TTC_LAST_STEP,
+            red_lights=red,
+            history=None,
+        )
+        metrics = plan_metrics(states, ctx, version)
+        scores = proposal_scores(metrics, version)
+        return extend_best(unroller, int(np.argmax(scores)))
+
+    @cached_property
+    def human(self) -> Optional[Reference]:
+        """The logged human future scored alone (v2 human filter); None for synthetic frames."""
+        if self.scene.human_future is None:
+            return None
+        states = simulate_plans(self.scene.human_future[None], self.ego, self.scene.timestamp_us)
+        metrics = plan_metrics(states, self.context("v2", with_history=False), "v2")
+        return Reference(self.scene.human_future, states[0], metrics)
+
+
+def proposal_scores(metrics: dict, version: str) -> np.ndarray:
+    """PDM-Closed's own aggregation over its proposals (EP normalised within the batch)."""
+    if version == "v1":
+        multiplier = metrics["NC"] * metrics["DAC"]
+        ep = ego_progress_v1(metrics["raw_progress"], multiplier)
+        weighted = (WEIGHT_PROGRESS * ep + WEIGHT_TTC * metrics["TTC"] + WEIGHT_COMFORT * metrics["C"]) / (WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_COMFORT)
+        return multiplier * weighted
+    multiplier = metrics["NC"] * metrics["DAC"] * metrics["DDC"] * metrics["TLC"]
+    ep = ego_progress_v2(metrics["raw_progress"], multiplier)
+    total = WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_LANE_KEEPING + WEIGHT_HISTORY_COMFORT
+    weighted = (WEIGHT_PROGRESS * ep + WEIGHT_TTC * metrics["TTC"] + WEIGHT_LANE_KEEPING * metrics["LK"] + WEIGHT_HISTORY_COMFORT * metrics["HC"]) / total
+    return multiplier * weighted

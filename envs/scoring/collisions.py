@@ -1,0 +1,57 @@
+"""NC, no at-fault collisions (`PDMScorer._calculate_no_at_fault_collision`, `get_collision_type`).
+
+Per plan the contacts are walked in time order with upstream's ignore list: a track met in a
+not-at-fault way is ignored from then on; at-fault contacts keep the worst score (0 for agents,
+0.5 for static objects) and the first time.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from envs.constants import AGENT_BEHIND_DEG, COLLISION_STOPPED_SPEED
+from envs.scoring.box_intersection import circles_apart, convex_intersects, relative_angle
+
+_BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
+
+
+@numba.njit(cache=True)
+def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, agent_corners, agent_centers, agent_valid, is_agent, is_stopped):
+    """ego_corners [K, S, 4, 2]; ego_states [K, S, 11]; lateral_at_fault [K, S] (multiple lanes or
+    off-road); agents [A, >=S, ...]. Returns (score [K], first at-fault step [K], inf if none)."""
+    k_plans, steps = ego_corners.shape[0], ego_corners.shape[1]
+    n_agents = agent_corners.shape[0]
+    scores = np.ones(k_plans)
+    times = np.full(k_plans, np.inf)
+    segment = np.zeros((2, 2))
+    for p in range(k_plans):
+        ignored = np.zeros(n_agents, dtype=np.bool_)
+        for k in range(steps):
+            ego = ego_corners[p, k]
+            for a in range(n_agents):
+                if ignored[a] or not agent_valid[a, k]:
+                    continue
+                box = agent_corners[a, k]
+                if circles_apart(ego, box) or not convex_intersects(ego, box):
+                    continue
+                speed = np.hypot(ego_states[p, k, 3], ego_states[p, k, 4])
+                if speed <= COLLISION_STOPPED_SPEED:
+                    at_fault = False
+                elif is_stopped[a]:
+                    at_fault = True
+                elif relative_angle(ego_states[p, k, 0], ego_states[p, k, 1], ego_states[p, k, 2], agent_centers[a, k, 0], agent_centers[a, k, 1]) > _BEHIND:
+                    at_fault = False
+                else:
+                    segment[0] = ego[0]
+                    segment[1] = ego[3]
+                    if convex_intersects(segment, box):
+                        at_fault = True
+                    else:
+                        at_fault = lateral_at_fault[p, k]
+                if at_fault:
+                    scores[p] = min(scores[p], 0.0 if is_agent[a] else 0.5)
+                    times[p] = min(times[p], k)
+                else:
+                    ignored[a] = True
+    return scores, times

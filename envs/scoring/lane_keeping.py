@@ -1,0 +1,28 @@
+"""LK, lane keeping (v2): 0 once the box centre stays more than 0.5 m from the centreline for
+20 consecutive steps; steps with the centre inside an intersection neither count nor reset."""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from envs.constants import LANE_KEEPING_DEVIATION_M, LANE_KEEPING_STEPS
+from envs.scoring.route import Centerline
+
+
+def lane_keeping(centerline: Centerline, centers: np.ndarray, in_intersection: np.ndarray) -> np.ndarray:
+    """centers [K, S, 2], in_intersection [K, S] -> LK [K] in {0, 1}."""
+    k, s = in_intersection.shape
+    deviation = shapely.distance(centerline.linestring, shapely.points(centers.reshape(-1, 2))).reshape(k, s)
+    far = deviation > LANE_KEEPING_DEVIATION_M
+    out = np.ones(k)
+    for p in range(k):
+        counter = 0
+        for step in range(s):
+            if in_intersection[p, step]:
+                continue
+            counter = counter + 1 if far[p, step] else 0
+            if counter >= LANE_KEEPING_STEPS:
+                out[p] = 0.0
+                break
+    return out

@@ -1,0 +1,75 @@
+"""All per-plan metrics of NAVSIM's `PDMScorer` on simulated states, for v1 and v2.
+
+This is the stage both the candidate scorer and PDM-Closed's proposal scorer share; the
+normalisation of EP and the aggregation into PDMS / EPDMS live in `envs.scoring.scorer`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from envs.geometry import ego_corners
+from envs.scoring.collisions import no_at_fault_collisions
+from envs.scoring.comfort import is_comfortable_v1, is_comfortable_v2
+from envs.scoring.drivable_area import drivable_area_compliance
+from envs.scoring.drivable_map import DrivableMap
+from envs.scoring.driving_direction import driving_direction_compliance
+from envs.scoring.ego_area import ego_area, footprint_polygons
+from envs.scoring.lane_keeping import lane_keeping
+from envs.scoring.observation import Observation
+from envs.scoring.progress import raw_progress
+from envs.scoring.route import Centerline
+from envs.scoring.traffic_lights import traffic_light_compliance
+from envs.scoring.ttc import time_to_collision
+
+
+@dataclass(frozen=True)
+class MetricContext:
+    """What the metrics read besides the plan: map, route, agents, lights, ego history."""
+
+    drivable: DrivableMap
+    route_lane_ids: frozenset
+    centerline: Centerline
+    observation: Observation
+    ttc_last_step: int  # 40 (v1) or 31 (v2)
+    red_lights: tuple = ()  # ((polygon, red [S]), ...), v2 only
+    history: Optional[np.ndarray] = None  # [H, 11] past states for v2 HC; None -> HC = 1
+
+
+def plan_metrics(states: np.ndarray, ctx: MetricContext, version: str) -> dict[str, np.ndarray]:
+    """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`)."""
+    coords = ego_corners(states[..., 0], states[..., 1], states[..., 2])
+    area = ego_area(coords, states[..., :2], ctx.drivable, ctx.route_lane_ids)
+    obs = ctx.observation
+    steps = states.shape[1]
+    nc, nc_time = no_at_fault_collisions(
+        np.ascontiguousarray(coords[:, :, :4]), states, area.multiple_lanes | area.non_drivable,
+        obs.corners, obs.centers, obs.valid, obs.is_agent, obs.is_stopped,
+    )
+    risky = area.multiple_lanes | area.non_drivable | area.rear_axle_in_intersection
+    last = min(ctx.ttc_last_step, obs.steps - 1 - 9, steps - 1)
+    ttc, ttc_time = time_to_collision(np.ascontiguousarray(coords[:, :, :4]), states, risky, obs, last)
+    oncoming = area.oncoming if version == "v1" else area.oncoming & ~area.center_in_intersection
+    out = {
+        "NC": nc,
+        "DAC": drivable_area_compliance(area.non_drivable),
+        "DDC": driving_direction_compliance(coords[:, :, 4], oncoming),
+        "TTC": ttc,
+        "raw_progress": raw_progress(ctx.centerline, coords[:, :, 4]),
+        "collision_step": nc_time,
+        "ttc_step": ttc_time,
+    }
+    if version == "v1":
+        out["C"] = is_comfortable_v1(states)
+        return out
+    out["TLC"] = traffic_light_compliance(footprint_polygons(coords), list(ctx.red_lights))
+    out["LK"] = lane_keeping(ctx.centerline, coords[:, :, 4], area.center_in_intersection)
+    if ctx.history is None or len(ctx.history) == 0:
+        out["HC"] = np.ones(len(states))
+    else:
+        padded = np.concatenate([np.broadcast_to(ctx.history, (len(states),) + ctx.history.shape), states], axis=1)
+        out["HC"] = is_comfortable_v2(padded)
+    return out

@@ -1,0 +1,82 @@
+"""Agents interpolated to 10 Hz, as NAVSIM's metric cache stores them (`_interpolate_gt_observation`).
+
+Per track: x, y, heading (unwrapped) and velocity linearly interpolated between its first and last
+keyframe; a track seen in exactly one keyframe is copied into every step; box size and type come
+from the first appearance. v1 uses keyframes up to 5 s (51 steps), v2 up to 4 s (41 steps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from envs.constants import AGENT_CATEGORIES, COLLISION_STOPPED_SPEED, SIM_DT
+from envs.geometry import box_corners, wrap_angle
+from envs.scene import Scene
+
+
+@dataclass(frozen=True)
+class Observation:
+    corners: np.ndarray  # [A, S, 4, 2] box corners FL, RL, RR, FR
+    centers: np.ndarray  # [A, S, 2]
+    headings: np.ndarray  # [A, S]
+    velocities: np.ndarray  # [A, S, 2]
+    valid: np.ndarray  # [A, S]
+    is_agent: np.ndarray  # [A] vehicle / pedestrian / bicycle
+    is_stopped: np.ndarray  # [A] static object, or first-appearance speed <= 0.05 m/s
+    track_ids: tuple[str, ...]
+
+    @property
+    def steps(self) -> int:
+        return self.valid.shape[1]
+
+
+def interpolate_tracks(scene: Scene, horizon_s: float, dt: float = SIM_DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(poses [A, S, 3], velocities [A, S, 2], valid [A, S]) at 10 Hz from keyframes <= horizon."""
+    steps = int(round(horizon_s / dt)) + 1
+    times = np.arange(steps) * dt
+    keep = scene.agent_times <= horizon_s + 1e-9
+    key_times = scene.agent_times[keep]
+    n = scene.num_agents
+    poses = np.zeros((n, steps, 3))
+    velocities = np.zeros((n, steps, 2))
+    valid = np.zeros((n, steps), bool)
+    static = ~np.isin(scene.agent_categories, list(AGENT_CATEGORIES))
+    for i in range(n):
+        frames = np.flatnonzero(scene.agent_valid[i, keep])
+        if len(frames) == 0:
+            continue
+        t = key_times[frames]
+        values = np.concatenate([scene.agent_poses[i, keep][frames], scene.agent_velocities[i, keep][frames]], axis=1)
+        if static[i]:
+            values[:, 3:] = 0.0
+        if len(frames) == 1:
+            poses[i], velocities[i], valid[i] = values[0, :3], values[0, 3:], True
+            continue
+        values[:, 2] = np.unwrap(values[:, 2])
+        inside = (times >= t[0] - 1e-9) & (times <= t[-1] + 1e-9)
+        q = times[inside]
+        hi = np.clip(np.searchsorted(t, q), 1, len(t) - 1)
+        lo = hi - 1
+        slope = (values[hi] - values[lo]) / (t[hi] - t[lo])[:, None]
+        interp = slope * (q - t[lo])[:, None] + values[lo]
+        interp[:, 2] = wrap_angle(interp[:, 2])
+        poses[i, inside], velocities[i, inside], valid[i, inside] = interp[:, :3], interp[:, 3:], True
+    return poses, velocities, valid
+
+
+def build_observation(scene: Scene, horizon_s: float, drop: np.ndarray | None = None) -> Observation:
+    """The scoring observation; `drop` [A] removes tracks from every step (v2 log replay)."""
+    poses, velocities, valid = interpolate_tracks(scene, horizon_s)
+    if drop is not None:
+        valid = valid & ~drop[:, None]
+    half_length = scene.agent_sizes[:, 0, None] / 2.0
+    half_width = scene.agent_sizes[:, 1, None] / 2.0
+    c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    corners = box_corners(poses[..., 0], poses[..., 1], c, s, half_length, half_width)[..., :4, :]
+    is_agent = np.isin(scene.agent_categories, list(AGENT_CATEGORIES))
+    first = np.argmax(valid, axis=1) if scene.num_agents else np.zeros(0, int)
+    first_speed = np.hypot(*velocities[np.arange(scene.num_agents), first].T) if scene.num_agents else np.zeros(0)
+    is_stopped = ~is_agent | (first_speed <= COLLISION_STOPPED_SPEED)
+    return Observation(corners, poses[..., :2].copy(), poses[..., 2].copy(), velocities, valid, is_agent, is_stopped, scene.agent_ids)

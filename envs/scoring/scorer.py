@@ -1,0 +1,169 @@
+"""`score(scene, plans, version)`: NAVSIM's PDMS (v1.1) and per-frame EPDMS (v2.2) for K plans.
+
+Each plan is scored as NAVSIM scores it, in a batch with the PDM-Closed reference only (that pair
+sets EP's normaliser), so a plan's score does not depend on the other plans it is batched with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Optional, Union
+
+import numpy as np
+
+from envs.constants import (
+    PLAN_POSES,
+    PROGRESS_DISTANCE_THRESHOLD,
+    WEIGHT_COMFORT,
+    WEIGHT_EXTENDED_COMFORT,
+    WEIGHT_HISTORY_COMFORT,
+    WEIGHT_LANE_KEEPING,
+    WEIGHT_PROGRESS,
+    WEIGHT_TTC,
+)
+from envs.scene import Scene
+from envs.scoring.cache import ScoringCache
+from envs.scoring.extended_comfort import extended_comfort
+from envs.scoring.metrics import plan_metrics
+from envs.simulation.rollout import simulate_plans
+
+SUBSCORES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "EC", "PDMS", "EPDMS")
+V1_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")
+V2_NAMES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
+FILTERED = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC")
+
+
+def _nan(k: int) -> np.ndarray:
+    return np.full(k, np.nan)
+
+
+@dataclass(frozen=True)
+class Scores:
+    """Sub-scores per plan, fractions in [0, 1]; NaN where the version does not define one
+    (TLC, LK, HC, EC, EPDMS in v1; C, PDMS in v2; EC without a previous plan)."""
+
+    version: str
+    NC: np.ndarray
+    DAC: np.ndarray
+    DDC: np.ndarray
+    TLC: np.ndarray
+    EP: np.ndarray
+    TTC: np.ndarray
+    C: np.ndarray
+    LK: np.ndarray
+    HC: np.ndarray
+    EC: np.ndarray
+    PDMS: np.ndarray
+    EPDMS: np.ndarray
+    raw_progress: np.ndarray = field(repr=False)
+    states: np.ndarray = field(repr=False)  # [K, 41, 11] simulated rollouts
+
+    @property
+    def reward(self) -> np.ndarray:
+        """The headline score of the version: PDMS (v1) or per-frame EPDMS (v2)."""
+        return self.PDMS if self.version == "v1" else self.EPDMS
+
+    def row(self, i: int) -> dict[str, float]:
+        return {name: float(getattr(self, name)[i]) for name in SUBSCORES}
+
+    def __len__(self) -> int:
+        return len(self.NC)
+
+
+Plans = Union[np.ndarray, list]
+
+
+def check_plans(plans: Plans, name: str = "plans") -> np.ndarray:
+    """[K, N, 3] finite float64 plans, or a ValueError naming what is wrong."""
+    try:
+        array = np.asarray(plans, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers shaped [K, {PLAN_POSES}, 3], got {type(plans).__name__}") from None
+    if array.ndim == 2:
+        array = array[None]
+    if array.ndim != 3 or array.shape[2] != 3 or array.shape[1] < 1:
+        raise ValueError(f"{name}: expected shape [K, {PLAN_POSES}, 3] (x, y, heading per pose), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        bad = np.argwhere(~np.isfinite(array))[0]
+        raise ValueError(f"{name}: non-finite value (NaN or inf) at index {tuple(int(i) for i in bad)}")
+    return array
+
+
+def score(
+    scene: Union[Scene, ScoringCache],
+    plans: Plans,
+    version: str = "v1",
+    previous_plans: Optional[Plans] = None,
+    human_filter: bool = True,
+) -> Scores:
+    """Score plans [K, N, 3] (ego frame, 0.5 s apart) on one scene.
+
+    `previous_plans` [K, N, 3] are the plans made at the previous frame, in that frame's ego frame;
+    with them v2 computes EC and weighs EPDMS over 16, else EC is NaN and EPDMS is over 14.
+    """
+    if version not in ("v1", "v2"):
+        raise ValueError(f"version must be 'v1' or 'v2', got {version!r}")
+    cache = scene if isinstance(scene, ScoringCache) else ScoringCache(scene)
+    plans = check_plans(plans)
+    states = simulate_plans(plans, cache.ego, cache.scene.timestamp_us)
+    metrics = plan_metrics(states, cache.context(version), version)
+    reference = cache.pdm_closed(version).metrics
+    k = len(plans)
+    if version == "v1":
+        return _aggregate_v1(metrics, reference, states, k)
+    ec = _nan(k)
+    if previous_plans is not None:
+        previous = check_plans(previous_plans, "previous_plans")
+        if previous.shape[0] != k:
+            raise ValueError(f"previous_plans: expected {k} plans to pair with plans, got {previous.shape[0]}")
+        if cache.scene.previous_ego is None:
+            raise ValueError(f"scene {cache.scene.token!r} has no previous ego state, so EC cannot be computed")
+        prev_states = simulate_plans(previous, cache.scene.previous_ego, cache.scene.timestamp_us - 500_000)
+        ec = extended_comfort(states, prev_states)
+    human = cache.human.metrics if (human_filter and cache.human is not None) else None
+    return _aggregate_v2(metrics, reference, states, ec, human)
+
+
+def _aggregate_v1(m: dict, ref: dict, states: np.ndarray, k: int) -> Scores:
+    multiplier = m["NC"] * m["DAC"]
+    masked = m["raw_progress"] * multiplier
+    ref_masked = ref["raw_progress"][0] * ref["NC"][0] * ref["DAC"][0]
+    best = np.maximum(masked, ref_masked)
+    ep = np.where(best > PROGRESS_DISTANCE_THRESHOLD, masked / np.where(best > 0, best, 1.0), np.where(multiplier == 0, 0.0, 1.0))
+    pdms = multiplier * (WEIGHT_PROGRESS * ep + WEIGHT_TTC * m["TTC"] + WEIGHT_COMFORT * m["C"]) / (WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_COMFORT)
+    return Scores("v1", m["NC"], m["DAC"], m["DDC"], _nan(k), ep, m["TTC"], m["C"], _nan(k), _nan(k), _nan(k), pdms, _nan(k), m["raw_progress"], states)
+
+
+def _aggregate_v2(m: dict, ref: dict, states: np.ndarray, ec: np.ndarray, human: Optional[dict]) -> Scores:
+    k = len(states)
+    multiplier = m["NC"] * m["DAC"] * m["DDC"] * m["TLC"]
+    ref_masked = ref["raw_progress"][0] * ref["NC"][0] * ref["DAC"][0] * ref["DDC"][0] * ref["TLC"][0]
+    best = np.maximum(m["raw_progress"] * multiplier, ref_masked)
+    ep = np.where(best > PROGRESS_DISTANCE_THRESHOLD, np.clip(m["raw_progress"] / np.where(best > 0, best, 1.0), 0.0, 1.0), 1.0)
+    values = {name: m[name].copy() for name in ("NC", "DAC", "DDC", "TLC", "TTC", "LK", "HC")}
+    values["EP"] = ep
+    if human is not None:
+        human_values = dict(human)
+        human_values["EP"] = np.ones(1)  # scored alone, a plan is its own progress normaliser
+        for name in FILTERED:
+            if human_values[name][0] == 0.0:
+                values[name] = np.ones(k)
+    epdms = episode_epdms(values, ec)
+    return Scores(
+        "v2", values["NC"], values["DAC"], values["DDC"], values["TLC"], values["EP"], values["TTC"], _nan(k),
+        values["LK"], values["HC"], ec, _nan(k), epdms, m["raw_progress"], states,
+    )
+
+
+def episode_epdms(values: dict, ec: np.ndarray) -> np.ndarray:
+    """Per-frame EPDMS: product of multipliers x weighted mean over 16, or over 14 where EC is NaN."""
+    multiplier = values["NC"] * values["DAC"] * values["DDC"] * values["TLC"]
+    weighted = WEIGHT_PROGRESS * values["EP"] + WEIGHT_TTC * values["TTC"] + WEIGHT_LANE_KEEPING * values["LK"] + WEIGHT_HISTORY_COMFORT * values["HC"]
+    total = WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_LANE_KEEPING + WEIGHT_HISTORY_COMFORT
+    has_ec = ~np.isnan(ec)
+    weighted = weighted + np.where(has_ec, WEIGHT_EXTENDED_COMFORT * np.nan_to_num(ec), 0.0)
+    return multiplier * weighted / (total + np.where(has_ec, WEIGHT_EXTENDED_COMFORT, 0.0))
+
+
+def score_fields() -> tuple[str, ...]:
+    return tuple(f.name for f in fields(Scores))

@@ -1,0 +1,66 @@
+"""Velocity and curvature profiles fitted to reference poses (NAVSIM `batch_lqr_utils`).
+
+Two regularised least-squares problems, solved with `pinv` as upstream does, batched over plans.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from envs.constants import LQR_CURVATURE_RATE_PENALTY, LQR_INITIAL_CURVATURE_PENALTY, LQR_JERK_PENALTY, SIM_DT
+from envs.geometry import wrap_angle
+
+
+@lru_cache(maxsize=4)
+def _jerk_regulariser(m: int) -> np.ndarray:
+    """R^T R for R = [0 | D], D the (M-2) x (M-1) first difference: penalises jerk, not v0."""
+    banded = np.zeros((m - 2, m - 1))
+    eye = np.eye(m - 2)
+    banded[:, 1:] = eye
+    banded[:, :-1] = -eye
+    r = np.block([np.zeros((m - 2, 1)), banded])
+    return r.T @ r
+
+
+@lru_cache(maxsize=4)
+def _lower_mask(m: int) -> np.ndarray:
+    mask = np.triu(np.ones((m, m), dtype=bool), k=1)
+    return np.repeat(mask, 2, axis=0)
+
+
+def fit_profiles(poses: np.ndarray, dt: float = SIM_DT) -> tuple[np.ndarray, np.ndarray]:
+    """Reference poses [K, M+1, 3] -> (velocity [K, M], curvature [K, M])."""
+    k = poses.shape[0]
+    diffs = np.diff(poses, axis=1)
+    xy = diffs[..., :2]
+    dh = wrap_angle(diffs[..., 2])
+    m = xy.shape[1]
+
+    headings = poses[:, :-1, 2]
+    y = xy.reshape(k, -1)
+    column = np.zeros(y.shape)
+    column[:, 0::2] = np.cos(headings)
+    column[:, 1::2] = np.sin(headings)
+    a = np.repeat(column[..., None] * dt**2, m, axis=2)
+    a[..., 0] = column * dt
+    a[:, _lower_mask(m)] = 0.0
+    a_t = np.transpose(a, (0, 2, 1))
+    solution = np.einsum("bij,bj->bi", np.linalg.pinv(a_t @ a + LQR_JERK_PENALTY * _jerk_regulariser(m)) @ a_t, y)
+    velocity = _integrate(solution[:, 0], solution[:, 1:], dt)
+
+    a = np.repeat(np.tri(m)[None], k, axis=0)
+    a[:, :, 0] = velocity * dt
+    a[:, 1:, 1:] *= (velocity * dt**2)[:, None, 1:].transpose(0, 2, 1)
+    q = LQR_CURVATURE_RATE_PENALTY * np.eye(m)
+    q[0, 0] = LQR_INITIAL_CURVATURE_PENALTY
+    a_t = a.transpose(0, 2, 1)
+    solution = np.einsum("bij,bj->bi", np.linalg.pinv(a_t @ a + q) @ a_t, dh)
+    curvature = _integrate(solution[:, 0], solution[:, 1:], dt)
+    return velocity, curvature
+
+
+def _integrate(initial: np.ndarray, derivatives: np.ndarray, dt: float) -> np.ndarray:
+    cumsum = np.cumsum(derivatives * dt, axis=-1)
+    return initial[..., None] + np.pad(cumsum, [(0, 0), (1, 0)], mode="constant")

@@ -1,0 +1,51 @@
+"""Plan -> the 41-state 10 Hz reference NAVSIM tracks (`pdm_score.transform_trajectory`).
+
+Times go through integer microseconds exactly as nuPlan's `InterpolatedTrajectory` does, including
+the truncation of `int(t * 1e6)` that puts some query times 1 us before a knot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.constants import PLAN_INTERVAL_S, SIM_DT, SIM_STEPS
+from envs.geometry import principal_value, relative_to_absolute
+
+
+def query_times_us(t0_us: int, horizon_s: float = SIM_STEPS * SIM_DT, dt: float = SIM_DT) -> np.ndarray:
+    """`get_trajectory_as_array`'s sample times: arange(0, horizon + dt, dt) + t0, as int us."""
+    times_s = np.arange(0.0, horizon_s + dt, dt) + t0_us * 1e-6
+    return np.array([int(t * 1e6) for t in times_s], dtype=np.int64)
+
+
+def plan_knot_times_us(t0_us: int, num_poses: int, interval: float = PLAN_INTERVAL_S) -> np.ndarray:
+    """`_get_fixed_timesteps`: the current time, then arange(0, horizon, dt) + dt + t0, as int us."""
+    times_s = np.arange(0.0, num_poses * interval, interval) + interval + t0_us * 1e-6
+    return np.array([t0_us] + [int(t * 1e6) for t in times_s], dtype=np.int64)
+
+
+def interpolate_linear(knots_us: np.ndarray, values: np.ndarray, query_us: np.ndarray) -> np.ndarray:
+    """scipy `interp1d(kind='linear')` along axis 1 of values [K, N, D], same formula and rounding."""
+    x = knots_us.astype(np.float64)
+    q = np.clip(query_us, knots_us[0], knots_us[-1]).astype(np.float64)
+    hi = np.clip(np.searchsorted(x, q), 1, len(x) - 1)
+    lo = hi - 1
+    slope = (values[:, hi] - values[:, lo]) / (x[hi] - x[lo])[None, :, None]
+    return slope * (q - x[lo])[None, :, None] + values[:, lo]
+
+
+def interpolate_poses(knots_us: np.ndarray, poses: np.ndarray, query_us: np.ndarray) -> np.ndarray:
+    """Poses [K, N, 3] at query times: x, y linear; heading unwrapped, linear, principal value."""
+    unwrapped = poses.copy()
+    unwrapped[..., 2] = np.unwrap(poses[..., 2], axis=1)
+    out = interpolate_linear(knots_us, unwrapped, query_us)
+    out[..., 2] = principal_value(out[..., 2])
+    return out
+
+
+def plans_to_reference(plans: np.ndarray, ego_pose: np.ndarray, t0_us: int) -> np.ndarray:
+    """Ego-frame plans [K, N, 3] -> global reference poses [K, 41, 3] starting at the ego pose."""
+    k, n, _ = plans.shape
+    absolute = relative_to_absolute(ego_pose, plans)
+    knots = np.concatenate([np.broadcast_to(ego_pose[:3], (k, 1, 3)), absolute], axis=1)
+    return interpolate_poses(plan_knot_times_us(t0_us, n), knots, query_times_us(t0_us))

@@ -1,0 +1,1 @@
+"""navplan evaluation package."""

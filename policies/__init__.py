@@ -1,0 +1,1 @@
+"""navplan policies package."""
