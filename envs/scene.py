@@ -101,6 +101,7 @@ class Scene:
     route_roadblock_ids: tuple[str, ...]
     traffic_light_ids: tuple[str, ...] = ()
     traffic_light_red: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))  # [L, T]
+    agent_occluded: Optional[np.ndarray] = None  # [A] hidden from the ego at t = 0 (line of sight)
     human_future: Optional[np.ndarray] = None  # [F, 3] ego-frame poses at 0.5 s
     previous_ego: Optional[np.ndarray] = None  # [7] ego state of the previous frame (-0.5 s)
     previous_token: Optional[str] = None
@@ -151,6 +152,8 @@ class Scene:
         _finite(self.agent_poses[self.agent_valid], "agent_poses")
         _finite(self.agent_velocities[self.agent_valid], "agent_velocities")
         _check(a == 0 or np.all(self.agent_valid.any(axis=1)), "agent_valid", "every agent needs a valid keyframe")
+        if self.agent_occluded is not None:
+            _shape(self.agent_occluded, "agent_occluded", 1, (a,))
         n_lights = len(self.traffic_light_ids)
         if n_lights:
             _shape(self.traffic_light_red, "traffic_light_red", 2, (n_lights, t))

@@ -12,7 +12,7 @@ from typing import Optional
 import numpy as np
 import shapely
 
-from envs.constants import SIM_STATES, SIM_STEPS, V2_TTC_LAST_STEP, WEIGHT_COMFORT, WEIGHT_HISTORY_COMFORT
+from envs.constants import PLAN_POSES, SIM_STATES, SIM_STEPS, V2_TTC_LAST_STEP, WEIGHT_COMFORT, WEIGHT_HISTORY_COMFORT
 from envs.constants import WEIGHT_LANE_KEEPING, WEIGHT_PROGRESS, WEIGHT_TTC
 from envs.geometry import ego_corners
 from envs.planning.pdm_closed import ProposalUnroller, extend_best, make_proposals, unroll_proposals
@@ -162,7 +162,7 @@ class ScoringCache:
         """The logged human future scored alone (v2 human filter); None for synthetic frames."""
         if self.scene.human_future is None:
             return None
-        states = simulate_plans(self.scene.human_future[None], self.ego, self.scene.timestamp_us)
+        states = simulate_plans(self.scene.human_future[None, :PLAN_POSES], self.ego, self.scene.timestamp_us)
         metrics = plan_metrics(states, self.context("v2", with_history=False), "v2")
         return Reference(self.scene.human_future, states[0], metrics)
 
