@@ -44,30 +44,6 @@ def convex_intersects(p, q) -> bool:
     return not (_separated_by_edges_of(p, p, q) or _separated_by_edges_of(q, p, q))
 
 
-@numba.njit(cache=True)
-def circles_apart(p, q) -> bool:
-    """Cheap reject: bounding circles around the corner means do not meet."""
-    pcx = pcy = qcx = qcy = 0.0
-    for i in range(p.shape[0]):
-        pcx += p[i, 0]
-        pcy += p[i, 1]
-    for i in range(q.shape[0]):
-        qcx += q[i, 0]
-        qcy += q[i, 1]
-    pcx /= p.shape[0]
-    pcy /= p.shape[0]
-    qcx /= q.shape[0]
-    qcy /= q.shape[0]
-    pr = qr = 0.0
-    for i in range(p.shape[0]):
-        pr = max(pr, (p[i, 0] - pcx) ** 2 + (p[i, 1] - pcy) ** 2)
-    for i in range(q.shape[0]):
-        qr = max(qr, (q[i, 0] - qcx) ** 2 + (q[i, 1] - qcy) ** 2)
-    d2 = (pcx - qcx) ** 2 + (pcy - qcy) ** 2
-    r = np.sqrt(pr) + np.sqrt(qr) + 1e-9
-    return d2 > r * r
-
-
 @numba.njit(cache=True, error_model="numpy")
 def relative_angle(x: float, y: float, heading: float, px: float, py: float) -> float:
     """nuPlan's `_get_agent_relative_angle`: arccos of the ego heading vs the direction to a point
@@ -76,3 +52,18 @@ def relative_angle(x: float, y: float, heading: float, px: float, py: float) -> 
     norm = np.sqrt(dx * dx + dy * dy)
     dot = np.cos(heading) * (dx / norm) + np.sin(heading) * (dy / norm)
     return np.arccos(dot) if -1.0 <= dot <= 1.0 else np.nan
+
+
+@numba.njit(cache=True)
+def box_circles(corners):
+    """Bounding circles [..., 3] (cx, cy, r) of boxes [..., 4, 2], for a cheap reject."""
+    flat = corners.reshape(-1, 4, 2)
+    out = np.zeros((flat.shape[0], 3))
+    for i in range(flat.shape[0]):
+        cx = (flat[i, 0, 0] + flat[i, 1, 0] + flat[i, 2, 0] + flat[i, 3, 0]) / 4.0
+        cy = (flat[i, 0, 1] + flat[i, 1, 1] + flat[i, 2, 1] + flat[i, 3, 1]) / 4.0
+        r = 0.0
+        for c in range(4):
+            r = max(r, (flat[i, c, 0] - cx) ** 2 + (flat[i, c, 1] - cy) ** 2)
+        out[i, 0], out[i, 1], out[i, 2] = cx, cy, np.sqrt(r) + 1e-9
+    return out.reshape(corners.shape[:-2] + (3,))

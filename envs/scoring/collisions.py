@@ -11,13 +11,17 @@ import numba
 import numpy as np
 
 from envs.constants import AGENT_BEHIND_DEG, COLLISION_STOPPED_SPEED
-from envs.scoring.box_intersection import circles_apart, convex_intersects, relative_angle
+from envs.scoring.box_intersection import box_circles, convex_intersects, relative_angle
 
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 
 
-@numba.njit(cache=True)
 def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, agent_corners, agent_centers, agent_valid, is_agent, is_stopped):
+    return _nc(ego_corners, box_circles(ego_corners), ego_states, lateral_at_fault, agent_corners, box_circles(np.ascontiguousarray(agent_corners)), agent_centers, agent_valid, is_agent, is_stopped)
+
+
+@numba.njit(cache=True)
+def _nc(ego_corners, ego_circles, ego_states, lateral_at_fault, agent_corners, agent_circles, agent_centers, agent_valid, is_agent, is_stopped):
     """ego_corners [K, S, 4, 2]; ego_states [K, S, 11]; lateral_at_fault [K, S] (multiple lanes or
     off-road); agents [A, >=S, ...]. Returns (score [K], first at-fault step [K], inf if none)."""
     k_plans, steps = ego_corners.shape[0], ego_corners.shape[1]
@@ -32,8 +36,11 @@ def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, agent_corn
             for a in range(n_agents):
                 if ignored[a] or not agent_valid[a, k]:
                     continue
+                reach = ego_circles[p, k, 2] + agent_circles[a, k, 2]
+                if (ego_circles[p, k, 0] - agent_circles[a, k, 0]) ** 2 + (ego_circles[p, k, 1] - agent_circles[a, k, 1]) ** 2 > reach * reach:
+                    continue
                 box = agent_corners[a, k]
-                if circles_apart(ego, box) or not convex_intersects(ego, box):
+                if not convex_intersects(ego, box):
                     continue
                 speed = np.hypot(ego_states[p, k, 3], ego_states[p, k, 4])
                 if speed <= COLLISION_STOPPED_SPEED:

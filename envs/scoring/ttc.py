@@ -12,7 +12,7 @@ import numba
 import numpy as np
 
 from envs.constants import AGENT_AHEAD_DEG, AGENT_BEHIND_DEG, SIM_DT, TTC_FUTURE_STEPS, TTC_STOPPED_SPEED
-from envs.scoring.box_intersection import circles_apart, convex_intersects, relative_angle
+from envs.scoring.box_intersection import box_circles, convex_intersects, relative_angle
 
 _AHEAD = np.deg2rad(AGENT_AHEAD_DEG)
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
@@ -20,11 +20,13 @@ _OFFSETS = np.array(TTC_FUTURE_STEPS, dtype=np.int64)
 
 
 def time_to_collision(ego_corners, ego_states, risky_area, observation, last_step: int):
-    return _ttc(ego_corners, ego_states, risky_area, observation.corners, observation.centers, observation.valid, _OFFSETS, last_step)
+    circles = box_circles(np.ascontiguousarray(observation.corners))
+    ego_circles = box_circles(ego_corners)
+    return _ttc(ego_corners, ego_circles, ego_states, risky_area, observation.corners, circles, observation.centers, observation.valid, _OFFSETS, last_step)
 
 
 @numba.njit(cache=True)
-def _ttc(ego_corners, ego_states, risky_area, agent_corners, agent_centers, agent_valid, offsets, last_step):
+def _ttc(ego_corners, ego_circles, ego_states, risky_area, agent_corners, agent_circles, agent_centers, agent_valid, offsets, last_step):
     """risky_area [K, S]: multiple lanes, off-road, or rear axle in an intersection."""
     k_plans = ego_corners.shape[0]
     n_agents = agent_corners.shape[0]
@@ -44,11 +46,17 @@ def _ttc(ego_corners, ego_states, risky_area, agent_corners, agent_centers, agen
                 for c in range(4):
                     moved[c, 0] = ego_corners[p, k, c, 0] + dx * delta
                     moved[c, 1] = ego_corners[p, k, c, 1] + dy * delta
+                ecx = ego_circles[p, k, 0] + dx * delta
+                ecy = ego_circles[p, k, 1] + dy * delta
+                er = ego_circles[p, k, 2]
                 for a in range(n_agents):
                     if ignored[a] or not agent_valid[a, kk] or speed < TTC_STOPPED_SPEED:
                         continue
+                    reach = er + agent_circles[a, kk, 2]
+                    if (ecx - agent_circles[a, kk, 0]) ** 2 + (ecy - agent_circles[a, kk, 1]) ** 2 > reach * reach:
+                        continue
                     box = agent_corners[a, kk]
-                    if circles_apart(moved, box) or not convex_intersects(moved, box):
+                    if not convex_intersects(moved, box):
                         continue
                     angle = relative_angle(ego_states[p, k, 0], ego_states[p, k, 1], heading, agent_centers[a, kk, 0], agent_centers[a, kk, 1])
                     if angle < _AHEAD or (risky_area[p, k] and not angle > _BEHIND):
