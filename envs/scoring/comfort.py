@@ -7,6 +7,8 @@ Upstream quirks kept: the yaw window is always 5; series are rounded to 8 decima
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.signal import savgol_filter
 
@@ -25,9 +27,15 @@ from envs.constants import (
 X, Y, HEADING, VX, VY, AX, AY, STEER, STEER_RATE, YAW_RATE, YAW_ACCEL = range(11)
 
 
+@lru_cache(maxsize=64)
+def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
+    """scipy's `savgol_filter(mode='interp')` is linear in its input: build its n x n matrix once."""
+    return savgol_filter(np.eye(n), window_length=window, polyorder=poly, deriv=deriv, delta=delta, axis=0).T
+
+
 def _smooth(series: np.ndarray, window: int, poly: int = 2, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
-    window = min(window, series.shape[-1])
-    return savgol_filter(series, window_length=window, polyorder=poly, deriv=deriv, delta=delta, axis=-1)
+    n = series.shape[-1]
+    return series @ _savgol_operator(n, min(window, n), poly, deriv, float(delta))
 
 
 def _acceleration(series: np.ndarray, window: int = 8) -> np.ndarray:
