@@ -1,0 +1,63 @@
+"""Scene validation, JSON round trips, and the `navplan score` command."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from envs.data.json_scene import JsonSceneError, json_scene_to_dict, load_json_scene
+from envs.scene import SceneError
+from evaluation.cli import main
+from tests.conftest import vector_files
+from tests.scenes import straight_road
+
+
+def test_validate_names_the_bad_field():
+    scene = straight_road([("vehicle", 20.0, 0.0, 0.0, 0.0, 0.0)])
+    poses = scene.agent_poses.copy()
+    poses[0, 3, 0] = np.nan
+    with pytest.raises(SceneError, match="agent_poses.*NaN"):
+        replace(scene, agent_poses=poses).validate()
+    with pytest.raises(SceneError, match="ego_states.*shape"):
+        replace(scene, ego_states=scene.ego_states[:, :5]).validate()
+    with pytest.raises(SceneError, match="ego_times.*increasing"):
+        replace(scene, ego_times=np.array([-1.0, -1.5, -0.5, 0.0])).validate()
+    with pytest.raises(SceneError, match="agent_categories.*unknown"):
+        replace(scene, agent_categories=np.array([42])).validate()
+    with pytest.raises(SceneError, match="route_roadblock_ids"):
+        replace(scene, route_roadblock_ids=("nowhere",)).validate()
+
+
+@pytest.mark.parametrize("path", vector_files()[:6] + vector_files()[-2:], ids=lambda p: p.stem)
+def test_json_round_trip_is_exact(path):
+    assert json_scene_to_dict(load_json_scene(path)) == json.loads(path.read_text())
+
+
+def test_bad_file_error_names_file_and_key(tmp_path):
+    data = json.loads(vector_files()[0].read_text())
+    del data["ego"]["vx"]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(JsonSceneError, match=r"bad\.json.*ego\.vx"):
+        load_json_scene(bad)
+    truncated = tmp_path / "truncated.json"
+    truncated.write_text(vector_files()[0].read_text()[:500])
+    with pytest.raises(JsonSceneError, match="truncated.json.*not valid JSON"):
+        load_json_scene(truncated)
+
+
+def test_score_command_scores_good_files_and_fails_on_bad_ones(tmp_path, capsys):
+    bad = tmp_path / "broken.json"
+    bad.write_text("{}")
+    good = vector_files()[0]
+    code = main(["score", "--json", "--version", "v1", str(bad), str(good)])
+    out, err = capsys.readouterr()
+    assert code == 1
+    assert "broken.json" in err and "format" in err
+    result = json.loads(out.strip().splitlines()[-1])
+    official = json.loads(good.with_name(good.name.replace(".json", ".official.json")).read_text())
+    assert [c["name"] for c in result["v1"]["candidates"]] == [c["name"] for c in official["v1"]["candidates"]]
+    assert result["v1"]["candidates"][0]["PDMS"] == pytest.approx(official["v1"]["candidates"][0]["PDMS"], abs=1e-6)
