@@ -25,9 +25,12 @@ def _jerk_regulariser(m: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=4)
-def _lower_mask(m: int) -> np.ndarray:
-    mask = np.triu(np.ones((m, m), dtype=bool), k=1)
-    return np.repeat(mask, 2, axis=0)
+def _velocity_solver(m: int, dt: float) -> np.ndarray:
+    """(C^T C + lambda R^T R)^-1 C^T for the velocity fit: C[i, 0] = dt, C[i, j] = dt^2 for 1 <= j <= i."""
+    c = np.tril(np.full((m, m), dt**2))
+    c[:, 0] = dt
+    normal = c.T @ c + LQR_JERK_PENALTY * _jerk_regulariser(m)
+    return np.linalg.solve(normal, c.T)
 
 
 def fit_profiles(poses: np.ndarray, dt: float = SIM_DT) -> tuple[np.ndarray, np.ndarray]:
@@ -38,16 +41,11 @@ def fit_profiles(poses: np.ndarray, dt: float = SIM_DT) -> tuple[np.ndarray, np.
     dh = wrap_angle(diffs[..., 2])
     m = xy.shape[1]
 
+    # Each displacement is (cos h_i, sin h_i) times a heading-free row of C, so A^T A = C^T C
+    # (cos^2 + sin^2 = 1) is one constant matrix and only A^T y depends on the plan.
     headings = poses[:, :-1, 2]
-    y = xy.reshape(k, -1)
-    column = np.zeros(y.shape)
-    column[:, 0::2] = np.cos(headings)
-    column[:, 1::2] = np.sin(headings)
-    a = np.repeat(column[..., None] * dt**2, m, axis=2)
-    a[..., 0] = column * dt
-    a[:, _lower_mask(m)] = 0.0
-    a_t = np.transpose(a, (0, 2, 1))
-    solution = _solve(a_t @ a + LQR_JERK_PENALTY * _jerk_regulariser(m), np.einsum("bij,bj->bi", a_t, y))
+    along = np.cos(headings) * xy[..., 0] + np.sin(headings) * xy[..., 1]  # [K, M]
+    solution = (along[:, None, :] * _velocity_solver(m, dt)[None]).sum(axis=-1)  # row by row: batch-independent
     velocity = _integrate(solution[:, 0], solution[:, 1:], dt)
 
     a = np.repeat(np.tri(m)[None], k, axis=0)
