@@ -29,15 +29,23 @@ class DrivableMap:
     bounds: np.ndarray  # [P, 4] xmin, ymin, xmax, ymax
 
     def indices(self, layers: tuple[int, ...]) -> np.ndarray:
-        return np.flatnonzero(np.isin(self.layers, layers))
+        cache = self.__dict__.setdefault("_indices", {})
+        if layers not in cache:
+            cache[layers] = np.flatnonzero(np.isin(self.layers, layers))
+        return cache[layers]
 
     def points_in_polygons(self, points: np.ndarray, indices: np.ndarray | None = None) -> np.ndarray:
         """Strict-interior membership [len(indices), N] of points [N, 2]."""
         indices = np.arange(len(self.tokens)) if indices is None else indices
         out = np.zeros((len(indices), len(points)), dtype=bool)
         x, y = points[:, 0], points[:, 1]
+        if len(points) == 0:
+            return out
+        px0, py0, px1, py1 = x.min(), y.min(), x.max(), y.max()
         for row, i in enumerate(indices):
             xmin, ymin, xmax, ymax = self.bounds[i]
+            if xmin > px1 or xmax < px0 or ymin > py1 or ymax < py0:
+                continue
             near = np.flatnonzero((x >= xmin) & (x <= xmax) & (y >= ymin) & (y <= ymax))
             if len(near):
                 out[row, near] = shapely.contains_xy(self.polygons[i], x[near], y[near])
