@@ -16,9 +16,9 @@ from functools import lru_cache
 import numpy as np
 import shapely
 
-from envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH, EGO_WIDTH
+from envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH
 from envs.data.road_builder import MapBuilder, arc_path, offset
-from envs.geometry import absolute_to_relative, ego_corners, wrap_angle
+from envs.geometry import absolute_to_relative, box_corners, ego_corners, wrap_angle
 from envs.scene import MapData, Scene
 
 TAGS = (
@@ -382,10 +382,9 @@ def generate_scene(split: str, index: int) -> Scene:
     kinds = [a.kind for a in actors]
     sizes = np.array([SIZES[k] for k in kinds]).reshape(-1, 3)
     half_w = sizes[:, 1] / 2 if len(kinds) else np.zeros(0)
-    local_path = path.copy()
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
     ahead = arc >= s0 - 1e-9
-    drive_path = np.concatenate([_interp_path(path, np.array([s0])), local_path[ahead][1:]])
+    drive_path = np.concatenate([_interp_path(path, np.array([s0])), path[ahead][1:]])
     half_l = sizes[:, 0] / 2 if len(kinds) else np.zeros(0)
     human = _drive_human(drive_path, v0, limit, poses[:, :, :2], half_w, half_l, None if stop_at is None else stop_at - s0)
     history_s = s0 - v0 * np.array([1.5, 1.0, 0.5])
@@ -420,8 +419,6 @@ def generate_scene(split: str, index: int) -> Scene:
     vel = velocity[:, keys]
     agent_vel = np.stack([c * vel[..., 0] - s * vel[..., 1], s * vel[..., 0] + c * vel[..., 1]], axis=-1) if len(kinds) else np.zeros((0, 11, 2))
     map_data = _transform_map(builder.build(), tf_xy)
-    from envs.geometry import box_corners
-
     corners0 = box_corners(agent_poses[:, 0, 0], agent_poses[:, 0, 1], np.cos(agent_poses[:, 0, 2]), np.sin(agent_poses[:, 0, 2]), sizes[:, 0] / 2, sizes[:, 1] / 2)[:, :4] if len(kinds) else np.zeros((0, 4, 2))
     ego_center = ego_corners(np.array(ego_now[0]), np.array(ego_now[1]), np.array(ego_now[2]))[4]
     occluded = _occlusion(agent_poses[:, 0, :2], corners0, ego_center) if len(kinds) else np.zeros(0, bool)

@@ -14,7 +14,7 @@ import shapely
 
 from envs.constants import PLAN_POSES, SIM_STATES, SIM_STEPS, V2_TTC_LAST_STEP, WEIGHT_COMFORT, WEIGHT_HISTORY_COMFORT
 from envs.constants import WEIGHT_LANE_KEEPING, WEIGHT_PROGRESS, WEIGHT_TTC
-from envs.geometry import ego_corners
+from envs.geometry import ego_corners, principal_value
 from envs.planning.pdm_closed import ProposalUnroller, extend_best, make_proposals, unroll_proposals
 from envs.scene import Scene
 from envs.scoring.drivable_map import DrivableMap, build_drivable_map
@@ -24,7 +24,7 @@ from envs.scoring.pdm_observation import planner_observation
 from envs.scoring.progress import ego_progress_v1, ego_progress_v2
 from envs.scoring.route import Centerline, RouteGraph
 from envs.scoring.traffic_lights import red_light_polygons
-from envs.simulation.reference import interpolate_poses, query_times_us
+from envs.simulation.reference import interpolate_linear, interpolate_poses, query_times_us
 from envs.simulation.rollout import simulate_plans, simulate_references
 
 
@@ -98,9 +98,6 @@ class ScoringCache:
         values[0, :, :7] = self.scene.ego_states
         values[0, :, 2] = np.unwrap(self.scene.ego_states[:, 2])
         sample = np.arange(times_us[0], times_us[-1], 100000)[:-1]
-        from envs.simulation.reference import interpolate_linear
-        from envs.geometry import principal_value
-
         states = interpolate_linear(times_us, values, sample)[0]
         states[:, 2] = principal_value(states[:, 2])
         return states

@@ -231,7 +231,6 @@ class RouteGraph:
         """`_get_starting_lane`: the on-route lane under the rear axle with the least heading error."""
         point = shapely.Point(ego_pose[0], ego_pose[1])
         route_set = set(route_lanes)
-        lane_rows = drivable.indices(LANE_LAYERS)
         candidates, errors = [], []
         for row in np.flatnonzero(np.isin(drivable.layers, LANE_LAYERS)):
             token = drivable.tokens[row]
@@ -240,7 +239,6 @@ class RouteGraph:
                 distances = ((ego_pose[None, :2] - baseline[:, :2]) ** 2).sum(axis=-1) ** 0.5
                 errors.append(abs(wrap_angle(baseline[int(np.argmin(distances)), 2] - ego_pose[2])))
                 candidates.append(token)
-        del lane_rows
         if candidates:
             return candidates[int(np.argmin(np.abs(errors)))]
         corners = ego_corners(np.array(ego_pose[0]), np.array(ego_pose[1]), np.array(ego_pose[2]))
