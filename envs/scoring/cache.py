@@ -132,8 +132,14 @@ class ScoringCache:
 
     def _plan_pdm_closed(self, version: str) -> np.ndarray:
         """PDM-Closed's 5 s trajectory [51, 3] (global rear-axle poses at 0.1 s)."""
-        lane = self.scene.map.lane_by_id()[self.starting_lane]
-        lights = [(f"red_light_{lid}", shapely.Polygon(self.scene.map.lane_by_id()[lid].polygon)) for lid, red in zip(self.scene.traffic_light_ids, self.scene.traffic_light_red) if red.size and red[0] and lid in set(self.route_lane_ids) and lid in self.scene.map.lane_by_id()]
+        lanes = self.graph.lanes
+        route = set(self.route_lane_ids)
+        lane = lanes[self.starting_lane]
+        lights = [
+            (f"red_light_{lid}", self.graph.lane_polygon(lid))
+            for lid, red in zip(self.scene.traffic_light_ids, self.scene.traffic_light_red)
+            if red.size and red[0] and lid in route and lid in lanes
+        ]
         observation = planner_observation(self.scene, self.ego, lights)
         proposals = make_proposals(self.centerline, lane.speed_limit_mps)
         unroller = ProposalUnroller(proposals, observation, self.ego)

@@ -56,12 +56,6 @@ class DrivableMap:
         return self.points_in_polygons(points, self.indices(layers)).any(axis=0)
 
 
-def polygon(ring: np.ndarray) -> shapely.Polygon:
-    """A valid shapely polygon from a ring (repaired the way `make_valid` does if it self-touches)."""
-    shape = shapely.Polygon(ring)
-    return shape
-
-
 def build_drivable_map(map_data: MapData, center_xy: np.ndarray, radius: float = MAP_RADIUS) -> DrivableMap:
     """Objects whose polygon meets the square [x +- r] x [y +- r] (nuPlan `get_proximal_map_objects`)."""
     patch = shapely.box(center_xy[0] - radius, center_xy[1] - radius, center_xy[0] + radius, center_xy[1] + radius)
@@ -71,12 +65,12 @@ def build_drivable_map(map_data: MapData, center_xy: np.ndarray, radius: float =
     shapes: list[shapely.Polygon] = []
 
     def near(ring: np.ndarray) -> bool:
-        return bool(shapely.intersects(polygon(ring), patch))
+        return bool(shapely.intersects(shapely.Polygon(ring), patch))
 
     blocks = [b for b in map_data.roadblocks if near(b.polygon)]
     for block in blocks:
         if not block.connector:
-            tokens.append(block.id), layers.append(ROADBLOCK), shapes.append(polygon(block.polygon))
+            tokens.append(block.id), layers.append(ROADBLOCK), shapes.append(shapely.Polygon(block.polygon))
     for connector in (False, True):
         for block in blocks:
             if block.connector != connector:
@@ -85,11 +79,11 @@ def build_drivable_map(map_data: MapData, center_xy: np.ndarray, radius: float =
                 if lane_id in lanes:
                     tokens.append(lane_id)
                     layers.append(LANE_CONNECTOR if connector else LANE)
-                    shapes.append(polygon(lanes[lane_id].polygon))
+                    shapes.append(shapely.Polygon(lanes[lane_id].polygon))
     for layer, areas in ((INTERSECTION, map_data.intersections), (CARPARK_AREA, map_data.carpark_areas)):
         for area in areas:
             if near(area.polygon):
-                tokens.append(area.id), layers.append(layer), shapes.append(polygon(area.polygon))
+                tokens.append(area.id), layers.append(layer), shapes.append(shapely.Polygon(area.polygon))
     geometries = np.array(shapes, dtype=object)
     shapely.prepare(geometries)
     bounds = shapely.bounds(geometries) if len(geometries) else np.zeros((0, 4))

@@ -6,7 +6,7 @@ sets EP's normaliser), so a plan's score does not depend on the other plans it i
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Optional, Union
 
 import numpy as np
@@ -164,6 +164,3 @@ def episode_epdms(values: dict, ec: np.ndarray) -> np.ndarray:
     weighted = weighted + np.where(has_ec, WEIGHT_EXTENDED_COMFORT * np.nan_to_num(ec), 0.0)
     return multiplier * weighted / (total + np.where(has_ec, WEIGHT_EXTENDED_COMFORT, 0.0))
 
-
-def score_fields() -> tuple[str, ...]:
-    return tuple(f.name for f in fields(Scores))
