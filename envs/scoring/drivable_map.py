@@ -1,15 +1,17 @@
 """The drivable-area map NAVSIM builds around the ego (`PDMDrivableMap.from_simulation`).
 
 Polygons are kept in upstream order (roadblocks; the lanes of every roadblock and roadblock
-connector; intersections; carparks) with one layer code each. Point tests use GEOS's strict
-interior (shapely `contains_xy`), as upstream's `shapely.vectorized.contains`, behind a
-bounding-box pre-filter so that only nearby polygons are asked.
+connector; intersections; carparks) with one layer code each. Point tests follow GEOS's strict
+interior (shapely `contains_xy`, as upstream's `shapely.vectorized.contains`): a compiled
+crossing-number test decides every point that is clearly inside or outside, and the few points
+within rounding distance of an edge are handed to GEOS, whose robust predicates settle them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import shapely
 
@@ -27,6 +29,8 @@ class DrivableMap:
     layers: np.ndarray  # [P] layer code
     polygons: np.ndarray  # [P] shapely Polygon (prepared)
     bounds: np.ndarray  # [P, 4] xmin, ymin, xmax, ymax
+    vertices: np.ndarray  # [V, 2] every exterior ring, concatenated
+    offsets: np.ndarray  # [P + 1] ring p is vertices[offsets[p]:offsets[p + 1]]
 
     def indices(self, layers: tuple[int, ...]) -> np.ndarray:
         cache = self.__dict__.setdefault("_indices", {})
@@ -36,20 +40,17 @@ class DrivableMap:
 
     def points_in_polygons(self, points: np.ndarray, indices: np.ndarray | None = None) -> np.ndarray:
         """Strict-interior membership [len(indices), N] of points [N, 2]."""
-        indices = np.arange(len(self.tokens)) if indices is None else indices
-        out = np.zeros((len(indices), len(points)), dtype=bool)
-        x, y = points[:, 0], points[:, 1]
-        if len(points) == 0:
-            return out
-        px0, py0, px1, py1 = x.min(), y.min(), x.max(), y.max()
-        for row, i in enumerate(indices):
-            xmin, ymin, xmax, ymax = self.bounds[i]
-            if xmin > px1 or xmax < px0 or ymin > py1 or ymax < py0:
-                continue
-            near = np.flatnonzero((x >= xmin) & (x <= xmax) & (y >= ymin) & (y <= ymax))
-            if len(near):
-                out[row, near] = shapely.contains_xy(self.polygons[i], x[near], y[near])
-        return out
+        indices = np.arange(len(self.tokens)) if indices is None else np.asarray(indices, dtype=np.int64)
+        if len(points) == 0 or len(indices) == 0:
+            return np.zeros((len(indices), len(points)), dtype=bool)
+        x = np.ascontiguousarray(points[:, 0], dtype=np.float64)
+        y = np.ascontiguousarray(points[:, 1], dtype=np.float64)
+        state = _crossing_test(x, y, self.vertices, self.offsets, self.bounds, indices)
+        unsure_rows, unsure_points = np.nonzero(state == UNSURE)
+        for row in np.unique(unsure_rows):
+            cols = unsure_points[unsure_rows == row]
+            state[row, cols] = shapely.contains_xy(self.polygons[indices[row]], x[cols], y[cols])
+        return state == INSIDE
 
     def any_contains(self, points: np.ndarray, layers: tuple[int, ...]) -> np.ndarray:
         """Whether each point [N, 2] lies strictly inside some polygon of the layers."""
@@ -87,4 +88,59 @@ def build_drivable_map(map_data: MapData, center_xy: np.ndarray, radius: float =
     geometries = np.array(shapes, dtype=object)
     shapely.prepare(geometries)
     bounds = shapely.bounds(geometries) if len(geometries) else np.zeros((0, 4))
-    return DrivableMap(tuple(tokens), np.array(layers, dtype=np.int64), geometries, bounds)
+    rings = [shapely.get_coordinates(shape.exterior) for shape in shapes]
+    vertices = np.ascontiguousarray(np.concatenate(rings) if rings else np.zeros((0, 2)), dtype=np.float64)
+    offsets = np.cumsum([0] + [len(ring) for ring in rings]).astype(np.int64)
+    return DrivableMap(tuple(tokens), np.array(layers, dtype=np.int64), geometries, np.ascontiguousarray(bounds), vertices, offsets)
+
+
+OUTSIDE, INSIDE, UNSURE = 0, 1, 2
+_EDGE_TOLERANCE = 1e-9  # relative: |cross product| below this x edge length x coordinate scale
+
+
+@numba.njit(cache=True)
+def _crossing_test(x, y, vertices, offsets, bounds, indices):
+    """[len(indices), N] int8: OUTSIDE, INSIDE, or UNSURE (within rounding distance of an edge).
+
+    Edges outer, points inner: an edge whose extent misses the points' bounding box is skipped
+    for all points at once, so long wiggly rings cost only their edges near the plan."""
+    out = np.zeros((len(indices), len(x)), dtype=np.int8)
+    candidates = np.empty(len(x), dtype=np.int64)
+    for row in range(len(indices)):
+        p = indices[row]
+        xmin, ymin, xmax, ymax = bounds[p, 0], bounds[p, 1], bounds[p, 2], bounds[p, 3]
+        count = 0
+        for j in range(len(x)):
+            if xmin <= x[j] <= xmax and ymin <= y[j] <= ymax:
+                candidates[count] = j
+                count += 1
+        if count == 0:
+            continue
+        cx0, cx1, cy0, cy1 = np.inf, -np.inf, np.inf, -np.inf
+        for c in range(count):
+            j = candidates[c]
+            cx0, cx1, cy0, cy1 = min(cx0, x[j]), max(cx1, x[j]), min(cy0, y[j]), max(cy1, y[j])
+        scale = max(abs(xmin), abs(xmax), abs(ymin), abs(ymax)) + 1.0
+        slack = 1e-4 * scale  # far above any edge tolerance, so the skips never hide an edge case
+        start, end = offsets[p], offsets[p + 1]
+        for v in range(start, end):
+            w = v + 1 if v + 1 < end else start
+            ax, ay, bx, by = vertices[v, 0], vertices[v, 1], vertices[w, 0], vertices[w, 1]
+            if max(ay, by) + slack < cy0 or min(ay, by) - slack > cy1 or max(ax, bx) + slack < cx0:
+                continue
+            tol = _EDGE_TOLERANCE * (abs(bx - ax) + abs(by - ay)) * scale
+            for c in range(count):
+                j = candidates[c]
+                if out[row, j] == UNSURE:
+                    continue
+                px, py = x[j], y[j]
+                if (py < ay - slack and py < by - slack) or (py > ay + slack and py > by + slack):
+                    continue  # the edge's y-range misses the point: no crossing, not on the edge
+                if px > ax + slack and px > bx + slack:
+                    continue  # the edge lies wholly to the left: the rightward ray cannot cross it
+                cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+                if abs(cross) <= tol and min(ax, bx) - tol <= px <= max(ax, bx) + tol and min(ay, by) - tol <= py <= max(ay, by) + tol:
+                    out[row, j] = UNSURE
+                elif (ay <= py < by and cross > 0.0) or (by <= py < ay and cross < 0.0):
+                    out[row, j] = INSIDE - out[row, j]  # toggle OUTSIDE <-> INSIDE
+    return out

@@ -39,8 +39,10 @@ class MetricContext:
     history: Optional[np.ndarray] = None  # [H, 11] past states for v2 HC; None -> HC = 1
 
 
-def plan_metrics(states: np.ndarray, ctx: MetricContext, version: str) -> dict[str, np.ndarray]:
-    """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`)."""
+def plan_metrics(states: np.ndarray, ctx: MetricContext, version: str, comfort: Optional[np.ndarray] = None) -> dict[str, np.ndarray]:
+    """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`).
+
+    `comfort`: v1's C when the caller computed it for a larger batch (it needs no scene)."""
     coords = ego_corners(states[..., 0], states[..., 1], states[..., 2])
     area = ego_area(coords, states[..., :2], ctx.drivable, ctx.route_lane_ids)
     obs = ctx.observation
@@ -63,7 +65,7 @@ def plan_metrics(states: np.ndarray, ctx: MetricContext, version: str) -> dict[s
         "ttc_step": ttc_time,
     }
     if version == "v1":
-        out["C"] = is_comfortable_v1(states)
+        out["C"] = is_comfortable_v1(states) if comfort is None else comfort
         return out
     out["TLC"] = traffic_light_compliance(footprint_polygons(coords), list(ctx.red_lights))
     out["LK"] = lane_keeping(ctx.centerline, coords[:, :, 4], area.center_in_intersection)

@@ -7,7 +7,7 @@ sets EP's normaliser), so a plan's score does not depend on the other plans it i
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -25,7 +25,9 @@ from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
 from envs.scoring.extended_comfort import extended_comfort
 from envs.scoring.metrics import plan_metrics
-from envs.simulation.rollout import simulate_plans
+from envs.scoring.comfort import is_comfortable_v1
+from envs.simulation.reference import plans_to_reference
+from envs.simulation.rollout import simulate_plans, simulate_references
 
 SUBSCORES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "EC", "PDMS", "EPDMS")
 V1_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")
@@ -101,14 +103,43 @@ def score(
     `previous_plans` [K, N, 3] are the plans made at the previous frame, in that frame's ego frame;
     with them v2 computes EC and weighs EPDMS over 16, else EC is NaN and EPDMS is over 14.
     """
-    if version not in ("v1", "v2"):
-        raise ValueError(f"version must be 'v1' or 'v2', got {version!r}")
+    _check_version(version)
     cache = scene if isinstance(scene, ScoringCache) else ScoringCache(scene)
     plans = check_plans(plans)
     states = simulate_plans(plans, cache.ego, cache.scene.timestamp_us)
-    metrics = plan_metrics(states, cache.context(version), version)
+    return _score_states(cache, states, version, previous_plans, human_filter)
+
+
+def score_many(groups: Sequence[tuple[Union[Scene, ScoringCache], Plans]], version: str = "v1", human_filter: bool = True) -> list[Scores]:
+    """Score plans on several scenes: [(scene, plans [K_i, N, 3]), ...] -> one `Scores` per scene,
+    equal to `score(scene, plans)` for each, with one rollout and one comfort pass for all plans
+    (what a vector env over distinct scenes needs)."""
+    _check_version(version)
+    caches = [scene if isinstance(scene, ScoringCache) else ScoringCache(scene) for scene, _ in groups]
+    plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups)]
+    if not plans:
+        return []
+    references = np.concatenate([plans_to_reference(p, c.ego, c.scene.timestamp_us) for c, p in zip(caches, plans)])
+    egos = np.concatenate([np.broadcast_to(c.ego, (len(p), len(c.ego))) for c, p in zip(caches, plans)])
+    states = simulate_references(references, egos)
+    comfort = is_comfortable_v1(states) if version == "v1" else None
+    bounds = np.cumsum([0] + [len(p) for p in plans])
+    return [
+        _score_states(c, states[a:b], version, None, human_filter, None if comfort is None else comfort[a:b])
+        for c, a, b in zip(caches, bounds[:-1], bounds[1:])
+    ]
+
+
+def _check_version(version: str) -> None:
+    if version not in ("v1", "v2"):
+        raise ValueError(f"version must be 'v1' or 'v2', got {version!r}")
+
+
+def _score_states(cache: ScoringCache, states: np.ndarray, version: str, previous_plans: Optional[Plans], human_filter: bool,
+                  comfort: Optional[np.ndarray] = None) -> Scores:
+    metrics = plan_metrics(states, cache.context(version), version, comfort)
     reference = cache.pdm_closed(version).metrics
-    k = len(plans)
+    k = len(states)
     if version == "v1":
         return _aggregate_v1(metrics, reference, states, k)
     ec = _nan(k)

@@ -33,18 +33,16 @@ from envs.simulation.reference import plans_to_reference
 STATE_SIZE = 11
 
 
-def initial_state(ego: np.ndarray) -> np.ndarray:
-    """NAVSIM's initial `EgoState` as an 11-vector: logged pose, velocity, acceleration; no steering."""
-    state = np.zeros(STATE_SIZE)
-    state[:7] = ego[:7]
-    return state
-
-
 def simulate_references(reference: np.ndarray, ego: np.ndarray) -> np.ndarray:
-    """Track reference poses [K, 41, 3] from the true ego state; returns states [K, 41, 11]."""
+    """Track reference poses [K, 41, 3] from the true ego state [7] (or one per plan, [K, 7]);
+    returns states [K, 41, 11]. The initial state is NAVSIM's: logged pose, velocity and
+    acceleration, no steering."""
     reference = np.ascontiguousarray(reference, dtype=np.float64)
     velocity, curvature = fit_profiles(reference)
-    return _rollout(reference, np.ascontiguousarray(velocity), np.ascontiguousarray(curvature), initial_state(ego))
+    ego = np.asarray(ego, dtype=np.float64)
+    state0 = np.zeros((len(reference), STATE_SIZE))
+    state0[:, :7] = ego[..., :7]
+    return _rollout(reference, np.ascontiguousarray(velocity), np.ascontiguousarray(curvature), state0)
 
 
 def simulate_plans(plans: np.ndarray, ego: np.ndarray, t0_us: int) -> np.ndarray:
@@ -67,7 +65,7 @@ def _rollout(reference, velocity_profile, curvature_profile, state0):
     states = np.zeros((k_plans, n_states, STATE_SIZE))
     kappa = np.zeros(horizon)
     for p in range(k_plans):
-        states[p, 0] = state0
+        states[p, 0] = state0[p]
         for k in range(1, n_states):
             s = states[p, k - 1]
             it = k - 1

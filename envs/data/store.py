@@ -1,0 +1,198 @@
+"""The scene store: many scenes in one compressed `.npz` file, versioned and checksummed, no pickles.
+
+Layout: every array field of every scene is flattened and concatenated per field (one archive
+member per field, not per scene, so 10,000 scenes load in one pass); names, ids and shapes go in a
+JSON manifest member; the manifest carries a SHA-256 per member, checked on load, so a truncated or
+edited file is reported instead of silently giving other scenes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from envs.scene import Area, Lane, MapData, Roadblock, Scene, SceneError
+
+STORE_FORMAT = "navplan_store/1"
+ARRAY_FIELDS = {
+    "ego_times": np.float64, "ego_states": np.float64, "agent_categories": np.int64, "agent_sizes": np.float64,
+    "agent_times": np.float64, "agent_poses": np.float64, "agent_velocities": np.float64, "agent_valid": np.bool_,
+    "traffic_light_red": np.bool_, "agent_occluded": np.bool_, "human_future": np.float64, "previous_ego": np.float64,
+}
+TEXT_FIELDS = ("token", "log_name", "map_name", "source", "timestamp_us", "previous_token", "driving_command", "tags",
+               "camera_paths", "lidar_path", "feature_key", "agent_ids", "route_roadblock_ids", "traffic_light_ids")
+MAP_ARRAYS = ("lane_polygon", "lane_centerline", "block_polygon", "intersection_polygon", "carpark_polygon")
+
+
+class StoreError(SceneError):
+    """A scene store is missing, corrupt, or of another format version; the message names the file."""
+
+
+class _Packer:
+    """Collects ragged arrays per member and records each piece's shape (None for an absent one)."""
+
+    def __init__(self):
+        self.parts: dict[str, list[np.ndarray]] = {}
+
+    def add(self, member: str, array, dtype) -> list | None:
+        if array is None:
+            return None
+        array = np.asarray(array, dtype=dtype)
+        self.parts.setdefault(member, []).append(array.ravel())
+        return list(array.shape)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: np.concatenate(parts) for name, parts in self.parts.items()}
+
+
+def write_store(scenes: Iterable[Scene], path: str | os.PathLike, metadata: dict | None = None) -> Path:
+    """Write scenes atomically; returns the path. `metadata` (JSON-able) is kept in the manifest."""
+    path = Path(path)
+    packer = _Packer()
+    records = [_scene_record(scene, packer) for scene in scenes]
+    arrays = packer.arrays()
+    manifest = {
+        "format": STORE_FORMAT, "scenes": records, "metadata": metadata or {},
+        "dtypes": {name: str(array.dtype) for name, array in arrays.items()},
+        "sha256": {name: hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() for name, array in arrays.items()},
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(handle)
+    try:
+        with open(tmp, "wb") as stream:
+            np.savez_compressed(stream, manifest=np.frombuffer(json.dumps(manifest).encode(), np.uint8), **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def store_metadata(path: str | os.PathLike) -> dict:
+    """The metadata written with the store (cheap: reads the manifest only)."""
+    with _open(Path(path)) as archive:
+        return _manifest(archive, Path(path))["metadata"]
+
+
+def load_store(path: str | os.PathLike) -> list[Scene]:
+    path = Path(path)
+    with _open(path) as archive:
+        manifest = _manifest(archive, path)
+        arrays = {}
+        for name, digest in manifest["sha256"].items():
+            try:
+                array = archive[name]
+            except (KeyError, ValueError, OSError, zipfile.BadZipFile) as error:
+                raise StoreError(f"{path}: member {name!r} unreadable ({error})") from None
+            if hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() != digest:
+                raise StoreError(f"{path}: member {name!r} fails its checksum (file corrupt or edited)")
+            arrays[name] = array
+    cursors = {name: 0 for name in arrays}
+
+    def take(member: str, shape):
+        if shape is None:
+            return None
+        size = int(np.prod(shape))
+        start = cursors[member]
+        cursors[member] = start + size
+        return arrays[member][start:start + size].reshape(shape)
+
+    try:
+        return [_scene_from_record(record, take) for record in manifest["scenes"]]
+    except SceneError as error:
+        raise StoreError(f"{path}: {error}") from None
+    except (KeyError, ValueError, TypeError) as error:
+        raise StoreError(f"{path}: malformed scene record ({error})") from None
+
+
+def _open(path: Path):
+    if not path.exists():
+        raise StoreError(f"{path}: no such scene store")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (ValueError, OSError, zipfile.BadZipFile) as error:
+        raise StoreError(f"{path}: not a readable .npz scene store ({error})") from None
+
+
+def _manifest(archive, path: Path) -> dict:
+    try:
+        manifest = json.loads(archive["manifest"].tobytes().decode())
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile) as error:
+        raise StoreError(f"{path}: manifest missing or unreadable ({error})") from None
+    if manifest.get("format") != STORE_FORMAT:
+        raise StoreError(f"{path}: format {manifest.get('format')!r}, this version reads {STORE_FORMAT!r}")
+    return manifest
+
+
+def _scene_record(scene: Scene, packer: _Packer) -> dict:
+    record = {name: getattr(scene, name) for name in TEXT_FIELDS}
+    for name in ("tags", "camera_paths", "agent_ids", "route_roadblock_ids", "traffic_light_ids"):
+        record[name] = list(record[name])
+    record["timestamp_us"] = int(scene.timestamp_us)
+    record["driving_command"] = int(scene.driving_command)
+    record["shapes"] = {name: packer.add(name, getattr(scene, name), dtype) for name, dtype in ARRAY_FIELDS.items()}
+    record["map"] = {
+        "lanes": [
+            {"id": lane.id, "roadblock_id": lane.roadblock_id, "speed_limit_mps": lane.speed_limit_mps,
+             "incoming": list(lane.incoming), "outgoing": list(lane.outgoing), "connector": lane.connector,
+             "polygon": packer.add("lane_polygon", lane.polygon, np.float64),
+             "centerline": packer.add("lane_centerline", lane.centerline, np.float64)}
+            for lane in scene.map.lanes
+        ],
+        "roadblocks": [
+            {"id": block.id, "lanes": list(block.lanes), "incoming": list(block.incoming), "outgoing": list(block.outgoing),
+             "connector": block.connector, "polygon": packer.add("block_polygon", block.polygon, np.float64)}
+            for block in scene.map.roadblocks
+        ],
+        "intersections": [{"id": a.id, "polygon": packer.add("intersection_polygon", a.polygon, np.float64)} for a in scene.map.intersections],
+        "carpark_areas": [{"id": a.id, "polygon": packer.add("carpark_polygon", a.polygon, np.float64)} for a in scene.map.carpark_areas],
+    }
+    return record
+
+
+def _scene_from_record(record: dict, take) -> Scene:
+    m = record["map"]
+    lanes = tuple(
+        Lane(lane["id"], lane["roadblock_id"], take("lane_polygon", lane["polygon"]), take("lane_centerline", lane["centerline"]),
+             lane["speed_limit_mps"], tuple(lane["incoming"]), tuple(lane["outgoing"]), bool(lane["connector"]))
+        for lane in m["lanes"]
+    )
+    blocks = tuple(
+        Roadblock(b["id"], take("block_polygon", b["polygon"]), tuple(b["lanes"]), tuple(b["incoming"]), tuple(b["outgoing"]), bool(b["connector"]))
+        for b in m["roadblocks"]
+    )
+    intersections = tuple(Area(a["id"], take("intersection_polygon", a["polygon"])) for a in m["intersections"])
+    carparks = tuple(Area(a["id"], take("carpark_polygon", a["polygon"])) for a in m["carpark_areas"])
+    arrays = {name: take(name, record["shapes"][name]) for name in ARRAY_FIELDS}
+    if arrays["traffic_light_red"] is None:
+        arrays["traffic_light_red"] = np.zeros((0, 0), bool)
+    text = {name: record[name] for name in TEXT_FIELDS}
+    for name in ("tags", "camera_paths", "agent_ids", "route_roadblock_ids", "traffic_light_ids"):
+        text[name] = tuple(text[name])
+    return Scene(map=MapData(lanes, blocks, intersections, carparks), **text, **arrays).validate()
+
+
+def scenes_equal(a: Sequence[Scene], b: Sequence[Scene]) -> bool:
+    """Field-by-field equality of two scene lists (arrays compared exactly)."""
+    if len(a) != len(b):
+        return False
+    return all(_equal(x, y) for x, y in zip(a, b))
+
+
+def _equal(x, y) -> bool:
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return x is not None and y is not None and np.asarray(x).shape == np.asarray(y).shape and np.array_equal(x, y)
+    if isinstance(x, (tuple, list)):
+        return isinstance(y, (tuple, list)) and len(x) == len(y) and all(_equal(i, j) for i, j in zip(x, y))
+    if hasattr(x, "__dataclass_fields__"):
+        return type(x) is type(y) and all(_equal(getattr(x, f), getattr(y, f)) for f in x.__dataclass_fields__)
+    return x == y

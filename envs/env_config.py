@@ -1,0 +1,69 @@
+"""`NavsimPlanConfig`: the one way to configure the envs, `gym.make(..., config={...})`."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional
+
+from envs.action_space import ACTION_MODES
+from envs.observation import ObservationConfig
+
+
+@dataclass(frozen=True)
+class NavsimPlanConfig:
+    """Environment configuration; unknown keys are rejected by `from_dict`."""
+
+    version: str = "v1"
+    """Reward: "v1" -> PDMS; "v2" -> per-frame EPDMS without EC (weights over 14)."""
+    scenes: Any = "synthetic-train"
+    """A synthetic split name, a `navsim_ref_scene/1` JSON file or folder, a `.npz` scene store, or a SceneSource."""
+    scene_limit: Optional[int] = None
+    """Use only the first N scenes of the source."""
+    scene_order: str = "random"
+    """"random": each reset draws a scene with the env's seeded RNG; "cycle": scenes in order."""
+    action_mode: str = "poses"
+    """"poses": Box((8, 3)) in metres / radians; "flat_normalized": Box(-1, 1, (24,))."""
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    """Sizes of the observation arrays and the optional BEV raster (dict of ObservationConfig fields)."""
+    human_filter: bool = True
+    """v2: set a metric to 1 where the logged human fails it too (NAVSIM v2.2's filter)."""
+    cache_size: int = 4096
+    """Scenes whose scoring cache and observation are kept in memory (LRU)."""
+
+    def __post_init__(self):
+        if self.version not in ("v1", "v2"):
+            raise ValueError(f"config version must be 'v1' or 'v2', got {self.version!r}")
+        if self.scene_order not in ("random", "cycle"):
+            raise ValueError(f"config scene_order must be 'random' or 'cycle', got {self.scene_order!r}")
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"config action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
+        if self.scene_limit is not None and (not isinstance(self.scene_limit, int) or self.scene_limit < 1):
+            raise ValueError(f"config scene_limit must be a positive integer or None, got {self.scene_limit!r}")
+        if not isinstance(self.cache_size, int) or self.cache_size < 1:
+            raise ValueError(f"config cache_size must be a positive integer, got {self.cache_size!r}")
+
+    @classmethod
+    def from_dict(cls, config: "Mapping[str, Any] | NavsimPlanConfig | None", **defaults: Any) -> "NavsimPlanConfig":
+        """Build from a mapping; `defaults` are the env's own defaults (overridden by `config`)."""
+        if isinstance(config, cls):
+            return config
+        if config is None:
+            config = {}
+        if not isinstance(config, Mapping):
+            raise TypeError(f"config must be a dict or NavsimPlanConfig, got {type(config).__name__}")
+        merged = {**defaults, **config}
+        _reject_unknown(merged, cls, "config")
+        observation = merged.get("observation", ObservationConfig())
+        if isinstance(observation, Mapping):
+            _reject_unknown(observation, ObservationConfig, "config observation")
+            observation = ObservationConfig(**observation)
+        merged["observation"] = observation
+        return cls(**merged)
+
+
+def _reject_unknown(mapping: Mapping, kind: type, where: str) -> None:
+    known = {f.name for f in dataclasses.fields(kind)}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise ValueError(f"unknown {where} key(s) {unknown}; known keys: {sorted(known)}")

@@ -1,0 +1,129 @@
+"""`NavsimPlan-v0`: one recorded scene per episode, one plan per episode, PDMS as the reward.
+
+    env = gym.make("NavsimPlan-v0", config={"version": "v2"})
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(plan)   # terminated is always True
+
+`info` after `step` holds the version's sub-scores (v1: NC DAC DDC EP TTC C PDMS; v2: NC DAC
+DDC TLC EP TTC LK HC EPDMS), the raw progress, the scene token and the log name. `env.unwrapped.score(plans)` scores a batch of plans
+on the current scene without changing any state.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+
+from envs.action_space import action_to_plans, plan_action_space
+from envs.data.sources import open_source
+from envs.env_config import NavsimPlanConfig
+from envs.observation import observation_space
+from envs.rendering import render_scene
+from envs.scene_cache import SceneCache, SceneEntry
+from envs.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
+
+
+INFO_SCORES = {"v1": V1_NAMES, "v2": tuple(name for name in V2_NAMES if name != "EC")}
+
+
+def step_info(scores: Scores, i: int, entry: SceneEntry) -> dict[str, Any]:
+    """The info of one scored plan: the version's sub-scores (EC needs two frames, so v2 leaves it
+    out), raw progress (m), scene token, log name; fixed keys, Python floats and strings only."""
+    info: dict[str, Any] = {name: float(getattr(scores, name)[i]) for name in INFO_SCORES[scores.version]}
+    info["raw_progress"] = float(scores.raw_progress[i])
+    info.update(scene_info(entry))
+    return info
+
+
+def scene_info(entry: SceneEntry) -> dict[str, Any]:
+    return {"scene_token": entry.token, "log_name": entry.cache.scene.log_name}
+
+
+class NavsimPlanEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(self, config: Optional[dict] = None, render_mode: Optional[str] = None, _defaults: Optional[dict] = None):
+        self.config = NavsimPlanConfig.from_dict(config, **(_defaults or {}))
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.scenes = SceneCache(open_source(self.config.scenes, self.config.scene_limit), self.config.observation, self.config.cache_size)
+        self.action_space = plan_action_space(self.config.action_mode)
+        self.observation_space = observation_space(self.config.observation)
+        self._entry: Optional[SceneEntry] = None
+        self._cursor = 0
+        self._done = False
+        self._last_plan: Optional[np.ndarray] = None
+        self._last_rollout: Optional[np.ndarray] = None
+
+    # --- episode ------------------------------------------------------------------------------
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is not None:  # a seed also fixes where the cycle starts: same seed, same scenes
+            self._cursor = int(self.np_random.integers(len(self.scenes)))
+        index = self._choose_scene(options or {})
+        self._entry = self.scenes.get(index)
+        self._done = False
+        self._last_plan = self._last_rollout = None
+        return self._observation(), scene_info(self._entry)
+
+    def step(self, action):
+        if self._entry is None:
+            raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode is over (one plan per scene): call reset() for the next scene")
+        plan = action_to_plans(action, self.config.action_mode)
+        scores = self._score(plan[None])
+        self._done = True
+        self._last_plan, self._last_rollout = plan, scores.states[0]
+        return self._observation(), float(scores.reward[0]), True, False, step_info(scores, 0, self._entry)
+
+    def score(self, plans) -> Scores:
+        """Score plans [K, 8, 3] (ego frame) on the current scene; no state changes."""
+        if self._entry is None:
+            raise RuntimeError("call reset() before score()")
+        return self._score(check_plans(plans))
+
+    def render(self) -> Optional[np.ndarray]:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to gym.make")
+            return None
+        if self._entry is None:
+            raise RuntimeError("call reset() before render()")
+        return render_scene(self._entry.cache, self._last_plan, self._last_rollout)
+
+    # --- accessors for policies that need the true scene (log replay, PDM-Closed, oracles) ---------
+    @property
+    def scene(self):
+        return None if self._entry is None else self._entry.cache.scene
+
+    @property
+    def scoring_cache(self):
+        return None if self._entry is None else self._entry.cache
+
+    # --- internals ----------------------------------------------------------------------------
+    def _score(self, plans: np.ndarray) -> Scores:
+        return score(self._entry.cache, plans, self.config.version, human_filter=self.config.human_filter)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        return {key: value.copy() for key, value in self._entry.observation.items()}
+
+    def _choose_scene(self, options: dict) -> int:
+        unknown = sorted(set(options) - {"scene_token", "scene_index"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: ['scene_index', 'scene_token']")
+        source = self.scenes.source
+        if "scene_token" in options:
+            return source.index_of(options["scene_token"])
+        if "scene_index" in options:
+            index = options["scene_index"]
+            if not isinstance(index, (int, np.integer)) or not 0 <= index < len(source):
+                raise ValueError(f"scene_index must be an integer in [0, {len(source)}), got {index!r}")
+            return int(index)
+        if self.config.scene_order == "cycle":
+            index = self._cursor % len(source)
+            self._cursor += 1
+            return index
+        return int(self.np_random.integers(len(source)))

@@ -1,0 +1,163 @@
+"""The native vector env of `NavsimPlan-v0`: N episodes stepped with one scorer call per distinct
+scene, so G envs on one scene (group-relative RL) cost one batched rollout of G plans.
+
+    envs_ = gym.make_vec("NavsimPlan-v0", num_envs=64, vectorization_mode="vector_entry_point")
+    obs, info = envs_.reset(seed=0, options={"scene_tokens": tokens})   # or {"group_size": 8}
+
+Every episode ends after its one step, so every step auto-resets every env in the same step
+(gymnasium's SAME_STEP mode, as `SyncVectorEnv(..., autoreset_mode=SAME_STEP)` does): the returned
+observation is the next scene's, and the scored step's info and observation are in
+`info["final_info"]` and `info["final_obs"]`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from envs.action_space import action_to_plans, plan_action_space
+from envs.data.sources import open_source
+from envs.env_config import NavsimPlanConfig
+from envs.navsim_plan import INFO_SCORES
+from envs.observation import observation_space
+from envs.rendering import render_scene
+from envs.scene_cache import SceneCache, SceneEntry
+from envs.scoring.scorer import score_many
+
+
+class NavsimPlanVectorEnv(VectorEnv):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2, "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, num_envs: int = 1, config: Optional[dict] = None, group_size: int = 1,
+                 render_mode: Optional[str] = None, _defaults: Optional[dict] = None, **_ignored: Any):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if not isinstance(group_size, (int, np.integer)) or group_size < 1 or num_envs % group_size:
+            raise ValueError(f"group_size must be a positive divisor of num_envs={num_envs}, got {group_size!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.config = NavsimPlanConfig.from_dict(config, **(_defaults or {}))
+        self.num_envs = int(num_envs)
+        self.group_size = int(group_size)
+        self.render_mode = render_mode
+        self.scenes = SceneCache(open_source(self.config.scenes, self.config.scene_limit), self.config.observation, self.config.cache_size)
+        self.single_action_space = plan_action_space(self.config.action_mode)
+        self.single_observation_space = observation_space(self.config.observation)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._entries: Optional[list[SceneEntry]] = None
+        self._cursor = 0
+        self._last_plans: Optional[np.ndarray] = None
+        self._last_rollouts: Optional[np.ndarray] = None
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.single_action_space.seed(seed)
+            self._cursor = int(self.np_random.integers(len(self.scenes)))
+        self._entries = [self.scenes.get(i) for i in self._choose_scenes(options or {})]
+        self._last_plans = self._last_rollouts = None
+        return self._observations(self._entries), self._scene_infos(self._entries)
+
+    def step(self, actions):
+        if self._entries is None:
+            raise RuntimeError("call reset() before step()")
+        plans = action_to_plans(actions, self.config.action_mode, batch=True)
+        if len(plans) != self.num_envs:
+            raise ValueError(f"actions must hold one plan per env: expected {self.num_envs}, got {len(plans)}")
+        rewards, final_info, rollouts = self._score_batch(self._entries, plans)
+        final_obs = np.empty(self.num_envs, dtype=object)
+        for i, entry in enumerate(self._entries):
+            final_obs[i] = entry.observation
+        self._last_plans, self._last_rollouts = plans, rollouts
+        self._entries = [self.scenes.get(i) for i in self._draw(self.num_envs)]
+        infos = self._scene_infos(self._entries)
+        mask = np.ones(self.num_envs, bool)
+        infos.update(final_obs=final_obs, _final_obs=mask, final_info=final_info, _final_info=mask.copy())
+        done = np.ones(self.num_envs, bool)
+        return self._observations(self._entries), rewards, done, np.zeros(self.num_envs, bool), infos
+
+    def score(self, plans) -> list:
+        """Score plans [num_envs, 8, 3] (one per env, ego frame) on the current scenes; no state change."""
+        if self._entries is None:
+            raise RuntimeError("call reset() before score()")
+        plans = action_to_plans(plans, "poses", batch=True)
+        return self._score_batch(self._entries, plans)[0]
+
+    def render(self) -> Optional[tuple]:
+        if self.render_mode is None or self._entries is None:
+            return None
+        plans = self._last_plans if self._last_plans is not None else [None] * self.num_envs
+        rollouts = self._last_rollouts if self._last_rollouts is not None else [None] * self.num_envs
+        return tuple(render_scene(e.cache, p, r) for e, p, r in zip(self._entries, plans, rollouts))
+
+    # --- internals ----------------------------------------------------------------------------
+    def _score_batch(self, entries: list[SceneEntry], plans: np.ndarray):
+        """One scorer call per distinct scene; rewards [N], batched infos, rollouts [N, 41, 11]."""
+        n = len(entries)
+        rewards = np.zeros(n)
+        names = INFO_SCORES[self.config.version]
+        columns = {name: np.zeros(n) for name in names + ("raw_progress",)}
+        rollouts = np.zeros((n, 41, 11))
+        groups: dict[int, list[int]] = {}
+        for i, entry in enumerate(entries):
+            groups.setdefault(entry.index, []).append(i)
+        batches = [(entries[members[0]].cache, plans[members]) for members in groups.values()]
+        for members, scores in zip(groups.values(), score_many(batches, self.config.version, self.config.human_filter)):
+            rows = np.array(members)
+            rewards[rows] = scores.reward
+            rollouts[rows] = scores.states
+            for name in names:
+                columns[name][rows] = getattr(scores, name)
+            columns["raw_progress"][rows] = scores.raw_progress
+        info: dict[str, Any] = dict(columns)
+        info.update(self._scene_infos(entries))
+        for name in list(columns):
+            info[f"_{name}"] = np.ones(n, bool)
+        return rewards, info, rollouts
+
+    def _observations(self, entries: list[SceneEntry]) -> dict[str, np.ndarray]:
+        keys = entries[0].observation.keys()
+        return {key: np.stack([entry.observation[key] for entry in entries]) for key in keys}
+
+    def _scene_infos(self, entries: list[SceneEntry]) -> dict[str, Any]:
+        tokens = np.array([e.token for e in entries], dtype=object)
+        logs = np.array([e.cache.scene.log_name for e in entries], dtype=object)
+        mask = np.ones(len(entries), bool)
+        return {"scene_token": tokens, "_scene_token": mask, "log_name": logs, "_log_name": mask.copy()}
+
+    def _choose_scenes(self, options: dict) -> list[int]:
+        unknown = sorted(set(options) - {"scene_tokens", "group_size"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: ['group_size', 'scene_tokens']")
+        if "group_size" in options:
+            size = options["group_size"]
+            if not isinstance(size, (int, np.integer)) or size < 1 or self.num_envs % size:
+                raise ValueError(f"group_size must be a positive divisor of num_envs={self.num_envs}, got {size!r}")
+            self.group_size = int(size)
+        if "scene_tokens" in options:
+            tokens = list(options["scene_tokens"])
+            if len(tokens) != self.num_envs:
+                raise ValueError(f"scene_tokens must list one token per env: expected {self.num_envs}, got {len(tokens)}")
+            return [self.scenes.source.index_of(token) for token in tokens]
+        return self._draw(self.num_envs)
+
+    def _draw(self, count: int) -> list[int]:
+        """Scenes for `count` envs: count / group_size distinct draws, each repeated group_size times."""
+        groups = count // self.group_size
+        size = len(self.scenes)
+        if self.config.scene_order == "cycle":
+            picks = [(self._cursor + g) % size for g in range(groups)]
+            self._cursor += groups
+        else:
+            picks = self.np_random.integers(size, size=groups).tolist()
+        return [int(p) for p in picks for _ in range(self.group_size)]
+
+
+def make_vector(num_envs: int, config: Optional[dict] = None, group_size: int = 1) -> NavsimPlanVectorEnv:
+    """`gym.make_vec("NavsimPlan-v0", num_envs, vectorization_mode="vector_entry_point")` spelled directly."""
+    return gym.make_vec("NavsimPlan-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", config=config, group_size=group_size)

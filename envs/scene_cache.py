@@ -1,0 +1,56 @@
+"""An LRU of per-scene work (scoring cache + observation), shared by the single and vector envs.
+
+Building a scene's scoring cache (route, drivable map, PDM-Closed reference) costs ~25 ms; the
+cache makes every later episode on that scene cost only the scorer call.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from envs.data.sources import SceneSource
+from envs.observation import ObservationConfig, build_observation
+from envs.scoring.cache import ScoringCache
+
+
+@dataclass(frozen=True)
+class SceneEntry:
+    index: int
+    cache: ScoringCache
+    observation: dict[str, np.ndarray]
+
+    @property
+    def token(self) -> str:
+        return self.cache.scene.token
+
+
+class SceneCache:
+    def __init__(self, source: SceneSource, observation: ObservationConfig, size: int):
+        self.source = source
+        self.observation_config = observation
+        self.size = size
+        self._entries: OrderedDict[int, SceneEntry] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def get(self, index: int) -> SceneEntry:
+        entry = self._entries.get(index)
+        if entry is not None:
+            self._entries.move_to_end(index)
+            return entry
+        cache = ScoringCache(self.source.scene(index))
+        observation = {key: _frozen(value) for key, value in build_observation(cache, self.observation_config).items()}
+        entry = SceneEntry(index, cache, observation)
+        self._entries[index] = entry
+        while len(self._entries) > self.size:
+            self._entries.popitem(last=False)
+        return entry
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
