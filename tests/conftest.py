@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("NAVPLAN_SHARED", REPO.parent / "shared"))
 VECTORS = SHARED / "spec" / "vectors"
+# highway-env scenes are generated once and cached; tests share one cache outside the repository
+os.environ.setdefault("NAVPLAN_CACHE_DIR", str(Path(tempfile.gettempdir()) / "navplan-test-cache"))
 
 
 def vector_files() -> list[Path]:

@@ -1,0 +1,53 @@
+"""The scene store (round trip, corruption) and the compiled point-in-polygon test against GEOS."""
+
+from __future__ import annotations
+
+import zipfile
+
+import numpy as np
+import pytest
+import shapely
+
+from envs.data.store import StoreError, load_store, scenes_equal, store_metadata, write_store
+from envs.data.synthetic import generate_scene
+from envs.scoring.cache import ScoringCache
+
+
+def test_store_round_trips_scenes_exactly(tmp_path):
+    scenes = [generate_scene("synthetic-mini", i) for i in range(6)]
+    path = write_store(scenes, tmp_path / "mini.npz", metadata={"split": "synthetic-mini"})
+    assert scenes_equal(load_store(path), scenes)
+    assert store_metadata(path) == {"split": "synthetic-mini"}
+
+
+def test_store_reports_corruption_and_missing_files(tmp_path):
+    path = write_store([generate_scene("synthetic-mini", 0)], tmp_path / "one.npz")
+    with pytest.raises(StoreError, match="no such"):
+        load_store(tmp_path / "missing.npz")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(StoreError, match="bad.npz"):
+        load_store(bad)
+    tampered = tmp_path / "tampered.npz"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(tampered, "w") as dst:
+        for item in src.infolist():
+            payload = src.read(item.filename)
+            if item.filename == "ego_states.npy":
+                payload = payload[:-8] + np.float64(1.0).tobytes()
+            dst.writestr(item, payload)
+    with pytest.raises(StoreError, match="checksum"):
+        load_store(tampered)
+
+
+def test_compiled_point_in_polygon_agrees_with_geos_on_and_off_edges():
+    rng = np.random.default_rng(0)
+    for index in range(12):
+        drivable = ScoringCache(generate_scene("synthetic-val", index)).drivable
+        centre = drivable.bounds[:, :2].mean(axis=0)
+        edges = (drivable.vertices[:-1] + drivable.vertices[1:]) / 2
+        points = np.concatenate([centre + rng.uniform(-80, 80, (3000, 2)), drivable.vertices, edges])
+        fast = drivable.points_in_polygons(points)
+        slow = np.stack([shapely.contains_xy(p, points[:, 0], points[:, 1]) for p in drivable.polygons])
+        np.testing.assert_array_equal(fast, slow)
