@@ -102,42 +102,35 @@ _EDGE_TOLERANCE = 1e-9  # relative: |cross product| below this x edge length x c
 def _crossing_test(x, y, vertices, offsets, bounds, indices):
     """[len(indices), N] int8: OUTSIDE, INSIDE, or UNSURE (within rounding distance of an edge).
 
-    Edges outer, points inner: an edge whose extent misses the points' bounding box is skipped
-    for all points at once, so long wiggly rings cost only their edges near the plan."""
+    Points are sorted by y once; each edge then visits only the points in its own y band (a
+    binary search), so the cost is edges x nearby points, not edges x all points."""
     out = np.zeros((len(indices), len(x)), dtype=np.int8)
-    candidates = np.empty(len(x), dtype=np.int64)
+    order = np.argsort(y, kind="mergesort")
+    ys, xs = y[order], x[order]
     for row in range(len(indices)):
         p = indices[row]
         xmin, ymin, xmax, ymax = bounds[p, 0], bounds[p, 1], bounds[p, 2], bounds[p, 3]
-        count = 0
-        for j in range(len(x)):
-            if xmin <= x[j] <= xmax and ymin <= y[j] <= ymax:
-                candidates[count] = j
-                count += 1
-        if count == 0:
+        lo, hi = np.searchsorted(ys, ymin, "left"), np.searchsorted(ys, ymax, "right")
+        if lo >= hi:
             continue
-        cx0, cx1, cy0, cy1 = np.inf, -np.inf, np.inf, -np.inf
-        for c in range(count):
-            j = candidates[c]
-            cx0, cx1, cy0, cy1 = min(cx0, x[j]), max(cx1, x[j]), min(cy0, y[j]), max(cy1, y[j])
         scale = max(abs(xmin), abs(xmax), abs(ymin), abs(ymax)) + 1.0
         slack = 1e-4 * scale  # far above any edge tolerance, so the skips never hide an edge case
         start, end = offsets[p], offsets[p + 1]
         for v in range(start, end):
             w = v + 1 if v + 1 < end else start
             ax, ay, bx, by = vertices[v, 0], vertices[v, 1], vertices[w, 0], vertices[w, 1]
-            if max(ay, by) + slack < cy0 or min(ay, by) - slack > cy1 or max(ax, bx) + slack < cx0:
-                continue
+            band_lo = max(lo, np.searchsorted(ys, min(ay, by) - slack, "left"))
+            band_hi = min(hi, np.searchsorted(ys, max(ay, by) + slack, "right"))
             tol = _EDGE_TOLERANCE * (abs(bx - ax) + abs(by - ay)) * scale
-            for c in range(count):
-                j = candidates[c]
+            reach = max(ax, bx) + slack
+            for q in range(band_lo, band_hi):
+                px = xs[q]
+                if px > reach or px < xmin or px > xmax:
+                    continue  # edge wholly to the left (the rightward ray misses it), or outside the box
+                j = order[q]
                 if out[row, j] == UNSURE:
                     continue
-                px, py = x[j], y[j]
-                if (py < ay - slack and py < by - slack) or (py > ay + slack and py > by + slack):
-                    continue  # the edge's y-range misses the point: no crossing, not on the edge
-                if px > ax + slack and px > bx + slack:
-                    continue  # the edge lies wholly to the left: the rightward ray cannot cross it
+                py = ys[q]
                 cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
                 if abs(cross) <= tol and min(ax, bx) - tol <= px <= max(ax, bx) + tol and min(ay, by) - tol <= py <= max(ay, by) + tol:
                     out[row, j] = UNSURE

@@ -1,0 +1,109 @@
+"""Env speed figures for `make bench`: NavsimPlan-v0 single and vector, HighwayPlan-v0, and
+highway-env's own `highway-fast-v0` in the same run (the ratio is the point)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import envs  # noqa: F401  (registers the envs)
+from envs.planning.baselines import constant_velocity_plan
+
+
+def _steps_per_s(run_once, min_seconds: float = 2.0) -> float:
+    count, start = 0, time.perf_counter()
+    while time.perf_counter() - start < min_seconds:
+        count += run_once()
+    return count / (time.perf_counter() - start)
+
+
+def single_env_rows(scenes: int = 64) -> list[dict]:
+    env = gym.make("NavsimPlan-v0", config={"scene_limit": scenes, "scene_order": "cycle"}).unwrapped
+    plans = {}
+    for _ in range(scenes):  # warm every scene's scoring cache and observation
+        env.reset()
+        plans[env.scene.token] = constant_velocity_plan(env.scene).astype(np.float32)
+        env.step(plans[env.scene.token])
+
+    def episode() -> int:
+        env.reset()
+        env.step(plans[env.scene.token])
+        return 1
+
+    return [{"bench": "env", "env": "NavsimPlan-v0", "scenes": scenes, "steps_per_s": round(_steps_per_s(episode), 1)}]
+
+
+def vector_env_rows(num_envs: int = 64) -> list[dict]:
+    vec = gym.make_vec("NavsimPlan-v0", num_envs=num_envs, vectorization_mode="vector_entry_point",
+                       config={"scene_limit": num_envs, "scene_order": "cycle"})
+    _, info = vec.reset(seed=None)
+    actions = np.stack([constant_velocity_plan(vec.scenes.get(vec.scenes.source.index_of(t)).cache.scene) for t in info["scene_token"]]).astype(np.float32)
+    vec.step(actions)  # every scene now cached; the cycle returns the same 64 scenes
+
+    def batch() -> int:
+        vec.step(actions)
+        return num_envs
+
+    return [{"bench": "env", "env": f"NavsimPlan-v0-vector{num_envs}", "num_envs": num_envs, "distinct_scenes": num_envs,
+             "steps_per_s": round(_steps_per_s(batch), 1), "unit": "scored plans per second"}]
+
+
+def highway_rows(count: int = 1000) -> list[dict]:
+    from envs.data.highway import highway_scenes
+
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:  # a cold build, timed honestly
+        previous = os.environ.get("NAVPLAN_CACHE_DIR")
+        os.environ["NAVPLAN_CACHE_DIR"] = cache
+        try:
+            start = time.perf_counter()
+            highway_scenes(count, progress=False)
+            rows.append({"bench": "highway_cache", "scenes": count, "build_s": round(time.perf_counter() - start, 1),
+                         "workers": os.cpu_count()})
+            env = gym.make("HighwayPlan-v0", config={"scenes": f"highway-{count}"}).unwrapped
+            first = time.perf_counter()
+            plans = {}
+            for _ in range(count):  # first pass builds every scene's scoring cache
+                env.reset()
+                plans[env.scene.token] = constant_velocity_plan(env.scene).astype(np.float32)
+                env.step(plans[env.scene.token])
+            first_pass = count / (time.perf_counter() - first)
+        finally:
+            if previous is None:
+                os.environ.pop("NAVPLAN_CACHE_DIR", None)
+            else:
+                os.environ["NAVPLAN_CACHE_DIR"] = previous
+
+    def episode() -> int:
+        env.reset()
+        env.step(plans[env.scene.token])
+        return 1
+
+    rows.append({"bench": "env", "env": "HighwayPlan-v0", "scenes": count, "steps_per_s": round(_steps_per_s(episode), 1),
+                 "first_pass_steps_per_s": round(first_pass, 1)})
+    rows.append(highway_env_row())
+    return rows
+
+
+def highway_env_row() -> dict:
+    import highway_env  # noqa: F401
+
+    env = gym.make("highway-fast-v0")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+
+    def step() -> int:
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+        return 1
+
+    return {"bench": "env", "env": "highway-fast-v0", "steps_per_s": round(_steps_per_s(step), 1), "actions": "random"}
+
+
+
+
