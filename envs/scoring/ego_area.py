@@ -24,28 +24,19 @@ class EgoArea:
 def ego_area(coords: np.ndarray, rear_axle: np.ndarray, drivable: DrivableMap, route_lane_ids: set[str]) -> EgoArea:
     """coords [K, S, 5, 2] (FL, RL, RR, FR, centre); rear_axle [K, S, 2]."""
     k, s = coords.shape[:2]
-    points = coords.reshape(-1, 2)
+    points = np.concatenate([coords, rear_axle[:, :, None, :]], axis=2)  # [K, S, 6, 2]
+    inside = drivable.points_in_polygons(points.reshape(-1, 2)).reshape(len(drivable.tokens), k, s, 6)
     lanes = drivable.indices(LANE_LAYERS)
-    in_lanes = drivable.points_in_polygons(points, lanes).reshape(len(lanes), k, s, 5)
+    in_lanes = inside[lanes]
     corners_in_lanes = in_lanes[..., :4].sum(axis=-1)  # [L, K, S]
     multiple = ((corners_in_lanes > 0).sum(axis=0) > 1) & np.all(corners_in_lanes != 4, axis=0)
-    corner_points = coords[:, :, :4].reshape(-1, 2)
-    drivable_rows = drivable.indices(DRIVABLE_LAYERS)
-    in_drivable = drivable.points_in_polygons(corner_points, drivable_rows).any(axis=0).reshape(k, s, 4)
+    in_drivable = inside[drivable.indices(DRIVABLE_LAYERS)][..., :4].any(axis=0)
     non_drivable = in_drivable.sum(axis=-1) < 4
     on_route = np.array([drivable.tokens[i] in route_lane_ids for i in lanes], dtype=bool)
     oncoming = in_lanes[on_route, :, :, 4].sum(axis=0) == 0 if on_route.any() else np.ones((k, s), bool)
-    intersections = drivable.indices((INTERSECTION,))
-    center_in = _within_any(drivable, intersections, coords[:, :, 4].reshape(-1, 2)).reshape(k, s)
-    rear_in = _within_any(drivable, intersections, rear_axle.reshape(-1, 2)).reshape(k, s)
-    return EgoArea(multiple, non_drivable, oncoming, center_in, rear_in)
-
-
-def _within_any(drivable: DrivableMap, rows: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """STRtree query(point, predicate='within'): a point strictly inside a polygon."""
-    if len(rows) == 0:
-        return np.zeros(len(points), bool)
-    return drivable.points_in_polygons(points, rows).any(axis=0)
+    # STRtree query(point, predicate="within"): strictly inside some intersection polygon
+    in_intersection = inside[drivable.indices((INTERSECTION,))].any(axis=0)
+    return EgoArea(multiple, non_drivable, oncoming, in_intersection[..., 4], in_intersection[..., 5])
 
 
 def footprint_polygons(coords: np.ndarray) -> np.ndarray:

@@ -26,7 +26,7 @@ from envs.scoring.cache import ScoringCache
 from envs.scoring.extended_comfort import extended_comfort
 from envs.scoring.metrics import plan_metrics
 from envs.scoring.comfort import is_comfortable_v1
-from envs.simulation.reference import plans_to_reference
+from envs.simulation.reference import plans_to_reference, plans_to_reference_many
 from envs.simulation.rollout import simulate_plans, simulate_references
 
 SUBSCORES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "EC", "PDMS", "EPDMS")
@@ -119,8 +119,13 @@ def score_many(groups: Sequence[tuple[Union[Scene, ScoringCache], Plans]], versi
     plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups)]
     if not plans:
         return []
-    references = np.concatenate([plans_to_reference(p, c.ego, c.scene.timestamp_us) for c, p in zip(caches, plans)])
     egos = np.concatenate([np.broadcast_to(c.ego, (len(p), len(c.ego))) for c, p in zip(caches, plans)])
+    t0 = np.concatenate([np.full(len(p), c.scene.timestamp_us, dtype=np.int64) for c, p in zip(caches, plans)])
+    horizon = max(p.shape[1] for p in plans)
+    if all(p.shape[1] == horizon for p in plans):
+        references = plans_to_reference_many(np.concatenate(plans), egos, t0)
+    else:  # plans of different lengths: interpolate scene by scene
+        references = np.concatenate([plans_to_reference(p, c.ego, c.scene.timestamp_us) for c, p in zip(caches, plans)])
     states = simulate_references(references, egos)
     comfort = is_comfortable_v1(states) if version == "v1" else None
     bounds = np.cumsum([0] + [len(p) for p in plans])

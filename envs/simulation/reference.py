@@ -49,3 +49,22 @@ def plans_to_reference(plans: np.ndarray, ego_pose: np.ndarray, t0_us: int) -> n
     absolute = relative_to_absolute(ego_pose, plans)
     knots = np.concatenate([np.broadcast_to(ego_pose[:3], (k, 1, 3)), absolute], axis=1)
     return interpolate_poses(plan_knot_times_us(t0_us, n), knots, query_times_us(t0_us))
+
+
+def plans_to_reference_many(plans: np.ndarray, ego_poses: np.ndarray, t0_us: np.ndarray) -> np.ndarray:
+    """`plans_to_reference` with one ego pose [K, 3] and start time [K] per plan, bit for bit.
+
+    Interpolation only sees differences of integer microsecond times, which float64 holds
+    exactly, so plans whose scenes share a relative time pattern are interpolated together."""
+    k, n, _ = plans.shape
+    absolute = relative_to_absolute(ego_poses[:, :3].T[:, :, None], plans)
+    knots = np.concatenate([ego_poses[:, None, :3], absolute], axis=1)
+    out = np.empty((k, SIM_STEPS + 1, 3))
+    patterns: dict[bytes, tuple[np.ndarray, np.ndarray, list[int]]] = {}
+    for i, t0 in enumerate(np.asarray(t0_us, dtype=np.int64)):
+        knot_us, query_us = plan_knot_times_us(int(t0), n) - t0, query_times_us(int(t0)) - t0
+        key = knot_us.tobytes() + query_us.tobytes()
+        patterns.setdefault(key, (knot_us, query_us, []))[2].append(i)
+    for knot_us, query_us, rows in patterns.values():
+        out[rows] = interpolate_poses(knot_us, knots[rows], query_us)
+    return out
