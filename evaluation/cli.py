@@ -25,6 +25,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--limit", type=int, default=None, help="write only the first N scenes")
 
+    p = sub.add_parser("render", help="write a bird's-eye PNG of a scene, a baseline's plan and its rollout")
+    p.add_argument("--scenes", default="synthetic-test", help="split name, highway-N, JSON file/folder or .npz store")
+    p.add_argument("--token", default=None, help="scene token (default: the first scene)")
+    p.add_argument("--plan", default="constant_velocity", choices=("constant_velocity", "human", "pdm_closed", "none"))
+    p.add_argument("--version", choices=("v1", "v2"), default="v1")
+    p.add_argument("--out", default="results/scene.png", help="PNG path")
+
+    p = sub.add_parser("build-store", help="write scenes to one checksummed .npz scene store")
+    p.add_argument("scenes", help="split name, highway-N, or a navsim_ref_scene/1 JSON file or folder")
+    p.add_argument("--out", required=True, help="store path (.npz)")
+    p.add_argument("--limit", type=int, default=None, help="only the first N scenes")
+
     p = sub.add_parser("bench", help="print the speed benchmarks as JSON lines")
 
     args = parser.parse_args(argv)
@@ -40,6 +52,14 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.demo import write_split
 
         return write_split(args.split, args.out, args.limit)
+    if args.command == "render":
+        from evaluation.render import run_render
+
+        return run_render(args.scenes, args.token, args.plan, args.out, args.version)
+    if args.command == "build-store":
+        from evaluation.build_store import run_build_store
+
+        return run_build_store(args.scenes, args.out, args.limit)
     if args.command == "bench":
         from evaluation.bench import main as bench_main
 

@@ -51,3 +51,15 @@ def test_compiled_point_in_polygon_agrees_with_geos_on_and_off_edges():
         fast = drivable.points_in_polygons(points)
         slow = np.stack([shapely.contains_xy(p, points[:, 0], points[:, 1]) for p in drivable.polygons])
         np.testing.assert_array_equal(fast, slow)
+
+
+def test_cli_build_store_and_render_write_their_files(tmp_path, capsys):
+    from evaluation.cli import main
+
+    store = tmp_path / "mini.npz"
+    assert main(["build-store", "synthetic-mini", "--limit", "3", "--out", str(store)]) == 0
+    png = tmp_path / "scene.png"
+    assert main(["render", "--scenes", str(store), "--token", "synthetic-mini-00002", "--plan", "human", "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["render", "--scenes", str(store), "--token", "missing", "--out", str(png)]) == 2
+    assert "unknown scene token 'missing'" in capsys.readouterr().err
