@@ -15,17 +15,20 @@ would miss them. Padded entries are zero and flagged 0 in their mask.
 | `map_mask`       | [M]        | 1 for a real polyline                                                    |
 | `route`          | [R, 3]     | x, y, heading of the route centreline ahead, `route_spacing_m` apart     |
 | `bev`            | [C, S, S]  | optional raster in [0, 1] (`envs.bev_raster.CHANNELS`)                   |
+| `features`       | [L, d]     | optional precomputed features of the scene (`envs.feature_cache`)        |
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from gymnasium import spaces
 
 from envs.bev_raster import CHANNELS, rasterize
 from envs.constants import CATEGORIES
+from envs.feature_cache import open_features
 from envs.geometry import absolute_to_relative
 from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
@@ -35,6 +38,7 @@ AGENT_FEATURES = 8 + len(CATEGORIES)
 MAP_ATTRIBUTES = 4
 POSITION_BOUND = 1000.0  # m; observations are clipped into their boxes
 SPEED_BOUND = 100.0  # m/s and m/s^2
+FEATURE_BOUND = 1e4  # cached features are clipped into +-1e4
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,8 @@ class ObservationConfig:
     """Add the `bev` raster (needed by the image backbones)."""
     bev_pixels: int = 64
     bev_meters_per_pixel: float = 1.0
+    features_path: Optional[str] = None
+    """Add `features`: per-scene-token tokens [L, d] from an .npz / .safetensors file."""
 
     def __post_init__(self):
         for name in ("max_agents", "max_polylines", "polyline_points", "route_points", "bev_pixels"):
@@ -84,6 +90,8 @@ def observation_space(config: ObservationConfig) -> spaces.Dict:
     }
     if config.bev:
         items["bev"] = box((len(CHANNELS), config.bev_pixels, config.bev_pixels), 0.0, 1.0)
+    if config.features_path is not None:
+        items["features"] = box(open_features(str(config.features_path)).shape, -FEATURE_BOUND, FEATURE_BOUND)
     return spaces.Dict(items)
 
 
@@ -99,6 +107,8 @@ def build_observation(cache: ScoringCache, config: ObservationConfig) -> dict[st
     }
     if config.bev:
         obs["bev"] = rasterize(cache, config.bev_pixels, config.bev_meters_per_pixel)
+    if config.features_path is not None:
+        obs["features"] = open_features(str(config.features_path))[scene.token]
     space = observation_space(config)
     return {key: np.clip(value, space[key].low, space[key].high).astype(np.float32) for key, value in obs.items()}
 

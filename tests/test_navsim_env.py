@@ -198,3 +198,20 @@ def test_highway_scenes_are_deterministic_and_scored_by_the_same_scorer():
     env = gym.make("HighwayPlan-v0", config=HIGHWAY)
     tokens = [env.reset()[1]["scene_token"] for _ in range(25)]
     assert tokens[0] == tokens[24] and len(set(tokens)) == 24  # cycles through its cached scenes
+
+
+def test_cached_features_come_by_scene_token(tmp_path):
+    from envs.feature_cache import write_features
+
+    tokens = [f"synthetic-train-{i:05d}" for i in range(3)]
+    features = np.arange(3 * 4 * 5, dtype=np.float32).reshape(3, 4, 5)
+    path = tmp_path / "vlm.npz"
+    write_features(path, tokens, features)
+    env = gym.make("NavsimPlan-v0", config={"scene_limit": 3, "observation": {"features_path": str(path)}})
+    obs, info = env.reset(options={"scene_token": tokens[2]})
+    np.testing.assert_array_equal(obs["features"], features[2])
+    assert env.observation_space["features"].shape == (4, 5)
+    write_features(path.with_name("short.npz"), tokens[:1], features[:1])
+    short = gym.make("NavsimPlan-v0", config={"scene_limit": 3, "observation": {"features_path": str(path.with_name("short.npz"))}})
+    with pytest.raises(KeyError, match="synthetic-train-00002"):
+        short.reset(options={"scene_token": tokens[2]})
