@@ -1,0 +1,81 @@
+"""The Argoverse 2 reader on the real logs in shared/: windows equal the reference scenes of
+`spec/vectors/av2/` (converted by the same rules), and real traffic scores as it should."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from envs.data.av2 import SensorLog, load_av2_logs
+from envs.data.json_scene import load_json_scene
+from envs.planning.baselines import constant_velocity_plan, human_plan
+from envs.scoring.scorer import score
+from tests.conftest import SHARED, VECTORS
+
+AV2_ROOT = SHARED / "data" / "real" / "argoverse2"
+LOGS = AV2_ROOT / "sensor_logs"
+pytestmark = pytest.mark.skipif(not LOGS.exists(), reason=f"Argoverse 2 logs not found at {LOGS} (set NAVPLAN_SHARED)")
+
+
+@pytest.fixture(scope="module")
+def logs() -> dict[str, SensorLog]:
+    return {d.name[:8]: SensorLog(d) for d in sorted(LOGS.iterdir())}
+
+
+def _reference_files():
+    return sorted(f for f in (VECTORS / "av2").glob("av2_*.json") if not f.name.endswith(".official.json"))
+
+
+@pytest.mark.parametrize("path", _reference_files(), ids=lambda p: p.stem)
+def test_window_equals_the_reference_scene(path, logs):
+    reference = load_json_scene(path).scene
+    _, log8, frame = path.stem.split("_")
+    scene = logs[log8].scene(int(frame[1:]))
+    assert scene.token == path.stem
+    assert scene.route_roadblock_ids == reference.route_roadblock_ids
+    np.testing.assert_allclose(scene.ego_states, reference.ego_states, atol=2e-4)
+    np.testing.assert_allclose(scene.previous_ego, reference.previous_ego, atol=2e-4)
+    np.testing.assert_allclose(scene.human_future[:8], reference.human_future, atol=2e-4)
+    mine = {track: i for i, track in enumerate(scene.agent_ids)}
+    assert set(mine) == set(reference.agent_ids)
+    for j, track in enumerate(reference.agent_ids):
+        i = mine[track]
+        assert scene.agent_categories[i] == reference.agent_categories[j]
+        np.testing.assert_array_equal(scene.agent_valid[i], reference.agent_valid[j])
+        ok = reference.agent_valid[j]
+        np.testing.assert_allclose(scene.agent_poses[i, ok, :2], reference.agent_poses[j, ok, :2], atol=2e-4)
+        np.testing.assert_allclose(np.cos(scene.agent_poses[i, ok, 2] - reference.agent_poses[j, ok, 2]), 1.0, atol=1e-9)
+        np.testing.assert_allclose(scene.agent_velocities[i, ok], reference.agent_velocities[j, ok], atol=2e-4)
+        np.testing.assert_allclose(scene.agent_sizes[i], reference.agent_sizes[j], atol=1e-3)
+    assert [lane.id for lane in scene.map.lanes] == [lane.id for lane in reference.map.lanes]
+    for a, b in zip(scene.map.lanes, reference.map.lanes):
+        np.testing.assert_allclose(a.centerline, b.centerline, atol=1e-3)
+        assert set(a.outgoing) == set(b.outgoing) and a.connector == b.connector
+    assert len(scene.map.intersections) == len(reference.map.intersections)
+
+
+@pytest.mark.parametrize("path", _reference_files()[::4], ids=lambda p: p.stem)
+def test_converted_window_scores_as_nasvims_official_code(path, logs):
+    item = load_json_scene(path)
+    official = json.loads(path.with_name(path.stem + ".official.json").read_text())
+    _, log8, frame = path.stem.split("_")
+    scene = logs[log8].scene(int(frame[1:]))
+    plans = np.stack([c.poses for c in item.candidates])
+    mine = score(scene, plans, "v1")
+    for i, candidate in enumerate(official["v1"]["candidates"]):
+        for name in ("NC", "DAC", "DDC", "TTC", "C"):
+            assert getattr(mine, name)[i] == candidate[name], (candidate["name"], name)
+        assert mine.PDMS[i] == pytest.approx(candidate["PDMS"], abs=5e-3)
+
+
+def test_every_window_of_the_shared_logs_converts_and_the_human_drives_well():
+    scenes = load_av2_logs(AV2_ROOT)
+    assert len(scenes) >= 30
+    human = [score(s, human_plan(s)[None, :8]) for s in scenes]
+    const = [score(s, constant_velocity_plan(s)[None]) for s in scenes]
+    clean = np.mean([h.NC[0] == 1 and h.DAC[0] == 1 for h in human])
+    assert clean >= 0.95
+    pdms_human, pdms_const = np.mean([h.PDMS[0] for h in human]), np.mean([c.PDMS[0] for c in const])
+    assert pdms_human >= 0.85 and pdms_const < pdms_human
