@@ -37,6 +37,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="store path (.npz)")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenes")
 
+    p = sub.add_parser("evaluate", help="mean v1 / v2 sub-scores of a rule-based policy over a scene source")
+    p.add_argument("--source", required=True, choices=("av2", "navsim", "synthetic", "highway", "json", "store"))
+    p.add_argument("--path", default=None, help="data folder or file (a split name for synthetic, highway-N for highway)")
+    p.add_argument("--policy", default="human", choices=("human", "constant_velocity", "pdm_closed"))
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+
     p = sub.add_parser("bench", help="print the speed benchmarks as JSON lines")
 
     args = parser.parse_args(argv)
@@ -60,6 +66,10 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.build_store import run_build_store
 
         return run_build_store(args.scenes, args.out, args.limit)
+    if args.command == "evaluate":
+        from evaluation.evaluate import run_evaluate
+
+        return run_evaluate(args.source, args.path, args.policy, args.json)
     if args.command == "bench":
         from evaluation.bench import main as bench_main
 
