@@ -7,12 +7,12 @@ The env only reads them; producing them (running InternVL, Qwen-VL, ...) happens
 
 from __future__ import annotations
 
-import os
-import tempfile
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+
+from envs.atomic import atomic_path
 
 
 class FeatureFile:
@@ -52,14 +52,5 @@ def open_features(path: str) -> FeatureFile:
 
 def write_features(path: str | Path, tokens: list[str], features: np.ndarray) -> None:
     """Write an `.npz` feature file (atomically) from tokens [S] and features [S, L, d]."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    os.close(handle)
-    try:
+    with atomic_path(path, suffix=".npz") as tmp:
         np.savez(tmp, tokens=np.array(tokens, dtype=str), features=np.asarray(features, dtype=np.float32))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -24,7 +24,6 @@ from envs.rendering import render_scene
 from envs.scene_cache import SceneCache, SceneEntry
 from envs.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
 
-
 INFO_SCORES = {"v1": V1_NAMES, "v2": tuple(name for name in V2_NAMES if name != "EC")}
 
 

@@ -7,15 +7,13 @@ red-light lanes red, ego green, human future yellow dots, plan red dots, rollout
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
 from PIL import Image, ImageDraw
 
-from envs.bev_raster import STATIC, VULNERABLE, EgoCanvas, agent_boxes
+from envs.atomic import atomic_path
+from envs.bev_raster import VULNERABLE, EgoCanvas, agent_boxes
 from envs.geometry import absolute_to_relative, ego_corners
 from envs.scoring.cache import ScoringCache
 
@@ -82,14 +80,5 @@ def _dots(draw: ImageDraw.ImageDraw, points, colour, radius: float) -> None:
 
 def write_png(image: np.ndarray, path) -> None:
     """Write an RGB array atomically as PNG."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(handle)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(image).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -42,7 +42,8 @@ class SceneCache:
         if entry is not None:
             self._entries.move_to_end(index)
             return entry
-        cache = ScoringCache(self.source.scene(index))
+        stored = self.source.stored_cache(index) if hasattr(self.source, "stored_cache") else {}
+        cache = ScoringCache(self.source.scene(index), {name.removeprefix("pdm_closed_"): poses for name, poses in stored.items()})
         observation = {key: _frozen(value) for key, value in build_observation(cache, self.observation_config).items()}
         entry = SceneEntry(index, cache, observation)
         self._entries[index] = entry

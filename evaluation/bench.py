@@ -120,7 +120,7 @@ def main() -> int:
     for version in ("v1", "v2"):
         for row in score_bench(version):
             print(json.dumps(row), flush=True)
-    from evaluation.env_bench import single_env_rows, vector_env_rows, highway_rows
+    from evaluation.env_bench import highway_rows, single_env_rows, vector_env_rows
 
     for rows in (single_env_rows, vector_env_rows, highway_rows):
         for row in rows():

@@ -1,16 +1,85 @@
-"""`navplan build-store`: any scene source into one checksummed `.npz` scene store."""
+"""`navplan build-store`: any scene source into one checksummed `.npz` scene store, with each scene's
+scoring cache (PDM-Closed for v1 and v2) computed in worker processes.
+
+Work is done in chunks written as part stores beside the output (`<out>.parts/`); a rerun after an
+interruption keeps the finished parts, so nothing already computed is lost. The parts are merged
+into the final file atomically and then removed.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
+from pathlib import Path
+
 from tqdm import tqdm
 
-from envs.data.sources import open_source
-from envs.data.store import write_store
+from envs.data.sources import SceneSource, open_source
+from envs.data.store import StoreError, load_store_entries, store_metadata, write_store
+from envs.scene import Scene
+from envs.scoring.cache import ScoringCache
+
+CHUNK = 50
 
 
-def run_build_store(scenes: str, out: str, limit: int | None = None) -> int:
-    source = open_source(scenes, limit)
-    items = [source.scene(i) for i in tqdm(range(len(source)), desc=f"scenes of {source.name}")]
-    path = write_store(items, out, metadata={"source": source.name, "count": len(items)})
-    print(f"wrote {len(items)} scenes to {path}")
+@lru_cache(maxsize=2)
+def _source(spec: str, limit: int | None) -> SceneSource:
+    return open_source(spec, limit)
+
+
+def scoring_caches(scene: Scene) -> dict:
+    cache = ScoringCache(scene)
+    return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in ("v1", "v2")}
+
+
+def _build_part(spec: str, limit: int | None, indices: list[int], path: str) -> int:
+    source = _source(spec, limit)
+    scenes = [source.scene(i) for i in indices]
+    write_store(scenes, path, metadata={"indices": indices}, caches=[scoring_caches(s) for s in scenes])
+    return len(indices)
+
+
+def build_store(spec: str, out: str | Path, limit: int | None = None, workers: int | None = None, progress: bool = True) -> Path:
+    out = Path(out)
+    source = _source(str(spec), limit)
+    parts_dir = out.with_name(out.name + ".parts")
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    chunks = [list(range(i, min(i + CHUNK, len(source)))) for i in range(0, len(source), CHUNK)]
+    paths = [parts_dir / f"part-{k:05d}.npz" for k in range(len(chunks))]
+    todo = [k for k, path in enumerate(paths) if not _part_done(path, chunks[k])]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    with tqdm(total=len(source), initial=len(source) - sum(len(chunks[k]) for k in todo), desc=f"store {source.name}", disable=not progress) as bar:
+        if workers == 1:
+            for k in todo:
+                bar.update(_build_part(str(spec), limit, chunks[k], str(paths[k])))
+        else:
+            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = [pool.submit(_build_part, str(spec), limit, chunks[k], str(paths[k])) for k in todo]
+                for future in futures:
+                    bar.update(future.result())
+    scenes, caches = [], []
+    for path in paths:
+        part_scenes, part_caches = load_store_entries(path)
+        scenes += part_scenes
+        caches += part_caches
+    write_store(scenes, out, metadata={"source": source.name, "count": len(scenes)}, caches=caches)
+    shutil.rmtree(parts_dir)
+    return out
+
+
+def _part_done(path: Path, indices: list[int]) -> bool:
+    if not path.exists():
+        return False
+    try:
+        return store_metadata(path).get("indices") == indices
+    except StoreError:
+        return False  # a part cut short by the interruption is redone
+
+
+def run_build_store(scenes: str, out: str, limit: int | None = None, workers: int | None = None) -> int:
+    path = build_store(scenes, out, limit, workers)
+    print(f"wrote {store_metadata(path)['count']} scenes with their scoring caches to {path}")
     return 0

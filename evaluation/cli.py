@@ -36,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenes", help="split name, highway-N, or a navsim_ref_scene/1 JSON file or folder")
     p.add_argument("--out", required=True, help="store path (.npz)")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenes")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
 
     p = sub.add_parser("evaluate", help="mean v1 / v2 sub-scores of a rule-based policy over a scene source")
     p.add_argument("--source", required=True, choices=("av2", "navsim", "synthetic", "highway", "json", "store"))
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "build-store":
         from evaluation.build_store import run_build_store
 
-        return run_build_store(args.scenes, args.out, args.limit)
+        return run_build_store(args.scenes, args.out, args.limit, args.workers)
     if args.command == "evaluate":
         from evaluation.evaluate import run_evaluate
 

@@ -7,14 +7,13 @@ velocity and PDM-Closed, per scenario tag and overall, and writes them to result
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from envs.atomic import atomic_path
 from envs.data.synthetic import TAGS, generate_scene, split_size
 from envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
 from envs.scoring.cache import ScoringCache
@@ -63,11 +62,8 @@ def markdown_table(summary: dict) -> str:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(handle, "w") as stream:
-        stream.write(text)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def run_demo(split: str, limit: int | None, out: str) -> int:

@@ -8,12 +8,25 @@ import pickle
 import numpy as np
 import pytest
 
-from envs.data.navsim import NavsimLog, NavsimLogError, SceneFilter, _agents, load_navsim_scenes, read_log
+from envs.data.navsim import (
+    NavsimLog,
+    NavsimLogError,
+    SceneFilter,
+    _agents,
+    load_navsim_scenes,
+    read_log,
+)
 from envs.data.nuplan_map import NuPlanMapError
 from envs.data.sources import UnknownSceneError
 from envs.scoring.cache import ScoringCache
 from envs.scoring.scorer import score
-from tests.nuplan_fixtures import ORIGIN, fixture_frames, fixture_world, write_log, write_map_root
+from tests.nuplan_fixtures import (
+    ORIGIN,
+    fixture_frames,
+    fixture_world,
+    write_log,
+    write_map_root,
+)
 
 pytest.importorskip("pyogrio", reason="pyogrio reads the nuPlan GeoPackage maps")
 EVERY_FRAME = SceneFilter(frame_interval=1)

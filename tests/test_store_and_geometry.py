@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 import shapely
 
-from envs.data.store import StoreError, load_store, scenes_equal, store_metadata, write_store
+from envs.data.store import (
+    StoreError,
+    load_store,
+    scenes_equal,
+    store_metadata,
+    write_store,
+)
 from envs.data.synthetic import generate_scene
 from envs.scoring.cache import ScoringCache
 

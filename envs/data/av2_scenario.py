@@ -16,7 +16,13 @@ import numpy as np
 import pyarrow.parquet as parquet
 
 from envs.constants import CATEGORIES
-from envs.data.av2 import FUTURE_FRAMES, HISTORY_FRAMES, ROUTE_AHEAD_S, ROUTE_BEHIND_S, Av2Error
+from envs.data.av2 import (
+    FUTURE_FRAMES,
+    HISTORY_FRAMES,
+    ROUTE_AHEAD_S,
+    ROUTE_BEHIND_S,
+    Av2Error,
+)
 from envs.data.av2_map import load_av2_map
 from envs.data.av2_route import match_route
 from envs.geometry import absolute_to_relative

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
 
+from envs.atomic import atomic_path
 from envs.constants import CATEGORIES, KEYFRAME_DT
 from envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError
 
@@ -218,17 +218,8 @@ def json_scene_to_dict(item: JsonScene) -> dict:
 
 def write_json_scene(item: JsonScene, path: str | os.PathLike) -> None:
     """Write atomically: a crash mid-write never leaves a half-written file behind."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            json.dump(json_scene_to_dict(item), stream)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as stream:
+        json.dump(json_scene_to_dict(item), stream)
 
 
 def _require(ok: bool, key: str, message: str) -> None:

@@ -19,7 +19,13 @@ from typing import Optional, Sequence
 import numpy as np
 
 from envs.constants import CATEGORIES
-from envs.data.nuplan_map import MAP_VERSION, NuPlanMapError, gpkg_path, map_root_from_env, open_map
+from envs.data.nuplan_map import (
+    MAP_VERSION,
+    NuPlanMapError,
+    gpkg_path,
+    map_root_from_env,
+    open_map,
+)
 from envs.data.sources import UnknownSceneError
 from envs.geometry import absolute_to_relative, wrap_angle
 from envs.scene import Scene, SceneError

@@ -67,11 +67,12 @@ class SyntheticScenes:
 class SceneList:
     """Scenes already in memory (a reader's output, a store, hand-built tests)."""
 
-    def __init__(self, scenes: Sequence[Scene], name: str = "scenes"):
+    def __init__(self, scenes: Sequence[Scene], name: str = "scenes", caches: Sequence[dict] | None = None):
         if len(scenes) == 0:
             raise ValueError(f"scene source {name!r} is empty")
         self.name = name
         self._scenes = tuple(scenes)
+        self._caches = tuple(caches) if caches is not None else tuple({} for _ in scenes)
         self._index = {scene.token: i for i, scene in enumerate(self._scenes)}
         if len(self._index) != len(self._scenes):
             raise ValueError(f"scene source {name!r} holds duplicate scene tokens")
@@ -84,6 +85,10 @@ class SceneList:
 
     def scene(self, index: int) -> Scene:
         return self._scenes[index]
+
+    def stored_cache(self, index: int) -> dict:
+        """The scene's stored scoring cache (PDM-Closed poses per version), if any."""
+        return self._caches[index]
 
     def index_of(self, token: str) -> int:
         try:
@@ -106,9 +111,10 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
         return _limited(SceneList(highway_scenes(int(text[len("highway-"):])), text), limit)
     path = Path(text)
     if path.suffix == ".npz":
-        from envs.data.store import load_store
+        from envs.data.store import load_store_entries
 
-        return _limited(SceneList(load_store(path), path.stem), limit)
+        scenes, caches = load_store_entries(path)
+        return _limited(SceneList(scenes, path.stem, caches), limit)
     if path.is_dir() or path.suffix == ".json":
         from envs.data.json_scene import load_json_scene
 
@@ -122,4 +128,4 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
 def _limited(source: SceneList, limit: int | None) -> SceneSource:
     if limit is None or limit >= len(source):
         return source
-    return SceneList([source.scene(i) for i in range(limit)], source.name)
+    return SceneList([source.scene(i) for i in range(limit)], source.name, [source.stored_cache(i) for i in range(limit)])

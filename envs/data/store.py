@@ -11,16 +11,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
+from envs.atomic import atomic_path
 from envs.scene import Area, Lane, MapData, Roadblock, Scene, SceneError
 
 STORE_FORMAT = "navplan_store/1"
+SCORER_VERSION = "navsim-v1.1+v2.2/navplan-1"  # stored scoring caches are valid only for this scorer
+CACHE_FIELDS = ("pdm_closed_v1", "pdm_closed_v2")  # PDM-Closed's poses [51, 3], the costly part of a scoring cache
 ARRAY_FIELDS = {
     "ego_times": np.float64, "ego_states": np.float64, "agent_categories": np.int64, "agent_sizes": np.float64,
     "agent_times": np.float64, "agent_poses": np.float64, "agent_velocities": np.float64, "agent_valid": np.bool_,
@@ -52,28 +54,29 @@ class _Packer:
         return {name: np.concatenate(parts) for name, parts in self.parts.items()}
 
 
-def write_store(scenes: Iterable[Scene], path: str | os.PathLike, metadata: dict | None = None) -> Path:
-    """Write scenes atomically; returns the path. `metadata` (JSON-able) is kept in the manifest."""
+def write_store(scenes: Iterable[Scene], path: str | os.PathLike, metadata: dict | None = None,
+                caches: Sequence[dict[str, np.ndarray]] | None = None) -> Path:
+    """Write scenes atomically; returns the path. `metadata` (JSON-able) is kept in the manifest;
+    `caches` (one dict per scene, keys of CACHE_FIELDS) are the scenes' stored scoring caches."""
     path = Path(path)
     packer = _Packer()
-    records = [_scene_record(scene, packer) for scene in scenes]
+    scenes = list(scenes)
+    if caches is not None and len(caches) != len(scenes):
+        raise ValueError(f"caches: expected one per scene ({len(scenes)}), got {len(caches)}")
+    records = []
+    for i, scene in enumerate(scenes):
+        record = _scene_record(scene, packer)
+        if caches is not None:
+            record["cache"] = {name: packer.add(f"cache_{name}", caches[i][name], np.float64) for name in CACHE_FIELDS if name in caches[i]}
+        records.append(record)
     arrays = packer.arrays()
     manifest = {
-        "format": STORE_FORMAT, "scenes": records, "metadata": metadata or {},
+        "format": STORE_FORMAT, "scorer": SCORER_VERSION, "scenes": records, "metadata": metadata or {},
         "dtypes": {name: str(array.dtype) for name, array in arrays.items()},
         "sha256": {name: hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() for name, array in arrays.items()},
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
-    try:
-        with open(tmp, "wb") as stream:
-            np.savez_compressed(stream, manifest=np.frombuffer(json.dumps(manifest).encode(), np.uint8), **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as stream:
+        np.savez_compressed(stream, manifest=np.frombuffer(json.dumps(manifest).encode(), np.uint8), **arrays)
     return path
 
 
@@ -84,6 +87,11 @@ def store_metadata(path: str | os.PathLike) -> dict:
 
 
 def load_store(path: str | os.PathLike) -> list[Scene]:
+    return load_store_entries(path)[0]
+
+
+def load_store_entries(path: str | os.PathLike) -> tuple[list[Scene], list[dict[str, np.ndarray]]]:
+    """Scenes and their stored scoring caches (empty dicts where none, or for another scorer)."""
     path = Path(path)
     with _open(path) as archive:
         manifest = _manifest(archive, path)
@@ -106,8 +114,14 @@ def load_store(path: str | os.PathLike) -> list[Scene]:
         cursors[member] = start + size
         return arrays[member][start:start + size].reshape(shape)
 
+    valid_caches = manifest.get("scorer") == SCORER_VERSION
     try:
-        return [_scene_from_record(record, take) for record in manifest["scenes"]]
+        scenes, caches = [], []
+        for record in manifest["scenes"]:
+            scenes.append(_scene_from_record(record, take))
+            stored = {name: take(f"cache_{name}", shape) for name, shape in record.get("cache", {}).items()}
+            caches.append(stored if valid_caches else {})
+        return scenes, caches
     except SceneError as error:
         raise StoreError(f"{path}: {error}") from None
     except (KeyError, ValueError, TypeError) as error:

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import PDM_ACCEL_MAX, PDM_DECEL_MAX, PDM_HEADWAY, PDM_IDM_EXPONENT, PDM_MIN_GAP
+from envs.constants import (
+    PDM_ACCEL_MAX,
+    PDM_DECEL_MAX,
+    PDM_HEADWAY,
+    PDM_IDM_EXPONENT,
+    PDM_MIN_GAP,
+)
 
 
 def idm_step(progress, velocity, lead_progress, lead_velocity, lead_rear, target_velocity, dt):

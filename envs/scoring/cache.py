@@ -12,10 +12,24 @@ from typing import Optional
 import numpy as np
 import shapely
 
-from envs.constants import PLAN_POSES, SIM_STATES, SIM_STEPS, V2_TTC_LAST_STEP, WEIGHT_COMFORT, WEIGHT_HISTORY_COMFORT
-from envs.constants import WEIGHT_LANE_KEEPING, WEIGHT_PROGRESS, WEIGHT_TTC
+from envs.constants import (
+    PLAN_POSES,
+    SIM_STATES,
+    SIM_STEPS,
+    V2_TTC_LAST_STEP,
+    WEIGHT_COMFORT,
+    WEIGHT_HISTORY_COMFORT,
+    WEIGHT_LANE_KEEPING,
+    WEIGHT_PROGRESS,
+    WEIGHT_TTC,
+)
 from envs.geometry import ego_corners, principal_value
-from envs.planning.pdm_closed import ProposalUnroller, extend_best, make_proposals, unroll_proposals
+from envs.planning.pdm_closed import (
+    ProposalUnroller,
+    extend_best,
+    make_proposals,
+    unroll_proposals,
+)
 from envs.scene import Scene
 from envs.scoring.drivable_map import DrivableMap, build_drivable_map
 from envs.scoring.metrics import MetricContext, plan_metrics
@@ -24,7 +38,11 @@ from envs.scoring.pdm_observation import planner_observation
 from envs.scoring.progress import ego_progress_v1, ego_progress_v2
 from envs.scoring.route import Centerline, RouteGraph
 from envs.scoring.traffic_lights import red_light_polygons
-from envs.simulation.reference import interpolate_linear, interpolate_poses, query_times_us
+from envs.simulation.reference import (
+    interpolate_linear,
+    interpolate_poses,
+    query_times_us,
+)
 from envs.simulation.rollout import simulate_plans, simulate_references
 
 
@@ -40,10 +58,13 @@ class Reference:
 class ScoringCache:
     """Everything `score` needs about a scene, computed lazily and kept."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, pdm_closed: Optional[dict[str, np.ndarray]] = None):
+        """`pdm_closed`: PDM-Closed's 5 s poses [51, 3] per version ("v1", "v2") from a scene store,
+        which skips its planning (the cache's one expensive part)."""
         self.scene = scene
         self.ego = scene.ego
         self.graph = RouteGraph(scene.map)
+        self._stored_pdm_closed = dict(pdm_closed or {})
 
     @cached_property
     def route_roadblock_ids(self) -> tuple[str, ...]:
@@ -130,8 +151,13 @@ class ScoringCache:
         states = simulate_references(reference, self.ego)
         return Reference(poses, states[0], plan_metrics(states, self.context(version), version))
 
+    def pdm_closed_poses(self, version: str) -> np.ndarray:
+        """PDM-Closed's 5 s trajectory [51, 3] (global rear-axle poses at 0.1 s), as stored or planned."""
+        return self.pdm_closed(version).poses
+
     def _plan_pdm_closed(self, version: str) -> np.ndarray:
-        """PDM-Closed's 5 s trajectory [51, 3] (global rear-axle poses at 0.1 s)."""
+        if version in self._stored_pdm_closed:
+            return np.asarray(self._stored_pdm_closed[version], dtype=np.float64)
         lanes = self.graph.lanes
         route = set(self.route_lane_ids)
         lane = lanes[self.starting_lane]

@@ -9,7 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from envs.scoring.drivable_map import DRIVABLE_LAYERS, INTERSECTION, LANE_LAYERS, DrivableMap
+from envs.scoring.drivable_map import (
+    DRIVABLE_LAYERS,
+    INTERSECTION,
+    LANE_LAYERS,
+    DrivableMap,
+)
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,15 @@ from __future__ import annotations
 import numpy as np
 
 from envs.constants import EC_ACCELERATION, EC_JERK, EC_YAW_ACCEL, EC_YAW_RATE, SIM_DT
-from envs.scoring.comfort import AX, AY, _acceleration, _jerk, _mean_dt, yaw_acceleration, yaw_rate
+from envs.scoring.comfort import (
+    AX,
+    AY,
+    _acceleration,
+    _jerk,
+    _mean_dt,
+    yaw_acceleration,
+    yaw_rate,
+)
 
 
 def _features(states: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -23,9 +23,9 @@ from envs.constants import (
 )
 from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
+from envs.scoring.comfort import is_comfortable_v1
 from envs.scoring.extended_comfort import extended_comfort
 from envs.scoring.metrics import plan_metrics
-from envs.scoring.comfort import is_comfortable_v1
 from envs.simulation.reference import plans_to_reference, plans_to_reference_many
 from envs.simulation.rollout import simulate_plans, simulate_references
 

@@ -9,7 +9,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from envs.constants import LQR_CURVATURE_RATE_PENALTY, LQR_INITIAL_CURVATURE_PENALTY, LQR_JERK_PENALTY, SIM_DT
+from envs.constants import (
+    LQR_CURVATURE_RATE_PENALTY,
+    LQR_INITIAL_CURVATURE_PENALTY,
+    LQR_JERK_PENALTY,
+    SIM_DT,
+)
 from envs.geometry import wrap_angle
 
 
