@@ -27,6 +27,7 @@ from envs.data.synthetic import generate_scene
 from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
 from envs.scoring.scorer import score
+from evaluation.env_bench import highway_rows, single_env_rows, store_load_rows, vector_env_rows
 
 BENCH_FILE = Path("results") / "bench_scene.json"
 

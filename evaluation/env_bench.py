@@ -107,3 +107,19 @@ def highway_env_row() -> dict:
 
 
 
+
+
+def store_load_rows(split: str = "synthetic-val") -> list[dict]:
+    """Load speed and size of a scene store holding every scene of a split and its scoring cache."""
+    from envs.data.store import load_store_entries
+    from evaluation.build_store import build_store
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = build_store(split, os.path.join(folder, f"{split}.npz"), progress=False)
+        load_store_entries(path)  # warm the file cache: the figure is decoding, not the disk
+        start = time.perf_counter()
+        scenes, _ = load_store_entries(path)
+        seconds = time.perf_counter() - start
+        size = os.path.getsize(path)
+    return [{"bench": "store_load", "split": split, "scenes": len(scenes), "scenes_per_s": round(len(scenes) / seconds, 1),
+             "bytes_per_scene": int(size / len(scenes)), "with_scoring_caches": True}]

@@ -69,3 +69,43 @@ def test_cli_build_store_and_render_write_their_files(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["render", "--scenes", str(store), "--token", "missing", "--out", str(png)]) == 2
     assert "unknown scene token 'missing'" in capsys.readouterr().err
+
+
+def test_stored_scoring_caches_skip_pdm_closed_planning(tmp_path, monkeypatch):
+    from envs.data.sources import open_source
+    from envs.planning.baselines import constant_velocity_plan
+    from envs.scoring import cache as cache_module
+    from envs.scoring.scorer import score
+    from evaluation.build_store import build_store
+
+    path = build_store("synthetic-mini", tmp_path / "mini.npz", limit=4, workers=1, progress=False)
+    fresh = [score(generate_scene("synthetic-mini", i), constant_velocity_plan(generate_scene("synthetic-mini", i))[None], "v2") for i in range(4)]
+
+    def no_planning(*args, **kwargs):
+        raise AssertionError("PDM-Closed planned although the store holds its poses")
+
+    monkeypatch.setattr(cache_module, "make_proposals", no_planning)
+    source = open_source(path)
+    for i in range(4):
+        stored = {k.removeprefix("pdm_closed_"): v for k, v in source.stored_cache(i).items()}
+        scene = source.scene(i)
+        result = score(ScoringCache(scene, stored), constant_velocity_plan(scene)[None], "v2")
+        assert result.row(0) == pytest.approx(fresh[i].row(0), nan_ok=True)
+
+
+def test_build_store_resumes_from_finished_parts(tmp_path, monkeypatch):
+    from evaluation import build_store as module
+
+    out = tmp_path / "val.npz"
+    parts = out.with_name(out.name + ".parts")
+    parts.mkdir()
+    module._build_part("synthetic-val", 80, list(range(0, 50)), str(parts / "part-00000.npz"))
+    (parts / "part-00001.npz").write_bytes(b"cut short by a kill")  # an interrupted part is redone
+    calls = []
+    original = module._build_part
+    monkeypatch.setattr(module, "_build_part", lambda *a: calls.append(a[2]) or original(*a))
+    module.build_store("synthetic-val", out, limit=80, workers=1, progress=False)
+    assert calls == [list(range(50, 80))]
+    scenes = load_store(out)
+    assert [s.token for s in scenes] == [f"synthetic-val-{i:05d}" for i in range(80)]
+    assert not parts.exists()
