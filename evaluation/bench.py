@@ -27,7 +27,12 @@ from envs.data.synthetic import generate_scene
 from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
 from envs.scoring.scorer import score
-from evaluation.env_bench import highway_rows, single_env_rows, store_load_rows, vector_env_rows
+from evaluation.env_bench import (
+    highway_rows,
+    single_env_rows,
+    store_load_rows,
+    vector_env_rows,
+)
 
 BENCH_FILE = Path("results") / "bench_scene.json"
 
@@ -121,9 +126,7 @@ def main() -> int:
     for version in ("v1", "v2"):
         for row in score_bench(version):
             print(json.dumps(row), flush=True)
-    from evaluation.env_bench import highway_rows, single_env_rows, vector_env_rows
-
-    for rows in (single_env_rows, vector_env_rows, highway_rows):
+    for rows in (single_env_rows, vector_env_rows, highway_rows, store_load_rows):
         for row in rows():
             print(json.dumps(row), flush=True)
     return 0
