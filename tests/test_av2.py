@@ -79,3 +79,76 @@ def test_every_window_of_the_shared_logs_converts_and_the_human_drives_well():
     assert clean >= 0.95
     pdms_human, pdms_const = np.mean([h.PDMS[0] for h in human]), np.mean([c.PDMS[0] for c in const])
     assert pdms_human >= 0.85 and pdms_const < pdms_human
+
+
+def test_annotations_with_ego_rows_give_the_same_windows(tmp_path, logs):
+    import pyarrow as pa
+    import pyarrow.feather as feather
+
+    source = next(d for d in sorted(LOGS.iterdir()) if d.name.startswith("7fab2350"))
+    log = tmp_path / source.name
+    log.mkdir()
+    for item in source.iterdir():
+        if item.name != "annotations.feather":
+            (log / item.name).symlink_to(item)
+    table = feather.read_table(source / "annotations.feather")
+    times = np.unique(table["timestamp_ns"].to_numpy())
+    ego = {name: [] for name in table.column_names}
+    for t in times:
+        row = {"timestamp_ns": int(t), "track_uuid": "ego", "category": "EGO_VEHICLE", "length_m": 4.877, "width_m": 2.0, "height_m": 1.473,
+               "qw": 1.0, "qx": 0.0, "qy": 0.0, "qz": 0.0, "tx_m": 0.0, "ty_m": 0.0, "tz_m": 0.0, "num_interior_pts": 0}
+        for name in table.column_names:
+            ego[name].append(row[name])
+    with_ego = pa.concat_tables([table, pa.table(ego, schema=table.schema)])
+    feather.write_feather(with_ego, log / "annotations_with_ego.feather")
+    converted = SensorLog(log).scene(5)
+    reference = logs["7fab2350"].scene(5)
+    assert converted.agent_ids == reference.agent_ids and "ego" not in converted.agent_ids
+    np.testing.assert_array_equal(converted.agent_poses, reference.agent_poses)
+
+
+def test_motion_forecasting_scenario_windows():
+    from envs.data.av2_scenario import load_scenario
+
+    path = next((AV2_ROOT / "motion_forecasting").rglob("scenario_*.parquet"))
+    scenes = load_scenario(path)
+    assert len(scenes) == 9  # 22 frames at 2 Hz, windows of 14 every frame
+    for scene in scenes:
+        assert scene.num_agents > 10 and scene.route_roadblock_ids
+        human = score(scene, scene.human_future[None, :8])
+        assert human.NC[0] == 1 and human.DAC[0] == 1
+
+
+def test_an_av2_folder_is_a_scene_source_for_the_env():
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    env = gym.make("NavsimPlan-v0", config={"scenes": str(LOGS)})
+    _, info = env.reset(options={"scene_token": "av2_7fab2350_j05"})
+    assert info["log_name"].startswith("7fab2350")
+
+
+def test_av2_errors_name_the_file(tmp_path):
+    from envs.data.av2 import Av2Error
+
+    with pytest.raises(Av2Error, match="no such AV2 log folder"):
+        SensorLog(tmp_path / "missing")
+    (tmp_path / "log").mkdir()
+    (tmp_path / "log" / "annotations.feather").write_bytes(b"garbage")
+    with pytest.raises(Av2Error, match="annotations.feather"):
+        SensorLog(tmp_path / "log")
+
+
+def test_evaluate_command_prints_json_for_human_and_constant_velocity(capsys):
+    from evaluation.cli import main
+
+    results = {}
+    for policy in ("human", "constant_velocity"):
+        assert main(["evaluate", "--source", "av2", "--path", str(AV2_ROOT), "--policy", policy, "--json"]) == 0
+        results[policy] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for result in results.values():
+        assert {"PDMS", "NC", "DAC", "DDC", "EP", "TTC", "C", "EPDMS", "TLC", "LK", "HC"} <= set(result)
+        assert all(0.0 <= result[k] <= 1.0 for k in ("PDMS", "NC", "DAC", "EP", "EPDMS"))
+    assert results["human"]["PDMS"] >= 0.85
+    assert results["constant_velocity"]["PDMS"] < results["human"]["PDMS"]

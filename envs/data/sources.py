@@ -98,7 +98,8 @@ class SceneList:
 
 
 def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -> SceneSource:
-    """A split name (`synthetic-train`, ...), `highway-N` (N highway-env scenes, cached), a
+    """A split name (`synthetic-train`, ...), `highway-N` (N highway-env scenes, cached), a folder
+    of Argoverse 2 logs, OpenScene log pickles (maps from `NUPLAN_MAPS_ROOT`), a
     `navsim_ref_scene/1` JSON file or folder, a scene store (`.npz`), or a source object."""
     if isinstance(spec, SceneSource) and not isinstance(spec, (str, Path)):
         return spec
@@ -115,6 +116,14 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
 
         scenes, caches = load_store_entries(path)
         return _limited(SceneList(scenes, path.stem, caches), limit)
+    if path.is_dir() and (next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)):
+        from envs.data.av2 import load_av2_logs
+
+        return _limited(SceneList(load_av2_logs(path), path.name), limit)
+    if path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
+        from envs.data.navsim import load_navsim_scenes
+
+        return _limited(SceneList(load_navsim_scenes(path), path.name), limit)
     if path.is_dir() or path.suffix == ".json":
         from envs.data.json_scene import load_json_scene
 
