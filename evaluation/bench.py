@@ -33,6 +33,7 @@ from evaluation.env_bench import (
     store_load_rows,
     vector_env_rows,
 )
+from evaluation.policy_bench import plan_latency_rows
 
 BENCH_FILE = Path("results") / "bench_scene.json"
 
@@ -126,7 +127,7 @@ def main() -> int:
     for version in ("v1", "v2"):
         for row in score_bench(version):
             print(json.dumps(row), flush=True)
-    for rows in (single_env_rows, vector_env_rows, highway_rows, store_load_rows):
+    for rows in (single_env_rows, vector_env_rows, highway_rows, store_load_rows, plan_latency_rows):
         for row in rows():
             print(json.dumps(row), flush=True)
     return 0

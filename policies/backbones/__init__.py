@@ -1,0 +1,29 @@
+"""Backbones by name: observation -> tokens [B, L, d]."""
+
+from __future__ import annotations
+
+from policies.backbones.base import Backbone
+from policies.backbones.cached import CachedFeatureBackbone
+from policies.backbones.image import ResNetBackbone, ViTBackbone
+from policies.backbones.vector import SceneVectorBackbone
+
+BACKBONES = {
+    "resnet": ResNetBackbone,
+    "vit": ViTBackbone,
+    "vector_small": lambda **kw: SceneVectorBackbone("small", **kw),
+    "vector_large": lambda **kw: SceneVectorBackbone("large", **kw),
+    "cached": CachedFeatureBackbone,
+}
+
+
+def make_backbone(name: str, **kwargs) -> Backbone:
+    if name == "timm":
+        from policies.backbones.timm_backbone import TimmBackbone
+
+        return TimmBackbone(**kwargs)
+    if name not in BACKBONES:
+        raise ValueError(f"unknown backbone {name!r}; known: {sorted(BACKBONES) + ['timm']}")
+    return BACKBONES[name](**kwargs)
+
+
+__all__ = ["BACKBONES", "Backbone", "make_backbone"]

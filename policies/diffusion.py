@@ -1,0 +1,79 @@
+"""The diffusion maths of the ReCogDrive planner (`spec/recogdrive.md` 1.4, 2.1): the iDDPM cosine
+schedule, trajectory normalisation, and DDIM steps with eta whose per-step Gaussians are what RL
+needs (sampling and log-prob share one function, so they cannot drift apart).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+TRAJ_LOW = torch.tensor([-1.57, -19.68, -1.67])  # x, y, heading (ReCogDrive's norm_odo)
+TRAJ_RANGE = torch.tensor([66.74, 42.0, 3.53])
+
+
+def normalize_trajectory(plans: torch.Tensor) -> torch.Tensor:
+    """[..., 8, 3] metres / radians -> [-1, 1] per channel."""
+    return 2.0 * (plans - TRAJ_LOW.to(plans)) / TRAJ_RANGE.to(plans) - 1.0
+
+
+def denormalize_trajectory(x: torch.Tensor) -> torch.Tensor:
+    return (x + 1.0) * 0.5 * TRAJ_RANGE.to(x) + TRAJ_LOW.to(x)
+
+
+def cosine_alphas_cumprod(steps: int = 100, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
+    """iDDPM's cosine schedule: alpha-bar [steps] (float64), betas clipped at 0.999."""
+    t = torch.arange(steps + 1, dtype=torch.float64) / steps
+    f = torch.cos((t + s) / (1 + s) * math.pi / 2) ** 2
+    betas = torch.clamp(1 - f[1:] / f[:-1], max=max_beta)
+    return torch.cumprod(1 - betas, dim=0)
+
+
+@dataclass(frozen=True)
+class DDIMSchedule:
+    """DDIM over `inference_steps` of a `train_steps` cosine schedule (t = 80, 60, 40, 20, 0 for 5/100)."""
+
+    train_steps: int = 100
+    inference_steps: int = 5
+
+    def __post_init__(self):
+        if not 1 <= self.inference_steps <= self.train_steps:
+            raise ValueError(f"inference_steps must be in [1, {self.train_steps}], got {self.inference_steps}")
+
+    @property
+    def alphas_cumprod(self) -> torch.Tensor:
+        return cosine_alphas_cumprod(self.train_steps)
+
+    @property
+    def timesteps(self) -> list[int]:
+        stride = self.train_steps // self.inference_steps
+        return list(range(0, self.train_steps, stride))[: self.inference_steps][::-1]
+
+    def step_parameters(self, eta: float) -> list[tuple[int, float, float, float]]:
+        """Per DDIM step: (t, alpha_bar_t, alpha_bar_prev, sigma) as DPPO computes them."""
+        ac = self.alphas_cumprod
+        times = self.timesteps
+        out = []
+        for i, t in enumerate(times):
+            a = float(ac[t])
+            a_prev = float(ac[times[i + 1]]) if i + 1 < len(times) else 1.0
+            sigma = eta * math.sqrt(max((1 - a_prev) / (1 - a) * (1 - a / a_prev), 0.0))
+            out.append((t, a, a_prev, sigma))
+        return out
+
+
+def ddim_mean(x_t: torch.Tensor, eps: torch.Tensor, a: float, a_prev: float, sigma: float, clip: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """DDIM posterior mean with x0 clamped to [-clip, clip] and eps re-derived from it; also x0."""
+    x0 = ((x_t - math.sqrt(1 - a) * eps) / math.sqrt(a)).clamp(-clip, clip)
+    eps = (x_t - math.sqrt(a) * x0) / math.sqrt(1 - a)
+    direction = math.sqrt(max(1 - a_prev - sigma**2, 0.0)) * eps
+    return math.sqrt(a_prev) * x0 + direction, x0
+
+
+def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, std: float | torch.Tensor, clamp: tuple[float, float] = (-5.0, 2.0)) -> torch.Tensor:
+    """Element-wise Gaussian log-density, clamped (DPPO / ReCogDrive), averaged over [8, 3] -> [B]."""
+    std = torch.as_tensor(std, dtype=x.dtype, device=x.device)
+    log_prob = -((x - mean) ** 2) / (2 * std**2) - torch.log(std) - 0.5 * math.log(2 * math.pi)
+    return log_prob.clamp(*clamp).mean(dim=(-2, -1))

@@ -1,0 +1,181 @@
+"""`DiffusionPlanner` = a backbone + the DiT head: a torch module and a `Policy`.
+
+Sampling is DDIM over the cosine schedule. `eta = 0` is deterministic: the chain starts at the
+prior's mean (zeros) and adds no noise, so a plan is a pure function of the observation.
+`eta > 0` starts from Gaussian noise and adds per-step noise with std max(sigma_t, floor), the
+noise clipped (ReCogDrive: floor 1e-4 and clip 1 at evaluation; 0.04 and 5 when RL explores).
+Saved as `model.safetensors` + `config.json` in one folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from envs.atomic import atomic_path
+from envs.scene import Scene
+from policies.backbones import make_backbone
+from policies.base import ObsBatch, Policy, batch_size
+from policies.diffusion import (
+    DDIMSchedule,
+    cosine_alphas_cumprod,
+    ddim_mean,
+    denormalize_trajectory,
+    gaussian_log_prob,
+    normalize_trajectory,
+)
+from policies.dit import PRESETS, DiTConfig, DiTHead
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """A planner: which backbone, which head, frozen or not."""
+
+    backbone: str = "resnet"
+    """A name of `policies.backbones.BACKBONES` (or "timm")."""
+    backbone_kwargs: dict = field(default_factory=dict)
+    head: str = "cpu"
+    """A preset of `policies.dit.PRESETS`: "paper" (ReCogDrive small) or "cpu"."""
+    head_overrides: dict = field(default_factory=dict)
+    """Fields of DiTConfig to change (width, depth, heads, inference_steps, ...)."""
+    freeze_backbone: bool = False
+    name: str = "diffusion"
+
+    def dit_config(self) -> DiTConfig:
+        if self.head not in PRESETS:
+            raise ValueError(f"unknown head preset {self.head!r}; known: {sorted(PRESETS)}")
+        return dataclasses.replace(PRESETS[self.head], **self.head_overrides)
+
+
+class DiffusionPlanner(nn.Module, Policy):
+    def __init__(self, config: PlannerConfig = PlannerConfig()):
+        nn.Module.__init__(self)
+        self.config = config
+        self.name = config.name
+        self.backbone = make_backbone(config.backbone, **config.backbone_kwargs)
+        if config.freeze_backbone:
+            self.backbone.freeze()
+        self.head = DiTHead(config.dit_config(), self.backbone.dim)
+        dit = config.dit_config()
+        self.schedule = DDIMSchedule(dit.train_steps, dit.inference_steps)
+        self.register_buffer("alphas_cumprod", cosine_alphas_cumprod(dit.train_steps).float(), persistent=False)
+
+    # --- inputs ---------------------------------------------------------------------------------
+    def tensors(self, obs_batch: ObsBatch) -> dict[str, torch.Tensor]:
+        device = self.alphas_cumprod.device
+        return {k: torch.as_tensor(np.asarray(v), dtype=torch.float32, device=device) for k, v in obs_batch.items()}
+
+    def encode(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The conditioning of a chain: backbone tokens projected, pooled; status; history."""
+        tokens = self.backbone(obs)
+        history = obs["ego_history"][:, :, :3].flatten(1)  # 4 poses (x, y, heading) in the current frame
+        cond = self.head.condition(tokens, obs["ego_status"], history)
+        cond["backbone_pooled"] = tokens.mean(dim=1)
+        return cond
+
+    # --- diffusion --------------------------------------------------------------------------------
+    def il_loss(self, obs: dict[str, torch.Tensor], target: torch.Tensor, generator: Optional[torch.Generator] = None) -> torch.Tensor:
+        """epsilon-MSE of the DDPM forward process on the normalised target plans [B, 8, 3]."""
+        x0 = normalize_trajectory(target)
+        b = x0.shape[0]
+        t = torch.randint(0, self.schedule.train_steps, (b,), generator=generator, device=x0.device)
+        noise = torch.randn(x0.shape, generator=generator, device=x0.device)
+        a = self.alphas_cumprod[t][:, None, None]
+        x_t = a.sqrt() * x0 + (1 - a).sqrt() * noise
+        eps, _ = self.head(x_t, t.float(), self.encode(obs))
+        return torch.mean((eps - noise) ** 2)
+
+    def sample(self, cond: dict[str, torch.Tensor], eta: float = 0.0, generator: Optional[torch.Generator] = None,
+               std_floor: float = 1e-4, noise_clip: float = 1.0) -> dict[str, torch.Tensor]:
+        """A DDIM chain. Returns `chain` [B, K + 1, 8, 3] (normalised x_T ... x_0), `plans` [B, 8, 3]
+        (metres), `decision` [B, 8, 512] at the last step, and `std` [K] used per step."""
+        b = cond["status"].shape[0]
+        device = cond["status"].device
+        shape = (b, 8, 3)
+        x = torch.zeros(shape, device=device) if eta == 0 else torch.randn(shape, generator=generator, device=device)
+        chain, stds = [x], []
+        decision = None
+        for t, a, a_prev, sigma in self.schedule.step_parameters(eta):
+            eps, decision = self.head(x, torch.full((b,), float(t), device=device), cond)
+            mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
+            if eta == 0:
+                x, std = mean, 0.0
+            else:
+                std = max(sigma, std_floor)
+                noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
+                x = mean + std * noise
+            chain.append(x)
+            stds.append(std)
+        final = x.clamp(-1.0, 1.0)
+        return {"chain": torch.stack(chain, dim=1), "plans": denormalize_trajectory(final), "decision": decision,
+                "std": torch.tensor(stds)}
+
+    def chain_log_prob(self, cond: dict[str, torch.Tensor], chain: torch.Tensor, eta: float = 1.0, std_floor: float = 0.1) -> torch.Tensor:
+        """Per-step log-probs [B, K] of a stored chain under the current network: each transition
+        x_k -> x_{k+1} is N(mu_theta(x_k, t_k), max(sigma_k, floor)), clamped, averaged over 8 x 3."""
+        b = chain.shape[0]
+        out = []
+        for k, (t, a, a_prev, sigma) in enumerate(self.schedule.step_parameters(eta)):
+            x = chain[:, k]
+            eps, _ = self.head(x, torch.full((b,), float(t), device=x.device), cond)
+            mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
+            out.append(gaussian_log_prob(chain[:, k + 1], mean, max(sigma, std_floor)))
+        return torch.stack(out, dim=1)
+
+    # --- Policy -----------------------------------------------------------------------------------
+    @torch.no_grad()
+    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None, eta: float = 0.0, seed: Optional[int] = None) -> np.ndarray:
+        batch_size(obs_batch)
+        generator = None if seed is None else torch.Generator().manual_seed(seed)
+        was_training = self.training
+        self.eval()
+        try:
+            out = self.sample(self.encode(self.tensors(obs_batch)), eta=eta, generator=generator)
+        finally:
+            self.train(was_training)
+        return out["plans"].double().cpu().numpy()
+
+    @torch.no_grad()
+    def features(self, obs_batch: ObsBatch) -> dict[str, np.ndarray]:
+        """The representations the analyses compare: the mean backbone token [B, d] and the decision
+        feature (the head's output before the action MLP, last DDIM step, eta = 0) [B, 8, 512]."""
+        self.eval()
+        cond = self.encode(self.tensors(obs_batch))
+        out = self.sample(cond, eta=0.0)
+        return {"backbone": cond["backbone_pooled"].cpu().numpy(), "decision": out["decision"].cpu().numpy()}
+
+    def trainable_parameters(self):
+        return [p for p in self.parameters() if p.requires_grad]
+
+    # --- persistence -----------------------------------------------------------------------------
+    def save(self, folder: str | Path) -> Path:
+        from safetensors.torch import save_file
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().contiguous() for k, v in self.state_dict().items()}
+        with atomic_path(folder / "model.safetensors", suffix=".safetensors") as tmp:
+            save_file(state, str(tmp))
+        with atomic_path(folder / "config.json") as tmp:
+            tmp.write_text(json.dumps(dataclasses.asdict(self.config), indent=1))
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "DiffusionPlanner":
+        from safetensors.torch import load_file
+
+        folder = Path(folder)
+        for name in ("config.json", "model.safetensors"):
+            if not (folder / name).exists():
+                raise FileNotFoundError(f"{folder / name} is missing: not a saved DiffusionPlanner")
+        config = PlannerConfig(**json.loads((folder / "config.json").read_text()))
+        planner = cls(config)
+        planner.load_state_dict(load_file(str(folder / "model.safetensors")))
+        return planner

@@ -1,0 +1,165 @@
+"""Policies: rule-based planners, backbones x presets, the DiT head, sampling, freezing, persistence."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import envs  # noqa: F401
+from envs.data.json_scene import load_json_scene
+from envs.observation import ObservationConfig, build_observation
+from envs.planning.baselines import constant_velocity_plan
+from envs.scoring.cache import ScoringCache
+from policies.backbones import make_backbone
+from policies.base import stack_observations
+from policies.branches import OBSERVATION, make_branch
+from policies.dit import PRESETS, DiTHead
+from policies.planner import DiffusionPlanner, PlannerConfig
+from policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
+from tests.conftest import vector_files
+
+torch.set_num_threads(1)
+FEATURES_DIM = 24
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    from envs.feature_cache import write_features
+
+    path = tmp_path_factory.mktemp("features") / "vlm.npz"
+    tokens = [f"synthetic-train-{i:05d}" for i in range(3)]
+    write_features(path, tokens, np.random.default_rng(0).normal(size=(3, 6, FEATURES_DIM)).astype(np.float32))
+    env = gym.make("NavsimPlan-v0", config={"scene_limit": 3, "observation": {"bev": True, "features_path": str(path)}}).unwrapped
+    obs = [env.reset(options={"scene_index": i})[0] for i in range(3)]
+    return stack_observations(obs)
+
+
+BACKBONE_ARGS = {"resnet": {}, "vit": {}, "vector_small": {}, "vector_large": {}, "cached": {"dim": FEATURES_DIM}}
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+@pytest.mark.parametrize("backbone", sorted(BACKBONE_ARGS))
+def test_every_backbone_and_preset_plans_with_the_right_shapes(backbone, preset, batch):
+    planner = DiffusionPlanner(PlannerConfig(backbone=backbone, backbone_kwargs=BACKBONE_ARGS[backbone], head=preset))
+    tokens = planner.backbone(planner.tensors(batch))
+    assert tokens.dim() == 3 and tokens.shape[0] == 3 and tokens.shape[2] == planner.backbone.dim and tokens.dtype == torch.float32
+    plans = planner.plan(batch)
+    assert plans.shape == (3, 8, 3) and plans.dtype == np.float64 and np.all(np.isfinite(plans))
+    features = planner.features(batch)
+    assert features["backbone"].shape == (3, planner.backbone.dim) and features["decision"].shape == (3, 8, 512)
+
+
+def test_eta_zero_is_deterministic_and_eta_one_is_seeded(batch):
+    planner = make_branch("fast")
+    assert np.array_equal(planner.plan(batch, eta=0.0, seed=1), planner.plan(batch, eta=0.0, seed=2))
+    a, b, c = (planner.plan(batch, eta=1.0, seed=s) for s in (1, 1, 2))
+    assert np.array_equal(a, b) and not np.allclose(a, c)
+
+
+def test_a_frozen_backbone_gets_no_gradient_and_keeps_its_weights(batch):
+    planner = DiffusionPlanner(PlannerConfig(backbone="resnet", freeze_backbone=True))
+    before = {k: v.clone() for k, v in planner.backbone.state_dict().items()}
+    head_before = [p.clone() for p in planner.head.parameters()]
+    optimizer = torch.optim.AdamW(planner.trainable_parameters(), lr=1e-2)
+    planner.train()
+    target = torch.as_tensor(np.stack([constant_velocity_plan_from(batch, i) for i in range(3)]), dtype=torch.float32)
+    loss = planner.il_loss(planner.tensors(batch), target, torch.Generator().manual_seed(0))
+    loss.backward()
+    assert all(p.grad is None for p in planner.backbone.parameters())
+    optimizer.step()
+    after = planner.backbone.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # BN running stats included: eval mode
+    assert not planner.backbone.training
+    assert any(not torch.equal(a, b) for a, b in zip(head_before, planner.head.parameters()))
+
+
+def constant_velocity_plan_from(batch, i):
+    return ConstantVelocityPolicy().plan({k: v[i: i + 1] for k, v in batch.items()})[0]
+
+
+def test_save_and_load_give_identical_plans(batch, tmp_path):
+    planner = make_branch("slow")
+    with torch.no_grad():
+        for p in planner.head.parameters():
+            p.add_(torch.randn_like(p) * 0.01)  # leave the zero init so the test sees real weights
+    planner.save(tmp_path / "slow")
+    loaded = DiffusionPlanner.load(tmp_path / "slow")
+    assert loaded.config == planner.config
+    for eta in (0.0, 1.0):
+        assert np.array_equal(planner.plan(batch, eta=eta, seed=3), loaded.plan(batch, eta=eta, seed=3))
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        DiffusionPlanner.load(tmp_path / "nothing")
+
+
+def test_constant_velocity_equals_navsims_agent_on_the_reference_vectors():
+    policy = ConstantVelocityPolicy()
+    checked = 0
+    for path in vector_files():
+        item = load_json_scene(path)
+        reference = [c for c in item.candidates if c.name == "constant_velocity"]
+        if not reference:
+            continue
+        obs = build_observation(ScoringCache(item.scene), ObservationConfig())
+        plan = policy.plan(stack_observations([obs]))[0]
+        np.testing.assert_allclose(plan, reference[0].poses, atol=1e-4)  # the files round to 1e-4 m
+        np.testing.assert_allclose(constant_velocity_plan(item.scene), plan, atol=1e-5)  # float32 observation
+        checked += 1
+    assert checked >= 20
+
+
+def test_scene_policies_refuse_to_plan_without_scenes(batch):
+    for policy in (LogReplayPolicy(), PDMClosedPolicy()):
+        assert policy.requires_scene
+        with pytest.raises(ValueError, match="true scene"):
+            policy.plan(batch)
+
+
+def test_rule_based_scene_policies_follow_envs_planners():
+    env = gym.make("NavsimPlan-v0", config={"scene_limit": 2}).unwrapped
+    obs, _ = env.reset(options={"scene_index": 1})
+    scene = env.scene
+    np.testing.assert_array_equal(LogReplayPolicy().plan_one(obs, scene), scene.human_future[:8])
+    from envs.planning.baselines import pdm_closed_plan
+
+    np.testing.assert_allclose(PDMClosedPolicy().plan_one(obs, scene), pdm_closed_plan(ScoringCache(scene)))
+
+
+def analytic_dit_parameters(w=384, depth=16, head_dim=48, mlp=1024, decision=512, timestep=256, backbone=1536) -> int:
+    """The ReCogDrive small head counted from spec/recogdrive.md 1.2-1.3, layer by layer."""
+    linear = lambda i, o: i * o + o  # noqa: E731
+    encoders = linear(backbone, w) + 2 * 0  # projector
+    encoders += linear(12, mlp) + 2 * mlp + linear(mlp, w)  # history Mlp with LayerNorm
+    encoders += linear(8, mlp) + 2 * mlp + linear(mlp, w)  # status Mlp
+    encoders += linear(3, w) + linear(2 * w, w) + linear(w, w)  # ActionEncoder
+    encoders += 8 * w + linear(3 * w, w)  # positional embedding, fusion
+    encoders += linear(timestep, w) + linear(w, w)  # TimestepEmbedding
+    block = 2 * w + 4 * linear(w, w) + 2 * head_dim + 3 * linear(w, w) + linear(w, 6 * w)  # norms, attention, qk-norm, SwiGLU, AdaLN
+    final = w + linear(w, 2 * w) + linear(w, decision)
+    head = linear(decision, mlp) + 2 * mlp + linear(mlp, 3)
+    return encoders + depth * block + final + head
+
+
+def test_paper_preset_parameter_count_matches_the_spec():
+    head = DiTHead(PRESETS["paper"], backbone_dim=1536)
+    counted = sum(p.numel() for p in head.parameters())
+    analytic = analytic_dit_parameters()
+    assert abs(counted - analytic) / analytic < 0.01, (counted, analytic)
+    assert 30e6 < counted < 45e6  # ReCogDrive's small DiT head
+
+
+def test_unknown_backbone_and_missing_raster_are_named(batch):
+    with pytest.raises(ValueError, match="unknown backbone 'nope'"):
+        make_backbone("nope")
+    planner = make_branch("fast")
+    no_bev = {k: v for k, v in batch.items() if k != "bev"}
+    with pytest.raises(KeyError, match="bev"):
+        planner.plan(no_bev)
+    assert OBSERVATION == {"bev": True}
+
+
+def test_timm_backbones_when_timm_is_installed(batch):
+    pytest.importorskip("timm", reason="timm is an optional extra (it needs torchvision, which the CPU torch here cannot take)")
+    planner = DiffusionPlanner(PlannerConfig(backbone="timm", backbone_kwargs={"model_name": "resnet18"}))
+    assert planner.plan(batch).shape == (3, 8, 3)
