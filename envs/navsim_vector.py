@@ -31,6 +31,7 @@ from envs.scoring.scorer import score_many
 
 class NavsimPlanVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2, "autoreset_mode": AutoresetMode.SAME_STEP}
+    autoreset_mode = AutoresetMode.SAME_STEP  # read by TorchRL's GymWrapper, as on gymnasium's own vector envs
 
     def __init__(self, num_envs: int = 1, config: Optional[dict] = None, group_size: int = 1,
                  render_mode: Optional[str] = None, _defaults: Optional[dict] = None, **_ignored: Any):
@@ -81,12 +82,25 @@ class NavsimPlanVectorEnv(VectorEnv):
         done = np.ones(self.num_envs, bool)
         return self._observations(self._entries), rewards, done, np.zeros(self.num_envs, bool), infos
 
-    def score(self, plans) -> list:
-        """Score plans [num_envs, 8, 3] (one per env, ego frame) on the current scenes; no state change."""
+    def score(self, plans) -> np.ndarray:
+        """Rewards [num_envs] of plans [num_envs, 8, 3] (one per env, ego frame) on the current scenes;
+        no state change."""
+        return self.evaluate(plans)[0]
+
+    def evaluate(self, plans) -> tuple[np.ndarray, dict[str, Any], np.ndarray]:
+        """(rewards [N], sub-scores and scene identities as arrays, rollouts [N, 41, 11]) of plans on the
+        current scenes, with no auto-reset: what trainers that manage episodes themselves need."""
         if self._entries is None:
-            raise RuntimeError("call reset() before score()")
-        plans = action_to_plans(plans, "poses", batch=True)
-        return self._score_batch(self._entries, plans)[0]
+            raise RuntimeError("call reset() before evaluate()")
+        plans = action_to_plans(plans, self.config.action_mode, batch=True)
+        if len(plans) != self.num_envs:
+            raise ValueError(f"plans must hold one plan per env: expected {self.num_envs}, got {len(plans)}")
+        return self._score_batch(self._entries, plans)
+
+    @property
+    def current_scenes(self) -> list:
+        """The scenes the envs are on (for policies with `requires_scene`)."""
+        return [] if self._entries is None else [entry.cache.scene for entry in self._entries]
 
     def render(self) -> Optional[tuple]:
         if self.render_mode is None or self._entries is None:

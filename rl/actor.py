@@ -1,0 +1,37 @@
+"""The diffusion planner as a TorchRL policy: a `TensorDictModuleBase` that samples a stochastic
+DDIM chain (eta = 1, ReCogDrive's exploration floors) and writes `action` (plans in metres),
+`chain` and the detached `chain_log_prob` under the sampling Gaussians. Its noise comes from its
+own generator, reseeded per call from (seed, call count), so a resumed run draws the same noise."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from policies.planner import DiffusionPlanner
+from rl.data import OBS_EXCLUDE
+
+
+class DiffusionActor(TensorDictModuleBase):
+    out_keys = ["action", "chain", "chain_log_prob"]
+
+    def __init__(self, planner: DiffusionPlanner, observation_keys: list[str], seed: int = 0, eta: float = 1.0,
+                 std_floor: float = 0.04, noise_clip: float = 5.0, logprob_std_floor: float = 0.1):
+        super().__init__()
+        self.planner = planner
+        self.in_keys = [k for k in observation_keys if k not in OBS_EXCLUDE]
+        self.seed, self.calls = seed, 0
+        self.eta, self.std_floor, self.noise_clip, self.logprob_std_floor = eta, std_floor, noise_clip, logprob_std_floor
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.calls)
+        self.calls += 1
+        obs = {k: tensordict[k] for k in self.in_keys}
+        cond = self.planner.encode(obs)
+        out = self.planner.sample(cond, eta=self.eta, generator=generator, std_floor=self.std_floor, noise_clip=self.noise_clip)
+        tensordict.set("action", out["plans"].float())
+        tensordict.set("chain", out["chain"])
+        tensordict.set("chain_log_prob", self.planner.chain_log_prob(cond, out["chain"], self.eta, self.logprob_std_floor))
+        return tensordict

@@ -1,0 +1,63 @@
+"""Demonstrations and evaluation as TensorDicts: scene observations (the env's own builder) with
+the logged human plan as the target, from any scene source."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tqdm import tqdm
+
+from envs.data.sources import open_source
+from envs.env_config import NavsimPlanConfig
+from envs.scene_cache import SceneCache
+from envs.scoring.scorer import score_many
+from policies.planner import DiffusionPlanner
+
+
+def scene_cache(scenes, observation: dict, limit: Optional[int] = None) -> SceneCache:
+    config = NavsimPlanConfig.from_dict({"scenes": scenes, "scene_limit": limit, "observation": observation})
+    return SceneCache(open_source(config.scenes, config.scene_limit), config.observation, size=10**6)
+
+
+def demonstrations(cache: SceneCache, progress: bool = True) -> TensorDict:
+    """[S] TensorDict: every observation key, `target` [8, 3] (the human plan), `scene_index`."""
+    rows, targets, indices = [], [], []
+    for i in tqdm(range(len(cache)), desc="demonstrations", disable=not progress):
+        entry = cache.get(i)
+        future = entry.cache.scene.human_future
+        if future is None or len(future) < 8:
+            continue
+        rows.append(entry.observation)
+        targets.append(future[:8])
+        indices.append(i)
+    if not rows:
+        raise ValueError("no scene with a logged human future to imitate")
+    data = {key: torch.as_tensor(np.stack([r[key] for r in rows]), dtype=torch.float32) for key in rows[0]}
+    data["target"] = torch.as_tensor(np.stack(targets), dtype=torch.float32)
+    data["scene_index"] = torch.as_tensor(indices, dtype=torch.int64)
+    return TensorDict(data, batch_size=[len(rows)])
+
+
+OBS_EXCLUDE = ("target", "scene_index")
+
+
+def observation_of(td: TensorDict) -> dict[str, torch.Tensor]:
+    return {key: td[key] for key in td.keys() if key not in OBS_EXCLUDE and not isinstance(key, tuple)}
+
+
+@torch.no_grad()
+def evaluate_planner(planner: DiffusionPlanner, cache: SceneCache, version: str = "v1", batch_size: int = 64) -> dict[str, float]:
+    """Mean sub-scores of the planner's deterministic plans (eta = 0) over every scene of `cache`."""
+    planner.eval()
+    totals: dict[str, list] = {}
+    for start in range(0, len(cache), batch_size):
+        entries = [cache.get(i) for i in range(start, min(start + batch_size, len(cache)))]
+        obs = {key: np.stack([e.observation[key] for e in entries]) for key in entries[0].observation}
+        plans = planner.plan(obs)
+        for result in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], version):
+            for name in ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "PDMS", "EPDMS"):
+                totals.setdefault(name, []).append(float(getattr(result, name)[0]))
+    return {name: float(np.nanmean(values)) if not np.all(np.isnan(values)) else float("nan") for name, values in totals.items()}

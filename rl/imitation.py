@@ -1,0 +1,158 @@
+"""Imitation learning of a diffusion planner on TorchRL / TensorDict, CleanRL-style: the config,
+then the loop in plain sight.
+
+Demonstrations are TensorDicts (observation + human plan) from any scene source; the loss is the
+epsilon-MSE `DiffusionILLoss`; AdamW with linear warm-up then cosine decay, gradient clipping,
+optional EMA. The image backbone may train jointly or stay frozen. Checkpoints are chosen by PDMS
+on the validation scenes (not by distance to the human plan) and written atomically; a killed run
+resumes exactly (same data order and noise: both are drawn from (seed, step)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from policies.branches import BRANCHES, OBSERVATION
+from policies.planner import DiffusionPlanner
+from rl.checkpoint import load_checkpoint, save_checkpoint
+from rl.data import demonstrations, evaluate_planner, scene_cache
+from rl.losses import DiffusionILLoss
+from rl.run_log import RunLog
+
+
+@dataclass(frozen=True)
+class ILConfig:
+    branch: str = "fast"
+    """Planner to train: a demo branch name ("fast", "slow")."""
+    head: str = "cpu"
+    """DiT preset ("cpu", "paper")."""
+    head_overrides: dict = field(default_factory=dict)
+    """DiTConfig fields to change (width, depth, ...)."""
+    freeze_backbone: bool = False
+    """Keep the backbone fixed (the paper's VLM branch) or train it jointly (its vision branch)."""
+    scenes: str = "synthetic-train"
+    """Training scene source (split, highway-N, folder, store)."""
+    train_limit: Optional[int] = None
+    val_scenes: str = "synthetic-val"
+    """Validation source: checkpoints are chosen by its PDMS."""
+    val_limit: Optional[int] = None
+    steps: int = 2000
+    """Optimiser steps."""
+    batch_size: int = 64
+    lr: float = 1e-3
+    """Peak learning rate (ReCogDrive: 1e-4 over 200 GPU epochs; a CPU run needs larger steps)."""
+    min_lr: float = 1e-6
+    weight_decay: float = 1e-4
+    betas: tuple = (0.9, 0.95)
+    warmup_steps: int = 100
+    grad_clip: float = 1.0
+    ema_decay: Optional[float] = None
+    """Keep an EMA of the weights and evaluate / export it (None = off)."""
+    eval_every: int = 250
+    checkpoint_every: int = 50
+    seed: int = 0
+    threads: int = 2
+    """torch threads; a resumed run must use the same number to be bit-identical."""
+    out: str = "results/il/fast"
+    progress: bool = True
+
+
+def lr_at(step: int, config) -> float:
+    """Linear warm-up to `lr`, then cosine decay to `min_lr` at `steps`."""
+    if step < config.warmup_steps:
+        return config.lr * (step + 1) / config.warmup_steps
+    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
+    return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def make_planner(branch: str, head: str, head_overrides: dict, freeze_backbone: bool) -> DiffusionPlanner:
+    base = BRANCHES[branch]
+    return DiffusionPlanner(dataclasses.replace(base, head=head, head_overrides=dict(head_overrides), freeze_backbone=freeze_backbone))
+
+
+def train_il(config: ILConfig) -> dict:
+    torch.set_num_threads(config.threads)
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1))
+    torch.manual_seed(config.seed)
+    planner = make_planner(config.branch, config.head, config.head_overrides, config.freeze_backbone)
+    loss_module = DiffusionILLoss(planner)
+    optimizer = torch.optim.AdamW(planner.trainable_parameters(), lr=config.lr, weight_decay=config.weight_decay, betas=tuple(config.betas))
+    ema = [p.detach().clone() for p in planner.parameters()] if config.ema_decay else None
+    start, best = 0, {"PDMS": -1.0, "step": -1}
+    state = load_checkpoint(out / "checkpoint.pt")
+    if state is not None:
+        planner.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        ema = state["ema"]
+        start, best = state["step"], state["best"]
+    train = demonstrations(scene_cache(config.scenes, OBSERVATION, config.train_limit), config.progress)
+    val = scene_cache(config.val_scenes, OBSERVATION, config.val_limit)
+    log = RunLog(out, resume_step=start)
+    n = train.batch_size[0]
+    per_epoch = max(1, n // config.batch_size)
+    started = time.time()
+    bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc=f"IL {config.branch}", disable=not config.progress)
+    for step in bar:
+        epoch, within = divmod(step, per_epoch)
+        order = np.random.default_rng([config.seed, epoch]).permutation(n)  # data order from (seed, epoch)
+        batch = train[torch.as_tensor(order[within * config.batch_size:(within + 1) * config.batch_size])]
+        for group in optimizer.param_groups:
+            group["lr"] = lr_at(step, config)
+        planner.train()
+        loss = loss_module(batch, torch.Generator().manual_seed(config.seed * 1_000_003 + step))["loss_diffusion"]
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(planner.trainable_parameters(), config.grad_clip)
+        optimizer.step()
+        if ema is not None:
+            with torch.no_grad():
+                for e, p in zip(ema, planner.parameters()):
+                    e.mul_(config.ema_decay).add_(p.detach(), alpha=1 - config.ema_decay)
+        done = step + 1
+        values = {"loss_diffusion": loss.item(), "grad_norm": float(grad_norm), "lr": lr_at(step, config)}
+        if done % config.eval_every == 0 or done == config.steps:
+            metrics = _evaluate(planner, ema, val)
+            values.update({f"val_{k}": v for k, v in metrics.items()})
+            if metrics["PDMS"] > best["PDMS"]:
+                best = {"PDMS": metrics["PDMS"], "step": done}
+                _export(planner, ema, out / "best")
+            bar.set_postfix(loss=f"{loss.item():.4f}", val_pdms=f"{metrics['PDMS']:.3f}")
+        log.log(done, values)
+        if done % config.checkpoint_every == 0 or done == config.steps:
+            save_checkpoint(out / "checkpoint.pt", {"model": planner.state_dict(), "optimizer": optimizer.state_dict(), "ema": ema,
+                                                   "step": done, "best": best})
+    log.close()
+    summary = {"best_val_pdms": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": time.time() - started}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def _with_ema(planner: DiffusionPlanner, ema):
+    if ema is None:
+        return planner
+    copy = DiffusionPlanner(planner.config)
+    with torch.no_grad():
+        for c, e in zip(copy.parameters(), ema):
+            c.copy_(e)
+    copy.load_state_dict({**copy.state_dict(), **{k: v for k, v in planner.state_dict().items() if "running" in k or "num_batches" in k}})
+    return copy
+
+
+def _evaluate(planner: DiffusionPlanner, ema, val) -> dict:
+    return evaluate_planner(_with_ema(planner, ema), val)
+
+
+def _export(planner: DiffusionPlanner, ema, folder: Path) -> None:
+    _with_ema(planner, ema).save(folder)

@@ -1,0 +1,66 @@
+"""The losses as TorchRL `LossModule`s with named outputs.
+
+- `DiffusionILLoss`: epsilon-MSE of the DDPM forward process on the human plan (`loss_diffusion`).
+- `DiffGRPOLoss`: ReCogDrive's DiffGRPO (`spec/recogdrive.md` 2.1): the chain's per-step log-probs
+  under the current network, weighted by the group-normalised advantage and the denoising discount
+  gamma^(K-1-k), averaged (`loss_policy`; REINFORCE, or PPO-style ratio clipping against the
+  sampling log-probs with `clip_epsilon`), plus `bc_coeff` x the negative log-prob of chains the
+  frozen IL policy sampled (`loss_bc`).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.objectives import LossModule
+
+from policies.planner import DiffusionPlanner
+from rl.data import observation_of
+
+
+class DiffusionILLoss(LossModule):
+    def __init__(self, planner: DiffusionPlanner):
+        super().__init__()
+        self.planner = planner
+
+    def forward(self, tensordict: TensorDictBase, generator: Optional[torch.Generator] = None) -> TensorDict:
+        loss = self.planner.il_loss(observation_of(tensordict), tensordict["target"], generator)
+        return TensorDict({"loss_diffusion": loss}, batch_size=[])
+
+
+class DiffGRPOLoss(LossModule):
+    def __init__(self, planner: DiffusionPlanner, gamma_denoising: float = 0.6, bc_coeff: float = 0.1, clip_epsilon: Optional[float] = None,
+                 logprob_std_floor: float = 0.1):
+        super().__init__()
+        self.planner = planner
+        self.gamma_denoising, self.bc_coeff, self.clip_epsilon = gamma_denoising, bc_coeff, clip_epsilon
+        self.logprob_std_floor = logprob_std_floor
+
+    def discount(self, steps: int, device=None) -> torch.Tensor:
+        """[K] weights gamma^(K-1-k): the step that lands on x0 counts most."""
+        return self.gamma_denoising ** torch.arange(steps - 1, -1, -1, dtype=torch.float32, device=device)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        """Needs the observation keys, `chain` [N, K+1, 8, 3], `advantage` [N] (or [N, 1]); with clipping
+        `chain_log_prob` [N, K]; with BC `ref_chain` [N, K+1, 8, 3] and `bc_mask` [N]."""
+        cond = self.planner.encode(observation_of(tensordict))
+        log_prob = self.planner.chain_log_prob(cond, tensordict["chain"], eta=1.0, std_floor=self.logprob_std_floor)  # [N, K]
+        advantage = tensordict["advantage"].reshape(-1, 1).to(log_prob)
+        weight = self.discount(log_prob.shape[1], log_prob.device)[None]
+        out = {}
+        if self.clip_epsilon is None:
+            out["loss_policy"] = -(log_prob * advantage * weight).mean()
+        else:
+            ratio = torch.exp(log_prob - tensordict["chain_log_prob"].to(log_prob))
+            clipped = ratio.clamp(1 - self.clip_epsilon, 1 + self.clip_epsilon)
+            out["loss_policy"] = -(torch.minimum(ratio * advantage, clipped * advantage) * weight).mean()
+            out["clip_fraction"] = ((ratio - 1).abs() > self.clip_epsilon).float().mean().detach()
+            out["mean_ratio"] = ratio.mean().detach()
+        if self.bc_coeff > 0 and "ref_chain" in tensordict.keys():
+            mask = tensordict["bc_mask"].reshape(-1) > 0
+            ref_cond = {k: v[mask] for k, v in cond.items()}
+            ref_log_prob = self.planner.chain_log_prob(ref_cond, tensordict["ref_chain"][mask], eta=1.0, std_floor=self.logprob_std_floor)
+            out["loss_bc"] = -self.bc_coeff * ref_log_prob.mean()
+        return TensorDict(out, batch_size=[])
