@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 
@@ -44,6 +45,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", default="human", choices=("human", "constant_velocity", "pdm_closed"))
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
+    from rl.config_cli import add_config_arguments
+    from rl.imitation import ILConfig
+    from rl.refine import RLConfig
+
+    p = sub.add_parser("train-il", help="imitation learning of a diffusion planner (resumes from its checkpoint)")
+    add_config_arguments(p, ILConfig)
+    p = sub.add_parser("train-rl", help="RL refinement of a planner's head with PDMS (DiffGRPO; resumes from its checkpoint)")
+    add_config_arguments(p, RLConfig)
+
     p = sub.add_parser("bench", help="print the speed benchmarks as JSON lines")
 
     args = parser.parse_args(argv)
@@ -71,6 +81,19 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.evaluate import run_evaluate
 
         return run_evaluate(args.source, args.path, args.policy, args.json)
+    if args.command in ("train-il", "train-rl"):
+        from rl.config_cli import config_from_args
+
+        if args.command == "train-il":
+            from rl.imitation import train_il
+
+            result = train_il(config_from_args(ILConfig, args))
+        else:
+            from rl.refine import refine
+
+            result = refine(config_from_args(RLConfig, args))
+        print(json.dumps(result, default=str))
+        return 0
     if args.command == "bench":
         from evaluation.bench import main as bench_main
 

@@ -1,0 +1,121 @@
+"""RL refinement and imitation learning on TorchRL: log-probs, what an RL step may change, exact
+resume after SIGKILL, the Ray collector, and IL + RL end to end on HighwayPlan-v0."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from policies.branches import OBSERVATION
+from rl.data import demonstrations, scene_cache
+from rl.imitation import ILConfig, make_planner, train_il
+from rl.refine import RLConfig, refine
+
+TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def il_planner(tmp_path_factory):
+    out = tmp_path_factory.mktemp("il")
+    train_il(ILConfig(branch="fast", head_overrides=TINY_HEAD, train_limit=24, val_limit=8, steps=6, batch_size=8, eval_every=6,
+                      out=str(out), progress=False, threads=1))
+    return out / "best"
+
+
+def test_chain_log_prob_is_the_density_the_chain_was_sampled_from():
+    planner = make_planner("fast", "cpu", TINY_HEAD, False).eval()
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 4), progress=False)
+    with torch.no_grad():
+        for p in planner.head.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+        cond = planner.encode({k: obs[k] for k in obs.keys() if k not in ("target", "scene_index")})
+        out = planner.sample(cond, eta=1.0, generator=torch.Generator().manual_seed(5), std_floor=0.1, noise_clip=1e9)
+        log_prob = planner.chain_log_prob(cond, out["chain"], eta=1.0, std_floor=0.1)
+    replay = torch.Generator().manual_seed(5)
+    torch.randn((4, 8, 3), generator=replay)  # x_T
+    for k, std in enumerate(out["std"].tolist()):
+        z = torch.randn((4, 8, 3), generator=replay)
+        density = (-0.5 * z**2 - math.log(std) - 0.5 * math.log(2 * math.pi)).clamp(-5, 2).mean(dim=(1, 2))
+        torch.testing.assert_close(log_prob[:, k], density, atol=1e-4, rtol=1e-4)
+
+
+def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
+    from policies.planner import DiffusionPlanner
+
+    before = DiffusionPlanner.load(il_planner)
+    refine(RLConfig(init=str(il_planner), steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
+                    out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2))
+    after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
+    backbone = {k: v for k, v in before.state_dict().items() if k.startswith("backbone.")}
+    assert backbone and all(torch.equal(v, after[k]) for k, v in backbone.items())
+    head = {k: v for k, v in before.state_dict().items() if k.startswith("head.")}
+    assert any(not torch.equal(v, after[k]) for k, v in head.items())
+
+
+def _run_cli(args: list[str], kill_after_checkpoint: Path | None = None, step: int = 0) -> None:
+    command = [sys.executable, "-m", "evaluation.cli", *args]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    process = subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    if kill_after_checkpoint is None:
+        _, err = process.communicate(timeout=600)
+        assert process.returncode == 0, err.decode()[-2000:]
+        return
+    deadline = time.time() + 300
+    while time.time() < deadline and process.poll() is None:
+        if kill_after_checkpoint.exists():
+            try:
+                if torch.load(kill_after_checkpoint, weights_only=False)["step"] >= step:
+                    break
+            except Exception:
+                pass
+        time.sleep(0.05)
+    assert process.poll() is None, "the run finished before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+
+
+@pytest.mark.parametrize("kind", ["il", "rl"])
+def test_a_run_killed_with_sigkill_resumes_to_the_same_weights(kind, il_planner, tmp_path):
+    head = '{"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}'
+    if kind == "il":
+        args = ["train-il", "--head-overrides", head, "--train-limit", "24", "--val-limit", "4", "--steps", "40", "--batch-size", "8",
+                "--eval-every", "20", "--checkpoint-every", "2", "--threads", "1", "--progress", "false"]
+    else:
+        args = ["train-rl", "--init", str(il_planner), "--scene-limit", "8", "--val-limit", "4", "--steps", "16", "--scenes-per-step", "2",
+                "--group-size", "4", "--eval-every", "8", "--checkpoint-every", "1", "--threads", "1", "--progress", "false"]
+    _run_cli(args + ["--out", str(tmp_path / "straight")])
+    killed = tmp_path / "killed"
+    _run_cli(args + ["--out", str(killed)], kill_after_checkpoint=killed / "checkpoint.pt", step=4)
+    assert torch.load(killed / "checkpoint.pt", weights_only=False)["step"] < (40 if kind == "il" else 16)
+    _run_cli(args + ["--out", str(killed)])
+    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(killed / "checkpoint.pt", weights_only=False)["model"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_ray_collector_path_runs(il_planner, tmp_path):
+    pytest.importorskip("ray", reason="ray is part of the test extras")
+    summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=2, scene_limit=8, val_limit=4, eval_every=2,
+                              collector="ray", out=str(tmp_path / "ray"), progress=False, threads=1))
+    assert summary["steps"] == 2 and np.isfinite(summary["best_val"])
+
+
+def test_il_then_rl_end_to_end_on_highway_plan(tmp_path):
+    il = train_il(ILConfig(branch="fast", head_overrides=TINY_HEAD, scenes="highway-24", val_scenes="highway-24", val_limit=6, steps=8,
+                           batch_size=8, eval_every=4, out=str(tmp_path / "il"), progress=False, threads=1))
+    assert 0.0 <= il["best_val_pdms"] <= 1.0
+    rl = refine(RLConfig(init=str(tmp_path / "il" / "best"), scenes="highway-24", val_scenes="highway-24", val_limit=6, steps=3,
+                         scenes_per_step=2, group_size=4, eval_every=3, out=str(tmp_path / "rl"), progress=False, threads=1))
+    log = (tmp_path / "rl" / "log.csv").read_text().splitlines()
+    assert len(log) == 1 + 1 + 3 and "train_PDMS" in log[0] and "loss_bc" in log[0]
+    assert 0.0 <= rl["best_val"] <= 1.0 and rl["plans_per_s"] > 0
