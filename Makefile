@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench install clean
+.PHONY: demo test bench bench-rl install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	@$(BIN)/python -m evaluation.bench
+
+bench-rl: $(STAMP)
+	@$(BIN)/python -m rl.bench_rl
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

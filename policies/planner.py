@@ -68,13 +68,30 @@ class DiffusionPlanner(nn.Module, Policy):
         self.register_buffer("alphas_cumprod", cosine_alphas_cumprod(dit.train_steps).float(), persistent=False)
 
     # --- inputs ---------------------------------------------------------------------------------
+    @torch.no_grad()
+    def backbone_tokens(self, obs: dict[str, torch.Tensor], batch_size: int = 64) -> torch.Tensor:
+        """Tokens [N, L, d] of a frozen backbone, in batches (to cache them for training)."""
+        self.backbone.eval()
+        n = len(next(iter(obs.values())))
+        return torch.cat([self.backbone({k: v[i:i + batch_size] for k, v in obs.items()}) for i in range(0, n, batch_size)])
+
     def tensors(self, obs_batch: ObsBatch) -> dict[str, torch.Tensor]:
         device = self.alphas_cumprod.device
         return {k: torch.as_tensor(np.asarray(v), dtype=torch.float32, device=device) for k, v in obs_batch.items()}
 
-    def encode(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """The conditioning of a chain: backbone tokens projected, pooled; status; history."""
-        tokens = self.backbone(obs)
+    def encode(self, obs: dict[str, torch.Tensor], groups: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
+        """The conditioning of a chain: backbone tokens projected, pooled; status; history.
+
+        `obs["backbone_tokens"]`, when present, replaces the backbone forward (a frozen backbone's
+        tokens computed once per scene); `groups` [B] (e.g. scene indices) encodes each distinct
+        observation once and shares it, as G samples of one scene need."""
+        if groups is not None:
+            _, inverse = torch.unique(groups, return_inverse=True)
+            first = torch.full((int(inverse.max()) + 1,), len(groups), dtype=torch.long)
+            first = first.scatter_reduce(0, inverse, torch.arange(len(groups)), reduce="amin")
+            cond = self.encode({k: v[first] for k, v in obs.items()})
+            return {k: v[inverse] for k, v in cond.items()}
+        tokens = obs["backbone_tokens"] if "backbone_tokens" in obs else self.backbone(obs)
         history = obs["ego_history"][:, :, :3].flatten(1)  # 4 poses (x, y, heading) in the current frame
         cond = self.head.condition(tokens, obs["ego_status"], history)
         cond["backbone_pooled"] = tokens.mean(dim=1)

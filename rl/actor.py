@@ -29,7 +29,8 @@ class DiffusionActor(TensorDictModuleBase):
         generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.calls)
         self.calls += 1
         obs = {k: tensordict[k] for k in self.in_keys}
-        cond = self.planner.encode(obs)
+        groups = tensordict["scene_index"] if "scene_index" in tensordict.keys() else None
+        cond = self.planner.encode(obs, groups)
         out = self.planner.sample(cond, eta=self.eta, generator=generator, std_floor=self.std_floor, noise_clip=self.noise_clip)
         tensordict.set("action", out["plans"].float())
         tensordict.set("chain", out["chain"])

@@ -41,7 +41,8 @@ def demonstrations(cache: SceneCache, progress: bool = True) -> TensorDict:
     return TensorDict(data, batch_size=[len(rows)])
 
 
-OBS_EXCLUDE = ("target", "scene_index")
+OBS_EXCLUDE = ("target", "scene_index", "chain", "chain_log_prob", "ref_chain", "bc_mask", "advantage", "action", "next",
+               "done", "terminated", "truncated", "NC", "DAC", "DDC", "EP", "TTC", "C", "TLC", "LK", "HC", "PDMS", "EPDMS")
 
 
 def observation_of(td: TensorDict) -> dict[str, torch.Tensor]:

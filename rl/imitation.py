@@ -25,7 +25,7 @@ from tqdm import tqdm
 from policies.branches import BRANCHES, OBSERVATION
 from policies.planner import DiffusionPlanner
 from rl.checkpoint import load_checkpoint, save_checkpoint
-from rl.data import demonstrations, evaluate_planner, scene_cache
+from rl.data import demonstrations, evaluate_planner, observation_of, scene_cache
 from rl.losses import DiffusionILLoss
 from rl.run_log import RunLog
 
@@ -98,6 +98,8 @@ def train_il(config: ILConfig) -> dict:
         ema = state["ema"]
         start, best = state["step"], state["best"]
     train = demonstrations(scene_cache(config.scenes, OBSERVATION, config.train_limit), config.progress)
+    if config.freeze_backbone:  # a frozen backbone's tokens are computed once, not every step
+        train.set("backbone_tokens", planner.backbone_tokens(observation_of(train)))
     val = scene_cache(config.val_scenes, OBSERVATION, config.val_limit)
     log = RunLog(out, resume_step=start)
     n = train.batch_size[0]

@@ -45,7 +45,8 @@ class DiffGRPOLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Needs the observation keys, `chain` [N, K+1, 8, 3], `advantage` [N] (or [N, 1]); with clipping
         `chain_log_prob` [N, K]; with BC `ref_chain` [N, K+1, 8, 3] and `bc_mask` [N]."""
-        cond = self.planner.encode(observation_of(tensordict))
+        groups = tensordict["scene_index"] if "scene_index" in tensordict.keys() else None
+        cond = self.planner.encode(observation_of(tensordict), groups)
         log_prob = self.planner.chain_log_prob(cond, tensordict["chain"], eta=1.0, std_floor=self.logprob_std_floor)  # [N, K]
         advantage = tensordict["advantage"].reshape(-1, 1).to(log_prob)
         weight = self.discount(log_prob.shape[1], log_prob.device)[None]

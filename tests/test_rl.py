@@ -119,3 +119,12 @@ def test_il_then_rl_end_to_end_on_highway_plan(tmp_path):
     log = (tmp_path / "rl" / "log.csv").read_text().splitlines()
     assert len(log) == 1 + 1 + 3 and "train_PDMS" in log[0] and "loss_bc" in log[0]
     assert 0.0 <= rl["best_val"] <= 1.0 and rl["plans_per_s"] > 0
+
+
+@pytest.mark.parametrize("env_name,scenes", [("HighwayPlan-v0", "highway-24"), ("NavsimPlan-v0", "synthetic-mini")])
+def test_sb3_ppo_baselines_train_in_flat_mode(env_name, scenes, tmp_path):
+    from rl.sb3_baselines import SB3Config, train_ppo
+
+    summary = train_ppo(SB3Config(env=env_name, scenes=scenes, total_timesteps=128, n_steps=64, batch_size=32, eval_episodes=5,
+                                  out=str(tmp_path / "ppo")))
+    assert 0.0 <= summary["eval_mean_reward"] <= 1.0 and (tmp_path / "ppo" / "ppo.zip").exists()
