@@ -50,14 +50,16 @@ def observation_of(td: TensorDict) -> dict[str, torch.Tensor]:
 
 
 @torch.no_grad()
-def evaluate_planner(planner: DiffusionPlanner, cache: SceneCache, version: str = "v1", batch_size: int = 64) -> dict[str, float]:
-    """Mean sub-scores of the planner's deterministic plans (eta = 0) over every scene of `cache`."""
+def evaluate_planner(planner: DiffusionPlanner, cache: SceneCache, version: str = "v1", batch_size: int = 64, eta: float = 0.0,
+                     seed: int = 0) -> dict[str, float]:
+    """Mean sub-scores of the planner's plans over every scene of `cache`: deterministic (eta = 0),
+    or ReCogDrive's stochastic evaluation (eta = 1, std floor 1e-4, noise clipped to 1), seeded."""
     planner.eval()
     totals: dict[str, list] = {}
     for start in range(0, len(cache), batch_size):
         entries = [cache.get(i) for i in range(start, min(start + batch_size, len(cache)))]
         obs = {key: np.stack([e.observation[key] for e in entries]) for key in entries[0].observation}
-        plans = planner.plan(obs)
+        plans = planner.plan(obs, eta=eta, seed=None if eta == 0 else seed * 1_000_003 + start)
         for result in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], version):
             for name in ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "PDMS", "EPDMS"):
                 totals.setdefault(name, []).append(float(getattr(result, name)[0]))

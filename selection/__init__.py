@@ -1,1 +1,1 @@
-"""navplan selection package."""
+"""Trajectory selection: candidates, the learned trajectory scorer, HybridDrive, DualDrive, oracles, gates."""

@@ -1,0 +1,64 @@
+"""DualDrive: the fast branch by default; the slow branch (and HybridDrive's selection over the 11
+candidates) only where the scorer's meta-score of the fast plan is below gamma. Counts slow calls
+and times each path (median over calls, after the first)."""
+
+from __future__ import annotations
+
+import time
+from typing import Optional, Sequence
+
+import numpy as np
+
+from envs.scene import Scene
+from policies.base import ObsBatch, Policy
+from selection.candidates import ALPHAS
+from selection.hybrid import HybridDrive
+from selection.scorer import TrajectoryScorer
+
+
+class DualDrive(Policy):
+    def __init__(self, fast: Policy, slow: Policy, scorer: TrajectoryScorer, gamma: float, alphas=ALPHAS, name: str = "dualdrive"):
+        self.fast, self.slow, self.scorer, self.gamma, self.name = fast, slow, scorer, float(gamma), name
+        self.hybrid = HybridDrive([fast, slow], scorer, alphas)
+        self.requires_scene = fast.requires_scene or slow.requires_scene
+        self.calls = 0
+        self.slow_calls = 0
+        self.fast_seconds: list[float] = []
+        self.slow_seconds: list[float] = []
+
+    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+        start = time.perf_counter()
+        fast = np.asarray(self.fast.plan(obs_batch, scenes if self.fast.requires_scene else None), dtype=np.float64)
+        meta = self.scorer.score(obs_batch, fast[:, None])["meta"][:, 0]
+        fast_done = time.perf_counter()
+        out = fast.copy()
+        fallback = np.flatnonzero(meta < self.gamma)
+        self.calls += len(fast)
+        if len(fallback):
+            sub = {k: v[fallback] for k, v in obs_batch.items()}
+            sub_scenes = None if scenes is None else [scenes[i] for i in fallback]
+            slow = np.asarray(self.slow.plan(sub, sub_scenes if self.slow.requires_scene else None), dtype=np.float64)
+            from selection.hybrid import hybrid_candidates
+
+            out[fallback] = self.hybrid.select(sub, hybrid_candidates([fast[fallback], slow], self.hybrid.alphas))
+            self.slow_calls += len(fallback)
+        end = time.perf_counter()
+        per = (fast_done - start) / len(fast)
+        self.fast_seconds.extend([per] * (len(fast) - len(fallback)))
+        if len(fallback):
+            self.slow_seconds.extend([per + (end - fast_done) / len(fallback)] * len(fallback))
+        self.last_fallback = fallback
+        return out
+
+    @property
+    def slow_share(self) -> float:
+        return self.slow_calls / self.calls if self.calls else 0.0
+
+    def latency_ms(self) -> dict[str, float]:
+        """Median per-scene latency of each path and the mean over all scenes so far."""
+        fast = self.fast_seconds[1:] or self.fast_seconds
+        slow = self.slow_seconds[1:] or self.slow_seconds
+        every = self.fast_seconds + self.slow_seconds
+        return {"fast_ms": 1000 * float(np.median(fast)) if fast else float("nan"),
+                "slow_ms": 1000 * float(np.median(slow)) if slow else float("nan"),
+                "mean_ms": 1000 * float(np.mean(every)) if every else float("nan")}

@@ -1,0 +1,34 @@
+"""Best-of-n oracles: the candidate the true PDM scorer rates highest (an upper bound for any
+selector over the same candidates). Needs the true scenes."""
+
+from __future__ import annotations
+
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from envs.scene import Scene
+from envs.scoring.cache import ScoringCache
+from envs.scoring.scorer import score_many
+from policies.base import ObsBatch, Policy
+
+
+def oracle_select(scenes: Sequence[Scene | ScoringCache], candidates: np.ndarray, version: str = "v1") -> tuple[np.ndarray, np.ndarray]:
+    """(best plans [B, 8, 3], their true scores [B]) among candidates [B, C, 8, 3]."""
+    results = score_many(list(zip(scenes, candidates)), version)
+    rewards = np.stack([r.reward for r in results])  # [B, C]
+    best = np.argmax(rewards, axis=1)
+    return candidates[np.arange(len(candidates)), best], rewards[np.arange(len(candidates)), best]
+
+
+class BestOfN(Policy):
+    """Best of the candidates that `candidates(obs_batch, scenes) -> [B, C, 8, 3]` proposes."""
+
+    requires_scene = True
+
+    def __init__(self, candidates: Callable[[ObsBatch, Sequence[Scene]], np.ndarray], version: str = "v1", name: str = "oracle"):
+        self.candidates, self.version, self.name = candidates, version, name
+
+    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+        scenes = self._scenes(obs_batch, scenes)
+        return oracle_select(scenes, np.asarray(self.candidates(obs_batch, scenes), dtype=np.float64), self.version)[0]

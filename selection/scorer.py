@@ -1,0 +1,108 @@
+"""The learned trajectory scorer: predicts a plan's PDMS sub-scores from the scene and the plan,
+and composes them into a meta-score with PDMS's structure (`spec` section RQ3 of the paper).
+
+A scene encoder (any `policies` backbone) gives tokens; an MLP embeds the plan's waypoints into a
+query; attention from the query to the scene tokens gives a plan-conditioned feature; one head
+per sub-score: BCE for the binary / ternary ones (NC, DAC, DDC, TTC, C; soft targets in
+{0, 0.5, 1}), regression for EP. Meta-score = NC x DAC x (5 EP + 5 TTC + 2 C) / 12 on the
+predicted probabilities.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from envs.atomic import atomic_path
+from policies.backbones import make_backbone
+from policies.diffusion import normalize_trajectory
+
+BINARY = ("NC", "DAC", "DDC", "TTC", "C")
+REGRESSION = ("EP",)
+HEADS = BINARY + REGRESSION
+
+
+@dataclass(frozen=True)
+class ScorerConfig:
+    backbone: str = "vector_small"
+    """Scene encoder: a `policies.backbones` name."""
+    backbone_kwargs: dict = field(default_factory=dict)
+    width: int = 128
+    heads: int = 4
+
+
+def meta_score(parts: dict[str, torch.Tensor]) -> torch.Tensor:
+    """PDMS's structure on predicted sub-scores: multipliers times the weighted mean."""
+    return parts["NC"] * parts["DAC"] * (5 * parts["EP"] + 5 * parts["TTC"] + 2 * parts["C"]) / 12
+
+
+class TrajectoryScorer(nn.Module):
+    def __init__(self, config: ScorerConfig = ScorerConfig()):
+        super().__init__()
+        self.config = config
+        self.encoder = make_backbone(config.backbone, **config.backbone_kwargs)
+        w = config.width
+        self.project = nn.Linear(self.encoder.dim, w)
+        self.plan_embed = nn.Sequential(nn.Linear(24, w), nn.GELU(), nn.Linear(w, w))
+        self.attend = nn.MultiheadAttention(w, config.heads, batch_first=True)
+        self.trunk = nn.Sequential(nn.LayerNorm(2 * w), nn.Linear(2 * w, w), nn.GELU())
+        self.heads = nn.ModuleDict({name: nn.Linear(w, 1) for name in HEADS})
+
+    def forward(self, obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[str, torch.Tensor]:
+        """obs [B, ...], plans [B, C, 8, 3] (metres) -> logits / values [B, C] per sub-score."""
+        b, c = plans.shape[:2]
+        tokens = self.project(self.encoder(obs))  # [B, L, w]
+        query = self.plan_embed(normalize_trajectory(plans).flatten(2))  # [B, C, w]
+        attended, _ = self.attend(query, tokens, tokens)
+        feature = self.trunk(torch.cat([query, attended], dim=-1))
+        return {name: head(feature).squeeze(-1) for name, head in self.heads.items()}
+
+    def predict(self, obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Predicted sub-scores in [0, 1] and the meta-score, [B, C] each."""
+        raw = self(obs, plans)
+        parts = {name: torch.sigmoid(raw[name]) for name in HEADS}
+        parts["meta"] = meta_score(parts)
+        return parts
+
+    def loss(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, targets: dict[str, torch.Tensor]) -> torch.Tensor:
+        raw = self(obs, plans)
+        bce = sum(F.binary_cross_entropy_with_logits(raw[n], targets[n]) for n in BINARY)
+        mse = sum(F.mse_loss(torch.sigmoid(raw[n]), targets[n]) for n in REGRESSION)
+        return bce + 5.0 * mse
+
+    @torch.no_grad()
+    def score(self, obs_batch: dict[str, np.ndarray], plans: np.ndarray) -> dict[str, np.ndarray]:
+        """numpy in, numpy out: plans [B, C, 8, 3] -> sub-scores and `meta` [B, C]."""
+        self.eval()
+        obs = {k: torch.as_tensor(np.asarray(v), dtype=torch.float32) for k, v in obs_batch.items()}
+        out = self.predict(obs, torch.as_tensor(np.asarray(plans), dtype=torch.float32))
+        return {k: v.numpy().astype(np.float64) for k, v in out.items()}
+
+    def save(self, folder: str | Path) -> Path:
+        from safetensors.torch import save_file
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(folder / "scorer.safetensors", suffix=".safetensors") as tmp:
+            save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(tmp))
+        with atomic_path(folder / "config.json") as tmp:
+            tmp.write_text(json.dumps(dataclasses.asdict(self.config)))
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "TrajectoryScorer":
+        from safetensors.torch import load_file
+
+        folder = Path(folder)
+        if not (folder / "config.json").exists():
+            raise FileNotFoundError(f"{folder / 'config.json'} is missing: not a saved TrajectoryScorer")
+        scorer = cls(ScorerConfig(**json.loads((folder / "config.json").read_text())))
+        scorer.load_state_dict(load_file(str(folder / "scorer.safetensors")))
+        return scorer
