@@ -1,0 +1,121 @@
+"""Training data and training for the learned trajectory scorer, on `synthetic-train` only:
+plans of the branches, their interpolations and random perturbations, labelled by the PDM scorer
+in one batched call per scene."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from envs.scene_cache import SceneCache
+from envs.scoring.scorer import score_many
+from policies.base import Policy
+from rl.checkpoint import save_checkpoint
+from selection.candidates import interpolate
+from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
+
+
+def perturb(plans: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """[B, 8, 3] -> [B, count, 8, 3]: speed scaled (0.6-1.4x) and a lateral drift growing with time."""
+    b = len(plans)
+    t = (np.arange(1, 9) / 8.0)[None, None, :]
+    scale = rng.uniform(0.6, 1.4, (b, count, 1))
+    lateral = rng.normal(0.0, 1.5, (b, count, 1)) * t**2
+    out = np.repeat(plans[:, None], count, axis=1)
+    out[..., 0] = plans[:, None, :, 0] * scale
+    out[..., 1] = plans[:, None, :, 1] + lateral
+    out[..., 2] = plans[:, None, :, 2] + np.arctan(2 * lateral / np.maximum(out[..., 0], 1.0)) * 0.5
+    return out
+
+
+def candidate_set(branches: Sequence[Policy], obs: dict, scenes, rng: np.random.Generator, perturbations: int) -> np.ndarray:
+    plans = [np.asarray(b.plan(obs, scenes if b.requires_scene else None), dtype=np.float64) for b in branches]
+    parts = [interpolate(plans[0], plans[1]) if len(plans) > 1 else plans[0][:, None]]
+    parts += [p[:, None] for p in plans[2:]]
+    parts.append(perturb(plans[0], perturbations // 2, rng))
+    parts.append(perturb(plans[-1], perturbations - perturbations // 2, rng))
+    return np.concatenate(parts, axis=1)
+
+
+def build_dataset(branches: Sequence[Policy], cache: SceneCache, perturbations: int = 6, seed: int = 0, batch: int = 64,
+                  progress: bool = True) -> dict:
+    """obs (numpy, [S, ...]), plans [S, C, 8, 3], labels {sub-score: [S, C]} from the true scorer."""
+    rng = np.random.default_rng(seed)
+    obs_rows, plan_rows, labels = [], [], {name: [] for name in HEADS}
+    for start in tqdm(range(0, len(cache), batch), desc="scorer data", disable=not progress):
+        entries = [cache.get(i) for i in range(start, min(start + batch, len(cache)))]
+        obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+        scenes = [e.cache.scene for e in entries]
+        candidates = candidate_set(branches, obs, scenes, rng, perturbations)
+        results = score_many([(e.cache, c) for e, c in zip(entries, candidates)], "v1")
+        obs_rows.append(obs)
+        plan_rows.append(candidates)
+        for name in HEADS:
+            labels[name].append(np.stack([getattr(r, name) for r in results]))
+    return {"obs": {k: np.concatenate([o[k] for o in obs_rows]) for k in obs_rows[0]}, "plans": np.concatenate(plan_rows),
+            "labels": {k: np.concatenate(v) for k, v in labels.items()}}
+
+
+@dataclass(frozen=True)
+class ScorerTrainConfig:
+    epochs: int = 20
+    batch_size: int = 32
+    lr: float = 1e-3
+    seed: int = 0
+    threads: int = 2
+    out: str = "results/scorer"
+    progress: bool = True
+
+
+def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), scorer_config: ScorerConfig = ScorerConfig()) -> TrajectoryScorer:
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    scorer = TrajectoryScorer(scorer_config)
+    optimizer = torch.optim.AdamW(scorer.parameters(), lr=config.lr, weight_decay=1e-4)
+    obs = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data["obs"].items()}
+    plans = torch.as_tensor(data["plans"], dtype=torch.float32)
+    labels = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data["labels"].items()}
+    n = len(plans)
+    steps = 0
+    for epoch in tqdm(range(config.epochs), desc="scorer", disable=not config.progress):
+        order = torch.as_tensor(np.random.default_rng([config.seed, epoch]).permutation(n))
+        scorer.train()
+        for i in range(0, n, config.batch_size):
+            idx = order[i:i + config.batch_size]
+            loss = scorer.loss({k: v[idx] for k, v in obs.items()}, plans[idx], {k: v[idx] for k, v in labels.items()})
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(scorer.parameters(), 1.0)
+            optimizer.step()
+            steps += 1
+        save_checkpoint(Path(config.out) / "checkpoint.pt", {"model": scorer.state_dict(), "epoch": epoch + 1})
+    scorer.save(config.out)
+    (Path(config.out) / "train.json").write_text(json.dumps({"config": dataclasses.asdict(config), "steps": steps, "samples": int(n)}))
+    return scorer
+
+
+def scorer_quality(scorer: TrajectoryScorer, data: dict) -> dict:
+    """Per sub-score: ROC AUC of the binary heads (where both classes occur), MAE of EP, and the
+    rank correlation of the meta-score with the true PDMS."""
+    from scipy.stats import spearmanr
+    from sklearn.metrics import roc_auc_score
+
+    predicted = scorer.score(data["obs"], data["plans"])
+    out = {}
+    for name in HEADS:
+        truth, guess = data["labels"][name].ravel(), predicted[name].ravel()
+        if name == "EP":
+            out["EP_mae"] = float(np.mean(np.abs(truth - guess)))
+        elif len(np.unique(truth >= 0.75)) == 2:
+            out[f"{name}_auc"] = float(roc_auc_score(truth >= 0.75, guess))
+    labels = data["labels"]
+    pdms = labels["NC"] * labels["DAC"] * (5 * labels["EP"] + 5 * labels["TTC"] + 2 * labels["C"]) / 12
+    out["meta_spearman"] = float(spearmanr(pdms.ravel(), predicted["meta"].ravel()).statistic)
+    return out

@@ -1,0 +1,131 @@
+"""Selection wrappers: candidates, the learned scorer, HybridDrive, DualDrive, oracles, gates."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import envs  # noqa: F401
+from policies.base import Policy, stack_observations
+from policies.branches import OBSERVATION
+from policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
+from rl.data import scene_cache
+from selection.candidates import candidate_alphas, interpolate
+from selection.dual import DualDrive
+from selection.gates import fast_prior_fallback, indicators, learned_gate, more_unique_wins, pair_features, shared_dominant
+from selection.hybrid import HybridDrive, hybrid_candidates
+from selection.oracle import BestOfN, oracle_select
+from selection.scorer import TrajectoryScorer
+from selection.train_scorer import ScorerTrainConfig, build_dataset, scorer_quality, train_scorer
+
+torch.set_num_threads(1)
+
+
+class CountingPolicy(Policy):
+    def __init__(self, inner: Policy, name: str):
+        self.inner, self.name, self.requires_scene, self.calls = inner, name, inner.requires_scene, 0
+
+    def plan(self, obs_batch, scenes=None):
+        self.calls += len(obs_batch["ego_status"])
+        return self.inner.plan(obs_batch, scenes)
+
+
+@pytest.fixture(scope="module")
+def setting(tmp_path_factory):
+    cache = scene_cache("synthetic-mini", OBSERVATION, 12)
+    entries = [cache.get(i) for i in range(len(cache))]
+    obs = stack_observations([e.observation for e in entries])
+    scenes = [e.cache.scene for e in entries]
+    data = build_dataset([ConstantVelocityPolicy(), PDMClosedPolicy()], cache, perturbations=4, progress=False)
+    scorer = train_scorer(data, ScorerTrainConfig(epochs=3, out=str(tmp_path_factory.mktemp("scorer")), progress=False, threads=1))
+    return {"obs": obs, "scenes": scenes, "scorer": scorer, "data": data}
+
+
+def test_candidates_interpolate_with_both_endpoints_and_circular_headings():
+    a = np.zeros((2, 8, 3))
+    b = np.zeros((2, 8, 3))
+    a[..., 0], b[..., 0] = 10.0, 20.0
+    a[..., 2], b[..., 2] = np.pi - 0.1, -np.pi + 0.1  # across the +-pi seam
+    c = interpolate(a, b)
+    assert c.shape == (2, 11, 8, 3) and list(candidate_alphas()) == [1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.0]
+    np.testing.assert_allclose(c[:, 0], a)
+    np.testing.assert_allclose(c[:, -1], b)
+    np.testing.assert_allclose(c[0, 5, 0, 0], 15.0)
+    assert np.all(np.abs(np.cos(c[..., 2]) + 1) < 0.03)  # every heading stays near pi, none swings through 0
+
+
+def test_scorer_predicts_every_subscore_and_a_pdms_shaped_meta_score(setting):
+    out = setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12])
+    assert set(out) == {"NC", "DAC", "DDC", "TTC", "C", "EP", "meta"}
+    assert all(v.shape == (12, setting["data"]["plans"].shape[1]) and np.all((v >= 0) & (v <= 1)) for v in out.values())
+    np.testing.assert_allclose(out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5)
+    quality = scorer_quality(setting["scorer"], setting["data"])
+    assert "EP_mae" in quality and -1 <= quality["meta_spearman"] <= 1
+
+
+def test_hybriddrive_selects_among_its_candidates(setting):
+    fast, slow = ConstantVelocityPolicy(), PDMClosedPolicy()
+    hybrid = HybridDrive([fast, slow], setting["scorer"])
+    plans = hybrid.plan(setting["obs"], setting["scenes"])
+    candidates = hybrid_candidates([fast.plan(setting["obs"]), slow.plan(setting["obs"], setting["scenes"])])
+    assert plans.shape == (12, 8, 3) and hybrid.requires_scene
+    np.testing.assert_array_equal(plans, candidates[np.arange(12), hybrid.last_choice])
+
+
+def test_dualdrive_never_calls_slow_above_gamma_and_composes_over_hybrids(setting):
+    scorer = setting["scorer"]
+    fast = CountingPolicy(ConstantVelocityPolicy(), "fast")
+    slow = CountingPolicy(PDMClosedPolicy(), "slow")
+    meta = scorer.score(setting["obs"], fast.inner.plan(setting["obs"])[:, None])["meta"][:, 0]
+    never = DualDrive(fast, slow, scorer, gamma=-1.0)
+    np.testing.assert_array_equal(never.plan(setting["obs"], setting["scenes"]), fast.inner.plan(setting["obs"]))
+    assert slow.calls == 0 and never.slow_share == 0.0
+    gamma = float(np.median(meta))
+    dual = DualDrive(fast, slow, scorer, gamma=gamma)
+    dual.plan(setting["obs"], setting["scenes"])
+    assert slow.calls == int(np.sum(meta < gamma)) == dual.slow_calls
+    assert set(dual.last_fallback) == set(np.flatnonzero(meta < gamma))
+    assert np.isfinite(dual.latency_ms()["mean_ms"])
+    nested = DualDrive(HybridDrive([ConstantVelocityPolicy(), LogReplayPolicy()], scorer), HybridDrive([PDMClosedPolicy(), LogReplayPolicy()], scorer),
+                       scorer, gamma=1.1)
+    assert nested.plan(setting["obs"], setting["scenes"]).shape == (12, 8, 3) and nested.slow_share == 1.0
+
+
+def test_the_oracle_bounds_every_selector_on_the_same_candidates(setting):
+    from envs.scoring.scorer import score_many
+
+    fast, slow = ConstantVelocityPolicy(), PDMClosedPolicy()
+    candidates = hybrid_candidates([fast.plan(setting["obs"]), slow.plan(setting["obs"], setting["scenes"])])
+    _, best = oracle_select(setting["scenes"], candidates)
+    chosen = HybridDrive([fast, slow], setting["scorer"]).plan(setting["obs"], setting["scenes"])
+    hybrid_scores = np.array([r.PDMS[0] for r in score_many([(s, p[None]) for s, p in zip(setting["scenes"], chosen)])])
+    assert np.all(best >= hybrid_scores - 1e-12)
+    every = np.stack([r.PDMS for r in score_many(list(zip(setting["scenes"], candidates)))])
+    assert np.all(best[:, None] >= every - 1e-12)
+    oracle = BestOfN(lambda obs, scenes: candidates)
+    assert oracle.requires_scene and oracle.plan(setting["obs"], setting["scenes"]).shape == (12, 8, 3)
+
+
+def test_rule_based_gates_follow_the_papers_formulas():
+    slow = indicators(np.array([4.0, 1.0, 9.0]), np.array([1.0, 4.0, 1.0]))
+    fast = indicators(np.array([1.0, 1.0, 9.0]), np.array([1.0, 1.0, 9.0]))
+    assert more_unique_wins(slow, fast).tolist() == [False, True, False]
+    d_bar = (slow["d"] + fast["d"]) / 2
+    high = shared_dominant(slow, fast, tau=0.0)  # every scene shared-dominant: compare r_s
+    assert high.tolist() == (slow["r_s"] - fast["r_s"] > 0).tolist()
+    assert not fast_prior_fallback(slow, fast, tau=0.7, tau_strong=float(d_bar.max()) + 0.1).any()
+
+
+def test_learned_gates_fit_on_pair_features():
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(80, 6)), rng.normal(size=(80, 6))
+    label = (x[:, 0] - y[:, 0]) > 0
+    features = pair_features(x, y)
+    assert features.shape == (80, 18)
+    for kind in ("random_forest", "gradient_boosting", "mlp"):
+        gate = learned_gate(kind).fit(features[:60], label[:60])
+        assert gate.predict(features[60:]).shape == (20,)
+    with pytest.raises(ValueError, match="unknown gate"):
+        learned_gate("svm")
