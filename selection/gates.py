@@ -59,3 +59,56 @@ def learned_gate(kind: str, seed: int = 0):
     if kind == "mlp":
         return make_pipeline(StandardScaler(), MLPClassifier(hidden_layer_sizes=(128, 64), random_state=seed, max_iter=500, early_stopping=True))
     raise ValueError(f"unknown gate {kind!r}; known: random_forest, gradient_boosting, mlp")
+
+
+class AttentionGate:
+    """Token-aware gate: a self-attention encoder over the slow branch's tokens, cross-attention
+    with the fast branch's global feature as the query, an MLP head (BCE). `fit` / `predict` like
+    the scikit-learn gates; inputs are (slow tokens [N, L, d], fast feature [N, e])."""
+
+    def __init__(self, width: int = 64, heads: int = 4, epochs: int = 30, lr: float = 1e-3, seed: int = 0):
+        self.width, self.heads, self.epochs, self.lr, self.seed = width, heads, epochs, lr, seed
+        self.model = None
+
+    def _build(self, token_dim: int, feature_dim: int):
+        import torch
+        from torch import nn
+
+        class Net(nn.Module):
+            def __init__(s):
+                super().__init__()
+                s.tokens = nn.Linear(token_dim, self.width)
+                s.query = nn.Linear(feature_dim, self.width)
+                s.encoder = nn.TransformerEncoder(nn.TransformerEncoderLayer(self.width, self.heads, 2 * self.width, 0.0, batch_first=True),
+                                                  1, enable_nested_tensor=False)
+                s.cross = nn.MultiheadAttention(self.width, self.heads, batch_first=True)
+                s.head = nn.Sequential(nn.LayerNorm(self.width), nn.Linear(self.width, self.width), nn.GELU(), nn.Linear(self.width, 1))
+
+            def forward(s, tokens, feature):
+                keys = s.encoder(s.tokens(tokens))
+                attended, _ = s.cross(s.query(feature)[:, None], keys, keys)
+                return s.head(attended[:, 0]).squeeze(-1)
+
+        torch.manual_seed(self.seed)
+        return Net()
+
+    def fit(self, inputs, labels):
+        import torch
+
+        tokens, feature = (torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in inputs)
+        y = torch.as_tensor(np.asarray(labels), dtype=torch.float32)
+        self.model = self._build(tokens.shape[-1], feature.shape[-1])
+        optimizer = torch.optim.AdamW(self.model.parameters(), lr=self.lr)
+        for _ in range(self.epochs):
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(self.model(tokens, feature), y)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        return self
+
+    def predict(self, inputs) -> np.ndarray:
+        import torch
+
+        tokens, feature = (torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in inputs)
+        with torch.no_grad():
+            return (self.model(tokens, feature) > 0).numpy()

@@ -129,3 +129,14 @@ def test_learned_gates_fit_on_pair_features():
         assert gate.predict(features[60:]).shape == (20,)
     with pytest.raises(ValueError, match="unknown gate"):
         learned_gate("svm")
+
+
+def test_attention_gate_learns_a_token_rule():
+    from selection.gates import AttentionGate
+
+    rng = np.random.default_rng(1)
+    tokens = rng.normal(size=(120, 5, 8)).astype(np.float32)
+    feature = rng.normal(size=(120, 4)).astype(np.float32)
+    label = tokens[:, :, 0].mean(axis=1) > 0
+    gate = AttentionGate(epochs=150).fit((tokens[:90], feature[:90]), label[:90])
+    assert np.mean(gate.predict((tokens[90:], feature[90:])) == label[90:]) > 0.7
