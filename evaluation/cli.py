@@ -45,6 +45,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", default="human", choices=("human", "constant_velocity", "pdm_closed"))
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
+    p = sub.add_parser("benchmark", help="evaluate a policy scene by scene into parquet (resumable), with summary tables")
+    p.add_argument("--policy", required=True, help="constant_velocity | human | pdm_closed | a saved planner folder")
+    p.add_argument("--scenes", default="synthetic-test", help="split name, highway-N, data folder, JSON or .npz store")
+    p.add_argument("--out", default="results/benchmark.parquet", help="results parquet (tables are written beside it)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--ray", default=None, metavar="ADDRESS", help="run the chunks on a Ray cluster (e.g. auto or ray://host:10001)")
+    p.add_argument("--limit", type=int, default=None, help="only the first N scenes")
+
     from rl.config_cli import add_config_arguments
     from rl.imitation import ILConfig
     from rl.refine import RLConfig
@@ -81,6 +89,10 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.evaluate import run_evaluate
 
         return run_evaluate(args.source, args.path, args.policy, args.json)
+    if args.command == "benchmark":
+        from evaluation.benchmark import run_benchmark
+
+        return run_benchmark(args.policy, args.scenes, args.out, args.workers, args.ray, args.limit)
     if args.command in ("train-il", "train-rl"):
         from rl.config_cli import config_from_args
 

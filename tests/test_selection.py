@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -14,11 +13,22 @@ from policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClos
 from rl.data import scene_cache
 from selection.candidates import candidate_alphas, interpolate
 from selection.dual import DualDrive
-from selection.gates import fast_prior_fallback, indicators, learned_gate, more_unique_wins, pair_features, shared_dominant
+from selection.gates import (
+    fast_prior_fallback,
+    indicators,
+    learned_gate,
+    more_unique_wins,
+    pair_features,
+    shared_dominant,
+)
 from selection.hybrid import HybridDrive, hybrid_candidates
 from selection.oracle import BestOfN, oracle_select
-from selection.scorer import TrajectoryScorer
-from selection.train_scorer import ScorerTrainConfig, build_dataset, scorer_quality, train_scorer
+from selection.train_scorer import (
+    ScorerTrainConfig,
+    build_dataset,
+    scorer_quality,
+    train_scorer,
+)
 
 torch.set_num_threads(1)
 
