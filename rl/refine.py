@@ -89,8 +89,7 @@ def make_collector(config: RLConfig, actor: DiffusionActor, env_kwargs: dict, st
                                  total_frames=frames * (config.steps - start), num_collectors=1, collector_class=Collector,
                                  collector_kwargs={"auto_register_policy_transforms": False},
                                  ray_init_config={"num_cpus": max(2, config.threads), "include_dashboard": False, "log_to_driver": False})
-        collector.update_policy_weights_()  # the remote copy starts from the loaded weights
-        return collector, None
+        return collector, None  # the remote copy is pickled with the loaded weights; updates sync after each step
     if config.collector != "local":
         raise ValueError(f"collector must be 'local' or 'ray', got {config.collector!r}")
     env = PlanningEnv(**env_kwargs, resets=start)
