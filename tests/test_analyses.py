@@ -1,0 +1,57 @@
+"""Known-answer tests of the representation and behaviour analyses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import ortho_group
+
+from evaluation.behavior import (
+    advantage,
+    behaviour_statistics,
+    decisive_wins,
+    win_table,
+)
+from evaluation.representation import linear_cka, pca_whitened_cca
+
+
+def test_cka_is_one_on_itself_and_invariant_to_rotation_and_scale():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(200, 16))
+    assert linear_cka(x, x) == pytest.approx(1.0)
+    rotation = ortho_group.rvs(16, random_state=1)
+    assert linear_cka(x, 3.7 * x @ rotation) == pytest.approx(1.0)
+    assert linear_cka(x, rng.normal(size=(200, 16))) < 0.2
+
+
+def test_cca_recovers_planted_canonical_correlations():
+    rng = np.random.default_rng(2)
+    n, rho = 20000, np.array([0.95, 0.7, 0.3])
+    z = rng.normal(size=(n, 3))
+    a = z
+    b = rho * z + np.sqrt(1 - rho**2) * rng.normal(size=(n, 3))
+    # well-conditioned mixing, so that every planted direction survives the 99 %-variance PCA
+    x = np.concatenate([a, rng.normal(size=(n, 2))], axis=1) @ (np.diag([1.0, 2.0, 0.5, 1.5, 1.0]) @ ortho_group.rvs(5, random_state=3))
+    y = np.concatenate([b, rng.normal(size=(n, 3))], axis=1) @ (np.diag([2.0, 1.0, 1.0, 0.7, 1.2, 1.0]) @ ortho_group.rvs(6, random_state=4))
+    result = pca_whitened_cca(x, y)
+    np.testing.assert_allclose(result.correlations[:3], rho, atol=0.02)
+    assert result.count_above(0.8) == 1 and result.mean_at(2) == pytest.approx((0.95 + 0.7) / 2, abs=0.02)
+
+
+def test_win_counting_on_a_hand_made_table():
+    a = np.array([[0.9, 0.5, 0.1, 0.8], [0.95, 0.5, 0.2, 0.2]])  # 2 seeds x 4 scenes
+    b = np.array([[0.1, 0.5, 0.9, 0.1], [0.2, 0.4, 0.9, 0.9]])
+    np.testing.assert_allclose(advantage(a, b), [0.775, 0.05, -0.75, 0.0], atol=1e-12)
+    assert decisive_wins(a, b, 0.5) == {"a": 1, "b": 1}  # scene 3 flips between seeds: no decisive win
+    assert decisive_wins(a, b, 0.9) == {"a": 0, "b": 0}
+    table = win_table(a, b, [("simple_lane_keep",), ("simple_lane_keep",), ("cyclist",), ("cyclist", "simple_lane_keep")], {"simple_lane_keep"})
+    assert table[0.5]["simple"] == {"a": 1, "b": 0} and table[0.5]["complex"] == {"a": 0, "b": 1}
+
+
+def test_behaviour_statistics_of_known_plans():
+    plans = np.zeros((1, 8, 3))
+    plans[0, :, 0] = np.cumsum([5.0] * 4 + [2.5] * 4)  # 10 m/s, then 5 m/s from t = 2.5 s
+    stats = behaviour_statistics(plans)
+    assert stats["path_length"] == pytest.approx(30.0) and stats["mean_speed"] == pytest.approx(7.5)
+    assert stats["min_long_accel"] == pytest.approx(-10.0) and stats["hard_brake_segments"] == 1
+    assert stats["cumulative_deceleration"] == pytest.approx(5.0)
