@@ -55,3 +55,38 @@ def test_behaviour_statistics_of_known_plans():
     assert stats["path_length"] == pytest.approx(30.0) and stats["mean_speed"] == pytest.approx(7.5)
     assert stats["min_long_accel"] == pytest.approx(-10.0) and stats["hard_brake_segments"] == 1
     assert stats["cumulative_deceleration"] == pytest.approx(5.0)
+
+
+def _planted(n=2000, seed=0):
+    rng = np.random.default_rng(seed)
+    shared, ux, uy = rng.normal(size=(n, 4)), rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    x = np.concatenate([shared, ux], axis=1) @ rng.normal(size=(6, 12)) + 0.05 * rng.normal(size=(n, 12))
+    y = np.concatenate([shared, uy], axis=1) @ rng.normal(size=(6, 10)) + 0.05 * rng.normal(size=(n, 10))
+    return x, y, ux, uy
+
+
+def test_sae_separates_planted_shared_and_unique_factors():
+    import torch
+
+    from evaluation.sae import (
+        SAEConfig,
+        contributions,
+        sae_metrics,
+        shuffled_control,
+        train_sae,
+    )
+
+    x, y, ux, uy = _planted()
+    torch.set_num_threads(1)
+    config = SAEConfig(shared_dim=4, unique_dim=2)
+    model, sx, sy = train_sae(x, y, config)
+    metrics = sae_metrics(model, sx, sy, x, y)
+    for side in ("x", "y"):
+        assert metrics[f"r2_cross_{side}"] >= 0.9 * metrics[f"r2_shared_{side}"]
+        assert metrics[f"r2_full_{side}"] > 0.9
+    with torch.no_grad():
+        _, zux, _, zuy = model.latents(torch.as_tensor(sx(x), dtype=torch.float32), torch.as_tensor(sy(y), dtype=torch.float32))
+    assert linear_cka(zux.numpy(), ux) >= 0.9 and linear_cka(zuy.numpy(), uy) >= 0.9
+    control = shuffled_control(x, y, config)
+    assert control["cka_shared"] <= 0.5 * metrics["cka_shared"]
+    assert set(contributions(model, sx(x), sy(y))) == {"x_s", "x_u", "y_s", "y_u"}
