@@ -150,3 +150,20 @@ def test_attention_gate_learns_a_token_rule():
     label = tokens[:, :, 0].mean(axis=1) > 0
     gate = AttentionGate(epochs=150).fit((tokens[:90], feature[:90]), label[:90])
     assert np.mean(gate.predict((tokens[90:], feature[90:])) == label[90:]) > 0.7
+
+
+def test_selection_experiment_writes_the_table(tmp_path):
+    import json
+
+    from rl.imitation import make_planner
+    from selection.experiment import run_selection
+
+    for name in ("fast", "slow"):
+        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
+    result = run_selection(str(tmp_path / "fast"), str(tmp_path / "slow"), out=str(tmp_path / "selection.json"), train_limit=16,
+                           eval_limit=16, scorer_epochs=1, threads=1)
+    rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
+    assert {"fast", "slow", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
+    assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
+    assert rows["oracle_best_of_11"]["PDMS"] >= max(r["PDMS"] for r in rows.values()) - 1e-12
+    assert rows["dualdrive"]["slow_share"] <= 0.3 and result["scenes"] == 16
