@@ -98,6 +98,11 @@ class NavsimPlanVectorEnv(VectorEnv):
         return self._score_batch(self._entries, plans)
 
     @property
+    def current_indices(self) -> list[int]:
+        """Source indices of the scenes the envs are on (equal within a group)."""
+        return [] if self._entries is None else [entry.index for entry in self._entries]
+
+    @property
     def current_scenes(self) -> list:
         """The scenes the envs are on (for policies with `requires_scene`)."""
         return [] if self._entries is None else [entry.cache.scene for entry in self._entries]

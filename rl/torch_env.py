@@ -59,7 +59,7 @@ class PlanningEnv(EnvBase):
 
     def _obs_td(self, obs: dict[str, np.ndarray]) -> TensorDict:
         data = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in obs.items()}
-        data["scene_index"] = torch.as_tensor([e.index for e in self.vector._entries], dtype=torch.int64)
+        data["scene_index"] = torch.as_tensor(self.vector.current_indices, dtype=torch.int64)
         data.update({name: torch.zeros(self.batch_size) for name in self.score_names})
         return TensorDict(data, batch_size=self.batch_size)
 

@@ -128,3 +128,22 @@ def test_sb3_ppo_baselines_train_in_flat_mode(env_name, scenes, tmp_path):
     summary = train_ppo(SB3Config(env=env_name, scenes=scenes, total_timesteps=128, n_steps=64, batch_size=32, eval_episodes=5,
                                   out=str(tmp_path / "ppo")))
     assert 0.0 <= summary["eval_mean_reward"] <= 1.0 and (tmp_path / "ppo" / "ppo.zip").exists()
+
+
+def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
+    from torchrl.envs.utils import check_env_specs
+
+    from envs.planning.baselines import constant_velocity_plan
+    from envs.scoring.scorer import score
+    from rl.torch_env import PlanningEnv
+
+    env = PlanningEnv(4, group_size=2, config={"scene_limit": 10}, seed=0)
+    check_env_specs(env)
+    td = env.reset()
+    assert td["scene_index"][0] == td["scene_index"][1] and td["scene_index"][2] == td["scene_index"][3]
+    scenes = env.current_scenes
+    td["action"] = torch.as_tensor(np.stack([constant_velocity_plan(s) for s in scenes]), dtype=torch.float32)
+    out = env.step(td)
+    expected = [score(s, td["action"][i].double().numpy()[None]).PDMS[0] for i, s in enumerate(scenes)]
+    np.testing.assert_allclose(out["next", "reward"].flatten().numpy(), expected, rtol=1e-6)
+    assert out["next", "done"].all() and set(env.score_names) <= set(out["next"].keys())
