@@ -90,3 +90,22 @@ def test_sae_separates_planted_shared_and_unique_factors():
     control = shuffled_control(x, y, config)
     assert control["cka_shared"] <= 0.5 * metrics["cka_shared"]
     assert set(contributions(model, sx(x), sy(y))) == {"x_s", "x_u", "y_s", "y_u"}
+
+
+def test_plots_write_png_files(tmp_path):
+    from envs.data.synthetic import generate_scene
+    from envs.planning.baselines import constant_velocity_plan
+    from envs.scoring.cache import ScoringCache
+    from evaluation import plots
+
+    rng = np.random.default_rng(0)
+    caches = [ScoringCache(generate_scene("synthetic-mini", i)) for i in range(2)]
+    paths = [
+        plots.case_gallery([{"cache": c, "plans": {"fast": constant_velocity_plan(c.scene)}} for c in caches], tmp_path / "gallery.png"),
+        plots.dualdrive_tradeoff([0.5, 0.8, 1.0], [0.8, 0.79, 0.78], [90, 40, 10], tmp_path / "tradeoff.png"),
+        plots.cka_bars({"backbone": 0.2, "decision": 0.5}, tmp_path / "cka.png"),
+        plots.cca_spectra({"backbone": np.linspace(0.9, 0.1, 10)}, tmp_path / "cca.png"),
+        plots.tsne_by_winner(rng.normal(size=(40, 5)), rng.random(40) > 0.5, tmp_path / "tsne.png"),
+    ]
+    for path in paths:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 2000
