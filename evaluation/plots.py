@@ -18,7 +18,6 @@ from envs.bev_raster import EgoCanvas  # noqa: E402
 from envs.rendering import render_scene  # noqa: E402
 from envs.scoring.cache import ScoringCache  # noqa: E402
 
-
 PIXELS, METERS_PER_PIXEL = 320, 0.3
 
 
