@@ -53,6 +53,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="run the chunks on a Ray cluster (e.g. auto or ray://host:10001)")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenes")
 
+    p = sub.add_parser("analyze", help="CKA, CCA, Shared-Unique SAE and win counts between two saved planners, with plots")
+    p.add_argument("fast", help="saved planner folder (e.g. results/il/fast/best)")
+    p.add_argument("slow", help="saved planner folder")
+    p.add_argument("--split", default="synthetic-val")
+    p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--out", default="results/analysis")
+
     from rl.config_cli import add_config_arguments
     from rl.imitation import ILConfig
     from rl.refine import RLConfig
@@ -89,6 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.evaluate import run_evaluate
 
         return run_evaluate(args.source, args.path, args.policy, args.json)
+    if args.command == "analyze":
+        from evaluation.analyze import run_analysis
+
+        result = run_analysis(args.fast, args.slow, args.split, args.out, args.limit)
+        print(json.dumps({k: result[k] for k in ("scenes", "pdms", "backbone", "decision")}, default=float))
+        return 0
     if args.command == "benchmark":
         from evaluation.benchmark import run_benchmark
 

@@ -109,3 +109,21 @@ def test_plots_write_png_files(tmp_path):
     ]
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 2000
+
+
+def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
+    import json
+
+    from evaluation.analyze import run_analysis
+    from evaluation.sae import SAEConfig
+    from rl.imitation import make_planner
+
+    for name in ("fast", "slow"):
+        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
+    run_analysis(str(tmp_path / "fast"), str(tmp_path / "slow"), "synthetic-mini", str(tmp_path / "analysis"), limit=24,
+                 sae=SAEConfig(epochs=5, hidden=32), threads=1)
+    result = json.loads((tmp_path / "analysis" / "analysis.json").read_text())
+    assert 0 <= result["backbone"]["cka"] <= 1 and 0 <= result["decision"]["cka"] <= 1
+    assert {"r2_full_x", "r2_cross_y", "shuffled_cka_shared"} <= set(result["sae_decision"])
+    for name in ("cka.png", "cca.png", "tsne_decision.png"):
+        assert (tmp_path / "analysis" / name).stat().st_size > 2000

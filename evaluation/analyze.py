@@ -1,0 +1,68 @@
+"""`navplan analyze`: the paper's RQ1 analyses for two saved planners on one split: features at the
+backbone and decision levels, linear CKA, PCA-whitened CCA, the Shared--Unique SAE (decision level)
+with its shuffled-pair control, per-scene winners and decisive wins; JSON plus CKA / CCA / t-SNE
+plots in the output folder."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from envs.atomic import atomic_path
+from envs.scoring.scorer import score_many
+from evaluation import plots
+from evaluation.behavior import decisive_wins
+from evaluation.representation import linear_cka, pca_whitened_cca
+from evaluation.sae import SAEConfig, sae_metrics, shuffled_control, train_sae
+from policies.branches import OBSERVATION
+from policies.planner import DiffusionPlanner
+from rl.data import scene_cache
+
+
+def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, np.ndarray]:
+    """Backbone [N, d] and flattened decision [N, 8 * 512] features, plus the plans [N, 8, 3]."""
+    parts = {"backbone": [], "decision": [], "plans": []}
+    for i in range(0, len(obs["ego_status"]), batch):
+        chunk = {k: v[i:i + batch] for k, v in obs.items()}
+        features = planner.features(chunk)
+        parts["backbone"].append(features["backbone"])
+        parts["decision"].append(features["decision"].reshape(len(features["decision"]), -1))
+        parts["plans"].append(planner.plan(chunk))
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def run_analysis(fast_dir: str, slow_dir: str, split: str = "synthetic-val", out: str = "results/analysis", limit: int | None = None,
+                 sae: SAEConfig = SAEConfig(), threads: int = 2) -> dict:
+    torch.set_num_threads(threads)
+    cache = scene_cache(split, OBSERVATION, limit)
+    entries = [cache.get(i) for i in range(len(cache))]
+    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    fast, slow = extract(DiffusionPlanner.load(fast_dir), obs), extract(DiffusionPlanner.load(slow_dir), obs)
+    pdms = {name: np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, f["plans"])])])
+            for name, f in (("fast", fast), ("slow", slow))}
+    result: dict = {"split": split, "scenes": len(entries), "pdms": {k: float(v.mean()) for k, v in pdms.items()}}
+    spectra = {}
+    for level in ("backbone", "decision"):
+        cca = pca_whitened_cca(fast[level], slow[level])
+        spectra[level] = cca.correlations
+        result[level] = {"cka": linear_cka(fast[level], slow[level]), "cca_mean@10": cca.mean_at(10), "cca_count_above_0.8": cca.count_above(0.8),
+                         "cca_aligned_energy": cca.aligned_energy(), "cca_dims": list(cca.dims)}
+    config = replace(sae, shared_dim=min(sae.shared_dim, fast["decision"].shape[1]), unique_dim=min(sae.unique_dim, fast["decision"].shape[1]))
+    model, sx, sy = train_sae(slow["decision"], fast["decision"], config)
+    metrics = sae_metrics(model, sx, sy, slow["decision"], fast["decision"])
+    control = shuffled_control(slow["decision"], fast["decision"], config)
+    result["sae_decision"] = {**{k: v for k, v in metrics.items() if k != "attribution"}, "attribution": metrics["attribution"],
+                              "shuffled_cka_shared": control["cka_shared"], "shuffled_cka_original": control["cka_original"]}
+    result["wins"] = {str(tau): decisive_wins(pdms["slow"][None], pdms["fast"][None], tau) for tau in (0.2, 0.5, 0.9)}
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    plots.cka_bars({level: result[level]["cka"] for level in ("backbone", "decision")}, folder / "cka.png")
+    plots.cca_spectra(spectra, folder / "cca.png")
+    plots.tsne_by_winner(fast["decision"], pdms["slow"] > pdms["fast"], folder / "tsne_decision.png")
+    with atomic_path(folder / "analysis.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=1, default=float))
+    return result
