@@ -12,7 +12,7 @@ import numpy as np
 from envs.scene import Scene
 from policies.base import ObsBatch, Policy
 from selection.candidates import ALPHAS
-from selection.hybrid import HybridDrive
+from selection.hybrid import HybridDrive, hybrid_candidates
 from selection.scorer import TrajectoryScorer
 
 
@@ -38,8 +38,6 @@ class DualDrive(Policy):
             sub = {k: v[fallback] for k, v in obs_batch.items()}
             sub_scenes = None if scenes is None else [scenes[i] for i in fallback]
             slow = np.asarray(self.slow.plan(sub, sub_scenes if self.slow.requires_scene else None), dtype=np.float64)
-            from selection.hybrid import hybrid_candidates
-
             out[fallback] = self.hybrid.select(sub, hybrid_candidates([fast[fallback], slow], self.hybrid.alphas))
             self.slow_calls += len(fallback)
         end = time.perf_counter()
