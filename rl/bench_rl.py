@@ -19,7 +19,7 @@ from rl.imitation import ILConfig, train_il
 from rl.refine import RLConfig, refine
 
 IL_STEPS = int(os.environ.get("NAVPLAN_BENCH_IL_STEPS", 1500))
-RL_STEPS = int(os.environ.get("NAVPLAN_BENCH_RL_STEPS", 60))
+RL_STEPS = int(os.environ.get("NAVPLAN_BENCH_RL_STEPS", 30))
 SEEDS = tuple(int(s) for s in os.environ.get("NAVPLAN_BENCH_SEEDS", "0,1,2").split(","))
 OUT = os.environ.get("NAVPLAN_BENCH_OUT", "results/bench_rl")
 
@@ -36,7 +36,10 @@ def run(branch: str, seed: int, test) -> dict:
     train_il(ILConfig(branch=branch, seed=seed, steps=IL_STEPS, freeze_backbone=branch == "slow", val_limit=120, eval_every=250,
                       out=f"{folder}/il", progress=False))
     il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test)
-    rl = refine(RLConfig(init=f"{folder}/il/best", seed=seed, steps=RL_STEPS, val_limit=120, eval_every=20, out=f"{folder}/rl", progress=False))
+    # larger groups, a small step and a low sampling floor: the only settings that did not lose PDMS at a
+    # CPU budget (ReCogDrive's own: B 8 x G 8, lr 1e-4, floor 0.04; see the RL notes)
+    rl = refine(RLConfig(init=f"{folder}/il/best", seed=seed, steps=RL_STEPS, val_limit=120, eval_every=10, out=f"{folder}/rl", progress=False,
+                         scenes_per_step=16, group_size=16, lr=1e-5, sample_std_floor=0.01))
     rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best") if os.path.exists(f"{folder}/rl/best") else DiffusionPlanner.load(f"{folder}/il/best"), test)
     row = {"bench": "rl", "branch": branch, "seed": seed}
     for key in il_scores:
