@@ -60,6 +60,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--out", default="results/analysis")
 
+    p = sub.add_parser("select", help="the selection table (branches, oracles, HybridDrive, DualDrive) for two saved planners")
+    p.add_argument("fast", help="saved fast planner folder")
+    p.add_argument("slow", help="saved slow planner folder")
+    p.add_argument("--out", default="results/selection.json")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scorer-epochs", type=int, default=10)
+    p.add_argument("--train-limit", type=int, default=None, help="scorer training scenes (default: all of synthetic-train)")
+
     from rl.config_cli import add_config_arguments
     from rl.imitation import ILConfig
     from rl.refine import RLConfig
@@ -96,6 +104,13 @@ def main(argv: list[str] | None = None) -> int:
         from evaluation.evaluate import run_evaluate
 
         return run_evaluate(args.source, args.path, args.policy, args.json)
+    if args.command == "select":
+        from selection.experiment import run_selection
+
+        result = run_selection(args.fast, args.slow, args.out, args.seed, args.train_limit, args.scorer_epochs)
+        for row in result["rows"]:
+            print(f"{row['method']:>24}  PDMS {100 * row['PDMS']:.1f}")
+        return 0
     if args.command == "analyze":
         from evaluation.analyze import run_analysis
 
