@@ -39,11 +39,28 @@ CHUNK = 32
 
 
 def make_policy(spec: str) -> Policy:
-    """A rule-based policy by name, or a saved `DiffusionPlanner` folder."""
+    """A rule-based policy by name, a saved `DiffusionPlanner` folder, or a JSON composition:
+    `{"hybrid": [A, B], "scorer": S}` or `{"dual": [FAST, SLOW], "scorer": S, "gamma": g}` over
+    saved planner / scorer folders (a string, so worker processes can rebuild it)."""
     from policies.rule_based import RULE_BASED
 
     if spec in RULE_BASED:
         return RULE_BASED[spec]()
+    if spec.lstrip().startswith("{"):
+        import json
+
+        from selection.dual import DualDrive
+        from selection.hybrid import HybridDrive
+        from selection.scorer import TrajectoryScorer
+
+        composed = json.loads(spec)
+        scorer = TrajectoryScorer.load(composed["scorer"])
+        if "hybrid" in composed:
+            return HybridDrive([make_policy(b) for b in composed["hybrid"]], scorer)
+        if "dual" in composed:
+            fast, slow = (make_policy(b) for b in composed["dual"])
+            return DualDrive(fast, slow, scorer, float(composed["gamma"]))
+        raise ValueError(f"a composed policy needs 'hybrid' or 'dual', got keys {sorted(composed)}")
     folder = Path(spec)
     if (folder / "config.json").exists():
         from policies.planner import DiffusionPlanner

@@ -20,6 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="synthetic-test", help="scene split to evaluate")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes")
     p.add_argument("--out", default="results", help="folder for the tables")
+    p.add_argument("--quick", action="store_true", help="the whole pipeline at tiny sizes (train, select, evaluate, analyse; ~2 min)")
 
     p = sub.add_parser("generate", help="write a synthetic split as navsim_ref_scene/1 JSON files")
     p.add_argument("split", help="synthetic-train | synthetic-val | synthetic-test | synthetic-mini")
@@ -85,6 +86,11 @@ def main(argv: list[str] | None = None) -> int:
 
         return run(args.files, args.version, args.json)
     if args.command == "demo":
+        if args.quick:
+            from evaluation.pipeline import markdown_report, run_pipeline
+
+            print(markdown_report(run_pipeline(args.out, quick=True)))
+            return 0
         from evaluation.demo import run_demo
 
         return run_demo(args.split, args.limit, args.out)

@@ -1,0 +1,20 @@
+"""`navplan demo --quick`: the whole pipeline at tiny sizes, writing summary.json, a report, plots."""
+
+from __future__ import annotations
+
+import json
+
+from evaluation.cli import main
+
+
+def test_quick_demo_writes_the_summary_report_and_plots(tmp_path, capsys):
+    assert main(["demo", "--quick", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert {"human", "constant_velocity", "pdm_closed", "fast", "slow", "hybriddrive", "dualdrive"} <= set(summary["systems"])
+    for row in summary["systems"].values():
+        assert {"NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS", "TLC", "LK", "HC", "EC", "EPDMS"} <= set(row)
+        assert 0.0 <= row["PDMS"] <= 1.0 and 0.0 <= row["EPDMS"] <= 1.0
+    assert summary["wall_s"] > 0 and {"il_fast", "il_slow", "selection", "analysis"} <= set(summary["stages"])
+    assert (tmp_path / "gallery.png").stat().st_size > 2000 and (tmp_path / "analysis" / "cka.png").stat().st_size > 2000
+    report = (tmp_path / "report.md").read_text()
+    assert "| hybriddrive |" in report and "| hybriddrive |" in capsys.readouterr().out
