@@ -33,6 +33,8 @@ from envs.geometry import absolute_to_relative
 from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
 
+OBSERVATION_KEYS = ("ego_status", "ego_history", "agents", "agents_mask", "map_polylines", "map_attributes", "map_mask", "route", "bev",
+                    "features")
 HISTORY_FRAMES = 4
 AGENT_FEATURES = 8 + len(CATEGORIES)
 MAP_ATTRIBUTES = 4

@@ -10,7 +10,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from policies.planner import DiffusionPlanner
-from rl.data import OBS_EXCLUDE
+from rl.data import MODEL_INPUTS
 
 
 class DiffusionActor(TensorDictModuleBase):
@@ -20,7 +20,7 @@ class DiffusionActor(TensorDictModuleBase):
                  std_floor: float = 0.04, noise_clip: float = 5.0, logprob_std_floor: float = 0.1):
         super().__init__()
         self.planner = planner
-        self.in_keys = [k for k in observation_keys if k not in OBS_EXCLUDE]
+        self.in_keys = [k for k in observation_keys if k in MODEL_INPUTS]
         self.seed, self.calls = seed, 0
         self.eta, self.std_floor, self.noise_clip, self.logprob_std_floor = eta, std_floor, noise_clip, logprob_std_floor
 

@@ -12,6 +12,7 @@ from tqdm import tqdm
 
 from envs.data.sources import open_source
 from envs.env_config import NavsimPlanConfig
+from envs.observation import OBSERVATION_KEYS
 from envs.scene_cache import SceneCache
 from envs.scoring.scorer import score_many
 from policies.planner import DiffusionPlanner
@@ -41,12 +42,13 @@ def demonstrations(cache: SceneCache, progress: bool = True) -> TensorDict:
     return TensorDict(data, batch_size=[len(rows)])
 
 
-OBS_EXCLUDE = ("target", "scene_index", "chain", "chain_log_prob", "ref_chain", "bc_mask", "advantage", "action", "next",
-               "done", "terminated", "truncated", "NC", "DAC", "DDC", "EP", "TTC", "C", "TLC", "LK", "HC", "PDMS", "EPDMS")
+MODEL_INPUTS = OBSERVATION_KEYS + ("backbone_tokens",)  # what a planner reads from a TensorDict
 
 
 def observation_of(td: TensorDict) -> dict[str, torch.Tensor]:
-    return {key: td[key] for key in td.keys() if key not in OBS_EXCLUDE and not isinstance(key, tuple)}
+    """The planner inputs of a TensorDict (observation keys and cached backbone tokens)."""
+    keys = set(td.keys())
+    return {key: td[key] for key in MODEL_INPUTS if key in keys}
 
 
 @torch.no_grad()
