@@ -71,5 +71,7 @@ def _solve(normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 
 def _integrate(initial: np.ndarray, derivatives: np.ndarray, dt: float) -> np.ndarray:
-    cumsum = np.cumsum(derivatives * dt, axis=-1)
-    return initial[..., None] + np.pad(cumsum, [(0, 0), (1, 0)], mode="constant")
+    """initial + [0, cumsum(derivatives * dt)] (np.pad's padding, without its per-call overhead)."""
+    out = np.zeros(derivatives.shape[:-1] + (derivatives.shape[-1] + 1,))
+    np.cumsum(derivatives * dt, axis=-1, out=out[..., 1:])
+    return initial[..., None] + out
