@@ -20,7 +20,7 @@ from selection.candidates import interpolate
 from selection.scorer import HEADS
 from selection.train_scorer import (
     ScorerTrainConfig,
-    perturb,
+    perturbed_pair,
     scorer_quality,
     train_scorer,
 )
@@ -56,7 +56,7 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
         split["candidates"] = interpolate(split["fast"], split["slow"])  # [N, 11, 8, 3]: fast first, slow last
         split["truth"] = _true(split["entries"], split["candidates"])
     train = splits["train"]
-    extra = np.concatenate([perturb(train["fast"], 3, rng), perturb(train["slow"], 3, rng)], axis=1)
+    extra = perturbed_pair(train["fast"], train["slow"], 6, rng)
     plans = np.concatenate([train["candidates"], extra], axis=1)
     extra_truth = _true(train["entries"], extra)
     data = {"obs": train["obs"], "plans": plans, "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS}}

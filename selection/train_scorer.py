@@ -18,7 +18,7 @@ from envs.scene_cache import SceneCache
 from envs.scoring.scorer import score_many
 from policies.base import Policy
 from rl.checkpoint import save_checkpoint
-from selection.candidates import interpolate
+from selection.hybrid import branch_plans, hybrid_candidates
 from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
 
 
@@ -35,13 +35,15 @@ def perturb(plans: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarr
     return out
 
 
+def perturbed_pair(first: np.ndarray, last: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """[B, count, 8, 3]: half the perturbations around the first branch's plans, half around the last's."""
+    return np.concatenate([perturb(first, count // 2, rng), perturb(last, count - count // 2, rng)], axis=1)
+
+
 def candidate_set(branches: Sequence[Policy], obs: dict, scenes, rng: np.random.Generator, perturbations: int) -> np.ndarray:
-    plans = [np.asarray(b.plan(obs, scenes if b.requires_scene else None), dtype=np.float64) for b in branches]
-    parts = [interpolate(plans[0], plans[1]) if len(plans) > 1 else plans[0][:, None]]
-    parts += [p[:, None] for p in plans[2:]]
-    parts.append(perturb(plans[0], perturbations // 2, rng))
-    parts.append(perturb(plans[-1], perturbations - perturbations // 2, rng))
-    return np.concatenate(parts, axis=1)
+    """HybridDrive's candidates of the branches plus perturbations: the scorer's training plans."""
+    plans = branch_plans(branches, obs, scenes)
+    return np.concatenate([hybrid_candidates(plans), perturbed_pair(plans[0], plans[-1], perturbations, rng)], axis=1)
 
 
 def build_dataset(branches: Sequence[Policy], cache: SceneCache, perturbations: int = 6, seed: int = 0, batch: int = 64,
