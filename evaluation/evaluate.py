@@ -11,7 +11,6 @@ from pathlib import Path
 
 from evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
 
-SOURCES = ("av2", "navsim", "synthetic", "highway", "json", "store")
 V2_ONLY = tuple(name for name in NAVSIM_V2_TABLE if name not in NAVSIM_V1_TABLE)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
@@ -147,25 +148,31 @@ class DiffusionPlanner(nn.Module, Policy):
         return torch.stack(out, dim=1)
 
     # --- Policy -----------------------------------------------------------------------------------
+    @contextmanager
+    def _evaluating(self):
+        """Eval mode for the duration of a call, then back to the caller's mode."""
+        was_training = self.training
+        self.eval()
+        try:
+            yield
+        finally:
+            self.train(was_training)
+
     @torch.no_grad()
     def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None, eta: float = 0.0, seed: Optional[int] = None) -> np.ndarray:
         batch_size(obs_batch)
         generator = None if seed is None else torch.Generator().manual_seed(seed)
-        was_training = self.training
-        self.eval()
-        try:
+        with self._evaluating():
             out = self.sample(self.encode(self.tensors(obs_batch)), eta=eta, generator=generator)
-        finally:
-            self.train(was_training)
         return out["plans"].double().cpu().numpy()
 
     @torch.no_grad()
     def features(self, obs_batch: ObsBatch) -> dict[str, np.ndarray]:
         """The representations the analyses compare: the mean backbone token [B, d] and the decision
         feature (the head's output before the action MLP, last DDIM step, eta = 0) [B, 8, 512]."""
-        self.eval()
-        cond = self.encode(self.tensors(obs_batch))
-        out = self.sample(cond, eta=0.0)
+        with self._evaluating():
+            cond = self.encode(self.tensors(obs_batch))
+            out = self.sample(cond, eta=0.0)
         return {"backbone": cond["backbone_pooled"].cpu().numpy(), "decision": out["decision"].cpu().numpy()}
 
     def trainable_parameters(self):

@@ -10,6 +10,7 @@ resumes exactly (same data order and noise: both are drawn from (seed, step)).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -142,14 +143,14 @@ def train_il(config: ILConfig) -> dict:
 
 
 def _with_ema(planner: DiffusionPlanner, ema):
+    """The planner with its EMA weights (buffers such as batch-norm statistics as trained)."""
     if ema is None:
         return planner
-    copy = DiffusionPlanner(planner.config)
+    averaged = copy.deepcopy(planner)
     with torch.no_grad():
-        for c, e in zip(copy.parameters(), ema):
-            c.copy_(e)
-    copy.load_state_dict({**copy.state_dict(), **{k: v for k, v in planner.state_dict().items() if "running" in k or "num_batches" in k}})
-    return copy
+        for p, e in zip(averaged.parameters(), ema):
+            p.copy_(e)
+    return averaged
 
 
 def _evaluate(planner: DiffusionPlanner, ema, val) -> dict:
