@@ -124,6 +124,14 @@ class ScoringCache:
         return states
 
     def context(self, version: str, with_history: bool = True) -> MetricContext:
+        """What the metrics read, built once per (version, with_history): every `score` call asks."""
+        key = (version, with_history)
+        contexts = self.__dict__.setdefault("_contexts", {})
+        if key not in contexts:
+            contexts[key] = self._build_context(version, with_history)
+        return contexts[key]
+
+    def _build_context(self, version: str, with_history: bool) -> MetricContext:
         return MetricContext(
             drivable=self.drivable,
             route_lane_ids=frozenset(self.route_lane_ids),
