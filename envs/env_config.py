@@ -67,3 +67,8 @@ def _reject_unknown(mapping: Mapping, kind: type, where: str) -> None:
     unknown = sorted(set(mapping) - known)
     if unknown:
         raise ValueError(f"unknown {where} key(s) {unknown}; known keys: {sorted(known)}")
+
+
+def check_render_mode(render_mode) -> None:
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")

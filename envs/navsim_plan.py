@@ -17,8 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.action_space import action_to_plans, plan_action_space
-from envs.data.sources import open_source
-from envs.env_config import NavsimPlanConfig
+from envs.env_config import NavsimPlanConfig, check_render_mode
 from envs.observation import observation_space
 from envs.rendering import render_scene
 from envs.scene_cache import SceneCache, SceneEntry
@@ -45,10 +44,9 @@ class NavsimPlanEnv(gym.Env):
 
     def __init__(self, config: Optional[dict] = None, render_mode: Optional[str] = None, _defaults: Optional[dict] = None):
         self.config = NavsimPlanConfig.from_dict(config, **(_defaults or {}))
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_render_mode(render_mode)
         self.render_mode = render_mode
-        self.scenes = SceneCache(open_source(self.config.scenes, self.config.scene_limit), self.config.observation, self.config.cache_size)
+        self.scenes = SceneCache.from_config(self.config)
         self.action_space = plan_action_space(self.config.action_mode)
         self.observation_space = observation_space(self.config.observation)
         self._entry: Optional[SceneEntry] = None

@@ -20,13 +20,18 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from envs.action_space import action_to_plans, plan_action_space
-from envs.data.sources import open_source
-from envs.env_config import NavsimPlanConfig
+from envs.env_config import NavsimPlanConfig, check_render_mode
 from envs.navsim_plan import INFO_SCORES
 from envs.observation import observation_space
 from envs.rendering import render_scene
 from envs.scene_cache import SceneCache, SceneEntry
 from envs.scoring.scorer import score_many
+
+
+def _check_group_size(size, num_envs: int) -> int:
+    if not isinstance(size, (int, np.integer)) or size < 1 or num_envs % size:
+        raise ValueError(f"group_size must be a positive divisor of num_envs={num_envs}, got {size!r}")
+    return int(size)
 
 
 class NavsimPlanVectorEnv(VectorEnv):
@@ -37,15 +42,13 @@ class NavsimPlanVectorEnv(VectorEnv):
                  render_mode: Optional[str] = None, _defaults: Optional[dict] = None, **_ignored: Any):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if not isinstance(group_size, (int, np.integer)) or group_size < 1 or num_envs % group_size:
-            raise ValueError(f"group_size must be a positive divisor of num_envs={num_envs}, got {group_size!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        _check_group_size(group_size, int(num_envs))
+        check_render_mode(render_mode)
         self.config = NavsimPlanConfig.from_dict(config, **(_defaults or {}))
         self.num_envs = int(num_envs)
         self.group_size = int(group_size)
         self.render_mode = render_mode
-        self.scenes = SceneCache(open_source(self.config.scenes, self.config.scene_limit), self.config.observation, self.config.cache_size)
+        self.scenes = SceneCache.from_config(self.config)
         self.single_action_space = plan_action_space(self.config.action_mode)
         self.single_observation_space = observation_space(self.config.observation)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -154,10 +157,7 @@ class NavsimPlanVectorEnv(VectorEnv):
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown}; known: ['group_size', 'scene_tokens']")
         if "group_size" in options:
-            size = options["group_size"]
-            if not isinstance(size, (int, np.integer)) or size < 1 or self.num_envs % size:
-                raise ValueError(f"group_size must be a positive divisor of num_envs={self.num_envs}, got {size!r}")
-            self.group_size = int(size)
+            self.group_size = _check_group_size(options["group_size"], self.num_envs)
         if "scene_tokens" in options:
             tokens = list(options["scene_tokens"])
             if len(tokens) != self.num_envs:

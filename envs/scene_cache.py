@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from envs.data.sources import SceneSource
+from envs.data.sources import SceneSource, open_source
 from envs.observation import ObservationConfig, build_observation
 from envs.scoring.cache import ScoringCache
 
@@ -33,6 +33,11 @@ class SceneCache:
         self.observation_config = observation
         self.size = size
         self._entries: OrderedDict[int, SceneEntry] = OrderedDict()
+
+    @classmethod
+    def from_config(cls, config) -> "SceneCache":
+        """The cache of an env config (`NavsimPlanConfig`): its scene source, observation, size."""
+        return cls(open_source(config.scenes, config.scene_limit), config.observation, config.cache_size)
 
     def __len__(self) -> int:
         return len(self.source)

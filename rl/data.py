@@ -10,7 +10,6 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from envs.data.sources import open_source
 from envs.env_config import NavsimPlanConfig
 from envs.observation import OBSERVATION_KEYS
 from envs.scene_cache import SceneCache
@@ -19,8 +18,9 @@ from policies.planner import DiffusionPlanner
 
 
 def scene_cache(scenes, observation: dict, limit: Optional[int] = None) -> SceneCache:
-    config = NavsimPlanConfig.from_dict({"scenes": scenes, "scene_limit": limit, "observation": observation})
-    return SceneCache(open_source(config.scenes, config.scene_limit), config.observation, size=10**6)
+    """Every scene of the source kept in memory (training revisits them all)."""
+    config = NavsimPlanConfig.from_dict({"scenes": scenes, "scene_limit": limit, "observation": observation, "cache_size": 10**6})
+    return SceneCache.from_config(config)
 
 
 def demonstrations(cache: SceneCache, progress: bool = True) -> TensorDict:
