@@ -17,7 +17,7 @@ from envs.scoring.scorer import score_many
 from evaluation import plots
 from evaluation.behavior import decisive_wins
 from evaluation.representation import linear_cka, pca_whitened_cca
-from evaluation.sae import SAEConfig, sae_metrics, shuffled_control, train_sae
+from evaluation.sae import SAEConfig, sae_metrics, shuffled_control, sweep, train_sae
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from rl.data import scene_cache
@@ -31,12 +31,12 @@ def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, 
         features = planner.features(chunk)
         parts["backbone"].append(features["backbone"])
         parts["decision"].append(features["decision"].reshape(len(features["decision"]), -1))
-        parts["plans"].append(planner.plan(chunk))
+        parts["plans"].append(features["plans"])
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
 def run_analysis(fast_dir: str, slow_dir: str, split: str = "synthetic-val", out: str = "results/analysis", limit: int | None = None,
-                 sae: SAEConfig = SAEConfig(), threads: int = 2) -> dict:
+                 sae: SAEConfig = SAEConfig(), threads: int = 2, sae_sweep: bool = False) -> dict:
     torch.set_num_threads(threads)
     cache = scene_cache(split, OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
@@ -57,6 +57,10 @@ def run_analysis(fast_dir: str, slow_dir: str, split: str = "synthetic-val", out
     control = shuffled_control(slow["decision"], fast["decision"], config)
     result["sae_decision"] = {**{k: v for k, v in metrics.items() if k != "attribution"}, "attribution": metrics["attribution"],
                               "shuffled_cka_shared": control["cka_shared"], "shuffled_cka_original": control["cka_original"]}
+    if sae_sweep:  # the paper's sweep over use_raw_mse x cross_weight, same features
+        Path(out).mkdir(parents=True, exist_ok=True)
+        with atomic_path(Path(out) / "sae_sweep.json") as tmp:
+            tmp.write_text(json.dumps(sweep(slow["decision"], fast["decision"], config), indent=1, default=float))
     result["wins"] = {str(tau): decisive_wins(pdms["slow"][None], pdms["fast"][None], tau) for tau in (0.2, 0.5, 0.9)}
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)

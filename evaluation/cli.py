@@ -16,11 +16,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--version", choices=("v1", "v2", "both"), default="both", help="PDMS (v1), EPDMS (v2) or both")
     p.add_argument("--json", action="store_true", help="one JSON object per file, laid out like *.official.json")
 
-    p = sub.add_parser("demo", help="baselines on the embedded synthetic test split: a table per tag")
-    p.add_argument("--split", default="synthetic-test", help="scene split to evaluate")
-    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes")
-    p.add_argument("--out", default="results", help="folder for the tables")
-    p.add_argument("--quick", action="store_true", help="the whole pipeline at tiny sizes (train, select, evaluate, analyse; ~2 min)")
+    p = sub.add_parser("demo", help="the whole pipeline on the embedded synthetic splits: train both branches (IL, RL), the scorer, "
+                                     "evaluate every system and the baselines, analyses; writes results/ and prints the main table")
+    p.add_argument("--out", default="results", help="output folder (summary.json, report.md, plots)")
+    p.add_argument("--quick", action="store_true", help="the same pipeline at tiny sizes (about a minute; part of make test)")
+    p.add_argument("--publish", action="store_true", help="then copy summary.json and two plots to docs/demo/ and rewrite the README table")
+    p.add_argument("--baselines", action="store_true", help="only the rule-based baselines, a table per tag (--split, --limit)")
+    p.add_argument("--split", default="synthetic-test", help="with --baselines: scene split to evaluate")
+    p.add_argument("--limit", type=int, default=None, help="with --baselines: evaluate only the first N scenes")
 
     p = sub.add_parser("generate", help="write a synthetic split as navsim_ref_scene/1 JSON files")
     p.add_argument("split", help="synthetic-train | synthetic-val | synthetic-test | synthetic-mini")
@@ -60,14 +63,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="synthetic-val")
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--out", default="results/analysis")
+    p.add_argument("--sae-sweep", action="store_true", help="also the SAE sweep over use_raw_mse x cross_weight (sae_sweep.json)")
 
-    p = sub.add_parser("select", help="the selection table (branches, oracles, HybridDrive, DualDrive) for two saved planners")
-    p.add_argument("fast", help="saved fast planner folder")
-    p.add_argument("slow", help="saved slow planner folder")
-    p.add_argument("--out", default="results/selection.json")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scorer-epochs", type=int, default=10)
+    p = sub.add_parser("behaviour", help="RQ2 over seeds: per-scene advantage, decisive wins by family, behaviour statistics")
+    p.add_argument("planners", nargs="+", help="FAST SLOW [FAST SLOW ...]: one pair of saved branch folders per seed")
+    p.add_argument("--split", default="synthetic-test")
+    p.add_argument("--out", default="results/behaviour.json")
+
+    p = sub.add_parser("select", help="the RQ3 selection table (branches, Best-of-n, oracles, HybridDrive, DualDrive) over seeds")
+    p.add_argument("planners", nargs="+", help="FAST SLOW [FAST SLOW ...]: one pair of saved branch folders per seed")
+    p.add_argument("--out", default="results/selection.json", help="the aggregate; per-seed tables beside it")
+    p.add_argument("--scorer-epochs", type=int, default=30)
     p.add_argument("--train-limit", type=int, default=None, help="scorer training scenes (default: all of synthetic-train)")
+    p.add_argument("--eval-limit", type=int, default=None, help="val / test scenes (default: all)")
+
+    p = sub.add_parser("gates", help="the gating table: SAE-energy rules and learned gates against the oracle, for two saved planners")
+    p.add_argument("fast")
+    p.add_argument("slow")
+    p.add_argument("--out", default="results/gating.json")
+    p.add_argument("--seed", type=int, default=0)
+
+    p = sub.add_parser("controls", help="oracle Best-of-2 for every pair of planners, within vs across backbone families")
+    p.add_argument("planners", nargs="*", help="BACKBONE=FOLDER (backbone: resnet, vit, vector_small, vector_large)")
+    p.add_argument("--train", action="store_true", help="first train the ViT and small scene-vector planners into results/controls")
+    p.add_argument("--out", default="results/oracle_controls.json")
 
     from rl.config_cli import add_config_arguments
     from rl.imitation import ILConfig
@@ -86,14 +105,16 @@ def main(argv: list[str] | None = None) -> int:
 
         return run(args.files, args.version, args.json)
     if args.command == "demo":
-        if args.quick:
-            from evaluation.pipeline import markdown_report, run_pipeline
+        if args.baselines:
+            from evaluation.demo import run_demo
 
-            print(markdown_report(run_pipeline(args.out, quick=True)))
-            return 0
-        from evaluation.demo import run_demo
+            return run_demo(args.split, args.limit, args.out)
+        from evaluation.pipeline import markdown_report, publish, run_pipeline
 
-        return run_demo(args.split, args.limit, args.out)
+        print(markdown_report(run_pipeline(args.out, quick=args.quick)))
+        if args.publish:
+            publish(args.out)
+        return 0
     if args.command == "generate":
         from evaluation.demo import write_split
 
@@ -111,17 +132,44 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_evaluate(args.source, args.path, args.policy, args.json)
     if args.command == "select":
-        from selection.experiment import run_selection
+        from selection.experiment import run_study
 
-        result = run_selection(args.fast, args.slow, args.out, args.seed, args.train_limit, args.scorer_epochs)
+        if len(args.planners) % 2:
+            parser.error("select needs FAST SLOW pairs: an even number of planner folders")
+        pairs = list(zip(args.planners[::2], args.planners[1::2]))
+        result = run_study(pairs, args.out, args.scorer_epochs, train_limit=args.train_limit, eval_limit=args.eval_limit)
         for row in result["rows"]:
-            print(f"{row['method']:>24}  PDMS {100 * row['PDMS']:.1f}")
+            print(f"{row['method']:>24}  PDMS {100 * row['PDMS']:.1f} +- {100 * row['spread']:.1f}")
+        print(json.dumps(result["checks"]))
+        return 0
+    if args.command == "gates":
+        from selection.gating_study import run_gating
+
+        for row in run_gating(args.fast, args.slow, args.out, args.seed)["rows"]:
+            print(f"{row['method']:>32}  PDMS {100 * row['PDMS']:.1f}")
+        return 0
+    if args.command == "controls":
+        from selection.backbone_controls import run_controls, train_controls
+
+        planners = dict(item.split("=", 1) for item in args.planners)
+        if args.train:
+            planners.update(train_controls())
+        result = run_controls(planners, args.out)
+        print(json.dumps({"single": result["single"], "mean_gain": result["mean_gain"]}))
         return 0
     if args.command == "analyze":
         from evaluation.analyze import run_analysis
 
-        result = run_analysis(args.fast, args.slow, args.split, args.out, args.limit)
+        result = run_analysis(args.fast, args.slow, args.split, args.out, args.limit, sae_sweep=args.sae_sweep)
         print(json.dumps({k: result[k] for k in ("scenes", "pdms", "backbone", "decision")}, default=float))
+        return 0
+    if args.command == "behaviour":
+        from evaluation.behavior_study import run_behaviour
+
+        if len(args.planners) % 2:
+            parser.error("behaviour needs FAST SLOW pairs: an even number of planner folders")
+        result = run_behaviour(list(zip(args.planners[::2], args.planners[1::2])), args.split, args.out)
+        print(json.dumps({k: result[k] for k in ("scenes", "seeds", "pdms", "decisive_wins")}))
         return 0
     if args.command == "benchmark":
         from evaluation.benchmark import run_benchmark

@@ -1,23 +1,38 @@
-"""The demo pipeline (`navplan demo --quick`): train both branches (IL, then a few RL steps), train
-the trajectory scorer and choose DualDrive's gamma on validation, evaluate the baselines and every
-system on the test split with the benchmark runner, run the representation analyses, and write
-`results/summary.json` (one entry per system: PDMS, EPDMS and every sub-score as fractions, plus
-the wall time and each stage's time), a markdown report and plots.
+"""The demo pipeline (`make demo` = `navplan demo`; `navplan demo --quick` at tiny sizes inside
+`make test`): train both branches by imitation, refine both by RL on PDMS, train the trajectory
+scorer and choose DualDrive's gamma on validation, evaluate the baselines and every system on the
+test split with the benchmark runner, run the representation analyses and the intervention study,
+and write to the output folder:
 
-`--quick` uses tiny sizes so it runs inside `make test`; its numbers show the plumbing, not the
-method. The full-size run is `make bench-rl` plus `navplan select` for now (see the open issue).
+- `summary.json`: one entry per system (PDMS, EPDMS and every sub-score as fractions), the wall
+  time and each stage's time, the selection table, the analyses' headline numbers;
+- `report.md`: the main table and the stage times; plots `gallery.png`, `dualdrive.png`,
+  `analysis/cka.png`, `analysis/cca.png`, `analysis/tsne_decision.png`.
+
+Independent work (the two branches' IL and RL, the systems' evaluations, the intervention heads)
+runs in two worker processes of one torch thread each, the CI machine's two cores. Each RL run
+keeps the IL planner when RL does not raise its validation PDMS (model selection on val only).
+`--quick` numbers show the plumbing, not the method.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
+from typing import Callable, Optional
 
 from envs.atomic import atomic_path
+from envs.data.synthetic import split_size
 from evaluation import plots
 from evaluation.analyze import run_analysis
 from evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
+from evaluation.build_store import build_store
+from evaluation.intervention import run_intervention
 from evaluation.sae import SAEConfig
 from policies.base import stack_observations
 from policies.branches import OBSERVATION
@@ -25,62 +40,122 @@ from policies.planner import DiffusionPlanner
 from rl.data import scene_cache
 from rl.imitation import ILConfig, train_il
 from rl.refine import RLConfig, refine
-from selection.experiment import run_selection
+from selection.experiment import aggregate, run_selection
 
-QUICK = {"scenes": 24, "il_steps": 40, "rl_steps": 3, "head": {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}}
+TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}
+TABLE_COLUMNS = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS", "EPDMS")
+
+
+@dataclass(frozen=True)
+class DemoSize:
+    """How much of each stage the demo runs (scene counts: None = the whole split)."""
+
+    train_scenes: Optional[int]
+    val_scenes: Optional[int]
+    test_scenes: Optional[int]
+    il_steps: dict
+    """Per branch: IL optimiser steps (batch 64, warm-up + cosine)."""
+    rl_steps: int
+    rl_scenes_per_step: int
+    rl_group_size: int
+    scorer_epochs: int
+    sae_epochs: int
+    intervention_steps: int
+    workers: int
+    head: dict = field(default_factory=dict)
+    """DiT head overrides of the `cpu` preset."""
+
+
+QUICK = DemoSize(train_scenes=96, val_scenes=24, test_scenes=24, il_steps={"fast": 40, "slow": 40}, rl_steps=3, rl_scenes_per_step=2,
+                 rl_group_size=4, scorer_epochs=2, sae_epochs=20, intervention_steps=10, workers=1, head=TINY_HEAD)
+FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 1000, "slow": 1500}, rl_steps=20,
+                rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=20, sae_epochs=300, intervention_steps=300, workers=2)
+
+
+def _run_all(jobs: list[tuple[Callable, tuple]], workers: int) -> list:
+    """Run (function, args) jobs in `workers` spawned processes (in this one when workers == 1)."""
+    if workers <= 1:
+        return [fn(*args) for fn, args in jobs]
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        return [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
+
+
+def _il(name: str, size: DemoSize, folder: Path) -> dict:
+    return train_il(ILConfig(branch=name, head_overrides=size.head, freeze_backbone=name == "slow", train_limit=size.train_scenes,
+                             val_limit=size.val_scenes, steps=size.il_steps[name], eval_every=max(1, size.il_steps[name] // 4),
+                             threads=1, out=str(folder / "il"), progress=False))
+
+
+def _branch(name: str, size: DemoSize, folder: Path) -> tuple[dict, dict]:
+    """IL, then RL from its best checkpoint: one branch's training, in one worker."""
+    return _il(name, size, folder), _rl(size, folder)
+
+
+def _rl(size: DemoSize, folder: Path) -> dict:
+    # bench-rl's settings: large groups, a small step, a low sampling floor (see the RL notes in the README)
+    return refine(RLConfig(init=str(folder / "il" / "best"), scene_limit=size.train_scenes, val_limit=size.val_scenes, steps=size.rl_steps,
+                           scenes_per_step=size.rl_scenes_per_step, group_size=size.rl_group_size, lr=1e-5, sample_std_floor=0.01,
+                           eval_every=max(1, size.rl_steps // 2), threads=1, out=str(folder / "rl"), progress=False))
+
+
+def _evaluate_system(spec: str, scenes: str, parquet: Path) -> dict:
+    means = summary(evaluate(spec, scenes, parquet, progress=False))["all"]
+    return {**{n: means[f"{n}_v1"] for n in NAVSIM_V1_TABLE}, **{n: means[f"{n}_v2"] for n in NAVSIM_V2_TABLE if n not in NAVSIM_V1_TABLE}}
 
 
 def run_pipeline(out: str = "results", quick: bool = True) -> dict:
-    if not quick:
-        raise NotImplementedError("the full-size demo pipeline is not written yet; use --quick, make bench-rl and navplan select")
-    size = QUICK
+    size = QUICK if quick else FULL
     root = Path(out)
+    work = root / "demo"
     started = time.time()
     stages: dict[str, float] = {}
 
     def stage(name: str, fn):
         t = time.time()
         value = fn()
-        stages[name] = round(time.time() - t, 2)
+        stages[name] = round(time.time() - t, 1)
         return value
 
+    names = ("fast", "slow")
+    test_store = work / "synthetic-test.npz"  # scored by every system: PDM-Closed computed once per scene, not once per system
+    stage("scenes", lambda: build_store("synthetic-test", test_store, size.test_scenes, size.workers, progress=False))
+    trained = stage("train", lambda: _run_all([(_branch, (n, size, work / n)) for n in names], size.workers))
+    training = {}
     branches = {}
-    for name in ("fast", "slow"):
-        folder = root / "demo" / name
-        stage(f"il_{name}", lambda: train_il(ILConfig(branch=name, head_overrides=size["head"], freeze_backbone=name == "slow",
-                                                      train_limit=4 * size["scenes"], val_limit=size["scenes"], steps=size["il_steps"],
-                                                      batch_size=16, eval_every=size["il_steps"], out=str(folder / "il"), progress=False)))
-        branches[name] = str(folder / "il" / "best")
-    stage("rl_fast", lambda: refine(RLConfig(init=branches["fast"], scene_limit=4 * size["scenes"], val_limit=size["scenes"], steps=size["rl_steps"],
-                                             scenes_per_step=2, group_size=4, eval_every=size["rl_steps"], out=str(root / "demo" / "fast_rl"),
-                                             progress=False)))
-    selection = stage("selection", lambda: run_selection(branches["fast"], branches["slow"], out=str(root / "selection.json"),
-                                                         train_limit=2 * size["scenes"], eval_limit=size["scenes"], scorer_epochs=2))
+    for name, (il_summary, rl_summary) in zip(names, trained):
+        improved = rl_summary["best_val"] > il_summary["best_val_pdms"]  # the same val scenes, the IL best as the start
+        branches[name] = str(work / name / ("rl" if improved else "il") / "best")
+        training[name] = {"il_val_pdms": il_summary["best_val_pdms"], "il_wall_s": round(il_summary["wall_s"], 1),
+                          "rl_val_pdms": rl_summary["best_val"], "rl_wall_s": round(rl_summary["wall_s"], 1), "rl_kept": bool(improved)}
+    selection = stage("selection", lambda: run_selection(branches["fast"], branches["slow"], out=str(root / "selection_seed0.json"),
+                                                         train_limit=size.train_scenes, eval_limit=size.test_scenes,
+                                                         scorer_epochs=size.scorer_epochs))
+    with atomic_path(root / "selection.json") as tmp:  # the RQ3 table in the study's layout (one seed here: spread 0)
+        tmp.write_text(json.dumps(aggregate([selection]), indent=1))
     scorer = str(root / "scorer")
     gamma = next(r["gamma"] for r in selection["rows"] if r["method"] == "dualdrive")
-    systems = {"human": "human", "constant_velocity": "constant_velocity", "pdm_closed": "pdm_closed", "fast": branches["fast"],
-               "fast_rl": str(root / "demo" / "fast_rl" / "best"), "slow": branches["slow"],
+    systems = {"human": "human", "constant_velocity": "constant_velocity", "pdm_closed": "pdm_closed",
+               "fast_il": str(work / "fast" / "il" / "best"), "fast": branches["fast"],
+               "slow_il": str(work / "slow" / "il" / "best"), "slow": branches["slow"],
                "hybriddrive": json.dumps({"hybrid": [branches["fast"], branches["slow"]], "scorer": scorer}),
                "dualdrive": json.dumps({"dual": [branches["fast"], branches["slow"]], "scorer": scorer, "gamma": gamma})}
-    if not Path(systems["fast_rl"]).exists():
-        del systems["fast_rl"]
-    results = {}
-    for name, spec in systems.items():
-        table = stage(f"evaluate_{name}", lambda: evaluate(spec, "synthetic-test", root / "demo" / f"{name}.parquet", limit=size["scenes"],
-                                                          progress=False))
-        means = summary(table)["all"]
-        results[name] = {**{n: means[f"{n}_v1"] for n in NAVSIM_V1_TABLE}, **{n: means[f"{n}_v2"] for n in NAVSIM_V2_TABLE if n not in NAVSIM_V1_TABLE}}
-    stage("analysis", lambda: run_analysis(branches["fast"], branches["slow"], "synthetic-val", str(root / "analysis"), limit=size["scenes"],
-                                           sae=SAEConfig(epochs=20, hidden=32)))
-    cache = scene_cache("synthetic-test", OBSERVATION, 4)
-    planners = {n: DiffusionPlanner.load(branches[n]) for n in ("fast", "slow")}
-    cases = []
-    for i in range(4):
-        entry = cache.get(i)
-        obs = stack_observations([entry.observation])
-        cases.append({"cache": entry.cache, "plans": {n: p.plan(obs)[0] for n, p in planners.items()}, "title": entry.token})
-    stage("plots", lambda: plots.case_gallery(cases, root / "gallery.png"))
-    report = {"systems": results, "wall_s": round(time.time() - started, 1), "stages": stages, "quick": quick, "scenes": size["scenes"]}
+    unique = list(dict.fromkeys(systems.values()))  # a branch whose RL run was not kept is its IL planner: evaluated once
+    jobs = [(_evaluate_system, (spec, str(test_store), work / f"{next(n for n, v in systems.items() if v == spec)}.parquet")) for spec in unique]
+    by_spec = dict(zip(unique, stage("evaluate", lambda: _run_all(jobs, size.workers))))
+    results = {name: by_spec[spec] for name, spec in systems.items()}
+    analysis = stage("analysis", lambda: run_analysis(branches["fast"], branches["slow"], "synthetic-val", str(root / "analysis"),
+                                                      limit=size.val_scenes, sae=SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {}))))
+    intervention = stage("intervention", lambda: run_intervention(
+        branches["fast"], branches["slow"], str(root / "intervention"), limits=(size.train_scenes, size.val_scenes, size.test_scenes),
+        il_steps=size.intervention_steps, head_overrides=size.head, sae=SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {})),
+        workers=size.workers))
+    stage("plots", lambda: _plots(root, branches, selection))
+    report = {"systems": results, "wall_s": round(time.time() - started, 1), "stages": stages, "quick": quick,
+              "test_scenes": size.test_scenes or split_size("synthetic-test"), "training": training, "gamma": gamma,
+              "selection": {r["method"]: r["PDMS"] for r in selection["rows"]}, "dualdrive_slow_share": selection["rows"][-1]["slow_share"],
+              "analysis": {"cka_backbone": analysis["backbone"]["cka"], "cka_decision": analysis["decision"]["cka"],
+                           "sae_r2_cross_over_shared": analysis["sae_decision"]["r2_cross_x"] / max(analysis["sae_decision"]["r2_shared_x"], 1e-9)},
+              "intervention": {r["variant"]: r["PDMS"] for r in intervention["rows"]}}
     with atomic_path(root / "summary.json") as tmp:
         tmp.write_text(json.dumps(report, indent=1))
     with atomic_path(root / "report.md") as tmp:
@@ -88,12 +163,53 @@ def run_pipeline(out: str = "results", quick: bool = True) -> dict:
     return report
 
 
-def markdown_report(report: dict) -> str:
-    names = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS", "EPDMS")
-    lines = [f"# navplan demo ({'quick' if report['quick'] else 'full'}, {report['scenes']} test scenes, {report['wall_s']} s)", "",
-             "| system | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+def _plots(root: Path, branches: dict[str, str], selection: dict) -> None:
+    cache = scene_cache("synthetic-test", OBSERVATION, 8)
+    planners = {n: DiffusionPlanner.load(branches[n]) for n in ("fast", "slow")}
+    cases = []
+    for i in range(8):
+        entry = cache.get(i)
+        obs = stack_observations([entry.observation])
+        cases.append({"cache": entry.cache, "plans": {n: p.plan(obs)[0] for n, p in planners.items()}, "title": entry.token})
+    plots.case_gallery(cases, root / "gallery.png")
+    sweep = selection["dualdrive_sweep"]
+    plots.dualdrive_tradeoff([r["fast_share"] for r in sweep], [r["PDMS"] for r in sweep], [r["mean_ms"] for r in sweep], root / "dualdrive.png")
+
+
+def markdown_table(report: dict) -> str:
+    """The main table: one row per system, NAVSIM's columns in %."""
+    lines = ["| system | " + " | ".join(TABLE_COLUMNS) + " |", "|---|" + "---|" * len(TABLE_COLUMNS)]
     for system, row in report["systems"].items():
-        lines.append(f"| {system} | " + " | ".join(f"{100 * row[n]:.1f}" for n in names) + " |")
-    lines += ["", "Stages (s): " + ", ".join(f"{k} {v}" for k, v in report["stages"].items()), "", "![cases](gallery.png)",
-              "![CKA](analysis/cka.png)"]
+        lines.append(f"| {system} | " + " | ".join(f"{100 * row[n]:.1f}" for n in TABLE_COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def markdown_report(report: dict) -> str:
+    lines = [f"# navplan demo ({'quick' if report['quick'] else 'full'}, synthetic-test, {report['wall_s']} s)", "", markdown_table(report), "",
+             "Stages (s): " + ", ".join(f"{k} {v}" for k, v in report["stages"].items()), "",
+             "Training (val PDMS): " + ", ".join(f"{n} IL {100 * t['il_val_pdms']:.1f} / RL {100 * t['rl_val_pdms']:.1f}"
+                                                  f" ({'RL kept' if t['rl_kept'] else 'IL kept'})" for n, t in report["training"].items()), "",
+             "Selection (PDMS %): " + ", ".join(f"{k} {100 * v:.1f}" for k, v in report["selection"].items()), "",
+             "Intervention (PDMS %): " + ", ".join(f"{k} {100 * v:.1f}" for k, v in report["intervention"].items()), "",
+             "![cases](gallery.png)", "![DualDrive](dualdrive.png)", "![CKA](analysis/cka.png)"]
     return "\n".join(lines) + "\n"
+
+
+README_START, README_END = "<!-- demo-table:start -->", "<!-- demo-table:end -->"
+
+
+def publish(results: str | Path, readme: str | Path = "README.md", docs: str | Path = "docs/demo") -> None:
+    """Copy the demo's summary and two plots into `docs` and rewrite the README's table between its
+    markers, so the README shows what the last full `make demo` measured."""
+    results, docs, readme = Path(results), Path(docs), Path(readme)
+    report = json.loads((results / "summary.json").read_text())
+    docs.mkdir(parents=True, exist_ok=True)
+    for name in ("summary.json", "gallery.png", "dualdrive.png"):
+        shutil.copyfile(results / name, docs / name)
+    text = readme.read_text()
+    if README_START not in text or README_END not in text:
+        raise ValueError(f"{readme} has no {README_START} ... {README_END} block for the demo table")
+    head, rest = text.split(README_START, 1)
+    _, tail = rest.split(README_END, 1)
+    with atomic_path(readme) as tmp:
+        tmp.write_text(f"{head}{README_START}\n{markdown_table(report)}\n{README_END}{tail}")

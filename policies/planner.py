@@ -101,19 +101,30 @@ class DiffusionPlanner(nn.Module, Policy):
     # --- diffusion --------------------------------------------------------------------------------
     def il_loss(self, obs: dict[str, torch.Tensor], target: torch.Tensor, generator: Optional[torch.Generator] = None) -> torch.Tensor:
         """epsilon-MSE of the DDPM forward process on the normalised target plans [B, 8, 3]."""
+        return self.denoising_loss(self.encode(obs), target, generator)
+
+    def denoising_loss(self, cond: dict[str, torch.Tensor], target: torch.Tensor, generator: Optional[torch.Generator] = None,
+                       weights: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """epsilon-MSE on target plans [B, 8, 3] (metres) under an encoded conditioning, optionally
+        weighted per plan (weights [B], e.g. advantage weights of RL samples)."""
         x0 = normalize_trajectory(target)
         b = x0.shape[0]
         t = torch.randint(0, self.schedule.train_steps, (b,), generator=generator, device=x0.device)
         noise = torch.randn(x0.shape, generator=generator, device=x0.device)
         a = self.alphas_cumprod[t][:, None, None]
         x_t = a.sqrt() * x0 + (1 - a).sqrt() * noise
-        eps, _ = self.head(x_t, t.float(), self.encode(obs))
-        return torch.mean((eps - noise) ** 2)
+        eps, _ = self.head(x_t, t.float(), cond)
+        per_plan = ((eps - noise) ** 2).mean(dim=(1, 2))
+        return per_plan.mean() if weights is None else (per_plan * weights).sum() / weights.sum().clamp(min=1e-8)
 
     def sample(self, cond: dict[str, torch.Tensor], eta: float = 0.0, generator: Optional[torch.Generator] = None,
-               std_floor: float = 1e-4, noise_clip: float = 1.0) -> dict[str, torch.Tensor]:
+               std_floor: float = 1e-4, noise_clip: float = 1.0, explore_std: float = 0.0) -> dict[str, torch.Tensor]:
         """A DDIM chain. Returns `chain` [B, K + 1, 8, 3] (normalised x_T ... x_0), `plans` [B, 8, 3]
-        (metres), `decision` [B, 8, 512] at the last step, and `std` [K] used per step."""
+        (metres), `decision` [B, 8, 512] at the last step, and `std` [K] used per step.
+
+        eta > 0 starts from noise and adds max(sigma_k, std_floor) per step (ReCogDrive). eta = 0 is
+        the deterministic chain from the prior mean; with `explore_std` > 0 each of its steps gets
+        N(0, explore_std) noise: exploration centred on the plan that is evaluated."""
         b = cond["status"].shape[0]
         device = cond["status"].device
         shape = (b, 8, 3)
@@ -123,7 +134,10 @@ class DiffusionPlanner(nn.Module, Policy):
         for t, a, a_prev, sigma in self.schedule.step_parameters(eta):
             eps, decision = self.head(x, torch.full((b,), float(t), device=device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
-            if eta == 0:
+            if eta == 0 and explore_std > 0:
+                std = explore_std
+                x = mean + std * torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
+            elif eta == 0:
                 x, std = mean, 0.0
             else:
                 std = max(sigma, std_floor)
@@ -169,11 +183,13 @@ class DiffusionPlanner(nn.Module, Policy):
     @torch.no_grad()
     def features(self, obs_batch: ObsBatch) -> dict[str, np.ndarray]:
         """The representations the analyses compare: the mean backbone token [B, d] and the decision
-        feature (the head's output before the action MLP, last DDIM step, eta = 0) [B, 8, 512]."""
+        feature (the head's output before the action MLP, last DDIM step, eta = 0) [B, 8, 512]; and
+        the plans of that chain [B, 8, 3] (the same as `plan`)."""
         with self._evaluating():
             cond = self.encode(self.tensors(obs_batch))
             out = self.sample(cond, eta=0.0)
-        return {"backbone": cond["backbone_pooled"].cpu().numpy(), "decision": out["decision"].cpu().numpy()}
+        return {"backbone": cond["backbone_pooled"].cpu().numpy(), "decision": out["decision"].cpu().numpy(),
+                "plans": out["plans"].double().cpu().numpy()}
 
     def trainable_parameters(self):
         return [p for p in self.parameters() if p.requires_grad]

@@ -1,7 +1,9 @@
 """The diffusion planner as a TorchRL policy: a `TensorDictModuleBase` that samples a stochastic
 DDIM chain (eta = 1, ReCogDrive's exploration floors) and writes `action` (plans in metres),
 `chain` and the detached `chain_log_prob` under the sampling Gaussians. Its noise comes from its
-own generator, reseeded per call from (seed, call count), so a resumed run draws the same noise."""
+own generator, reseeded per call from (seed, call count), so a resumed run draws the same noise.
+With eta = 0 it explores around the deterministic chain instead: N(0, std_floor) per step from the
+prior mean (`DiffusionPlanner.sample(explore_std=...)`)."""
 
 from __future__ import annotations
 
@@ -31,7 +33,8 @@ class DiffusionActor(TensorDictModuleBase):
         obs = {k: tensordict[k] for k in self.in_keys}
         groups = tensordict["scene_index"] if "scene_index" in tensordict.keys() else None
         cond = self.planner.encode(obs, groups)
-        out = self.planner.sample(cond, eta=self.eta, generator=generator, std_floor=self.std_floor, noise_clip=self.noise_clip)
+        out = self.planner.sample(cond, eta=self.eta, generator=generator, std_floor=self.std_floor, noise_clip=self.noise_clip,
+                                  explore_std=self.std_floor if self.eta == 0 else 0.0)
         tensordict.set("action", out["plans"].float())
         tensordict.set("chain", out["chain"])
         tensordict.set("chain_log_prob", self.planner.chain_log_prob(cond, out["chain"], self.eta, self.logprob_std_floor))

@@ -35,6 +35,11 @@ from rl.run_log import RunLog
 class ILConfig:
     branch: str = "fast"
     """Planner to train: a demo branch name ("fast", "slow")."""
+    backbone: Optional[str] = None
+    """Another `policies.backbones` name instead of the branch's (e.g. "cached" over `features`)."""
+    backbone_kwargs: dict = field(default_factory=dict)
+    observation: dict = field(default_factory=lambda: dict(OBSERVATION))
+    """The env's observation config (`bev`, `features_path`, sizes) for training and validation."""
     head: str = "cpu"
     """DiT preset ("cpu", "paper")."""
     head_overrides: dict = field(default_factory=dict)
@@ -76,8 +81,13 @@ def lr_at(step: int, config) -> float:
     return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
-def make_planner(branch: str, head: str, head_overrides: dict, freeze_backbone: bool) -> DiffusionPlanner:
+def make_planner(branch: str, head: str, head_overrides: dict, freeze_backbone: bool, backbone: Optional[str] = None,
+                 backbone_kwargs: Optional[dict] = None) -> DiffusionPlanner:
+    if branch not in BRANCHES:
+        raise ValueError(f"unknown branch {branch!r}; known: {sorted(BRANCHES)}")
     base = BRANCHES[branch]
+    if backbone is not None:
+        base = dataclasses.replace(base, backbone=backbone, backbone_kwargs=dict(backbone_kwargs or {}))
     return DiffusionPlanner(dataclasses.replace(base, head=head, head_overrides=dict(head_overrides), freeze_backbone=freeze_backbone))
 
 
@@ -87,7 +97,7 @@ def train_il(config: ILConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1))
     torch.manual_seed(config.seed)
-    planner = make_planner(config.branch, config.head, config.head_overrides, config.freeze_backbone)
+    planner = make_planner(config.branch, config.head, config.head_overrides, config.freeze_backbone, config.backbone, config.backbone_kwargs)
     loss_module = DiffusionILLoss(planner)
     optimizer = torch.optim.AdamW(planner.trainable_parameters(), lr=config.lr, weight_decay=config.weight_decay, betas=tuple(config.betas))
     ema = [p.detach().clone() for p in planner.parameters()] if config.ema_decay else None
@@ -98,10 +108,10 @@ def train_il(config: ILConfig) -> dict:
         optimizer.load_state_dict(state["optimizer"])
         ema = state["ema"]
         start, best = state["step"], state["best"]
-    train = demonstrations(scene_cache(config.scenes, OBSERVATION, config.train_limit), config.progress)
+    train = demonstrations(scene_cache(config.scenes, config.observation, config.train_limit), config.progress)
     if config.freeze_backbone:  # a frozen backbone's tokens are computed once, not every step
         train.set("backbone_tokens", planner.backbone_tokens(observation_of(train)))
-    val = scene_cache(config.val_scenes, OBSERVATION, config.val_limit)
+    val = scene_cache(config.val_scenes, config.observation, config.val_limit)
     log = RunLog(out, resume_step=start)
     n = train.batch_size[0]
     per_epoch = max(1, n // config.batch_size)

@@ -6,6 +6,10 @@
   gamma^(K-1-k), averaged (`loss_policy`; REINFORCE, or PPO-style ratio clipping against the
   sampling log-probs with `clip_epsilon`), plus `bc_coeff` x the negative log-prob of chains the
   frozen IL policy sampled (`loss_bc`).
+- `DiffusionAWRLoss`: diffusion advantage-weighted regression (DAWR, a baseline of DPPO, Ren et
+  al. 2024): the epsilon-MSE on the policy's own sampled plans, each weighted by
+  exp(advantage / temperature) (clipped; groups whose plans all scored the same carry no signal
+  and weigh 0), plus `bc_coeff` x the epsilon-MSE on plans the frozen IL policy sampled.
 """
 
 from __future__ import annotations
@@ -32,9 +36,10 @@ class DiffusionILLoss(LossModule):
 
 class DiffGRPOLoss(LossModule):
     def __init__(self, planner: DiffusionPlanner, gamma_denoising: float = 0.6, bc_coeff: float = 0.1, clip_epsilon: Optional[float] = None,
-                 logprob_std_floor: float = 0.1):
+                 logprob_std_floor: float = 0.1, eta: float = 1.0):
         super().__init__()
         self.planner = planner
+        self.eta = eta
         self.gamma_denoising, self.bc_coeff, self.clip_epsilon = gamma_denoising, bc_coeff, clip_epsilon
         self.logprob_std_floor = logprob_std_floor
 
@@ -47,7 +52,7 @@ class DiffGRPOLoss(LossModule):
         `chain_log_prob` [N, K]; with BC `ref_chain` [N, K+1, 8, 3] and `bc_mask` [N]."""
         groups = tensordict["scene_index"] if "scene_index" in tensordict.keys() else None
         cond = self.planner.encode(observation_of(tensordict), groups)
-        log_prob = self.planner.chain_log_prob(cond, tensordict["chain"], eta=1.0, std_floor=self.logprob_std_floor)  # [N, K]
+        log_prob = self.planner.chain_log_prob(cond, tensordict["chain"], eta=self.eta, std_floor=self.logprob_std_floor)  # [N, K]
         advantage = tensordict["advantage"].reshape(-1, 1).to(log_prob)
         weight = self.discount(log_prob.shape[1], log_prob.device)[None]
         out = {}
@@ -62,6 +67,33 @@ class DiffGRPOLoss(LossModule):
         if self.bc_coeff > 0 and "ref_chain" in tensordict.keys():
             mask = tensordict["bc_mask"].reshape(-1) > 0
             ref_cond = {k: v[mask] for k, v in cond.items()}
-            ref_log_prob = self.planner.chain_log_prob(ref_cond, tensordict["ref_chain"][mask], eta=1.0, std_floor=self.logprob_std_floor)
+            ref_log_prob = self.planner.chain_log_prob(ref_cond, tensordict["ref_chain"][mask], eta=self.eta, std_floor=self.logprob_std_floor)
             out["loss_bc"] = -self.bc_coeff * ref_log_prob.mean()
+        return TensorDict(out, batch_size=[])
+
+
+class DiffusionAWRLoss(LossModule):
+    def __init__(self, planner: DiffusionPlanner, temperature: float = 1.0, max_weight: float = 20.0, bc_coeff: float = 0.1):
+        super().__init__()
+        self.planner = planner
+        self.temperature, self.max_weight, self.bc_coeff = temperature, max_weight, bc_coeff
+
+    def weights(self, advantage: torch.Tensor) -> torch.Tensor:
+        """exp(A / temperature) clipped to max_weight; 0 where A is exactly 0 (a group without spread)."""
+        advantage = advantage.reshape(-1).float()
+        weight = torch.exp(advantage / self.temperature).clamp(max=self.max_weight)
+        return torch.where(advantage == 0, torch.zeros_like(weight), weight)
+
+    def forward(self, tensordict: TensorDictBase, generator: Optional[torch.Generator] = None) -> TensorDict:
+        """Needs the observation keys, `action` [N, 8, 3] (sampled plans, metres), `advantage` [N];
+        with BC `ref_action` [N, 8, 3] and `bc_mask` [N]."""
+        groups = tensordict["scene_index"] if "scene_index" in tensordict.keys() else None
+        cond = self.planner.encode(observation_of(tensordict), groups)
+        weight = self.weights(tensordict["advantage"])
+        out = {"loss_policy": self.planner.denoising_loss(cond, tensordict["action"].float(), generator, weight) if weight.sum() > 0
+               else torch.zeros((), requires_grad=True), "mean_weight": weight.mean().detach()}
+        if self.bc_coeff > 0 and "ref_action" in tensordict.keys():
+            mask = tensordict["bc_mask"].reshape(-1) > 0
+            ref_cond = {k: v[mask] for k, v in cond.items()}
+            out["loss_bc"] = self.bc_coeff * self.planner.denoising_loss(ref_cond, tensordict["ref_action"][mask].float(), generator)
         return TensorDict(out, batch_size=[])

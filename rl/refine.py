@@ -30,7 +30,7 @@ from policies.planner import DiffusionPlanner
 from rl.actor import DiffusionActor
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.data import evaluate_planner, scene_cache
-from rl.losses import DiffGRPOLoss
+from rl.losses import DiffGRPOLoss, DiffusionAWRLoss
 from rl.reward import RewardWeights
 from rl.run_log import RunLog
 from rl.torch_env import PlanningEnv
@@ -55,6 +55,11 @@ class RLConfig:
     """B: distinct scenes per optimiser step."""
     group_size: int = 8
     """G: chains sampled per scene (ReCogDrive: 8)."""
+    objective: str = "diffgrpo"
+    """"diffgrpo" (ReCogDrive: per-step chain log-probs x advantage) or "dawr" (diffusion
+    advantage-weighted regression: epsilon-MSE on the sampled plans weighted by exp(A / T))."""
+    awr_temperature: float = 1.0
+    """DAWR's T on group-normalised advantages (only with objective "dawr")."""
     lr: float = 1e-4
     weight_decay: float = 1e-4
     grad_clip: float = 1.0
@@ -62,6 +67,9 @@ class RLConfig:
     bc_coeff: float = 0.1
     clip_epsilon: Optional[float] = None
     """None: ReCogDrive's one-step REINFORCE; a float: PPO-style ratio clipping (DPPO uses 0.01)."""
+    sample_eta: float = 1.0
+    """1: ReCogDrive's exploration (chains from noise, DDIM eta = 1); 0: the deterministic chain that is
+    evaluated, with N(0, sample_std_floor) added per step (log-probs then use that std too)."""
     sample_std_floor: float = 0.04
     noise_clip: float = 5.0
     logprob_std_floor: float = 0.1
@@ -120,10 +128,16 @@ def refine(config: RLConfig) -> dict:
     env_kwargs = dict(num_envs=config.scenes_per_step * config.group_size, group_size=config.group_size,
                       config={"scenes": config.scenes, "scene_limit": config.scene_limit, "observation": OBSERVATION, "version": config.version},
                       weights=config.weights, seed=config.seed)
-    actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), seed=config.seed, std_floor=config.sample_std_floor,
-                           noise_clip=config.noise_clip, logprob_std_floor=config.logprob_std_floor)
+    logprob_floor = config.logprob_std_floor if config.sample_eta > 0 else config.sample_std_floor
+    actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), seed=config.seed, eta=config.sample_eta,
+                           std_floor=config.sample_std_floor, noise_clip=config.noise_clip, logprob_std_floor=logprob_floor)
     actor.calls = start
-    loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, config.logprob_std_floor)
+    if config.objective == "diffgrpo":
+        loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, logprob_floor, config.sample_eta)
+    elif config.objective == "dawr":
+        loss_module = DiffusionAWRLoss(planner, config.awr_temperature, bc_coeff=config.bc_coeff)
+    else:
+        raise ValueError(f"objective must be 'diffgrpo' or 'dawr', got {config.objective!r}")
     frames = config.scenes_per_step * config.group_size
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames))
     buffer.append_transform(MCAdvantage(grpo_size=config.group_size, prompt_key="scene_index", rewards_key=("next", "reward"),
@@ -148,14 +162,21 @@ def refine(config: RLConfig) -> dict:
         with torch.no_grad():
             obs = {k: data[k][leaders] for k in actor.in_keys}
             generator = torch.Generator().manual_seed(config.seed * 7_000_003 + step)
-            ref = reference.sample(reference.encode(obs), eta=1.0, generator=generator, std_floor=config.sample_std_floor, noise_clip=config.noise_clip)
+            ref = reference.sample(reference.encode(obs), eta=config.sample_eta, generator=generator, std_floor=config.sample_std_floor,
+                                   noise_clip=config.noise_clip, explore_std=config.sample_std_floor if config.sample_eta == 0 else 0.0)
         ref_chain = torch.zeros_like(data["chain"])
         ref_chain[leaders] = ref["chain"]
+        ref_action = torch.zeros_like(data["action"])
+        ref_action[leaders] = ref["plans"].to(ref_action)
         data.set("ref_chain", ref_chain)
+        data.set("ref_action", ref_action)
         data.set("bc_mask", leaders.float())
         for group in optimizer.param_groups:
             group["lr"] = _cosine(step, config)
-        losses = loss_module(data)
+        if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
+            losses = loss_module(data, torch.Generator().manual_seed(config.seed * 9_000_011 + step))
+        else:
+            losses = loss_module(data)
         total = losses["loss_policy"] + losses.get("loss_bc", torch.zeros(()))
         optimizer.zero_grad(set_to_none=True)
         total.backward()

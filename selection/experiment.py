@@ -1,12 +1,26 @@
-"""The paper's selection table on the demo branches: single branches, oracles, trajectory mean,
-scorer on endpoints only, HybridDrive and DualDrive (gamma chosen on validation), on synthetic-test,
-with the scorer trained on synthetic-train only. Writes `{"rows": [{"method", "PDMS", ...}]}`."""
+"""The paper's RQ3 table on the demo branches, on synthetic-test, with the scorer trained on
+synthetic-train and gamma chosen on synthetic-val only:
+
+- each single branch; within-model Best-of-n (the deterministic plan plus n - 1 stochastic DDIM
+  samples, eta = 1, the true scorer picks) for n = 3, 6; cross-model oracle Best-of-2 (both
+  deterministic plans) and Best-of-6 (three of each), Best-of-11 over HybridDrive's candidates;
+- trajectory mean (alpha = 0.5); rule-based selection (`rule_based_choice`); adaptive weighting
+  (a gradient-boosting model of the oracle's best alpha, fitted on train); the scorer on the two
+  endpoints only; HybridDrive; DualDrive (gamma: the best val PDMS with at most 30 % slow calls).
+
+Latencies are per scene at batch 1 on one thread after a warm-up, medians over scenes: DualDrive's
+mean latency is fast + scorer(1 plan) + slow share x (slow + scorer(11 plans)); HybridDrive's is
+fast + slow + scorer(11). Tail risk: scenes where a selector's plan scores more than 0.2 / 0.5
+below the Best-of-11 oracle (no fallback). `run_study` repeats the table over seeds of the
+branches and reports mean and spread (sample standard deviation).
+"""
 
 from __future__ import annotations
 
 import json
 import time
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -16,8 +30,9 @@ from envs.scoring.scorer import score_many
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from rl.data import scene_cache
-from selection.candidates import interpolate
-from selection.scorer import HEADS
+from selection.candidates import candidate_alphas, interpolate
+from selection.interaction import interaction_features
+from selection.scorer import HEADS, TrajectoryScorer
 from selection.train_scorer import (
     ScorerTrainConfig,
     perturbed_pair,
@@ -26,17 +41,31 @@ from selection.train_scorer import (
 )
 
 MAX_SLOW_SHARE = 0.3
+SAMPLES = 5  # stochastic plans per branch besides the deterministic one: Best-of-n for n <= 6
+LATENCY_SCENES = 24
+TAIL_GAPS = (0.2, 0.5)
 
 
-def _split(cache, fast: DiffusionPlanner, slow: DiffusionPlanner, batch: int = 64) -> dict:
-    """Observations and both branches' deterministic plans for every scene of a split."""
+def _plans(planner: DiffusionPlanner, obs: dict, seed: int, batch: int = 64) -> np.ndarray:
+    """[N, 1 + SAMPLES, 8, 3]: the deterministic plan, then seeded eta = 1 samples."""
+    out = []
+    for i in range(0, len(obs["ego_status"]), batch):
+        chunk = {k: v[i:i + batch] for k, v in obs.items()}
+        plans = [planner.plan(chunk)] + [planner.plan(chunk, eta=1.0, seed=seed * 1_000_003 + 7919 * k + i) for k in range(1, SAMPLES + 1)]
+        out.append(np.stack(plans, axis=1))
+    return np.concatenate(out)
+
+
+def _split(cache, fast: DiffusionPlanner, slow: DiffusionPlanner, seed: int, samples: bool) -> dict:
+    """Observations and both branches' deterministic plans for every scene of a split (and their
+    stochastic samples where `samples`: only the test split's Best-of-n rows need them)."""
     entries = [cache.get(i) for i in range(len(cache))]
     obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
-    plans = {}
-    for name, planner in (("fast", fast), ("slow", slow)):
-        start = time.perf_counter()
-        plans[name] = np.concatenate([planner.plan({k: v[i:i + batch] for k, v in obs.items()}) for i in range(0, len(entries), batch)])
-        plans[f"{name}_ms"] = 1000 * (time.perf_counter() - start) / len(entries)
+    if samples:
+        drawn = {name: _plans(planner, obs, seed) for name, planner in (("fast", fast), ("slow", slow))}
+        return {"entries": entries, "obs": obs, "fast": drawn["fast"][:, 0], "slow": drawn["slow"][:, 0], "samples": drawn}
+    plans = {name: np.concatenate([planner.plan({k: v[i:i + 64] for k, v in obs.items()}) for i in range(0, len(entries), 64)])
+             for name, planner in (("fast", fast), ("slow", slow))}
     return {"entries": entries, "obs": obs, **plans}
 
 
@@ -45,12 +74,75 @@ def _true(entries, candidates: np.ndarray) -> dict[str, np.ndarray]:
     return {name: np.stack([getattr(r, name) for r in results]) for name in (*HEADS, "PDMS")}
 
 
+def _features(obs: dict, plans: np.ndarray) -> np.ndarray:
+    tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in obs.items() if k != "bev"}
+    return interaction_features(tensors, torch.as_tensor(plans, dtype=torch.float32)).numpy()
+
+
+def rule_based_choice(obs: dict, endpoints: np.ndarray) -> np.ndarray:
+    """Index 0 (fast) or 1 (slow) per scene by a hand-made rule on the observation: prefer a plan that
+    keeps a positive clearance to every constant-velocity agent ahead (now and 1 s ahead of itself)
+    and stays within 2.5 m of a lane centreline; between equals, the one reaching further along the
+    route; ties go to the fast plan."""
+    features = _features(obs, endpoints)  # [N, 2, F]
+    per_pose = features[..., :64].reshape(*features.shape[:2], 8, 8)
+    safe = (per_pose[..., 0].min(-1) > 0) & (per_pose[..., 3].min(-1) > 0)
+    on_lane = per_pose[..., 5].max(-1) * 10 < 2.5
+    progress = features[..., 64]
+    rank = 2.0 * safe + 1.0 * on_lane + 0.01 * np.tanh(progress)
+    return np.where(rank[:, 1] > rank[:, 0], 1, 0)
+
+
+def _adaptive_alpha(train: dict, test: dict, seed: int) -> np.ndarray:
+    """Candidate index per test scene from a regression of the oracle's best alpha on the endpoints'
+    interaction features [fast; slow; fast - slow] (fitted on train)."""
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    alphas = candidate_alphas()
+
+    def inputs(split):
+        f = _features(split["obs"], split["candidates"][:, [0, -1]])
+        return np.concatenate([f[:, 0], f[:, 1], f[:, 0] - f[:, 1]], axis=1)
+
+    truth = train["truth"]["PDMS"]
+    best = truth >= truth.max(axis=1, keepdims=True) - 1e-9
+    target = (best * alphas).sum(1) / best.sum(1)  # the mean alpha of the tied best candidates
+    model = HistGradientBoostingRegressor(max_iter=200, random_state=seed).fit(inputs(train), target)
+    return np.abs(model.predict(inputs(test))[:, None] - alphas[None]).argmin(axis=1)
+
+
+def _median_ms(fn, scenes: int) -> float:
+    fn(0)  # warm-up
+    times = []
+    for i in range(scenes):
+        start = time.perf_counter()
+        fn(i)
+        times.append(1000 * (time.perf_counter() - start))
+    return float(np.median(times))
+
+
+def measure_latency(fast: DiffusionPlanner, slow: DiffusionPlanner, scorer: TrajectoryScorer, split: dict, scenes: int = LATENCY_SCENES) -> dict:
+    """Per-scene latencies (ms, batch 1, one thread, medians) of each path's parts."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    n = min(scenes, len(split["entries"]))
+    one = [{k: v[i:i + 1] for k, v in split["obs"].items()} for i in range(n)]
+    try:
+        parts = {"fast": _median_ms(lambda i: fast.plan(one[i]), n), "slow": _median_ms(lambda i: slow.plan(one[i]), n),
+                 "scorer_1": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1, :1]), n),
+                 "scorer_11": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1]), n)}
+    finally:
+        torch.set_num_threads(threads)
+    parts["hybrid"] = parts["fast"] + parts["slow"] + parts["scorer_11"]
+    return parts
+
+
 def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.json", seed: int = 0, train_limit: int | None = None,
-                  scorer_epochs: int = 10, threads: int = 2, eval_limit: int | None = None) -> dict:
+                  scorer_epochs: int = 30, threads: int = 2, eval_limit: int | None = None, scorer_out: str | None = None) -> dict:
     torch.set_num_threads(threads)
     fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
-    splits = {name: _split(scene_cache(f"synthetic-{name}", OBSERVATION, train_limit if name == "train" else eval_limit), fast, slow)
-              for name in ("train", "val", "test")}
+    splits = {name: _split(scene_cache(f"synthetic-{name}", OBSERVATION, train_limit if name == "train" else eval_limit), fast, slow, seed,
+                           samples=name == "test") for name in ("train", "val", "test")}
     rng = np.random.default_rng(seed)
     for split in splits.values():
         split["candidates"] = interpolate(split["fast"], split["slow"])  # [N, 11, 8, 3]: fast first, slow last
@@ -60,44 +152,119 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     plans = np.concatenate([train["candidates"], extra], axis=1)
     extra_truth = _true(train["entries"], extra)
     data = {"obs": train["obs"], "plans": plans, "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS}}
-    scorer = train_scorer(data, ScorerTrainConfig(epochs=scorer_epochs, seed=seed, out=str(Path(out).parent / "scorer"), progress=False,
-                                                  threads=threads))
+    scorer = train_scorer(data, ScorerTrainConfig(epochs=scorer_epochs, seed=seed, out=scorer_out or str(Path(out).parent / "scorer"),
+                                                  progress=False, threads=threads))
     for split in splits.values():
         split["meta"] = scorer.score(split["obs"], split["candidates"])["meta"]
     val, test = splits["val"], splits["test"]
     quality = scorer_quality(scorer, {"obs": test["obs"], "plans": test["candidates"], "labels": {n: test["truth"][n] for n in HEADS}})
+    latency = measure_latency(fast, slow, scorer, test)
 
     def pdms_of(split, choice):
         return float(split["truth"]["PDMS"][np.arange(len(choice)), choice].mean())
 
     def dual_choice(split, gamma):
         fast_ok = split["meta"][:, 0] >= gamma
-        hybrid = np.argmax(split["meta"], axis=1)
-        return np.where(fast_ok, 0, hybrid), ~fast_ok
+        return np.where(fast_ok, 0, np.argmax(split["meta"], axis=1)), ~fast_ok
+
+    def dual_ms(slow_share):
+        return latency["fast"] + latency["scorer_1"] + slow_share * (latency["slow"] + latency["scorer_11"])
 
     gammas = np.quantile(val["meta"][:, 0], np.linspace(0.0, 0.5, 26))
     feasible = [(pdms_of(val, dual_choice(val, g)[0]), -g, g) for g in gammas if dual_choice(val, g)[1].mean() <= MAX_SLOW_SHARE]
     gamma = max(feasible)[2]
     n = len(test["entries"])
-    endpoints = np.where(test["meta"][:, 0] >= test["meta"][:, -1], 0, 10)
-    dual, slow_calls = dual_choice(test, gamma)
     truth = test["truth"]["PDMS"]
+    sampled = {name: _true(test["entries"], test["samples"][name])["PDMS"] for name in ("fast", "slow")}  # [N, 6]
+    endpoints = np.where(test["meta"][:, 0] >= test["meta"][:, -1], 0, 10)
+    rule = np.where(rule_based_choice(test["obs"], test["candidates"][:, [0, -1]]) == 1, 10, 0)
+    hybrid = np.argmax(test["meta"], axis=1)
+    dual, slow_calls = dual_choice(test, gamma)
     rows = [
         {"method": "fast", "PDMS": pdms_of(test, np.zeros(n, int))},
         {"method": "slow", "PDMS": pdms_of(test, np.full(n, 10))},
+        *({"method": f"{name}_best_of_{k}", "PDMS": float(sampled[name][:, :k].max(1).mean())} for name in ("fast", "slow") for k in (3, 6)),
         {"method": "oracle_best_of_2", "PDMS": float(np.maximum(truth[:, 0], truth[:, 10]).mean())},
+        {"method": "oracle_best_of_6", "PDMS": float(np.concatenate([sampled["fast"][:, :3], sampled["slow"][:, :3]], 1).max(1).mean())},
         {"method": "oracle_best_of_11", "PDMS": float(truth.max(axis=1).mean())},
         {"method": "trajectory_mean", "PDMS": pdms_of(test, np.full(n, 5))},
+        {"method": "rule_based", "PDMS": pdms_of(test, rule)},
+        {"method": "adaptive_alpha", "PDMS": pdms_of(test, _adaptive_alpha(train, test, seed))},
         {"method": "scorer_endpoints_only", "PDMS": pdms_of(test, endpoints)},
-        {"method": "hybriddrive", "PDMS": pdms_of(test, np.argmax(test["meta"], axis=1))},
+        {"method": "hybriddrive", "PDMS": pdms_of(test, hybrid)},
         {"method": "dualdrive", "PDMS": pdms_of(test, dual), "gamma": float(gamma), "slow_share": float(slow_calls.mean()),
-         "mean_ms": float(test["fast_ms"] + slow_calls.mean() * test["slow_ms"])},
+         "mean_ms": dual_ms(float(slow_calls.mean()))},
     ]
-    better = max(rows[0]["PDMS"], rows[1]["PDMS"])
-    gap = rows[2]["PDMS"] - better
-    result = {"rows": rows, "seed": seed, "scenes": n, "scorer_quality": quality,
-              "hybrid_recovers_oracle_gap": (rows[6]["PDMS"] - better) / gap if gap > 0 else float("nan"),
-              "latency_ms": {"fast": test["fast_ms"], "slow": test["slow_ms"], "hybrid": test["fast_ms"] + test["slow_ms"]}}
+    sweep = []  # DualDrive's trade-off on test over val-quantile gammas (share of fast plans kept from 1 to ~0)
+    for g in [-np.inf, *np.quantile(val["meta"][:, 0], np.linspace(0.05, 1.0, 20)), np.inf]:
+        choice, calls = dual_choice(test, g)
+        sweep.append({"gamma": float(g), "fast_share": float(1 - calls.mean()), "PDMS": pdms_of(test, choice), "mean_ms": dual_ms(float(calls.mean()))})
+    best = truth.max(axis=1)
+    tail = {name: {str(g): int(np.sum(best - truth[np.arange(n), choice] > g)) for g in TAIL_GAPS}
+            for name, choice in (("hybriddrive", hybrid), ("dualdrive", dual), ("scorer_endpoints_only", endpoints))}
+    by = {r["method"]: r["PDMS"] for r in rows}
+    better = max(by["fast"], by["slow"])
+    gap = by["oracle_best_of_11"] - better
+    result = {"rows": rows, "seed": seed, "scenes": n, "scorer_quality": quality, "dualdrive_sweep": sweep, "tail_risk": tail,
+              "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"), "latency_ms": latency,
+              "fast_dir": fast_dir, "slow_dir": slow_dir}
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(result, indent=1))
     return result
+
+
+def aggregate(results: Sequence[dict]) -> dict:
+    """Mean and spread (sample std over seeds) of every row, the sweep and the tail counts."""
+    methods = [r["method"] for r in results[0]["rows"]]
+    rows = []
+    for method in methods:
+        values = np.array([next(x["PDMS"] for x in r["rows"] if x["method"] == method) for r in results])
+        row = {"method": method, "PDMS": float(values.mean()), "spread": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+               "per_seed": values.tolist()}
+        if method == "dualdrive":
+            for key in ("slow_share", "mean_ms", "gamma"):
+                row[key] = float(np.mean([next(x[key] for x in r["rows"] if x["method"] == method) for r in results]))
+        rows.append(row)
+    by = {r["method"]: r for r in rows}
+    per_seed_better = np.maximum(by["fast"]["per_seed"], by["slow"]["per_seed"])
+    gain = np.array(by["hybriddrive"]["per_seed"]) - per_seed_better
+    gap = np.array(by["oracle_best_of_11"]["per_seed"]) - per_seed_better
+    sweep = [{k: float(np.mean([r["dualdrive_sweep"][i][k] for r in results])) for k in ("fast_share", "PDMS", "mean_ms")}
+             for i in range(len(results[0]["dualdrive_sweep"]))]
+    better_branch = "fast" if by["fast"]["PDMS"] >= by["slow"]["PDMS"] else "slow"
+    hybrid_ms = float(np.mean([r["latency_ms"]["hybrid"] for r in results]))
+    checks = {
+        "hybrid_gain_over_better_branch": float(gain.mean()),
+        "hybrid_gain_spread": float(gain.std(ddof=1)) if len(gain) > 1 else 0.0,
+        "hybrid_beats_better_branch_by_2_spreads": bool(by["hybriddrive"]["PDMS"] - by[better_branch]["PDMS"]
+                                                         > 2 * max(by["hybriddrive"]["spread"], by[better_branch]["spread"])),
+        "hybrid_recovers_oracle_gap": float(np.mean(gain / np.where(gap > 0, gap, np.nan))),
+        "within_best_of_6_below_cross_best_of_2": bool(max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]),
+        "dual_within_0.3_of_better_branch": bool(by["dualdrive"]["PDMS"] >= by[better_branch]["PDMS"] - 0.003),
+        "dual_slow_share_at_most_0.3": bool(by["dualdrive"]["slow_share"] <= MAX_SLOW_SHARE),
+        "dual_latency_vs_hybrid": hybrid_ms / by["dualdrive"]["mean_ms"],
+    }
+    return {"rows": rows, "seeds": [r["seed"] for r in results], "checks": checks, "dualdrive_sweep": sweep,
+            "tail_risk": {name: {g: float(np.mean([r["tail_risk"][name][g] for r in results])) for g in results[0]["tail_risk"][name]}
+                          for name in results[0]["tail_risk"]},
+            "scorer_quality": {k: float(np.mean([r["scorer_quality"][k] for r in results])) for k in results[0]["scorer_quality"]},
+            "latency_ms": {k: float(np.mean([r["latency_ms"][k] for r in results])) for k in results[0]["latency_ms"]},
+            "scenes": results[0]["scenes"]}
+
+
+def run_study(pairs: Sequence[tuple[str, str]], out: str = "results/selection.json", scorer_epochs: int = 30, threads: int = 2,
+              train_limit: int | None = None, eval_limit: int | None = None) -> dict:
+    """The table over seeds: one (fast, slow) pair of saved branches per seed (seed = position)."""
+    folder = Path(out).parent
+    results = []
+    for seed, (fast_dir, slow_dir) in enumerate(pairs):
+        path = folder / f"selection_seed{seed}.json"
+        if path.exists() and json.loads(path.read_text()).get("fast_dir") == fast_dir and "tail_risk" in json.loads(path.read_text()):
+            results.append(json.loads(path.read_text()))  # a finished seed is not rerun
+            continue
+        results.append(run_selection(fast_dir, slow_dir, str(path), seed, train_limit, scorer_epochs, threads, eval_limit,
+                                     scorer_out=str(folder / f"scorer_seed{seed}")))
+    summary = aggregate(results)
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(summary, indent=1))
+    return summary

@@ -1,8 +1,9 @@
 """The learned trajectory scorer: predicts a plan's PDMS sub-scores from the scene and the plan,
 and composes them into a meta-score with PDMS's structure (`spec` section RQ3 of the paper).
 
-A scene encoder (any `policies` backbone) gives tokens; an MLP embeds the plan's waypoints into a
-query; attention from the query to the scene tokens gives a plan-conditioned feature; one head
+A scene encoder (any `policies` backbone) gives tokens; an MLP embeds the plan's waypoints, plus
+an MLP of the plan-scene interaction features (clearances to the extrapolated agents, distances
+to lanes, kinematics: `selection.interaction`), into a query; attention from the query to the scene tokens gives a plan-conditioned feature; one head
 per sub-score: BCE for the binary / ternary ones (NC, DAC, DDC, TTC, C; soft targets in
 {0, 0.5, 1}), regression for EP. Meta-score = NC x DAC x (5 EP + 5 TTC + 2 C) / 12 on the
 predicted probabilities.
@@ -23,6 +24,7 @@ from torch import nn
 from envs.atomic import atomic_path
 from policies.backbones import make_backbone
 from policies.diffusion import normalize_trajectory
+from selection.interaction import FEATURES, interaction_features
 
 BINARY = ("NC", "DAC", "DDC", "TTC", "C")
 REGRESSION = ("EP",)
@@ -36,6 +38,8 @@ class ScorerConfig:
     backbone_kwargs: dict = field(default_factory=dict)
     width: int = 128
     heads: int = 4
+    interaction: bool = True
+    """Add the plan-scene interaction features (`selection.interaction`) to each plan's query."""
 
 
 def meta_score(parts: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -51,6 +55,8 @@ class TrajectoryScorer(nn.Module):
         w = config.width
         self.project = nn.Linear(self.encoder.dim, w)
         self.plan_embed = nn.Sequential(nn.Linear(24, w), nn.GELU(), nn.Linear(w, w))
+        if config.interaction:
+            self.interaction_embed = nn.Sequential(nn.Linear(FEATURES, 2 * w), nn.GELU(), nn.Linear(2 * w, w))
         self.attend = nn.MultiheadAttention(w, config.heads, batch_first=True)
         self.trunk = nn.Sequential(nn.LayerNorm(2 * w), nn.Linear(2 * w, w), nn.GELU())
         self.heads = nn.ModuleDict({name: nn.Linear(w, 1) for name in HEADS})
@@ -60,6 +66,8 @@ class TrajectoryScorer(nn.Module):
         b, c = plans.shape[:2]
         tokens = self.project(self.encoder(obs))  # [B, L, w]
         query = self.plan_embed(normalize_trajectory(plans).flatten(2))  # [B, C, w]
+        if self.config.interaction:
+            query = query + self.interaction_embed(interaction_features(obs, plans))
         attended, _ = self.attend(query, tokens, tokens)
         feature = self.trunk(torch.cat([query, attended], dim=-1))
         return {name: head(feature).squeeze(-1) for name, head in self.heads.items()}
@@ -103,6 +111,8 @@ class TrajectoryScorer(nn.Module):
         folder = Path(folder)
         if not (folder / "config.json").exists():
             raise FileNotFoundError(f"{folder / 'config.json'} is missing: not a saved TrajectoryScorer")
-        scorer = cls(ScorerConfig(**json.loads((folder / "config.json").read_text())))
+        fields = json.loads((folder / "config.json").read_text())
+        fields.setdefault("interaction", False)  # scorers saved before the interaction features
+        scorer = cls(ScorerConfig(**fields))
         scorer.load_state_dict(load_file(str(folder / "scorer.safetensors")))
         return scorer

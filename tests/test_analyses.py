@@ -121,9 +121,48 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
     run_analysis(str(tmp_path / "fast"), str(tmp_path / "slow"), "synthetic-mini", str(tmp_path / "analysis"), limit=24,
-                 sae=SAEConfig(epochs=5, hidden=32), threads=1)
+                 sae=SAEConfig(epochs=5, hidden=32), threads=1, sae_sweep=True)
+    sweep = json.loads((tmp_path / "analysis" / "sae_sweep.json").read_text())
+    assert {(r["use_raw_mse"], r["cross_weight"]) for r in sweep} == {(raw, w) for raw in (False, True) for w in (0.0, 0.1, 0.2, 0.5, 1.0)}
     result = json.loads((tmp_path / "analysis" / "analysis.json").read_text())
     assert 0 <= result["backbone"]["cka"] <= 1 and 0 <= result["decision"]["cka"] <= 1
     assert {"r2_full_x", "r2_cross_y", "shuffled_cka_shared"} <= set(result["sae_decision"])
     for name in ("cka.png", "cca.png", "tsne_decision.png"):
         assert (tmp_path / "analysis" / name).stat().st_size > 2000
+
+
+def test_intervention_conditioning_keeps_only_the_chosen_latent_groups():
+    import numpy as np
+
+    from evaluation.intervention import VARIANTS, conditioning
+
+    table = {"shared": np.ones((5, 3)), "fast_unique": 2 * np.ones((5, 4)), "slow_unique": 3 * np.ones((5, 4))}
+    shapes = {conditioning(table, *flags).shape for flags in VARIANTS.values()}
+    assert shapes == {(5, 1, 11)}  # the same width for every variant: the same head
+    only = conditioning(table, False, False)[:, 0]
+    assert np.all(only[:, :3] == 1) and np.all(only[:, 3:] == 0)
+    slow = conditioning(table, False, True)[:, 0]
+    assert np.all(slow[:, 3:7] == 0) and np.all(slow[:, 7:] == 3)
+
+
+def test_behaviour_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
+    from evaluation.behavior_study import run_behaviour
+    from rl.imitation import make_planner
+
+    tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
+    pairs = []
+    for seed in range(2):
+        for name in ("fast", "slow"):
+            import torch
+
+            torch.manual_seed(seed)
+            make_planner(name, "cpu", tiny, False).save(tmp_path / f"{name}{seed}")
+        pairs.append((str(tmp_path / f"fast{seed}"), str(tmp_path / f"slow{seed}")))
+    result = run_behaviour(pairs, "synthetic-mini", str(tmp_path / "behaviour.json"), limit=12)
+    assert result["seeds"] == 2 and result["scenes"] == 12
+    for tau, wins in result["decisive_wins"].items():
+        assert wins["simple"]["slow"] + wins["complex"]["slow"] == wins["slow"]
+        assert wins["slow"] + wins["fast"] <= 12
+    assert result["decisive_wins"]["0.2"]["slow"] >= result["decisive_wins"]["0.9"]["slow"]  # a larger margin never counts more
+    stats = result["behaviour"]["fast"]["all"]
+    assert stats["path_length"] >= 0 and stats["hard_brake_segments"] >= 0 and "min_obstacle_distance" in stats

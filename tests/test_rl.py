@@ -62,6 +62,27 @@ def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
     assert any(not torch.equal(v, after[k]) for k, v in head.items())
 
 
+def test_a_dawr_step_changes_the_head_only(il_planner, tmp_path):
+    from policies.planner import DiffusionPlanner
+
+    before = DiffusionPlanner.load(il_planner)
+    refine(RLConfig(init=str(il_planner), objective="dawr", steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4,
+                    eval_every=1, out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2))
+    after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
+    assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
+    assert any(not torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("head."))
+
+
+def test_dawr_weights_favour_better_plans_and_ignore_groups_without_spread(il_planner):
+    from policies.planner import DiffusionPlanner
+    from rl.losses import DiffusionAWRLoss
+
+    loss = DiffusionAWRLoss(DiffusionPlanner.load(il_planner), temperature=0.5, max_weight=20.0)
+    weights = loss.weights(torch.tensor([1.5, -1.5, 0.0, 0.0, 3.0]))
+    assert weights[0] > 1.0 > weights[1] > 0.0 and weights[2] == 0.0 and weights[3] == 0.0
+    assert weights[4] == 20.0  # exp(6) clipped
+
+
 def _run_cli(args: list[str], kill_after_checkpoint: Path | None = None, step: int = 0) -> None:
     command = [sys.executable, "-m", "evaluation.cli", *args]
     env = {**os.environ, "PYTHONPATH": str(REPO)}

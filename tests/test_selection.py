@@ -165,5 +165,65 @@ def test_selection_experiment_writes_the_table(tmp_path):
     rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
     assert {"fast", "slow", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
     assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
-    assert rows["oracle_best_of_11"]["PDMS"] >= max(r["PDMS"] for r in rows.values()) - 1e-12
+    selectors = ("fast", "slow", "trajectory_mean", "rule_based", "adaptive_alpha", "scorer_endpoints_only", "hybriddrive", "dualdrive")
+    assert rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12  # the oracle bounds every selector
+    for branch in ("fast", "slow"):
+        assert rows[branch]["PDMS"] <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12 <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
     assert rows["dualdrive"]["slow_share"] <= 0.3 and result["scenes"] == 16
+    assert set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"} and result["latency_ms"]["hybrid"] > result["latency_ms"]["fast"]
+    sweep = result["dualdrive_sweep"]
+    assert sweep[0]["fast_share"] == 1.0 and sweep[-1]["fast_share"] == 0.0
+
+
+def test_study_aggregates_seeds_with_spread():
+    from selection.experiment import aggregate
+
+    def one(seed, fast, hybrid):
+        rows = [{"method": m, "PDMS": v} for m, v in (("fast", fast), ("slow", 0.5), ("fast_best_of_3", fast), ("fast_best_of_6", fast),
+                                                       ("slow_best_of_3", 0.5), ("slow_best_of_6", 0.5), ("oracle_best_of_2", 0.9),
+                                                       ("oracle_best_of_11", 0.95), ("hybriddrive", hybrid))]
+        rows.append({"method": "dualdrive", "PDMS": fast, "slow_share": 0.2, "mean_ms": 10.0, "gamma": 0.5})
+        return {"rows": rows, "seed": seed, "scenes": 4, "scorer_quality": {"NC_auc": 0.8}, "dualdrive_sweep": [{"fast_share": 1.0, "PDMS": fast, "mean_ms": 5.0}],
+                "tail_risk": {"hybriddrive": {"0.2": 1, "0.5": 0}}, "latency_ms": {"hybrid": 40.0}}
+
+    summary = aggregate([one(0, 0.70, 0.80), one(1, 0.72, 0.80), one(2, 0.74, 0.83)])
+    rows = {r["method"]: r for r in summary["rows"]}
+    assert abs(rows["fast"]["PDMS"] - 0.72) < 1e-12 and abs(rows["fast"]["spread"] - 0.02) < 1e-12
+    assert abs(summary["checks"]["hybrid_gain_over_better_branch"] - 0.09) < 1e-12
+    assert summary["checks"]["hybrid_beats_better_branch_by_2_spreads"]  # 0.09 > 2 x max(0.0173, 0.02)
+    assert summary["checks"]["dual_latency_vs_hybrid"] == 4.0 and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
+
+
+def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
+    import json
+
+    from evaluation.sae import SAEConfig
+    from rl.imitation import make_planner
+    from selection.gating_study import run_gating
+
+    for name in ("fast", "slow"):
+        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
+    result = run_gating(str(tmp_path / "fast"), str(tmp_path / "slow"), str(tmp_path / "gating.json"), train_limit=40, eval_limit=16,
+                        sae=SAEConfig(epochs=3, hidden=16), threads=1)
+    rows = {r["method"]: r["PDMS"] for r in json.loads((tmp_path / "gating.json").read_text())["rows"]}
+    rules = {"rule_more_unique_wins", "rule_shared_dominant", "rule_smoothed_shared_dominance", "rule_fast_prior_fallback"}
+    assert rules <= set(rows) and result["scenes"] == 16
+    for method, value in rows.items():  # a gate picks one of the two plans per scene: never above best-of-two
+        assert 0.0 <= value <= rows["oracle_best_of_2"] + 1e-12, method
+    assert {r["tau"] for r in result["tau_sweeps"]["rule_shared_dominant"]} == {0.5, 0.6, 0.7, 0.8, 0.9}
+
+
+def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
+    from rl.imitation import make_planner
+    from selection.backbone_controls import run_controls
+
+    tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
+    folders = {}
+    for backbone, branch in (("resnet", "fast"), ("vit", "fast"), ("vector_large", "slow")):
+        make_planner(branch, "cpu", tiny, False, backbone=backbone).save(tmp_path / backbone)
+        folders[backbone] = str(tmp_path / backbone)
+    result = run_controls(folders, str(tmp_path / "controls.json"), limit=8)
+    assert len(result["pairs"]) == 3 and set(result["mean_gain"]) == {"within", "across"}
+    within = [p for p in result["pairs"] if p["within_family"]]
+    assert [sorted(p["pair"]) for p in within] == [["resnet", "vit"]]
+    assert all(p["gain_over_better"] >= -1e-12 for p in result["pairs"])

@@ -1,0 +1,75 @@
+"""The paper's RQ2 over seeds: per-scene advantage of the slow branch over the fast one, decisive
+wins at tau = 0.2 / 0.5 / 0.9 counted only where one branch wins in every seed, the breakdown by
+scene family (simple = `simple_lane_keep`, complex = the rest merged), and the behaviour
+statistics of both branches' plans on the full split and on the significant subset (scenes with a
+decisive win at the smallest tau). The minimum obstacle distance is the smallest box clearance
+to a constant-velocity agent over the plan (`selection.interaction`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from envs.atomic import atomic_path
+from envs.scoring.scorer import score_many
+from evaluation.behavior import TAUS, advantage, behaviour_statistics, win_table
+from policies.branches import OBSERVATION
+from policies.planner import DiffusionPlanner
+from rl.data import scene_cache
+from selection.interaction import interaction_features
+
+SIMPLE = {"simple_lane_keep"}
+
+
+def _plans_and_scores(folder: str, obs: dict, entries) -> tuple[np.ndarray, np.ndarray]:
+    planner = DiffusionPlanner.load(folder)
+    plans = np.concatenate([planner.plan({k: v[i:i + 64] for k, v in obs.items()}) for i in range(0, len(entries), 64)])
+    return plans, np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], "v1")])
+
+
+def _obstacle_distance(obs: dict, plans: np.ndarray) -> np.ndarray:
+    tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in obs.items() if k != "bev"}
+    features = interaction_features(tensors, torch.as_tensor(plans[:, None], dtype=torch.float32)).numpy()[:, 0]
+    per_pose = features[:, :64].reshape(-1, 8, 8)
+    return 10.0 * np.minimum(per_pose[..., 0], per_pose[..., 1]).min(axis=1)  # metres, clipped at 20
+
+
+def run_behaviour(pairs: Sequence[tuple[str, str]], split: str = "synthetic-test", out: str = "results/behaviour.json",
+                  limit: int | None = None) -> dict:
+    cache = scene_cache(split, OBSERVATION, limit)
+    entries = [cache.get(i) for i in range(len(cache))]
+    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    families = [(e.cache.scene.tags[0],) for e in entries]
+    scores, plans = {"fast": [], "slow": []}, {"fast": [], "slow": []}
+    for fast_dir, slow_dir in pairs:
+        for name, folder in (("fast", fast_dir), ("slow", slow_dir)):
+            p, s = _plans_and_scores(folder, obs, entries)
+            plans[name].append(p)
+            scores[name].append(s)
+    slow, fast = np.stack(scores["slow"]), np.stack(scores["fast"])  # [seeds, N]
+    adv = advantage(slow, fast)
+    wins = win_table(slow, fast, families, SIMPLE)
+    tau = min(TAUS)
+    significant = np.all(slow - fast > tau, axis=0) | np.all(fast - slow > tau, axis=0)
+    stats = {}
+    for name in ("fast", "slow"):
+        p = plans[name][0]
+        distance = _obstacle_distance(obs, p)
+        stats[name] = {"all": behaviour_statistics(p, distance),
+                       "significant": behaviour_statistics(p[significant], distance[significant]) if significant.any() else None}
+    result = {"split": split, "scenes": len(entries), "seeds": len(pairs),
+              "pdms": {"fast": float(fast.mean()), "slow": float(slow.mean())},
+              "advantage_slow_minus_fast": {"mean": float(adv.mean()), "slow_better_share": float(np.mean(adv > 0)),
+                                            "fast_better_share": float(np.mean(adv < 0))},
+              "decisive_wins": {str(t): {"slow" if k == "a" else "fast": v for k, v in w["all"].items()} |
+                                {"simple": {"slow": w["simple"]["a"], "fast": w["simple"]["b"]},
+                                 "complex": {"slow": w["complex"]["a"], "fast": w["complex"]["b"]}} for t, w in wins.items()},
+              "significant_scenes": int(significant.sum()), "behaviour": stats}
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(result, indent=1))
+    return result

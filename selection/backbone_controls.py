@@ -1,0 +1,65 @@
+"""Oracle controls across backbones (the paper's RQ3 control): is the Best-of-2 gain of two
+planners a property of complementary representations, or would any two planners do? Every pair
+of the given planners gets its cross-model oracle Best-of-2 on synthetic-test and its gain over the
+better member; pairs within a backbone family are compared with pairs across families.
+
+`train_controls` trains the two extra demo-size planners this needs beside the branches: a ViT on
+the BEV raster (image family, like the fast ResNet) and the small scene-vector transformer (vector
+family, like the slow branch).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+
+from envs.atomic import atomic_path
+from envs.scoring.scorer import score_many
+from policies.branches import OBSERVATION
+from policies.planner import DiffusionPlanner
+from rl.data import scene_cache
+from rl.imitation import ILConfig, train_il
+
+FAMILIES = {"resnet": "image", "vit": "image", "vector_small": "vector", "vector_large": "vector"}
+
+
+def train_controls(out: str = "results/controls", steps: int = 1500, seed: int = 0, threads: int = 1) -> dict[str, str]:
+    """IL-train the ViT and the small scene-vector planners; returns {backbone: saved folder}."""
+    folders = {}
+    for backbone, branch in (("vit", "fast"), ("vector_small", "slow")):
+        folder = Path(out) / backbone
+        if not (folder / "summary.json").exists():
+            train_il(ILConfig(branch=branch, backbone=backbone, steps=steps, val_limit=120, eval_every=250, seed=seed, threads=threads,
+                              out=str(folder), progress=False))
+        folders[backbone] = str(folder / "best")
+    return folders
+
+
+def run_controls(planners: dict[str, str], out: str = "results/oracle_controls.json", limit: int | None = None) -> dict:
+    """planners: {backbone name (a key of FAMILIES): saved planner folder}."""
+    unknown = set(planners) - set(FAMILIES)
+    if unknown:
+        raise ValueError(f"unknown backbone family for {sorted(unknown)}; known: {sorted(FAMILIES)}")
+    cache = scene_cache("synthetic-test", OBSERVATION, limit)
+    entries = [cache.get(i) for i in range(len(cache))]
+    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    pdms = {}
+    for name, folder in planners.items():
+        planner = DiffusionPlanner.load(folder)
+        plans = np.concatenate([planner.plan({k: v[i:i + 64] for k, v in obs.items()}) for i in range(0, len(entries), 64)])
+        pdms[name] = np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], "v1")])
+    pairs = []
+    for a, b in itertools.combinations(planners, 2):
+        oracle = float(np.maximum(pdms[a], pdms[b]).mean())
+        better = max(pdms[a].mean(), pdms[b].mean())
+        pairs.append({"pair": [a, b], "within_family": FAMILIES[a] == FAMILIES[b], "oracle_best_of_2": oracle,
+                      "gain_over_better": float(oracle - better), "disagreement": float(np.mean(np.abs(pdms[a] - pdms[b]) > 0.2))})
+    summary = {kind: float(np.mean([p["gain_over_better"] for p in pairs if p["within_family"] == (kind == "within")]))
+               for kind in ("within", "across") if any(p["within_family"] == (kind == "within") for p in pairs)}
+    result = {"single": {k: float(v.mean()) for k, v in pdms.items()}, "pairs": pairs, "mean_gain": summary, "scenes": len(entries)}
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(result, indent=1))
+    return result
