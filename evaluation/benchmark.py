@@ -103,6 +103,11 @@ def _row(policy: Policy, cache: SceneCache, index: int, tokens: dict) -> tuple[d
     return row, latency
 
 
+def _latency_path(part: Path) -> Path:
+    """The latency sidecar of a results part, in the same folder: part-00003.latency.parquet."""
+    return part.with_name(part.stem + ".latency.parquet")
+
+
 def run_chunk(policy_spec: str, scenes_spec: str, indices: list[int], part: str) -> int:
     policy, cache = _policy(policy_spec), _scenes(scenes_spec)
     tokens = {cache.source.token(i): i for i in range(len(cache))}
@@ -111,7 +116,7 @@ def run_chunk(policy_spec: str, scenes_spec: str, indices: list[int], part: str)
     with atomic_path(part, suffix=".parquet") as tmp:
         pq.write_table(table, tmp)
     latency = pa.table({"token": [r["token"] for r in rows], "latency_ms": list(latencies)})
-    with atomic_path(part.replace(".parquet", ".latency.parquet"), suffix=".parquet") as tmp:
+    with atomic_path(_latency_path(Path(part)), suffix=".parquet") as tmp:
         pq.write_table(latency, tmp)
     return len(indices)
 
@@ -124,7 +129,7 @@ def _schema() -> pa.Schema:
 
 def _part_ok(path: Path, count: int) -> bool:
     try:
-        return path.exists() and path.with_name(path.name.replace(".parquet", ".latency.parquet")).exists() and pq.read_metadata(path).num_rows == count
+        return path.exists() and _latency_path(path).exists() and pq.read_metadata(path).num_rows == count
     except Exception:
         return False
 
@@ -157,7 +162,7 @@ def evaluate(policy: str, scenes: str, out: str | Path, workers: int = 1, ray_ad
             for k in todo:
                 bar.update(run_chunk(policy, scenes, chunks[k], str(parts[k])))
     results = pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
-    latency = pa.concat_tables([pq.read_table(str(p).replace(".parquet", ".latency.parquet")) for p in parts]) if parts else None
+    latency = pa.concat_tables([pq.read_table(_latency_path(p)) for p in parts]) if parts else None
     with atomic_path(out, suffix=".parquet") as tmp:
         pq.write_table(results, tmp)
     if latency is not None:

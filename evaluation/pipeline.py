@@ -18,6 +18,7 @@ keeps the IL planner when RL does not raise its validation PDMS (model selection
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -25,6 +26,8 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Optional
+
+import torch
 
 from envs.atomic import atomic_path
 from envs.data.synthetic import split_size
@@ -68,8 +71,8 @@ class DemoSize:
 
 QUICK = DemoSize(train_scenes=96, val_scenes=24, test_scenes=24, il_steps={"fast": 40, "slow": 40}, rl_steps=3, rl_scenes_per_step=2,
                  rl_group_size=4, scorer_epochs=2, sae_epochs=20, intervention_steps=10, workers=1, head=TINY_HEAD)
-FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 1000, "slow": 1500}, rl_steps=20,
-                rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=20, sae_epochs=300, intervention_steps=300, workers=2)
+FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 900, "slow": 1500}, rl_steps=20,
+                rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=15, sae_epochs=300, intervention_steps=200, workers=2)
 
 
 def _run_all(jobs: list[tuple[Callable, tuple]], workers: int) -> list:
@@ -98,9 +101,34 @@ def _rl(size: DemoSize, folder: Path) -> dict:
                            eval_every=max(1, size.rl_steps // 2), threads=1, out=str(folder / "rl"), progress=False))
 
 
-def _evaluate_system(spec: str, scenes: str, parquet: Path) -> dict:
+def _evaluate_system(spec: str, scenes: str, parquet: Path, threads: int = 1) -> dict:
+    """Mean sub-scores on the scenes; EC is None where no scene has its previous frame in the source
+    (the synthetic splits hold single frames), and EPDMS is then weighed without it, as NAVSIM does.
+    One torch thread per worker: two workers of two spinning OpenMP threads each on two cores ran
+    HybridDrive's evaluation 15 times slower."""
+    torch.set_num_threads(threads)
     means = summary(evaluate(spec, scenes, parquet, progress=False))["all"]
-    return {**{n: means[f"{n}_v1"] for n in NAVSIM_V1_TABLE}, **{n: means[f"{n}_v2"] for n in NAVSIM_V2_TABLE if n not in NAVSIM_V1_TABLE}}
+    row = {**{n: means[f"{n}_v1"] for n in NAVSIM_V1_TABLE}, **{n: means[f"{n}_v2"] for n in NAVSIM_V2_TABLE if n not in NAVSIM_V1_TABLE}}
+    return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in row.items()}
+
+
+def _timed(fn, *args):
+    start = time.time()
+    return fn(*args), round(time.time() - start, 1)
+
+
+def _evaluate_then_analyse(systems: dict[str, str], scenes: str, work: Path, branches: dict[str, str], analysis_out: Path,
+                           val_scenes: Optional[int], sae: SAEConfig, threads: int) -> tuple[dict, float, dict, float]:
+    """The systems without a scorer on the test store (a branch whose RL run was not kept is its IL
+    planner: evaluated once), then the RQ1 analyses on val: one worker's share of the demo."""
+    start = time.time()
+    by_spec = {}
+    for name, spec in systems.items():
+        if spec not in by_spec:
+            by_spec[spec] = _evaluate_system(spec, scenes, work / f"{name}.parquet", threads)
+    evaluated = round(time.time() - start, 1)
+    analysis, analysis_s = _timed(run_analysis, branches["fast"], branches["slow"], "synthetic-val", str(analysis_out), val_scenes, sae, threads)
+    return {name: by_spec[spec] for name, spec in systems.items()}, evaluated, analysis, analysis_s
 
 
 def run_pipeline(out: str = "results", quick: bool = True) -> dict:
@@ -127,30 +155,30 @@ def run_pipeline(out: str = "results", quick: bool = True) -> dict:
         branches[name] = str(work / name / ("rl" if improved else "il") / "best")
         training[name] = {"il_val_pdms": il_summary["best_val_pdms"], "il_wall_s": round(il_summary["wall_s"], 1),
                           "rl_val_pdms": rl_summary["best_val"], "rl_wall_s": round(rl_summary["wall_s"], 1), "rl_kept": bool(improved)}
-    selection = stage("selection", lambda: run_selection(branches["fast"], branches["slow"], out=str(root / "selection_seed0.json"),
-                                                         train_limit=size.train_scenes, eval_limit=size.test_scenes,
-                                                         scorer_epochs=size.scorer_epochs))
+    threads = 1 if size.workers > 1 else 2
+    sae = SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {}))
+    plain = {"human": "human", "constant_velocity": "constant_velocity", "pdm_closed": "pdm_closed",
+             "fast_il": str(work / "fast" / "il" / "best"), "fast": branches["fast"], "slow_il": str(work / "slow" / "il" / "best"),
+             "slow": branches["slow"]}
+    # the scorer's training and the systems that need no scorer (then the analyses) run side by side
+    (selection, selection_s), (plain_results, plain_s, analysis, analysis_s) = stage("select_evaluate_analyse", lambda: _run_all([
+        (_timed, (run_selection, branches["fast"], branches["slow"], str(root / "selection_seed0.json"), 0, size.train_scenes,
+                  size.scorer_epochs, threads, size.test_scenes)),
+        (_evaluate_then_analyse, (plain, str(test_store), work, branches, root / "analysis", size.val_scenes, sae, threads))], size.workers))
     with atomic_path(root / "selection.json") as tmp:  # the RQ3 table in the study's layout (one seed here: spread 0)
         tmp.write_text(json.dumps(aggregate([selection]), indent=1))
     scorer = str(root / "scorer")
     gamma = next(r["gamma"] for r in selection["rows"] if r["method"] == "dualdrive")
-    systems = {"human": "human", "constant_velocity": "constant_velocity", "pdm_closed": "pdm_closed",
-               "fast_il": str(work / "fast" / "il" / "best"), "fast": branches["fast"],
-               "slow_il": str(work / "slow" / "il" / "best"), "slow": branches["slow"],
-               "hybriddrive": json.dumps({"hybrid": [branches["fast"], branches["slow"]], "scorer": scorer}),
-               "dualdrive": json.dumps({"dual": [branches["fast"], branches["slow"]], "scorer": scorer, "gamma": gamma})}
-    unique = list(dict.fromkeys(systems.values()))  # a branch whose RL run was not kept is its IL planner: evaluated once
-    jobs = [(_evaluate_system, (spec, str(test_store), work / f"{next(n for n, v in systems.items() if v == spec)}.parquet")) for spec in unique]
-    by_spec = dict(zip(unique, stage("evaluate", lambda: _run_all(jobs, size.workers))))
-    results = {name: by_spec[spec] for name, spec in systems.items()}
-    analysis = stage("analysis", lambda: run_analysis(branches["fast"], branches["slow"], "synthetic-val", str(root / "analysis"),
-                                                      limit=size.val_scenes, sae=SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {}))))
+    composed = {"hybriddrive": json.dumps({"hybrid": [branches["fast"], branches["slow"]], "scorer": scorer}),
+                "dualdrive": json.dumps({"dual": [branches["fast"], branches["slow"]], "scorer": scorer, "gamma": gamma})}
+    jobs = [(_evaluate_system, (spec, str(test_store), work / f"{name}.parquet", threads)) for name, spec in composed.items()]
+    results = {**plain_results, **dict(zip(composed, stage("evaluate_selectors", lambda: _run_all(jobs, size.workers))))}
+    jobs_s = {"selection": selection_s, "evaluate_plain": plain_s, "analysis": analysis_s}
     intervention = stage("intervention", lambda: run_intervention(
         branches["fast"], branches["slow"], str(root / "intervention"), limits=(size.train_scenes, size.val_scenes, size.test_scenes),
-        il_steps=size.intervention_steps, head_overrides=size.head, sae=SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {})),
-        workers=size.workers))
+        il_steps=size.intervention_steps, head_overrides=size.head, sae=sae, workers=size.workers))
     stage("plots", lambda: _plots(root, branches, selection))
-    report = {"systems": results, "wall_s": round(time.time() - started, 1), "stages": stages, "quick": quick,
+    report = {"systems": results, "wall_s": round(time.time() - started, 1), "stages": stages, "jobs_s": jobs_s, "quick": quick,
               "test_scenes": size.test_scenes or split_size("synthetic-test"), "training": training, "gamma": gamma,
               "selection": {r["method"]: r["PDMS"] for r in selection["rows"]}, "dualdrive_slow_share": selection["rows"][-1]["slow_share"],
               "analysis": {"cka_backbone": analysis["backbone"]["cka"], "cka_decision": analysis["decision"]["cka"],
@@ -195,6 +223,16 @@ def markdown_report(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _strict(value):
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_strict(v) for v in value]
+    return value
+
+
 README_START, README_END = "<!-- demo-table:start -->", "<!-- demo-table:end -->"
 
 
@@ -204,8 +242,10 @@ def publish(results: str | Path, readme: str | Path = "README.md", docs: str | P
     results, docs, readme = Path(results), Path(docs), Path(readme)
     report = json.loads((results / "summary.json").read_text())
     docs.mkdir(parents=True, exist_ok=True)
-    for name in ("summary.json", "gallery.png", "dualdrive.png"):
+    for name in ("gallery.png", "dualdrive.png"):
         shutil.copyfile(results / name, docs / name)
+    with atomic_path(docs / "summary.json") as tmp:  # strict JSON: an undefined score is null, not NaN
+        tmp.write_text(json.dumps(_strict(report), indent=1))
     text = readme.read_text()
     if README_START not in text or README_END not in text:
         raise ValueError(f"{readme} has no {README_START} ... {README_END} block for the demo table")

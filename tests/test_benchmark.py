@@ -73,3 +73,18 @@ def test_a_benchmark_killed_with_sigkill_resumes_to_an_identical_parquet(tmp_pat
     assert not killed.exists() and 1 <= len(list(parts.glob("part-*[0-9].parquet"))) < 4
     subprocess.run(args + ["--out", str(killed)], cwd=REPO, env=env, check=True, capture_output=True)
     assert killed.read_bytes() == (tmp_path / "straight.parquet").read_bytes()  # byte for byte (NaN != NaN in Table.equals)
+
+
+def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tmp_path, monkeypatch):
+    from evaluation import benchmark
+
+    out = tmp_path / "run.parquet"
+    parts = tmp_path / "run.parquet.parts"
+    parts.mkdir()
+    benchmark.run_chunk("constant_velocity", "synthetic-mini", list(range(benchmark.CHUNK)), str(parts / "part-00000.parquet"))
+    computed = []
+    original = benchmark.run_chunk
+    monkeypatch.setattr(benchmark, "run_chunk", lambda policy, scenes, indices, part: computed.append(indices[0]) or original(policy, scenes, indices, part))
+    table = evaluate("constant_velocity", "synthetic-mini", out, limit=36, progress=False)
+    assert computed == [benchmark.CHUNK] and table.num_rows == 36  # the finished first chunk was kept
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.latency.parquet", "run.parquet"]

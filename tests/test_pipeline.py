@@ -14,7 +14,8 @@ def test_quick_demo_writes_the_summary_report_and_plots(tmp_path, capsys):
     for row in summary["systems"].values():
         assert {"NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS", "TLC", "LK", "HC", "EC", "EPDMS"} <= set(row)
         assert 0.0 <= row["PDMS"] <= 1.0 and 0.0 <= row["EPDMS"] <= 1.0
-    assert summary["wall_s"] > 0 and {"scenes", "train", "selection", "evaluate", "analysis", "intervention"} <= set(summary["stages"])
+    assert summary["wall_s"] > 0 and {"scenes", "train", "select_evaluate_analyse", "evaluate_selectors", "intervention"} <= set(summary["stages"])
+    assert set(summary["jobs_s"]) == {"selection", "evaluate_plain", "analysis"}
     table = json.loads((tmp_path / "selection.json").read_text())
     assert {"fast", "slow", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= {r["method"] for r in table["rows"]}
     assert all({"method", "PDMS", "spread"} <= set(r) for r in table["rows"])
