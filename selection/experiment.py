@@ -247,7 +247,8 @@ def aggregate(results: Sequence[dict]) -> dict:
     return {"rows": rows, "seeds": [r["seed"] for r in results], "checks": checks, "dualdrive_sweep": sweep,
             "tail_risk": {name: {g: float(np.mean([r["tail_risk"][name][g] for r in results])) for g in results[0]["tail_risk"][name]}
                           for name in results[0]["tail_risk"]},
-            "scorer_quality": {k: float(np.mean([r["scorer_quality"][k] for r in results])) for k in results[0]["scorer_quality"]},
+            "scorer_quality": {k: float(np.mean([r["scorer_quality"][k] for r in results if k in r["scorer_quality"]]))  # an AUC needs both classes
+                               for k in dict.fromkeys(k for r in results for k in r["scorer_quality"])},
             "latency_ms": {k: float(np.mean([r["latency_ms"][k] for r in results])) for k in results[0]["latency_ms"]},
             "scenes": results[0]["scenes"]}
 
