@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import torch
 
 from envs.atomic import atomic_path
 from envs.scoring.scorer import score_many
@@ -20,7 +19,7 @@ from evaluation.behavior import TAUS, advantage, behaviour_statistics, win_table
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from rl.data import scene_cache
-from selection.interaction import interaction_features
+from selection.interaction import interaction_features_numpy
 
 SIMPLE = {"simple_lane_keep"}
 
@@ -32,8 +31,7 @@ def _plans_and_scores(folder: str, obs: dict, entries) -> tuple[np.ndarray, np.n
 
 
 def _obstacle_distance(obs: dict, plans: np.ndarray) -> np.ndarray:
-    tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in obs.items() if k != "bev"}
-    features = interaction_features(tensors, torch.as_tensor(plans[:, None], dtype=torch.float32)).numpy()[:, 0]
+    features = interaction_features_numpy(obs, plans[:, None])[:, 0]
     per_pose = features[:, :64].reshape(-1, 8, 8)
     return 10.0 * np.minimum(per_pose[..., 0], per_pose[..., 1]).min(axis=1)  # metres, clipped at 20
 

@@ -102,14 +102,13 @@ def _rl(size: DemoSize, folder: Path) -> dict:
 
 
 def _evaluate_system(spec: str, scenes: str, parquet: Path, threads: int = 1) -> dict:
-    """Mean sub-scores on the scenes; EC is None where no scene has its previous frame in the source
+    """Mean sub-scores on the scenes; EC is NaN (null in summary.json) where no scene has its previous frame in the source
     (the synthetic splits hold single frames), and EPDMS is then weighed without it, as NAVSIM does.
     One torch thread per worker: two workers of two spinning OpenMP threads each on two cores ran
     HybridDrive's evaluation 15 times slower."""
     torch.set_num_threads(threads)
     means = summary(evaluate(spec, scenes, parquet, progress=False))["all"]
-    row = {**{n: means[f"{n}_v1"] for n in NAVSIM_V1_TABLE}, **{n: means[f"{n}_v2"] for n in NAVSIM_V2_TABLE if n not in NAVSIM_V1_TABLE}}
-    return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in row.items()}
+    return {**{n: means[f"{n}_v1"] for n in NAVSIM_V1_TABLE}, **{n: means[f"{n}_v2"] for n in NAVSIM_V2_TABLE if n not in NAVSIM_V1_TABLE}}
 
 
 def _timed(fn, *args):
@@ -184,8 +183,8 @@ def run_pipeline(out: str = "results", quick: bool = True) -> dict:
               "analysis": {"cka_backbone": analysis["backbone"]["cka"], "cka_decision": analysis["decision"]["cka"],
                            "sae_r2_cross_over_shared": analysis["sae_decision"]["r2_cross_x"] / max(analysis["sae_decision"]["r2_shared_x"], 1e-9)},
               "intervention": {r["variant"]: r["PDMS"] for r in intervention["rows"]}}
-    with atomic_path(root / "summary.json") as tmp:
-        tmp.write_text(json.dumps(report, indent=1))
+    with atomic_path(root / "summary.json") as tmp:  # strict JSON: an undefined score (EC here) is null, not NaN
+        tmp.write_text(json.dumps(_strict(report), indent=1))
     with atomic_path(root / "report.md") as tmp:
         tmp.write_text(markdown_report(report))
     return report
@@ -244,7 +243,7 @@ def publish(results: str | Path, readme: str | Path = "README.md", docs: str | P
     docs.mkdir(parents=True, exist_ok=True)
     for name in ("gallery.png", "dualdrive.png"):
         shutil.copyfile(results / name, docs / name)
-    with atomic_path(docs / "summary.json") as tmp:  # strict JSON: an undefined score is null, not NaN
+    with atomic_path(docs / "summary.json") as tmp:
         tmp.write_text(json.dumps(_strict(report), indent=1))
     text = readme.read_text()
     if README_START not in text or README_END not in text:

@@ -31,7 +31,7 @@ from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from rl.data import scene_cache
 from selection.candidates import candidate_alphas, interpolate
-from selection.interaction import interaction_features
+from selection.interaction import interaction_features_numpy
 from selection.scorer import HEADS, TrajectoryScorer
 from selection.train_scorer import (
     ScorerTrainConfig,
@@ -75,8 +75,7 @@ def _true(entries, candidates: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def _features(obs: dict, plans: np.ndarray) -> np.ndarray:
-    tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in obs.items() if k != "bev"}
-    return interaction_features(tensors, torch.as_tensor(plans, dtype=torch.float32)).numpy()
+    return interaction_features_numpy(obs, plans)
 
 
 def rule_based_choice(obs: dict, endpoints: np.ndarray) -> np.ndarray:

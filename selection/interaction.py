@@ -15,6 +15,7 @@ ego speed now. Distances are clipped to [-5, 20] m and scaled by 1/10.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from envs.constants import (
@@ -118,3 +119,9 @@ def interaction_features(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> t
     per_pose = torch.stack([_scaled(agents["ahead"]), _scaled(agents["behind"]), _scaled(agents["ttc_05"]), _scaled(agents["ttc_10"]),
                             agents["overlaps"].clamp(max=3.0), _scaled(lanes["lane"]), _scaled(lanes["route"]), lanes["agreement"]], dim=-1)
     return torch.cat([per_pose.flatten(2), _plan_terms(obs, plans)], dim=-1)
+
+
+def interaction_features_numpy(obs: dict, plans: np.ndarray) -> np.ndarray:
+    """numpy in, numpy out: obs [B, ...] (the BEV raster is not needed), plans [B, C, T, 3] -> [B, C, FEATURES]."""
+    tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in obs.items() if k != "bev"}
+    return interaction_features(tensors, torch.as_tensor(plans, dtype=torch.float32)).numpy()
