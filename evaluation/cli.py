@@ -7,6 +7,15 @@ import json
 import sys
 
 
+def rl_config_from_args(args):
+    """The `--recipe`'s settings, then every option given on the command line over them."""
+    from rl.config_cli import config_from_args
+    from rl.refine import RECIPES, RLConfig
+
+    given = {k: v for k, v in vars(config_from_args(RLConfig, args)).items() if getattr(args, k, None) is not None}
+    return RLConfig(**{**RECIPES[args.recipe], **given})
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="navplan", description="NAVSIM-faithful scoring, scenes and planners.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -96,6 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     add_config_arguments(p, ILConfig)
     p = sub.add_parser("train-rl", help="RL refinement of a planner's head with PDMS (DiffGRPO; resumes from its checkpoint)")
     add_config_arguments(p, RLConfig)
+    from rl.refine import RECIPES
+
+    p.add_argument("--recipe", choices=sorted(RECIPES), default="recogdrive",
+                   help="named settings the other options override (evaluated-plan: the recipe that raised val PDMS here)")
 
     p = sub.add_parser("bench", help="print the speed benchmarks as JSON lines")
 
@@ -183,9 +196,11 @@ def main(argv: list[str] | None = None) -> int:
 
             result = train_il(config_from_args(ILConfig, args))
         else:
-            from rl.refine import refine
+            from rl.refine import RECIPES, refine
 
-            result = refine(config_from_args(RLConfig, args))
+            given = {k: v for k, v in vars(config_from_args(RLConfig, args)).items()
+                     if getattr(args, k, None) is not None}  # what the command line set explicitly
+            result = refine(RLConfig(**{**RECIPES[args.recipe], **given}))
         print(json.dumps(result, default=str))
         return 0
     if args.command == "bench":

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import torch
 
@@ -70,6 +71,32 @@ def ddim_mean(x_t: torch.Tensor, eps: torch.Tensor, a: float, a_prev: float, sig
     eps = (x_t - math.sqrt(a) * x0) / math.sqrt(1 - a)
     direction = math.sqrt(max(1 - a_prev - sigma**2, 0.0)) * eps
     return math.sqrt(a_prev) * x0 + direction, x0
+
+
+def smooth_noise_factor(length: float, poses: int = 8) -> torch.Tensor:
+    """Cholesky factor [poses, poses] of a squared-exponential kernel over the waypoint index with
+    correlation length `length` (unit marginal variance): noise L @ z moves a plan smoothly (a
+    different speed profile or lateral offset) instead of jittering each pose, which breaks
+    comfort in almost every sample."""
+    index = torch.arange(poses, dtype=torch.float64)
+    kernel = torch.exp(-((index[:, None] - index[None]) ** 2) / (2 * length**2)) + 1e-3 * torch.eye(poses, dtype=torch.float64)
+    return torch.linalg.cholesky(kernel / kernel.diagonal().max()).float()
+
+
+def exploration_log_prob(x: torch.Tensor, mean: torch.Tensor, std: float, factor: Optional[torch.Tensor] = None,
+                         min_quadratic: float = -8.0) -> torch.Tensor:
+    """Log-density of x [B, 8, 3] under N(mean, std^2 L L^T) per channel (L = `factor`, identity if
+    None), averaged per element -> [B]. Only the quadratic part is clamped (at an average |z| of 4):
+    DPPO's clamp of the whole density to [-5, 2] assumes std >= 0.1; at std 0.03 the density's peak
+    (2.6) lies above 2 and the clamp zeroes the gradient of every sample near the mean."""
+    residual = ((x - mean) / std).transpose(-2, -1)  # [B, 3, 8]
+    if factor is None:
+        white, log_det = residual, 0.0
+    else:
+        white = torch.linalg.solve_triangular(factor.to(x), residual.unsqueeze(-1), upper=False).squeeze(-1)
+        log_det = torch.log(factor.diagonal()).sum().item() / x.shape[-2]
+    quadratic = (-0.5 * white**2).mean(dim=(-2, -1)).clamp(min=min_quadratic)
+    return quadratic - log_det - math.log(std) - 0.5 * math.log(2 * math.pi)
 
 
 def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, std: float | torch.Tensor, clamp: tuple[float, float] = (-5.0, 2.0)) -> torch.Tensor:

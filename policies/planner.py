@@ -29,8 +29,10 @@ from policies.diffusion import (
     cosine_alphas_cumprod,
     ddim_mean,
     denormalize_trajectory,
+    exploration_log_prob,
     gaussian_log_prob,
     normalize_trajectory,
+    smooth_noise_factor,
 )
 from policies.dit import PRESETS, DiTConfig, DiTHead
 
@@ -118,25 +120,32 @@ class DiffusionPlanner(nn.Module, Policy):
         return per_plan.mean() if weights is None else (per_plan * weights).sum() / weights.sum().clamp(min=1e-8)
 
     def sample(self, cond: dict[str, torch.Tensor], eta: float = 0.0, generator: Optional[torch.Generator] = None,
-               std_floor: float = 1e-4, noise_clip: float = 1.0, explore_std: float = 0.0) -> dict[str, torch.Tensor]:
+               std_floor: float = 1e-4, noise_clip: float = 1.0, explore_std: float = 0.0,
+               explore_length: float = 0.0, explore_steps: Optional[int] = None) -> dict[str, torch.Tensor]:
         """A DDIM chain. Returns `chain` [B, K + 1, 8, 3] (normalised x_T ... x_0), `plans` [B, 8, 3]
         (metres), `decision` [B, 8, 512] at the last step, and `std` [K] used per step.
 
         eta > 0 starts from noise and adds max(sigma_k, std_floor) per step (ReCogDrive). eta = 0 is
         the deterministic chain from the prior mean; with `explore_std` > 0 each of its steps gets
-        N(0, explore_std) noise: exploration centred on the plan that is evaluated."""
+        N(0, explore_std) noise: exploration centred on the plan that is evaluated; `explore_length` > 0
+        correlates that noise along the 8 poses (`smooth_noise_factor`); `explore_steps` = n puts it on
+        the last n steps only (noise on early steps is amplified by the x0 rebuild at low alpha)."""
         b = cond["status"].shape[0]
         device = cond["status"].device
         shape = (b, 8, 3)
         x = torch.zeros(shape, device=device) if eta == 0 else torch.randn(shape, generator=generator, device=device)
         chain, stds = [x], []
         decision = None
-        for t, a, a_prev, sigma in self.schedule.step_parameters(eta):
+        factor = smooth_noise_factor(explore_length).to(device) if explore_length > 0 else None
+        parameters = self.schedule.step_parameters(eta)
+        first_noisy = 0 if explore_steps is None else len(parameters) - explore_steps
+        for k, (t, a, a_prev, sigma) in enumerate(parameters):
             eps, decision = self.head(x, torch.full((b,), float(t), device=device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
-            if eta == 0 and explore_std > 0:
+            if eta == 0 and explore_std > 0 and k >= first_noisy:
                 std = explore_std
-                x = mean + std * torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
+                noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
+                x = mean + std * (noise if factor is None else factor @ noise)
             elif eta == 0:
                 x, std = mean, 0.0
             else:
@@ -149,16 +158,29 @@ class DiffusionPlanner(nn.Module, Policy):
         return {"chain": torch.stack(chain, dim=1), "plans": denormalize_trajectory(final), "decision": decision,
                 "std": torch.tensor(stds)}
 
-    def chain_log_prob(self, cond: dict[str, torch.Tensor], chain: torch.Tensor, eta: float = 1.0, std_floor: float = 0.1) -> torch.Tensor:
+    def chain_log_prob(self, cond: dict[str, torch.Tensor], chain: torch.Tensor, eta: float = 1.0, std_floor: float = 0.1,
+                       explore_length: float = 0.0, explore_steps: Optional[int] = None) -> torch.Tensor:
         """Per-step log-probs [B, K] of a stored chain under the current network: each transition
-        x_k -> x_{k+1} is N(mu_theta(x_k, t_k), max(sigma_k, floor)), clamped, averaged over 8 x 3."""
+        x_k -> x_{k+1} is N(mu_theta(x_k, t_k), max(sigma_k, floor)), clamped, averaged over 8 x 3;
+        with eta = 0 the exploration Gaussian `sample` drew from (std `std_floor`, correlated along the
+        poses if `explore_length` > 0; `exploration_log_prob`), the steps before the last
+        `explore_steps` deterministic (log-prob 0)."""
         b = chain.shape[0]
+        factor = smooth_noise_factor(explore_length).to(chain.device) if explore_length > 0 else None
         out = []
-        for k, (t, a, a_prev, sigma) in enumerate(self.schedule.step_parameters(eta)):
+        parameters = self.schedule.step_parameters(eta)
+        first_noisy = 0 if eta > 0 or explore_steps is None else len(parameters) - explore_steps
+        for k, (t, a, a_prev, sigma) in enumerate(parameters):
+            if k < first_noisy:
+                out.append(torch.zeros(b, device=chain.device))
+                continue
             x = chain[:, k]
             eps, _ = self.head(x, torch.full((b,), float(t), device=x.device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
-            out.append(gaussian_log_prob(chain[:, k + 1], mean, max(sigma, std_floor)))
+            if eta > 0:
+                out.append(gaussian_log_prob(chain[:, k + 1], mean, max(sigma, std_floor)))
+            else:
+                out.append(exploration_log_prob(chain[:, k + 1], mean, std_floor, factor))
         return torch.stack(out, dim=1)
 
     # --- Policy -----------------------------------------------------------------------------------

@@ -1,27 +1,38 @@
 """`make bench-rl`: for both demo branches and 3 seeds, IL to its validation plateau, then RL at
-the default reward weights; both planners scored on synthetic-test (v1 PDMS and sub-scores, v2 LK
-and HC). One JSON line per run, then a summary line per branch with the mean, the seed spread and
-whether RL's gain clears 1 point and twice the spread with LK and HC within 1 point."""
+the default reward weights (the `evaluated-plan` recipe; `NAVPLAN_BENCH_RL_RECIPE=recogdrive` for
+ReCogDrive's); both planners scored on synthetic-test (v1 PDMS and sub-scores, v2 LK and HC). The
+six runs share two worker processes. One JSON line per run, then a summary line per branch."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import multiprocessing
 import os
+import shutil
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 
 import numpy as np
+import torch
 
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from rl.data import evaluate_planner, scene_cache
 from rl.imitation import ILConfig, train_il
-from rl.refine import RLConfig, refine
+from rl.refine import RECIPES, RLConfig, refine
 
 IL_STEPS = int(os.environ.get("NAVPLAN_BENCH_IL_STEPS", 1500))
-RL_STEPS = int(os.environ.get("NAVPLAN_BENCH_RL_STEPS", 30))
+RECIPE = os.environ.get("NAVPLAN_BENCH_RL_RECIPE", "evaluated-plan")
+RL_STEPS = int(os.environ.get("NAVPLAN_BENCH_RL_STEPS", RECIPES[RECIPE].get("steps", 100)))
+WORKERS = int(os.environ.get("NAVPLAN_BENCH_WORKERS", 2))
 SEEDS = tuple(int(s) for s in os.environ.get("NAVPLAN_BENCH_SEEDS", "0,1,2").split(","))
 OUT = os.environ.get("NAVPLAN_BENCH_OUT", "results/bench_rl")
+IL_FROM = os.environ.get("NAVPLAN_BENCH_IL_FROM")
+"""A folder of finished IL runs `<branch>/seed<S>` made with this bench's IL settings (e.g. the
+selection study's `results/branches`): copied in and resumed (a no-op) instead of retrained."""
 
 
 def test_scores(planner: DiffusionPlanner, test) -> dict:
@@ -30,39 +41,71 @@ def test_scores(planner: DiffusionPlanner, test) -> dict:
     return {"pdms": v1["PDMS"], "c": v1["C"], "ep": v1["EP"], "nc": v1["NC"], "dac": v1["DAC"], "lk": v2["LK"], "hc": v2["HC"], "epdms": v2["EPDMS"]}
 
 
+def reuse_il_run(source: str, config: ILConfig) -> None:
+    """Copy a finished IL run in, after checking that it was trained with these settings (a field
+    its config predates is taken at its default)."""
+    theirs = json.loads(Path(source, "config.json").read_text())
+    ours = dataclasses.asdict(config)
+    differ = sorted(k for k in ours if k in theirs and k not in ("out", "progress", "threads") and json.dumps(theirs[k]) != json.dumps(ours[k]))
+    if differ:
+        raise ValueError(f"{source} was trained with other IL settings: {differ}")
+    shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
+
+
 def run(branch: str, seed: int, test) -> dict:
     folder = f"{OUT}/{branch}/seed{seed}"
     started = time.time()
-    train_il(ILConfig(branch=branch, seed=seed, steps=IL_STEPS, freeze_backbone=branch == "slow", val_limit=120, eval_every=250,
-                      out=f"{folder}/il", progress=False))
+    il = ILConfig(branch=branch, seed=seed, steps=IL_STEPS, freeze_backbone=branch == "slow", val_limit=120, eval_every=250,
+                  out=f"{folder}/il", progress=False, threads=1)
+    if IL_FROM and not os.path.exists(il.out):
+        reuse_il_run(f"{IL_FROM}/{branch}/seed{seed}", il)
+    train_il(il)
     il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test)
-    # larger groups, a small step and a low sampling floor: the only settings that did not lose PDMS at a
-    # CPU budget (ReCogDrive's own: B 8 x G 8, lr 1e-4, floor 0.04; see the RL notes)
-    rl = refine(RLConfig(init=f"{folder}/il/best", seed=seed, steps=RL_STEPS, val_limit=120, eval_every=10, out=f"{folder}/rl", progress=False,
-                         scenes_per_step=16, group_size=16, lr=1e-5, sample_std_floor=0.01))
-    rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best") if os.path.exists(f"{folder}/rl/best") else DiffusionPlanner.load(f"{folder}/il/best"), test)
-    row = {"bench": "rl", "branch": branch, "seed": seed}
+    rl = refine(RLConfig(**{**RECIPES[RECIPE], "steps": RL_STEPS}, init=f"{folder}/il/best", seed=seed, out=f"{folder}/rl",
+                         progress=False, threads=1))
+    # the RL checkpoint with the best val PDMS among its evaluations (the IL start is not a candidate)
+    rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test)
+    row = {"bench": "rl", "branch": branch, "seed": seed, "recipe": RECIPE, "rl_steps": RL_STEPS, "best_step": rl["best_step"]}
     for key in il_scores:
         row[f"{key}_il"], row[f"{key}_rl"] = round(100 * il_scores[key], 2), round(100 * rl_scores[key], 2)
     row.update({"wall_s": round(time.time() - started, 1), "plans_per_s": round(rl["plans_per_s"], 1), "score_share": round(rl["score_share"], 3)})
     return row
 
 
+def _job(branch: str, seed: int) -> dict:
+    torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
+    return run(branch, seed, scene_cache("synthetic-test", OBSERVATION))
+
+
+def summarise(branch: str, rows: list[dict]) -> dict:
+    """Mean IL / RL PDMS, the gain and its spread over seeds (sample std of the per-seed gains), the
+    levels' own spreads, the LK / HC drops; `holds` asks gain >= 1 and gain > 2 x the gain's spread
+    with LK and HC within 1 point; `holds_over_level_spread` asks the gain to clear twice the
+    larger spread of the IL and RL levels instead (seed-to-seed differences of IL included)."""
+    gain = np.array([r["pdms_rl"] - r["pdms_il"] for r in rows])
+    gain_spread = float(gain.std(ddof=1)) if len(gain) > 1 else 0.0
+    level_spread = max(float(np.std([r[f"pdms_{k}"] for r in rows], ddof=1)) if len(rows) > 1 else 0.0 for k in ("il", "rl"))
+    lk = float(np.mean([r["lk_il"] - r["lk_rl"] for r in rows]))
+    hc = float(np.mean([r["hc_il"] - r["hc_rl"] for r in rows]))
+    base = gain.mean() >= 1.0 and lk <= 1.0 and hc <= 1.0
+    return {"bench": "rl_summary", "branch": branch, "seeds": len(rows), "pdms_il": float(np.mean([r["pdms_il"] for r in rows])),
+            "pdms_rl": float(np.mean([r["pdms_rl"] for r in rows])), "gain": float(gain.mean()), "gain_spread": gain_spread,
+            "level_spread": level_spread, "lk_drop": lk, "hc_drop": hc,
+            "ec": "not measured: synthetic scenes are single frames without a predecessor (EC is measured on the AV2 windows)",
+            "holds": bool(base and gain.mean() > 2 * gain_spread), "holds_over_level_spread": bool(base and gain.mean() > 2 * level_spread)}
+
+
 def main() -> int:
-    test = scene_cache("synthetic-test", OBSERVATION)
-    for branch in ("fast", "slow"):
-        rows = []
-        for seed in SEEDS:
-            rows.append(run(branch, seed, test))
-            print(json.dumps(rows[-1]), flush=True)
-        gain = np.array([r["pdms_rl"] - r["pdms_il"] for r in rows])
-        spread = float(np.std([r["pdms_rl"] for r in rows]) + np.std([r["pdms_il"] for r in rows]))
-        lk = float(np.mean([r["lk_il"] - r["lk_rl"] for r in rows]))
-        hc = float(np.mean([r["hc_il"] - r["hc_rl"] for r in rows]))
-        print(json.dumps({"bench": "rl_summary", "branch": branch, "seeds": len(rows), "pdms_il": float(np.mean([r["pdms_il"] for r in rows])),
-                          "pdms_rl": float(np.mean([r["pdms_rl"] for r in rows])), "gain": float(gain.mean()), "spread": spread,
-                          "lk_drop": lk, "hc_drop": hc, "ec": "not measured (needs planning on the previous frame, issue 9)",
-                          "holds": bool(gain.mean() >= 1.0 and gain.mean() > 2 * spread and lk <= 1.0 and hc <= 1.0)}), flush=True)
+    jobs = [(branch, seed) for branch in ("fast", "slow") for seed in SEEDS]
+    rows: dict[str, list[dict]] = {"fast": [], "slow": []}
+    with ProcessPoolExecutor(WORKERS, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_job, *job): job for job in jobs}
+        for future in as_completed(futures):
+            row = future.result()
+            rows[row["branch"]].append(row)
+            print(json.dumps(row), flush=True)
+    for branch, branch_rows in rows.items():
+        print(json.dumps(summarise(branch, sorted(branch_rows, key=lambda r: r["seed"]))), flush=True)
     return 0
 
 

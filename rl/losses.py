@@ -6,6 +6,10 @@
   gamma^(K-1-k), averaged (`loss_policy`; REINFORCE, or PPO-style ratio clipping against the
   sampling log-probs with `clip_epsilon`), plus `bc_coeff` x the negative log-prob of chains the
   frozen IL policy sampled (`loss_bc`).
+- `EvaluatedPlanGRPOLoss`: DiffGRPO's group advantages on the plan that is evaluated: each sampled
+  plan's log-prob under N(plan_theta, std^2 L L^T), plan_theta the deterministic chain's output
+  differentiated through all its steps (`loss_policy`), plus `bc_coeff` x the same log-prob of the
+  frozen IL policy's deterministic plan (`loss_bc`, a pull back toward it).
 - `DiffusionAWRLoss`: diffusion advantage-weighted regression (DAWR, a baseline of DPPO, Ren et
   al. 2024): the epsilon-MSE on the policy's own sampled plans, each weighted by
   exp(advantage / temperature) (clipped; groups whose plans all scored the same carry no signal
@@ -20,6 +24,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
+from policies.diffusion import exploration_log_prob, smooth_noise_factor
 from policies.planner import DiffusionPlanner
 from rl.data import observation_of
 
@@ -36,10 +41,11 @@ class DiffusionILLoss(LossModule):
 
 class DiffGRPOLoss(LossModule):
     def __init__(self, planner: DiffusionPlanner, gamma_denoising: float = 0.6, bc_coeff: float = 0.1, clip_epsilon: Optional[float] = None,
-                 logprob_std_floor: float = 0.1, eta: float = 1.0):
+                 logprob_std_floor: float = 0.1, eta: float = 1.0, explore_length: float = 0.0,
+                 explore_steps=None):
         super().__init__()
         self.planner = planner
-        self.eta = eta
+        self.eta, self.explore_length, self.explore_steps = eta, explore_length, explore_steps
         self.gamma_denoising, self.bc_coeff, self.clip_epsilon = gamma_denoising, bc_coeff, clip_epsilon
         self.logprob_std_floor = logprob_std_floor
 
@@ -52,7 +58,8 @@ class DiffGRPOLoss(LossModule):
         `chain_log_prob` [N, K]; with BC `ref_chain` [N, K+1, 8, 3] and `bc_mask` [N]."""
         groups = tensordict["scene_index"] if "scene_index" in tensordict.keys() else None
         cond = self.planner.encode(observation_of(tensordict), groups)
-        log_prob = self.planner.chain_log_prob(cond, tensordict["chain"], eta=self.eta, std_floor=self.logprob_std_floor)  # [N, K]
+        log_prob = self.planner.chain_log_prob(cond, tensordict["chain"], eta=self.eta, std_floor=self.logprob_std_floor,
+                                                 explore_length=self.explore_length, explore_steps=self.explore_steps)  # [N, K]
         advantage = tensordict["advantage"].reshape(-1, 1).to(log_prob)
         weight = self.discount(log_prob.shape[1], log_prob.device)[None]
         out = {}
@@ -67,8 +74,35 @@ class DiffGRPOLoss(LossModule):
         if self.bc_coeff > 0 and "ref_chain" in tensordict.keys():
             mask = tensordict["bc_mask"].reshape(-1) > 0
             ref_cond = {k: v[mask] for k, v in cond.items()}
-            ref_log_prob = self.planner.chain_log_prob(ref_cond, tensordict["ref_chain"][mask], eta=self.eta, std_floor=self.logprob_std_floor)
+            ref_log_prob = self.planner.chain_log_prob(ref_cond, tensordict["ref_chain"][mask], eta=self.eta, std_floor=self.logprob_std_floor,
+                                                 explore_length=self.explore_length, explore_steps=self.explore_steps)
             out["loss_bc"] = -self.bc_coeff * ref_log_prob.mean()
+        return TensorDict(out, batch_size=[])
+
+
+class EvaluatedPlanGRPOLoss(LossModule):
+    """The policy gradient of the Gaussian-perturbed deterministic planner. The chain log-prob
+    (`DiffGRPOLoss`) credits each step's mean at the stored noisy states; here the sampled plans
+    (noise on the last step only, around the noise-free chain) pull the noise-free output itself,
+    through every denoising step, toward the plans that scored better."""
+
+    def __init__(self, planner: DiffusionPlanner, std: float, group_size: int, explore_length: float = 0.0, bc_coeff: float = 0.1):
+        super().__init__()
+        self.planner, self.std, self.group_size, self.bc_coeff = planner, std, group_size, bc_coeff
+        self.factor = smooth_noise_factor(explore_length) if explore_length > 0 else None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        """Needs the observation keys, `chain` [N, K+1, 8, 3] (its last entry the sampled plan,
+        normalised, before the clamp), `advantage` [N], groups of `group_size` consecutive rows of one
+        scene; with BC `ref_chain` on each group's first row."""
+        leaders = torch.arange(tensordict.shape[0]) % self.group_size == 0
+        cond = self.planner.encode({k: v[leaders] for k, v in observation_of(tensordict).items()})
+        evaluated = self.planner.sample(cond, eta=0.0)["chain"][:, -1]  # [B, 8, 3], with gradients through the chain
+        mean = evaluated.repeat_interleave(self.group_size, dim=0)
+        log_prob = exploration_log_prob(tensordict["chain"][:, -1], mean, self.std, self.factor)
+        out = {"loss_policy": -(log_prob * tensordict["advantage"].reshape(-1).to(log_prob)).mean()}
+        if self.bc_coeff > 0 and "ref_chain" in tensordict.keys():
+            out["loss_bc"] = -self.bc_coeff * exploration_log_prob(tensordict["ref_chain"][leaders][:, -1], evaluated, self.std, self.factor).mean()
         return TensorDict(out, batch_size=[])
 
 

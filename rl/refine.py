@@ -26,11 +26,12 @@ from torchrl.objectives.llm import MCAdvantage
 from tqdm import tqdm
 
 from policies.branches import OBSERVATION
+from policies.diffusion import exploration_log_prob, smooth_noise_factor
 from policies.planner import DiffusionPlanner
 from rl.actor import DiffusionActor
 from rl.checkpoint import load_checkpoint, save_checkpoint
-from rl.data import evaluate_planner, scene_cache
-from rl.losses import DiffGRPOLoss, DiffusionAWRLoss
+from rl.data import demonstrations, evaluate_planner, observation_of, scene_cache
+from rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from rl.reward import RewardWeights
 from rl.run_log import RunLog
 from rl.torch_env import PlanningEnv
@@ -56,21 +57,62 @@ class RLConfig:
     group_size: int = 8
     """G: chains sampled per scene (ReCogDrive: 8)."""
     objective: str = "diffgrpo"
-    """"diffgrpo" (ReCogDrive: per-step chain log-probs x advantage) or "dawr" (diffusion
+    """"diffgrpo" (ReCogDrive: per-step chain log-probs x advantage), "plan" (`EvaluatedPlanGRPOLoss`:
+    the log-prob of each sampled plan around the noise-free chain's output, differentiated through
+    the chain; needs sample_eta 0, explore_steps 1) or "dawr" (diffusion
     advantage-weighted regression: epsilon-MSE on the sampled plans weighted by exp(A / T))."""
+    baseline: str = "group"
+    """"group": advantages normalised around the group mean (ReCogDrive, `MCAdvantage`);
+    "deterministic": the first plan of each group is the evaluated noise-free chain and advantages are
+    measured from its reward (divided by the group's std): a sample counts as good only if it beats the
+    plan the policy would drive now (as DiffusionDriveV2 keeps samples only if they beat the log)."""
+    normalize_advantage: bool = True
+    """With the deterministic baseline: divide by the group's reward std. Off, advantages stay in
+    PDMS units, so an avoided collision (~0.8) outweighs a progress nudge (~0.01); normalised, the
+    two weigh alike and the head learns mostly to drive faster."""
+    positive_advantage: bool = False
+    """Zero the negative group advantages (DiffusionDriveV2): pull toward the group's better plans
+    only, never push away from the worse ones, whose direction says little about where to go."""
     awr_temperature: float = 1.0
     """DAWR's T on group-normalised advantages (only with objective "dawr")."""
     lr: float = 1e-4
+    optimizer: str = "adamw"
+    """"adamw" (ReCogDrive) or "sgd" (momentum 0.9): Adam moves every weight by about lr whatever its
+    gradient, a random walk of the whole head when the policy gradient is mostly noise; SGD moves
+    along the gradient only."""
+    warmup_steps: int = 0
+    """Linear warm-up before the cosine decay (ReCogDrive: 0); Adam's first updates are sign-like and
+    jolt a converged head at full lr."""
     weight_decay: float = 1e-4
     grad_clip: float = 1.0
     gamma_denoising: float = 0.6
     bc_coeff: float = 0.1
+    bc_reference: str = "sample"
+    """The BC term's chains: "sample" (ReCogDrive: one chain the frozen IL policy samples per scene,
+    with this run's exploration noise) or "deterministic" (the IL policy's noise-free evaluated chain:
+    zero gradient until the head drifts from it, then a pull back; no sampling noise in the gradient)."""
+    il_coeff: float = 0.0
+    """Weight of the imitation loss (epsilon-MSE on human plans of `il_batch` random training scenes)
+    added to each RL step, as DiffusionDriveV2 keeps an IL term: an anchor on the logged driving that
+    keeps the head where imitation put it while the reward moves it."""
+    il_batch: int = 64
+    anchor_scenes: int = 0
+    """A trust region in plan space: each step, this many random training scenes have their noise-free
+    plan pulled toward the frozen IL policy's (squared distance in the exploration metric, x
+    `anchor_coeff`), so a step changes the plans the batch's rewards speak for, not every other
+    scene's (where a small drift flips collisions both ways)."""
+    anchor_coeff: float = 1.0
     clip_epsilon: Optional[float] = None
     """None: ReCogDrive's one-step REINFORCE; a float: PPO-style ratio clipping (DPPO uses 0.01)."""
     sample_eta: float = 1.0
     """1: ReCogDrive's exploration (chains from noise, DDIM eta = 1); 0: the deterministic chain that is
     evaluated, with N(0, sample_std_floor) added per step (log-probs then use that std too)."""
     sample_std_floor: float = 0.04
+    sample_smoothness: float = 0.0
+    """With sample_eta 0: correlation length (in poses) of the exploration noise along the plan; 0 is
+    white noise per pose, whose samples almost all fail comfort."""
+    explore_steps: Optional[int] = None
+    """With sample_eta 0: exploration noise on the last n DDIM steps only (None: every step)."""
     noise_clip: float = 5.0
     logprob_std_floor: float = 0.1
     collector: str = "local"
@@ -83,8 +125,36 @@ class RLConfig:
     progress: bool = True
 
 
+RECIPES: dict[str, dict] = {
+    "recogdrive": {},
+    # DiffGRPO's group advantages around the plan that is evaluated (the RL notes in the README): noise
+    # on the last DDIM step only, correlated along the poses; the noise-free plan of each group is the
+    # baseline and only plans that beat it pull; the pull goes through the whole deterministic chain;
+    # BC toward the IL policy's own noise-free chain. 300 steps of B 16 x G 16.
+    "evaluated-plan": dict(objective="plan", sample_eta=0.0, explore_steps=1, sample_std_floor=0.03, sample_smoothness=2.5,
+                           baseline="deterministic", positive_advantage=True, bc_reference="deterministic", warmup_steps=10,
+                           scenes_per_step=16, group_size=16, lr=1e-4, steps=300, eval_every=25),
+}
+"""Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`): ReCogDrive's
+own (the defaults) and the one that raised validation PDMS on this project's planners."""
+
+
 def _cosine(step: int, config: RLConfig) -> float:
-    return config.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, step / max(1, config.steps))))
+    """Linear warm-up over `warmup_steps`, then cosine decay to 0 at `steps`."""
+    if step < config.warmup_steps:
+        return config.lr * (step + 1) / config.warmup_steps
+    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
+    return config.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+@torch.no_grad()
+def reference_plans(reference: DiffusionPlanner, demos, batch_size: int = 64) -> torch.Tensor:
+    """[S, 8, 3] the frozen IL policy's noise-free x0 (normalised, before the clamp) per training scene."""
+    out = []
+    for start in range(0, len(demos), batch_size):
+        rows = demos[start:start + batch_size]
+        out.append(reference.sample(reference.encode(observation_of(rows)), eta=0.0)["chain"][:, -1])
+    return torch.cat(out)
 
 
 def make_collector(config: RLConfig, actor: DiffusionActor, env_kwargs: dict, start: int):
@@ -118,7 +188,12 @@ def refine(config: RLConfig) -> dict:
     trainable = planner.trainable_parameters()
     assert not any(p.requires_grad for p in planner.backbone.parameters()), "the backbone must stay frozen during RL"
     assert {id(p) for p in trainable} <= {id(p) for p in planner.head.parameters()}
-    optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
+    if config.optimizer == "adamw":
+        optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
+    elif config.optimizer == "sgd":
+        optimizer = torch.optim.SGD(trainable, lr=config.lr, momentum=0.9, weight_decay=config.weight_decay)
+    else:
+        raise ValueError(f"optimizer must be 'adamw' or 'sgd', got {config.optimizer!r}")
     start, best = 0, {"PDMS": -1.0, "step": -1}
     state = load_checkpoint(out / "checkpoint.pt")
     if state is not None:
@@ -130,19 +205,31 @@ def refine(config: RLConfig) -> dict:
                       weights=config.weights, seed=config.seed)
     logprob_floor = config.logprob_std_floor if config.sample_eta > 0 else config.sample_std_floor
     actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), seed=config.seed, eta=config.sample_eta,
-                           std_floor=config.sample_std_floor, noise_clip=config.noise_clip, logprob_std_floor=logprob_floor)
+                           std_floor=config.sample_std_floor, noise_clip=config.noise_clip, logprob_std_floor=logprob_floor,
+                           explore_length=config.sample_smoothness, explore_steps=config.explore_steps, leader_every=config.group_size if config.baseline == "deterministic" else 0)
     actor.calls = start
     if config.objective == "diffgrpo":
-        loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, logprob_floor, config.sample_eta)
+        loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, logprob_floor, config.sample_eta,
+                                   config.sample_smoothness, config.explore_steps)
+    elif config.objective == "plan":
+        if config.sample_eta != 0 or config.explore_steps != 1:
+            raise ValueError("objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1")
+        loss_module = EvaluatedPlanGRPOLoss(planner, config.sample_std_floor, config.group_size, config.sample_smoothness, config.bc_coeff)
     elif config.objective == "dawr":
         loss_module = DiffusionAWRLoss(planner, config.awr_temperature, bc_coeff=config.bc_coeff)
     else:
-        raise ValueError(f"objective must be 'diffgrpo' or 'dawr', got {config.objective!r}")
+        raise ValueError(f"objective must be 'diffgrpo', 'plan' or 'dawr', got {config.objective!r}")
     frames = config.scenes_per_step * config.group_size
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames))
     buffer.append_transform(MCAdvantage(grpo_size=config.group_size, prompt_key="scene_index", rewards_key=("next", "reward"),
                                         done_key=("next", "done"), trajectory_return="sum"))
     val = scene_cache(config.val_scenes, OBSERVATION, config.val_limit)
+    demos = None
+    if config.il_coeff > 0 or config.anchor_scenes > 0:
+        demos = demonstrations(scene_cache(config.scenes, OBSERVATION, config.scene_limit), progress=False)
+        if config.anchor_scenes > 0:
+            demos.set("reference_x0", reference_plans(reference, demos))
+    factor = smooth_noise_factor(config.sample_smoothness) if config.sample_smoothness > 0 else None
     log = RunLog(out, resume_step=start)
     summary = {"start_step": start}
     if start == 0:
@@ -157,13 +244,25 @@ def refine(config: RLConfig) -> dict:
         buffer.extend(data)
         data = buffer[:]
         buffer.empty()
+        if config.baseline == "deterministic":
+            rewards = data["next", "reward"].reshape(-1, config.group_size)
+            advantage = rewards - rewards[:, :1]
+            if config.normalize_advantage:
+                advantage = advantage / (rewards.std(dim=1, keepdim=True) + 1e-8)
+            data.set("advantage", advantage.reshape(data["advantage"].shape).to(data["advantage"]))
+        elif config.baseline != "group":
+            raise ValueError(f"baseline must be 'group' or 'deterministic', got {config.baseline!r}")
+        if config.positive_advantage:
+            data.set("advantage", data["advantage"].clamp(min=0))
         leaders = torch.zeros(len(data), dtype=torch.bool)
         leaders[:: config.group_size] = True
         with torch.no_grad():
             obs = {k: data[k][leaders] for k in actor.in_keys}
             generator = torch.Generator().manual_seed(config.seed * 7_000_003 + step)
-            ref = reference.sample(reference.encode(obs), eta=config.sample_eta, generator=generator, std_floor=config.sample_std_floor,
-                                   noise_clip=config.noise_clip, explore_std=config.sample_std_floor if config.sample_eta == 0 else 0.0)
+            ref = reference.sample(reference.encode(obs), eta=config.sample_eta if config.bc_reference == "sample" else 0.0, generator=generator, std_floor=config.sample_std_floor,
+                                   noise_clip=config.noise_clip,
+                                   explore_std=config.sample_std_floor if config.sample_eta == 0 and config.bc_reference == "sample" else 0.0,
+                                   explore_length=config.sample_smoothness, explore_steps=config.explore_steps)
         ref_chain = torch.zeros_like(data["chain"])
         ref_chain[leaders] = ref["chain"]
         ref_action = torch.zeros_like(data["action"])
@@ -177,7 +276,17 @@ def refine(config: RLConfig) -> dict:
             losses = loss_module(data, torch.Generator().manual_seed(config.seed * 9_000_011 + step))
         else:
             losses = loss_module(data)
-        total = losses["loss_policy"] + losses.get("loss_bc", torch.zeros(()))
+        if config.il_coeff > 0:  # the IL anchor's batch and diffusion noise are drawn from (seed, step): resumable
+            anchor = torch.Generator().manual_seed(config.seed * 11_000_027 + step)
+            rows = demos[torch.randint(0, len(demos), (config.il_batch,), generator=anchor)]
+            losses.set("loss_il", config.il_coeff * planner.il_loss(observation_of(rows), rows["target"], anchor))
+        if config.anchor_scenes > 0:
+            rows = demos[torch.randint(0, len(demos), (config.anchor_scenes,), generator=torch.Generator().manual_seed(config.seed * 13_000_027 + step))]
+            evaluated = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
+            distance = exploration_log_prob(evaluated, evaluated, config.sample_std_floor, factor) - \
+                exploration_log_prob(rows["reference_x0"], evaluated, config.sample_std_floor, factor)
+            losses.set("loss_anchor", config.anchor_coeff * distance.mean())
+        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(trainable, config.grad_clip)
@@ -186,6 +295,8 @@ def refine(config: RLConfig) -> dict:
             collector.update_policy_weights_()
         step += 1
         values = {"reward": data["next", "reward"].mean().item(), "reward_std": data["next", "reward"].std().item(),
+                  **({"reward_deterministic": data["next", "reward"].reshape(-1, config.group_size)[:, 0].mean().item()}
+                     if config.baseline == "deterministic" else {}),
                   "grad_norm": float(grad_norm), "lr": _cosine(step - 1, config),
                   **{k: v.item() for k, v in losses.items()},
                   **{f"train_{name}": data["next", name].mean().item() for name in SCORE_NAMES if ("next", name) in data.keys(True)}}

@@ -237,6 +237,7 @@ def aggregate(results: Sequence[dict]) -> dict:
         "hybrid_gain_spread": float(gain.std(ddof=1)) if len(gain) > 1 else 0.0,
         "hybrid_beats_better_branch_by_2_spreads": bool(by["hybriddrive"]["PDMS"] - by[better_branch]["PDMS"]
                                                          > 2 * max(by["hybriddrive"]["spread"], by[better_branch]["spread"])),
+        "hybrid_gain_exceeds_2_paired_spreads": bool(len(gain) > 1 and gain.mean() > 2 * gain.std(ddof=1)),
         "hybrid_recovers_oracle_gap": float(np.mean(gain / np.where(gap > 0, gap, np.nan))),
         "within_best_of_6_below_cross_best_of_2": bool(max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]),
         "dual_within_0.3_of_better_branch": bool(by["dualdrive"]["PDMS"] >= by[better_branch]["PDMS"] - 0.003),

@@ -49,6 +49,106 @@ def test_chain_log_prob_is_the_density_the_chain_was_sampled_from():
         torch.testing.assert_close(log_prob[:, k], density, atol=1e-4, rtol=1e-4)
 
 
+def test_smooth_exploration_log_prob_is_the_density_it_was_sampled_from():
+    """eta = 0 exploration: pose-correlated noise L z on the last 2 steps, the earlier steps noise-free."""
+    from policies.diffusion import smooth_noise_factor
+
+    planner = make_planner("fast", "cpu", TINY_HEAD, False).eval()
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 4), progress=False)
+    std, length = 0.03, 2.5
+    with torch.no_grad():
+        cond = planner.encode({k: obs[k] for k in obs.keys() if k not in ("target", "scene_index")})
+        out = planner.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(3), noise_clip=1e9, explore_std=std,
+                             explore_length=length, explore_steps=2)
+        log_prob = planner.chain_log_prob(cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=2)
+        clean = planner.sample(cond, eta=0.0)["chain"]
+    steps = log_prob.shape[1]
+    torch.testing.assert_close(out["chain"][:, : steps - 1], clean[:, : steps - 1])  # the noise-free part of the chain
+    assert torch.all(log_prob[:, : steps - 2] == 0)
+    factor = smooth_noise_factor(length).double()
+    replay = torch.Generator().manual_seed(3)
+    for k in range(steps - 2, steps):
+        z = torch.randn((4, 8, 3), generator=replay).double()
+        density = torch.distributions.MultivariateNormal(torch.zeros(8, dtype=torch.float64), scale_tril=std * factor)
+        expected = density.log_prob((std * factor @ z).transpose(1, 2)).sum(-1) / 24
+        torch.testing.assert_close(log_prob[:, k].double(), expected, atol=1e-3, rtol=1e-4)
+
+
+def test_the_deterministic_baseline_leader_plays_the_evaluated_plan(il_planner):
+    from policies.planner import DiffusionPlanner
+    from rl.actor import DiffusionActor
+    from rl.torch_env import PlanningEnv
+
+    planner = DiffusionPlanner.load(il_planner).eval()
+    env = PlanningEnv(num_envs=8, group_size=4, config={"scenes": "synthetic-mini", "observation": OBSERVATION})
+    data = env.reset()
+    actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), eta=0.0, std_floor=0.05, explore_length=2.5,
+                           leader_every=4)
+    actions = actor(data.clone())["action"]
+    obs = {k: data[k] for k in actor.in_keys}
+    with torch.no_grad():
+        evaluated = planner.sample(planner.encode(obs, data["scene_index"]), eta=0.0)["plans"].float()
+    torch.testing.assert_close(actions[::4], evaluated[::4])
+    assert not torch.allclose(actions[1::4], evaluated[1::4])
+
+
+def test_an_rl_step_around_the_evaluated_plan_changes_the_head(il_planner, tmp_path):
+    from policies.planner import DiffusionPlanner
+
+    before = DiffusionPlanner.load(il_planner)
+    refine(RLConfig(init=str(il_planner), steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
+                    out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2, sample_eta=0.0, sample_std_floor=0.03,
+                    sample_smoothness=2.5, baseline="deterministic", positive_advantage=True))
+    after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
+    assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
+    assert any(not torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("head."))
+
+
+def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_better_sample():
+    from tensordict import TensorDict
+
+    from rl.losses import EvaluatedPlanGRPOLoss
+
+    torch.manual_seed(0)
+    planner = make_planner("fast", "cpu", TINY_HEAD, False)
+    with torch.no_grad():  # a fresh head's x0 estimates sit on the [-1, 1] clamp, where no gradient flows
+        for p in planner.head.parameters():
+            p.mul_(0.1)
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 1), progress=False)
+    inputs = {k: obs[k] for k in obs.keys() if k not in ("target", "scene_index")}
+    group = 4
+    with torch.no_grad():
+        chain = planner.sample(planner.encode(inputs), eta=0.0)["chain"]
+    target = chain[:, -1] + 0.05
+    samples = chain.repeat(group, 1, 1, 1)
+    samples[1, -1] = target[0]  # the one sample that beat the evaluated plan
+    data = TensorDict({**{k: v.repeat(group, *[1] * (v.dim() - 1)) for k, v in inputs.items()}, "chain": samples,
+                       "advantage": torch.tensor([0.0, 1.0, 0.0, 0.0])}, batch_size=[group])
+    loss = EvaluatedPlanGRPOLoss(planner, std=0.03, group_size=group, explore_length=2.5, bc_coeff=0.0)
+    optimizer = torch.optim.SGD(planner.trainable_parameters(), lr=1e-3)
+    loss(data)["loss_policy"].backward()
+    optimizer.step()
+    with torch.no_grad():
+        after = planner.sample(planner.encode(inputs), eta=0.0)["chain"][:, -1]
+    before_gap, after_gap = (chain[:, -1] - target).norm().item(), (after - target).norm().item()
+    assert after_gap < before_gap - 1e-4, (before_gap, after_gap)
+
+
+def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner, tmp_path):
+    import json
+
+    from evaluation.cli import main
+
+    out = tmp_path / "rl"
+    assert main(["train-rl", "--recipe", "evaluated-plan", "--init", str(il_planner), "--steps", "1", "--scenes-per-step", "2",
+                 "--group-size", "4", "--scene-limit", "8", "--val-limit", "4", "--eval-every", "1", "--threads", "1",
+                 "--progress", "false", "--out", str(out)]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["objective"] == "plan" and config["baseline"] == "deterministic" and config["explore_steps"] == 1
+    assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 300 and 16
+    assert (out / "best" / "model.safetensors").exists()
+
+
 def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
     from policies.planner import DiffusionPlanner
 
@@ -168,3 +268,16 @@ def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
     expected = [score(s, td["action"][i].double().numpy()[None]).PDMS[0] for i, s in enumerate(scenes)]
     np.testing.assert_allclose(out["next", "reward"].flatten().numpy(), expected, rtol=1e-6)
     assert out["next", "done"].all() and set(env.score_names) <= set(out["next"].keys())
+
+
+def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
+    from rl.bench_rl import summarise
+
+    def row(seed, il, rl, lk_rl=100.0):
+        return {"seed": seed, "pdms_il": il, "pdms_rl": rl, "lk_il": 100.0, "lk_rl": lk_rl, "hc_il": 90.0, "hc_rl": 90.0}
+
+    steady = summarise("fast", [row(0, 78.0, 79.5), row(1, 80.0, 81.4), row(2, 82.0, 83.6)])
+    assert abs(steady["gain"] - 1.5) < 1e-9 and abs(steady["gain_spread"] - 0.1) < 1e-9
+    assert steady["holds"] and not steady["holds_over_level_spread"]  # the IL levels differ by 2 points per seed
+    assert not summarise("fast", [row(0, 78.0, 79.5), row(1, 80.0, 81.4), row(2, 82.0, 83.6, lk_rl=96.0)])["holds"]  # LK fell 1.3 points on average
+    assert not summarise("fast", [row(0, 78.0, 81.0), row(1, 80.0, 80.2), row(2, 82.0, 83.6)])["holds"]  # gain 1.6 +- 1.4

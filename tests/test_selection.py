@@ -191,6 +191,7 @@ def test_study_aggregates_seeds_with_spread():
     assert abs(rows["fast"]["PDMS"] - 0.72) < 1e-12 and abs(rows["fast"]["spread"] - 0.02) < 1e-12
     assert abs(summary["checks"]["hybrid_gain_over_better_branch"] - 0.09) < 1e-12
     assert summary["checks"]["hybrid_beats_better_branch_by_2_spreads"]  # 0.09 > 2 x max(0.0173, 0.02)
+    assert summary["checks"]["hybrid_gain_exceeds_2_paired_spreads"]  # per-seed gains 0.10, 0.08, 0.09: 0.09 > 2 x 0.01
     assert summary["checks"]["dual_latency_vs_hybrid"] == 4.0 and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
 
 
