@@ -117,6 +117,9 @@ class RLConfig:
     logprob_std_floor: float = 0.1
     collector: str = "local"
     """"local" (TorchRL Collector) or "ray" (TorchRL RayCollector on a local Ray instance)."""
+    ema_decay: Optional[float] = None
+    """Polyak averaging of the head's weights (e.g. 0.95, a window of ~20 steps): evaluated and saved
+    instead of the raw weights, which make excursions (a step that flips collisions in many scenes)."""
     eval_every: int = 25
     checkpoint_every: int = 5
     seed: int = 0
@@ -195,9 +198,13 @@ def refine(config: RLConfig) -> dict:
     else:
         raise ValueError(f"optimizer must be 'adamw' or 'sgd', got {config.optimizer!r}")
     start, best = 0, {"PDMS": -1.0, "step": -1}
+    averaged = copy.deepcopy(planner).eval() if config.ema_decay else None
+    evaluated = averaged if averaged is not None else planner  # what is scored on val and saved as best
     state = load_checkpoint(out / "checkpoint.pt")
     if state is not None:
         planner.load_state_dict(state["model"])
+        if state.get("ema") is not None:
+            averaged.load_state_dict(state["ema"])
         optimizer.load_state_dict(state["optimizer"])
         start, best = state["step"], state["best"]
     env_kwargs = dict(num_envs=config.scenes_per_step * config.group_size, group_size=config.group_size,
@@ -291,6 +298,10 @@ def refine(config: RLConfig) -> dict:
         total.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(trainable, config.grad_clip)
         optimizer.step()
+        if averaged is not None:
+            with torch.no_grad():
+                for a, p in zip(averaged.parameters(), planner.parameters()):
+                    a.mul_(config.ema_decay).add_(p.detach(), alpha=1 - config.ema_decay)
         if config.collector == "ray":
             collector.update_policy_weights_()
         step += 1
@@ -301,15 +312,16 @@ def refine(config: RLConfig) -> dict:
                   **{k: v.item() for k, v in losses.items()},
                   **{f"train_{name}": data["next", name].mean().item() for name in SCORE_NAMES if ("next", name) in data.keys(True)}}
         if step % config.eval_every == 0 or step == config.steps:
-            metrics = evaluate_planner(planner, val, config.version)
+            metrics = evaluate_planner(evaluated, val, config.version)
             values.update({f"val_{k}": v for k, v in metrics.items()})
             key = "PDMS" if config.version == "v1" else "EPDMS"
             if metrics[key] > best["PDMS"]:
                 best = {"PDMS": metrics[key], "step": step}
-                planner.save(out / "best")
+                evaluated.save(out / "best")
         log.log(step, values)
         if step % config.checkpoint_every == 0 or step == config.steps:
-            save_checkpoint(out / "checkpoint.pt", {"model": planner.state_dict(), "optimizer": optimizer.state_dict(), "step": step, "best": best})
+            save_checkpoint(out / "checkpoint.pt", {"model": planner.state_dict(), "optimizer": optimizer.state_dict(), "step": step, "best": best,
+                                                   "ema": averaged.state_dict() if averaged is not None else None})
         bar.update(1)
         bar.set_postfix(reward=f"{values['reward']:.3f}")
         if step >= config.steps:

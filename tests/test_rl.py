@@ -98,10 +98,15 @@ def test_an_rl_step_around_the_evaluated_plan_changes_the_head(il_planner, tmp_p
     before = DiffusionPlanner.load(il_planner)
     refine(RLConfig(init=str(il_planner), steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
                     out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2, sample_eta=0.0, sample_std_floor=0.03,
-                    sample_smoothness=2.5, baseline="deterministic", positive_advantage=True))
-    after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
+                    sample_smoothness=2.5, baseline="deterministic", positive_advantage=True, ema_decay=0.9))
+    state = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)
+    after = state["model"]
     assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
     assert any(not torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("head."))
+    saved = DiffusionPlanner.load(tmp_path / "rl" / "best").state_dict()  # the average 0.9 x IL + 0.1 x the stepped head
+    key = next(k for k, v in before.state_dict().items() if k.startswith("head.") and not torch.equal(v, after[k]))
+    torch.testing.assert_close(saved[key], 0.9 * before.state_dict()[key] + 0.1 * after[key])
+    torch.testing.assert_close(state["ema"][key], saved[key])
 
 
 def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_better_sample():
