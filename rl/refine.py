@@ -133,10 +133,11 @@ RECIPES: dict[str, dict] = {
     # DiffGRPO's group advantages around the plan that is evaluated (the RL notes in the README): noise
     # on the last DDIM step only, correlated along the poses; the noise-free plan of each group is the
     # baseline and only plans that beat it pull; the pull goes through the whole deterministic chain;
-    # BC toward the IL policy's own noise-free chain. 300 steps of B 16 x G 16.
+    # BC toward the IL policy's own noise-free chain; the weights' Polyak average evaluated and saved.
+    # 300 steps of B 16 x G 16.
     "evaluated-plan": dict(objective="plan", sample_eta=0.0, explore_steps=1, sample_std_floor=0.03, sample_smoothness=2.5,
                            baseline="deterministic", positive_advantage=True, bc_reference="deterministic", warmup_steps=10,
-                           scenes_per_step=16, group_size=16, lr=1e-4, steps=300, eval_every=25),
+                           scenes_per_step=16, group_size=16, lr=1e-4, steps=300, eval_every=25, ema_decay=0.95),
 }
 """Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`): ReCogDrive's
 own (the defaults) and the one that raised validation PDMS on this project's planners."""
