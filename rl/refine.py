@@ -290,9 +290,9 @@ def refine(config: RLConfig) -> dict:
             losses.set("loss_il", config.il_coeff * planner.il_loss(observation_of(rows), rows["target"], anchor))
         if config.anchor_scenes > 0:
             rows = demos[torch.randint(0, len(demos), (config.anchor_scenes,), generator=torch.Generator().manual_seed(config.seed * 13_000_027 + step))]
-            evaluated = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
-            distance = exploration_log_prob(evaluated, evaluated, config.sample_std_floor, factor) - \
-                exploration_log_prob(rows["reference_x0"], evaluated, config.sample_std_floor, factor)
+            x0 = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
+            distance = exploration_log_prob(x0, x0, config.sample_std_floor, factor) - \
+                exploration_log_prob(rows["reference_x0"], x0, config.sample_std_floor, factor)
             losses.set("loss_anchor", config.anchor_coeff * distance.mean())
         total = sum(value for key, value in losses.items() if key.startswith("loss_"))
         optimizer.zero_grad(set_to_none=True)

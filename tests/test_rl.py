@@ -154,6 +154,22 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
     assert (out / "best" / "model.safetensors").exists()
 
 
+def test_rl_steps_with_the_il_and_plan_anchors_change_the_head_only(il_planner, tmp_path):
+    from policies.planner import DiffusionPlanner
+
+    before = DiffusionPlanner.load(il_planner)
+    summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
+                              out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2, sample_eta=0.0, sample_std_floor=0.03,
+                              explore_steps=1, objective="plan", baseline="deterministic", il_coeff=1.0, il_batch=4, anchor_scenes=4,
+                              ema_decay=0.9))
+    assert summary["best_step"] in (1, 2)  # the (averaged) planner was evaluated on val and saved after each step
+    after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
+    assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
+    assert any(not torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("head."))
+    logged = (tmp_path / "rl" / "log.csv").read_text().splitlines()[0].split(",")
+    assert "loss_il" in logged and "loss_anchor" in logged
+
+
 def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
     from policies.planner import DiffusionPlanner
 
