@@ -13,7 +13,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +30,7 @@ from policies.planner import DiffusionPlanner
 from rl.actor import DiffusionActor
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.data import demonstrations, evaluate_planner, observation_of, scene_cache
+from rl.imitation import lr_at
 from rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from rl.reward import RewardWeights
 from rl.run_log import RunLog
@@ -83,6 +83,8 @@ class RLConfig:
     warmup_steps: int = 0
     """Linear warm-up before the cosine decay (ReCogDrive: 0); Adam's first updates are sign-like and
     jolt a converged head at full lr."""
+    min_lr: float = 0.0
+    """Where the cosine ends at `steps` (ReCogDrive's RL: 0)."""
     weight_decay: float = 1e-4
     grad_clip: float = 1.0
     gamma_denoising: float = 0.6
@@ -141,14 +143,6 @@ RECIPES: dict[str, dict] = {
 }
 """Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`): ReCogDrive's
 own (the defaults) and the one that raised validation PDMS on this project's planners."""
-
-
-def _cosine(step: int, config: RLConfig) -> float:
-    """Linear warm-up over `warmup_steps`, then cosine decay to 0 at `steps`."""
-    if step < config.warmup_steps:
-        return config.lr * (step + 1) / config.warmup_steps
-    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
-    return config.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
 @torch.no_grad()
@@ -279,7 +273,7 @@ def refine(config: RLConfig) -> dict:
         data.set("ref_action", ref_action)
         data.set("bc_mask", leaders.float())
         for group in optimizer.param_groups:
-            group["lr"] = _cosine(step, config)
+            group["lr"] = lr_at(step, config)
         if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
             losses = loss_module(data, torch.Generator().manual_seed(config.seed * 9_000_011 + step))
         else:
@@ -309,7 +303,7 @@ def refine(config: RLConfig) -> dict:
         values = {"reward": data["next", "reward"].mean().item(), "reward_std": data["next", "reward"].std().item(),
                   **({"reward_deterministic": data["next", "reward"].reshape(-1, config.group_size)[:, 0].mean().item()}
                      if config.baseline == "deterministic" else {}),
-                  "grad_norm": float(grad_norm), "lr": _cosine(step - 1, config),
+                  "grad_norm": float(grad_norm), "lr": lr_at(step - 1, config),
                   **{k: v.item() for k, v in losses.items()},
                   **{f"train_{name}": data["next", name].mean().item() for name in SCORE_NAMES if ("next", name) in data.keys(True)}}
         if step % config.eval_every == 0 or step == config.steps:
