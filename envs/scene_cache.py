@@ -8,10 +8,12 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
 from envs.data.sources import SceneSource, open_source
+from envs.env_config import NavsimPlanConfig
 from envs.observation import ObservationConfig, build_observation
 from envs.scoring.cache import ScoringCache
 
@@ -60,3 +62,9 @@ class SceneCache:
 def _frozen(array: np.ndarray) -> np.ndarray:
     array.setflags(write=False)
     return array
+
+
+def scene_cache(scenes, observation: dict, limit: Optional[int] = None) -> SceneCache:
+    """Every scene of a source (split name, folder, store) kept in memory, with the observation of
+    `observation` (an env config's dict): training and studies revisit them all."""
+    return SceneCache.from_config(NavsimPlanConfig.from_dict({"scenes": scenes, "scene_limit": limit, "observation": observation, "cache_size": 10**6}))

@@ -13,14 +13,15 @@ import numpy as np
 import torch
 
 from envs.atomic import atomic_path
+from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from evaluation import plots
 from evaluation.behavior import decisive_wins
 from evaluation.representation import linear_cka, pca_whitened_cca
 from evaluation.sae import SAEConfig, sae_metrics, shuffled_control, sweep, train_sae
+from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import scene_cache
 
 
 def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, np.ndarray]:
@@ -40,7 +41,7 @@ def run_analysis(fast_dir: str, slow_dir: str, split: str = "synthetic-val", out
     torch.set_num_threads(threads)
     cache = scene_cache(split, OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
-    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    obs = stack_observations([e.observation for e in entries])
     fast, slow = extract(DiffusionPlanner.load(fast_dir), obs), extract(DiffusionPlanner.load(slow_dir), obs)
     pdms = {name: np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, f["plans"])])])
             for name, f in (("fast", fast), ("slow", slow))}

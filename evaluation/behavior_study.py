@@ -14,11 +14,12 @@ from typing import Sequence
 import numpy as np
 
 from envs.atomic import atomic_path
+from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from evaluation.behavior import TAUS, advantage, behaviour_statistics, win_table
+from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import scene_cache
 from selection.interaction import interaction_features_numpy
 
 SIMPLE = {"simple_lane_keep"}
@@ -26,7 +27,7 @@ SIMPLE = {"simple_lane_keep"}
 
 def _plans_and_scores(folder: str, obs: dict, entries) -> tuple[np.ndarray, np.ndarray]:
     planner = DiffusionPlanner.load(folder)
-    plans = np.concatenate([planner.plan({k: v[i:i + 64] for k, v in obs.items()}) for i in range(0, len(entries), 64)])
+    plans = planner.plan_in_batches(obs)
     return plans, np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], "v1")])
 
 
@@ -40,7 +41,7 @@ def run_behaviour(pairs: Sequence[tuple[str, str]], split: str = "synthetic-test
                   limit: int | None = None) -> dict:
     cache = scene_cache(split, OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
-    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    obs = stack_observations([e.observation for e in entries])
     families = [(e.cache.scene.tags[0],) for e in entries]
     scores, plans = {"fast": [], "slow": []}, {"fast": [], "slow": []}
     for fast_dir, slow_dir in pairs:

@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{row['method']:>32}  PDMS {100 * row['PDMS']:.1f}")
         return 0
     if args.command == "controls":
-        from selection.backbone_controls import run_controls, train_controls
+        from evaluation.backbone_controls import run_controls, train_controls
 
         planners = dict(item.split("=", 1) for item in args.planners)
         if args.train:

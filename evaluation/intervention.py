@@ -28,12 +28,13 @@ import torch
 
 from envs.atomic import atomic_path
 from envs.feature_cache import write_features
+from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from evaluation.analyze import extract
 from evaluation.sae import SAEConfig, train_sae
+from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import scene_cache
 from rl.imitation import ILConfig, train_il
 
 VARIANTS = {  # name: (use the fast branch's unique latent, use the slow branch's)
@@ -47,7 +48,7 @@ SIMPLE_TAGS = frozenset({"simple_lane_keep"})
 
 def _observations(cache) -> tuple[list, dict[str, np.ndarray]]:
     entries = [cache.get(i) for i in range(len(cache))]
-    return entries, {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    return entries, stack_observations([e.observation for e in entries])
 
 
 def latent_tables(fast_dir: str, slow_dir: str, splits: tuple[tuple[str, int | None], ...], sae: SAEConfig) -> list[dict]:
@@ -90,7 +91,7 @@ def _train_and_score(args: tuple) -> dict:
                                 progress=False))
     planner = DiffusionPlanner.load(folder / "best")
     entries, obs = _observations(scene_cache(test, observation, test_limit))
-    plans = np.concatenate([planner.plan({k: v[i:i + 64] for k, v in obs.items()}) for i in range(0, len(entries), 64)])
+    plans = planner.plan_in_batches(obs)
     pdms = np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], "v1")])
     complex_ = np.array([e.cache.scene.tags[0] not in SIMPLE_TAGS for e in entries])  # the first tag is the family
     return {"variant": name, "PDMS": float(pdms.mean()), "PDMS_complex": float(pdms[complex_].mean()) if complex_.any() else float("nan"),

@@ -31,6 +31,7 @@ import torch
 
 from envs.atomic import atomic_path
 from envs.data.synthetic import split_size
+from envs.scene_cache import scene_cache
 from evaluation import plots
 from evaluation.analyze import run_analysis
 from evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
@@ -40,7 +41,6 @@ from evaluation.sae import SAEConfig
 from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import scene_cache
 from rl.imitation import ILConfig, train_il
 from rl.refine import RLConfig, refine
 from selection.experiment import aggregate, run_selection

@@ -73,6 +73,13 @@ def ddim_mean(x_t: torch.Tensor, eps: torch.Tensor, a: float, a_prev: float, sig
     return math.sqrt(a_prev) * x0 + direction, x0
 
 
+def first_exploring_step(steps: int, eta: float, explore_steps: Optional[int]) -> int:
+    """Index of the first DDIM step that draws noise: every step with eta > 0 (ReCogDrive), the last
+    `explore_steps` of the deterministic chain otherwise (None: all): `sample` and
+    `chain_log_prob` must agree on it, or the log-prob is that of another policy."""
+    return 0 if eta > 0 or explore_steps is None else steps - explore_steps
+
+
 def smooth_noise_factor(length: float, poses: int = 8) -> torch.Tensor:
     """Cholesky factor [poses, poses] of a squared-exponential kernel over the waypoint index with
     correlation length `length` (unit marginal variance): noise L @ z moves a plan smoothly (a

@@ -30,6 +30,7 @@ from policies.diffusion import (
     ddim_mean,
     denormalize_trajectory,
     exploration_log_prob,
+    first_exploring_step,
     gaussian_log_prob,
     normalize_trajectory,
     smooth_noise_factor,
@@ -138,7 +139,7 @@ class DiffusionPlanner(nn.Module, Policy):
         decision = None
         factor = smooth_noise_factor(explore_length).to(device) if explore_length > 0 else None
         parameters = self.schedule.step_parameters(eta)
-        first_noisy = 0 if explore_steps is None else len(parameters) - explore_steps
+        first_noisy = first_exploring_step(len(parameters), eta, explore_steps)
         for k, (t, a, a_prev, sigma) in enumerate(parameters):
             eps, decision = self.head(x, torch.full((b,), float(t), device=device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
@@ -169,7 +170,7 @@ class DiffusionPlanner(nn.Module, Policy):
         factor = smooth_noise_factor(explore_length).to(chain.device) if explore_length > 0 else None
         out = []
         parameters = self.schedule.step_parameters(eta)
-        first_noisy = 0 if eta > 0 or explore_steps is None else len(parameters) - explore_steps
+        first_noisy = first_exploring_step(len(parameters), eta, explore_steps)
         for k, (t, a, a_prev, sigma) in enumerate(parameters):
             if k < first_noisy:
                 out.append(torch.zeros(b, device=chain.device))

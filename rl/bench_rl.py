@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from envs.scene_cache import scene_cache
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import evaluate_planner, scene_cache
+from rl.data import evaluate_planner
 from rl.imitation import ILConfig, train_il
 from rl.refine import RECIPES, RLConfig, refine
 

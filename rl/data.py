@@ -3,24 +3,16 @@ the logged human plan as the target, from any scene source."""
 
 from __future__ import annotations
 
-from typing import Optional
-
 import numpy as np
 import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from envs.env_config import NavsimPlanConfig
 from envs.observation import OBSERVATION_KEYS
 from envs.scene_cache import SceneCache
 from envs.scoring.scorer import score_many
+from policies.base import stack_observations
 from policies.planner import DiffusionPlanner
-
-
-def scene_cache(scenes, observation: dict, limit: Optional[int] = None) -> SceneCache:
-    """Every scene of the source kept in memory (training revisits them all)."""
-    config = NavsimPlanConfig.from_dict({"scenes": scenes, "scene_limit": limit, "observation": observation, "cache_size": 10**6})
-    return SceneCache.from_config(config)
 
 
 def demonstrations(cache: SceneCache, progress: bool = True) -> TensorDict:
@@ -60,7 +52,7 @@ def evaluate_planner(planner: DiffusionPlanner, cache: SceneCache, version: str 
     totals: dict[str, list] = {}
     for start in range(0, len(cache), batch_size):
         entries = [cache.get(i) for i in range(start, min(start + batch_size, len(cache)))]
-        obs = {key: np.stack([e.observation[key] for e in entries]) for key in entries[0].observation}
+        obs = stack_observations([e.observation for e in entries])
         plans = planner.plan(obs, eta=eta, seed=None if eta == 0 else seed * 1_000_003 + start)
         for result in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], version):
             for name in ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "PDMS", "EPDMS"):

@@ -23,10 +23,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from envs.scene_cache import scene_cache
 from policies.branches import BRANCHES, OBSERVATION
+from policies.checkpoint import load_checkpoint, save_checkpoint
 from policies.planner import DiffusionPlanner
-from rl.checkpoint import load_checkpoint, save_checkpoint
-from rl.data import demonstrations, evaluate_planner, observation_of, scene_cache
+from rl.data import demonstrations, evaluate_planner, observation_of
 from rl.losses import DiffusionILLoss
 from rl.run_log import RunLog
 

@@ -24,12 +24,13 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives.llm import MCAdvantage
 from tqdm import tqdm
 
+from envs.scene_cache import scene_cache
 from policies.branches import OBSERVATION
+from policies.checkpoint import load_checkpoint, save_checkpoint
 from policies.diffusion import exploration_log_prob, smooth_noise_factor
 from policies.planner import DiffusionPlanner
 from rl.actor import DiffusionActor
-from rl.checkpoint import load_checkpoint, save_checkpoint
-from rl.data import demonstrations, evaluate_planner, observation_of, scene_cache
+from rl.data import demonstrations, evaluate_planner, observation_of
 from rl.imitation import lr_at
 from rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from rl.reward import RewardWeights
@@ -129,6 +130,18 @@ class RLConfig:
     out: str = "results/rl/fast"
     progress: bool = True
 
+    def __post_init__(self) -> None:
+        """Reject a misspelt choice at start, not after the first collection."""
+        for name, allowed in CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"RLConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.objective == "plan" and (self.sample_eta != 0 or self.explore_steps != 1):
+            raise ValueError("objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1")
+
+
+CHOICES = {"objective": ("diffgrpo", "plan", "dawr"), "baseline": ("group", "deterministic"), "optimizer": ("adamw", "sgd"),
+           "bc_reference": ("sample", "deterministic"), "collector": ("local", "ray"), "version": ("v1", "v2")}
+
 
 RECIPES: dict[str, dict] = {
     "recogdrive": {},
@@ -166,8 +179,6 @@ def make_collector(config: RLConfig, actor: DiffusionActor, env_kwargs: dict, st
                                  collector_kwargs={"auto_register_policy_transforms": False},
                                  ray_init_config={"num_cpus": max(2, config.threads), "include_dashboard": False, "log_to_driver": False})
         return collector, None  # the remote copy is pickled with the loaded weights; updates sync after each step
-    if config.collector != "local":
-        raise ValueError(f"collector must be 'local' or 'ray', got {config.collector!r}")
     env = PlanningEnv(**env_kwargs, resets=start)
     collector = Collector(env, actor, frames_per_batch=frames, total_frames=frames * (config.steps - start), auto_register_policy_transforms=False)
     return collector, env
@@ -188,10 +199,8 @@ def refine(config: RLConfig) -> dict:
     assert {id(p) for p in trainable} <= {id(p) for p in planner.head.parameters()}
     if config.optimizer == "adamw":
         optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
-    elif config.optimizer == "sgd":
-        optimizer = torch.optim.SGD(trainable, lr=config.lr, momentum=0.9, weight_decay=config.weight_decay)
     else:
-        raise ValueError(f"optimizer must be 'adamw' or 'sgd', got {config.optimizer!r}")
+        optimizer = torch.optim.SGD(trainable, lr=config.lr, momentum=0.9, weight_decay=config.weight_decay)
     start, best = 0, {"PDMS": -1.0, "step": -1}
     averaged = copy.deepcopy(planner).eval() if config.ema_decay else None
     evaluated = averaged if averaged is not None else planner  # what is scored on val and saved as best
@@ -214,13 +223,9 @@ def refine(config: RLConfig) -> dict:
         loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, logprob_floor, config.sample_eta,
                                    config.sample_smoothness, config.explore_steps)
     elif config.objective == "plan":
-        if config.sample_eta != 0 or config.explore_steps != 1:
-            raise ValueError("objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1")
         loss_module = EvaluatedPlanGRPOLoss(planner, config.sample_std_floor, config.group_size, config.sample_smoothness, config.bc_coeff)
-    elif config.objective == "dawr":
-        loss_module = DiffusionAWRLoss(planner, config.awr_temperature, bc_coeff=config.bc_coeff)
     else:
-        raise ValueError(f"objective must be 'diffgrpo', 'plan' or 'dawr', got {config.objective!r}")
+        loss_module = DiffusionAWRLoss(planner, config.awr_temperature, bc_coeff=config.bc_coeff)
     frames = config.scenes_per_step * config.group_size
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames))
     buffer.append_transform(MCAdvantage(grpo_size=config.group_size, prompt_key="scene_index", rewards_key=("next", "reward"),
@@ -252,8 +257,6 @@ def refine(config: RLConfig) -> dict:
             if config.normalize_advantage:
                 advantage = advantage / (rewards.std(dim=1, keepdim=True) + 1e-8)
             data.set("advantage", advantage.reshape(data["advantage"].shape).to(data["advantage"]))
-        elif config.baseline != "group":
-            raise ValueError(f"baseline must be 'group' or 'deterministic', got {config.baseline!r}")
         if config.positive_advantage:
             data.set("advantage", data["advantage"].clamp(min=0))
         leaders = torch.zeros(len(data), dtype=torch.bool)

@@ -26,10 +26,11 @@ import numpy as np
 import torch
 
 from envs.atomic import atomic_path
+from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
+from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import scene_cache
 from selection.candidates import candidate_alphas, interpolate
 from selection.interaction import interaction_features_numpy
 from selection.scorer import HEADS, TrajectoryScorer
@@ -60,12 +61,11 @@ def _split(cache, fast: DiffusionPlanner, slow: DiffusionPlanner, seed: int, sam
     """Observations and both branches' deterministic plans for every scene of a split (and their
     stochastic samples where `samples`: only the test split's Best-of-n rows need them)."""
     entries = [cache.get(i) for i in range(len(cache))]
-    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    obs = stack_observations([e.observation for e in entries])
     if samples:
         drawn = {name: _plans(planner, obs, seed) for name, planner in (("fast", fast), ("slow", slow))}
         return {"entries": entries, "obs": obs, "fast": drawn["fast"][:, 0], "slow": drawn["slow"][:, 0], "samples": drawn}
-    plans = {name: np.concatenate([planner.plan({k: v[i:i + 64] for k, v in obs.items()}) for i in range(0, len(entries), 64)])
-             for name, planner in (("fast", fast), ("slow", slow))}
+    plans = {name: planner.plan_in_batches(obs) for name, planner in (("fast", fast), ("slow", slow))}
     return {"entries": entries, "obs": obs, **plans}
 
 

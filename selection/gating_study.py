@@ -23,12 +23,13 @@ import numpy as np
 import torch
 
 from envs.atomic import atomic_path
+from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from evaluation.analyze import extract
 from evaluation.sae import SAEConfig, energies, train_sae
+from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import scene_cache
 from selection import gates
 
 PCA_DIMS = 64
@@ -37,7 +38,7 @@ PCA_DIMS = 64
 def _branch_data(split: str, limit, fast: DiffusionPlanner, slow: DiffusionPlanner) -> dict:
     cache = scene_cache(split, OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
-    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    obs = stack_observations([e.observation for e in entries])
     data = {"fast": extract(fast, obs), "slow": extract(slow, obs)}
     for name in ("fast", "slow"):
         results = score_many([(e.cache, p[None]) for e, p in zip(entries, data[name]["plans"])], "v1")

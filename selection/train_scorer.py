@@ -16,8 +16,8 @@ from tqdm import tqdm
 
 from envs.scene_cache import SceneCache
 from envs.scoring.scorer import score_many
-from policies.base import Policy
-from rl.checkpoint import save_checkpoint
+from policies.base import Policy, stack_observations
+from policies.checkpoint import save_checkpoint
 from selection.hybrid import branch_plans, hybrid_candidates
 from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
 
@@ -53,7 +53,7 @@ def build_dataset(branches: Sequence[Policy], cache: SceneCache, perturbations: 
     obs_rows, plan_rows, labels = [], [], {name: [] for name in HEADS}
     for start in tqdm(range(0, len(cache), batch), desc="scorer data", disable=not progress):
         entries = [cache.get(i) for i in range(start, min(start + batch, len(cache)))]
-        obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+        obs = stack_observations([e.observation for e in entries])
         scenes = [e.cache.scene for e in entries]
         candidates = candidate_set(branches, obs, scenes, rng, perturbations)
         results = score_many([(e.cache, c) for e, c in zip(entries, candidates)], "v1")

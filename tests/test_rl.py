@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 import torch
 
+from envs.scene_cache import scene_cache
 from policies.branches import OBSERVATION
-from rl.data import demonstrations, scene_cache
+from rl.data import demonstrations
 from rl.imitation import ILConfig, make_planner, train_il
 from rl.refine import RLConfig, refine
 
@@ -302,3 +303,10 @@ def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
     assert steady["holds"] and not steady["holds_over_level_spread"]  # the IL levels differ by 2 points per seed
     assert not summarise("fast", [row(0, 78.0, 79.5), row(1, 80.0, 81.4), row(2, 82.0, 83.6, lk_rl=96.0)])["holds"]  # LK fell 1.3 points on average
     assert not summarise("fast", [row(0, 78.0, 81.0), row(1, 80.0, 80.2), row(2, 82.0, 83.6)])["holds"]  # gain 1.6 +- 1.4
+
+
+def test_rl_config_rejects_a_misspelt_choice_at_start():
+    with pytest.raises(ValueError, match="RLConfig.baseline must be one of"):
+        RLConfig(baseline="determinstic")
+    with pytest.raises(ValueError, match="needs sample_eta 0"):
+        RLConfig(objective="plan")

@@ -7,10 +7,10 @@ import pytest
 import torch
 
 import envs  # noqa: F401
+from envs.scene_cache import scene_cache
 from policies.base import Policy, stack_observations
 from policies.branches import OBSERVATION
 from policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
-from rl.data import scene_cache
 from selection.candidates import candidate_alphas, interpolate
 from selection.dual import DualDrive
 from selection.gates import (
@@ -215,8 +215,8 @@ def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
 
 
 def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
+    from evaluation.backbone_controls import run_controls
     from rl.imitation import make_planner
-    from selection.backbone_controls import run_controls
 
     tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
     folders = {}

@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from envs.atomic import atomic_path
+from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
+from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import scene_cache
 from rl.imitation import ILConfig, train_il
 
 FAMILIES = {"resnet": "image", "vit": "image", "vector_small": "vector", "vector_large": "vector"}
@@ -45,11 +46,11 @@ def run_controls(planners: dict[str, str], out: str = "results/oracle_controls.j
         raise ValueError(f"unknown backbone family for {sorted(unknown)}; known: {sorted(FAMILIES)}")
     cache = scene_cache("synthetic-test", OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
-    obs = {k: np.stack([e.observation[k] for e in entries]) for k in entries[0].observation}
+    obs = stack_observations([e.observation for e in entries])
     pdms = {}
     for name, folder in planners.items():
         planner = DiffusionPlanner.load(folder)
-        plans = np.concatenate([planner.plan({k: v[i:i + 64] for k, v in obs.items()}) for i in range(0, len(entries), 64)])
+        plans = planner.plan_in_batches(obs)
         pdms[name] = np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], "v1")])
     pairs = []
     for a, b in itertools.combinations(planners, 2):
