@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result["checks"]))
         return 0
     if args.command == "gates":
-        from selection.gating_study import run_gating
+        from evaluation.gating_study import run_gating
 
         for row in run_gating(args.fast, args.slow, args.out, args.seed)["rows"]:
             print(f"{row['method']:>32}  PDMS {100 * row['PDMS']:.1f}")

@@ -198,9 +198,9 @@ def test_study_aggregates_seeds_with_spread():
 def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
     import json
 
+    from evaluation.gating_study import run_gating
     from evaluation.sae import SAEConfig
     from rl.imitation import make_planner
-    from selection.gating_study import run_gating
 
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
