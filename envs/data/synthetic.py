@@ -34,9 +34,6 @@ SPLITS = {  # name: (seed, number of scenes)
     "synthetic-val": (2002, 240),
     "synthetic-test": (3003, 240),
     "synthetic-mini": (4004, 36),
-    # RL's stream: scenes no IL run saw, each visited about once in a refinement run, so the reward
-    # teaches what carries over to new scenes instead of fixes for 1,200 memorised ones.
-    "synthetic-rl": (5005, 4800),
 }
 DT = 0.1
 STEPS = 50  # 5 s at 10 Hz
