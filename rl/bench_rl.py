@@ -5,6 +5,7 @@ six runs share two worker processes. One JSON line per run, then a summary line 
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import multiprocessing
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from envs.atomic import atomic_path
 from envs.scene_cache import scene_cache
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
@@ -96,6 +98,40 @@ def summarise(branch: str, rows: list[dict]) -> dict:
             "holds": bool(base and gain.mean() > 2 * gain_spread), "holds_over_level_spread": bool(base and gain.mean() > 2 * level_spread)}
 
 
+WINDOW = 25  # steps in the running mean of the training reward (16 scenes a step: a single step's mean is noise)
+
+
+def plot_val_curves(out: str | Path = OUT) -> Path:
+    """`<out>/val_curves.png`: each RL run's val PDMS and its training batches' noise-free reward (a 25-step running
+    mean) against the step, one panel per branch, one colour per seed: whether RL climbs on val or only on the scenes
+    it trains on, or wanders within the evaluation noise, is seen here before it is read from the table."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for axis, branch in zip(axes, ("fast", "slow")):
+        for colour, log in zip(plt.cm.tab10.colors, sorted(Path(out, branch).glob("seed*/rl/log.csv"))):
+            rows = list(csv.DictReader(log.open()))
+            val = [(int(float(r["step"])), 100 * float(r["val_PDMS"])) for r in rows if r.get("val_PDMS")]
+            train = [(int(float(r["step"])), 100 * float(r["reward_deterministic"])) for r in rows if r.get("reward_deterministic")]
+            if val:
+                axis.plot(*zip(*val), "o-", color=colour, label=f"{log.parts[-3]} val")
+            if len(train) >= WINDOW:
+                steps, reward = zip(*train)
+                axis.plot(steps[WINDOW - 1:], np.convolve(reward, np.ones(WINDOW) / WINDOW, "valid"), ":", color=colour, alpha=0.6, label=f"{log.parts[-3]} train")
+        axis.set(title=f"{branch} branch", xlabel="RL step", ylabel="PDMS %")
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(out, "val_curves.png")
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main() -> int:
     jobs = [(branch, seed) for branch in ("fast", "slow") for seed in SEEDS]
     rows: dict[str, list[dict]] = {"fast": [], "slow": []}
@@ -107,6 +143,7 @@ def main() -> int:
             print(json.dumps(row), flush=True)
     for branch, branch_rows in rows.items():
         print(json.dumps(summarise(branch, sorted(branch_rows, key=lambda r: r["seed"]))), flush=True)
+    print(json.dumps({"bench": "rl_plot", "path": str(plot_val_curves())}), flush=True)
     return 0
 
 

@@ -310,3 +310,15 @@ def test_rl_config_rejects_a_misspelt_choice_at_start():
         RLConfig(baseline="determinstic")
     with pytest.raises(ValueError, match="needs sample_eta 0"):
         RLConfig(objective="plan")
+
+
+def test_bench_rl_plots_val_curves_of_both_baselines(tmp_path):
+    from rl.bench_rl import WINDOW, plot_val_curves
+
+    for branch, extra in (("fast", "reward_deterministic"), ("slow", "reward")):  # the deterministic baseline logs the plan's reward
+        log = tmp_path / branch / "seed0" / "rl"
+        log.mkdir(parents=True)
+        lines = [f"step,val_PDMS,{extra}"] + [f"{s},{0.8 if s % 25 == 0 else ''},{0.7 + s / 1000}" for s in range(0, WINDOW + 30)]
+        (log / "log.csv").write_text("\n".join(lines) + "\n")
+    path = plot_val_curves(tmp_path)
+    assert path == tmp_path / "val_curves.png" and path.read_bytes()[:4] == b"\x89PNG"
