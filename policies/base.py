@@ -31,11 +31,12 @@ class Policy(ABC):
         """One unbatched observation -> one plan [8, 3]."""
         return self.plan(stack_observations([obs]), None if scene is None else [scene])[0]
 
-    def plan_in_batches(self, obs_batch: ObsBatch, batch: int = 64, **options) -> np.ndarray:
+    def plan_in_batches(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None, batch: int = 64, **options) -> np.ndarray:
         """Plans for a whole split's stacked observations, `batch` scenes at a time (memory stays
         flat however many scenes); `options` go to `plan` (e.g. a diffusion planner's eta, seed)."""
         size = batch_size(obs_batch)
-        return np.concatenate([self.plan({k: v[i:i + batch] for k, v in obs_batch.items()}, **options) for i in range(0, size, batch)])
+        return np.concatenate([self.plan({k: v[i:i + batch] for k, v in obs_batch.items()}, None if scenes is None else scenes[i:i + batch], **options)
+                               for i in range(0, size, batch)])
 
     def _scenes(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]]) -> Sequence[Scene]:
         size = batch_size(obs_batch)

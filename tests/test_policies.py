@@ -163,3 +163,19 @@ def test_timm_backbones_when_timm_is_installed(batch):
     pytest.importorskip("timm", reason="timm is an optional extra (it needs torchvision, which the CPU torch here cannot take)")
     planner = DiffusionPlanner(PlannerConfig(backbone="timm", backbone_kwargs={"model_name": "resnet18"}))
     assert planner.plan(batch).shape == (3, 8, 3)
+
+
+@pytest.mark.parametrize("policy", [ConstantVelocityPolicy(), LogReplayPolicy()], ids=lambda p: p.name)
+def test_plan_in_batches_equals_one_call_and_hands_each_batch_its_scenes(policy):
+    from envs.scene_cache import scene_cache
+
+    cache = scene_cache("synthetic-mini", {})
+    entries = [cache.get(i) for i in range(len(cache))]
+    obs = stack_observations([e.observation for e in entries])
+    scenes = [e.cache.scene for e in entries]
+    whole = policy.plan(obs, scenes if policy.requires_scene else None)
+    batched = policy.plan_in_batches(obs, scenes if policy.requires_scene else None, batch=10)
+    np.testing.assert_array_equal(batched, whole)
+    if policy.requires_scene:  # a scene list that does not line up with the observations is refused
+        with pytest.raises(ValueError, match="needs the true scene"):
+            policy.plan_in_batches(obs, scenes[:-1], batch=10)
