@@ -9,11 +9,10 @@ import sys
 
 def rl_config_from_args(args):
     """The `--recipe`'s settings, then every option given on the command line over them."""
-    from rl.config_cli import config_from_args
+    from rl.config_cli import values_from_args
     from rl.refine import RECIPES, RLConfig
 
-    given = {k: v for k, v in vars(config_from_args(RLConfig, args)).items() if getattr(args, k, None) is not None}
-    return RLConfig(**{**RECIPES[args.recipe], **given})
+    return RLConfig(**{**RECIPES[args.recipe], **values_from_args(RLConfig, args)})
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -196,11 +195,9 @@ def main(argv: list[str] | None = None) -> int:
 
             result = train_il(config_from_args(ILConfig, args))
         else:
-            from rl.refine import RECIPES, refine
+            from rl.refine import refine
 
-            given = {k: v for k, v in vars(config_from_args(RLConfig, args)).items()
-                     if getattr(args, k, None) is not None}  # what the command line set explicitly
-            result = refine(RLConfig(**{**RECIPES[args.recipe], **given}))
+            result = refine(rl_config_from_args(args))
         print(json.dumps(result, default=str))
         return 0
     if args.command == "bench":

@@ -90,18 +90,40 @@ def smooth_noise_factor(length: float, poses: int = 8) -> torch.Tensor:
     return torch.linalg.cholesky(kernel / kernel.diagonal().max()).float()
 
 
+def speed_scaled_factor(factor: Optional[torch.Tensor], mean: torch.Tensor, ratio: float) -> torch.Tensor:
+    """Per-sample factors [B, 3, 8, 8] of the exploration covariance: L L^T on every channel plus, on
+    x, ratio^2 u u^T with u = d x_normalised / d s, the direction in which all of the plan's
+    longitudinal positions (metres ahead of the ego) scale by a common s = 1 + N(0, (ratio std)^2):
+    a slower or faster speed profile (braking, pressing on), which the pose noise (~1 m at std 0.03)
+    never reaches."""
+    base = (torch.eye(mean.shape[-2]) if factor is None else factor).to(mean)
+    covariance = (base @ base.T).expand(mean.shape[0], 3, -1, -1).clone()
+    u = 2.0 * denormalize_trajectory(mean.detach())[..., 0] / float(TRAJ_RANGE[0])  # [B, 8]
+    covariance[:, 0] += ratio**2 * u[:, :, None] * u[:, None, :]
+    return torch.linalg.cholesky(covariance)
+
+
+def correlated(noise: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:
+    """L z per channel: noise [B, 8, 3] under one factor [8, 8] or per-sample factors [B, 3, 8, 8]."""
+    if factor.dim() == 2:
+        return factor @ noise
+    return (factor @ noise.transpose(1, 2).unsqueeze(-1)).squeeze(-1).transpose(1, 2)
+
+
 def exploration_log_prob(x: torch.Tensor, mean: torch.Tensor, std: float, factor: Optional[torch.Tensor] = None,
                          min_quadratic: float = -8.0) -> torch.Tensor:
-    """Log-density of x [B, 8, 3] under N(mean, std^2 L L^T) per channel (L = `factor`, identity if
-    None), averaged per element -> [B]. Only the quadratic part is clamped (at an average |z| of 4):
-    DPPO's clamp of the whole density to [-5, 2] assumes std >= 0.1; at std 0.03 the density's peak
-    (2.6) lies above 2 and the clamp zeroes the gradient of every sample near the mean."""
+    """Log-density of x [B, 8, 3] under N(mean, std^2 L L^T) per channel (L = `factor` [8, 8] or
+    per-sample [B, 3, 8, 8], identity if None), averaged per element -> [B]. Only the quadratic part
+    is clamped (at an average |z| of 4): DPPO's clamp of the whole density to [-5, 2] assumes std >=
+    0.1; at std 0.03 the density's peak (2.6) lies above 2 and the clamp zeroes the gradient of every
+    sample near the mean."""
     residual = ((x - mean) / std).transpose(-2, -1)  # [B, 3, 8]
     if factor is None:
         white, log_det = residual, 0.0
     else:
         white = torch.linalg.solve_triangular(factor.to(x), residual.unsqueeze(-1), upper=False).squeeze(-1)
-        log_det = torch.log(factor.diagonal()).sum().item() / x.shape[-2]
+        diagonal = torch.log(factor.diagonal(dim1=-2, dim2=-1)).to(x)  # [8] or [B, 3, 8]
+        log_det = diagonal.sum() / x.shape[-2] if factor.dim() == 2 else diagonal.sum(dim=(-2, -1)) / (3 * x.shape[-2])
     quadratic = (-0.5 * white**2).mean(dim=(-2, -1)).clamp(min=min_quadratic)
     return quadratic - log_det - math.log(std) - 0.5 * math.log(2 * math.pi)
 

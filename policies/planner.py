@@ -26,6 +26,7 @@ from policies.backbones import make_backbone
 from policies.base import ObsBatch, Policy, batch_size
 from policies.diffusion import (
     DDIMSchedule,
+    correlated,
     cosine_alphas_cumprod,
     ddim_mean,
     denormalize_trajectory,
@@ -34,6 +35,7 @@ from policies.diffusion import (
     gaussian_log_prob,
     normalize_trajectory,
     smooth_noise_factor,
+    speed_scaled_factor,
 )
 from policies.dit import PRESETS, DiTConfig, DiTHead
 
@@ -122,7 +124,7 @@ class DiffusionPlanner(nn.Module, Policy):
 
     def sample(self, cond: dict[str, torch.Tensor], eta: float = 0.0, generator: Optional[torch.Generator] = None,
                std_floor: float = 1e-4, noise_clip: float = 1.0, explore_std: float = 0.0,
-               explore_length: float = 0.0, explore_steps: Optional[int] = None) -> dict[str, torch.Tensor]:
+               explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0) -> dict[str, torch.Tensor]:
         """A DDIM chain. Returns `chain` [B, K + 1, 8, 3] (normalised x_T ... x_0), `plans` [B, 8, 3]
         (metres), `decision` [B, 8, 512] at the last step, and `std` [K] used per step.
 
@@ -130,7 +132,9 @@ class DiffusionPlanner(nn.Module, Policy):
         the deterministic chain from the prior mean; with `explore_std` > 0 each of its steps gets
         N(0, explore_std) noise: exploration centred on the plan that is evaluated; `explore_length` > 0
         correlates that noise along the 8 poses (`smooth_noise_factor`); `explore_steps` = n puts it on
-        the last n steps only (noise on early steps is amplified by the x0 rebuild at low alpha)."""
+        the last n steps only (noise on early steps is amplified by the x0 rebuild at low alpha);
+        `explore_speed_std` > 0 adds a common scaling of the step mean's longitudinal positions by
+        1 + N(0, explore_speed_std^2) (`speed_scaled_factor`: braking and faster plans)."""
         b = cond["status"].shape[0]
         device = cond["status"].device
         shape = (b, 8, 3)
@@ -146,7 +150,8 @@ class DiffusionPlanner(nn.Module, Policy):
             if eta == 0 and explore_std > 0 and k >= first_noisy:
                 std = explore_std
                 noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
-                x = mean + std * (noise if factor is None else factor @ noise)
+                step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std) if explore_speed_std > 0 else factor
+                x = mean + std * (noise if step_factor is None else correlated(noise, step_factor))
             elif eta == 0:
                 x, std = mean, 0.0
             else:
@@ -160,12 +165,12 @@ class DiffusionPlanner(nn.Module, Policy):
                 "std": torch.tensor(stds)}
 
     def chain_log_prob(self, cond: dict[str, torch.Tensor], chain: torch.Tensor, eta: float = 1.0, std_floor: float = 0.1,
-                       explore_length: float = 0.0, explore_steps: Optional[int] = None) -> torch.Tensor:
+                       explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0) -> torch.Tensor:
         """Per-step log-probs [B, K] of a stored chain under the current network: each transition
         x_k -> x_{k+1} is N(mu_theta(x_k, t_k), max(sigma_k, floor)), clamped, averaged over 8 x 3;
         with eta = 0 the exploration Gaussian `sample` drew from (std `std_floor`, correlated along the
-        poses if `explore_length` > 0; `exploration_log_prob`), the steps before the last
-        `explore_steps` deterministic (log-prob 0)."""
+        poses if `explore_length` > 0, with the speed scaling of `explore_speed_std`;
+        `exploration_log_prob`), the steps before the last `explore_steps` deterministic (log-prob 0)."""
         b = chain.shape[0]
         factor = smooth_noise_factor(explore_length).to(chain.device) if explore_length > 0 else None
         out = []
@@ -181,7 +186,8 @@ class DiffusionPlanner(nn.Module, Policy):
             if eta > 0:
                 out.append(gaussian_log_prob(chain[:, k + 1], mean, max(sigma, std_floor)))
             else:
-                out.append(exploration_log_prob(chain[:, k + 1], mean, std_floor, factor))
+                step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std_floor) if explore_speed_std > 0 else factor
+                out.append(exploration_log_prob(chain[:, k + 1], mean, std_floor, step_factor))
         return torch.stack(out, dim=1)
 
     # --- Policy -----------------------------------------------------------------------------------

@@ -4,7 +4,7 @@ DDIM chain (eta = 1, ReCogDrive's exploration floors) and writes `action` (plans
 own generator, reseeded per call from (seed, call count), so a resumed run draws the same noise.
 With eta = 0 it explores around the deterministic chain instead: N(0, std_floor) per step from the
 prior mean (`DiffusionPlanner.sample(explore_std=...)`), optionally correlated along the poses
-(`explore_length`)."""
+(`explore_length`) and with a common speed scaling (`explore_speed_std`)."""
 
 from __future__ import annotations
 
@@ -22,13 +22,13 @@ class DiffusionActor(TensorDictModuleBase):
     def __init__(self, planner: DiffusionPlanner, observation_keys: list[str], seed: int = 0, eta: float = 1.0,
                  std_floor: float = 0.04, noise_clip: float = 5.0, logprob_std_floor: float = 0.1,
                  explore_length: float = 0.0, leader_every: int = 0,
-                 explore_steps=None):
+                 explore_steps=None, explore_speed_std: float = 0.0):
         super().__init__()
         self.planner = planner
         self.in_keys = [k for k in observation_keys if k in MODEL_INPUTS]
         self.seed, self.calls = seed, 0
         self.eta, self.std_floor, self.noise_clip, self.logprob_std_floor = eta, std_floor, noise_clip, logprob_std_floor
-        self.explore_length, self.explore_steps = explore_length, explore_steps
+        self.explore_length, self.explore_steps, self.explore_speed_std = explore_length, explore_steps, explore_speed_std
         self.leader_every = leader_every  # > 0: every leader_every-th row plays the noise-free chain (a baseline)
 
     @torch.no_grad()
@@ -40,7 +40,7 @@ class DiffusionActor(TensorDictModuleBase):
         cond = self.planner.encode(obs, groups)
         out = self.planner.sample(cond, eta=self.eta, generator=generator, std_floor=self.std_floor, noise_clip=self.noise_clip,
                                   explore_std=self.std_floor if self.eta == 0 else 0.0, explore_length=self.explore_length,
-                                  explore_steps=self.explore_steps)
+                                  explore_steps=self.explore_steps, explore_speed_std=self.explore_speed_std)
         if self.leader_every > 0:
             leaders = torch.arange(len(out["plans"])) % self.leader_every == 0
             clean = self.planner.sample({k: v[leaders] for k, v in cond.items()}, eta=0.0)
@@ -49,5 +49,5 @@ class DiffusionActor(TensorDictModuleBase):
         tensordict.set("action", out["plans"].float())
         tensordict.set("chain", out["chain"])
         tensordict.set("chain_log_prob", self.planner.chain_log_prob(cond, out["chain"], self.eta, self.logprob_std_floor,
-                                                                            self.explore_length, self.explore_steps))
+                                                                            self.explore_length, self.explore_steps, self.explore_speed_std))
         return tensordict

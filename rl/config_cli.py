@@ -32,8 +32,14 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
 
 
 def config_from_args(cls: type, args: argparse.Namespace, **overrides: Any):
-    """Build `cls` from parsed options: values are parsed as JSON where they can be (numbers, null,
-    true/false, lists, objects), else kept as strings."""
+    """Build `cls` from parsed options (`values_from_args`) and `overrides`."""
+    return cls(**{**values_from_args(cls, args), **overrides})
+
+
+def values_from_args(cls: type, args: argparse.Namespace) -> dict[str, Any]:
+    """The fields given on the command line, parsed as JSON where they can be (numbers, null,
+    true/false, lists, objects), else kept as strings; fields not given are left out (a config
+    that validates its fields together is built once, from defaults, a recipe and these)."""
     values = {}
     for f in dataclasses.fields(cls):
         raw = getattr(args, f.name, None)
@@ -49,5 +55,4 @@ def config_from_args(cls: type, args: argparse.Namespace, **overrides: Any):
         elif isinstance(default, tuple) and isinstance(value, list):
             value = tuple(value)
         values[f.name] = value
-    values.update(overrides)
-    return cls(**values)
+    return values

@@ -24,7 +24,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
-from policies.diffusion import exploration_log_prob, smooth_noise_factor
+from policies.diffusion import (
+    exploration_log_prob,
+    smooth_noise_factor,
+    speed_scaled_factor,
+)
 from policies.planner import DiffusionPlanner
 from rl.data import observation_of
 
@@ -42,10 +46,10 @@ class DiffusionILLoss(LossModule):
 class DiffGRPOLoss(LossModule):
     def __init__(self, planner: DiffusionPlanner, gamma_denoising: float = 0.6, bc_coeff: float = 0.1, clip_epsilon: Optional[float] = None,
                  logprob_std_floor: float = 0.1, eta: float = 1.0, explore_length: float = 0.0,
-                 explore_steps=None):
+                 explore_steps=None, explore_speed_std: float = 0.0):
         super().__init__()
         self.planner = planner
-        self.eta, self.explore_length, self.explore_steps = eta, explore_length, explore_steps
+        self.eta, self.explore_length, self.explore_steps, self.explore_speed_std = eta, explore_length, explore_steps, explore_speed_std
         self.gamma_denoising, self.bc_coeff, self.clip_epsilon = gamma_denoising, bc_coeff, clip_epsilon
         self.logprob_std_floor = logprob_std_floor
 
@@ -59,7 +63,8 @@ class DiffGRPOLoss(LossModule):
         groups = tensordict["scene_index"] if "scene_index" in tensordict.keys() else None
         cond = self.planner.encode(observation_of(tensordict), groups)
         log_prob = self.planner.chain_log_prob(cond, tensordict["chain"], eta=self.eta, std_floor=self.logprob_std_floor,
-                                                 explore_length=self.explore_length, explore_steps=self.explore_steps)  # [N, K]
+                                                 explore_length=self.explore_length, explore_steps=self.explore_steps,
+                                                 explore_speed_std=self.explore_speed_std)  # [N, K]
         advantage = tensordict["advantage"].reshape(-1, 1).to(log_prob)
         weight = self.discount(log_prob.shape[1], log_prob.device)[None]
         out = {}
@@ -75,7 +80,8 @@ class DiffGRPOLoss(LossModule):
             mask = tensordict["bc_mask"].reshape(-1) > 0
             ref_cond = {k: v[mask] for k, v in cond.items()}
             ref_log_prob = self.planner.chain_log_prob(ref_cond, tensordict["ref_chain"][mask], eta=self.eta, std_floor=self.logprob_std_floor,
-                                                 explore_length=self.explore_length, explore_steps=self.explore_steps)
+                                                 explore_length=self.explore_length, explore_steps=self.explore_steps,
+                                                 explore_speed_std=self.explore_speed_std)
             out["loss_bc"] = -self.bc_coeff * ref_log_prob.mean()
         return TensorDict(out, batch_size=[])
 
@@ -86,9 +92,10 @@ class EvaluatedPlanGRPOLoss(LossModule):
     (noise on the last step only, around the noise-free chain) pull the noise-free output itself,
     through every denoising step, toward the plans that scored better."""
 
-    def __init__(self, planner: DiffusionPlanner, std: float, group_size: int, explore_length: float = 0.0, bc_coeff: float = 0.1):
+    def __init__(self, planner: DiffusionPlanner, std: float, group_size: int, explore_length: float = 0.0, bc_coeff: float = 0.1,
+                 speed_std: float = 0.0):
         super().__init__()
-        self.planner, self.std, self.group_size, self.bc_coeff = planner, std, group_size, bc_coeff
+        self.planner, self.std, self.group_size, self.bc_coeff, self.speed_std = planner, std, group_size, bc_coeff, speed_std
         self.factor = smooth_noise_factor(explore_length) if explore_length > 0 else None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
@@ -99,10 +106,13 @@ class EvaluatedPlanGRPOLoss(LossModule):
         cond = self.planner.encode({k: v[leaders] for k, v in observation_of(tensordict).items()})
         evaluated = self.planner.sample(cond, eta=0.0)["chain"][:, -1]  # [B, 8, 3], with gradients through the chain
         mean = evaluated.repeat_interleave(self.group_size, dim=0)
-        log_prob = exploration_log_prob(tensordict["chain"][:, -1], mean, self.std, self.factor)
+        # the covariance the actor sampled with: its speed direction from the plan itself (detached)
+        factor = speed_scaled_factor(self.factor, evaluated, self.speed_std / self.std) if self.speed_std > 0 else self.factor
+        group_factor = factor.repeat_interleave(self.group_size, dim=0) if factor is not None and factor.dim() == 4 else factor
+        log_prob = exploration_log_prob(tensordict["chain"][:, -1], mean, self.std, group_factor)
         out = {"loss_policy": -(log_prob * tensordict["advantage"].reshape(-1).to(log_prob)).mean()}
         if self.bc_coeff > 0 and "ref_chain" in tensordict.keys():
-            out["loss_bc"] = -self.bc_coeff * exploration_log_prob(tensordict["ref_chain"][leaders][:, -1], evaluated, self.std, self.factor).mean()
+            out["loss_bc"] = -self.bc_coeff * exploration_log_prob(tensordict["ref_chain"][leaders][:, -1], evaluated, self.std, factor).mean()
         return TensorDict(out, batch_size=[])
 
 

@@ -115,6 +115,10 @@ class RLConfig:
     """With sample_eta 0: correlation length (in poses) of the exploration noise along the plan; 0 is
     white noise per pose, whose samples almost all fail comfort."""
     explore_steps: Optional[int] = None
+    sample_speed_std: float = 0.0
+    """With sample_eta 0: std of a common scaling of the plan's longitudinal positions added to the
+    exploration (0.1: 4 m at 40 m ahead). The pose noise moves a plan by ~1 m and almost never turns
+    a collision into a miss; braking (or pressing on) plans do, so the reward can speak to NC."""
     """With sample_eta 0: exploration noise on the last n DDIM steps only (None: every step)."""
     noise_clip: float = 5.0
     logprob_std_floor: float = 0.1
@@ -135,6 +139,8 @@ class RLConfig:
         for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"RLConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.sample_speed_std > 0 and self.sample_eta != 0:
+            raise ValueError("sample_speed_std scales the deterministic chain's plan: it needs sample_eta 0")
         if self.objective == "plan" and (self.sample_eta != 0 or self.explore_steps != 1):
             raise ValueError("objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1")
 
@@ -217,13 +223,15 @@ def refine(config: RLConfig) -> dict:
     logprob_floor = config.logprob_std_floor if config.sample_eta > 0 else config.sample_std_floor
     actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), seed=config.seed, eta=config.sample_eta,
                            std_floor=config.sample_std_floor, noise_clip=config.noise_clip, logprob_std_floor=logprob_floor,
-                           explore_length=config.sample_smoothness, explore_steps=config.explore_steps, leader_every=config.group_size if config.baseline == "deterministic" else 0)
+                           explore_length=config.sample_smoothness, explore_steps=config.explore_steps, leader_every=config.group_size if config.baseline == "deterministic" else 0,
+                           explore_speed_std=config.sample_speed_std)
     actor.calls = start
     if config.objective == "diffgrpo":
         loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, logprob_floor, config.sample_eta,
-                                   config.sample_smoothness, config.explore_steps)
+                                   config.sample_smoothness, config.explore_steps, config.sample_speed_std)
     elif config.objective == "plan":
-        loss_module = EvaluatedPlanGRPOLoss(planner, config.sample_std_floor, config.group_size, config.sample_smoothness, config.bc_coeff)
+        loss_module = EvaluatedPlanGRPOLoss(planner, config.sample_std_floor, config.group_size, config.sample_smoothness, config.bc_coeff,
+                                            config.sample_speed_std)
     else:
         loss_module = DiffusionAWRLoss(planner, config.awr_temperature, bc_coeff=config.bc_coeff)
     frames = config.scenes_per_step * config.group_size
@@ -267,7 +275,8 @@ def refine(config: RLConfig) -> dict:
             ref = reference.sample(reference.encode(obs), eta=config.sample_eta if config.bc_reference == "sample" else 0.0, generator=generator, std_floor=config.sample_std_floor,
                                    noise_clip=config.noise_clip,
                                    explore_std=config.sample_std_floor if config.sample_eta == 0 and config.bc_reference == "sample" else 0.0,
-                                   explore_length=config.sample_smoothness, explore_steps=config.explore_steps)
+                                   explore_length=config.sample_smoothness, explore_steps=config.explore_steps,
+                                   explore_speed_std=config.sample_speed_std if config.bc_reference == "sample" else 0.0)
         ref_chain = torch.zeros_like(data["chain"])
         ref_chain[leaders] = ref["chain"]
         ref_action = torch.zeros_like(data["action"])

@@ -148,10 +148,11 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
     out = tmp_path / "rl"
     assert main(["train-rl", "--recipe", "evaluated-plan", "--init", str(il_planner), "--steps", "1", "--scenes-per-step", "2",
                  "--group-size", "4", "--scene-limit", "8", "--val-limit", "4", "--eval-every", "1", "--threads", "1",
-                 "--progress", "false", "--out", str(out)]) == 0
+                 "--progress", "false", "--sample-speed-std", "0.1", "--out", str(out)]) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["objective"] == "plan" and config["baseline"] == "deterministic" and config["explore_steps"] == 1
     assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 300 and 16
+    assert config["sample_speed_std"] == 0.1  # valid only with the recipe's eta 0: validated once, on the merged settings
     assert (out / "best" / "model.safetensors").exists()
 
 
@@ -322,3 +323,34 @@ def test_bench_rl_plots_val_curves_of_both_baselines(tmp_path):
         (log / "log.csv").write_text("\n".join(lines) + "\n")
     path = plot_val_curves(tmp_path)
     assert path == tmp_path / "val_curves.png" and path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_speed_scaled_exploration_log_prob_is_the_density_it_was_sampled_from():
+    """Pose noise plus a common scaling of the plan's x by 1 + N(0, speed_std^2): on x the covariance is
+    std^2 L L^T + speed_std^2 u u^T with u the plan's x (metres) x 2 / 66.74, on y and heading std^2 L L^T."""
+    from policies.diffusion import TRAJ_RANGE, smooth_noise_factor
+
+    torch.manual_seed(0)  # the untrained head's plans, whatever ran before
+    planner = make_planner("fast", "cpu", TINY_HEAD, False).eval()
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 4), progress=False)
+    std, length, speed = 0.03, 2.5, 0.1
+    with torch.no_grad():
+        cond = planner.encode({k: obs[k] for k in obs.keys() if k not in ("target", "scene_index")})
+        out = planner.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(5), noise_clip=1e9, explore_std=std,
+                             explore_length=length, explore_steps=1, explore_speed_std=speed)
+        log_prob = planner.chain_log_prob(cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=1,
+                                          explore_speed_std=speed)[:, -1]
+        clean = planner.sample(cond, eta=0.0)
+    base = (std * smooth_noise_factor(length).double()) @ (std * smooth_noise_factor(length).double()).T
+    u = 2 * clean["plans"][..., 0].double() / float(TRAJ_RANGE[0])  # [4, 8]
+    residual = (out["chain"][:, -1] - clean["chain"][:, -1]).double()  # [4, 8, 3]
+    for i in range(4):
+        covariances = [base + speed**2 * torch.outer(u[i], u[i]), base, base]
+        expected = sum(torch.distributions.MultivariateNormal(torch.zeros(8, dtype=torch.float64), c).log_prob(residual[i, :, ch])
+                       for ch, c in enumerate(covariances)) / 24
+        torch.testing.assert_close(log_prob[i].double(), expected, atol=1e-3, rtol=1e-4)
+    assert u.abs().min() > 0.02, "plans this close to the ego would not tell the speed term from the pose noise"
+    z = torch.randn((4, 8, 3), generator=torch.Generator().manual_seed(5)).double()  # the draw, replayed
+    for i in range(4):  # sampled with that covariance: x from the widened factor, y and heading from std L
+        torch.testing.assert_close(residual[i, :, 0], torch.linalg.cholesky(base + speed**2 * torch.outer(u[i], u[i])) @ z[i, :, 0], atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(residual[i, :, 1], torch.linalg.cholesky(base) @ z[i, :, 1], atol=1e-5, rtol=1e-4)
