@@ -30,6 +30,8 @@ from rl.refine import RECIPES, RLConfig, refine
 IL_STEPS = int(os.environ.get("NAVPLAN_BENCH_IL_STEPS", 1500))
 RECIPE = os.environ.get("NAVPLAN_BENCH_RL_RECIPE", "evaluated-plan")
 RL_STEPS = int(os.environ.get("NAVPLAN_BENCH_RL_STEPS", RECIPES[RECIPE].get("steps", 100)))
+OPTIONS = json.loads(os.environ.get("NAVPLAN_BENCH_RL_OPTIONS", "{}"))
+"""RLConfig fields over the recipe's, as JSON (e.g. '{"sample_speed_std": 0.1}'): a variant benched without a new recipe."""
 WORKERS = int(os.environ.get("NAVPLAN_BENCH_WORKERS", 2))
 SEEDS = tuple(int(s) for s in os.environ.get("NAVPLAN_BENCH_SEEDS", "0,1,2").split(","))
 OUT = os.environ.get("NAVPLAN_BENCH_OUT", "results/bench_rl")
@@ -64,11 +66,11 @@ def run(branch: str, seed: int, test) -> dict:
         reuse_il_run(f"{IL_FROM}/{branch}/seed{seed}", il)
     train_il(il)
     il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test)
-    rl = refine(RLConfig(**{**RECIPES[RECIPE], "steps": RL_STEPS}, init=f"{folder}/il/best", seed=seed, out=f"{folder}/rl",
+    rl = refine(RLConfig(**{**RECIPES[RECIPE], "steps": RL_STEPS, **OPTIONS}, init=f"{folder}/il/best", seed=seed, out=f"{folder}/rl",
                          progress=False, threads=1))
     # the RL checkpoint with the best val PDMS among its evaluations (the IL start is not a candidate)
     rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test)
-    row = {"bench": "rl", "branch": branch, "seed": seed, "recipe": RECIPE, "rl_steps": RL_STEPS, "best_step": rl["best_step"]}
+    row = {"bench": "rl", "branch": branch, "seed": seed, "recipe": RECIPE, "options": OPTIONS, "rl_steps": RL_STEPS, "best_step": rl["best_step"]}
     for key in il_scores:
         row[f"{key}_il"], row[f"{key}_rl"] = round(100 * il_scores[key], 2), round(100 * rl_scores[key], 2)
     row.update({"wall_s": round(time.time() - started, 1), "plans_per_s": round(rl["plans_per_s"], 1), "score_share": round(rl["score_share"], 3)})
