@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Optional
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives.llm import MCAdvantage
@@ -190,6 +191,42 @@ def make_collector(config: RLConfig, actor: DiffusionActor, env_kwargs: dict, st
     return collector, env
 
 
+def set_advantages(data: TensorDictBase, config: RLConfig) -> None:
+    """`advantage` per plan: `MCAdvantage`'s group-normalised one, or (deterministic baseline) the
+    reward minus that of the group's noise-free first plan, divided by the group's std if
+    `normalize_advantage`; negatives zeroed if `positive_advantage`."""
+    if config.baseline == "deterministic":
+        rewards = data["next", "reward"].reshape(-1, config.group_size)
+        advantage = rewards - rewards[:, :1]
+        if config.normalize_advantage:
+            advantage = advantage / (rewards.std(dim=1, keepdim=True) + 1e-8)
+        data.set("advantage", advantage.reshape(data["advantage"].shape).to(data["advantage"]))
+    if config.positive_advantage:
+        data.set("advantage", data["advantage"].clamp(min=0))
+
+
+@torch.no_grad()
+def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: list[str], config: RLConfig, step: int) -> None:
+    """`ref_chain`, `ref_action` and `bc_mask` on each group's first row: the frozen IL policy's chain
+    for that scene (sampled with this run's exploration, or its noise-free chain), its noise drawn
+    from (seed, step) so a resumed run draws the same."""
+    leaders = torch.zeros(len(data), dtype=torch.bool)
+    leaders[:: config.group_size] = True
+    sampled = config.bc_reference == "sample"
+    ref = reference.sample(reference.encode({k: data[k][leaders] for k in keys}), eta=config.sample_eta if sampled else 0.0,
+                           generator=torch.Generator().manual_seed(config.seed * 7_000_003 + step), std_floor=config.sample_std_floor,
+                           noise_clip=config.noise_clip, explore_std=config.sample_std_floor if config.sample_eta == 0 and sampled else 0.0,
+                           explore_length=config.sample_smoothness, explore_steps=config.explore_steps,
+                           explore_speed_std=config.sample_speed_std if sampled else 0.0)
+    ref_chain = torch.zeros_like(data["chain"])
+    ref_chain[leaders] = ref["chain"]
+    ref_action = torch.zeros_like(data["action"])
+    ref_action[leaders] = ref["plans"].to(ref_action)
+    data.set("ref_chain", ref_chain)
+    data.set("ref_action", ref_action)
+    data.set("bc_mask", leaders.float())
+
+
 def refine(config: RLConfig) -> dict:
     torch.set_num_threads(config.threads)
     out = Path(config.out)
@@ -259,31 +296,8 @@ def refine(config: RLConfig) -> dict:
         buffer.extend(data)
         data = buffer[:]
         buffer.empty()
-        if config.baseline == "deterministic":
-            rewards = data["next", "reward"].reshape(-1, config.group_size)
-            advantage = rewards - rewards[:, :1]
-            if config.normalize_advantage:
-                advantage = advantage / (rewards.std(dim=1, keepdim=True) + 1e-8)
-            data.set("advantage", advantage.reshape(data["advantage"].shape).to(data["advantage"]))
-        if config.positive_advantage:
-            data.set("advantage", data["advantage"].clamp(min=0))
-        leaders = torch.zeros(len(data), dtype=torch.bool)
-        leaders[:: config.group_size] = True
-        with torch.no_grad():
-            obs = {k: data[k][leaders] for k in actor.in_keys}
-            generator = torch.Generator().manual_seed(config.seed * 7_000_003 + step)
-            ref = reference.sample(reference.encode(obs), eta=config.sample_eta if config.bc_reference == "sample" else 0.0, generator=generator, std_floor=config.sample_std_floor,
-                                   noise_clip=config.noise_clip,
-                                   explore_std=config.sample_std_floor if config.sample_eta == 0 and config.bc_reference == "sample" else 0.0,
-                                   explore_length=config.sample_smoothness, explore_steps=config.explore_steps,
-                                   explore_speed_std=config.sample_speed_std if config.bc_reference == "sample" else 0.0)
-        ref_chain = torch.zeros_like(data["chain"])
-        ref_chain[leaders] = ref["chain"]
-        ref_action = torch.zeros_like(data["action"])
-        ref_action[leaders] = ref["plans"].to(ref_action)
-        data.set("ref_chain", ref_chain)
-        data.set("ref_action", ref_action)
-        data.set("bc_mask", leaders.float())
+        set_advantages(data, config)
+        set_bc_references(data, reference, actor.in_keys, config, step)
         for group in optimizer.param_groups:
             group["lr"] = lr_at(step, config)
         if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
