@@ -29,7 +29,7 @@ from rl.refine import RECIPES, RLConfig, refine
 
 IL_STEPS = int(os.environ.get("NAVPLAN_BENCH_IL_STEPS", 1500))
 RECIPE = os.environ.get("NAVPLAN_BENCH_RL_RECIPE", "evaluated-plan")
-RL_STEPS = int(os.environ.get("NAVPLAN_BENCH_RL_STEPS", RECIPES[RECIPE].get("steps", 100)))
+RL_STEPS = int(os.environ.get("NAVPLAN_BENCH_RL_STEPS", RECIPES[RECIPE].get("steps", RLConfig.steps)))
 OPTIONS = json.loads(os.environ.get("NAVPLAN_BENCH_RL_OPTIONS", "{}"))
 """RLConfig fields over the recipe's, as JSON (e.g. '{"sample_speed_std": 0.1}'): a variant benched without a new recipe."""
 WORKERS = int(os.environ.get("NAVPLAN_BENCH_WORKERS", 2))

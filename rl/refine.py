@@ -116,11 +116,11 @@ class RLConfig:
     """With sample_eta 0: correlation length (in poses) of the exploration noise along the plan; 0 is
     white noise per pose, whose samples almost all fail comfort."""
     explore_steps: Optional[int] = None
+    """With sample_eta 0: exploration noise on the last n DDIM steps only (None: every step)."""
     sample_speed_std: float = 0.0
     """With sample_eta 0: std of a common scaling of the plan's longitudinal positions added to the
     exploration (0.1: 4 m at 40 m ahead). The pose noise moves a plan by ~1 m and almost never turns
     a collision into a miss; braking (or pressing on) plans do, so the reward can speak to NC."""
-    """With sample_eta 0: exploration noise on the last n DDIM steps only (None: every step)."""
     noise_clip: float = 5.0
     logprob_std_floor: float = 0.1
     collector: str = "local"

@@ -354,3 +354,17 @@ def test_speed_scaled_exploration_log_prob_is_the_density_it_was_sampled_from():
     for i in range(4):  # sampled with that covariance: x from the widened factor, y and heading from std L
         torch.testing.assert_close(residual[i, :, 0], torch.linalg.cholesky(base + speed**2 * torch.outer(u[i], u[i])) @ z[i, :, 0], atol=1e-5, rtol=1e-4)
         torch.testing.assert_close(residual[i, :, 1], torch.linalg.cholesky(base) @ z[i, :, 1], atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("config", [RLConfig, ILConfig], ids=lambda c: c.__name__)
+def test_every_option_help_sits_under_its_field(config):
+    """`--help` takes a field's text from the string right under it: a string under another string
+    is lost and the field above it shows nothing."""
+    import ast
+    import inspect
+    import textwrap
+
+    body = ast.parse(textwrap.dedent(inspect.getsource(config))).body[0].body
+    orphans = [following.value.value[:40] for node, following in zip(body, body[1:])
+               if isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant) and not isinstance(node, ast.AnnAssign)]
+    assert not orphans, f"{config.__name__}: strings under no field: {orphans}"
