@@ -20,7 +20,7 @@ class DualDrive(Policy):
     def __init__(self, fast: Policy, slow: Policy, scorer: TrajectoryScorer, gamma: float, alphas=ALPHAS, name: str = "dualdrive"):
         self.fast, self.slow, self.scorer, self.gamma, self.name = fast, slow, scorer, float(gamma), name
         self.hybrid = HybridDrive([fast, slow], scorer, alphas)
-        self.requires_scene = fast.requires_scene or slow.requires_scene
+        self.requires_scene = scorer.requires_scene or fast.requires_scene or slow.requires_scene
         self.calls = 0
         self.slow_calls = 0
         self.fast_seconds: list[float] = []
@@ -29,7 +29,7 @@ class DualDrive(Policy):
     def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
         start = time.perf_counter()
         fast = np.asarray(self.fast.plan(obs_batch, scenes if self.fast.requires_scene else None), dtype=np.float64)
-        meta = self.scorer.score(obs_batch, fast[:, None])["meta"][:, 0]
+        meta = self.scorer.score(obs_batch, fast[:, None], scenes if self.scorer.requires_scene else None)["meta"][:, 0]
         fast_done = time.perf_counter()
         out = fast.copy()
         fallback = np.flatnonzero(meta < self.gamma)
@@ -38,7 +38,7 @@ class DualDrive(Policy):
             sub = {k: v[fallback] for k, v in obs_batch.items()}
             sub_scenes = None if scenes is None else [scenes[i] for i in fallback]
             slow = np.asarray(self.slow.plan(sub, sub_scenes if self.slow.requires_scene else None), dtype=np.float64)
-            out[fallback] = self.hybrid.select(sub, hybrid_candidates([fast[fallback], slow], self.hybrid.alphas))
+            out[fallback] = self.hybrid.select(sub, hybrid_candidates([fast[fallback], slow], self.hybrid.alphas), sub_scenes)
             self.slow_calls += len(fallback)
         end = time.perf_counter()
         per = (fast_done - start) / len(fast)

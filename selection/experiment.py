@@ -17,6 +17,7 @@ branches and reports mean and spread (sample standard deviation).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -32,8 +33,9 @@ from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from selection.candidates import candidate_alphas, interpolate
+from selection.forecast import forecast_features
 from selection.interaction import interaction_features_numpy
-from selection.scorer import HEADS, TrajectoryScorer
+from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
 from selection.train_scorer import (
     ScorerTrainConfig,
     perturbed_pair,
@@ -126,10 +128,11 @@ def measure_latency(fast: DiffusionPlanner, slow: DiffusionPlanner, scorer: Traj
     torch.set_num_threads(1)
     n = min(scenes, len(split["entries"]))
     one = [{k: v[i:i + 1] for k, v in split["obs"].items()} for i in range(n)]
+    scenes = [e.cache for e in split["entries"][:n]]  # the scorer's forecast features read each scene's map and route
     try:
         parts = {"fast": _median_ms(lambda i: fast.plan(one[i]), n), "slow": _median_ms(lambda i: slow.plan(one[i]), n),
-                 "scorer_1": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1, :1]), n),
-                 "scorer_11": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1]), n)}
+                 "scorer_1": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1, :1], scenes[i:i + 1]), n),
+                 "scorer_11": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1], scenes[i:i + 1]), n)}
     finally:
         torch.set_num_threads(threads)
     parts["hybrid"] = parts["fast"] + parts["slow"] + parts["scorer_11"]
@@ -146,17 +149,20 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     for split in splits.values():
         split["candidates"] = interpolate(split["fast"], split["slow"])  # [N, 11, 8, 3]: fast first, slow last
         split["truth"] = _true(split["entries"], split["candidates"])
+        split["forecast"] = forecast_features(split["obs"], [e.cache for e in split["entries"]], split["candidates"])
     train = splits["train"]
     extra = perturbed_pair(train["fast"], train["slow"], 6, rng)
     plans = np.concatenate([train["candidates"], extra], axis=1)
     extra_truth = _true(train["entries"], extra)
-    data = {"obs": train["obs"], "plans": plans, "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS}}
+    data = {"obs": train["obs"], "plans": plans, "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS},
+            "forecast": np.concatenate([train["forecast"], forecast_features(train["obs"], [e.cache for e in train["entries"]], extra)], axis=1)}
     scorer = train_scorer(data, ScorerTrainConfig(epochs=scorer_epochs, seed=seed, out=scorer_out or str(Path(out).parent / "scorer"),
                                                   progress=False, threads=threads))
     for split in splits.values():
-        split["meta"] = scorer.score(split["obs"], split["candidates"])["meta"]
+        split["meta"] = scorer.score(split["obs"], split["candidates"], forecast=split["forecast"])["meta"]
     val, test = splits["val"], splits["test"]
-    quality = scorer_quality(scorer, {"obs": test["obs"], "plans": test["candidates"], "labels": {n: test["truth"][n] for n in HEADS}})
+    quality = scorer_quality(scorer, {"obs": test["obs"], "plans": test["candidates"], "forecast": test["forecast"],
+                                      "labels": {n: test["truth"][n] for n in HEADS}})
     latency = measure_latency(fast, slow, scorer, test)
 
     def pdms_of(split, choice):
@@ -192,7 +198,7 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
         {"method": "scorer_endpoints_only", "PDMS": pdms_of(test, endpoints)},
         {"method": "hybriddrive", "PDMS": pdms_of(test, hybrid)},
         {"method": "dualdrive", "PDMS": pdms_of(test, dual), "gamma": float(gamma), "slow_share": float(slow_calls.mean()),
-         "mean_ms": dual_ms(float(slow_calls.mean()))},
+         "val_slow_share": float(dual_choice(val, gamma)[1].mean()), "mean_ms": dual_ms(float(slow_calls.mean()))},
     ]
     sweep = []  # DualDrive's trade-off on test over val-quantile gammas (share of fast plans kept from 1 to ~0)
     for g in [-np.inf, *np.quantile(val["meta"][:, 0], np.linspace(0.05, 1.0, 20)), np.inf]:
@@ -206,7 +212,7 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     gap = by["oracle_best_of_11"] - better
     result = {"rows": rows, "seed": seed, "scenes": n, "scorer_quality": quality, "dualdrive_sweep": sweep, "tail_risk": tail,
               "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"), "latency_ms": latency,
-              "fast_dir": fast_dir, "slow_dir": slow_dir}
+              "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config)}
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(result, indent=1))
     return result
@@ -260,8 +266,9 @@ def run_study(pairs: Sequence[tuple[str, str]], out: str = "results/selection.js
     results = []
     for seed, (fast_dir, slow_dir) in enumerate(pairs):
         path = folder / f"selection_seed{seed}.json"
-        if path.exists() and json.loads(path.read_text()).get("fast_dir") == fast_dir and "tail_risk" in json.loads(path.read_text()):
-            results.append(json.loads(path.read_text()))  # a finished seed is not rerun
+        done = json.loads(path.read_text()) if path.exists() else {}
+        if done.get("fast_dir") == fast_dir and done.get("scorer_config") == dataclasses.asdict(ScorerConfig()):
+            results.append(done)  # a finished seed (same branches, same scorer design) is not rerun
             continue
         results.append(run_selection(fast_dir, slow_dir, str(path), seed, train_limit, scorer_epochs, threads, eval_limit,
                                      scorer_out=str(folder / f"scorer_seed{seed}")))

@@ -30,13 +30,13 @@ class HybridDrive(Policy):
         if len(branches) < 1:
             raise ValueError("HybridDrive needs at least one branch")
         self.branches, self.scorer, self.alphas, self.name = list(branches), scorer, tuple(alphas), name
-        self.requires_scene = any(b.requires_scene for b in self.branches)
+        self.requires_scene = scorer.requires_scene or any(b.requires_scene for b in self.branches)
         self.last_choice: Optional[np.ndarray] = None
 
-    def select(self, obs_batch: ObsBatch, candidates: np.ndarray) -> np.ndarray:
-        meta = self.scorer.score(obs_batch, candidates)["meta"]
+    def select(self, obs_batch: ObsBatch, candidates: np.ndarray, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+        meta = self.scorer.score(obs_batch, candidates, scenes if self.scorer.requires_scene else None)["meta"]
         self.last_choice = np.argmax(meta, axis=1)
         return candidates[np.arange(len(candidates)), self.last_choice]
 
     def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
-        return self.select(obs_batch, hybrid_candidates(branch_plans(self.branches, obs_batch, scenes), self.alphas))
+        return self.select(obs_batch, hybrid_candidates(branch_plans(self.branches, obs_batch, scenes), self.alphas), scenes)

@@ -3,7 +3,8 @@ and composes them into a meta-score with PDMS's structure (`spec` section RQ3 of
 
 A scene encoder (any `policies` backbone) gives tokens; an MLP embeds the plan's waypoints, plus
 an MLP of the plan-scene interaction features (clearances to the extrapolated agents, distances
-to lanes, kinematics: `selection.interaction`), into a query; attention from the query to the scene tokens gives a plan-conditioned feature; one head
+to lanes, kinematics: `selection.interaction`) and of the PDM metrics of the plan against a
+constant-velocity forecast of the observed agents (`selection.forecast`), into a query; attention from the query to the scene tokens gives a plan-conditioned feature; one head
 per sub-score: BCE for the binary / ternary ones (NC, DAC, DDC, TTC, C; soft targets in
 {0, 0.5, 1}), regression for EP. Meta-score = NC x DAC x (5 EP + 5 TTC + 2 C) / 12 on the
 predicted probabilities.
@@ -15,6 +16,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -24,6 +26,7 @@ from torch import nn
 from envs.atomic import atomic_path
 from policies.backbones import make_backbone
 from policies.diffusion import normalize_trajectory
+from selection.forecast import FORECAST_FEATURES, forecast_features
 from selection.interaction import FEATURES, interaction_features
 
 BINARY = ("NC", "DAC", "DDC", "TTC", "C")
@@ -40,6 +43,10 @@ class ScorerConfig:
     heads: int = 4
     interaction: bool = True
     """Add the plan-scene interaction features (`selection.interaction`) to each plan's query."""
+    forecast: bool = True
+    """Add the PDM metrics of each plan against a constant-velocity forecast of the observed agents
+    (`selection.forecast`). They need each scene's map and route, so a scorer with them needs the
+    scenes (`requires_scene`), as HybridDrive and DualDrive over it then do."""
 
 
 def meta_score(parts: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -57,40 +64,58 @@ class TrajectoryScorer(nn.Module):
         self.plan_embed = nn.Sequential(nn.Linear(24, w), nn.GELU(), nn.Linear(w, w))
         if config.interaction:
             self.interaction_embed = nn.Sequential(nn.Linear(FEATURES, 2 * w), nn.GELU(), nn.Linear(2 * w, w))
+        if config.forecast:
+            self.forecast_embed = nn.Sequential(nn.Linear(len(FORECAST_FEATURES), w), nn.GELU(), nn.Linear(w, w))
         self.attend = nn.MultiheadAttention(w, config.heads, batch_first=True)
         self.trunk = nn.Sequential(nn.LayerNorm(2 * w), nn.Linear(2 * w, w), nn.GELU())
         self.heads = nn.ModuleDict({name: nn.Linear(w, 1) for name in HEADS})
 
-    def forward(self, obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[str, torch.Tensor]:
-        """obs [B, ...], plans [B, C, 8, 3] (metres) -> logits / values [B, C] per sub-score."""
-        b, c = plans.shape[:2]
+    @property
+    def requires_scene(self) -> bool:
+        return self.config.forecast
+
+    def forward(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, forecast: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
+        """obs [B, ...], plans [B, C, 8, 3] (metres), forecast [B, C, 6] (`forecast_features`, when
+        the config uses them) -> logits / values [B, C] per sub-score."""
         tokens = self.project(self.encoder(obs))  # [B, L, w]
         query = self.plan_embed(normalize_trajectory(plans).flatten(2))  # [B, C, w]
         if self.config.interaction:
             query = query + self.interaction_embed(interaction_features(obs, plans))
+        if self.config.forecast:
+            if forecast is None:
+                raise ValueError("this scorer reads forecast features (ScorerConfig.forecast): pass forecast [B, C, 6]")
+            query = query + self.forecast_embed(forecast)
         attended, _ = self.attend(query, tokens, tokens)
         feature = self.trunk(torch.cat([query, attended], dim=-1))
         return {name: head(feature).squeeze(-1) for name, head in self.heads.items()}
 
-    def predict(self, obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[str, torch.Tensor]:
+    def predict(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, forecast: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
         """Predicted sub-scores in [0, 1] and the meta-score, [B, C] each."""
-        raw = self(obs, plans)
+        raw = self(obs, plans, forecast)
         parts = {name: torch.sigmoid(raw[name]) for name in HEADS}
         parts["meta"] = meta_score(parts)
         return parts
 
-    def loss(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, targets: dict[str, torch.Tensor]) -> torch.Tensor:
-        raw = self(obs, plans)
+    def loss(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, targets: dict[str, torch.Tensor],
+             forecast: Optional[torch.Tensor] = None) -> torch.Tensor:
+        raw = self(obs, plans, forecast)
         bce = sum(F.binary_cross_entropy_with_logits(raw[n], targets[n]) for n in BINARY)
         mse = sum(F.mse_loss(torch.sigmoid(raw[n]), targets[n]) for n in REGRESSION)
         return bce + 5.0 * mse
 
     @torch.no_grad()
-    def score(self, obs_batch: dict[str, np.ndarray], plans: np.ndarray) -> dict[str, np.ndarray]:
-        """numpy in, numpy out: plans [B, C, 8, 3] -> sub-scores and `meta` [B, C]."""
+    def score(self, obs_batch: dict[str, np.ndarray], plans: np.ndarray, scenes: Optional[Sequence] = None,
+              forecast: Optional[np.ndarray] = None) -> dict[str, np.ndarray]:
+        """numpy in, numpy out: plans [B, C, 8, 3] -> sub-scores and `meta` [B, C]. A scorer with
+        forecast features needs each observation's scene (or `ScoringCache`), or the features."""
         self.eval()
+        if self.config.forecast and forecast is None:
+            if scenes is None:
+                raise ValueError("this scorer reads forecast features (ScorerConfig.forecast): pass the scenes of the observations")
+            forecast = forecast_features(obs_batch, scenes, plans)
         obs = {k: torch.as_tensor(np.asarray(v), dtype=torch.float32) for k, v in obs_batch.items()}
-        out = self.predict(obs, torch.as_tensor(np.asarray(plans), dtype=torch.float32))
+        extra = None if forecast is None or not self.config.forecast else torch.as_tensor(forecast, dtype=torch.float32)
+        out = self.predict(obs, torch.as_tensor(np.asarray(plans), dtype=torch.float32), extra)
         return {k: v.numpy().astype(np.float64) for k, v in out.items()}
 
     def save(self, folder: str | Path) -> Path:
@@ -113,6 +138,7 @@ class TrajectoryScorer(nn.Module):
             raise FileNotFoundError(f"{folder / 'config.json'} is missing: not a saved TrajectoryScorer")
         fields = json.loads((folder / "config.json").read_text())
         fields.setdefault("interaction", False)  # scorers saved before the interaction features
+        fields.setdefault("forecast", False)  # ... and before the forecast features
         scorer = cls(ScorerConfig(**fields))
         scorer.load_state_dict(load_file(str(folder / "scorer.safetensors")))
         return scorer

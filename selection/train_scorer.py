@@ -1,6 +1,6 @@
 """Training data and training for the learned trajectory scorer, on `synthetic-train` only:
 plans of the branches, their interpolations and random perturbations, labelled by the PDM scorer
-in one batched call per scene."""
+in one batched call per scene, with their forecast features (`selection.forecast`)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from envs.scene_cache import SceneCache
 from envs.scoring.scorer import score_many
 from policies.base import Policy, stack_observations
 from policies.checkpoint import save_checkpoint
+from selection.forecast import forecast_features
 from selection.hybrid import branch_plans, hybrid_candidates
 from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
 
@@ -48,9 +49,10 @@ def candidate_set(branches: Sequence[Policy], obs: dict, scenes, rng: np.random.
 
 def build_dataset(branches: Sequence[Policy], cache: SceneCache, perturbations: int = 6, seed: int = 0, batch: int = 64,
                   progress: bool = True) -> dict:
-    """obs (numpy, [S, ...]), plans [S, C, 8, 3], labels {sub-score: [S, C]} from the true scorer."""
+    """obs (numpy, [S, ...]), plans [S, C, 8, 3], labels {sub-score: [S, C]} from the true scorer,
+    forecast [S, C, 6] (the scorer's forecast features)."""
     rng = np.random.default_rng(seed)
-    obs_rows, plan_rows, labels = [], [], {name: [] for name in HEADS}
+    obs_rows, plan_rows, forecast_rows, labels = [], [], [], {name: [] for name in HEADS}
     for start in tqdm(range(0, len(cache), batch), desc="scorer data", disable=not progress):
         entries = [cache.get(i) for i in range(start, min(start + batch, len(cache)))]
         obs = stack_observations([e.observation for e in entries])
@@ -59,10 +61,11 @@ def build_dataset(branches: Sequence[Policy], cache: SceneCache, perturbations: 
         results = score_many([(e.cache, c) for e, c in zip(entries, candidates)], "v1")
         obs_rows.append(obs)
         plan_rows.append(candidates)
+        forecast_rows.append(forecast_features(obs, [e.cache for e in entries], candidates))
         for name in HEADS:
             labels[name].append(np.stack([getattr(r, name) for r in results]))
     return {"obs": {k: np.concatenate([o[k] for o in obs_rows]) for k in obs_rows[0]}, "plans": np.concatenate(plan_rows),
-            "labels": {k: np.concatenate(v) for k, v in labels.items()}}
+            "forecast": np.concatenate(forecast_rows), "labels": {k: np.concatenate(v) for k, v in labels.items()}}
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,9 @@ def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), sc
     obs = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data["obs"].items()}
     plans = torch.as_tensor(data["plans"], dtype=torch.float32)
     labels = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data["labels"].items()}
+    if scorer_config.forecast and "forecast" not in data:
+        raise ValueError("the scorer reads forecast features (ScorerConfig.forecast) but the data has no 'forecast' [S, C, 6]")
+    forecast = torch.as_tensor(data["forecast"], dtype=torch.float32) if scorer_config.forecast else None
     n = len(plans)
     steps = 0
     for epoch in tqdm(range(config.epochs), desc="scorer", disable=not config.progress):
@@ -91,7 +97,8 @@ def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), sc
         scorer.train()
         for i in range(0, n, config.batch_size):
             idx = order[i:i + config.batch_size]
-            loss = scorer.loss({k: v[idx] for k, v in obs.items()}, plans[idx], {k: v[idx] for k, v in labels.items()})
+            loss = scorer.loss({k: v[idx] for k, v in obs.items()}, plans[idx], {k: v[idx] for k, v in labels.items()},
+                               None if forecast is None else forecast[idx])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(scorer.parameters(), 1.0)
@@ -109,7 +116,7 @@ def scorer_quality(scorer: TrajectoryScorer, data: dict) -> dict:
     from scipy.stats import spearmanr
     from sklearn.metrics import roc_auc_score
 
-    predicted = scorer.score(data["obs"], data["plans"])
+    predicted = scorer.score(data["obs"], data["plans"], forecast=data.get("forecast"))
     out = {}
     for name in HEADS:
         truth, guess = data["labels"][name].ravel(), predicted[name].ravel()

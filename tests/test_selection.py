@@ -67,7 +67,11 @@ def test_candidates_interpolate_with_both_endpoints_and_circular_headings():
 
 
 def test_scorer_predicts_every_subscore_and_a_pdms_shaped_meta_score(setting):
-    out = setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12])
+    out = setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12], setting["scenes"])
+    given = setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12], forecast=setting["data"]["forecast"][:12])
+    np.testing.assert_allclose(out["meta"], given["meta"], rtol=1e-6)  # features from the scenes = the dataset's
+    with pytest.raises(ValueError, match="pass the scenes"):
+        setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12])
     assert set(out) == {"NC", "DAC", "DDC", "TTC", "C", "EP", "meta"}
     assert all(v.shape == (12, setting["data"]["plans"].shape[1]) and np.all((v >= 0) & (v <= 1)) for v in out.values())
     np.testing.assert_allclose(out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5)
@@ -88,7 +92,7 @@ def test_dualdrive_never_calls_slow_above_gamma_and_composes_over_hybrids(settin
     scorer = setting["scorer"]
     fast = CountingPolicy(ConstantVelocityPolicy(), "fast")
     slow = CountingPolicy(PDMClosedPolicy(), "slow")
-    meta = scorer.score(setting["obs"], fast.inner.plan(setting["obs"])[:, None])["meta"][:, 0]
+    meta = scorer.score(setting["obs"], fast.inner.plan(setting["obs"])[:, None], setting["scenes"])["meta"][:, 0]
     never = DualDrive(fast, slow, scorer, gamma=-1.0)
     np.testing.assert_array_equal(never.plan(setting["obs"], setting["scenes"]), fast.inner.plan(setting["obs"]))
     assert slow.calls == 0 and never.slow_share == 0.0
@@ -101,6 +105,31 @@ def test_dualdrive_never_calls_slow_above_gamma_and_composes_over_hybrids(settin
     nested = DualDrive(HybridDrive([ConstantVelocityPolicy(), LogReplayPolicy()], scorer), HybridDrive([PDMClosedPolicy(), LogReplayPolicy()], scorer),
                        scorer, gamma=1.1)
     assert nested.plan(setting["obs"], setting["scenes"]).shape == (12, 8, 3) and nested.slow_share == 1.0
+
+
+def test_forecast_features_judge_plans_against_the_observed_agents_only(setting):
+    from envs.scoring.scorer import score_many
+    from selection.forecast import FORECAST_FEATURES, forecast_features
+
+    obs, scenes, plans = setting["obs"], setting["scenes"], setting["data"]["plans"][:12]
+    features = forecast_features(obs, scenes, plans)
+    assert features.shape == (*plans.shape[:2], len(FORECAST_FEATURES))
+    truth = score_many(list(zip(scenes, plans)))
+    np.testing.assert_array_equal(features[..., 1], np.stack([r.DAC for r in truth]))  # the map part is the scorer's own
+    # an observed agent parked on the first pose of the plan is a collision in the forecast ...
+    i = int(np.flatnonzero(obs["agents_mask"].sum(1) < obs["agents_mask"].shape[1])[0])
+    one = {k: v[i:i + 1].copy() for k, v in obs.items()}
+    slot = int(one["agents_mask"][0].sum())
+    pose = plans[i, 0, 1]
+    one["agents"][0, slot, :8] = [pose[0], pose[1], np.cos(pose[2]), np.sin(pose[2]), 0.0, 0.0, 4.8, 2.0]
+    one["agents"][0, slot, 8:] = np.eye(7)[0]
+    one["agents_mask"][0, slot] = 1.0
+    assert forecast_features(one, scenes[i:i + 1], plans[i:i + 1, 1:2])[0, 0, 0] == 0.0
+    # ... and one the observation does not show changes nothing
+    one["agents_mask"][0, slot] = 0.0
+    np.testing.assert_array_equal(forecast_features(one, scenes[i:i + 1], plans[i:i + 1]), features[i:i + 1])
+    with pytest.raises(ValueError, match="one scene per observation"):
+        forecast_features(obs, scenes[:3], plans)
 
 
 def test_the_oracle_bounds_every_selector_on_the_same_candidates(setting):
@@ -169,7 +198,7 @@ def test_selection_experiment_writes_the_table(tmp_path):
     assert rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12  # the oracle bounds every selector
     for branch in ("fast", "slow"):
         assert rows[branch]["PDMS"] <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12 <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
-    assert rows["dualdrive"]["slow_share"] <= 0.3 and result["scenes"] == 16
+    assert rows["dualdrive"]["val_slow_share"] <= 0.3 and 0 <= rows["dualdrive"]["slow_share"] <= 1 and result["scenes"] == 16  # gamma is fitted on val
     assert set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"} and result["latency_ms"]["hybrid"] > result["latency_ms"]["fast"]
     sweep = result["dualdrive_sweep"]
     assert sweep[0]["fast_share"] == 1.0 and sweep[-1]["fast_share"] == 0.0

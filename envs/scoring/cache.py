@@ -34,7 +34,7 @@ from envs.scene import Scene
 from envs.scoring.drivable_map import DrivableMap, build_drivable_map
 from envs.scoring.metrics import MetricContext, plan_metrics
 from envs.scoring.observation import Observation, build_observation
-from envs.scoring.pdm_observation import planner_observation
+from envs.scoring.pdm_observation import PlannerObservation, planner_observation
 from envs.scoring.progress import ego_progress_v1, ego_progress_v2
 from envs.scoring.route import Centerline, RouteGraph
 from envs.scoring.traffic_lights import red_light_polygons
@@ -166,33 +166,40 @@ class ScoringCache:
     def _plan_pdm_closed(self, version: str) -> np.ndarray:
         if version in self._stored_pdm_closed:
             return np.asarray(self._stored_pdm_closed[version], dtype=np.float64)
-        lanes = self.graph.lanes
-        route = set(self.route_lane_ids)
-        lane = lanes[self.starting_lane]
-        lights = [
-            (f"red_light_{lid}", self.graph.lane_polygon(lid))
-            for lid, red in zip(self.scene.traffic_light_ids, self.scene.traffic_light_red)
-            if red.size and red[0] and lid in route and lid in lanes
-        ]
-        observation = planner_observation(self.scene, self.ego, lights)
+        lane = self.graph.lanes[self.starting_lane]
+        observation = planner_observation(self.scene, self.ego, self.red_lights_now)
         proposals = make_proposals(self.centerline, lane.speed_limit_mps)
         unroller = ProposalUnroller(proposals, observation, self.ego)
         poses = unroll_proposals(unroller)
         states = simulate_references(poses, self.ego)
-        steps = observation.objects.steps
-        red = tuple((shape, np.ones(steps, bool)) for _, shape in observation.red_lights)
-        ctx = MetricContext(
+        ctx = self.forecast_context(observation, version)
+        metrics = plan_metrics(states, ctx, version)
+        scores = proposal_scores(metrics, version)
+        return extend_best(unroller, int(np.argmax(scores)))
+
+    @cached_property
+    def red_lights_now(self) -> list:
+        """[(token, polygon)] of the route's lanes whose light is red now (what PDM-Closed sees)."""
+        lanes, route = self.graph.lanes, set(self.route_lane_ids)
+        return [
+            (f"red_light_{lid}", self.graph.lane_polygon(lid))
+            for lid, red in zip(self.scene.traffic_light_ids, self.scene.traffic_light_red)
+            if red.size and red[0] and lid in route and lid in lanes
+        ]
+
+    def forecast_context(self, forecast: PlannerObservation, version: str) -> MetricContext:
+        """The metrics' context with a forecast in place of the logged future: how PDM-Closed scores
+        its proposals (red lights held for the whole horizon, no ego history)."""
+        red = tuple((shape, np.ones(forecast.objects.steps, bool)) for _, shape in forecast.red_lights)
+        return MetricContext(
             drivable=self.drivable,
             route_lane_ids=frozenset(self.route_lane_ids),
             centerline=self.centerline,
-            observation=observation.objects,
+            observation=forecast.objects,
             ttc_last_step=SIM_STEPS if version == "v1" else V2_TTC_LAST_STEP,
             red_lights=red,
             history=None,
         )
-        metrics = plan_metrics(states, ctx, version)
-        scores = proposal_scores(metrics, version)
-        return extend_best(unroller, int(np.argmax(scores)))
 
     @cached_property
     def human(self) -> Optional[Reference]:

@@ -50,33 +50,38 @@ def planner_observation(scene: Scene, ego: np.ndarray, red_lights: list, steps: 
     static = candidates[~is_agent[candidates]]
     static_chosen = list(static[np.argsort(dist[static], kind="stable")][:MAX_STATIC_OBJECTS])
     rows = np.array(static_chosen + chosen, dtype=np.int64)
+    return constant_velocity_forecast(poses[rows], velocities[rows], scene.agent_sizes[rows, :2], is_agent[rows],
+                                      tuple(scene.agent_ids[i] for i in rows), ego, red_lights, steps)
 
-    speed = np.hypot(velocities[rows, 0], velocities[rows, 1])
-    heading = poses[rows, 2]
-    velocity_angle = np.arctan2(velocities[rows, 1], velocities[rows, 0])
+
+def constant_velocity_forecast(poses: np.ndarray, velocities: np.ndarray, sizes: np.ndarray, is_agent: np.ndarray,
+                               track_ids: tuple[str, ...], ego: np.ndarray, red_lights: list, steps: int = 52) -> PlannerObservation:
+    """`PDMObjectManager`'s forecast of boxes seen now (global poses [A, 3], velocities [A, 2],
+    length / width [A, 2]): agents move along their heading at their current speed, static objects
+    stay; boxes the ego overlaps now and red lights it already stands in are dropped."""
+    speed = np.hypot(velocities[:, 0], velocities[:, 1])
+    heading = poses[:, 2]
+    velocity_angle = np.arctan2(velocities[:, 1], velocities[:, 0])
     forward = np.abs(wrap_angle(heading - velocity_angle)) < np.pi / 2
     track_heading = np.where(forward, heading, wrap_angle(heading + np.pi))
     dxy = np.stack([np.cos(track_heading) * speed, np.sin(track_heading) * speed], axis=-1)
-    dxy[~is_agent[rows]] = 0.0
+    dxy[~is_agent] = 0.0
 
     c, s = np.cos(heading), np.sin(heading)
-    base = box_corners(poses[rows, 0], poses[rows, 1], c, s, scene.agent_sizes[rows, 0] / 2, scene.agent_sizes[rows, 1] / 2)[:, :4]
+    base = box_corners(poses[:, 0], poses[:, 1], c, s, sizes[:, 0] / 2, sizes[:, 1] / 2)[:, :4]
     sample_time = (np.arange(steps) // PDM_OBSERVATION_RES) * PDM_OBSERVATION_RES * SIM_DT  # [S]
     corners = base[:, None] + dxy[:, None, None, :] * sample_time[None, :, None, None]
     centers = corners.mean(axis=2)
-    valid = np.ones((len(rows), steps), bool)
+    valid = np.ones((len(poses), steps), bool)
 
     ego_box = shapely.Polygon(ego_corners(np.array(ego[0]), np.array(ego[1]), np.array(ego[2]))[:4])
-    overlapping = shapely.intersects(shapely.polygons(base), ego_box) if len(rows) else np.zeros(0, bool)
+    overlapping = shapely.intersects(shapely.polygons(base), ego_box) if len(poses) else np.zeros(0, bool)
     valid[overlapping] = False
     kept_lights = [(token, shape) for token, shape in red_lights if not (ego_box.intersects(shape) and ego_box.within(shape))]
 
-    first_speed = speed
-    stopped = ~is_agent[rows] | (first_speed <= 5e-2)
+    stopped = ~is_agent | (speed <= 5e-2)
     objects = Observation(
-        corners, centers, np.broadcast_to(heading[:, None], (len(rows), steps)).copy(),
-        np.broadcast_to(dxy[:, None], (len(rows), steps, 2)).copy(), valid, is_agent[rows], stopped,
-        tuple(scene.agent_ids[i] for i in rows),
+        corners, centers, np.broadcast_to(heading[:, None], (len(poses), steps)).copy(),
+        np.broadcast_to(dxy[:, None], (len(poses), steps, 2)).copy(), valid, is_agent, stopped, tuple(track_ids),
     )
     return PlannerObservation(objects, speed, heading, kept_lights)
-

@@ -1,0 +1,74 @@
+"""What the PDM scorer would say about each candidate if the observed agents kept their current
+velocity: the scorer's own metrics (NC, DAC, DDC, TTC, C, progress) on the LQR rollout of the plan,
+against PDM-Closed's constant-velocity forecast of the agents the observation shows.
+
+This is PDM-Closed's way of judging its proposals, given to the learned scorer as input: the
+forecast is built from the observation's agents only (occluded or far agents stay unseen), the
+map and route from the scene, so nothing of the logged future reaches the scorer. The rollout
+is the one the true scorer runs, so plans the controller cannot follow are judged as driven.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Sequence, Union
+
+import numpy as np
+
+from envs.constants import AGENT_CATEGORIES, SIM_STEPS
+from envs.geometry import relative_to_absolute
+from envs.scene import Scene
+from envs.scoring.cache import ScoringCache
+from envs.scoring.metrics import plan_metrics
+from envs.scoring.pdm_observation import constant_velocity_forecast
+from envs.simulation.rollout import simulate_plans
+
+FORECAST_FEATURES = ("NC", "DAC", "DDC", "TTC", "C", "progress")
+PROGRESS_SCALE = 50.0  # m: raw progress along the centreline is divided by this
+_CACHES: OrderedDict[int, ScoringCache] = OrderedDict()
+
+
+def scoring_cache(scene: Union[Scene, ScoringCache]) -> ScoringCache:
+    """The scene's map / route cache, reused while the same scene object comes back (DualDrive asks
+    once for the fast plan and again for the candidates)."""
+    if isinstance(scene, ScoringCache):
+        return scene
+    cached = _CACHES.get(id(scene))
+    if cached is not None and cached.scene is scene:
+        _CACHES.move_to_end(id(scene))
+        return cached
+    cache = ScoringCache(scene)
+    _CACHES[id(scene)] = cache
+    while len(_CACHES) > 64:
+        _CACHES.popitem(last=False)
+    return cache
+
+
+def observed_forecast(cache: ScoringCache, agents: np.ndarray, mask: np.ndarray):
+    """PDM-Closed's forecast of the observation's agents ([N, 15] ego-frame rows, mask [N])."""
+    rows = agents[mask > 0.5]
+    ego = cache.ego
+    heading = np.arctan2(rows[:, 3], rows[:, 2])
+    poses = relative_to_absolute(ego[:3], np.stack([rows[:, 0], rows[:, 1], heading], axis=-1))
+    c, s = np.cos(ego[2]), np.sin(ego[2])
+    velocities = np.stack([c * rows[:, 4] - s * rows[:, 5], s * rows[:, 4] + c * rows[:, 5]], axis=-1)
+    category = np.argmax(rows[:, 8:], axis=1) if len(rows) else np.zeros(0, int)
+    is_agent = np.isin(category, list(AGENT_CATEGORIES))
+    ids = tuple(f"observed_{i}" for i in range(len(rows)))
+    return constant_velocity_forecast(poses, velocities, rows[:, 6:8], is_agent, ids, ego, cache.red_lights_now, SIM_STEPS + 12)
+
+
+def forecast_features(obs_batch: dict, scenes: Sequence[Union[Scene, ScoringCache]], plans: np.ndarray) -> np.ndarray:
+    """plans [B, C, 8, 3] -> [B, C, 6]: FORECAST_FEATURES of each plan (v1 metrics) on its scene."""
+    plans = np.asarray(plans, dtype=np.float64)
+    if len(scenes) != len(plans):
+        raise ValueError(f"forecast features need one scene per observation: {len(scenes)} scenes for {len(plans)} plan sets")
+    out = np.zeros((*plans.shape[:2], len(FORECAST_FEATURES)))
+    for i, scene in enumerate(scenes):
+        cache = scoring_cache(scene)
+        forecast = observed_forecast(cache, np.asarray(obs_batch["agents"][i]), np.asarray(obs_batch["agents_mask"][i]))
+        states = simulate_plans(plans[i], cache.ego, cache.scene.timestamp_us)
+        metrics = plan_metrics(states, cache.forecast_context(forecast, "v1"), "v1")
+        out[i, :, :5] = np.stack([metrics[name] for name in FORECAST_FEATURES[:5]], axis=-1)
+        out[i, :, 5] = np.clip(metrics["raw_progress"] / PROGRESS_SCALE, -1.0, 2.0)
+    return out
