@@ -4,7 +4,8 @@ synthetic-train and gamma chosen on synthetic-val only:
 - each single branch; within-model Best-of-n (the deterministic plan plus n - 1 stochastic DDIM
   samples, eta = 1, the true scorer picks) for n = 3, 6; cross-model oracle Best-of-2 (both
   deterministic plans) and Best-of-6 (three of each), Best-of-11 over HybridDrive's candidates;
-- trajectory mean (alpha = 0.5); rule-based selection (`rule_based_choice`); adaptive weighting
+- trajectory mean (alpha = 0.5); rule-based selection (`rule_based_choice`); PDM-Closed's rule on the
+  11 candidates (`forecast_rule_choice`: the best PDMS against the constant-velocity forecast); adaptive weighting
   (a gradient-boosting model of the oracle's best alpha, fitted on train); the scorer on the two
   endpoints only; HybridDrive; DualDrive (gamma: the best val PDMS with at most 30 % slow calls).
 
@@ -28,12 +29,13 @@ import torch
 
 from envs.atomic import atomic_path
 from envs.scene_cache import scene_cache
+from envs.scoring.cache import proposal_scores
 from envs.scoring.scorer import score_many
 from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from selection.candidates import candidate_alphas, interpolate
-from selection.forecast import forecast_features
+from selection.forecast import FORECAST_FEATURES, PROGRESS_SCALE, forecast_features
 from selection.interaction import interaction_features_numpy
 from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
 from selection.train_scorer import (
@@ -43,6 +45,7 @@ from selection.train_scorer import (
     train_scorer,
 )
 
+TABLE_VERSION = 2  # bump when a row is added or redefined: finished seeds of another version are rerun
 MAX_SLOW_SHARE = 0.3
 SAMPLES = 5  # stochastic plans per branch besides the deterministic one: Best-of-n for n <= 6
 LATENCY_SCENES = 24
@@ -92,6 +95,15 @@ def rule_based_choice(obs: dict, endpoints: np.ndarray) -> np.ndarray:
     progress = features[..., 64]
     rank = 2.0 * safe + 1.0 * on_lane + 0.01 * np.tanh(progress)
     return np.where(rank[:, 1] > rank[:, 0], 1, 0)
+
+
+def forecast_rule_choice(forecast: np.ndarray) -> np.ndarray:
+    """Candidate index per scene by PDM-Closed's own rule: the best PDMS against the
+    constant-velocity forecast (`selection.forecast` features [N, C, 6]), progress normalised
+    within the scene's candidates; nothing learned."""
+    names = dict(zip(FORECAST_FEATURES, np.moveaxis(forecast, -1, 0)))
+    names["raw_progress"] = names.pop("progress") * PROGRESS_SCALE
+    return np.array([int(np.argmax(proposal_scores({k: v[i] for k, v in names.items()}, "v1"))) for i in range(len(forecast))])
 
 
 def _adaptive_alpha(train: dict, test: dict, seed: int) -> np.ndarray:
@@ -194,6 +206,7 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
         {"method": "oracle_best_of_11", "PDMS": float(truth.max(axis=1).mean())},
         {"method": "trajectory_mean", "PDMS": pdms_of(test, np.full(n, 5))},
         {"method": "rule_based", "PDMS": pdms_of(test, rule)},
+        {"method": "forecast_rule", "PDMS": pdms_of(test, forecast_rule_choice(test["forecast"]))},
         {"method": "adaptive_alpha", "PDMS": pdms_of(test, _adaptive_alpha(train, test, seed))},
         {"method": "scorer_endpoints_only", "PDMS": pdms_of(test, endpoints)},
         {"method": "hybriddrive", "PDMS": pdms_of(test, hybrid)},
@@ -212,7 +225,7 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     gap = by["oracle_best_of_11"] - better
     result = {"rows": rows, "seed": seed, "scenes": n, "scorer_quality": quality, "dualdrive_sweep": sweep, "tail_risk": tail,
               "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"), "latency_ms": latency,
-              "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config)}
+              "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config), "table_version": TABLE_VERSION}
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(result, indent=1))
     return result
@@ -267,8 +280,8 @@ def run_study(pairs: Sequence[tuple[str, str]], out: str = "results/selection.js
     for seed, (fast_dir, slow_dir) in enumerate(pairs):
         path = folder / f"selection_seed{seed}.json"
         done = json.loads(path.read_text()) if path.exists() else {}
-        if done.get("fast_dir") == fast_dir and done.get("scorer_config") == dataclasses.asdict(ScorerConfig()):
-            results.append(done)  # a finished seed (same branches, same scorer design) is not rerun
+        if (done.get("fast_dir"), done.get("scorer_config"), done.get("table_version")) == (fast_dir, dataclasses.asdict(ScorerConfig()), TABLE_VERSION):
+            results.append(done)  # a finished seed (same branches, scorer design and rows) is not rerun
             continue
         results.append(run_selection(fast_dir, slow_dir, str(path), seed, train_limit, scorer_epochs, threads, eval_limit,
                                      scorer_out=str(folder / f"scorer_seed{seed}")))

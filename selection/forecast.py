@@ -15,7 +15,7 @@ from typing import Sequence, Union
 
 import numpy as np
 
-from envs.constants import AGENT_CATEGORIES, SIM_STEPS
+from envs.constants import AGENT_CATEGORIES
 from envs.geometry import relative_to_absolute
 from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
@@ -55,7 +55,7 @@ def observed_forecast(cache: ScoringCache, agents: np.ndarray, mask: np.ndarray)
     category = np.argmax(rows[:, 8:], axis=1) if len(rows) else np.zeros(0, int)
     is_agent = np.isin(category, list(AGENT_CATEGORIES))
     ids = tuple(f"observed_{i}" for i in range(len(rows)))
-    return constant_velocity_forecast(poses, velocities, rows[:, 6:8], is_agent, ids, ego, cache.red_lights_now, SIM_STEPS + 12)
+    return constant_velocity_forecast(poses, velocities, rows[:, 6:8], is_agent, ids, ego, cache.red_lights_now)
 
 
 def forecast_features(obs_batch: dict, scenes: Sequence[Union[Scene, ScoringCache]], plans: np.ndarray) -> np.ndarray:

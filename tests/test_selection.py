@@ -120,16 +120,26 @@ def test_forecast_features_judge_plans_against_the_observed_agents_only(setting)
     i = int(np.flatnonzero(obs["agents_mask"].sum(1) < obs["agents_mask"].shape[1])[0])
     one = {k: v[i:i + 1].copy() for k, v in obs.items()}
     slot = int(one["agents_mask"][0].sum())
-    pose = plans[i, 0, 1]
+    pose = plans[i, 0, 3]  # where the first candidate's plan is at 2 s
     one["agents"][0, slot, :8] = [pose[0], pose[1], np.cos(pose[2]), np.sin(pose[2]), 0.0, 0.0, 4.8, 2.0]
     one["agents"][0, slot, 8:] = np.eye(7)[0]
     one["agents_mask"][0, slot] = 1.0
-    assert forecast_features(one, scenes[i:i + 1], plans[i:i + 1, 1:2])[0, 0, 0] == 0.0
+    assert forecast_features(one, scenes[i:i + 1], plans[i:i + 1, :1])[0, 0, 0] == 0.0
     # ... and one the observation does not show changes nothing
     one["agents_mask"][0, slot] = 0.0
     np.testing.assert_array_equal(forecast_features(one, scenes[i:i + 1], plans[i:i + 1]), features[i:i + 1])
     with pytest.raises(ValueError, match="one scene per observation"):
         forecast_features(obs, scenes[:3], plans)
+
+
+def test_pdm_closeds_rule_picks_the_best_forecast_pdms():
+    from selection.experiment import forecast_rule_choice
+
+    # NC, DAC, DDC, TTC, C, progress / 50 m for three candidates of one scene
+    features = np.array([[[1, 1, 1, 1, 1, 0.4], [0, 1, 1, 1, 1, 0.9], [1, 1, 1, 1, 1, 0.6]],
+                         [[1, 1, 1, 0, 1, 0.6], [1, 1, 1, 1, 1, 0.5], [1, 0, 1, 1, 1, 0.8]]], dtype=float)
+    # scene 0: the farthest plan collides, so the next farthest wins; scene 1: TTC outweighs 5 m of progress
+    assert forecast_rule_choice(features).tolist() == [2, 1]
 
 
 def test_the_oracle_bounds_every_selector_on_the_same_candidates(setting):
@@ -194,7 +204,7 @@ def test_selection_experiment_writes_the_table(tmp_path):
     rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
     assert {"fast", "slow", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
     assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
-    selectors = ("fast", "slow", "trajectory_mean", "rule_based", "adaptive_alpha", "scorer_endpoints_only", "hybriddrive", "dualdrive")
+    selectors = ("fast", "slow", "trajectory_mean", "rule_based", "forecast_rule", "adaptive_alpha", "scorer_endpoints_only", "hybriddrive", "dualdrive")
     assert rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12  # the oracle bounds every selector
     for branch in ("fast", "slow"):
         assert rows[branch]["PDMS"] <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12 <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
