@@ -90,12 +90,14 @@ def smooth_noise_factor(length: float, poses: int = 8) -> torch.Tensor:
     return torch.linalg.cholesky(kernel / kernel.diagonal().max()).float()
 
 
-def speed_scaled_factor(factor: Optional[torch.Tensor], mean: torch.Tensor, ratio: float) -> torch.Tensor:
+def speed_scaled_factor(factor: Optional[torch.Tensor], mean: torch.Tensor, ratio: float) -> Optional[torch.Tensor]:
     """Per-sample factors [B, 3, 8, 8] of the exploration covariance: L L^T on every channel plus, on
     x, ratio^2 u u^T with u = d x_normalised / d s, the direction in which all of the plan's
     longitudinal positions (metres ahead of the ego) scale by a common s = 1 + N(0, (ratio std)^2):
     a slower or faster speed profile (braking, pressing on), which the pose noise (~1 m at std 0.03)
-    never reaches."""
+    never reaches. With ratio 0 the factor is returned as it is (None: white noise)."""
+    if ratio == 0:
+        return factor
     base = (torch.eye(mean.shape[-2]) if factor is None else factor).to(mean)
     covariance = (base @ base.T).expand(mean.shape[0], 3, -1, -1).clone()
     u = 2.0 * denormalize_trajectory(mean.detach())[..., 0] / float(TRAJ_RANGE[0])  # [B, 8]

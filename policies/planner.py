@@ -150,7 +150,7 @@ class DiffusionPlanner(nn.Module, Policy):
             if eta == 0 and explore_std > 0 and k >= first_noisy:
                 std = explore_std
                 noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
-                step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std) if explore_speed_std > 0 else factor
+                step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std)
                 x = mean + std * (noise if step_factor is None else correlated(noise, step_factor))
             elif eta == 0:
                 x, std = mean, 0.0
@@ -186,7 +186,7 @@ class DiffusionPlanner(nn.Module, Policy):
             if eta > 0:
                 out.append(gaussian_log_prob(chain[:, k + 1], mean, max(sigma, std_floor)))
             else:
-                step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std_floor) if explore_speed_std > 0 else factor
+                step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std_floor)
                 out.append(exploration_log_prob(chain[:, k + 1], mean, std_floor, step_factor))
         return torch.stack(out, dim=1)
 

@@ -107,7 +107,7 @@ class EvaluatedPlanGRPOLoss(LossModule):
         evaluated = self.planner.sample(cond, eta=0.0)["chain"][:, -1]  # [B, 8, 3], with gradients through the chain
         mean = evaluated.repeat_interleave(self.group_size, dim=0)
         # the covariance the actor sampled with: its speed direction from the plan itself (detached)
-        factor = speed_scaled_factor(self.factor, evaluated, self.speed_std / self.std) if self.speed_std > 0 else self.factor
+        factor = speed_scaled_factor(self.factor, evaluated, self.speed_std / self.std)
         group_factor = factor.repeat_interleave(self.group_size, dim=0) if factor is not None and factor.dim() == 4 else factor
         log_prob = exploration_log_prob(tensordict["chain"][:, -1], mean, self.std, group_factor)
         out = {"loss_policy": -(log_prob * tensordict["advantage"].reshape(-1).to(log_prob)).mean()}

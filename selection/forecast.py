@@ -5,7 +5,8 @@ against PDM-Closed's constant-velocity forecast of the agents the observation sh
 This is PDM-Closed's way of judging its proposals, given to the learned scorer as input: the
 forecast is built from the observation's agents only (occluded or far agents stay unseen), the
 map and route from the scene, so nothing of the logged future reaches the scorer. The rollout
-is the one the true scorer runs, so plans the controller cannot follow are judged as driven.
+is the one the true scorer runs (one batched rollout for all plans, `rollout_many`), so plans the
+controller cannot follow are judged as driven.
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from envs.constants import AGENT_CATEGORIES
 from envs.geometry import relative_to_absolute
 from envs.scene import Scene
 from envs.scoring.cache import ScoringCache
+from envs.scoring.comfort import is_comfortable_v1
 from envs.scoring.metrics import plan_metrics
-from envs.scoring.pdm_observation import constant_velocity_forecast
-from envs.simulation.rollout import simulate_plans
+from envs.scoring.pdm_observation import PlannerObservation, constant_velocity_forecast
+from envs.scoring.scorer import rollout_many
 
 FORECAST_FEATURES = ("NC", "DAC", "DDC", "TTC", "C", "progress")
 PROGRESS_SCALE = 50.0  # m: raw progress along the centreline is divided by this
@@ -44,7 +46,7 @@ def scoring_cache(scene: Union[Scene, ScoringCache]) -> ScoringCache:
     return cache
 
 
-def observed_forecast(cache: ScoringCache, agents: np.ndarray, mask: np.ndarray):
+def observed_forecast(cache: ScoringCache, agents: np.ndarray, mask: np.ndarray) -> PlannerObservation:
     """PDM-Closed's forecast of the observation's agents ([N, 15] ego-frame rows, mask [N])."""
     rows = agents[mask > 0.5]
     ego = cache.ego
@@ -64,11 +66,13 @@ def forecast_features(obs_batch: dict, scenes: Sequence[Union[Scene, ScoringCach
     if len(scenes) != len(plans):
         raise ValueError(f"forecast features need one scene per observation: {len(scenes)} scenes for {len(plans)} plan sets")
     out = np.zeros((*plans.shape[:2], len(FORECAST_FEATURES)))
-    for i, scene in enumerate(scenes):
-        cache = scoring_cache(scene)
+    caches = [scoring_cache(scene) for scene in scenes]
+    states, bounds = rollout_many(caches, list(plans))  # one rollout and one comfort pass for every plan
+    comfort = is_comfortable_v1(states)
+    for i, cache in enumerate(caches):
         forecast = observed_forecast(cache, np.asarray(obs_batch["agents"][i]), np.asarray(obs_batch["agents_mask"][i]))
-        states = simulate_plans(plans[i], cache.ego, cache.scene.timestamp_us)
-        metrics = plan_metrics(states, cache.forecast_context(forecast, "v1"), "v1")
+        rows = slice(bounds[i], bounds[i + 1])
+        metrics = plan_metrics(states[rows], cache.forecast_context(forecast, "v1"), "v1", comfort[rows])
         out[i, :, :5] = np.stack([metrics[name] for name in FORECAST_FEATURES[:5]], axis=-1)
         out[i, :, 5] = np.clip(metrics["raw_progress"] / PROGRESS_SCALE, -1.0, 2.0)
     return out

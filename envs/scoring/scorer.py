@@ -119,6 +119,17 @@ def score_many(groups: Sequence[tuple[Union[Scene, ScoringCache], Plans]], versi
     plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups)]
     if not plans:
         return []
+    states, bounds = rollout_many(caches, plans)
+    comfort = is_comfortable_v1(states) if version == "v1" else None
+    return [
+        _score_states(c, states[a:b], version, None, human_filter, None if comfort is None else comfort[a:b])
+        for c, a, b in zip(caches, bounds[:-1], bounds[1:])
+    ]
+
+
+def rollout_many(caches: Sequence[ScoringCache], plans: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """One LQR rollout for the checked plans [K_i, N, 3] of several scenes: states [sum K_i, 41, 11]
+    and the bounds [S + 1] of each scene's rows, equal to `simulate_plans` scene by scene."""
     egos = np.concatenate([np.broadcast_to(c.ego, (len(p), len(c.ego))) for c, p in zip(caches, plans)])
     t0 = np.concatenate([np.full(len(p), c.scene.timestamp_us, dtype=np.int64) for c, p in zip(caches, plans)])
     horizon = max(p.shape[1] for p in plans)
@@ -126,13 +137,7 @@ def score_many(groups: Sequence[tuple[Union[Scene, ScoringCache], Plans]], versi
         references = plans_to_reference_many(np.concatenate(plans), egos, t0)
     else:  # plans of different lengths: interpolate scene by scene
         references = np.concatenate([plans_to_reference(p, c.ego, c.scene.timestamp_us) for c, p in zip(caches, plans)])
-    states = simulate_references(references, egos)
-    comfort = is_comfortable_v1(states) if version == "v1" else None
-    bounds = np.cumsum([0] + [len(p) for p in plans])
-    return [
-        _score_states(c, states[a:b], version, None, human_filter, None if comfort is None else comfort[a:b])
-        for c, a, b in zip(caches, bounds[:-1], bounds[1:])
-    ]
+    return simulate_references(references, egos), np.cumsum([0] + [len(p) for p in plans])
 
 
 def _check_version(version: str) -> None:
