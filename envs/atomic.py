@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from contextlib import contextmanager
@@ -23,3 +24,9 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def write_json(path: str | os.PathLike, value, **dumps) -> None:
+    """`value` as JSON at `path`, atomically (a run's summary or config survives a kill mid-write)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(value, indent=1, **dumps))

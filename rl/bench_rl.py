@@ -1,7 +1,11 @@
 """`make bench-rl`: for both demo branches and 3 seeds, IL to its validation plateau, then RL at
 the default reward weights (the `evaluated-plan` recipe; `NAVPLAN_BENCH_RL_RECIPE=recogdrive` for
 ReCogDrive's); both planners scored on synthetic-test (v1 PDMS and sub-scores, v2 LK and HC). The
-six runs share two worker processes. One JSON line per run, then a summary line per branch."""
+six runs share two worker processes. One JSON line per run, then a summary line per branch.
+
+Runs already finished in OUT are not retrained, only scored again: `NAVPLAN_BENCH_OUT=<an earlier
+bench's folder> make bench-rl` re-measures its planners on the current synthetic-test. A row's
+`wall_s` is the IL + RL training time the runs recorded; `bench_s` what this bench spent on it."""
 
 from __future__ import annotations
 
@@ -46,14 +50,21 @@ def test_scores(planner: DiffusionPlanner, test) -> dict:
     return {"pdms": v1["PDMS"], "c": v1["C"], "ep": v1["EP"], "nc": v1["NC"], "dac": v1["DAC"], "lk": v2["LK"], "hc": v2["HC"], "epdms": v2["EPDMS"]}
 
 
-def reuse_il_run(source: str, config: ILConfig) -> None:
-    """Copy a finished IL run in, after checking that it was trained with these settings (a field
-    its config predates is taken at its default)."""
-    theirs = json.loads(Path(source, "config.json").read_text())
-    ours = dataclasses.asdict(config)
-    differ = sorted(k for k in ours if k in theirs and k not in ("out", "progress", "threads") and json.dumps(theirs[k]) != json.dumps(ours[k]))
+def check_settings(folder: str, config: ILConfig | RLConfig) -> None:
+    """Refuse a run folder trained with other settings than `config` (a field its config predates
+    is taken at its default): reused or resumed, it would be reported under this bench's settings."""
+    path = Path(folder, "config.json")
+    if not path.exists():
+        return
+    theirs, ours = json.loads(path.read_text()), json.loads(json.dumps(dataclasses.asdict(config), default=str))
+    differ = sorted(k for k in ours if k in theirs and k not in ("out", "init", "progress", "threads") and json.dumps(theirs[k]) != json.dumps(ours[k]))
     if differ:
-        raise ValueError(f"{source} was trained with other IL settings: {differ}")
+        raise ValueError(f"{folder} was trained with other {type(config).__name__} settings: {differ}")
+
+
+def reuse_il_run(source: str, config: ILConfig) -> None:
+    """Copy a finished IL run in, after checking that it was trained with these settings."""
+    check_settings(source, config)
     shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
 
 
@@ -64,16 +75,20 @@ def run(branch: str, seed: int, test) -> dict:
                   out=f"{folder}/il", progress=False, threads=1)
     if IL_FROM and not os.path.exists(il.out):
         reuse_il_run(f"{IL_FROM}/{branch}/seed{seed}", il)
-    train_il(il)
+    check_settings(il.out, il)
+    il_run = train_il(il)
     il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test)
-    rl = refine(RLConfig(**{**RECIPES[RECIPE], "steps": RL_STEPS, **OPTIONS}, init=f"{folder}/il/best", seed=seed, out=f"{folder}/rl",
-                         progress=False, threads=1))
+    rl_config = RLConfig(**{**RECIPES[RECIPE], "steps": RL_STEPS, **OPTIONS}, init=f"{folder}/il/best", seed=seed, out=f"{folder}/rl",
+                         progress=False, threads=1)
+    check_settings(rl_config.out, rl_config)
+    rl = refine(rl_config)
     # the RL checkpoint with the best val PDMS among its evaluations (the IL start is not a candidate)
     rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test)
     row = {"bench": "rl", "branch": branch, "seed": seed, "recipe": RECIPE, "options": OPTIONS, "rl_steps": RL_STEPS, "best_step": rl["best_step"]}
     for key in il_scores:
         row[f"{key}_il"], row[f"{key}_rl"] = round(100 * il_scores[key], 2), round(100 * rl_scores[key], 2)
-    row.update({"wall_s": round(time.time() - started, 1), "plans_per_s": round(rl["plans_per_s"], 1), "score_share": round(rl["score_share"], 3)})
+    # wall_s: IL + RL training time as each run measured it (a finished run found in OUT keeps its own figures)
+    row.update({"wall_s": round(il_run["wall_s"] + rl["wall_s"], 1), "bench_s": round(time.time() - started, 1), "plans_per_s": round(rl["plans_per_s"], 1), "score_share": round(rl["score_share"], 3)})
     return row
 
 

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from envs.atomic import write_json
 from envs.scene_cache import scene_cache
 from policies.branches import BRANCHES, OBSERVATION
 from policies.checkpoint import load_checkpoint, save_checkpoint
@@ -96,7 +97,6 @@ def train_il(config: ILConfig) -> dict:
     torch.set_num_threads(config.threads)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1))
     torch.manual_seed(config.seed)
     planner = make_planner(config.branch, config.head, config.head_overrides, config.freeze_backbone, config.backbone, config.backbone_kwargs)
     loss_module = DiffusionILLoss(planner)
@@ -109,6 +109,9 @@ def train_il(config: ILConfig) -> dict:
         optimizer.load_state_dict(state["optimizer"])
         ema = state["ema"]
         start, best = state["step"], state["best"]
+    if start >= config.steps and (out / "summary.json").exists():
+        return json.loads((out / "summary.json").read_text())  # a finished run: resuming it changes nothing, its summary stays
+    write_json(out / "config.json", dataclasses.asdict(config))
     train = demonstrations(scene_cache(config.scenes, config.observation, config.train_limit), config.progress)
     if config.freeze_backbone:  # a frozen backbone's tokens are computed once, not every step
         train.set("backbone_tokens", planner.backbone_tokens(observation_of(train)))
@@ -149,7 +152,7 @@ def train_il(config: ILConfig) -> dict:
                                                    "step": done, "best": best})
     log.close()
     summary = {"best_val_pdms": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": time.time() - started}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / "summary.json", summary)
     return summary
 
 

@@ -25,6 +25,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives.llm import MCAdvantage
 from tqdm import tqdm
 
+from envs.atomic import write_json
 from envs.scene_cache import scene_cache
 from policies.branches import OBSERVATION
 from policies.checkpoint import load_checkpoint, save_checkpoint
@@ -231,7 +232,6 @@ def refine(config: RLConfig) -> dict:
     torch.set_num_threads(config.threads)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1, default=str))
     planner = DiffusionPlanner.load(config.init)
     planner.backbone.freeze()
     reference = copy.deepcopy(planner).eval()  # the frozen IL policy: BC target
@@ -254,6 +254,9 @@ def refine(config: RLConfig) -> dict:
             averaged.load_state_dict(state["ema"])
         optimizer.load_state_dict(state["optimizer"])
         start, best = state["step"], state["best"]
+    if start >= config.steps and (out / "summary.json").exists():
+        return json.loads((out / "summary.json").read_text())  # a finished run: resuming it changes nothing, its summary stays
+    write_json(out / "config.json", dataclasses.asdict(config), default=str)
     env_kwargs = dict(num_envs=config.scenes_per_step * config.group_size, group_size=config.group_size,
                       config={"scenes": config.scenes, "scene_limit": config.scene_limit, "observation": OBSERVATION, "version": config.version},
                       weights=config.weights, seed=config.seed)
@@ -355,5 +358,5 @@ def refine(config: RLConfig) -> dict:
     summary.update({"best_val": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": wall,
                     "plans_per_s": (step - start) * frames / wall if wall > 0 else float("nan"),
                     "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan")})
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / "summary.json", summary)
     return summary

@@ -4,7 +4,6 @@ same gymnasium env, independent of TorchRL (SB3 cannot express a diffusion-chain
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers the envs)
+from envs.atomic import write_json
 
 
 @dataclass(frozen=True)
@@ -55,5 +55,5 @@ def train_ppo(config: SB3Config) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "ppo")
     summary = {"env": config.env, "timesteps": config.total_timesteps, "eval_mean_reward": float(np.mean(rewards)), "config": asdict(config)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / "summary.json", summary)
     return summary

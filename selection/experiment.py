@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from envs.atomic import atomic_path
+from envs.data.synthetic import split_size
 from envs.scene_cache import scene_cache
 from envs.scoring.cache import proposal_scores
 from envs.scoring.scorer import score_many
@@ -151,6 +152,13 @@ def measure_latency(fast: DiffusionPlanner, slow: DiffusionPlanner, scorer: Traj
     return parts
 
 
+def split_sizes(train_limit: int | None, eval_limit: int | None) -> dict[str, int]:
+    """Scenes of train / val / test a run with these limits uses: a finished seed is reused only at
+    the same sizes (a split that grows, or another limit, makes its table another measurement)."""
+    return {name: min(limit, split_size(f"synthetic-{name}")) if limit else split_size(f"synthetic-{name}")
+            for name, limit in (("train", train_limit), ("val", eval_limit), ("test", eval_limit))}
+
+
 def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.json", seed: int = 0, train_limit: int | None = None,
                   scorer_epochs: int = 30, threads: int = 2, eval_limit: int | None = None, scorer_out: str | None = None) -> dict:
     torch.set_num_threads(threads)
@@ -225,7 +233,8 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     gap = by["oracle_best_of_11"] - better
     result = {"rows": rows, "seed": seed, "scenes": n, "scorer_quality": quality, "dualdrive_sweep": sweep, "tail_risk": tail,
               "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"), "latency_ms": latency,
-              "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config), "table_version": TABLE_VERSION}
+              "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config), "table_version": TABLE_VERSION,
+              "split_sizes": split_sizes(train_limit, eval_limit)}
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(result, indent=1))
     return result
@@ -280,8 +289,9 @@ def run_study(pairs: Sequence[tuple[str, str]], out: str = "results/selection.js
     for seed, (fast_dir, slow_dir) in enumerate(pairs):
         path = folder / f"selection_seed{seed}.json"
         done = json.loads(path.read_text()) if path.exists() else {}
-        if (done.get("fast_dir"), done.get("scorer_config"), done.get("table_version")) == (fast_dir, dataclasses.asdict(ScorerConfig()), TABLE_VERSION):
-            results.append(done)  # a finished seed (same branches, scorer design and rows) is not rerun
+        same = (fast_dir, dataclasses.asdict(ScorerConfig()), TABLE_VERSION, split_sizes(train_limit, eval_limit))
+        if (done.get("fast_dir"), done.get("scorer_config"), done.get("table_version"), done.get("split_sizes")) == same:
+            results.append(done)  # a finished seed (same branches, scorer design, rows and scenes) is not rerun
             continue
         results.append(run_selection(fast_dir, slow_dir, str(path), seed, train_limit, scorer_epochs, threads, eval_limit,
                                      scorer_out=str(folder / f"scorer_seed{seed}")))

@@ -5,7 +5,6 @@ in one batched call per scene, with their forecast features (`selection.forecast
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -14,6 +13,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from envs.atomic import write_json
 from envs.scene_cache import SceneCache
 from envs.scoring.scorer import score_many
 from policies.base import Policy, stack_observations
@@ -106,7 +106,7 @@ def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), sc
             steps += 1
         save_checkpoint(Path(config.out) / "checkpoint.pt", {"model": scorer.state_dict(), "epoch": epoch + 1})
     scorer.save(config.out)
-    (Path(config.out) / "train.json").write_text(json.dumps({"config": dataclasses.asdict(config), "steps": steps, "samples": int(n)}))
+    write_json(Path(config.out) / "train.json", {"config": dataclasses.asdict(config), "steps": steps, "samples": int(n)})
     return scorer
 
 

@@ -7,6 +7,7 @@ import json
 import re
 from pathlib import Path
 
+from envs.data.synthetic import split_size
 from evaluation.pipeline import README_END, README_START, TABLE_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,6 +26,7 @@ def _readme_table() -> dict[str, list[float]]:
 def test_readme_table_matches_the_published_demo_summary():
     summary = json.loads((ROOT / "docs" / "demo" / "summary.json").read_text())
     assert not summary["quick"], "the README must show a full-size demo, not --quick"
+    assert summary["test_scenes"] == split_size("synthetic-test"), "synthetic-test changed size since the demo was published"
     table = _readme_table()
     assert list(table) == list(summary["systems"])
     for system, values in table.items():

@@ -3,6 +3,8 @@ resume after SIGKILL, the Ray collector, and IL + RL end to end on HighwayPlan-v
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import os
 import signal
@@ -25,12 +27,28 @@ TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
 REPO = Path(__file__).resolve().parents[1]
 
 
+def tiny_il_config(out) -> ILConfig:
+    return ILConfig(branch="fast", head_overrides=TINY_HEAD, train_limit=24, val_limit=8, steps=6, batch_size=8, eval_every=6,
+                    out=str(out), progress=False, threads=1)
+
+
 @pytest.fixture(scope="module")
 def il_planner(tmp_path_factory):
     out = tmp_path_factory.mktemp("il")
-    train_il(ILConfig(branch="fast", head_overrides=TINY_HEAD, train_limit=24, val_limit=8, steps=6, batch_size=8, eval_every=6,
-                      out=str(out), progress=False, threads=1))
+    train_il(tiny_il_config(out))
     return out / "best"
+
+
+def test_rerunning_a_finished_run_keeps_its_summary_and_log(il_planner, tmp_path):
+    """A finished run started again (a bench that reuses its runs) returns what it measured then
+    and rewrites nothing: its wall time and throughput are not replaced by the no-op's."""
+    rl = RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=2, scene_limit=4, val_limit=4, eval_every=2,
+                  out=str(tmp_path / "rl"), progress=False, threads=1)
+    for run, config, folder in ((train_il, tiny_il_config(il_planner.parent), il_planner.parent), (refine, rl, tmp_path / "rl")):
+        first = run(config) if run is refine else json.loads((folder / "summary.json").read_text())
+        written = {name: (folder / name).read_bytes() for name in ("summary.json", "config.json", "log.csv", "checkpoint.pt")}
+        assert json.dumps(run(config)) == json.dumps(first)  # as JSON: NaN sub-scores (TLC on v1) compare equal
+        assert {name: (folder / name).read_bytes() for name in written} == written
 
 
 def test_chain_log_prob_is_the_density_the_chain_was_sampled_from():
@@ -291,6 +309,20 @@ def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
     expected = [score(s, td["action"][i].double().numpy()[None]).PDMS[0] for i, s in enumerate(scenes)]
     np.testing.assert_allclose(out["next", "reward"].flatten().numpy(), expected, rtol=1e-6)
     assert out["next", "done"].all() and set(env.score_names) <= set(out["next"].keys())
+
+
+def test_bench_rl_refuses_a_run_folder_trained_with_other_settings(tmp_path):
+    """Re-scoring or resuming a bench folder must not report runs of other settings under this bench's."""
+    from envs.atomic import write_json
+    from rl.bench_rl import check_settings
+
+    config = RLConfig(init="a/il/best", out=str(tmp_path / "rl"), threads=2)
+    check_settings(config.out, config)  # nothing there yet
+    write_json(tmp_path / "rl" / "config.json", {**json.loads(json.dumps(dataclasses.asdict(config), default=str)), "init": "b", "threads": 1})
+    check_settings(config.out, config)  # paths and thread counts may differ
+    write_json(tmp_path / "rl" / "config.json", {**json.loads(json.dumps(dataclasses.asdict(config), default=str)), "lr": 3e-4})
+    with pytest.raises(ValueError, match=r"other RLConfig settings: \['lr'\]"):
+        check_settings(config.out, config)
 
 
 def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():

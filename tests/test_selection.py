@@ -209,9 +209,31 @@ def test_selection_experiment_writes_the_table(tmp_path):
     for branch in ("fast", "slow"):
         assert rows[branch]["PDMS"] <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12 <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
     assert rows["dualdrive"]["val_slow_share"] <= 0.3 and 0 <= rows["dualdrive"]["slow_share"] <= 1 and result["scenes"] == 16  # gamma is fitted on val
+    assert result["split_sizes"] == {"train": 16, "val": 16, "test": 16}
     assert set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"} and result["latency_ms"]["hybrid"] > result["latency_ms"]["fast"]
     sweep = result["dualdrive_sweep"]
     assert sweep[0]["fast_share"] == 1.0 and sweep[-1]["fast_share"] == 0.0
+
+
+def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkeypatch):
+    """A seed measured on other scenes (a split that grew, another limit) is measured again, not
+    averaged into the new table."""
+    import dataclasses
+    import json
+
+    import selection.experiment as experiment
+    from selection.scorer import ScorerConfig
+
+    rerun = []
+    monkeypatch.setattr(experiment, "run_selection", lambda *args, **kwargs: rerun.append(args[3]) or {"seed": args[3]})
+    monkeypatch.setattr(experiment, "aggregate", lambda results: {"seeds": [r["seed"] for r in results]})
+    finished = {"seed": 0, "fast_dir": "F", "scorer_config": dataclasses.asdict(ScorerConfig()), "table_version": experiment.TABLE_VERSION,
+                "split_sizes": experiment.split_sizes(None, 8)}
+    (tmp_path / "selection_seed0.json").write_text(json.dumps(finished))
+    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8)
+    assert rerun == [] and experiment.split_sizes(None, 8)["test"] == 8
+    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=4)
+    assert rerun == [0]
 
 
 def test_study_aggregates_seeds_with_spread():

@@ -32,7 +32,7 @@ TAGS = (
 SPLITS = {  # name: (seed, number of scenes)
     "synthetic-train": (1001, 1200),
     "synthetic-val": (2002, 240),
-    "synthetic-test": (3003, 240),
+    "synthetic-test": (3003, 1200),
     "synthetic-mini": (4004, 36),
 }
 DT = 0.1
