@@ -5,14 +5,13 @@ plots in the output folder."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from envs.atomic import atomic_path
+from envs.atomic import write_json
 from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from evaluation import plots
@@ -60,14 +59,12 @@ def run_analysis(fast_dir: str, slow_dir: str, split: str = "synthetic-val", out
                               "shuffled_cka_shared": control["cka_shared"], "shuffled_cka_original": control["cka_original"]}
     if sae_sweep:  # the paper's sweep over use_raw_mse x cross_weight, same features
         Path(out).mkdir(parents=True, exist_ok=True)
-        with atomic_path(Path(out) / "sae_sweep.json") as tmp:
-            tmp.write_text(json.dumps(sweep(slow["decision"], fast["decision"], config), indent=1, default=float))
+        write_json(Path(out) / "sae_sweep.json", sweep(slow["decision"], fast["decision"], config), default=float)
     result["wins"] = {str(tau): decisive_wins(pdms["slow"][None], pdms["fast"][None], tau) for tau in (0.2, 0.5, 0.9)}
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     plots.cka_bars({level: result[level]["cka"] for level in ("backbone", "decision")}, folder / "cka.png")
     plots.cca_spectra(spectra, folder / "cca.png")
     plots.tsne_by_winner(fast["decision"], pdms["slow"] > pdms["fast"], folder / "tsne_decision.png")
-    with atomic_path(folder / "analysis.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=1, default=float))
+    write_json(folder / "analysis.json", result, default=float)
     return result

@@ -11,12 +11,11 @@ family, like the slow branch).
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 
 import numpy as np
 
-from envs.atomic import atomic_path
+from envs.atomic import write_json
 from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from policies.base import stack_observations
@@ -61,6 +60,5 @@ def run_controls(planners: dict[str, str], out: str = "results/oracle_controls.j
     summary = {kind: float(np.mean([p["gain_over_better"] for p in pairs if p["within_family"] == (kind == "within")]))
                for kind in ("within", "across") if any(p["within_family"] == (kind == "within") for p in pairs)}
     result = {"single": {k: float(v.mean()) for k, v in pdms.items()}, "pairs": pairs, "mean_gain": summary, "scenes": len(entries)}
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
+    write_json(out, result)
     return result

@@ -7,13 +7,12 @@ to a constant-velocity agent over the plan (`selection.interaction`)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from envs.atomic import atomic_path
+from envs.atomic import write_json
 from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from evaluation.behavior import TAUS, advantage, behaviour_statistics, win_table
@@ -69,6 +68,5 @@ def run_behaviour(pairs: Sequence[tuple[str, str]], split: str = "synthetic-test
                                  "complex": {"slow": w["complex"]["a"], "fast": w["complex"]["b"]}} for t, w in wins.items()},
               "significant_scenes": int(significant.sum()), "behaviour": stats}
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
+    write_json(out, result)
     return result

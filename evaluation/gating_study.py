@@ -15,14 +15,13 @@ thresholds chosen on synthetic-val).
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from envs.atomic import atomic_path
+from envs.atomic import write_json
 from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from evaluation.analyze import extract
@@ -101,6 +100,5 @@ def run_gating(fast_dir: str, slow_dir: str, out: str = "results/gating.json", s
     result = {"rows": rows, "tau_sweeps": sweeps, "seed": seed, "scenes": len(test["fast"]["pdms"]),
               "train_labels": {"slow_better": int(label[decided].sum()), "fast_better": int((~label & decided).sum()), "ties": int((~decided).sum())}}
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
+    write_json(out, result)
     return result

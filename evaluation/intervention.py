@@ -17,7 +17,6 @@ Choices the paper leaves open, exposed as arguments:
 
 from __future__ import annotations
 
-import json
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from multiprocessing import get_context
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs.atomic import atomic_path
+from envs.atomic import write_json
 from envs.feature_cache import write_features
 from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
@@ -123,6 +122,5 @@ def run_intervention(fast_dir: str, slow_dir: str, out: str = "results/intervent
         rows = [_train_and_score(job) for job in jobs]
     result = {"rows": rows, "high_score": high_score, "sae": {"shared_dim": sae.shared_dim, "unique_dim": sae.unique_dim, "epochs": sae.epochs},
               "il_steps": il_steps, "test_scenes": len(tables[2]["tokens"])}
-    with atomic_path(folder / "intervention.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
+    write_json(folder / "intervention.json", result)
     return result

@@ -29,7 +29,7 @@ from typing import Callable, Optional
 
 import torch
 
-from envs.atomic import atomic_path
+from envs.atomic import atomic_path, write_json
 from envs.data.synthetic import split_size
 from envs.scene_cache import scene_cache
 from evaluation import plots
@@ -165,8 +165,7 @@ def run_pipeline(out: str = "results", quick: bool = True) -> dict:
         (_timed, (run_selection, branches["fast"], branches["slow"], str(root / "selection_seed0.json"), 0, size.train_scenes,
                   size.scorer_epochs, threads, size.test_scenes)),
         (_evaluate_then_analyse, (plain, str(test_store), work, branches, root / "analysis", size.val_scenes, sae, threads))], size.workers))
-    with atomic_path(root / "selection.json") as tmp:  # the RQ3 table in the study's layout (one seed here: spread 0)
-        tmp.write_text(json.dumps(aggregate([selection]), indent=1))
+    write_json(root / "selection.json", aggregate([selection]))  # the RQ3 table in the study's layout (one seed here: spread 0)
     scorer = str(root / "scorer")
     gamma = next(r["gamma"] for r in selection["rows"] if r["method"] == "dualdrive")
     composed = {"hybriddrive": json.dumps({"hybrid": [branches["fast"], branches["slow"]], "scorer": scorer}),
@@ -184,8 +183,7 @@ def run_pipeline(out: str = "results", quick: bool = True) -> dict:
               "analysis": {"cka_backbone": analysis["backbone"]["cka"], "cka_decision": analysis["decision"]["cka"],
                            "sae_r2_cross_over_shared": analysis["sae_decision"]["r2_cross_x"] / max(analysis["sae_decision"]["r2_shared_x"], 1e-9)},
               "intervention": {r["variant"]: r["PDMS"] for r in intervention["rows"]}}
-    with atomic_path(root / "summary.json") as tmp:  # strict JSON: an undefined score (EC here) is null, not NaN
-        tmp.write_text(json.dumps(_strict(report), indent=1))
+    write_json(root / "summary.json", _strict(report))  # strict JSON: an undefined score (EC here) is null, not NaN
     with atomic_path(root / "report.md") as tmp:
         tmp.write_text(markdown_report(report))
     return report
@@ -244,8 +242,7 @@ def publish(results: str | Path, readme: str | Path = "README.md", docs: str | P
     docs.mkdir(parents=True, exist_ok=True)
     for name in ("gallery.png", "dualdrive.png"):
         shutil.copyfile(results / name, docs / name)
-    with atomic_path(docs / "summary.json") as tmp:
-        tmp.write_text(json.dumps(_strict(report), indent=1))
+    write_json(docs / "summary.json", _strict(report))
     text = readme.read_text()
     if README_START not in text or README_END not in text:
         raise ValueError(f"{readme} has no {README_START} ... {README_END} block for the demo table")

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from envs.atomic import atomic_path
+from envs.atomic import atomic_path, write_json
 from envs.scene import Scene
 from policies.backbones import make_backbone
 from policies.base import ObsBatch, Policy, batch_size
@@ -232,8 +232,7 @@ class DiffusionPlanner(nn.Module, Policy):
         state = {k: v.detach().contiguous() for k, v in self.state_dict().items()}
         with atomic_path(folder / "model.safetensors", suffix=".safetensors") as tmp:
             save_file(state, str(tmp))
-        with atomic_path(folder / "config.json") as tmp:
-            tmp.write_text(json.dumps(dataclasses.asdict(self.config), indent=1))
+        write_json(folder / "config.json", dataclasses.asdict(self.config))
         return folder
 
     @classmethod

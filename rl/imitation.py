@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -30,7 +29,7 @@ from policies.checkpoint import load_checkpoint, save_checkpoint
 from policies.planner import DiffusionPlanner
 from rl.data import demonstrations, evaluate_planner, observation_of
 from rl.losses import DiffusionILLoss
-from rl.run_log import RunLog
+from rl.run_log import RunLog, finished_summary
 
 
 @dataclass(frozen=True)
@@ -109,8 +108,8 @@ def train_il(config: ILConfig) -> dict:
         optimizer.load_state_dict(state["optimizer"])
         ema = state["ema"]
         start, best = state["step"], state["best"]
-    if start >= config.steps and (out / "summary.json").exists():
-        return json.loads((out / "summary.json").read_text())  # a finished run: resuming it changes nothing, its summary stays
+    if (finished := finished_summary(out, start, config.steps)) is not None:
+        return finished
     write_json(out / "config.json", dataclasses.asdict(config))
     train = demonstrations(scene_cache(config.scenes, config.observation, config.train_limit), config.progress)
     if config.freeze_backbone:  # a frozen backbone's tokens are computed once, not every step

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +35,7 @@ from rl.data import demonstrations, evaluate_planner, observation_of
 from rl.imitation import lr_at
 from rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from rl.reward import RewardWeights
-from rl.run_log import RunLog
+from rl.run_log import RunLog, finished_summary
 from rl.torch_env import PlanningEnv
 
 SCORE_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "TLC", "LK", "HC", "PDMS", "EPDMS")
@@ -254,8 +253,8 @@ def refine(config: RLConfig) -> dict:
             averaged.load_state_dict(state["ema"])
         optimizer.load_state_dict(state["optimizer"])
         start, best = state["step"], state["best"]
-    if start >= config.steps and (out / "summary.json").exists():
-        return json.loads((out / "summary.json").read_text())  # a finished run: resuming it changes nothing, its summary stays
+    if (finished := finished_summary(out, start, config.steps)) is not None:
+        return finished
     write_json(out / "config.json", dataclasses.asdict(config), default=str)
     env_kwargs = dict(num_envs=config.scenes_per_step * config.group_size, group_size=config.group_size,
                       config={"scenes": config.scenes, "scene_limit": config.scene_limit, "observation": OBSERVATION, "version": config.version},

@@ -5,9 +5,17 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from pathlib import Path
 
 from envs.atomic import atomic_path
+
+
+def finished_summary(folder: str | Path, step: int, steps: int) -> dict | None:
+    """The summary a run wrote when it finished, if its checkpoint is at its last step: a finished
+    run started again (a bench reusing its runs) returns it and rewrites nothing."""
+    path = Path(folder) / "summary.json"
+    return json.loads(path.read_text()) if step >= steps and path.exists() else None
 
 
 class RunLog:

@@ -27,7 +27,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from envs.atomic import atomic_path
+from envs.atomic import write_json
 from envs.data.synthetic import split_size
 from envs.scene_cache import scene_cache
 from envs.scoring.cache import proposal_scores
@@ -235,8 +235,7 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
               "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"), "latency_ms": latency,
               "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config), "table_version": TABLE_VERSION,
               "split_sizes": split_sizes(train_limit, eval_limit)}
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
+    write_json(out, result)
     return result
 
 
@@ -296,6 +295,5 @@ def run_study(pairs: Sequence[tuple[str, str]], out: str = "results/selection.js
         results.append(run_selection(fast_dir, slow_dir, str(path), seed, train_limit, scorer_epochs, threads, eval_limit,
                                      scorer_out=str(folder / f"scorer_seed{seed}")))
     summary = aggregate(results)
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(summary, indent=1))
+    write_json(out, summary)
     return summary

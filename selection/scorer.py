@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from envs.atomic import atomic_path
+from envs.atomic import atomic_path, write_json
 from policies.backbones import make_backbone
 from policies.diffusion import normalize_trajectory
 from selection.forecast import FORECAST_FEATURES, forecast_features
@@ -125,8 +125,7 @@ class TrajectoryScorer(nn.Module):
         folder.mkdir(parents=True, exist_ok=True)
         with atomic_path(folder / "scorer.safetensors", suffix=".safetensors") as tmp:
             save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(tmp))
-        with atomic_path(folder / "config.json") as tmp:
-            tmp.write_text(json.dumps(dataclasses.asdict(self.config)))
+        write_json(folder / "config.json", dataclasses.asdict(self.config))
         return folder
 
     @classmethod
