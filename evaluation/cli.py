@@ -86,10 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-limit", type=int, default=None, help="val / test scenes (default: all)")
 
     p = sub.add_parser("gates", help="the gating table: SAE-energy rules and learned gates against the oracle, for two saved planners")
-    p.add_argument("fast")
-    p.add_argument("slow")
+    p.add_argument("fast", nargs="?")
+    p.add_argument("slow", nargs="?")
     p.add_argument("--out", default="results/gating.json")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--aggregate", nargs="+", default=None, metavar="FILE",
+                   help="instead: the table over seeds (mean +- spread) from finished gating files, written to --out")
 
     p = sub.add_parser("controls", help="oracle Best-of-2 for every pair of planners, within vs across backbone families")
     p.add_argument("planners", nargs="*", help="BACKBONE=FOLDER (backbone: resnet, vit, vector_small, vector_large)")
@@ -155,8 +157,14 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result["checks"]))
         return 0
     if args.command == "gates":
-        from evaluation.gating_study import run_gating
+        from evaluation.gating_study import aggregate_gating, run_gating
 
+        if args.aggregate:
+            for row in aggregate_gating(args.aggregate, args.out)["rows"]:
+                print(f"{row['method']:>32}  PDMS {100 * row['PDMS']:.1f} +- {100 * row['spread']:.1f}  ({' / '.join(f'{100 * v:.1f}' for v in row['per_seed'])})")
+            return 0
+        if args.fast is None or args.slow is None:
+            parser.error("gates needs FAST SLOW planner folders (or --aggregate FILE ...)")
         for row in run_gating(args.fast, args.slow, args.out, args.seed)["rows"]:
             print(f"{row['method']:>32}  PDMS {100 * row['PDMS']:.1f}")
         return 0

@@ -102,3 +102,24 @@ def run_gating(fast_dir: str, slow_dir: str, out: str = "results/gating.json", s
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     write_json(out, result)
     return result
+
+
+def aggregate_gating(paths: list[str | Path], out: str | Path | None = None) -> dict:
+    """The table over seeds from finished `run_gating` files: per gate the mean PDMS, its spread
+    (sample std) and the per-seed values (and the chosen thresholds), as the README reports it."""
+    import json
+
+    results = [json.loads(Path(p).read_text()) for p in paths]
+    if len({r["scenes"] for r in results}) != 1:
+        raise ValueError(f"gating files measured on different test sizes: {[r['scenes'] for r in results]}")
+    rows = []
+    for i, first in enumerate(results[0]["rows"]):
+        values = np.array([r["rows"][i]["PDMS"] for r in results])
+        row = {"method": first["method"], "PDMS": float(values.mean()), "spread": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+               "per_seed": values.tolist()}
+        row.update({k: [r["rows"][i][k] for r in results] for k in first if k not in ("method", "PDMS")})
+        rows.append(row)
+    summary = {"rows": rows, "seeds": [r["seed"] for r in results], "scenes": results[0]["scenes"]}
+    if out is not None:
+        write_json(out, summary)
+    return summary

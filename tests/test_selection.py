@@ -256,6 +256,27 @@ def test_study_aggregates_seeds_with_spread():
     assert summary["checks"]["dual_latency_vs_hybrid"] == 4.0 and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
 
 
+def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_path):
+    import json
+
+    import pytest
+
+    from evaluation.gating_study import aggregate_gating
+
+    def seed_file(seed, fast, tau, scenes=4):
+        path = tmp_path / f"gating_seed{seed}_{scenes}.json"
+        path.write_text(json.dumps({"seed": seed, "scenes": scenes, "rows": [{"method": "fast", "PDMS": fast},
+                                                                              {"method": "rule_shared_dominant", "PDMS": 0.8, "tau": tau}]}))
+        return path
+
+    summary = aggregate_gating([seed_file(0, 0.70, 0.9), seed_file(1, 0.74, 0.6)], tmp_path / "gating.json")
+    fast, rule = summary["rows"]
+    assert abs(fast["PDMS"] - 0.72) < 1e-12 and abs(fast["spread"] - 0.04 / 2 ** 0.5) < 1e-12 and fast["per_seed"] == [0.70, 0.74]
+    assert rule["tau"] == [0.9, 0.6] and json.loads((tmp_path / "gating.json").read_text())["seeds"] == [0, 1]
+    with pytest.raises(ValueError, match="different test sizes"):
+        aggregate_gating([seed_file(0, 0.7, 0.9), seed_file(1, 0.7, 0.9, scenes=8)])
+
+
 def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
     import json
 
