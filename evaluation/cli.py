@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--limit", type=int, default=None, help="with --baselines: evaluate only the first N scenes")
 
     p = sub.add_parser("generate", help="write a synthetic split as navsim_ref_scene/1 JSON files")
-    p.add_argument("split", help="synthetic-train | synthetic-val | synthetic-test | synthetic-mini")
+    p.add_argument("split", help="synthetic-train | synthetic-val | synthetic-test | synthetic-rl | synthetic-mini")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--limit", type=int, default=None, help="write only the first N scenes")
 
@@ -97,6 +97,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("planners", nargs="*", help="BACKBONE=FOLDER (backbone: resnet, vit, vector_small, vector_large)")
     p.add_argument("--train", action="store_true", help="first train the ViT and small scene-vector planners into results/controls")
     p.add_argument("--out", default="results/oracle_controls.json")
+
+    p = sub.add_parser("speed-scale", help="PDMS of saved planners' plans driven slower or faster (positions x s): how much caution buys")
+    p.add_argument("planners", nargs="+", help="saved planner folders")
+    p.add_argument("--scenes", nargs="+", default=["synthetic-val"], help="scene sources (e.g. synthetic-val synthetic-train)")
+    p.add_argument("--scales", default="0.7,0.8,0.85,0.9,0.95,1.0,1.05,1.1", help="comma-separated speed scales")
+    p.add_argument("--limit", type=int, default=None, help="only the first N scenes of each source")
+    p.add_argument("--out", default="results/speed_scale.json", help="JSON (the plot is written beside it as .png)")
 
     from rl.config_cli import add_config_arguments
     from rl.imitation import ILConfig
@@ -190,6 +197,16 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("behaviour needs FAST SLOW pairs: an even number of planner folders")
         result = run_behaviour(list(zip(args.planners[::2], args.planners[1::2])), args.split, args.out)
         print(json.dumps({k: result[k] for k in ("scenes", "seeds", "pdms", "decisive_wins")}))
+        return 0
+    if args.command == "speed-scale":
+        from evaluation.speed_scale import run_speed_scale
+
+        try:
+            scales = [float(v) for v in args.scales.split(",")]
+        except ValueError:
+            parser.error(f"--scales must be comma-separated numbers, got {args.scales!r}")
+        for sweep in run_speed_scale(args.planners, args.scenes, scales, args.out, args.limit)["sweeps"]:
+            print(json.dumps({k: sweep[k] for k in ("planner", "scenes", "n", "best_scale", "gain_at_best")}))
         return 0
     if args.command == "benchmark":
         from evaluation.benchmark import run_benchmark

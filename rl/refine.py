@@ -153,13 +153,17 @@ CHOICES = {"objective": ("diffgrpo", "plan", "dawr"), "baseline": ("group", "det
 RECIPES: dict[str, dict] = {
     "recogdrive": {},
     # DiffGRPO's group advantages around the plan that is evaluated (the RL notes in the README): noise
-    # on the last DDIM step only, correlated along the poses; the noise-free plan of each group is the
-    # baseline and only plans that beat it pull; the pull goes through the whole deterministic chain;
-    # BC toward the IL policy's own noise-free chain; the weights' Polyak average evaluated and saved.
-    # 300 steps of B 16 x G 16.
+    # on the last DDIM step only, correlated along the poses, plus a common scaling of the plan's
+    # longitudinal positions (braking / pressing on); the noise-free plan of each group is the baseline,
+    # advantages in PDMS units (an avoided collision outweighs a progress nudge) and only plans that
+    # beat it pull; the pull goes through the whole deterministic chain; BC toward the IL policy's own
+    # noise-free chain; the weights' Polyak average evaluated and saved. On `synthetic-rl`, scenes
+    # the IL planner never imitated: on its own training scenes it has learnt their hidden futures
+    # (which leads will brake) and the reward there says little about caution. 150 steps of B 16 x G 16.
     "evaluated-plan": dict(objective="plan", sample_eta=0.0, explore_steps=1, sample_std_floor=0.03, sample_smoothness=2.5,
-                           baseline="deterministic", positive_advantage=True, bc_reference="deterministic", warmup_steps=10,
-                           scenes_per_step=16, group_size=16, lr=1e-4, steps=300, eval_every=25, ema_decay=0.95),
+                           sample_speed_std=0.15, baseline="deterministic", normalize_advantage=False, positive_advantage=True,
+                           bc_reference="deterministic", scenes="synthetic-rl", warmup_steps=10, scenes_per_step=16, group_size=16,
+                           lr=1e-3, steps=150, eval_every=25, ema_decay=0.95),
 }
 """Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`): ReCogDrive's
 own (the defaults) and the one that raised validation PDMS on this project's planners."""

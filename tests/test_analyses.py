@@ -166,3 +166,41 @@ def test_behaviour_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
     assert result["decisive_wins"]["0.2"]["slow"] >= result["decisive_wins"]["0.9"]["slow"]  # a larger margin never counts more
     stats = result["behaviour"]["fast"]["all"]
     assert stats["path_length"] >= 0 and stats["hard_brake_segments"] >= 0 and "min_obstacle_distance" in stats
+
+
+def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
+    from evaluation.speed_scale import scaled_plans
+
+    plans = np.random.default_rng(0).normal(size=(4, 8, 3))
+    half = scaled_plans(plans, 0.5)
+    np.testing.assert_allclose(half[..., :2], plans[..., :2] / 2)
+    np.testing.assert_array_equal(half[..., 2], plans[..., 2])
+    np.testing.assert_array_equal(scaled_plans(plans, 1.0), plans)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="speed scale"):
+            scaled_plans(plans, bad)
+
+
+def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json_and_plot(tmp_path):
+    import json
+
+    from envs.scene_cache import scene_cache
+    from evaluation.cli import main
+    from policies.branches import OBSERVATION
+    from policies.planner import DiffusionPlanner
+    from rl.data import evaluate_planner
+    from rl.imitation import make_planner
+
+    make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "fast")
+    out = tmp_path / "sweep.json"
+    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--scales", "0.5,1.0,1.2", "--limit", "6",
+                 "--out", str(out)]) == 0
+    sweep = json.loads(out.read_text())["sweeps"][0]
+    assert [row["scale"] for row in sweep["rows"]] == [0.5, 1.0, 1.2] and sweep["n"] == 6
+    own = evaluate_planner(DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6))
+    assert sweep["rows"][1]["PDMS"] == pytest.approx(own["PDMS"]) and sweep["rows"][1]["NC"] == pytest.approx(own["NC"])
+    best = max(sweep["rows"], key=lambda row: row["PDMS"])
+    assert sweep["best_scale"] == best["scale"] and sweep["gain_at_best"] == pytest.approx(best["PDMS"] - own["PDMS"])
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        main(["speed-scale", str(tmp_path / "fast"), "--scales", "0.9,fast"])

@@ -169,8 +169,9 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
                  "--progress", "false", "--sample-speed-std", "0.1", "--out", str(out)]) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["objective"] == "plan" and config["baseline"] == "deterministic" and config["explore_steps"] == 1
-    assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 300 and 16
-    assert config["sample_speed_std"] == 0.1  # valid only with the recipe's eta 0: validated once, on the merged settings
+    assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 150 and 16
+    assert config["sample_speed_std"] == 0.1  # over the recipe's 0.15; valid only with its eta 0: validated once, on the merged settings
+    assert config["scenes"] == "synthetic-rl" and config["normalize_advantage"] is False  # the recipe's, not given
     assert (out / "best" / "model.safetensors").exists()
 
 

@@ -34,6 +34,7 @@ SPLITS = {  # name: (seed, number of scenes)
     "synthetic-val": (2002, 240),
     "synthetic-test": (3003, 1200),
     "synthetic-mini": (4004, 36),
+    "synthetic-rl": (5005, 4800),  # RL's scenes: ones the IL planner never imitated (its human futures unused)
 }
 DT = 0.1
 STEPS = 50  # 5 s at 10 Hz

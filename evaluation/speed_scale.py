@@ -1,0 +1,95 @@
+"""How much caution the metric buys: PDMS of a planner's own plans with every pose's position
+scaled by s about the ego (s < 1: the same path driven slower; headings kept), one row per scale.
+
+Why: an imitation planner drives at the logged human's pace, but the human saw the future (which
+lead will brake, when the pedestrian behind the parked cars steps out) and the observation does
+not. On scenes the planner never imitated it scores higher a little slower, and this one-parameter
+sweep measures by how much: a floor on what RL on PDMS can find, and the direction it should take.
+On the planner's own training scenes the curve is flatter (it has learnt their hidden futures),
+which is why the `evaluated-plan` RL recipe trains on `synthetic-rl`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from envs.atomic import atomic_path, write_json
+from envs.scene_cache import scene_cache
+from envs.scoring.scorer import score_many
+from policies.base import stack_observations
+from policies.branches import OBSERVATION
+from policies.planner import DiffusionPlanner
+
+SCALES = (0.7, 0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1)
+SCORES = ("PDMS", "NC", "DAC", "EP", "TTC", "C")
+
+
+def scaled_plans(plans: np.ndarray, scale: float) -> np.ndarray:
+    """[N, 8, 3] plans with x, y multiplied by `scale` (the ego sits at the origin); headings kept."""
+    if not np.isfinite(scale) or scale < 0:
+        raise ValueError(f"speed scale must be a finite number >= 0, got {scale!r}")
+    out = np.array(plans, dtype=np.float64, copy=True)
+    out[..., :2] *= scale
+    return out
+
+
+def speed_scale_sweep(planner: str, scenes: str = "synthetic-val", scales: Sequence[float] = SCALES, limit: int | None = None,
+                      version: str = "v1") -> dict:
+    """Mean sub-scores of the planner's noise-free plans at each scale, and the best scale."""
+    if not scales:
+        raise ValueError("give at least one speed scale")
+    cache = scene_cache(scenes, OBSERVATION, limit)
+    entries = [cache.get(i) for i in range(len(cache))]
+    plans = DiffusionPlanner.load(planner).plan_in_batches(stack_observations([e.observation for e in entries]))
+    rows = []
+    for scale in scales:
+        results = score_many([(e.cache, p[None]) for e, p in zip(entries, scaled_plans(plans, float(scale)))], version)
+        rows.append({"scale": float(scale), **{name: float(np.mean([getattr(r, name)[0] for r in results])) for name in SCORES}})
+    best = max(rows, key=lambda row: row["PDMS"])
+    unscaled = next((row for row in rows if row["scale"] == 1.0), None)
+    return {"planner": planner, "scenes": scenes, "n": len(entries), "version": version, "rows": rows, "best_scale": best["scale"],
+            "gain_at_best": best["PDMS"] - unscaled["PDMS"] if unscaled else None}
+
+
+def plot_sweep(results: Sequence[dict], path: str | Path) -> Path:
+    """PDMS, NC and EP against the scale: one colour per planner, one line style per scene source."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    planners = list(dict.fromkeys(result["planner"] for result in results))
+    sources = list(dict.fromkeys(result["scenes"] for result in results))
+    colours = plt.cm.tab10.colors
+    styles = ("-", "--", ":", "-.")
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    for result in results:
+        colour = colours[planners.index(result["planner"]) % len(colours)]
+        style = styles[sources.index(result["scenes"]) % len(styles)]
+        scales = [row["scale"] for row in result["rows"]]
+        for axis, name in zip(axes, ("PDMS", "NC", "EP")):
+            axis.plot(scales, [100 * row[name] for row in result["rows"]], marker="o", ms=3, ls=style, color=colour,
+                      label=f"{'/'.join(Path(result['planner']).parts[-3:-1])} on {result['scenes']}")
+    for axis, name in zip(axes, ("PDMS", "NC", "EP")):
+        axis.axvline(1.0, color="grey", lw=0.8, ls=":")
+        axis.set(xlabel="speed scale of the plan", ylabel=f"{name} %", title=name)
+        axis.grid(alpha=0.3)
+    axes[0].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequence[float], out: str, limit: int | None = None) -> dict:
+    """Every planner on every scene source; `<out>` (JSON) and the plot beside it (`.png`)."""
+    results = [speed_scale_sweep(planner, source, scales, limit) for planner in planners for source in scenes]
+    summary = {"sweeps": results}
+    write_json(Path(out), summary)
+    plot_sweep(results, Path(out).with_suffix(".png"))
+    return summary
