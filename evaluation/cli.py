@@ -101,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("speed-scale", help="PDMS of saved planners' plans driven slower or faster (positions x s): how much caution buys")
     p.add_argument("planners", nargs="+", help="saved planner folders")
     p.add_argument("--scenes", nargs="+", default=["synthetic-val"], help="scene sources (e.g. synthetic-val synthetic-train)")
-    p.add_argument("--scales", default="0.7,0.8,0.85,0.9,0.95,1.0,1.05,1.1", help="comma-separated speed scales")
+    p.add_argument("--scales", default=None, help="comma-separated speed scales (default 0.7 to 1.1)")
+    p.add_argument("--choose-on", default=None, metavar="SOURCE", help="also: the scale best on this source, measured on the others")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenes of each source")
     p.add_argument("--out", default="results/speed_scale.json", help="JSON (the plot is written beside it as .png)")
 
@@ -199,14 +200,17 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({k: result[k] for k in ("scenes", "seeds", "pdms", "decisive_wins")}))
         return 0
     if args.command == "speed-scale":
-        from evaluation.speed_scale import run_speed_scale
+        from evaluation.speed_scale import SCALES, run_speed_scale
 
         try:
-            scales = [float(v) for v in args.scales.split(",")]
+            scales = SCALES if args.scales is None else [float(v) for v in args.scales.split(",")]
         except ValueError:
             parser.error(f"--scales must be comma-separated numbers, got {args.scales!r}")
-        for sweep in run_speed_scale(args.planners, args.scenes, scales, args.out, args.limit)["sweeps"]:
+        result = run_speed_scale(args.planners, args.scenes, scales, args.out, args.limit, args.choose_on)
+        for sweep in result["sweeps"]:
             print(json.dumps({k: sweep[k] for k in ("planner", "scenes", "n", "best_scale", "gain_at_best")}))
+        for row in result.get("calibrated", []):
+            print(json.dumps({"calibrated_on": args.choose_on, **row}))
         return 0
     if args.command == "benchmark":
         from evaluation.benchmark import run_benchmark

@@ -36,14 +36,16 @@ def scaled_plans(plans: np.ndarray, scale: float) -> np.ndarray:
     return out
 
 
-def speed_scale_sweep(planner: str, scenes: str = "synthetic-val", scales: Sequence[float] = SCALES, limit: int | None = None,
-                      version: str = "v1") -> dict:
-    """Mean sub-scores of the planner's noise-free plans at each scale, and the best scale."""
-    if not scales:
-        raise ValueError("give at least one speed scale")
+def _source(scenes: str, limit: int | None) -> tuple[list, dict]:
+    """(cache entries, stacked observations) of a scene source, built once for every planner."""
     cache = scene_cache(scenes, OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
-    plans = DiffusionPlanner.load(planner).plan_in_batches(stack_observations([e.observation for e in entries]))
+    return entries, stack_observations([e.observation for e in entries])
+
+
+def _sweep(planner: str, scenes: str, source: tuple[list, dict], scales: Sequence[float], version: str) -> dict:
+    entries, obs = source
+    plans = DiffusionPlanner.load(planner).plan_in_batches(obs)
     rows = []
     for scale in scales:
         results = score_many([(e.cache, p[None]) for e, p in zip(entries, scaled_plans(plans, float(scale)))], version)
@@ -52,6 +54,23 @@ def speed_scale_sweep(planner: str, scenes: str = "synthetic-val", scales: Seque
     unscaled = next((row for row in rows if row["scale"] == 1.0), None)
     return {"planner": planner, "scenes": scenes, "n": len(entries), "version": version, "rows": rows, "best_scale": best["scale"],
             "gain_at_best": best["PDMS"] - unscaled["PDMS"] if unscaled else None}
+
+
+def calibrated(sweeps: Sequence[dict], choose_on: str) -> list[dict]:
+    """Per planner: the scale best on `choose_on` applied to its other sources, and its PDMS gain there
+    over the unscaled plans (a one-number calibration fitted on one split, measured on another)."""
+    chosen = {s["planner"]: s["best_scale"] for s in sweeps if s["scenes"] == choose_on}
+    out = []
+    for sweep in sweeps:
+        if sweep["scenes"] == choose_on or sweep["planner"] not in chosen:
+            continue
+        rows = {row["scale"]: row for row in sweep["rows"]}
+        if 1.0 not in rows:
+            raise ValueError("a calibration is measured against the unscaled plans: include the scale 1.0")
+        scale = chosen[sweep["planner"]]
+        out.append({"planner": sweep["planner"], "scenes": sweep["scenes"], "scale": scale, "PDMS": rows[scale]["PDMS"],
+                    "gain": rows[scale]["PDMS"] - rows[1.0]["PDMS"], "NC_gain": rows[scale]["NC"] - rows[1.0]["NC"]})
+    return out
 
 
 def plot_sweep(results: Sequence[dict], path: str | Path) -> Path:
@@ -86,10 +105,19 @@ def plot_sweep(results: Sequence[dict], path: str | Path) -> Path:
     return path
 
 
-def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequence[float], out: str, limit: int | None = None) -> dict:
-    """Every planner on every scene source; `<out>` (JSON) and the plot beside it (`.png`)."""
-    results = [speed_scale_sweep(planner, source, scales, limit) for planner in planners for source in scenes]
-    summary = {"sweeps": results}
+def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequence[float] = SCALES, out: str = "results/speed_scale.json",
+                    limit: int | None = None, choose_on: str | None = None) -> dict:
+    """Every planner on every scene source; with `choose_on` (one of `scenes`) also the calibration
+    chosen there and measured on the others; `<out>` (JSON) and the plot beside it (`.png`)."""
+    if not scales:
+        raise ValueError("give at least one speed scale")
+    if choose_on is not None and choose_on not in scenes:
+        raise ValueError(f"--choose-on {choose_on!r} must be one of the scene sources {list(scenes)}")
+    sweeps = []
+    for source_name in scenes:
+        source = _source(source_name, limit)
+        sweeps += [_sweep(planner, source_name, source, scales, "v1") for planner in planners]
+    summary = {"sweeps": sweeps, **({"calibrated": calibrated(sweeps, choose_on), "choose_on": choose_on} if choose_on else {})}
     write_json(Path(out), summary)
-    plot_sweep(results, Path(out).with_suffix(".png"))
+    plot_sweep(sweeps, Path(out).with_suffix(".png"))
     return summary

@@ -193,14 +193,22 @@ def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json
 
     make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "fast")
     out = tmp_path / "sweep.json"
-    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--scales", "0.5,1.0,1.2", "--limit", "6",
-                 "--out", str(out)]) == 0
-    sweep = json.loads(out.read_text())["sweeps"][0]
-    assert [row["scale"] for row in sweep["rows"]] == [0.5, 1.0, 1.2] and sweep["n"] == 6
+    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "synthetic-val", "--scales", "0.5,1.0,1.2",
+                 "--limit", "6", "--choose-on", "synthetic-mini", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    mini, val = result["sweeps"]
+    assert [row["scale"] for row in mini["rows"]] == [0.5, 1.0, 1.2] and mini["n"] == 6 and val["scenes"] == "synthetic-val"
     own = evaluate_planner(DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6))
-    assert sweep["rows"][1]["PDMS"] == pytest.approx(own["PDMS"]) and sweep["rows"][1]["NC"] == pytest.approx(own["NC"])
-    best = max(sweep["rows"], key=lambda row: row["PDMS"])
-    assert sweep["best_scale"] == best["scale"] and sweep["gain_at_best"] == pytest.approx(best["PDMS"] - own["PDMS"])
+    assert mini["rows"][1]["PDMS"] == pytest.approx(own["PDMS"]) and mini["rows"][1]["NC"] == pytest.approx(own["NC"])
+    best = max(mini["rows"], key=lambda row: row["PDMS"])
+    assert mini["best_scale"] == best["scale"] and mini["gain_at_best"] == pytest.approx(best["PDMS"] - own["PDMS"])
+    # the calibration: the scale chosen on mini, measured on val against val's unscaled plans
+    (row,) = result["calibrated"]
+    on_val = {r["scale"]: r for r in val["rows"]}
+    assert row["scenes"] == "synthetic-val" and row["scale"] == mini["best_scale"]
+    assert row["gain"] == pytest.approx(on_val[row["scale"]]["PDMS"] - on_val[1.0]["PDMS"])
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit):
         main(["speed-scale", str(tmp_path / "fast"), "--scales", "0.9,fast"])
+    with pytest.raises(ValueError, match="choose-on"):
+        main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--choose-on", "synthetic-val", "--out", str(out)])
