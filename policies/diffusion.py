@@ -24,6 +24,15 @@ def denormalize_trajectory(x: torch.Tensor) -> torch.Tensor:
     return (x + 1.0) * 0.5 * TRAJ_RANGE.to(x) + TRAJ_LOW.to(x)
 
 
+def scale_positions(x: torch.Tensor, scale: torch.Tensor | float) -> torch.Tensor:
+    """x [..., 8, 3] normalised with the plan's positions (x, y in metres, the ego at the origin)
+    multiplied by `scale`, headings kept: the plan shrunk toward the ego (s < 1, slower) or
+    stretched, as `navplan speed-scale` scales plans; s x_n + (s - 1)(1 + 2 low / range) per
+    channel, so that s = 1 gives x bit for bit."""
+    shift = 1.0 + 2.0 * TRAJ_LOW[:2].to(x) / TRAJ_RANGE[:2].to(x)
+    return torch.cat([scale * x[..., :2] + (scale - 1.0) * shift, x[..., 2:]], dim=-1)
+
+
 def cosine_alphas_cumprod(steps: int = 100, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
     """iDDPM's cosine schedule: alpha-bar [steps] (float64), betas clipped at 0.999."""
     t = torch.arange(steps + 1, dtype=torch.float64) / steps

@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from envs.constants import PLAN_POSES
+from policies.diffusion import scale_positions
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,10 @@ class DiTConfig:
     """Sinusoidal width of the conditioning timestep (diffusers Timesteps(256))."""
     train_steps: int = 100
     inference_steps: int = 5
+    speed_scale: bool = False
+    """A learnt common scale s = exp(log_s) of the plan's positions (headings kept; `scale_positions`),
+    applied to the last denoising step's mean (log_s = 0: the plan as denoised). Not in ReCogDrive's
+    head and untouched by IL (its loss never runs the chain); RL can learn it (`RLConfig.speed_scale_lr`)."""
 
     def __post_init__(self):
         if self.width % self.heads or (self.width // self.heads) % 2:
@@ -164,6 +169,12 @@ class DiTHead(nn.Module):
         nn.init.zeros_(self.final_modulation[1].bias)
         self.final_linear = nn.Linear(w, config.decision_dim)
         self.action_head = Mlp(config.decision_dim, config.mlp_hidden, 3)
+        self.speed_log_scale = nn.Parameter(torch.zeros(())) if config.speed_scale else None
+
+    def scale_speed(self, x: torch.Tensor) -> torch.Tensor:
+        """The last step's mean x [B, 8, 3] (normalised) with its positions scaled by the learnt speed
+        scale (`scale_positions`; exactly x when the head has none or it is 1)."""
+        return x if self.speed_log_scale is None else scale_positions(x, self.speed_log_scale.exp())
 
     def condition(self, tokens: torch.Tensor, status: torch.Tensor, history: torch.Tensor) -> dict[str, torch.Tensor]:
         """What stays fixed along a denoising chain: projected tokens [B, L, w], their mean, the

@@ -147,6 +147,8 @@ class DiffusionPlanner(nn.Module, Policy):
         for k, (t, a, a_prev, sigma) in enumerate(parameters):
             eps, decision = self.head(x, torch.full((b,), float(t), device=device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
+            if k == len(parameters) - 1:
+                mean = self.head.scale_speed(mean)
             if eta == 0 and explore_std > 0 and k >= first_noisy:
                 std = explore_std
                 noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
@@ -183,6 +185,8 @@ class DiffusionPlanner(nn.Module, Policy):
             x = chain[:, k]
             eps, _ = self.head(x, torch.full((b,), float(t), device=x.device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
+            if k == len(parameters) - 1:
+                mean = self.head.scale_speed(mean)
             if eta > 0:
                 out.append(gaussian_log_prob(chain[:, k + 1], mean, max(sigma, std_floor)))
             else:
@@ -219,6 +223,18 @@ class DiffusionPlanner(nn.Module, Policy):
             out = self.sample(cond, eta=0.0)
         return {"backbone": cond["backbone_pooled"].cpu().numpy(), "decision": out["decision"].cpu().numpy(),
                 "plans": out["plans"].double().cpu().numpy()}
+
+    def with_speed_scale(self) -> "DiffusionPlanner":
+        """This planner with a learnt speed scale in its head (`DiTConfig.speed_scale`), starting at 1:
+        the same plans, one more head parameter; itself if it has one already."""
+        if self.head.speed_log_scale is not None:
+            return self
+        config = dataclasses.replace(self.config, head_overrides={**self.config.head_overrides, "speed_scale": True})
+        planner = type(self)(config).to(self.alphas_cumprod.device)
+        missing, unexpected = planner.load_state_dict(self.state_dict(), strict=False)
+        assert missing == ["head.speed_log_scale"] and not unexpected, (missing, unexpected)
+        planner.train(self.training)
+        return planner
 
     def trainable_parameters(self):
         return [p for p in self.parameters() if p.requires_grad]

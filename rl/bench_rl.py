@@ -84,7 +84,8 @@ def run(branch: str, seed: int, test) -> dict:
     rl = refine(rl_config)
     # the RL checkpoint with the best val PDMS among its evaluations (the IL start is not a candidate)
     rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test)
-    row = {"bench": "rl", "branch": branch, "seed": seed, "recipe": RECIPE, "options": OPTIONS, "rl_steps": RL_STEPS, "best_step": rl["best_step"]}
+    row = {"bench": "rl", "branch": branch, "seed": seed, "recipe": RECIPE, "options": OPTIONS, "rl_steps": RL_STEPS, "best_step": rl["best_step"],
+           **({"speed_scale": round(rl["speed_scale"], 4)} if "speed_scale" in rl else {})}  # a learnt scale (`speed_scale_lr`) of the best checkpoint
     for key in il_scores:
         row[f"{key}_il"], row[f"{key}_rl"] = round(100 * il_scores[key], 2), round(100 * rl_scores[key], 2)
     # wall_s: IL + RL training time as each run measured it (a finished run found in OUT keeps its own figures)

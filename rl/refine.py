@@ -28,7 +28,12 @@ from envs.atomic import write_json
 from envs.scene_cache import scene_cache
 from policies.branches import OBSERVATION
 from policies.checkpoint import load_checkpoint, save_checkpoint
-from policies.diffusion import exploration_log_prob, smooth_noise_factor
+from policies.diffusion import (
+    denormalize_trajectory,
+    exploration_log_prob,
+    scale_positions,
+    smooth_noise_factor,
+)
 from policies.planner import DiffusionPlanner
 from rl.actor import DiffusionActor
 from rl.data import demonstrations, evaluate_planner, observation_of
@@ -78,6 +83,13 @@ class RLConfig:
     awr_temperature: float = 1.0
     """DAWR's T on group-normalised advantages (only with objective "dawr")."""
     lr: float = 1e-4
+    speed_scale_lr: float = 0.0
+    """> 0: the head gains a learnt common scale of its plans' positions (`DiTConfig.speed_scale`,
+    starting at 1; the slowdown `navplan speed-scale` sweeps), trained at this lr (following `lr`'s
+    schedule), BC's reference driven at it; 0: the head as IL left it (ReCogDrive's has no such
+    scale). One number for every scene, so a step's 256 samples all speak to it: at 1e-2 it falls
+    to 0.79-0.92 in 150 steps and raises test PDMS by 2.0-4.5 points, through NC, but the slowdown
+    costs v2 history comfort (HC) 3.8-15.5 points, over the issue's 1-point cap (README)."""
     optimizer: str = "adamw"
     """"adamw" (ReCogDrive) or "sgd" (momentum 0.9): Adam moves every weight by about lr whatever its
     gradient, a random walk of the whole head when the policy gradient is mostly noise; SGD moves
@@ -210,10 +222,13 @@ def set_advantages(data: TensorDictBase, config: RLConfig) -> None:
 
 
 @torch.no_grad()
-def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: list[str], config: RLConfig, step: int) -> None:
+def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: list[str], config: RLConfig, step: int,
+                      speed_scale: Optional[torch.Tensor] = None) -> None:
     """`ref_chain`, `ref_action` and `bc_mask` on each group's first row: the frozen IL policy's chain
     for that scene (sampled with this run's exploration, or its noise-free chain), its noise drawn
-    from (seed, step) so a resumed run draws the same."""
+    from (seed, step) so a resumed run draws the same; with a learnt `speed_scale` (log) its plan is
+    driven at that scale: BC keeps the head's plans near IL's, not the scale near 1, which it would
+    otherwise undo by lengthening every plan (the reward alone says how slow is too slow)."""
     leaders = torch.zeros(len(data), dtype=torch.bool)
     leaders[:: config.group_size] = True
     sampled = config.bc_reference == "sample"
@@ -222,10 +237,15 @@ def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: l
                            noise_clip=config.noise_clip, explore_std=config.sample_std_floor if config.sample_eta == 0 and sampled else 0.0,
                            explore_length=config.sample_smoothness, explore_steps=config.explore_steps,
                            explore_speed_std=config.sample_speed_std if sampled else 0.0)
+    chain, plans = ref["chain"], ref["plans"]
+    if speed_scale is not None:  # relative to the scale the frozen IL policy drives at (none: 1)
+        own = reference.head.speed_log_scale
+        chain[:, -1] = scale_positions(chain[:, -1], (speed_scale - (0.0 if own is None else own)).exp())
+        plans = denormalize_trajectory(chain[:, -1].clamp(-1.0, 1.0))
     ref_chain = torch.zeros_like(data["chain"])
-    ref_chain[leaders] = ref["chain"]
+    ref_chain[leaders] = chain
     ref_action = torch.zeros_like(data["action"])
-    ref_action[leaders] = ref["plans"].to(ref_action)
+    ref_action[leaders] = plans.to(ref_action)
     data.set("ref_chain", ref_chain)
     data.set("ref_action", ref_action)
     data.set("bc_mask", leaders.float())
@@ -236,6 +256,8 @@ def refine(config: RLConfig) -> dict:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     planner = DiffusionPlanner.load(config.init)
+    if config.speed_scale_lr > 0:
+        planner = planner.with_speed_scale()
     planner.backbone.freeze()
     reference = copy.deepcopy(planner).eval()  # the frozen IL policy: BC target
     for p in reference.parameters():
@@ -243,10 +265,17 @@ def refine(config: RLConfig) -> dict:
     trainable = planner.trainable_parameters()
     assert not any(p.requires_grad for p in planner.backbone.parameters()), "the backbone must stay frozen during RL"
     assert {id(p) for p in trainable} <= {id(p) for p in planner.head.parameters()}
+    speed_scale = planner.head.speed_log_scale
+    if speed_scale is not None and config.speed_scale_lr == 0:  # a scale the init planner learnt stays as it is
+        speed_scale.requires_grad_(False)
+        trainable = planner.trainable_parameters()
+    groups = [{"params": [p for p in trainable if p is not speed_scale], "lr_factor": 1.0}]
+    if config.speed_scale_lr > 0:  # no weight decay: it would pull the scale toward 1, a prior nothing asked for
+        groups.append({"params": [speed_scale], "lr_factor": config.speed_scale_lr / config.lr, "weight_decay": 0.0})
     if config.optimizer == "adamw":
-        optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
+        optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
     else:
-        optimizer = torch.optim.SGD(trainable, lr=config.lr, momentum=0.9, weight_decay=config.weight_decay)
+        optimizer = torch.optim.SGD(groups, lr=config.lr, momentum=0.9, weight_decay=config.weight_decay)
     start, best = 0, {"PDMS": -1.0, "step": -1}
     averaged = copy.deepcopy(planner).eval() if config.ema_decay else None
     evaluated = averaged if averaged is not None else planner  # what is scored on val and saved as best
@@ -303,9 +332,9 @@ def refine(config: RLConfig) -> dict:
         data = buffer[:]
         buffer.empty()
         set_advantages(data, config)
-        set_bc_references(data, reference, actor.in_keys, config, step)
+        set_bc_references(data, reference, actor.in_keys, config, step, speed_scale if config.speed_scale_lr > 0 else None)
         for group in optimizer.param_groups:
-            group["lr"] = lr_at(step, config)
+            group["lr"] = lr_at(step, config) * group.get("lr_factor", 1.0)  # a checkpoint from before the factor: 1
         if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
             losses = loss_module(data, torch.Generator().manual_seed(config.seed * 9_000_011 + step))
         else:
@@ -336,6 +365,7 @@ def refine(config: RLConfig) -> dict:
                   **({"reward_deterministic": data["next", "reward"].reshape(-1, config.group_size)[:, 0].mean().item()}
                      if config.baseline == "deterministic" else {}),
                   "grad_norm": float(grad_norm), "lr": lr_at(step - 1, config),
+                  **({"speed_scale": evaluated.head.speed_log_scale.exp().item()} if speed_scale is not None else {}),
                   **{k: v.item() for k, v in losses.items()},
                   **{f"train_{name}": data["next", name].mean().item() for name in SCORE_NAMES if ("next", name) in data.keys(True)}}
         if step % config.eval_every == 0 or step == config.steps:
@@ -358,6 +388,8 @@ def refine(config: RLConfig) -> dict:
         collector.shutdown()
     bar.close()
     log.close()
+    if speed_scale is not None and (out / "best").exists():  # the scale of the planner saved as best
+        summary["speed_scale"] = DiffusionPlanner.load(out / "best").head.speed_log_scale.exp().item()
     summary.update({"best_val": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": wall,
                     "plans_per_s": (step - start) * frames / wall if wall > 0 else float("nan"),
                     "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan")})

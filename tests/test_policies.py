@@ -93,6 +93,23 @@ def test_save_and_load_give_identical_plans(batch, tmp_path):
         DiffusionPlanner.load(tmp_path / "nothing")
 
 
+def test_a_learnt_speed_scale_starts_as_the_plan_and_scales_only_how_far_it_goes(batch, tmp_path):
+    planner = make_branch("fast")
+    with torch.no_grad():
+        for p in planner.head.parameters():
+            p.add_(torch.randn_like(p) * 0.01)
+    scaled = planner.with_speed_scale()
+    assert scaled.with_speed_scale() is scaled and scaled.config.dit_config().speed_scale
+    assert np.array_equal(scaled.plan(batch), planner.plan(batch))  # at scale 1: bit for bit
+    with torch.no_grad():
+        scaled.head.speed_log_scale.fill_(np.log(0.8))
+    before, after = planner.plan(batch), scaled.plan(batch)
+    np.testing.assert_allclose(after[..., :2], 0.8 * before[..., :2], rtol=1e-5, atol=1e-4)  # shrunk toward the ego: inside the clamp
+    np.testing.assert_allclose(after[..., 2], before[..., 2], atol=1e-5)  # headings kept
+    scaled.save(tmp_path / "scaled")
+    assert np.array_equal(DiffusionPlanner.load(tmp_path / "scaled").plan(batch), after)
+
+
 def test_constant_velocity_equals_navsims_agent_on_the_reference_vectors():
     policy = ConstantVelocityPolicy()
     checked = 0

@@ -128,6 +128,36 @@ def test_an_rl_step_around_the_evaluated_plan_changes_the_head(il_planner, tmp_p
     torch.testing.assert_close(state["ema"][key], saved[key])
 
 
+def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_planner, tmp_path):
+    import csv
+
+    from tensordict import TensorDict
+
+    from policies.planner import DiffusionPlanner
+    from rl.refine import set_bc_references
+
+    summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
+                              out=str(tmp_path / "rl"), progress=False, threads=1, objective="plan", sample_eta=0.0, explore_steps=1,
+                              sample_std_floor=0.03, sample_speed_std=0.15, baseline="deterministic", speed_scale_lr=0.05))
+    state = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)
+    assert state["model"]["head.speed_log_scale"].item() != 0.0
+    logged = [float(r["speed_scale"]) for r in csv.DictReader((tmp_path / "rl" / "log.csv").open()) if r.get("speed_scale")]
+    assert len(logged) == 2 and logged[-1] == pytest.approx(math.exp(state["model"]["head.speed_log_scale"].item()))
+    best = DiffusionPlanner.load(tmp_path / "rl" / "best")
+    assert summary["speed_scale"] == pytest.approx(best.head.speed_log_scale.exp().item())
+    # BC's reference: the frozen IL planner's plan, driven at the scale the head has learnt
+    reference = DiffusionPlanner.load(il_planner).eval()
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 2), progress=False)
+    keys = [k for k in obs.keys() if k not in ("target", "scene_index")]
+    data = TensorDict({**{k: obs[k] for k in keys}, "chain": torch.zeros(2, 6, 8, 3), "action": torch.zeros(2, 8, 3)}, batch_size=[2])
+    config = RLConfig(init=str(il_planner), group_size=1, bc_reference="deterministic")
+    set_bc_references(data, reference, keys, config, step=0)
+    plain = data["ref_action"].clone()
+    set_bc_references(data, reference, keys, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
+    torch.testing.assert_close(data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(data["ref_action"][..., 2], plain[..., 2])
+
+
 def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_better_sample():
     from tensordict import TensorDict
 
