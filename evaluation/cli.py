@@ -104,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scales", default=None, help="comma-separated speed scales (default 0.7 to 1.1)")
     p.add_argument("--choose-on", default=None, metavar="SOURCE", help="also: the scale best on this source, measured on the others")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenes of each source")
+    p.add_argument("--v2", action="store_true", help="also score v2: each row gains HC (history comfort) and EPDMS")
     p.add_argument("--out", default="results/speed_scale.json", help="JSON (the plot is written beside it as .png)")
 
     from rl.config_cli import add_config_arguments
@@ -206,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
             scales = SCALES if args.scales is None else [float(v) for v in args.scales.split(",")]
         except ValueError:
             parser.error(f"--scales must be comma-separated numbers, got {args.scales!r}")
-        result = run_speed_scale(args.planners, args.scenes, scales, args.out, args.limit, args.choose_on)
+        result = run_speed_scale(args.planners, args.scenes, scales, args.out, args.limit, args.choose_on, args.v2)
         for sweep in result["sweeps"]:
             print(json.dumps({k: sweep[k] for k in ("planner", "scenes", "n", "best_scale", "gain_at_best")}))
         for row in result.get("calibrated", []):

@@ -25,6 +25,8 @@ from policies.planner import DiffusionPlanner
 
 SCALES = (0.7, 0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1)
 SCORES = ("PDMS", "NC", "DAC", "EP", "TTC", "C")
+V2_SCORES = ("HC", "EPDMS")
+"""With `v2`: what a slowdown costs outside PDMS (history comfort: the logged past joined to the rollout)."""
 
 
 def scaled_plans(plans: np.ndarray, scale: float) -> np.ndarray:
@@ -43,17 +45,22 @@ def _source(scenes: str, limit: int | None) -> tuple[list, dict]:
     return entries, stack_observations([e.observation for e in entries])
 
 
-def _sweep(planner: str, scenes: str, source: tuple[list, dict], scales: Sequence[float], version: str) -> dict:
+def _sweep(planner: str, scenes: str, source: tuple[list, dict], scales: Sequence[float], v2: bool = False) -> dict:
     entries, obs = source
     plans = DiffusionPlanner.load(planner).plan_in_batches(obs)
     rows = []
     for scale in scales:
-        results = score_many([(e.cache, p[None]) for e, p in zip(entries, scaled_plans(plans, float(scale)))], version)
-        rows.append({"scale": float(scale), **{name: float(np.mean([getattr(r, name)[0] for r in results])) for name in SCORES}})
+        groups = [(e.cache, p[None]) for e, p in zip(entries, scaled_plans(plans, float(scale)))]
+        row = {"scale": float(scale), **_means(score_many(groups, "v1"), SCORES)}
+        rows.append({**row, **_means(score_many(groups, "v2"), V2_SCORES)} if v2 else row)
     best = max(rows, key=lambda row: row["PDMS"])
     unscaled = next((row for row in rows if row["scale"] == 1.0), None)
-    return {"planner": planner, "scenes": scenes, "n": len(entries), "version": version, "rows": rows, "best_scale": best["scale"],
+    return {"planner": planner, "scenes": scenes, "n": len(entries), "version": "v1", "rows": rows, "best_scale": best["scale"],
             "gain_at_best": best["PDMS"] - unscaled["PDMS"] if unscaled else None}
+
+
+def _means(results: Sequence, names: Sequence[str]) -> dict[str, float]:
+    return {name: float(np.mean([getattr(r, name)[0] for r in results])) for name in names}
 
 
 def calibrated(sweeps: Sequence[dict], choose_on: str) -> list[dict]:
@@ -106,9 +113,10 @@ def plot_sweep(results: Sequence[dict], path: str | Path) -> Path:
 
 
 def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequence[float] = SCALES, out: str = "results/speed_scale.json",
-                    limit: int | None = None, choose_on: str | None = None) -> dict:
+                    limit: int | None = None, choose_on: str | None = None, v2: bool = False) -> dict:
     """Every planner on every scene source; with `choose_on` (one of `scenes`) also the calibration
-    chosen there and measured on the others; `<out>` (JSON) and the plot beside it (`.png`)."""
+    chosen there and measured on the others; with `v2` each row also holds v2's HC and EPDMS;
+    `<out>` (JSON) and the plot beside it (`.png`)."""
     if not scales:
         raise ValueError("give at least one speed scale")
     if choose_on is not None and choose_on not in scenes:
@@ -116,7 +124,7 @@ def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequ
     sweeps = []
     for source_name in scenes:
         source = _source(source_name, limit)
-        sweeps += [_sweep(planner, source_name, source, scales, "v1") for planner in planners]
+        sweeps += [_sweep(planner, source_name, source, scales, v2) for planner in planners]
     summary = {"sweeps": sweeps, **({"calibrated": calibrated(sweeps, choose_on), "choose_on": choose_on} if choose_on else {})}
     write_json(Path(out), summary)
     plot_sweep(sweeps, Path(out).with_suffix(".png"))

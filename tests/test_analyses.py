@@ -208,6 +208,14 @@ def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json
     assert row["scenes"] == "synthetic-val" and row["scale"] == mini["best_scale"]
     assert row["gain"] == pytest.approx(on_val[row["scale"]]["PDMS"] - on_val[1.0]["PDMS"])
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "HC" not in mini["rows"][1]
+    # --v2: what the slowdown costs in history comfort, the planner's own v2 score at scale 1
+    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--scales", "1.0", "--limit", "6", "--v2",
+                 "--out", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["sweeps"][0]["rows"]
+    own_v2 = evaluate_planner(DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6), "v2")
+    assert row["HC"] == pytest.approx(own_v2["HC"]) and row["EPDMS"] == pytest.approx(own_v2["EPDMS"])
+    assert row["PDMS"] == pytest.approx(own["PDMS"])  # the v1 columns stay v1
     with pytest.raises(SystemExit):
         main(["speed-scale", str(tmp_path / "fast"), "--scales", "0.9,fast"])
     with pytest.raises(ValueError, match="choose-on"):
