@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--choose-on", default=None, metavar="SOURCE", help="also: the scale best on this source, measured on the others")
     p.add_argument("--limit", type=int, default=None, help="only the first N scenes of each source")
     p.add_argument("--v2", action="store_true", help="also score v2: each row gains HC (history comfort) and EPDMS")
+    p.add_argument("--decel-limit", type=float, default=0.0, metavar="M_S2",
+                   help="ease the change of pace in within this many m/s² (the plan never brakes harder than it did); 0: positions x s")
     p.add_argument("--out", default="results/speed_scale.json", help="JSON (the plot is written beside it as .png)")
 
     from rl.config_cli import add_config_arguments
@@ -207,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
             scales = SCALES if args.scales is None else [float(v) for v in args.scales.split(",")]
         except ValueError:
             parser.error(f"--scales must be comma-separated numbers, got {args.scales!r}")
-        result = run_speed_scale(args.planners, args.scenes, scales, args.out, args.limit, args.choose_on, args.v2)
+        result = run_speed_scale(args.planners, args.scenes, scales, args.out, args.limit, args.choose_on, args.v2, args.decel_limit)
         for sweep in result["sweeps"]:
             print(json.dumps({k: sweep[k] for k in ("planner", "scenes", "n", "best_scale", "gain_at_best")}))
         for row in result.get("calibrated", []):

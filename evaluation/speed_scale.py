@@ -6,7 +6,9 @@ lead will brake, when the pedestrian behind the parked cars steps out) and the o
 not. On scenes the planner never imitated it scores higher a little slower, and this one-parameter
 sweep measures by how much: a floor on what RL on PDMS can find, and the direction it should take.
 On the planner's own training scenes the curve is flatter (it has learnt their hidden futures),
-which is why the `evaluated-plan` RL recipe trains on `synthetic-rl`.
+which is why the `evaluated-plan` RL recipe trains on `synthetic-rl`. With `decel_limit` the
+slowdown is eased in (`comfort_scaled_plans`): scaling every position brakes at once, which NAVSIM's
+LQR turns into decelerations past nuPlan's comfort bound (v2 HC, `--v2`), where the eased one keeps it.
 """
 
 from __future__ import annotations
@@ -15,12 +17,14 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import torch
 
 from envs.atomic import atomic_path, write_json
 from envs.scene_cache import scene_cache
 from envs.scoring.scorer import score_many
 from policies.base import stack_observations
 from policies.branches import OBSERVATION
+from policies.diffusion import comfort_scaled_plans
 from policies.planner import DiffusionPlanner
 
 SCALES = (0.7, 0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1)
@@ -29,10 +33,19 @@ V2_SCORES = ("HC", "EPDMS")
 """With `v2`: what a slowdown costs outside PDMS (history comfort: the logged past joined to the rollout)."""
 
 
-def scaled_plans(plans: np.ndarray, scale: float) -> np.ndarray:
-    """[N, 8, 3] plans with x, y multiplied by `scale` (the ego sits at the origin); headings kept."""
+def scaled_plans(plans: np.ndarray, scale: float, ego_speed: np.ndarray | None = None, decel_limit: float = 0.0) -> np.ndarray:
+    """[N, 8, 3] plans with x, y multiplied by `scale` (the ego sits at the origin), headings kept; or,
+    with `decel_limit` > 0, driven along their path at `scale` times their pace, the change eased in
+    within `decel_limit` m/s² of the ego's speed [N] (`policies.diffusion.comfort_scaled_plans`, the
+    eased scale a head can learn)."""
     if not np.isfinite(scale) or scale < 0:
         raise ValueError(f"speed scale must be a finite number >= 0, got {scale!r}")
+    if decel_limit > 0:
+        if ego_speed is None:
+            raise ValueError("an eased speed scale starts from the ego's speed: give ego_speed")
+        eased = comfort_scaled_plans(torch.as_tensor(np.asarray(plans, dtype=np.float64)), scale, torch.as_tensor(ego_speed, dtype=torch.float64),
+                                     decel_limit)
+        return eased.numpy()
     out = np.array(plans, dtype=np.float64, copy=True)
     out[..., :2] *= scale
     return out
@@ -45,17 +58,19 @@ def _source(scenes: str, limit: int | None) -> tuple[list, dict]:
     return entries, stack_observations([e.observation for e in entries])
 
 
-def _sweep(planner: str, scenes: str, source: tuple[list, dict], scales: Sequence[float], v2: bool = False) -> dict:
+def _sweep(planner: str, scenes: str, source: tuple[list, dict], scales: Sequence[float], v2: bool = False,
+           decel_limit: float = 0.0) -> dict:
     entries, obs = source
     plans = DiffusionPlanner.load(planner).plan_in_batches(obs)
+    speeds = np.hypot(obs["ego_status"][:, 4], obs["ego_status"][:, 5])
     rows = []
     for scale in scales:
-        groups = [(e.cache, p[None]) for e, p in zip(entries, scaled_plans(plans, float(scale)))]
+        groups = [(e.cache, p[None]) for e, p in zip(entries, scaled_plans(plans, float(scale), speeds, decel_limit))]
         row = {"scale": float(scale), **_means(score_many(groups, "v1"), SCORES)}
         rows.append({**row, **_means(score_many(groups, "v2"), V2_SCORES)} if v2 else row)
     best = max(rows, key=lambda row: row["PDMS"])
     unscaled = next((row for row in rows if row["scale"] == 1.0), None)
-    return {"planner": planner, "scenes": scenes, "n": len(entries), "version": "v1", "rows": rows, "best_scale": best["scale"],
+    return {"planner": planner, "scenes": scenes, "n": len(entries), "version": "v1", "decel_limit": decel_limit, "rows": rows, "best_scale": best["scale"],
             "gain_at_best": best["PDMS"] - unscaled["PDMS"] if unscaled else None}
 
 
@@ -113,9 +128,10 @@ def plot_sweep(results: Sequence[dict], path: str | Path) -> Path:
 
 
 def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequence[float] = SCALES, out: str = "results/speed_scale.json",
-                    limit: int | None = None, choose_on: str | None = None, v2: bool = False) -> dict:
+                    limit: int | None = None, choose_on: str | None = None, v2: bool = False, decel_limit: float = 0.0) -> dict:
     """Every planner on every scene source; with `choose_on` (one of `scenes`) also the calibration
-    chosen there and measured on the others; with `v2` each row also holds v2's HC and EPDMS;
+    chosen there and measured on the others; with `v2` each row also holds v2's HC and EPDMS; with
+    `decel_limit` the scale is eased in (`scaled_plans`);
     `<out>` (JSON) and the plot beside it (`.png`)."""
     if not scales:
         raise ValueError("give at least one speed scale")
@@ -124,7 +140,7 @@ def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequ
     sweeps = []
     for source_name in scenes:
         source = _source(source_name, limit)
-        sweeps += [_sweep(planner, source_name, source, scales, v2) for planner in planners]
+        sweeps += [_sweep(planner, source_name, source, scales, v2, decel_limit) for planner in planners]
     summary = {"sweeps": sweeps, **({"calibrated": calibrated(sweeps, choose_on), "choose_on": choose_on} if choose_on else {})}
     write_json(Path(out), summary)
     plot_sweep(sweeps, Path(out).with_suffix(".png"))

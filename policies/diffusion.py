@@ -33,6 +33,44 @@ def scale_positions(x: torch.Tensor, scale: torch.Tensor | float) -> torch.Tenso
     return torch.cat([scale * x[..., :2] + (scale - 1.0) * shift, x[..., 2:]], dim=-1)
 
 
+PLAN_DT = 0.5  # s between the plan's poses
+
+
+def comfort_scaled_plans(plans: torch.Tensor, scale: torch.Tensor | float, ego_speed: torch.Tensor, decel_limit: float) -> torch.Tensor:
+    """plans [N, 8, 3] (metres, the ego at the origin) driven along the same path at `scale` times
+    their speed, with the change of pace eased: each 0.5 s segment's speed is s v_k clipped to within
+    `decel_limit` m/s² of the previous segment's new speed (the ego's `ego_speed` [N] before the
+    first), unless the plan itself changes speed faster there.
+
+    Why: scaling every position by s (`scale_positions`) brakes at once; NAVSIM's LQR tracker chases
+    the speed 1 s ahead, so a plan that already brakes hard is pushed past nuPlan's -4.05 m/s² comfort
+    bound and v2 history comfort (HC) fails. Eased this way, a plan never brakes (or speeds up) harder
+    than it did, and the slowdown sets in at most `decel_limit`. Differentiable in plans and s."""
+    n = plans.shape[0]
+    origin = plans.new_zeros(n, 1, 3)
+    points = torch.cat([origin, plans], dim=1)  # [N, 9, 3]; heading 0 at the ego
+    segment = torch.linalg.vector_norm(points[:, 1:, :2] - points[:, :-1, :2], dim=-1)  # [N, 8]
+    speed = segment / PLAN_DT
+    previous, paced = ego_speed.to(plans), []
+    for k in range(plans.shape[1]):  # the first segment's mean speed lies a quarter of a step past the ego's
+        room = decel_limit * (PLAN_DT / 2 if k == 0 else PLAN_DT)
+        low = torch.minimum(speed[:, k], previous - room)
+        high = torch.maximum(speed[:, k], previous + room)
+        previous = torch.maximum(torch.minimum(scale * speed[:, k], high), low)
+        paced.append(previous)
+    distance = torch.cumsum(torch.stack(paced, dim=1) * PLAN_DT, dim=1)  # [N, 8] arc length of each new pose
+    along = torch.cumsum(segment, dim=1)  # arc length of each old pose
+    index = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous()).clamp(max=plans.shape[1] - 1)
+    start = torch.gather(torch.cat([segment.new_zeros(n, 1), along], dim=1), 1, index)
+    length = torch.gather(segment, 1, index).clamp(min=1e-6)
+    fraction = ((distance - start) / length)[..., None]  # beyond 1 only past the path's end: extended straight
+    before = torch.gather(points, 1, index[..., None].expand(-1, -1, 3))
+    after = torch.gather(points, 1, (index + 1)[..., None].expand(-1, -1, 3))
+    xy = before[..., :2] + fraction * (after[..., :2] - before[..., :2])
+    heading = before[..., 2:] + fraction.clamp(max=1.0) * (after[..., 2:] - before[..., 2:])
+    return torch.cat([xy, heading], dim=-1)
+
+
 def cosine_alphas_cumprod(steps: int = 100, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
     """iDDPM's cosine schedule: alpha-bar [steps] (float64), betas clipped at 0.999."""
     t = torch.arange(steps + 1, dtype=torch.float64) / steps

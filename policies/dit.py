@@ -12,13 +12,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Optional
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from envs.constants import PLAN_POSES
-from policies.diffusion import scale_positions
+from policies.diffusion import (
+    comfort_scaled_plans,
+    denormalize_trajectory,
+    normalize_trajectory,
+    scale_positions,
+)
 
 
 @dataclass(frozen=True)
@@ -41,7 +47,12 @@ class DiTConfig:
     speed_scale: bool = False
     """A learnt common scale s = exp(log_s) of the plan's positions (headings kept; `scale_positions`),
     applied to the last denoising step's mean (log_s = 0: the plan as denoised). Not in ReCogDrive's
-    head and untouched by IL (its loss never runs the chain); RL can learn it (`RLConfig.speed_scale_lr`)."""
+    head and untouched by IL (its loss never runs the chain); RL can learn it (`RLConfig.speed_scale_lr`,
+    `speed_scale_std`)."""
+    speed_decel_limit: float = 0.0
+    """With `speed_scale`: 0 scales every position by s (braking at once); > 0 drives the same path at
+    s times its pace with the change eased in at most this many m/s² (`comfort_scaled_plans`), so a
+    slowdown does not push a braking plan past the comfort bounds v2's HC checks."""
 
     def __post_init__(self):
         if self.width % self.heads or (self.width // self.heads) % 2:
@@ -171,10 +182,17 @@ class DiTHead(nn.Module):
         self.action_head = Mlp(config.decision_dim, config.mlp_hidden, 3)
         self.speed_log_scale = nn.Parameter(torch.zeros(())) if config.speed_scale else None
 
-    def scale_speed(self, x: torch.Tensor) -> torch.Tensor:
-        """The last step's mean x [B, 8, 3] (normalised) with its positions scaled by the learnt speed
-        scale (`scale_positions`; exactly x when the head has none or it is 1)."""
-        return x if self.speed_log_scale is None else scale_positions(x, self.speed_log_scale.exp())
+    def scale_speed(self, x: torch.Tensor, cond: dict[str, torch.Tensor], log_offset: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """The last step's mean x [B, 8, 3] (normalised) driven at the learnt speed scale: positions
+        scaled (`scale_positions`; exactly x when the head has none or it is 1) or, with a
+        `speed_decel_limit`, the pace eased (`comfort_scaled_plans`, from `cond["ego_speed"]`);
+        `log_offset` [B] moves each plan's log-scale (RL's exploration of the scale)."""
+        if self.speed_log_scale is None:
+            if log_offset is not None:
+                raise ValueError("a speed-scale offset needs a head with a speed scale (DiTConfig.speed_scale)")
+            return x
+        log_scale = self.speed_log_scale if log_offset is None else self.speed_log_scale + log_offset
+        return drive_at(x, log_scale.exp(), cond["ego_speed"], self.config.speed_decel_limit)
 
     def condition(self, tokens: torch.Tensor, status: torch.Tensor, history: torch.Tensor) -> dict[str, torch.Tensor]:
         """What stays fixed along a denoising chain: projected tokens [B, L, w], their mean, the
@@ -198,6 +216,15 @@ class DiTHead(nn.Module):
         shift, scale = self.final_modulation(c).chunk(2, dim=-1)
         decision = self.final_linear(modulate(self.final_norm(tokens), shift, scale))
         return self.action_head(decision), decision
+
+
+def drive_at(x: torch.Tensor, scale: torch.Tensor | float, ego_speed: torch.Tensor, decel_limit: float) -> torch.Tensor:
+    """Normalised plans x [B, 8, 3] at `scale` (a number or one per plan [B]) times their speed:
+    every position scaled (decel_limit 0) or the pace eased within `decel_limit` m/s² of the ego's
+    speed [B] and of the plan's own."""
+    if decel_limit <= 0:
+        return scale_positions(x, scale[:, None, None] if torch.is_tensor(scale) and scale.dim() == 1 else scale)
+    return normalize_trajectory(comfort_scaled_plans(denormalize_trajectory(x), scale, ego_speed, decel_limit))
 
 
 def config_dict(config: DiTConfig) -> dict:

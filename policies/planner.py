@@ -101,6 +101,7 @@ class DiffusionPlanner(nn.Module, Policy):
         history = obs["ego_history"][:, :, :3].flatten(1)  # 4 poses (x, y, heading) in the current frame
         cond = self.head.condition(tokens, obs["ego_status"], history)
         cond["backbone_pooled"] = tokens.mean(dim=1)
+        cond["ego_speed"] = torch.linalg.vector_norm(obs["ego_status"][:, 4:6], dim=-1)  # vx, vy: what an eased speed scale starts from
         return cond
 
     # --- diffusion --------------------------------------------------------------------------------
@@ -124,9 +125,11 @@ class DiffusionPlanner(nn.Module, Policy):
 
     def sample(self, cond: dict[str, torch.Tensor], eta: float = 0.0, generator: Optional[torch.Generator] = None,
                std_floor: float = 1e-4, noise_clip: float = 1.0, explore_std: float = 0.0,
-               explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0) -> dict[str, torch.Tensor]:
+               explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0,
+               speed_log_noise: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
         """A DDIM chain. Returns `chain` [B, K + 1, 8, 3] (normalised x_T ... x_0), `plans` [B, 8, 3]
-        (metres), `decision` [B, 8, 512] at the last step, and `std` [K] used per step.
+        (metres), `decision` [B, 8, 512] at the last step, `std` [K] used per step and `unscaled`
+        [B, 8, 3], the last step's mean before the head's speed scale.
 
         eta > 0 starts from noise and adds max(sigma_k, std_floor) per step (ReCogDrive). eta = 0 is
         the deterministic chain from the prior mean; with `explore_std` > 0 each of its steps gets
@@ -134,7 +137,8 @@ class DiffusionPlanner(nn.Module, Policy):
         correlates that noise along the 8 poses (`smooth_noise_factor`); `explore_steps` = n puts it on
         the last n steps only (noise on early steps is amplified by the x0 rebuild at low alpha);
         `explore_speed_std` > 0 adds a common scaling of the step mean's longitudinal positions by
-        1 + N(0, explore_speed_std^2) (`speed_scaled_factor`: braking and faster plans)."""
+        1 + N(0, explore_speed_std^2) (`speed_scaled_factor`: braking and faster plans);
+        `speed_log_noise` [B] offsets each chain's learnt log speed scale (RL exploring the scale)."""
         b = cond["status"].shape[0]
         device = cond["status"].device
         shape = (b, 8, 3)
@@ -148,7 +152,8 @@ class DiffusionPlanner(nn.Module, Policy):
             eps, decision = self.head(x, torch.full((b,), float(t), device=device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
             if k == len(parameters) - 1:
-                mean = self.head.scale_speed(mean)
+                unscaled = mean
+                mean = self.head.scale_speed(mean, cond, speed_log_noise)
             if eta == 0 and explore_std > 0 and k >= first_noisy:
                 std = explore_std
                 noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
@@ -164,7 +169,7 @@ class DiffusionPlanner(nn.Module, Policy):
             stds.append(std)
         final = x.clamp(-1.0, 1.0)
         return {"chain": torch.stack(chain, dim=1), "plans": denormalize_trajectory(final), "decision": decision,
-                "std": torch.tensor(stds)}
+                "std": torch.tensor(stds), "unscaled": unscaled}
 
     def chain_log_prob(self, cond: dict[str, torch.Tensor], chain: torch.Tensor, eta: float = 1.0, std_floor: float = 0.1,
                        explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0) -> torch.Tensor:
@@ -186,7 +191,7 @@ class DiffusionPlanner(nn.Module, Policy):
             eps, _ = self.head(x, torch.full((b,), float(t), device=x.device), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
             if k == len(parameters) - 1:
-                mean = self.head.scale_speed(mean)
+                mean = self.head.scale_speed(mean, cond)
             if eta > 0:
                 out.append(gaussian_log_prob(chain[:, k + 1], mean, max(sigma, std_floor)))
             else:
@@ -224,12 +229,14 @@ class DiffusionPlanner(nn.Module, Policy):
         return {"backbone": cond["backbone_pooled"].cpu().numpy(), "decision": out["decision"].cpu().numpy(),
                 "plans": out["plans"].double().cpu().numpy()}
 
-    def with_speed_scale(self) -> "DiffusionPlanner":
-        """This planner with a learnt speed scale in its head (`DiTConfig.speed_scale`), starting at 1:
-        the same plans, one more head parameter; itself if it has one already."""
+    def with_speed_scale(self, decel_limit: float = 0.0) -> "DiffusionPlanner":
+        """This planner with a learnt speed scale in its head (`DiTConfig.speed_scale`, eased within
+        `decel_limit` m/s² if > 0: `speed_decel_limit`), starting at 1: the same plans (to rounding
+        when eased), one more head parameter; itself if it has one already."""
         if self.head.speed_log_scale is not None:
             return self
-        config = dataclasses.replace(self.config, head_overrides={**self.config.head_overrides, "speed_scale": True})
+        config = dataclasses.replace(self.config, head_overrides={**self.config.head_overrides, "speed_scale": True,
+                                                                  "speed_decel_limit": float(decel_limit)})
         planner = type(self)(config).to(self.alphas_cumprod.device)
         missing, unexpected = planner.load_state_dict(self.state_dict(), strict=False)
         assert missing == ["head.speed_log_scale"] and not unexpected, (missing, unexpected)

@@ -29,6 +29,7 @@ from policies.diffusion import (
     smooth_noise_factor,
     speed_scaled_factor,
 )
+from policies.dit import drive_at
 from policies.planner import DiffusionPlanner
 from rl.data import observation_of
 
@@ -93,27 +94,50 @@ class EvaluatedPlanGRPOLoss(LossModule):
     through every denoising step, toward the plans that scored better."""
 
     def __init__(self, planner: DiffusionPlanner, std: float, group_size: int, explore_length: float = 0.0, bc_coeff: float = 0.1,
-                 speed_std: float = 0.0):
+                 speed_std: float = 0.0, speed_scale_std: float = 0.0):
         super().__init__()
         self.planner, self.std, self.group_size, self.bc_coeff, self.speed_std = planner, std, group_size, bc_coeff, speed_std
+        self.speed_scale_std = speed_scale_std
         self.factor = smooth_noise_factor(explore_length) if explore_length > 0 else None
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Needs the observation keys, `chain` [N, K+1, 8, 3] (its last entry the sampled plan,
         normalised, before the clamp), `advantage` [N], groups of `group_size` consecutive rows of one
-        scene; with BC `ref_chain` on each group's first row."""
+        scene; with BC `ref_chain` on each group's first row; with `speed_scale_std` each row's
+        `speed_log_noise` [N] (the offset of its learnt log speed scale)."""
         leaders = torch.arange(tensordict.shape[0]) % self.group_size == 0
         cond = self.planner.encode({k: v[leaders] for k, v in observation_of(tensordict).items()})
-        evaluated = self.planner.sample(cond, eta=0.0)["chain"][:, -1]  # [B, 8, 3], with gradients through the chain
-        mean = evaluated.repeat_interleave(self.group_size, dim=0)
+        out = self.planner.sample(cond, eta=0.0)
+        evaluated = out["chain"][:, -1]  # [B, 8, 3], with gradients through the chain
+        advantage = tensordict["advantage"].reshape(-1).to(evaluated)
+        losses = {}
+        if self.speed_scale_std > 0:
+            # each row was drawn around the plan at its own scale s_i = s exp(noise_i): the plan term sees s_i
+            # as drawn (no gradient to s), the scale gets the score of its Gaussian in log s (REINFORCE), only that
+            noise = tensordict["speed_log_noise"].reshape(-1).to(evaluated)
+            log_scale = self.planner.head.speed_log_scale
+            group = {k: v.repeat_interleave(self.group_size, dim=0) for k, v in cond.items()}
+            mean = drive_at(out["unscaled"].repeat_interleave(self.group_size, dim=0), (log_scale.detach() + noise).exp(),
+                            group["ego_speed"], self.planner.head.config.speed_decel_limit)
+            drawn = log_scale.detach() + noise
+            scale_log_prob = -0.5 * ((drawn - log_scale) / self.speed_scale_std) ** 2  # up to a constant, per row
+            losses["loss_speed_scale"] = -(scale_log_prob * advantage).mean() / evaluated[0].numel()  # one element of 8 x 3 + 1
+        else:
+            mean = evaluated.repeat_interleave(self.group_size, dim=0)
         # the covariance the actor sampled with: its speed direction from the plan itself (detached)
         factor = speed_scaled_factor(self.factor, evaluated, self.speed_std / self.std)
-        group_factor = factor.repeat_interleave(self.group_size, dim=0) if factor is not None and factor.dim() == 4 else factor
-        log_prob = exploration_log_prob(tensordict["chain"][:, -1], mean, self.std, group_factor)
-        out = {"loss_policy": -(log_prob * tensordict["advantage"].reshape(-1).to(log_prob)).mean()}
+        if self.speed_scale_std > 0:
+            row_factor = speed_scaled_factor(self.factor, mean, self.speed_std / self.std)
+        else:
+            row_factor = factor.repeat_interleave(self.group_size, dim=0) if factor is not None and factor.dim() == 4 else factor
+        log_prob = exploration_log_prob(tensordict["chain"][:, -1], mean, self.std, row_factor)
+        losses["loss_policy"] = -(log_prob * advantage).mean()
         if self.bc_coeff > 0 and "ref_chain" in tensordict.keys():
-            out["loss_bc"] = -self.bc_coeff * exploration_log_prob(tensordict["ref_chain"][leaders][:, -1], evaluated, self.std, factor).mean()
-        return TensorDict(out, batch_size=[])
+            if self.speed_scale_std > 0:  # BC keeps the plans near IL's at the scale the reward sets: it does not move s
+                evaluated = drive_at(out["unscaled"], self.planner.head.speed_log_scale.detach().exp(), cond["ego_speed"],
+                                     self.planner.head.config.speed_decel_limit)
+            losses["loss_bc"] = -self.bc_coeff * exploration_log_prob(tensordict["ref_chain"][leaders][:, -1], evaluated, self.std, factor).mean()
+        return TensorDict(losses, batch_size=[])
 
 
 class DiffusionAWRLoss(LossModule):

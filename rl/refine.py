@@ -31,9 +31,9 @@ from policies.checkpoint import load_checkpoint, save_checkpoint
 from policies.diffusion import (
     denormalize_trajectory,
     exploration_log_prob,
-    scale_positions,
     smooth_noise_factor,
 )
+from policies.dit import drive_at
 from policies.planner import DiffusionPlanner
 from rl.actor import DiffusionActor
 from rl.data import demonstrations, evaluate_planner, observation_of
@@ -87,9 +87,19 @@ class RLConfig:
     """> 0: the head gains a learnt common scale of its plans' positions (`DiTConfig.speed_scale`,
     starting at 1; the slowdown `navplan speed-scale` sweeps), trained at this lr (following `lr`'s
     schedule), BC's reference driven at it; 0: the head as IL left it (ReCogDrive's has no such
-    scale). One number for every scene, so a step's 256 samples all speak to it: at 1e-2 it falls
-    to 0.79-0.92 in 150 steps and raises test PDMS by 2.0-4.5 points, through NC, but the slowdown
-    costs v2 history comfort (HC) 3.8-15.5 points, over the issue's 1-point cap (README)."""
+    scale). One number for every scene, so a step's 256 samples all speak to it. Scaling every
+    position (`speed_decel_limit` 0) at 1e-2 it falls to 0.79-0.92 in 150 steps and raises test
+    PDMS by 2.0-4.5 points, through NC, but braking at once costs v2 history comfort (HC) 3.8-15.5
+    points; eased (`speed_decel_limit`) and explored (`speed_scale_std`) it does not (README)."""
+    speed_decel_limit: float = 0.0
+    """With `speed_scale_lr`: 0 scales every position by s; > 0 drives the path at s times its pace,
+    the change eased in at most this many m/s² and never braking harder than the plan itself
+    (`DiTConfig.speed_decel_limit`): the slowdown without the HC cost of braking at once."""
+    speed_scale_std: float = 0.0
+    """With `speed_scale_lr` and objective "plan": each sampled plan drives at its own scale
+    s exp(N(0, std^2)) (the group's noise-free plan at s), and s learns from the score of that draw
+    (REINFORCE on log s): what a scale does to the reward, measured, where the plan-space pull
+    credits s only through how the scale moves the poses the pose noise explores."""
     optimizer: str = "adamw"
     """"adamw" (ReCogDrive) or "sgd" (momentum 0.9): Adam moves every weight by about lr whatever its
     gradient, a random walk of the whole head when the policy gradient is mostly noise; SGD moves
@@ -154,6 +164,8 @@ class RLConfig:
                 raise ValueError(f"RLConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.sample_speed_std > 0 and self.sample_eta != 0:
             raise ValueError("sample_speed_std scales the deterministic chain's plan: it needs sample_eta 0")
+        if self.speed_scale_std > 0 and (self.speed_scale_lr <= 0 or self.objective != "plan"):
+            raise ValueError("speed_scale_std explores the learnt speed scale: it needs speed_scale_lr > 0 and objective 'plan'")
         if self.objective == "plan" and (self.sample_eta != 0 or self.explore_steps != 1):
             raise ValueError("objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1")
 
@@ -172,10 +184,14 @@ RECIPES: dict[str, dict] = {
     # noise-free chain; the weights' Polyak average evaluated and saved. On `synthetic-rl`, scenes
     # the IL planner never imitated: on its own training scenes it has learnt their hidden futures
     # (which leads will brake) and the reward there says little about caution. 150 steps of B 16 x G 16.
+    # The head gains one learnt speed scale s, eased in within 2 m/s² (a braking plan is never braked
+    # harder, so v2's HC holds) and explored per sample (s exp(N(0, 0.1^2))), learning from the score
+    # of those draws alone: the IL plans lose most of their PDMS to collisions that driving slower avoids.
     "evaluated-plan": dict(objective="plan", sample_eta=0.0, explore_steps=1, sample_std_floor=0.03, sample_smoothness=2.5,
                            sample_speed_std=0.15, baseline="deterministic", normalize_advantage=False, positive_advantage=True,
                            bc_reference="deterministic", scenes="synthetic-rl", warmup_steps=10, scenes_per_step=16, group_size=16,
-                           lr=1e-3, steps=150, eval_every=25, ema_decay=0.95),
+                           lr=1e-3, steps=150, eval_every=25, ema_decay=0.95, speed_scale_lr=0.01, speed_decel_limit=2.0,
+                           speed_scale_std=0.1),
 }
 """Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`): ReCogDrive's
 own (the defaults) and the one that raised validation PDMS on this project's planners."""
@@ -238,9 +254,11 @@ def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: l
                            explore_length=config.sample_smoothness, explore_steps=config.explore_steps,
                            explore_speed_std=config.sample_speed_std if sampled else 0.0)
     chain, plans = ref["chain"], ref["plans"]
-    if speed_scale is not None:  # relative to the scale the frozen IL policy drives at (none: 1)
+    if speed_scale is not None:  # relative to the scale the frozen IL policy drives at (none: 1), eased as the head eases
         own = reference.head.speed_log_scale
-        chain[:, -1] = scale_positions(chain[:, -1], (speed_scale - (0.0 if own is None else own)).exp())
+        speeds = torch.linalg.vector_norm(data["ego_status"][leaders][:, 4:6], dim=-1)
+        chain[:, -1] = drive_at(chain[:, -1], (speed_scale - (0.0 if own is None else own)).exp(), speeds,
+                                reference.head.config.speed_decel_limit)
         plans = denormalize_trajectory(chain[:, -1].clamp(-1.0, 1.0))
     ref_chain = torch.zeros_like(data["chain"])
     ref_chain[leaders] = chain
@@ -257,7 +275,10 @@ def refine(config: RLConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     planner = DiffusionPlanner.load(config.init)
     if config.speed_scale_lr > 0:
-        planner = planner.with_speed_scale()
+        planner = planner.with_speed_scale(config.speed_decel_limit)
+        if planner.head.config.speed_decel_limit != config.speed_decel_limit:
+            raise ValueError(f"{config.init} has a speed scale eased within {planner.head.config.speed_decel_limit} m/s²; "
+                             f"speed_decel_limit asks for {config.speed_decel_limit}")
     planner.backbone.freeze()
     reference = copy.deepcopy(planner).eval()  # the frozen IL policy: BC target
     for p in reference.parameters():
@@ -296,14 +317,14 @@ def refine(config: RLConfig) -> dict:
     actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), seed=config.seed, eta=config.sample_eta,
                            std_floor=config.sample_std_floor, noise_clip=config.noise_clip, logprob_std_floor=logprob_floor,
                            explore_length=config.sample_smoothness, explore_steps=config.explore_steps, leader_every=config.group_size if config.baseline == "deterministic" else 0,
-                           explore_speed_std=config.sample_speed_std)
+                           explore_speed_std=config.sample_speed_std, speed_scale_std=config.speed_scale_std)
     actor.calls = start
     if config.objective == "diffgrpo":
         loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, logprob_floor, config.sample_eta,
                                    config.sample_smoothness, config.explore_steps, config.sample_speed_std)
     elif config.objective == "plan":
         loss_module = EvaluatedPlanGRPOLoss(planner, config.sample_std_floor, config.group_size, config.sample_smoothness, config.bc_coeff,
-                                            config.sample_speed_std)
+                                            config.sample_speed_std, config.speed_scale_std)
     else:
         loss_module = DiffusionAWRLoss(planner, config.awr_temperature, bc_coeff=config.bc_coeff)
     frames = config.scenes_per_step * config.group_size

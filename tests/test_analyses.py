@@ -179,6 +179,11 @@ def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="speed scale"):
             scaled_plans(plans, bad)
+    with pytest.raises(ValueError, match="ego_speed"):
+        scaled_plans(plans, 0.9, decel_limit=1.5)
+    speeds = np.full(4, 3.0)
+    eased = scaled_plans(plans, 0.9, speeds, decel_limit=1.5)
+    assert not np.allclose(eased, scaled_plans(plans, 0.9)) and np.isfinite(eased).all()
 
 
 def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json_and_plot(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import shapely
 import torch
 
 import envs  # noqa: F401
@@ -108,6 +109,55 @@ def test_a_learnt_speed_scale_starts_as_the_plan_and_scales_only_how_far_it_goes
     np.testing.assert_allclose(after[..., 2], before[..., 2], atol=1e-5)  # headings kept
     scaled.save(tmp_path / "scaled")
     assert np.array_equal(DiffusionPlanner.load(tmp_path / "scaled").plan(batch), after)
+
+
+def _arc_speeds(plans: torch.Tensor) -> torch.Tensor:
+    points = torch.cat([plans.new_zeros(plans.shape[0], 1, 3), plans], dim=1)
+    return torch.linalg.vector_norm(points[:, 1:, :2] - points[:, :-1, :2], dim=-1) / 0.5
+
+
+def test_an_eased_speed_scale_keeps_the_path_and_changes_pace_within_its_limit():
+    from policies.diffusion import comfort_scaled_plans
+
+    t = torch.arange(1, 9, dtype=torch.float64) * 0.5
+    zeros = torch.zeros(8, dtype=torch.float64)
+    cruise = torch.stack([10.0 * t, zeros, zeros], dim=-1)  # 10 m/s straight on
+    braking = torch.stack([10.0 * t - 3.0 * t**2, zeros, zeros], dim=-1)  # 6 m/s² from the start
+    curve = torch.stack([10.0 * t, 0.02 * (10.0 * t) ** 2, torch.atan(0.04 * 10.0 * t)], dim=-1)
+    plans, ego_speed = torch.stack([cruise, braking, curve]), torch.full((3,), 10.0, dtype=torch.float64)
+    torch.testing.assert_close(comfort_scaled_plans(plans, 1.0, ego_speed, 1.5), plans)
+    slow = comfort_scaled_plans(plans, 0.8, ego_speed, 1.5)
+    pace = _arc_speeds(slow[:1])[0]
+    drops = -torch.diff(torch.cat([ego_speed[:1], pace]))
+    assert drops.max() <= 1.5 * 0.5 + 1e-9 and drops[0] <= 1.5 * 0.25 + 1e-9  # eased in, not braking at once
+    assert pace[-1] == pytest.approx(8.0) and pace[0] > 9.5  # it reaches s x the pace, later
+    # the plan that brakes at 6 m/s² already slows faster than 1.5 m/s² allows: kept as it was where it does
+    braking_pace, own = _arc_speeds(slow[1:2])[0], _arc_speeds(plans[1:2])[0]
+    assert torch.all(braking_pace >= 0.8 * own - 1e-9) and braking_pace[0] == pytest.approx(own[0].item())
+    path = shapely.LineString(np.vstack([[0.0, 0.0], curve[:, :2].numpy()]))
+    assert max(path.distance(shapely.Point(p)) for p in slow[2, :, :2].numpy()) < 1e-9  # the same path, less far along it
+    assert torch.all(slow[2, :, 0] < curve[:, 0])
+    fast = _arc_speeds(comfort_scaled_plans(plans[:1], 1.2, ego_speed[:1], 1.5))[0]
+    assert fast[0] == pytest.approx(10.0 + 1.5 * 0.25) and fast[-1] == pytest.approx(12.0)  # speeding up is eased too
+    scale = torch.tensor(0.9, dtype=torch.float64, requires_grad=True)
+    comfort_scaled_plans(plans, scale, ego_speed, 1.5)[..., 0].sum().backward()
+    assert scale.grad > 0  # RL can learn the scale through it
+
+
+def test_an_eased_learnt_speed_scale_drives_the_plans_at_their_ego_speed(batch, tmp_path):
+    from policies.diffusion import comfort_scaled_plans
+
+    planner = make_branch("fast")
+    eased = planner.with_speed_scale(decel_limit=1.5)
+    assert eased.config.dit_config().speed_decel_limit == 1.5
+    np.testing.assert_allclose(eased.plan(batch), planner.plan(batch), atol=1e-5)  # at scale 1, to rounding
+    with torch.no_grad():
+        eased.head.speed_log_scale.fill_(np.log(0.8))
+    speeds = torch.as_tensor(np.hypot(batch["ego_status"][:, 4], batch["ego_status"][:, 5]), dtype=torch.float64)
+    expected = comfort_scaled_plans(torch.as_tensor(planner.plan(batch)), 0.8, speeds, 1.5).numpy()
+    np.testing.assert_allclose(eased.plan(batch), expected, atol=1e-3)
+    eased.save(tmp_path / "eased")
+    assert np.array_equal(DiffusionPlanner.load(tmp_path / "eased").plan(batch), eased.plan(batch))
 
 
 def test_constant_velocity_equals_navsims_agent_on_the_reference_vectors():

@@ -133,6 +133,7 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
 
     from tensordict import TensorDict
 
+    from policies.diffusion import comfort_scaled_plans
     from policies.planner import DiffusionPlanner
     from rl.refine import set_bc_references
 
@@ -156,6 +157,12 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
     set_bc_references(data, reference, keys, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
     torch.testing.assert_close(data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4)
     torch.testing.assert_close(data["ref_action"][..., 2], plain[..., 2])
+    with pytest.raises(ValueError, match="speed_scale_std"):
+        RLConfig(init=str(il_planner), speed_scale_std=0.1)  # nothing to explore without a learnt scale
+    eased = reference.with_speed_scale(decel_limit=1.5)  # BC eases the scale as the head it trains does
+    set_bc_references(data, eased, keys, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
+    speeds = torch.linalg.vector_norm(data["ego_status"][:, 4:6], dim=-1)
+    torch.testing.assert_close(data["ref_action"], comfort_scaled_plans(plain, 0.9, speeds, 1.5), rtol=1e-4, atol=1e-3)
 
 
 def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_better_sample():
@@ -188,10 +195,54 @@ def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_bette
     assert after_gap < before_gap - 1e-4, (before_gap, after_gap)
 
 
+def test_an_rl_run_explores_an_eased_speed_scale_and_logs_what_moves_it(il_planner, tmp_path):
+    import csv
+
+    from policies.planner import DiffusionPlanner
+
+    refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=2,
+                    out=str(tmp_path / "rl"), progress=False, threads=1, objective="plan", sample_eta=0.0, explore_steps=1,
+                    sample_std_floor=0.03, baseline="deterministic", speed_scale_lr=0.05, speed_decel_limit=2.0, speed_scale_std=0.1))
+    rows = list(csv.DictReader((tmp_path / "rl" / "log.csv").open()))
+    assert all(r["loss_speed_scale"] != "" for r in rows[1:]) and float(rows[-1]["speed_scale"]) != 1.0
+    state = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)
+    assert DiffusionPlanner.load(tmp_path / "rl" / "best").config.dit_config().speed_decel_limit == 2.0
+    assert state["model"]["head.speed_log_scale"].item() != 0.0
+
+
+@pytest.mark.parametrize("winner", [1, 2])
+def test_the_learnt_speed_scale_moves_toward_the_scale_of_the_draw_that_scored_better(winner):
+    from tensordict import TensorDict
+
+    from rl.losses import EvaluatedPlanGRPOLoss
+
+    torch.manual_seed(0)
+    planner = make_planner("fast", "cpu", TINY_HEAD, False).with_speed_scale(decel_limit=2.0)
+    with torch.no_grad():
+        for p in planner.head.parameters():
+            p.mul_(0.1)
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 1), progress=False)
+    group = 4
+    inputs = {k: obs[k].repeat(group, *[1] * (obs[k].dim() - 1)) for k in obs.keys() if k not in ("target", "scene_index")}
+    noise = torch.tensor([0.0, 0.1, -0.1, 0.05])  # row 1 drove 10 % faster, row 2 10 % slower
+    with torch.no_grad():
+        chain = planner.sample(planner.encode(inputs), eta=0.0, speed_log_noise=noise)["chain"]
+    advantage = torch.zeros(group)
+    advantage[winner] = 1.0
+    data = TensorDict({**inputs, "chain": chain, "advantage": advantage, "speed_log_noise": noise, "ref_chain": chain * 0.9}, batch_size=[group])
+    losses = EvaluatedPlanGRPOLoss(planner, std=0.03, group_size=group, bc_coeff=0.1, speed_scale_std=0.1)(data)
+    scale = planner.head.speed_log_scale
+    assert torch.autograd.grad(losses["loss_policy"], scale, retain_graph=True, allow_unused=True)[0] is None  # each row's mean at its drawn scale
+    assert torch.autograd.grad(losses["loss_bc"], scale, retain_graph=True, allow_unused=True)[0] is None  # BC pulls the plans, not s
+    (gradient,) = torch.autograd.grad(losses["loss_speed_scale"], scale)
+    assert (gradient < 0) == (noise[winner] > 0)  # descent raises s when the faster draw won, lowers it when the slower one did
+
+
 def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner, tmp_path):
     import json
 
     from evaluation.cli import main
+    from policies.planner import DiffusionPlanner
 
     out = tmp_path / "rl"
     assert main(["train-rl", "--recipe", "evaluated-plan", "--init", str(il_planner), "--steps", "1", "--scenes-per-step", "2",
@@ -202,6 +253,8 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
     assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 150 and 16
     assert config["sample_speed_std"] == 0.1  # over the recipe's 0.15; valid only with its eta 0: validated once, on the merged settings
     assert config["scenes"] == "synthetic-rl" and config["normalize_advantage"] is False  # the recipe's, not given
+    assert config["speed_scale_lr"] == 0.01 and config["speed_decel_limit"] == 2.0 and config["speed_scale_std"] == 0.1
+    assert DiffusionPlanner.load(out / "best").head.speed_log_scale is not None  # the head RL trained: with its eased scale
     assert (out / "best" / "model.safetensors").exists()
 
 
