@@ -116,9 +116,8 @@ class EvaluatedPlanGRPOLoss(LossModule):
             # as drawn (no gradient to s), the scale gets the score of its Gaussian in log s (REINFORCE), only that
             noise = tensordict["speed_log_noise"].reshape(-1).to(evaluated)
             log_scale = self.planner.head.speed_log_scale
-            group = {k: v.repeat_interleave(self.group_size, dim=0) for k, v in cond.items()}
             mean = drive_at(out["unscaled"].repeat_interleave(self.group_size, dim=0), (log_scale.detach() + noise).exp(),
-                            group["ego_speed"], self.planner.head.config.speed_decel_limit)
+                            cond["ego_speed"].repeat_interleave(self.group_size, dim=0), self.planner.head.config.speed_decel_limit)
             drawn = log_scale.detach() + noise
             scale_log_prob = -0.5 * ((drawn - log_scale) / self.speed_scale_std) ** 2  # up to a constant, per row
             losses["loss_speed_scale"] = -(scale_log_prob * advantage).mean() / evaluated[0].numel()  # one element of 8 x 3 + 1
