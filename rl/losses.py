@@ -111,31 +111,28 @@ class EvaluatedPlanGRPOLoss(LossModule):
         evaluated = out["chain"][:, -1]  # [B, 8, 3], with gradients through the chain
         advantage = tensordict["advantage"].reshape(-1).to(evaluated)
         losses = {}
-        if self.speed_scale_std > 0:
-            # each row was drawn around the plan at its own scale s_i = s exp(noise_i): the plan term sees s_i
-            # as drawn (no gradient to s), the scale gets the score of its Gaussian in log s (REINFORCE), only that
-            noise = tensordict["speed_log_noise"].reshape(-1).to(evaluated)
-            log_scale = self.planner.head.speed_log_scale
-            mean = drive_at(out["unscaled"].repeat_interleave(self.group_size, dim=0), (log_scale.detach() + noise).exp(),
-                            cond["ego_speed"].repeat_interleave(self.group_size, dim=0), self.planner.head.config.speed_decel_limit)
-            drawn = log_scale.detach() + noise
-            scale_log_prob = -0.5 * ((drawn - log_scale) / self.speed_scale_std) ** 2  # up to a constant, per row
-            losses["loss_speed_scale"] = -(scale_log_prob * advantage).mean() / evaluated[0].numel()  # one element of 8 x 3 + 1
-        else:
-            mean = evaluated.repeat_interleave(self.group_size, dim=0)
         # the covariance the actor sampled with: its speed direction from the plan itself (detached)
         factor = speed_scaled_factor(self.factor, evaluated, self.speed_std / self.std)
         if self.speed_scale_std > 0:
+            # each row was drawn around the plan at its own scale s_i = s exp(noise_i): the plan term sees s_i
+            # as drawn (no gradient to s), the scale gets the score of its Gaussian in log s (REINFORCE), only that;
+            # BC keeps the plans near IL's at the scale the reward sets: it does not move s either
+            log_scale = self.planner.head.speed_log_scale
+            drawn = log_scale.detach() + tensordict["speed_log_noise"].reshape(-1).to(evaluated)
+            limit = self.planner.head.config.speed_decel_limit
+            mean = drive_at(out["unscaled"].repeat_interleave(self.group_size, dim=0), drawn.exp(),
+                            cond["ego_speed"].repeat_interleave(self.group_size, dim=0), limit)
             row_factor = speed_scaled_factor(self.factor, mean, self.speed_std / self.std)
+            bc_plan = drive_at(out["unscaled"], log_scale.detach().exp(), cond["ego_speed"], limit)
+            scale_log_prob = -0.5 * ((drawn - log_scale) / self.speed_scale_std) ** 2  # up to a constant, per row
+            losses["loss_speed_scale"] = -(scale_log_prob * advantage).mean() / evaluated[0].numel()  # one element of 8 x 3 + 1
         else:
+            mean, bc_plan = evaluated.repeat_interleave(self.group_size, dim=0), evaluated
             row_factor = factor.repeat_interleave(self.group_size, dim=0) if factor is not None and factor.dim() == 4 else factor
         log_prob = exploration_log_prob(tensordict["chain"][:, -1], mean, self.std, row_factor)
         losses["loss_policy"] = -(log_prob * advantage).mean()
         if self.bc_coeff > 0 and "ref_chain" in tensordict.keys():
-            if self.speed_scale_std > 0:  # BC keeps the plans near IL's at the scale the reward sets: it does not move s
-                evaluated = drive_at(out["unscaled"], self.planner.head.speed_log_scale.detach().exp(), cond["ego_speed"],
-                                     self.planner.head.config.speed_decel_limit)
-            losses["loss_bc"] = -self.bc_coeff * exploration_log_prob(tensordict["ref_chain"][leaders][:, -1], evaluated, self.std, factor).mean()
+            losses["loss_bc"] = -self.bc_coeff * exploration_log_prob(tensordict["ref_chain"][leaders][:, -1], bc_plan, self.std, factor).mean()
         return TensorDict(losses, batch_size=[])
 
 

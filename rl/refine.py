@@ -248,7 +248,8 @@ def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: l
     leaders = torch.zeros(len(data), dtype=torch.bool)
     leaders[:: config.group_size] = True
     sampled = config.bc_reference == "sample"
-    ref = reference.sample(reference.encode({k: data[k][leaders] for k in keys}), eta=config.sample_eta if sampled else 0.0,
+    cond = reference.encode({k: data[k][leaders] for k in keys})
+    ref = reference.sample(cond, eta=config.sample_eta if sampled else 0.0,
                            generator=torch.Generator().manual_seed(config.seed * 7_000_003 + step), std_floor=config.sample_std_floor,
                            noise_clip=config.noise_clip, explore_std=config.sample_std_floor if config.sample_eta == 0 and sampled else 0.0,
                            explore_length=config.sample_smoothness, explore_steps=config.explore_steps,
@@ -256,8 +257,7 @@ def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: l
     chain, plans = ref["chain"], ref["plans"]
     if speed_scale is not None:  # relative to the scale the frozen IL policy drives at (none: 1), eased as the head eases
         own = reference.head.speed_log_scale
-        speeds = torch.linalg.vector_norm(data["ego_status"][leaders][:, 4:6], dim=-1)
-        chain[:, -1] = drive_at(chain[:, -1], (speed_scale - (0.0 if own is None else own)).exp(), speeds,
+        chain[:, -1] = drive_at(chain[:, -1], (speed_scale - (0.0 if own is None else own)).exp(), cond["ego_speed"],
                                 reference.head.config.speed_decel_limit)
         plans = denormalize_trajectory(chain[:, -1].clamp(-1.0, 1.0))
     ref_chain = torch.zeros_like(data["chain"])
