@@ -1,7 +1,9 @@
 """`make bench-rl`: for both demo branches and 3 seeds, IL to its validation plateau, then RL at
 the default reward weights (the `evaluated-plan` recipe; `NAVPLAN_BENCH_RL_RECIPE=recogdrive` for
-ReCogDrive's); both planners scored on synthetic-test (v1 PDMS and sub-scores, v2 LK and HC). The
-six runs share two worker processes. One JSON line per run, then a summary line per branch.
+ReCogDrive's); both planners scored on synthetic-test (v1 PDMS and sub-scores, v2 LK and HC) and
+for v2 EC on the real Argoverse 2 windows (the synthetic scenes are single frames; EC needs a frame's
+predecessor). The six runs share two worker processes. One JSON line per run, then a summary line
+per branch.
 
 Runs already finished in OUT are not retrained, only scored again: `NAVPLAN_BENCH_OUT=<an earlier
 bench's folder> make bench-rl` re-measures its planners on the current synthetic-test. A row's
@@ -27,7 +29,7 @@ from envs.atomic import atomic_path
 from envs.scene_cache import scene_cache
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
-from rl.data import evaluate_planner
+from rl.data import evaluate_extended_comfort, evaluate_planner
 from rl.imitation import ILConfig, train_il
 from rl.refine import RECIPES, RLConfig, refine
 
@@ -42,12 +44,19 @@ OUT = os.environ.get("NAVPLAN_BENCH_OUT", "results/bench_rl")
 IL_FROM = os.environ.get("NAVPLAN_BENCH_IL_FROM")
 """A folder of finished IL runs `<branch>/seed<S>` made with this bench's IL settings (e.g. the
 selection study's `results/branches`): copied in and resumed (a no-op) instead of retrained."""
+REPO = Path(__file__).resolve().parents[1]
+AV2 = Path(os.environ.get("NAVPLAN_BENCH_AV2", Path(os.environ.get("NAVPLAN_SHARED", REPO.parent / "shared"), "data", "real", "argoverse2")))
+"""Consecutive real frames on which EC is measured (44 of the shared logs' 47 windows have their predecessor)."""
 
 
-def test_scores(planner: DiffusionPlanner, test) -> dict:
+def test_scores(planner: DiffusionPlanner, test, consecutive=None) -> dict:
+    """v1 and v2 sub-scores on `test`; EC on `consecutive` (a cache of consecutive frames) when given."""
     v1 = evaluate_planner(planner, test, "v1")
     v2 = evaluate_planner(planner, test, "v2")
-    return {"pdms": v1["PDMS"], "c": v1["C"], "ep": v1["EP"], "nc": v1["NC"], "dac": v1["DAC"], "lk": v2["LK"], "hc": v2["HC"], "epdms": v2["EPDMS"]}
+    scores = {"pdms": v1["PDMS"], "c": v1["C"], "ep": v1["EP"], "nc": v1["NC"], "dac": v1["DAC"], "lk": v2["LK"], "hc": v2["HC"], "epdms": v2["EPDMS"]}
+    if consecutive is not None:
+        scores["ec"] = evaluate_extended_comfort(planner, consecutive)["EC"]
+    return scores
 
 
 def check_settings(folder: str, config: ILConfig | RLConfig) -> None:
@@ -68,7 +77,7 @@ def reuse_il_run(source: str, config: ILConfig) -> None:
     shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
 
 
-def run(branch: str, seed: int, test) -> dict:
+def run(branch: str, seed: int, test, consecutive=None) -> dict:
     folder = f"{OUT}/{branch}/seed{seed}"
     started = time.time()
     il = ILConfig(branch=branch, seed=seed, steps=IL_STEPS, freeze_backbone=branch == "slow", val_limit=120, eval_every=250,
@@ -77,13 +86,13 @@ def run(branch: str, seed: int, test) -> dict:
         reuse_il_run(f"{IL_FROM}/{branch}/seed{seed}", il)
     check_settings(il.out, il)
     il_run = train_il(il)
-    il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test)
+    il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test, consecutive)
     rl_config = RLConfig(**{**RECIPES[RECIPE], "steps": RL_STEPS, **OPTIONS}, init=f"{folder}/il/best", seed=seed, out=f"{folder}/rl",
                          progress=False, threads=1)
     check_settings(rl_config.out, rl_config)
     rl = refine(rl_config)
     # the RL checkpoint with the best val PDMS among its evaluations (the IL start is not a candidate)
-    rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test)
+    rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test, consecutive)
     row = {"bench": "rl", "branch": branch, "seed": seed, "recipe": RECIPE, "options": OPTIONS, "rl_steps": RL_STEPS, "best_step": rl["best_step"],
            **({"speed_scale": round(rl["speed_scale"], 4)} if "speed_scale" in rl else {})}  # a learnt scale (`speed_scale_lr`) of the best checkpoint
     for key in il_scores:
@@ -95,24 +104,27 @@ def run(branch: str, seed: int, test) -> dict:
 
 def _job(branch: str, seed: int) -> dict:
     torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
-    return run(branch, seed, scene_cache("synthetic-test", OBSERVATION))
+    return run(branch, seed, scene_cache("synthetic-test", OBSERVATION), scene_cache(str(AV2), OBSERVATION) if AV2.exists() else None)
 
 
 def summarise(branch: str, rows: list[dict]) -> dict:
     """Mean IL / RL PDMS, the gain and its spread over seeds (sample std of the per-seed gains), the
-    levels' own spreads, the LK / HC drops; `holds` asks gain >= 1 and gain > 2 x the gain's spread
-    with LK and HC within 1 point; `holds_over_level_spread` asks the gain to clear twice the
-    larger spread of the IL and RL levels instead (seed-to-seed differences of IL included)."""
+    levels' own spreads, the LK / HC / EC drops; `holds` asks gain >= 1 and gain > 2 x the gain's
+    spread with LK, HC and EC (where measured) within 1 point; `holds_over_level_spread` asks the
+    gain to clear twice the larger spread of the IL and RL levels instead (seed-to-seed differences
+    of IL included)."""
     gain = np.array([r["pdms_rl"] - r["pdms_il"] for r in rows])
     gain_spread = float(gain.std(ddof=1)) if len(gain) > 1 else 0.0
     level_spread = max(float(np.std([r[f"pdms_{k}"] for r in rows], ddof=1)) if len(rows) > 1 else 0.0 for k in ("il", "rl"))
     lk = float(np.mean([r["lk_il"] - r["lk_rl"] for r in rows]))
     hc = float(np.mean([r["hc_il"] - r["hc_rl"] for r in rows]))
-    base = gain.mean() >= 1.0 and lk <= 1.0 and hc <= 1.0
+    measured = all("ec_il" in r for r in rows)
+    ec = float(np.mean([r["ec_il"] - r["ec_rl"] for r in rows])) if measured else None
+    base = gain.mean() >= 1.0 and lk <= 1.0 and hc <= 1.0 and (ec is None or ec <= 1.0)
     return {"bench": "rl_summary", "branch": branch, "seeds": len(rows), "pdms_il": float(np.mean([r["pdms_il"] for r in rows])),
             "pdms_rl": float(np.mean([r["pdms_rl"] for r in rows])), "gain": float(gain.mean()), "gain_spread": gain_spread,
             "level_spread": level_spread, "lk_drop": lk, "hc_drop": hc,
-            "ec": "not measured: synthetic scenes are single frames without a predecessor (EC is measured on the AV2 windows)",
+            "ec_drop": ec if measured else f"not measured: no Argoverse 2 logs at {AV2} (the synthetic scenes are single frames)",
             "holds": bool(base and gain.mean() > 2 * gain_spread), "holds_over_level_spread": bool(base and gain.mean() > 2 * level_spread)}
 
 

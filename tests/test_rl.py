@@ -420,6 +420,31 @@ def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
     assert steady["holds"] and not steady["holds_over_level_spread"]  # the IL levels differ by 2 points per seed
     assert not summarise("fast", [row(0, 78.0, 79.5), row(1, 80.0, 81.4), row(2, 82.0, 83.6, lk_rl=96.0)])["holds"]  # LK fell 1.3 points on average
     assert not summarise("fast", [row(0, 78.0, 81.0), row(1, 80.0, 80.2), row(2, 82.0, 83.6)])["holds"]  # gain 1.6 +- 1.4
+    assert "not measured" in steady["ec_drop"]
+    with_ec = [{**row(0, 78.0, 79.5), "ec_il": 20.0, "ec_rl": 18.0}, {**row(1, 80.0, 81.4), "ec_il": 20.0, "ec_rl": 20.0},
+               {**row(2, 82.0, 83.6), "ec_il": 20.0, "ec_rl": 18.5}]
+    assert abs(summarise("fast", with_ec)["ec_drop"] - 3.5 / 3) < 1e-9 and not summarise("fast", with_ec)["holds"]  # EC fell 1.17 points
+    with_ec[0]["ec_rl"] = 19.5
+    assert summarise("fast", with_ec)["holds"]
+
+
+def test_extended_comfort_of_a_planner_is_the_benchmarks_on_consecutive_frames(il_planner, tmp_path):
+    """The bench's EC (each frame's plan against the plan made one frame before) is what `navplan
+    benchmark` reports on the same real windows; single-frame scenes are refused by name."""
+    from evaluation.benchmark import evaluate
+    from policies.planner import DiffusionPlanner
+    from rl.data import evaluate_extended_comfort
+    from tests.test_av2 import LOGS
+
+    if not LOGS.exists():
+        pytest.skip(f"Argoverse 2 logs not found at {LOGS}")
+    planner = DiffusionPlanner.load(il_planner)
+    measured = evaluate_extended_comfort(planner, scene_cache(str(LOGS), OBSERVATION))
+    ec = evaluate(str(il_planner), str(LOGS), tmp_path / "ec.parquet", progress=False).column("EC_v2").to_numpy()
+    assert measured["windows"] == np.isfinite(ec).sum() > 0
+    assert abs(measured["EC"] - np.nanmean(ec)) < 1e-12
+    with pytest.raises(ValueError, match="previous frame"):
+        evaluate_extended_comfort(planner, scene_cache("synthetic-mini", OBSERVATION, 4))
 
 
 def test_rl_config_rejects_a_misspelt_choice_at_start():
