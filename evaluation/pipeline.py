@@ -42,7 +42,7 @@ from policies.base import stack_observations
 from policies.branches import OBSERVATION
 from policies.planner import DiffusionPlanner
 from rl.imitation import ILConfig, train_il
-from rl.refine import RLConfig, refine
+from rl.refine import RECIPES, RLConfig, refine
 from selection.experiment import aggregate, run_selection
 
 TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}
@@ -71,7 +71,7 @@ class DemoSize:
 
 QUICK = DemoSize(train_scenes=96, val_scenes=24, test_scenes=24, il_steps={"fast": 40, "slow": 40}, rl_steps=3, rl_scenes_per_step=2,
                  rl_group_size=4, scorer_epochs=2, sae_epochs=20, intervention_steps=10, workers=1, head=TINY_HEAD)
-FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 900, "slow": 1500}, rl_steps=20,
+FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 900, "slow": 1500}, rl_steps=150,
                 rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=15, sae_epochs=300, intervention_steps=200, workers=2)
 
 
@@ -95,11 +95,11 @@ def _branch(name: str, size: DemoSize, folder: Path) -> tuple[dict, dict]:
 
 
 def _rl(size: DemoSize, folder: Path) -> dict:
-    # the settings of the published demo run (docs/demo): large groups, a small step, a low sampling floor;
-    # bench-rl now uses the evaluated-plan recipe (see the RL notes in the README)
-    return refine(RLConfig(init=str(folder / "il" / "best"), scene_limit=size.train_scenes, val_limit=size.val_scenes, steps=size.rl_steps,
-                           scenes_per_step=size.rl_scenes_per_step, group_size=size.rl_group_size, lr=1e-5, sample_std_floor=0.01,
-                           eval_every=max(1, size.rl_steps // 2), threads=1, out=str(folder / "rl"), progress=False))
+    """RL with the `evaluated-plan` recipe, the one `make bench-rl` measures, at the demo's sizes."""
+    sizes = {"steps": size.rl_steps, "scenes_per_step": size.rl_scenes_per_step, "group_size": size.rl_group_size,
+             "eval_every": max(1, min(RECIPES["evaluated-plan"]["eval_every"], size.rl_steps // 2))}
+    return refine(RLConfig(**{**RECIPES["evaluated-plan"], **sizes}, init=str(folder / "il" / "best"), scene_limit=size.train_scenes,
+                           val_limit=size.val_scenes, threads=1, out=str(folder / "rl"), progress=False))
 
 
 def _evaluate_system(spec: str, scenes: str, parquet: Path, threads: int = 1) -> dict:

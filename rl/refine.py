@@ -190,7 +190,7 @@ RECIPES: dict[str, dict] = {
     "evaluated-plan": dict(objective="plan", sample_eta=0.0, explore_steps=1, sample_std_floor=0.03, sample_smoothness=2.5,
                            sample_speed_std=0.15, baseline="deterministic", normalize_advantage=False, positive_advantage=True,
                            bc_reference="deterministic", scenes="synthetic-rl", warmup_steps=10, scenes_per_step=16, group_size=16,
-                           lr=1e-3, steps=150, eval_every=25, ema_decay=0.95, speed_scale_lr=0.01, speed_decel_limit=2.0,
+                           lr=1e-3, steps=150, eval_every=25, ema_decay=0.95, speed_scale_lr=0.02, speed_decel_limit=2.0,
                            speed_scale_std=0.1),
 }
 """Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`): ReCogDrive's

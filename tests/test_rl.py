@@ -253,7 +253,7 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
     assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 150 and 16
     assert config["sample_speed_std"] == 0.1  # over the recipe's 0.15; valid only with its eta 0: validated once, on the merged settings
     assert config["scenes"] == "synthetic-rl" and config["normalize_advantage"] is False  # the recipe's, not given
-    assert config["speed_scale_lr"] == 0.01 and config["speed_decel_limit"] == 2.0 and config["speed_scale_std"] == 0.1
+    assert config["speed_scale_lr"] == 0.02 and config["speed_decel_limit"] == 2.0 and config["speed_scale_std"] == 0.1
     assert DiffusionPlanner.load(out / "best").head.speed_log_scale is not None  # the head RL trained: with its eased scale
     assert (out / "best" / "model.safetensors").exists()
 
