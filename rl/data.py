@@ -62,8 +62,8 @@ def evaluate_planner(planner: DiffusionPlanner, cache: SceneCache, version: str 
 
 @torch.no_grad()
 def evaluate_extended_comfort(planner: DiffusionPlanner, cache: SceneCache, batch_size: int = 64) -> dict[str, float]:
-    """Mean v2 EC and EPDMS (over 16) of the planner's deterministic plans on the scenes of `cache`
-    whose previous frame (0.5 s before) is in `cache` too, and how many there were. EC compares a
+    """Mean v2 EC of the planner's deterministic plans on the scenes of `cache` whose previous frame
+    (0.5 s before) is in `cache` too, and how many there were. EC compares a
     frame's plan with the plan made one frame before, so only a source of consecutive frames (the
     Argoverse 2 or OpenScene logs) measures it; a source without any raises."""
     planner.eval()
@@ -72,15 +72,13 @@ def evaluate_extended_comfort(planner: DiffusionPlanner, cache: SceneCache, batc
         obs = stack_observations([cache.get(i).observation for i in range(start, min(start + batch_size, len(cache)))])
         plans.extend(planner.plan(obs))
     index = {cache.source.token(i): i for i in range(len(cache))}
-    ec, epdms = [], []
+    ec = []
     for i in range(len(cache)):
         entry = cache.get(i)
         before = index.get(entry.cache.scene.previous_token)
         if before is None or entry.cache.scene.previous_ego is None:
             continue
-        result = score(entry.cache, plans[i][None], "v2", previous_plans=plans[before][None])
-        ec.append(float(result.EC[0]))
-        epdms.append(float(result.EPDMS[0]))
+        ec.append(float(score(entry.cache, plans[i][None], "v2", previous_plans=plans[before][None]).EC[0]))
     if not ec:
         raise ValueError(f"no scene of {cache.source.name!r} has its previous frame in the source, so EC cannot be measured")
-    return {"EC": float(np.mean(ec)), "EPDMS": float(np.mean(epdms)), "windows": len(ec)}
+    return {"EC": float(np.mean(ec)), "windows": len(ec)}
