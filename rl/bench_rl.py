@@ -20,6 +20,7 @@ import shutil
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -102,9 +103,15 @@ def run(branch: str, seed: int, test, consecutive=None) -> dict:
     return row
 
 
+@lru_cache(maxsize=2)
+def _scenes(spec: str):
+    """A worker's scene cache of `spec`, built once for all the runs it is given."""
+    return scene_cache(spec, OBSERVATION)
+
+
 def _job(branch: str, seed: int) -> dict:
     torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
-    return run(branch, seed, scene_cache("synthetic-test", OBSERVATION), scene_cache(str(AV2), OBSERVATION) if AV2.exists() else None)
+    return run(branch, seed, _scenes("synthetic-test"), _scenes(str(AV2)) if AV2.exists() else None)
 
 
 def summarise(branch: str, rows: list[dict]) -> dict:
