@@ -23,10 +23,10 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 tests
 
 bench: $(STAMP)
-	@$(BIN)/python -m evaluation.bench
+	@$(BIN)/python -m navplan.evaluation.bench
 
 bench-rl: $(STAMP)
-	@$(BIN)/python -m rl.bench_rl
+	@$(BIN)/python -m navplan.rl.bench_rl
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

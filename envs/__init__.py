@@ -1,16 +1,16 @@
 """navplan environments: scenes, the non-reactive rollout, NAVSIM's PDM scorer, gymnasium envs.
 
 Importing `envs` registers `NavsimPlan-v0` and `HighwayPlan-v0` (also reachable as
-`gym.make("envs:NavsimPlan-v0")`, which subprocess vector envs need).
+`gym.make("navplan.envs:NavsimPlan-v0")`, which subprocess vector envs need).
 """
 
 from gymnasium.envs.registration import register, registry
 
-from envs.scene import Scene, SceneError
+from navplan.envs.scene import Scene, SceneError
 
 for _name, _entry, _vector in (
-    ("NavsimPlan-v0", "envs.navsim_plan:NavsimPlanEnv", "envs.navsim_vector:NavsimPlanVectorEnv"),
-    ("HighwayPlan-v0", "envs.highway_plan:HighwayPlanEnv", "envs.highway_plan:HighwayPlanVectorEnv"),
+    ("NavsimPlan-v0", "navplan.envs.navsim_plan:NavsimPlanEnv", "navplan.envs.navsim_vector:NavsimPlanVectorEnv"),
+    ("HighwayPlan-v0", "navplan.envs.highway_plan:HighwayPlanEnv", "navplan.envs.highway_plan:HighwayPlanVectorEnv"),
 ):
     if _name not in registry:
         register(id=_name, entry_point=_entry, vector_entry_point=_vector, disable_env_checker=False)

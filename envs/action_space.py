@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from envs.constants import PLAN_POSES
-from envs.geometry import wrap_angle
+from navplan.envs.constants import PLAN_POSES
+from navplan.envs.geometry import wrap_angle
 
 ACTION_MODES = ("poses", "flat_normalized")
 PLAN_LOW = np.array([-50.0, -100.0, -np.pi])  # x, y, heading

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
-from envs.geometry import absolute_to_relative, box_corners
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
+from navplan.envs.geometry import absolute_to_relative, box_corners
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
 
 CHANNELS = ("drivable", "route", "centerlines", "vehicles", "vulnerable", "static", "red_lights")
 VULNERABLE = (1, 2)  # pedestrian, bicycle

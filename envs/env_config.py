@@ -6,8 +6,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional
 
-from envs.action_space import ACTION_MODES
-from envs.observation import ObservationConfig
+from navplan.envs.action_space import ACTION_MODES
+from navplan.envs.observation import ObservationConfig
 
 
 @dataclass(frozen=True)

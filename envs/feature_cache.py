@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.atomic import atomic_path
+from navplan.envs.atomic import atomic_path
 
 
 class FeatureFile:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import EGO_HALF_LENGTH, EGO_HALF_WIDTH, REAR_AXLE_TO_CENTER
+from navplan.envs.constants import EGO_HALF_LENGTH, EGO_HALF_WIDTH, REAR_AXLE_TO_CENTER
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import Optional
 
-from envs.navsim_plan import NavsimPlanEnv
-from envs.navsim_vector import NavsimPlanVectorEnv
+from navplan.envs.navsim_plan import NavsimPlanEnv
+from navplan.envs.navsim_vector import NavsimPlanVectorEnv
 
 HIGHWAY_DEFAULTS = {"scenes": "highway-1000", "scene_order": "cycle"}
 

@@ -16,12 +16,12 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
-from envs.action_space import action_to_plans, plan_action_space
-from envs.env_config import NavsimPlanConfig, check_render_mode
-from envs.observation import observation_space
-from envs.rendering import render_scene
-from envs.scene_cache import SceneCache, SceneEntry
-from envs.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
+from navplan.envs.action_space import action_to_plans, plan_action_space
+from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
+from navplan.envs.observation import observation_space
+from navplan.envs.rendering import render_scene
+from navplan.envs.scene_cache import SceneCache, SceneEntry
+from navplan.envs.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
 
 INFO_SCORES = {"v1": V1_NAMES, "v2": tuple(name for name in V2_NAMES if name != "EC")}
 

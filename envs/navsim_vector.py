@@ -19,13 +19,13 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from envs.action_space import action_to_plans, plan_action_space
-from envs.env_config import NavsimPlanConfig, check_render_mode
-from envs.navsim_plan import INFO_SCORES
-from envs.observation import observation_space
-from envs.rendering import render_scene
-from envs.scene_cache import SceneCache, SceneEntry
-from envs.scoring.scorer import score_many
+from navplan.envs.action_space import action_to_plans, plan_action_space
+from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
+from navplan.envs.navsim_plan import INFO_SCORES
+from navplan.envs.observation import observation_space
+from navplan.envs.rendering import render_scene
+from navplan.envs.scene_cache import SceneCache, SceneEntry
+from navplan.envs.scoring.scorer import score_many
 
 
 def _check_group_size(size, num_envs: int) -> int:

@@ -26,12 +26,12 @@ from typing import Optional
 import numpy as np
 from gymnasium import spaces
 
-from envs.bev_raster import CHANNELS, rasterize
-from envs.constants import CATEGORIES
-from envs.feature_cache import open_features
-from envs.geometry import absolute_to_relative
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
+from navplan.envs.bev_raster import CHANNELS, rasterize
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.feature_cache import open_features
+from navplan.envs.geometry import absolute_to_relative
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
 
 OBSERVATION_KEYS = ("ego_status", "ego_history", "agents", "agents_mask", "map_polylines", "map_attributes", "map_mask", "route", "bev",
                     "features")

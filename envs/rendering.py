@@ -12,10 +12,10 @@ from typing import Optional
 import numpy as np
 from PIL import Image, ImageDraw
 
-from envs.atomic import atomic_path
-from envs.bev_raster import VULNERABLE, EgoCanvas, agent_boxes
-from envs.geometry import absolute_to_relative, ego_corners
-from envs.scoring.cache import ScoringCache
+from navplan.envs.atomic import atomic_path
+from navplan.envs.bev_raster import VULNERABLE, EgoCanvas, agent_boxes
+from navplan.envs.geometry import absolute_to_relative, ego_corners
+from navplan.envs.scoring.cache import ScoringCache
 
 BACKGROUND = (32, 36, 40)
 ROAD = (96, 96, 96)

@@ -12,10 +12,10 @@ from typing import Optional
 
 import numpy as np
 
-from envs.data.sources import SceneSource, open_source
-from envs.env_config import NavsimPlanConfig
-from envs.observation import ObservationConfig, build_observation
-from envs.scoring.cache import ScoringCache
+from navplan.envs.data.sources import SceneSource, open_source
+from navplan.envs.env_config import NavsimPlanConfig
+from navplan.envs.observation import ObservationConfig, build_observation
+from navplan.envs.scoring.cache import ScoringCache
 
 
 @dataclass(frozen=True)

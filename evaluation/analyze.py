@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs.atomic import write_json
-from envs.scene_cache import scene_cache
-from envs.scoring.scorer import score_many
-from evaluation import plots
-from evaluation.behavior import decisive_wins
-from evaluation.representation import linear_cka, pca_whitened_cca
-from evaluation.sae import SAEConfig, sae_metrics, shuffled_control, sweep, train_sae
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
+from navplan.envs.atomic import write_json
+from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.scorer import score_many
+from navplan.evaluation import plots
+from navplan.evaluation.behavior import decisive_wins
+from navplan.evaluation.representation import linear_cka, pca_whitened_cca
+from navplan.evaluation.sae import SAEConfig, sae_metrics, shuffled_control, sweep, train_sae
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
 
 
 def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, np.ndarray]:

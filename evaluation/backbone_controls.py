@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.atomic import write_json
-from envs.scene_cache import scene_cache
-from envs.scoring.scorer import score_many
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
-from rl.imitation import ILConfig, train_il
+from navplan.envs.atomic import write_json
+from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.scorer import score_many
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.imitation import ILConfig, train_il
 
 FAMILIES = {"resnet": "image", "vit": "image", "vector_small": "vector", "vector_large": "vector"}
 

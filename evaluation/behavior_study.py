@@ -12,14 +12,14 @@ from typing import Sequence
 
 import numpy as np
 
-from envs.atomic import write_json
-from envs.scene_cache import scene_cache
-from envs.scoring.scorer import score_many
-from evaluation.behavior import TAUS, advantage, behaviour_statistics, win_table
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
-from selection.interaction import interaction_features_numpy
+from navplan.envs.atomic import write_json
+from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.scorer import score_many
+from navplan.evaluation.behavior import TAUS, advantage, behaviour_statistics, win_table
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
+from navplan.selection.interaction import interaction_features_numpy
 
 SIMPLE = {"simple_lane_keep"}
 

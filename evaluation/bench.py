@@ -21,19 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.constants import CATEGORIES
-from envs.data.json_scene import JsonScene, json_scene_to_dict, write_json_scene
-from envs.data.synthetic import generate_scene
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import score
-from evaluation.env_bench import (
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.data.json_scene import JsonScene, json_scene_to_dict, write_json_scene
+from navplan.envs.data.synthetic import generate_scene
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score
+from navplan.evaluation.env_bench import (
     highway_rows,
     single_env_rows,
     store_load_rows,
     vector_env_rows,
 )
-from evaluation.policy_bench import plan_latency_rows
+from navplan.evaluation.policy_bench import plan_latency_rows
 
 BENCH_FILE = Path("results") / "bench_scene.json"
 

@@ -23,12 +23,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from envs.atomic import atomic_path
-from envs.data.sources import SceneSource, open_source
-from envs.observation import ObservationConfig
-from envs.scene_cache import SceneCache
-from envs.scoring.scorer import score
-from policies.base import Policy, stack_observations
+from navplan.envs.atomic import atomic_path
+from navplan.envs.data.sources import SceneSource, open_source
+from navplan.envs.observation import ObservationConfig
+from navplan.envs.scene_cache import SceneCache
+from navplan.envs.scoring.scorer import score
+from navplan.policies.base import Policy, stack_observations
 
 V1 = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")
 V2 = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
@@ -42,16 +42,16 @@ def make_policy(spec: str) -> Policy:
     """A rule-based policy by name, a saved `DiffusionPlanner` folder, or a JSON composition:
     `{"hybrid": [A, B], "scorer": S}` or `{"dual": [FAST, SLOW], "scorer": S, "gamma": g}` over
     saved planner / scorer folders (a string, so worker processes can rebuild it)."""
-    from policies.rule_based import RULE_BASED
+    from navplan.policies.rule_based import RULE_BASED
 
     if spec in RULE_BASED:
         return RULE_BASED[spec]()
     if spec.lstrip().startswith("{"):
         import json
 
-        from selection.dual import DualDrive
-        from selection.hybrid import HybridDrive
-        from selection.scorer import TrajectoryScorer
+        from navplan.selection.dual import DualDrive
+        from navplan.selection.hybrid import HybridDrive
+        from navplan.selection.scorer import TrajectoryScorer
 
         composed = json.loads(spec)
         scorer = TrajectoryScorer.load(composed["scorer"])
@@ -63,7 +63,7 @@ def make_policy(spec: str) -> Policy:
         raise ValueError(f"a composed policy needs 'hybrid' or 'dual', got keys {sorted(composed)}")
     folder = Path(spec)
     if (folder / "config.json").exists():
-        from policies.planner import DiffusionPlanner
+        from navplan.policies.planner import DiffusionPlanner
 
         return DiffusionPlanner.load(folder)
     raise ValueError(f"unknown policy {spec!r}: a name of {sorted(RULE_BASED)} or a saved planner folder")

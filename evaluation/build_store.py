@@ -17,10 +17,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from envs.data.sources import SceneSource, open_source
-from envs.data.store import StoreError, load_store_entries, store_metadata, write_store
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
+from navplan.envs.data.sources import SceneSource, open_source
+from navplan.envs.data.store import StoreError, load_store_entries, store_metadata, write_store
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
 
 CHUNK = 50
 

@@ -9,8 +9,8 @@ import sys
 
 def rl_config_from_args(args):
     """The `--recipe`'s settings, then every option given on the command line over them."""
-    from rl.config_cli import values_from_args
-    from rl.refine import RECIPES, RLConfig
+    from navplan.rl.config_cli import values_from_args
+    from navplan.rl.refine import RECIPES, RLConfig
 
     return RLConfig(**{**RECIPES[args.recipe], **values_from_args(RLConfig, args)})
 
@@ -109,15 +109,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="ease the change of pace in within this many m/s² (the plan never brakes harder than it did); 0: positions x s")
     p.add_argument("--out", default="results/speed_scale.json", help="JSON (the plot is written beside it as .png)")
 
-    from rl.config_cli import add_config_arguments
-    from rl.imitation import ILConfig
-    from rl.refine import RLConfig
+    from navplan.rl.config_cli import add_config_arguments
+    from navplan.rl.imitation import ILConfig
+    from navplan.rl.refine import RLConfig
 
     p = sub.add_parser("train-il", help="imitation learning of a diffusion planner (resumes from its checkpoint)")
     add_config_arguments(p, ILConfig)
     p = sub.add_parser("train-rl", help="RL refinement of a planner's head with PDMS (DiffGRPO; resumes from its checkpoint)")
     add_config_arguments(p, RLConfig)
-    from rl.refine import RECIPES
+    from navplan.rl.refine import RECIPES
 
     p.add_argument("--recipe", choices=sorted(RECIPES), default="recogdrive",
                    help="named settings the other options override (evaluated-plan: the recipe that raised val PDMS here)")
@@ -126,38 +126,38 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser.parse_args(argv)
     if args.command == "score":
-        from evaluation.score_files import run
+        from navplan.evaluation.score_files import run
 
         return run(args.files, args.version, args.json)
     if args.command == "demo":
         if args.baselines:
-            from evaluation.demo import run_demo
+            from navplan.evaluation.demo import run_demo
 
             return run_demo(args.split, args.limit, args.out)
-        from evaluation.pipeline import markdown_report, publish, run_pipeline
+        from navplan.evaluation.pipeline import markdown_report, publish, run_pipeline
 
         print(markdown_report(run_pipeline(args.out, quick=args.quick)))
         if args.publish:
             publish(args.out)
         return 0
     if args.command == "generate":
-        from evaluation.demo import write_split
+        from navplan.evaluation.demo import write_split
 
         return write_split(args.split, args.out, args.limit)
     if args.command == "render":
-        from evaluation.render import run_render
+        from navplan.evaluation.render import run_render
 
         return run_render(args.scenes, args.token, args.plan, args.out, args.version)
     if args.command == "build-store":
-        from evaluation.build_store import run_build_store
+        from navplan.evaluation.build_store import run_build_store
 
         return run_build_store(args.scenes, args.out, args.limit, args.workers)
     if args.command == "evaluate":
-        from evaluation.evaluate import run_evaluate
+        from navplan.evaluation.evaluate import run_evaluate
 
         return run_evaluate(args.source, args.path, args.policy, args.json)
     if args.command == "select":
-        from selection.experiment import run_study
+        from navplan.selection.experiment import run_study
 
         if len(args.planners) % 2:
             parser.error("select needs FAST SLOW pairs: an even number of planner folders")
@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result["checks"]))
         return 0
     if args.command == "gates":
-        from evaluation.gating_study import aggregate_gating, run_gating
+        from navplan.evaluation.gating_study import aggregate_gating, run_gating
 
         if args.aggregate:
             for row in aggregate_gating(args.aggregate, args.out)["rows"]:
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{row['method']:>32}  PDMS {100 * row['PDMS']:.1f}")
         return 0
     if args.command == "controls":
-        from evaluation.backbone_controls import run_controls, train_controls
+        from navplan.evaluation.backbone_controls import run_controls, train_controls
 
         planners = dict(item.split("=", 1) for item in args.planners)
         if args.train:
@@ -189,13 +189,13 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"single": result["single"], "mean_gain": result["mean_gain"]}))
         return 0
     if args.command == "analyze":
-        from evaluation.analyze import run_analysis
+        from navplan.evaluation.analyze import run_analysis
 
         result = run_analysis(args.fast, args.slow, args.split, args.out, args.limit, sae_sweep=args.sae_sweep)
         print(json.dumps({k: result[k] for k in ("scenes", "pdms", "backbone", "decision")}, default=float))
         return 0
     if args.command == "behaviour":
-        from evaluation.behavior_study import run_behaviour
+        from navplan.evaluation.behavior_study import run_behaviour
 
         if len(args.planners) % 2:
             parser.error("behaviour needs FAST SLOW pairs: an even number of planner folders")
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({k: result[k] for k in ("scenes", "seeds", "pdms", "decisive_wins")}))
         return 0
     if args.command == "speed-scale":
-        from evaluation.speed_scale import SCALES, run_speed_scale
+        from navplan.evaluation.speed_scale import SCALES, run_speed_scale
 
         try:
             scales = SCALES if args.scales is None else [float(v) for v in args.scales.split(",")]
@@ -216,24 +216,24 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({"calibrated_on": args.choose_on, **row}))
         return 0
     if args.command == "benchmark":
-        from evaluation.benchmark import run_benchmark
+        from navplan.evaluation.benchmark import run_benchmark
 
         return run_benchmark(args.policy, args.scenes, args.out, args.workers, args.ray, args.limit)
     if args.command in ("train-il", "train-rl"):
-        from rl.config_cli import config_from_args
+        from navplan.rl.config_cli import config_from_args
 
         if args.command == "train-il":
-            from rl.imitation import train_il
+            from navplan.rl.imitation import train_il
 
             result = train_il(config_from_args(ILConfig, args))
         else:
-            from rl.refine import refine
+            from navplan.rl.refine import refine
 
             result = refine(rl_config_from_args(args))
         print(json.dumps(result, default=str))
         return 0
     if args.command == "bench":
-        from evaluation.bench import main as bench_main
+        from navplan.evaluation.bench import main as bench_main
 
         return bench_main()
     return 2

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from envs.atomic import atomic_path
-from envs.data.synthetic import TAGS, generate_scene, split_size
-from envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import score
+from navplan.envs.atomic import atomic_path
+from navplan.envs.data.synthetic import TAGS, generate_scene, split_size
+from navplan.envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score
 
 COLUMNS = ("NC", "DAC", "DDC", "TTC", "C", "EP", "PDMS")
 POLICIES = ("human", "constant_velocity", "pdm_closed")
@@ -82,7 +82,7 @@ def run_demo(split: str, limit: int | None, out: str) -> int:
 
 
 def write_split(split: str, out: str, limit: int | None) -> int:
-    from envs.data.json_scene import JsonScene, write_json_scene
+    from navplan.envs.data.json_scene import JsonScene, write_json_scene
 
     n = split_size(split) if limit is None else min(limit, split_size(split))
     for i in tqdm(range(n), desc=f"writing {split}", unit="scene"):

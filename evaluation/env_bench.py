@@ -10,8 +10,8 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers the envs)
-from envs.planning.baselines import constant_velocity_plan
+import navplan.envs  # noqa: F401  (registers the envs)
+from navplan.envs.planning.baselines import constant_velocity_plan
 
 
 def _steps_per_s(run_once, min_seconds: float = 2.0) -> float:
@@ -53,7 +53,7 @@ def vector_env_rows(num_envs: int = 64) -> list[dict]:
 
 
 def highway_rows(count: int = 1000) -> list[dict]:
-    from envs.data.highway import highway_scenes
+    from navplan.envs.data.highway import highway_scenes
 
     rows = []
     with tempfile.TemporaryDirectory() as cache:  # a cold build, timed honestly
@@ -111,8 +111,8 @@ def highway_env_row() -> dict:
 
 def store_load_rows(split: str = "synthetic-val") -> list[dict]:
     """Load speed and size of a scene store holding every scene of a split and its scoring cache."""
-    from envs.data.store import load_store_entries
-    from evaluation.build_store import build_store
+    from navplan.envs.data.store import load_store_entries
+    from navplan.evaluation.build_store import build_store
 
     with tempfile.TemporaryDirectory() as folder:
         path = build_store(split, os.path.join(folder, f"{split}.npz"), progress=False)

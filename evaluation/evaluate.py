@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
+from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
 
 V2_ONLY = tuple(name for name in NAVSIM_V2_TABLE if name not in NAVSIM_V1_TABLE)
 

@@ -21,15 +21,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs.atomic import write_json
-from envs.scene_cache import scene_cache
-from envs.scoring.scorer import score_many
-from evaluation.analyze import extract
-from evaluation.sae import SAEConfig, energies, train_sae
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
-from selection import gates
+from navplan.envs.atomic import write_json
+from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.scorer import score_many
+from navplan.evaluation.analyze import extract
+from navplan.evaluation.sae import SAEConfig, energies, train_sae
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
+from navplan.selection import gates
 
 PCA_DIMS = 64
 

@@ -25,16 +25,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs.atomic import write_json
-from envs.feature_cache import write_features
-from envs.scene_cache import scene_cache
-from envs.scoring.scorer import score_many
-from evaluation.analyze import extract
-from evaluation.sae import SAEConfig, train_sae
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
-from rl.imitation import ILConfig, train_il
+from navplan.envs.atomic import write_json
+from navplan.envs.feature_cache import write_features
+from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.scorer import score_many
+from navplan.evaluation.analyze import extract
+from navplan.evaluation.sae import SAEConfig, train_sae
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.imitation import ILConfig, train_il
 
 VARIANTS = {  # name: (use the fast branch's unique latent, use the slow branch's)
     "shared_only": (False, False),

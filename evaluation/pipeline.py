@@ -29,21 +29,21 @@ from typing import Callable, Optional
 
 import torch
 
-from envs.atomic import atomic_path, write_json
-from envs.data.synthetic import split_size
-from envs.scene_cache import scene_cache
-from evaluation import plots
-from evaluation.analyze import run_analysis
-from evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
-from evaluation.build_store import build_store
-from evaluation.intervention import run_intervention
-from evaluation.sae import SAEConfig
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
-from rl.imitation import ILConfig, train_il
-from rl.refine import RECIPES, RLConfig, refine
-from selection.experiment import aggregate, run_selection
+from navplan.envs.atomic import atomic_path, write_json
+from navplan.envs.data.synthetic import split_size
+from navplan.envs.scene_cache import scene_cache
+from navplan.evaluation import plots
+from navplan.evaluation.analyze import run_analysis
+from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
+from navplan.evaluation.build_store import build_store
+from navplan.evaluation.intervention import run_intervention
+from navplan.evaluation.sae import SAEConfig
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.imitation import ILConfig, train_il
+from navplan.rl.refine import RECIPES, RLConfig, refine
+from navplan.selection.experiment import aggregate, run_selection
 
 TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}
 TABLE_COLUMNS = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS", "EPDMS")

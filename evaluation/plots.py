@@ -13,10 +13,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from envs.atomic import atomic_path  # noqa: E402
-from envs.bev_raster import EgoCanvas  # noqa: E402
-from envs.rendering import render_scene  # noqa: E402
-from envs.scoring.cache import ScoringCache  # noqa: E402
+from navplan.envs.atomic import atomic_path  # noqa: E402
+from navplan.envs.bev_raster import EgoCanvas  # noqa: E402
+from navplan.envs.rendering import render_scene  # noqa: E402
+from navplan.envs.scoring.cache import ScoringCache  # noqa: E402
 
 PIXELS, METERS_PER_PIXEL = 320, 0.3
 

@@ -10,12 +10,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import envs  # noqa: F401
-from envs.feature_cache import write_features
-from policies.base import stack_observations
-from policies.branches import BRANCHES, make_branch
-from policies.dit import PRESETS
-from policies.planner import DiffusionPlanner, PlannerConfig
+import navplan.envs  # noqa: F401
+from navplan.envs.feature_cache import write_features
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import BRANCHES, make_branch
+from navplan.policies.dit import PRESETS
+from navplan.policies.planner import DiffusionPlanner, PlannerConfig
 
 CACHED_TOKENS, CACHED_DIM = 256, 1536  # a VLM-like cached sequence (InternVL3-2B width)
 

@@ -6,11 +6,11 @@ import sys
 
 import numpy as np
 
-from envs.data.sources import UnknownSceneError, open_source
-from envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
-from envs.rendering import render_scene, write_png
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import score
+from navplan.envs.data.sources import UnknownSceneError, open_source
+from navplan.envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
+from navplan.envs.rendering import render_scene, write_png
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score
 
 PLANNERS = ("constant_velocity", "human", "pdm_closed", "none")
 

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from evaluation.representation import linear_cka
+from navplan.evaluation.representation import linear_cka
 
 
 @dataclass(frozen=True)

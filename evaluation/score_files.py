@@ -10,10 +10,10 @@ from typing import Iterable
 
 import numpy as np
 
-from envs.data.json_scene import JsonScene, load_json_scene
-from envs.scene import SceneError
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import V1_NAMES, score
+from navplan.envs.data.json_scene import JsonScene, load_json_scene
+from navplan.envs.scene import SceneError
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import V1_NAMES, score
 
 
 def score_json_scene(item: JsonScene, versions: Iterable[str]) -> dict:

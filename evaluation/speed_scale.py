@@ -19,13 +19,13 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from envs.atomic import atomic_path, write_json
-from envs.scene_cache import scene_cache
-from envs.scoring.scorer import score_many
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.diffusion import comfort_scaled_plans
-from policies.planner import DiffusionPlanner
+from navplan.envs.atomic import atomic_path, write_json
+from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.scorer import score_many
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.diffusion import comfort_scaled_plans
+from navplan.policies.planner import DiffusionPlanner
 
 SCALES = (0.7, 0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1)
 SCORES = ("PDMS", "NC", "DAC", "EP", "TTC", "C")

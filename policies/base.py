@@ -13,8 +13,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from envs.constants import PLAN_POSES
-from envs.scene import Scene
+from navplan.envs.constants import PLAN_POSES
+from navplan.envs.scene import Scene
 
 ObsBatch = dict[str, np.ndarray]
 

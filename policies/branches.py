@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from policies.planner import DiffusionPlanner, PlannerConfig
+from navplan.policies.planner import DiffusionPlanner, PlannerConfig
 
 OBSERVATION = {"bev": True}
 BRANCHES = {

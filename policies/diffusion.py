@@ -60,10 +60,14 @@ def comfort_scaled_plans(plans: torch.Tensor, scale: torch.Tensor | float, ego_s
         paced.append(previous)
     distance = torch.cumsum(torch.stack(paced, dim=1) * PLAN_DT, dim=1)  # [N, 8] arc length of each new pose
     along = torch.cumsum(segment, dim=1)  # arc length of each old pose
-    index = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous()).clamp(max=plans.shape[1] - 1)
+    first = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous())  # the segment each new pose falls in
+    last = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous(), right=True)
+    # a new pose exactly at several old ones (a standstill: zero-length segments) takes the one of its own index among them
+    own = torch.arange(plans.shape[1], device=plans.device).expand(n, -1)
+    index = torch.where(last > first, torch.minimum(torch.maximum(own, first), last - 1), first).clamp(max=plans.shape[1] - 1)
     start = torch.gather(torch.cat([segment.new_zeros(n, 1), along], dim=1), 1, index)
-    length = torch.gather(segment, 1, index).clamp(min=1e-6)
-    fraction = ((distance - start) / length)[..., None]  # beyond 1 only past the path's end: extended straight
+    length = torch.gather(segment, 1, index)
+    fraction = torch.where(length < 1e-6, 1.0, (distance - start) / length.clamp(min=1e-6))[..., None]  # > 1 only past the path's end: extended straight
     before = torch.gather(points, 1, index[..., None].expand(-1, -1, 3))
     after = torch.gather(points, 1, (index + 1)[..., None].expand(-1, -1, 3))
     xy = before[..., :2] + fraction * (after[..., :2] - before[..., :2])

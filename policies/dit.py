@@ -18,8 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from envs.constants import PLAN_POSES
-from policies.diffusion import (
+from navplan.envs.constants import PLAN_POSES
+from navplan.policies.diffusion import (
     comfort_scaled_plans,
     denormalize_trajectory,
     normalize_trajectory,
@@ -70,7 +70,7 @@ def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -
     half = dim // 2
     freqs = torch.exp(-math.log(max_period) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
     args = t.float()[:, None] * freqs[None]
-    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
+    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1).to(t.dtype)  # computed in float32 whatever the head's dtype
 
 
 class Mlp(nn.Module):

@@ -20,11 +20,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from envs.atomic import atomic_path, write_json
-from envs.scene import Scene
-from policies.backbones import make_backbone
-from policies.base import ObsBatch, Policy, batch_size
-from policies.diffusion import (
+from navplan.envs.atomic import atomic_path, write_json
+from navplan.envs.scene import Scene
+from navplan.policies.backbones import make_backbone
+from navplan.policies.base import ObsBatch, Policy, batch_size
+from navplan.policies.diffusion import (
     DDIMSchedule,
     correlated,
     cosine_alphas_cumprod,
@@ -37,7 +37,7 @@ from policies.diffusion import (
     smooth_noise_factor,
     speed_scaled_factor,
 )
-from policies.dit import PRESETS, DiTConfig, DiTHead
+from navplan.policies.dit import PRESETS, DiTConfig, DiTHead
 
 
 @dataclass(frozen=True)
@@ -140,36 +140,36 @@ class DiffusionPlanner(nn.Module, Policy):
         1 + N(0, explore_speed_std^2) (`speed_scaled_factor`: braking and faster plans);
         `speed_log_noise` [B] offsets each chain's learnt log speed scale (RL exploring the scale)."""
         b = cond["status"].shape[0]
-        device = cond["status"].device
+        device, dtype = cond["status"].device, cond["status"].dtype  # float32 as trained; float64 where a test needs the exact density
         shape = (b, 8, 3)
-        x = torch.zeros(shape, device=device) if eta == 0 else torch.randn(shape, generator=generator, device=device)
+        x = torch.zeros(shape, device=device, dtype=dtype) if eta == 0 else torch.randn(shape, generator=generator, device=device, dtype=dtype)
         chain, stds = [x], []
         decision = None
-        factor = smooth_noise_factor(explore_length).to(device) if explore_length > 0 else None
+        factor = smooth_noise_factor(explore_length).to(device=device, dtype=dtype) if explore_length > 0 else None
         parameters = self.schedule.step_parameters(eta)
         first_noisy = first_exploring_step(len(parameters), eta, explore_steps)
         for k, (t, a, a_prev, sigma) in enumerate(parameters):
-            eps, decision = self.head(x, torch.full((b,), float(t), device=device), cond)
+            eps, decision = self.head(x, torch.full((b,), float(t), device=device, dtype=dtype), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
             if k == len(parameters) - 1:
                 unscaled = mean
                 mean = self.head.scale_speed(mean, cond, speed_log_noise)
             if eta == 0 and explore_std > 0 and k >= first_noisy:
                 std = explore_std
-                noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
+                noise = torch.randn(shape, generator=generator, device=device, dtype=dtype).clamp(-noise_clip, noise_clip)
                 step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std)
                 x = mean + std * (noise if step_factor is None else correlated(noise, step_factor))
             elif eta == 0:
                 x, std = mean, 0.0
             else:
                 std = max(sigma, std_floor)
-                noise = torch.randn(shape, generator=generator, device=device).clamp(-noise_clip, noise_clip)
+                noise = torch.randn(shape, generator=generator, device=device, dtype=dtype).clamp(-noise_clip, noise_clip)
                 x = mean + std * noise
             chain.append(x)
             stds.append(std)
         final = x.clamp(-1.0, 1.0)
         return {"chain": torch.stack(chain, dim=1), "plans": denormalize_trajectory(final), "decision": decision,
-                "std": torch.tensor(stds), "unscaled": unscaled}
+                "std": torch.tensor(stds, dtype=dtype), "unscaled": unscaled}
 
     def chain_log_prob(self, cond: dict[str, torch.Tensor], chain: torch.Tensor, eta: float = 1.0, std_floor: float = 0.1,
                        explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0) -> torch.Tensor:
@@ -179,16 +179,16 @@ class DiffusionPlanner(nn.Module, Policy):
         poses if `explore_length` > 0, with the speed scaling of `explore_speed_std`;
         `exploration_log_prob`), the steps before the last `explore_steps` deterministic (log-prob 0)."""
         b = chain.shape[0]
-        factor = smooth_noise_factor(explore_length).to(chain.device) if explore_length > 0 else None
+        factor = smooth_noise_factor(explore_length).to(chain) if explore_length > 0 else None
         out = []
         parameters = self.schedule.step_parameters(eta)
         first_noisy = first_exploring_step(len(parameters), eta, explore_steps)
         for k, (t, a, a_prev, sigma) in enumerate(parameters):
             if k < first_noisy:
-                out.append(torch.zeros(b, device=chain.device))
+                out.append(torch.zeros(b, device=chain.device, dtype=chain.dtype))
                 continue
             x = chain[:, k]
-            eps, _ = self.head(x, torch.full((b,), float(t), device=x.device), cond)
+            eps, _ = self.head(x, torch.full((b,), float(t), device=x.device, dtype=x.dtype), cond)
             mean, _ = ddim_mean(x, eps, a, a_prev, sigma)
             if k == len(parameters) - 1:
                 mean = self.head.scale_speed(mean, cond)

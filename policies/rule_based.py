@@ -7,11 +7,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from envs.constants import PLAN_INTERVAL_S, PLAN_POSES
-from envs.planning.baselines import human_plan, pdm_closed_plan
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
-from policies.base import ObsBatch, Policy, batch_size
+from navplan.envs.constants import PLAN_INTERVAL_S, PLAN_POSES
+from navplan.envs.planning.baselines import human_plan, pdm_closed_plan
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.policies.base import ObsBatch, Policy, batch_size
 
 
 class ConstantVelocityPolicy(Policy):

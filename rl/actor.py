@@ -14,8 +14,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from policies.planner import DiffusionPlanner
-from rl.data import MODEL_INPUTS
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.data import MODEL_INPUTS
 
 
 class DiffusionActor(TensorDictModuleBase):

@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs.atomic import atomic_path
-from envs.scene_cache import scene_cache
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
-from rl.data import evaluate_extended_comfort, evaluate_planner
-from rl.imitation import ILConfig, train_il
-from rl.refine import RECIPES, RLConfig, refine
+from navplan.envs.atomic import atomic_path
+from navplan.envs.scene_cache import scene_cache
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.data import evaluate_extended_comfort, evaluate_planner
+from navplan.rl.imitation import ILConfig, train_il
+from navplan.rl.refine import RECIPES, RLConfig, refine
 
 IL_STEPS = int(os.environ.get("NAVPLAN_BENCH_IL_STEPS", 1500))
 RECIPE = os.environ.get("NAVPLAN_BENCH_RL_RECIPE", "evaluated-plan")
@@ -46,8 +46,8 @@ IL_FROM = os.environ.get("NAVPLAN_BENCH_IL_FROM")
 """A folder of finished IL runs `<branch>/seed<S>` made with this bench's IL settings (e.g. the
 selection study's `results/branches`): copied in and resumed (a no-op) instead of retrained."""
 REPO = Path(__file__).resolve().parents[1]
-AV2 = Path(os.environ.get("NAVPLAN_BENCH_AV2", Path(os.environ.get("NAVPLAN_SHARED", REPO.parent / "shared"), "data", "real", "argoverse2")))
-"""Consecutive real frames on which EC is measured (44 of the shared logs' 47 windows have their predecessor)."""
+AV2 = Path(os.environ.get("NAVPLAN_BENCH_AV2", REPO / "tests" / "data" / "argoverse2"))
+"""Consecutive real frames on which EC is measured (44 of the repository's 47 Argoverse 2 windows have their predecessor)."""
 
 
 def test_scores(planner: DiffusionPlanner, test, consecutive=None) -> dict:

@@ -8,11 +8,11 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from envs.observation import OBSERVATION_KEYS
-from envs.scene_cache import SceneCache
-from envs.scoring.scorer import score, score_many
-from policies.base import stack_observations
-from policies.planner import DiffusionPlanner
+from navplan.envs.observation import OBSERVATION_KEYS
+from navplan.envs.scene_cache import SceneCache
+from navplan.envs.scoring.scorer import score, score_many
+from navplan.policies.base import stack_observations
+from navplan.policies.planner import DiffusionPlanner
 
 
 def demonstrations(cache: SceneCache, progress: bool = True) -> TensorDict:

@@ -22,14 +22,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from envs.atomic import write_json
-from envs.scene_cache import scene_cache
-from policies.branches import BRANCHES, OBSERVATION
-from policies.checkpoint import load_checkpoint, save_checkpoint
-from policies.planner import DiffusionPlanner
-from rl.data import demonstrations, evaluate_planner, observation_of
-from rl.losses import DiffusionILLoss
-from rl.run_log import RunLog, finished_summary
+from navplan.envs.atomic import write_json
+from navplan.envs.scene_cache import scene_cache
+from navplan.policies.branches import BRANCHES, OBSERVATION
+from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.data import demonstrations, evaluate_planner, observation_of
+from navplan.rl.losses import DiffusionILLoss
+from navplan.rl.run_log import RunLog, finished_summary
 
 
 @dataclass(frozen=True)

@@ -24,14 +24,14 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
-from policies.diffusion import (
+from navplan.policies.diffusion import (
     exploration_log_prob,
     smooth_noise_factor,
     speed_scaled_factor,
 )
-from policies.dit import drive_at
-from policies.planner import DiffusionPlanner
-from rl.data import observation_of
+from navplan.policies.dit import drive_at
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.data import observation_of
 
 
 class DiffusionILLoss(LossModule):

@@ -24,24 +24,24 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives.llm import MCAdvantage
 from tqdm import tqdm
 
-from envs.atomic import write_json
-from envs.scene_cache import scene_cache
-from policies.branches import OBSERVATION
-from policies.checkpoint import load_checkpoint, save_checkpoint
-from policies.diffusion import (
+from navplan.envs.atomic import write_json
+from navplan.envs.scene_cache import scene_cache
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
+from navplan.policies.diffusion import (
     denormalize_trajectory,
     exploration_log_prob,
     smooth_noise_factor,
 )
-from policies.dit import drive_at
-from policies.planner import DiffusionPlanner
-from rl.actor import DiffusionActor
-from rl.data import demonstrations, evaluate_planner, observation_of
-from rl.imitation import lr_at
-from rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
-from rl.reward import RewardWeights
-from rl.run_log import RunLog, finished_summary
-from rl.torch_env import PlanningEnv
+from navplan.policies.dit import drive_at
+from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.actor import DiffusionActor
+from navplan.rl.data import demonstrations, evaluate_planner, observation_of
+from navplan.rl.imitation import lr_at
+from navplan.rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
+from navplan.rl.reward import RewardWeights
+from navplan.rl.run_log import RunLog, finished_summary
+from navplan.rl.torch_env import PlanningEnv
 
 SCORE_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "TLC", "LK", "HC", "PDMS", "EPDMS")
 

@@ -8,7 +8,7 @@ import io
 import json
 from pathlib import Path
 
-from envs.atomic import atomic_path
+from navplan.envs.atomic import atomic_path
 
 
 def finished_summary(folder: str | Path, step: int, steps: int) -> dict | None:

@@ -10,8 +10,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers the envs)
-from envs.atomic import write_json
+import navplan.envs  # noqa: F401  (registers the envs)
+from navplan.envs.atomic import write_json
 
 
 @dataclass(frozen=True)

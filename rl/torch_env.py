@@ -15,9 +15,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from envs.navsim_plan import INFO_SCORES
-from envs.navsim_vector import NavsimPlanVectorEnv
-from rl.reward import RewardWeights, weighted_score
+from navplan.envs.navsim_plan import INFO_SCORES
+from navplan.envs.navsim_vector import NavsimPlanVectorEnv
+from navplan.rl.reward import RewardWeights, weighted_score
 
 
 def _batched_box(box, num_envs: int) -> Bounded:
@@ -53,7 +53,7 @@ class PlanningEnv(EnvBase):
 
     @staticmethod
     def observation_keys(observation: Optional[dict] = None) -> tuple[str, ...]:
-        from envs.observation import ObservationConfig, observation_space
+        from navplan.envs.observation import ObservationConfig, observation_space
 
         return tuple(observation_space(ObservationConfig(**(observation or {}))).spaces)
 

@@ -9,11 +9,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from envs.scene import Scene
-from policies.base import ObsBatch, Policy
-from selection.candidates import ALPHAS
-from selection.hybrid import HybridDrive, hybrid_candidates
-from selection.scorer import TrajectoryScorer
+from navplan.envs.scene import Scene
+from navplan.policies.base import ObsBatch, Policy
+from navplan.selection.candidates import ALPHAS
+from navplan.selection.hybrid import HybridDrive, hybrid_candidates
+from navplan.selection.scorer import TrajectoryScorer
 
 
 class DualDrive(Policy):

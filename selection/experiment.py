@@ -27,19 +27,19 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from envs.atomic import write_json
-from envs.data.synthetic import split_size
-from envs.scene_cache import scene_cache
-from envs.scoring.cache import proposal_scores
-from envs.scoring.scorer import score_many
-from policies.base import stack_observations
-from policies.branches import OBSERVATION
-from policies.planner import DiffusionPlanner
-from selection.candidates import candidate_alphas, interpolate
-from selection.forecast import FORECAST_FEATURES, PROGRESS_SCALE, forecast_features
-from selection.interaction import interaction_features_numpy
-from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
-from selection.train_scorer import (
+from navplan.envs.atomic import write_json
+from navplan.envs.data.synthetic import split_size
+from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.cache import proposal_scores
+from navplan.envs.scoring.scorer import score_many
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.planner import DiffusionPlanner
+from navplan.selection.candidates import candidate_alphas, interpolate
+from navplan.selection.forecast import FORECAST_FEATURES, PROGRESS_SCALE, forecast_features
+from navplan.selection.interaction import interaction_features_numpy
+from navplan.selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
+from navplan.selection.train_scorer import (
     ScorerTrainConfig,
     perturbed_pair,
     scorer_quality,

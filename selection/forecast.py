@@ -16,14 +16,14 @@ from typing import Sequence, Union
 
 import numpy as np
 
-from envs.constants import AGENT_CATEGORIES
-from envs.geometry import relative_to_absolute
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
-from envs.scoring.comfort import is_comfortable_v1
-from envs.scoring.metrics import plan_metrics
-from envs.scoring.pdm_observation import PlannerObservation, constant_velocity_forecast
-from envs.scoring.scorer import rollout_many
+from navplan.envs.constants import AGENT_CATEGORIES
+from navplan.envs.geometry import relative_to_absolute
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.comfort import is_comfortable_v1
+from navplan.envs.scoring.metrics import plan_metrics
+from navplan.envs.scoring.pdm_observation import PlannerObservation, constant_velocity_forecast
+from navplan.envs.scoring.scorer import rollout_many
 
 FORECAST_FEATURES = ("NC", "DAC", "DDC", "TTC", "C", "progress")
 PROGRESS_SCALE = 50.0  # m: raw progress along the centreline is divided by this

@@ -7,10 +7,10 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from envs.scene import Scene
-from policies.base import ObsBatch, Policy
-from selection.candidates import ALPHAS, interpolate
-from selection.scorer import TrajectoryScorer
+from navplan.envs.scene import Scene
+from navplan.policies.base import ObsBatch, Policy
+from navplan.selection.candidates import ALPHAS, interpolate
+from navplan.selection.scorer import TrajectoryScorer
 
 
 def branch_plans(branches: Sequence[Policy], obs_batch: ObsBatch, scenes) -> list[np.ndarray]:

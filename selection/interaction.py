@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from envs.constants import (
+from navplan.envs.constants import (
     EGO_HALF_LENGTH,
     EGO_HALF_WIDTH,
     PLAN_INTERVAL_S,

@@ -7,10 +7,10 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import score_many
-from policies.base import ObsBatch, Policy
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score_many
+from navplan.policies.base import ObsBatch, Policy
 
 
 def oracle_select(scenes: Sequence[Scene | ScoringCache], candidates: np.ndarray, version: str = "v1") -> tuple[np.ndarray, np.ndarray]:

@@ -23,11 +23,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from envs.atomic import atomic_path, write_json
-from policies.backbones import make_backbone
-from policies.diffusion import normalize_trajectory
-from selection.forecast import FORECAST_FEATURES, forecast_features
-from selection.interaction import FEATURES, interaction_features
+from navplan.envs.atomic import atomic_path, write_json
+from navplan.policies.backbones import make_backbone
+from navplan.policies.diffusion import normalize_trajectory
+from navplan.selection.forecast import FORECAST_FEATURES, forecast_features
+from navplan.selection.interaction import FEATURES, interaction_features
 
 BINARY = ("NC", "DAC", "DDC", "TTC", "C")
 REGRESSION = ("EP",)

@@ -13,14 +13,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from envs.atomic import write_json
-from envs.scene_cache import SceneCache
-from envs.scoring.scorer import score_many
-from policies.base import Policy, stack_observations
-from policies.checkpoint import save_checkpoint
-from selection.forecast import forecast_features
-from selection.hybrid import branch_plans, hybrid_candidates
-from selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
+from navplan.envs.atomic import write_json
+from navplan.envs.scene_cache import SceneCache
+from navplan.envs.scoring.scorer import score_many
+from navplan.policies.base import Policy, stack_observations
+from navplan.policies.checkpoint import save_checkpoint
+from navplan.selection.forecast import forecast_features
+from navplan.selection.hybrid import branch_plans, hybrid_candidates
+from navplan.selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
 
 
 def perturb(plans: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:

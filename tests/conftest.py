@@ -1,4 +1,5 @@
-"""Shared fixtures: where the reference vectors and the real logs live (read in place)."""
+"""Shared fixtures: the reference vectors and the real Argoverse 2 logs, both in the repository
+(`tests/data/`, not installed), so a fresh clone tests itself with nothing beside it."""
 
 from __future__ import annotations
 
@@ -6,22 +7,17 @@ import os
 import tempfile
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("NAVPLAN_SHARED", REPO.parent / "shared"))
-VECTORS = SHARED / "spec" / "vectors"
+DATA = REPO / "tests" / "data"
+VECTORS = DATA / "vectors"
+AV2_ROOT = DATA / "argoverse2"
+AV2_LOGS = AV2_ROOT / "sensor_logs"
 # highway-env scenes are generated once and cached; tests share one cache outside the repository
 os.environ.setdefault("NAVPLAN_CACHE_DIR", str(Path(tempfile.gettempdir()) / "navplan-test-cache"))
 
 
 def vector_files() -> list[Path]:
     files = sorted(VECTORS.glob("*.json")) + sorted((VECTORS / "av2").glob("*.json"))
-    return [f for f in files if not f.name.endswith(".official.json")]
-
-
-@pytest.fixture(scope="session")
-def vectors_dir() -> Path:
-    if not VECTORS.exists():
-        pytest.fail(f"reference vectors not found at {VECTORS} (set NAVPLAN_SHARED)")
-    return VECTORS
+    files = [f for f in files if not f.name.endswith(".official.json")]
+    assert len(files) == 40, f"expected the 40 reference scenes under {VECTORS}, found {len(files)}"
+    return files

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import CATEGORIES
-from envs.scene import Area, Lane, MapData, Roadblock, Scene
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.scene import Area, Lane, MapData, Roadblock, Scene
 
 
 def _rect(x0, x1, y0, y1):

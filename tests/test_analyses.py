@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from scipy.stats import ortho_group
 
-from evaluation.behavior import (
+from navplan.evaluation.behavior import (
     advantage,
     behaviour_statistics,
     decisive_wins,
     win_table,
 )
-from evaluation.representation import linear_cka, pca_whitened_cca
+from navplan.evaluation.representation import linear_cka, pca_whitened_cca
 
 
 def test_cka_is_one_on_itself_and_invariant_to_rotation_and_scale():
@@ -68,7 +68,7 @@ def _planted(n=2000, seed=0):
 def test_sae_separates_planted_shared_and_unique_factors():
     import torch
 
-    from evaluation.sae import (
+    from navplan.evaluation.sae import (
         SAEConfig,
         contributions,
         sae_metrics,
@@ -93,10 +93,10 @@ def test_sae_separates_planted_shared_and_unique_factors():
 
 
 def test_plots_write_png_files(tmp_path):
-    from envs.data.synthetic import generate_scene
-    from envs.planning.baselines import constant_velocity_plan
-    from envs.scoring.cache import ScoringCache
-    from evaluation import plots
+    from navplan.envs.data.synthetic import generate_scene
+    from navplan.envs.planning.baselines import constant_velocity_plan
+    from navplan.envs.scoring.cache import ScoringCache
+    from navplan.evaluation import plots
 
     rng = np.random.default_rng(0)
     caches = [ScoringCache(generate_scene("synthetic-mini", i)) for i in range(2)]
@@ -114,9 +114,9 @@ def test_plots_write_png_files(tmp_path):
 def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
     import json
 
-    from evaluation.analyze import run_analysis
-    from evaluation.sae import SAEConfig
-    from rl.imitation import make_planner
+    from navplan.evaluation.analyze import run_analysis
+    from navplan.evaluation.sae import SAEConfig
+    from navplan.rl.imitation import make_planner
 
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
@@ -134,7 +134,7 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
 def test_intervention_conditioning_keeps_only_the_chosen_latent_groups():
     import numpy as np
 
-    from evaluation.intervention import VARIANTS, conditioning
+    from navplan.evaluation.intervention import VARIANTS, conditioning
 
     table = {"shared": np.ones((5, 3)), "fast_unique": 2 * np.ones((5, 4)), "slow_unique": 3 * np.ones((5, 4))}
     shapes = {conditioning(table, *flags).shape for flags in VARIANTS.values()}
@@ -146,8 +146,8 @@ def test_intervention_conditioning_keeps_only_the_chosen_latent_groups():
 
 
 def test_behaviour_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
-    from evaluation.behavior_study import run_behaviour
-    from rl.imitation import make_planner
+    from navplan.evaluation.behavior_study import run_behaviour
+    from navplan.rl.imitation import make_planner
 
     tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
     pairs = []
@@ -169,7 +169,7 @@ def test_behaviour_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
 
 
 def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
-    from evaluation.speed_scale import scaled_plans
+    from navplan.evaluation.speed_scale import scaled_plans
 
     plans = np.random.default_rng(0).normal(size=(4, 8, 3))
     half = scaled_plans(plans, 0.5)
@@ -189,12 +189,12 @@ def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
 def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json_and_plot(tmp_path):
     import json
 
-    from envs.scene_cache import scene_cache
-    from evaluation.cli import main
-    from policies.branches import OBSERVATION
-    from policies.planner import DiffusionPlanner
-    from rl.data import evaluate_planner
-    from rl.imitation import make_planner
+    from navplan.envs.scene_cache import scene_cache
+    from navplan.evaluation.cli import main
+    from navplan.policies.branches import OBSERVATION
+    from navplan.policies.planner import DiffusionPlanner
+    from navplan.rl.data import evaluate_planner
+    from navplan.rl.imitation import make_planner
 
     make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "fast")
     out = tmp_path / "sweep.json"

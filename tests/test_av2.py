@@ -1,5 +1,5 @@
-"""The Argoverse 2 reader on the real logs in shared/: windows equal the reference scenes of
-`spec/vectors/av2/` (converted by the same rules), and real traffic scores as it should."""
+"""The Argoverse 2 reader on the real logs in tests/data/argoverse2: windows equal the reference scenes
+of tests/data/vectors/av2 (converted by the same rules), and real traffic scores as it should."""
 
 from __future__ import annotations
 
@@ -8,15 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from envs.data.av2 import SensorLog, load_av2_logs
-from envs.data.json_scene import load_json_scene
-from envs.planning.baselines import constant_velocity_plan, human_plan
-from envs.scoring.scorer import score
-from tests.conftest import SHARED, VECTORS
-
-AV2_ROOT = SHARED / "data" / "real" / "argoverse2"
-LOGS = AV2_ROOT / "sensor_logs"
-pytestmark = pytest.mark.skipif(not LOGS.exists(), reason=f"Argoverse 2 logs not found at {LOGS} (set NAVPLAN_SHARED)")
+from navplan.envs.data.av2 import SensorLog, load_av2_logs
+from navplan.envs.data.json_scene import load_json_scene
+from navplan.envs.planning.baselines import constant_velocity_plan, human_plan
+from navplan.envs.scoring.scorer import score
+from tests.conftest import AV2_LOGS as LOGS
+from tests.conftest import AV2_ROOT, VECTORS
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +105,7 @@ def test_annotations_with_ego_rows_give_the_same_windows(tmp_path, logs):
 
 
 def test_motion_forecasting_scenario_windows():
-    from envs.data.av2_scenario import load_scenario
+    from navplan.envs.data.av2_scenario import load_scenario
 
     path = next((AV2_ROOT / "motion_forecasting").rglob("scenario_*.parquet"))
     scenes = load_scenario(path)
@@ -122,7 +119,7 @@ def test_motion_forecasting_scenario_windows():
 def test_an_av2_folder_is_a_scene_source_for_the_env():
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import navplan.envs  # noqa: F401
 
     env = gym.make("NavsimPlan-v0", config={"scenes": str(LOGS)})
     _, info = env.reset(options={"scene_token": "av2_7fab2350_j05"})
@@ -130,7 +127,7 @@ def test_an_av2_folder_is_a_scene_source_for_the_env():
 
 
 def test_av2_errors_name_the_file(tmp_path):
-    from envs.data.av2 import Av2Error
+    from navplan.envs.data.av2 import Av2Error
 
     with pytest.raises(Av2Error, match="no such AV2 log folder"):
         SensorLog(tmp_path / "missing")
@@ -141,7 +138,7 @@ def test_av2_errors_name_the_file(tmp_path):
 
 
 def test_evaluate_command_prints_json_for_human_and_constant_velocity(capsys):
-    from evaluation.cli import main
+    from navplan.evaluation.cli import main
 
     results = {}
     for policy in ("human", "constant_velocity"):

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluation.benchmark import evaluate, markdown_summary, summary
-from policies.base import Policy
+from navplan.evaluation.benchmark import evaluate, markdown_summary, summary
+from navplan.policies.base import Policy
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -31,7 +31,7 @@ def test_rows_hold_every_subscore_and_the_tables_follow(tmp_path):
 
 
 def test_ec_comes_from_planning_on_the_previous_frame(tmp_path):
-    from tests.test_av2 import LOGS
+    from tests.conftest import AV2_LOGS as LOGS
 
     table = evaluate("human", str(LOGS), tmp_path / "h.parquet", progress=False)
     ec = table.column("EC_v2").to_numpy()
@@ -47,7 +47,7 @@ class Exploding(Policy):
 
 
 def test_a_failing_scene_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
-    from evaluation import benchmark
+    from navplan.evaluation import benchmark
 
     monkeypatch.setattr(benchmark, "make_policy", lambda spec: Exploding())
     benchmark._policy.cache_clear()
@@ -59,7 +59,7 @@ def test_a_failing_scene_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
 
 
 def test_a_benchmark_killed_with_sigkill_resumes_to_an_identical_parquet(tmp_path):
-    args = [sys.executable, "-m", "evaluation.cli", "benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-val", "--limit", "128"]
+    args = [sys.executable, "-m", "navplan.evaluation.cli", "benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-val", "--limit", "128"]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     subprocess.run(args + ["--out", str(tmp_path / "straight.parquet")], cwd=REPO, env=env, check=True, capture_output=True)
     killed = tmp_path / "killed.parquet"
@@ -76,7 +76,7 @@ def test_a_benchmark_killed_with_sigkill_resumes_to_an_identical_parquet(tmp_pat
 
 
 def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tmp_path, monkeypatch):
-    from evaluation import benchmark
+    from navplan.evaluation import benchmark
 
     out = tmp_path / "run.parquet"
     parts = tmp_path / "run.parquet.parts"

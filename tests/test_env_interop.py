@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401
+import navplan.envs  # noqa: F401
 
 pytest.importorskip("torchrl", reason="torchrl is part of the test extras")
 HIGHWAY = {"scenes": "highway-24"}

@@ -1,5 +1,7 @@
 """The packages' dependencies point one way (envs <- policies <- selection; rl and evaluation on
-top): a lower package that imports a higher one drags training code into every user of the env."""
+top), and every project import goes through the installed `navplan` namespace: a lower package that
+imports a higher one drags training code into every user of the env, and a bare `import envs` picks
+up whatever `envs/` folder the user's working directory holds."""
 
 import ast
 from pathlib import Path
@@ -17,19 +19,59 @@ ALLOWED = {
 }
 
 
-def imported_packages(path: Path) -> set[str]:
-    """The project packages a module imports, at top level or inside functions."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+def project_imports(source: str, path: Path) -> tuple[set[str], set[str]]:
+    """(the project packages a module imports, at top level or inside functions; the bare imports of
+    a project package that bypass the `navplan` namespace)."""
+    package_parts = path.relative_to(ROOT).parent.parts  # e.g. ("envs", "data")
+    found, bare = set(), set()
+    for node in ast.walk(ast.parse(source, str(path))):
+        names = []
         if isinstance(node, ast.Import):
-            found.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.add(node.module.split(".")[0])
-    return found & set(PACKAGES)
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        elif isinstance(node, ast.ImportFrom):  # relative: resolve against the module's own package
+            base = package_parts[: len(package_parts) - node.level + 1]
+            names = [".".join(("navplan", *base, *([node.module] if node.module else [])))]
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "navplan" and len(parts) > 1 and parts[1] in PACKAGES:
+                found.add(parts[1])
+            elif parts[0] in PACKAGES:
+                bare.add(name)
+    return found, bare
+
+
+def violations(package: str, files: dict[Path, str]) -> dict[str, list[str]]:
+    wrong = {}
+    for path, source in files.items():
+        found, bare = project_imports(source, path)
+        problems = [f"imports navplan.{p} (above it)" for p in sorted(found - ALLOWED[package])]
+        problems += [f"bare import {name!r} (use navplan.{name})" for name in sorted(bare)]
+        if problems:
+            wrong[str(path.relative_to(ROOT))] = problems
+    return wrong
 
 
 @pytest.mark.parametrize("package", PACKAGES)
-def test_a_package_imports_only_the_packages_below_it(package):
-    wrong = {str(path.relative_to(ROOT)): sorted(above) for path in sorted((ROOT / package).rglob("*.py"))
-             if (above := imported_packages(path) - ALLOWED[package])}
-    assert not wrong, f"{package} imports packages above it: {wrong}"
+def test_a_package_imports_only_the_packages_below_it_through_the_namespace(package):
+    files = {path: path.read_text() for path in sorted((ROOT / package).rglob("*.py"))}
+    assert files and not violations(package, files)
+
+
+@pytest.mark.parametrize("planted", [
+    "from navplan.rl.refine import refine",
+    "import navplan.selection.hybrid",
+    "def f():\n    from navplan.evaluation import benchmark\n",
+    "from ...rl import refine",  # envs/data -> envs -> navplan, then rl
+    "from envs.scene import Scene",
+    "import policies",
+])
+def test_a_planted_upward_or_bare_import_is_caught(planted):
+    path = ROOT / "envs" / "data" / "planted.py"
+    assert list(violations("envs", {path: planted})) == ["envs/data/planted.py"], planted
+
+
+def test_relative_imports_within_a_package_are_allowed():
+    path = ROOT / "policies" / "backbones" / "planted.py"
+    assert not violations("policies", {path: "from ..base import Policy\nfrom . import image\nfrom ...envs.scene import Scene\n"})

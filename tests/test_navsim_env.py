@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import envs  # noqa: F401  (registers the envs)
-from envs.action_space import PLAN_HIGH, PLAN_LOW, plans_to_action
-from envs.data.sources import UnknownSceneError
-from envs.geometry import absolute_to_relative
-from envs.planning.baselines import constant_velocity_plan, human_plan
-from envs.scoring.scorer import score
+import navplan.envs  # noqa: F401  (registers the envs)
+from navplan.envs.action_space import PLAN_HIGH, PLAN_LOW, plans_to_action
+from navplan.envs.data.sources import UnknownSceneError
+from navplan.envs.geometry import absolute_to_relative
+from navplan.envs.planning.baselines import constant_velocity_plan, human_plan
+from navplan.envs.scoring.scorer import score
 
 HIGHWAY = {"scenes": "highway-24"}
 CONFIGS = [
@@ -34,7 +34,7 @@ def test_check_env_passes_without_warnings(name, config):
 
 
 def test_reachable_by_module_path():
-    env = gym.make("envs:NavsimPlan-v0", config={"scene_limit": 4})
+    env = gym.make("navplan.envs:NavsimPlan-v0", config={"scene_limit": 4})
     obs, info = env.reset(seed=0)
     assert info["scene_token"].startswith("synthetic-train-")
 
@@ -95,7 +95,7 @@ def test_flat_normalized_maps_onto_the_pose_bounds():
     assert flat.shape == (24,) and np.all(np.abs(flat) <= 1)
     r_flat = env.step(flat)[1]
     r_pose = poses.step(plans_to_action(plan, "poses"))[1]
-    assert r_flat == pytest.approx(r_pose, abs=1e-3)
+    assert r_flat == pytest.approx(r_pose, abs=1e-3)  # the float32 action moves poses by < 1e-5 m: EP by far less
     assert np.allclose(plans_to_action(np.broadcast_to(PLAN_LOW, (8, 3)), "flat_normalized"), -1)
     assert np.allclose(plans_to_action(np.broadcast_to(PLAN_HIGH, (8, 3)), "flat_normalized"), 1)
 
@@ -187,8 +187,8 @@ def test_observation_is_in_the_ego_frame_and_hides_occluded_agents():
 
 
 def test_highway_scenes_are_deterministic_and_scored_by_the_same_scorer():
-    from envs.data.highway import generate_highway_scene
-    from envs.data.store import scenes_equal
+    from navplan.envs.data.highway import generate_highway_scene
+    from navplan.envs.data.store import scenes_equal
 
     a, b = generate_highway_scene(3), generate_highway_scene(3)
     assert scenes_equal([a], [b])
@@ -201,7 +201,7 @@ def test_highway_scenes_are_deterministic_and_scored_by_the_same_scorer():
 
 
 def test_cached_features_come_by_scene_token(tmp_path):
-    from envs.feature_cache import write_features
+    from navplan.envs.feature_cache import write_features
 
     tokens = [f"synthetic-train-{i:05d}" for i in range(3)]
     features = np.arange(3 * 4 * 5, dtype=np.float32).reshape(3, 4, 5)

@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from envs.data.navsim import (
+from navplan.envs.data.navsim import (
     NavsimLog,
     NavsimLogError,
     SceneFilter,
@@ -16,10 +16,10 @@ from envs.data.navsim import (
     load_navsim_scenes,
     read_log,
 )
-from envs.data.nuplan_map import NuPlanMapError
-from envs.data.sources import UnknownSceneError
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import score
+from navplan.envs.data.nuplan_map import NuPlanMapError
+from navplan.envs.data.sources import UnknownSceneError
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score
 from tests.nuplan_fixtures import (
     ORIGIN,
     fixture_frames,
@@ -143,8 +143,8 @@ def test_a_pickle_that_would_run_code_is_refused_and_nothing_runs(tmp_path):
 
 
 def test_scenes_from_a_store_need_no_map(data, tmp_path, monkeypatch):
-    from envs.data import nuplan_map
-    from envs.data.store import load_store, write_store
+    from navplan.envs.data import nuplan_map
+    from navplan.envs.data.store import load_store, write_store
 
     scenes = load_navsim_scenes(data["data"], data["maps"], scene_filter=EVERY_FRAME)
     path = write_store(scenes, tmp_path / "navsim.npz")

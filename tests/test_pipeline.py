@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from evaluation.cli import main
+from navplan.evaluation.cli import main
 
 
 def test_quick_demo_writes_the_summary_report_and_plots(tmp_path, capsys):

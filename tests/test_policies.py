@@ -8,17 +8,17 @@ import pytest
 import shapely
 import torch
 
-import envs  # noqa: F401
-from envs.data.json_scene import load_json_scene
-from envs.observation import ObservationConfig, build_observation
-from envs.planning.baselines import constant_velocity_plan
-from envs.scoring.cache import ScoringCache
-from policies.backbones import make_backbone
-from policies.base import stack_observations
-from policies.branches import OBSERVATION, make_branch
-from policies.dit import PRESETS, DiTHead
-from policies.planner import DiffusionPlanner, PlannerConfig
-from policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
+import navplan.envs  # noqa: F401
+from navplan.envs.data.json_scene import load_json_scene
+from navplan.envs.observation import ObservationConfig, build_observation
+from navplan.envs.planning.baselines import constant_velocity_plan
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.policies.backbones import make_backbone
+from navplan.policies.base import stack_observations
+from navplan.policies.branches import OBSERVATION, make_branch
+from navplan.policies.dit import PRESETS, DiTHead
+from navplan.policies.planner import DiffusionPlanner, PlannerConfig
+from navplan.policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
 from tests.conftest import vector_files
 
 torch.set_num_threads(1)
@@ -27,7 +27,7 @@ FEATURES_DIM = 24
 
 @pytest.fixture(scope="module")
 def batch(tmp_path_factory):
-    from envs.feature_cache import write_features
+    from navplan.envs.feature_cache import write_features
 
     path = tmp_path_factory.mktemp("features") / "vlm.npz"
     tokens = [f"synthetic-train-{i:05d}" for i in range(3)]
@@ -105,8 +105,9 @@ def test_a_learnt_speed_scale_starts_as_the_plan_and_scales_only_how_far_it_goes
     with torch.no_grad():
         scaled.head.speed_log_scale.fill_(np.log(0.8))
     before, after = planner.plan(batch), scaled.plan(batch)
-    np.testing.assert_allclose(after[..., :2], 0.8 * before[..., :2], rtol=1e-5, atol=1e-4)  # shrunk toward the ego: inside the clamp
-    np.testing.assert_allclose(after[..., 2], before[..., 2], atol=1e-5)  # headings kept
+    # shrunk toward the ego, inside the clamp; float32 normalise-scale-denormalise of up to ~66 m: a few ulp (< 3e-5 m)
+    np.testing.assert_allclose(after[..., :2], 0.8 * before[..., :2], rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(after[..., 2], before[..., 2], atol=1e-5)  # headings kept (float32 round trip of < 3.5 rad)
     scaled.save(tmp_path / "scaled")
     assert np.array_equal(DiffusionPlanner.load(tmp_path / "scaled").plan(batch), after)
 
@@ -117,7 +118,7 @@ def _arc_speeds(plans: torch.Tensor) -> torch.Tensor:
 
 
 def test_an_eased_speed_scale_keeps_the_path_and_changes_pace_within_its_limit():
-    from policies.diffusion import comfort_scaled_plans
+    from navplan.policies.diffusion import comfort_scaled_plans
 
     t = torch.arange(1, 9, dtype=torch.float64) * 0.5
     zeros = torch.zeros(8, dtype=torch.float64)
@@ -144,18 +145,29 @@ def test_an_eased_speed_scale_keeps_the_path_and_changes_pace_within_its_limit()
     assert scale.grad > 0  # RL can learn the scale through it
 
 
+def test_an_eased_scale_of_one_keeps_a_plan_that_stands_still_and_turns():
+    """Zero-length segments: each pose keeps its own heading, not the first of those at that spot."""
+    from navplan.policies.diffusion import comfort_scaled_plans
+
+    x = torch.tensor([2.0, 4.0, 6.0, 6.0, 6.0, 6.0, 8.0, 10.0], dtype=torch.float64)
+    heading = torch.tensor([0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.3, 0.3], dtype=torch.float64)
+    plan = torch.stack([x, torch.zeros(8, dtype=torch.float64), heading], dim=-1)[None]
+    torch.testing.assert_close(comfort_scaled_plans(plan, 1.0, torch.tensor([4.0], dtype=torch.float64), 1.5), plan, atol=1e-12, rtol=0)
+
+
 def test_an_eased_learnt_speed_scale_drives_the_plans_at_their_ego_speed(batch, tmp_path):
-    from policies.diffusion import comfort_scaled_plans
+    from navplan.policies.diffusion import comfort_scaled_plans
 
     planner = make_branch("fast")
     eased = planner.with_speed_scale(decel_limit=1.5)
     assert eased.config.dit_config().speed_decel_limit == 1.5
-    np.testing.assert_allclose(eased.plan(batch), planner.plan(batch), atol=1e-5)  # at scale 1, to rounding
+    # at scale 1 the eased path re-traces the plan: positions to float32 rounding of the arc lengths (a few ulp of ~60 m)
+    np.testing.assert_allclose(eased.plan(batch), planner.plan(batch), atol=1e-5)
     with torch.no_grad():
         eased.head.speed_log_scale.fill_(np.log(0.8))
     speeds = torch.as_tensor(np.hypot(batch["ego_status"][:, 4], batch["ego_status"][:, 5]), dtype=torch.float64)
     expected = comfort_scaled_plans(torch.as_tensor(planner.plan(batch)), 0.8, speeds, 1.5).numpy()
-    np.testing.assert_allclose(eased.plan(batch), expected, atol=1e-3)
+    np.testing.assert_allclose(eased.plan(batch), expected, atol=1e-3)  # float32 in the head against float64 here: ~1e-5 m
     eased.save(tmp_path / "eased")
     assert np.array_equal(DiffusionPlanner.load(tmp_path / "eased").plan(batch), eased.plan(batch))
 
@@ -171,7 +183,7 @@ def test_constant_velocity_equals_navsims_agent_on_the_reference_vectors():
         obs = build_observation(ScoringCache(item.scene), ObservationConfig())
         plan = policy.plan(stack_observations([obs]))[0]
         np.testing.assert_allclose(plan, reference[0].poses, atol=1e-4)  # the files round to 1e-4 m
-        np.testing.assert_allclose(constant_velocity_plan(item.scene), plan, atol=1e-5)  # float32 observation
+        np.testing.assert_allclose(constant_velocity_plan(item.scene), plan, atol=1e-5)  # float32 speed (6e-8 relative) x 4 s: < 5e-6 m
         checked += 1
     assert checked >= 20
 
@@ -188,7 +200,7 @@ def test_rule_based_scene_policies_follow_envs_planners():
     obs, _ = env.reset(options={"scene_index": 1})
     scene = env.scene
     np.testing.assert_array_equal(LogReplayPolicy().plan_one(obs, scene), scene.human_future[:8])
-    from envs.planning.baselines import pdm_closed_plan
+    from navplan.envs.planning.baselines import pdm_closed_plan
 
     np.testing.assert_allclose(PDMClosedPolicy().plan_one(obs, scene), pdm_closed_plan(ScoringCache(scene)))
 
@@ -234,7 +246,7 @@ def test_timm_backbones_when_timm_is_installed(batch):
 
 @pytest.mark.parametrize("policy", [ConstantVelocityPolicy(), LogReplayPolicy()], ids=lambda p: p.name)
 def test_plan_in_batches_equals_one_call_and_hands_each_batch_its_scenes(policy):
-    from envs.scene_cache import scene_cache
+    from navplan.envs.scene_cache import scene_cache
 
     cache = scene_cache("synthetic-mini", {})
     entries = [cache.get(i) for i in range(len(cache))]

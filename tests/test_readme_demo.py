@@ -7,8 +7,8 @@ import json
 import re
 from pathlib import Path
 
-from envs.data.synthetic import split_size
-from evaluation.pipeline import README_END, README_START, TABLE_COLUMNS
+from navplan.envs.data.synthetic import split_size
+from navplan.evaluation.pipeline import README_END, README_START, TABLE_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,7 +43,7 @@ def test_readme_shows_two_demo_plots_that_exist():
 
 
 def test_publish_rewrites_only_the_table_block(tmp_path):
-    from evaluation.pipeline import markdown_table, publish
+    from navplan.evaluation.pipeline import markdown_table, publish
 
     results = tmp_path / "results"
     results.mkdir()

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from envs.data.json_scene import load_json_scene
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import score
+from navplan.envs.data.json_scene import load_json_scene
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score
 from tests.conftest import vector_files
 
 FILES = vector_files()

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import torch
 
-from envs.scene_cache import scene_cache
-from policies.branches import OBSERVATION
-from rl.data import demonstrations
-from rl.imitation import ILConfig, make_planner, train_il
-from rl.refine import RLConfig, refine
+from navplan.envs.scene_cache import scene_cache
+from navplan.policies.branches import OBSERVATION
+from navplan.rl.data import demonstrations
+from navplan.rl.imitation import ILConfig, make_planner, train_il
+from navplan.rl.refine import RLConfig, refine
 
 TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
 REPO = Path(__file__).resolve().parents[1]
@@ -51,32 +51,39 @@ def test_rerunning_a_finished_run_keeps_its_summary_and_log(il_planner, tmp_path
         assert {name: (folder / name).read_bytes() for name in written} == written
 
 
+def _float64_conditioning(planner, count: int = 4) -> dict:
+    """The head in float64 and the conditioning of `count` synthetic-mini scenes: a density test
+    compares in float64, where float32 kernels' last bits (which differ between CPUs) cannot move it."""
+    planner.double()
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, count), progress=False)
+    return planner.encode({k: obs[k].double() for k in obs.keys() if k not in ("target", "scene_index")})
+
+
 def test_chain_log_prob_is_the_density_the_chain_was_sampled_from():
     planner = make_planner("fast", "cpu", TINY_HEAD, False).eval()
-    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 4), progress=False)
     with torch.no_grad():
         for p in planner.head.parameters():
             p.add_(torch.randn_like(p) * 0.05)
-        cond = planner.encode({k: obs[k] for k in obs.keys() if k not in ("target", "scene_index")})
+        cond = _float64_conditioning(planner)
         out = planner.sample(cond, eta=1.0, generator=torch.Generator().manual_seed(5), std_floor=0.1, noise_clip=1e9)
         log_prob = planner.chain_log_prob(cond, out["chain"], eta=1.0, std_floor=0.1)
     replay = torch.Generator().manual_seed(5)
-    torch.randn((4, 8, 3), generator=replay)  # x_T
+    torch.randn((4, 8, 3), generator=replay, dtype=torch.float64)  # x_T
     for k, std in enumerate(out["std"].tolist()):
-        z = torch.randn((4, 8, 3), generator=replay)
+        z = torch.randn((4, 8, 3), generator=replay, dtype=torch.float64)
         density = (-0.5 * z**2 - math.log(std) - 0.5 * math.log(2 * math.pi)).clamp(-5, 2).mean(dim=(1, 2))
-        torch.testing.assert_close(log_prob[:, k], density, atol=1e-4, rtol=1e-4)
+        # float64: (mean + std z - mean) / std recovers z to ~1e-15 / std; 1e-9 leaves room
+        torch.testing.assert_close(log_prob[:, k], density, atol=1e-9, rtol=0)
 
 
 def test_smooth_exploration_log_prob_is_the_density_it_was_sampled_from():
     """eta = 0 exploration: pose-correlated noise L z on the last 2 steps, the earlier steps noise-free."""
-    from policies.diffusion import smooth_noise_factor
+    from navplan.policies.diffusion import smooth_noise_factor
 
     planner = make_planner("fast", "cpu", TINY_HEAD, False).eval()
-    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 4), progress=False)
     std, length = 0.03, 2.5
     with torch.no_grad():
-        cond = planner.encode({k: obs[k] for k in obs.keys() if k not in ("target", "scene_index")})
+        cond = _float64_conditioning(planner)
         out = planner.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(3), noise_clip=1e9, explore_std=std,
                              explore_length=length, explore_steps=2)
         log_prob = planner.chain_log_prob(cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=2)
@@ -87,16 +94,17 @@ def test_smooth_exploration_log_prob_is_the_density_it_was_sampled_from():
     factor = smooth_noise_factor(length).double()
     replay = torch.Generator().manual_seed(3)
     for k in range(steps - 2, steps):
-        z = torch.randn((4, 8, 3), generator=replay).double()
+        z = torch.randn((4, 8, 3), generator=replay, dtype=torch.float64)
         density = torch.distributions.MultivariateNormal(torch.zeros(8, dtype=torch.float64), scale_tril=std * factor)
         expected = density.log_prob((std * factor @ z).transpose(1, 2)).sum(-1) / 24
-        torch.testing.assert_close(log_prob[:, k].double(), expected, atol=1e-3, rtol=1e-4)
+        # float64 through a factor of condition number < 1e3 (the kernel's 1e-3 jitter): ~1e-12; 1e-9 leaves room
+        torch.testing.assert_close(log_prob[:, k], expected, atol=1e-9, rtol=0)
 
 
 def test_the_deterministic_baseline_leader_plays_the_evaluated_plan(il_planner):
-    from policies.planner import DiffusionPlanner
-    from rl.actor import DiffusionActor
-    from rl.torch_env import PlanningEnv
+    from navplan.policies.planner import DiffusionPlanner
+    from navplan.rl.actor import DiffusionActor
+    from navplan.rl.torch_env import PlanningEnv
 
     planner = DiffusionPlanner.load(il_planner).eval()
     env = PlanningEnv(num_envs=8, group_size=4, config={"scenes": "synthetic-mini", "observation": OBSERVATION})
@@ -112,7 +120,7 @@ def test_the_deterministic_baseline_leader_plays_the_evaluated_plan(il_planner):
 
 
 def test_an_rl_step_around_the_evaluated_plan_changes_the_head(il_planner, tmp_path):
-    from policies.planner import DiffusionPlanner
+    from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
     refine(RLConfig(init=str(il_planner), steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
@@ -133,9 +141,9 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
 
     from tensordict import TensorDict
 
-    from policies.diffusion import comfort_scaled_plans
-    from policies.planner import DiffusionPlanner
-    from rl.refine import set_bc_references
+    from navplan.policies.diffusion import comfort_scaled_plans
+    from navplan.policies.planner import DiffusionPlanner
+    from navplan.rl.refine import set_bc_references
 
     summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
                               out=str(tmp_path / "rl"), progress=False, threads=1, objective="plan", sample_eta=0.0, explore_steps=1,
@@ -155,7 +163,7 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
     set_bc_references(data, reference, keys, config, step=0)
     plain = data["ref_action"].clone()
     set_bc_references(data, reference, keys, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
-    torch.testing.assert_close(data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4)  # float32 scaling of < 70 m
     torch.testing.assert_close(data["ref_action"][..., 2], plain[..., 2])
     with pytest.raises(ValueError, match="speed_scale_std"):
         RLConfig(init=str(il_planner), speed_scale_std=0.1)  # nothing to explore without a learnt scale
@@ -168,7 +176,7 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
 def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_better_sample():
     from tensordict import TensorDict
 
-    from rl.losses import EvaluatedPlanGRPOLoss
+    from navplan.rl.losses import EvaluatedPlanGRPOLoss
 
     torch.manual_seed(0)
     planner = make_planner("fast", "cpu", TINY_HEAD, False)
@@ -198,7 +206,7 @@ def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_bette
 def test_an_rl_run_explores_an_eased_speed_scale_and_logs_what_moves_it(il_planner, tmp_path):
     import csv
 
-    from policies.planner import DiffusionPlanner
+    from navplan.policies.planner import DiffusionPlanner
 
     refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=2,
                     out=str(tmp_path / "rl"), progress=False, threads=1, objective="plan", sample_eta=0.0, explore_steps=1,
@@ -214,7 +222,7 @@ def test_an_rl_run_explores_an_eased_speed_scale_and_logs_what_moves_it(il_plann
 def test_the_learnt_speed_scale_moves_toward_the_scale_of_the_draw_that_scored_better(winner):
     from tensordict import TensorDict
 
-    from rl.losses import EvaluatedPlanGRPOLoss
+    from navplan.rl.losses import EvaluatedPlanGRPOLoss
 
     torch.manual_seed(0)
     planner = make_planner("fast", "cpu", TINY_HEAD, False).with_speed_scale(decel_limit=2.0)
@@ -241,8 +249,8 @@ def test_the_learnt_speed_scale_moves_toward_the_scale_of_the_draw_that_scored_b
 def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner, tmp_path):
     import json
 
-    from evaluation.cli import main
-    from policies.planner import DiffusionPlanner
+    from navplan.evaluation.cli import main
+    from navplan.policies.planner import DiffusionPlanner
 
     out = tmp_path / "rl"
     assert main(["train-rl", "--recipe", "evaluated-plan", "--init", str(il_planner), "--steps", "1", "--scenes-per-step", "2",
@@ -259,7 +267,7 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
 
 
 def test_rl_steps_with_the_il_and_plan_anchors_change_the_head_only(il_planner, tmp_path):
-    from policies.planner import DiffusionPlanner
+    from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
     summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
@@ -275,7 +283,7 @@ def test_rl_steps_with_the_il_and_plan_anchors_change_the_head_only(il_planner, 
 
 
 def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
-    from policies.planner import DiffusionPlanner
+    from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
     refine(RLConfig(init=str(il_planner), steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
@@ -288,7 +296,7 @@ def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
 
 
 def test_a_dawr_step_changes_the_head_only(il_planner, tmp_path):
-    from policies.planner import DiffusionPlanner
+    from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
     refine(RLConfig(init=str(il_planner), objective="dawr", steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4,
@@ -299,8 +307,8 @@ def test_a_dawr_step_changes_the_head_only(il_planner, tmp_path):
 
 
 def test_dawr_weights_favour_better_plans_and_ignore_groups_without_spread(il_planner):
-    from policies.planner import DiffusionPlanner
-    from rl.losses import DiffusionAWRLoss
+    from navplan.policies.planner import DiffusionPlanner
+    from navplan.rl.losses import DiffusionAWRLoss
 
     loss = DiffusionAWRLoss(DiffusionPlanner.load(il_planner), temperature=0.5, max_weight=20.0)
     weights = loss.weights(torch.tensor([1.5, -1.5, 0.0, 0.0, 3.0]))
@@ -309,7 +317,7 @@ def test_dawr_weights_favour_better_plans_and_ignore_groups_without_spread(il_pl
 
 
 def _run_cli(args: list[str], kill_after_checkpoint: Path | None = None, step: int = 0) -> None:
-    command = [sys.executable, "-m", "evaluation.cli", *args]
+    command = [sys.executable, "-m", "navplan.evaluation.cli", *args]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     process = subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     if kill_after_checkpoint is None:
@@ -369,7 +377,7 @@ def test_il_then_rl_end_to_end_on_highway_plan(tmp_path):
 
 @pytest.mark.parametrize("env_name,scenes", [("HighwayPlan-v0", "highway-24"), ("NavsimPlan-v0", "synthetic-mini")])
 def test_sb3_ppo_baselines_train_in_flat_mode(env_name, scenes, tmp_path):
-    from rl.sb3_baselines import SB3Config, train_ppo
+    from navplan.rl.sb3_baselines import SB3Config, train_ppo
 
     summary = train_ppo(SB3Config(env=env_name, scenes=scenes, total_timesteps=128, n_steps=64, batch_size=32, eval_episodes=5,
                                   out=str(tmp_path / "ppo")))
@@ -379,9 +387,9 @@ def test_sb3_ppo_baselines_train_in_flat_mode(env_name, scenes, tmp_path):
 def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
     from torchrl.envs.utils import check_env_specs
 
-    from envs.planning.baselines import constant_velocity_plan
-    from envs.scoring.scorer import score
-    from rl.torch_env import PlanningEnv
+    from navplan.envs.planning.baselines import constant_velocity_plan
+    from navplan.envs.scoring.scorer import score
+    from navplan.rl.torch_env import PlanningEnv
 
     env = PlanningEnv(4, group_size=2, config={"scene_limit": 10}, seed=0)
     check_env_specs(env)
@@ -397,8 +405,8 @@ def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
 
 def test_bench_rl_refuses_a_run_folder_trained_with_other_settings(tmp_path):
     """Re-scoring or resuming a bench folder must not report runs of other settings under this bench's."""
-    from envs.atomic import write_json
-    from rl.bench_rl import check_settings
+    from navplan.envs.atomic import write_json
+    from navplan.rl.bench_rl import check_settings
 
     config = RLConfig(init="a/il/best", out=str(tmp_path / "rl"), threads=2)
     check_settings(config.out, config)  # nothing there yet
@@ -410,7 +418,7 @@ def test_bench_rl_refuses_a_run_folder_trained_with_other_settings(tmp_path):
 
 
 def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
-    from rl.bench_rl import summarise
+    from navplan.rl.bench_rl import summarise
 
     def row(seed, il, rl, lk_rl=100.0):
         return {"seed": seed, "pdms_il": il, "pdms_rl": rl, "lk_il": 100.0, "lk_rl": lk_rl, "hc_il": 90.0, "hc_rl": 90.0}
@@ -431,13 +439,11 @@ def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
 def test_extended_comfort_of_a_planner_is_the_benchmarks_on_consecutive_frames(il_planner, tmp_path):
     """The bench's EC (each frame's plan against the plan made one frame before) is what `navplan
     benchmark` reports on the same real windows; single-frame scenes are refused by name."""
-    from evaluation.benchmark import evaluate
-    from policies.planner import DiffusionPlanner
-    from rl.data import evaluate_extended_comfort
-    from tests.test_av2 import LOGS
+    from navplan.evaluation.benchmark import evaluate
+    from navplan.policies.planner import DiffusionPlanner
+    from navplan.rl.data import evaluate_extended_comfort
+    from tests.conftest import AV2_LOGS as LOGS
 
-    if not LOGS.exists():
-        pytest.skip(f"Argoverse 2 logs not found at {LOGS}")
     planner = DiffusionPlanner.load(il_planner)
     measured = evaluate_extended_comfort(planner, scene_cache(str(LOGS), OBSERVATION))
     ec = evaluate(str(il_planner), str(LOGS), tmp_path / "ec.parquet", progress=False).column("EC_v2").to_numpy()
@@ -455,7 +461,7 @@ def test_rl_config_rejects_a_misspelt_choice_at_start():
 
 
 def test_bench_rl_plots_val_curves_of_both_baselines(tmp_path):
-    from rl.bench_rl import WINDOW, plot_val_curves
+    from navplan.rl.bench_rl import WINDOW, plot_val_curves
 
     for branch, extra in (("fast", "reward_deterministic"), ("slow", "reward")):  # the deterministic baseline logs the plan's reward
         log = tmp_path / branch / "seed0" / "rl"
@@ -468,33 +474,38 @@ def test_bench_rl_plots_val_curves_of_both_baselines(tmp_path):
 
 def test_speed_scaled_exploration_log_prob_is_the_density_it_was_sampled_from():
     """Pose noise plus a common scaling of the plan's x by 1 + N(0, speed_std^2): on x the covariance is
-    std^2 L L^T + speed_std^2 u u^T with u the plan's x (metres) x 2 / 66.74, on y and heading std^2 L L^T."""
-    from policies.diffusion import TRAJ_RANGE, smooth_noise_factor
+    std^2 L L^T + speed_std^2 u u^T with u the plan's x (metres) x 2 / 66.74, on y and heading std^2 L L^T.
+
+    The head runs in float64 here: in float32 the residuals (x - mean) / 0.03 go through triangular
+    solves with factors of condition number up to ~1e3 (the kernel's 1e-3 jitter), so the last bits of
+    float32 kernels, which differ between CPUs, moved the density by 1.6e-3 on one machine."""
+    from navplan.policies.diffusion import TRAJ_RANGE, smooth_noise_factor
 
     torch.manual_seed(0)  # the untrained head's plans, whatever ran before
     planner = make_planner("fast", "cpu", TINY_HEAD, False).eval()
-    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 4), progress=False)
     std, length, speed = 0.03, 2.5, 0.1
     with torch.no_grad():
-        cond = planner.encode({k: obs[k] for k in obs.keys() if k not in ("target", "scene_index")})
+        cond = _float64_conditioning(planner)
         out = planner.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(5), noise_clip=1e9, explore_std=std,
                              explore_length=length, explore_steps=1, explore_speed_std=speed)
         log_prob = planner.chain_log_prob(cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=1,
                                           explore_speed_std=speed)[:, -1]
         clean = planner.sample(cond, eta=0.0)
+    assert log_prob.dtype == torch.float64
     base = (std * smooth_noise_factor(length).double()) @ (std * smooth_noise_factor(length).double()).T
-    u = 2 * clean["plans"][..., 0].double() / float(TRAJ_RANGE[0])  # [4, 8]
-    residual = (out["chain"][:, -1] - clean["chain"][:, -1]).double()  # [4, 8, 3]
+    u = 2 * clean["plans"][..., 0] / float(TRAJ_RANGE[0])  # [4, 8]
+    residual = out["chain"][:, -1] - clean["chain"][:, -1]  # [4, 8, 3]
+    # float64 (eps 2.2e-16) through factors of condition number < 1e3: both sides agree to ~1e-12; 1e-9 leaves room
     for i in range(4):
         covariances = [base + speed**2 * torch.outer(u[i], u[i]), base, base]
         expected = sum(torch.distributions.MultivariateNormal(torch.zeros(8, dtype=torch.float64), c).log_prob(residual[i, :, ch])
                        for ch, c in enumerate(covariances)) / 24
-        torch.testing.assert_close(log_prob[i].double(), expected, atol=1e-3, rtol=1e-4)
+        torch.testing.assert_close(log_prob[i], expected, atol=1e-9, rtol=0)
     assert u.abs().min() > 0.02, "plans this close to the ego would not tell the speed term from the pose noise"
-    z = torch.randn((4, 8, 3), generator=torch.Generator().manual_seed(5)).double()  # the draw, replayed
-    for i in range(4):  # sampled with that covariance: x from the widened factor, y and heading from std L
-        torch.testing.assert_close(residual[i, :, 0], torch.linalg.cholesky(base + speed**2 * torch.outer(u[i], u[i])) @ z[i, :, 0], atol=1e-5, rtol=1e-4)
-        torch.testing.assert_close(residual[i, :, 1], torch.linalg.cholesky(base) @ z[i, :, 1], atol=1e-5, rtol=1e-4)
+    z = torch.randn((4, 8, 3), generator=torch.Generator().manual_seed(5), dtype=torch.float64)  # the draw, replayed
+    for i in range(4):  # sampled with that covariance: x from the widened factor, y and heading from std L (same bound)
+        torch.testing.assert_close(residual[i, :, 0], torch.linalg.cholesky(base + speed**2 * torch.outer(u[i], u[i])) @ z[i, :, 0], atol=1e-9, rtol=0)
+        torch.testing.assert_close(residual[i, :, 1], torch.linalg.cholesky(base) @ z[i, :, 1], atol=1e-9, rtol=0)
 
 
 @pytest.mark.parametrize("config", [RLConfig, ILConfig], ids=lambda c: c.__name__)

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from envs.data.json_scene import JsonSceneError, json_scene_to_dict, load_json_scene
-from envs.scene import SceneError
-from evaluation.cli import main
+from navplan.envs.data.json_scene import JsonSceneError, json_scene_to_dict, load_json_scene
+from navplan.envs.scene import SceneError
+from navplan.evaluation.cli import main
 from tests.conftest import vector_files
 from tests.scenes import straight_road
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from envs.scoring.cache import ScoringCache
-from envs.scoring.scorer import score
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score
 from tests.scenes import straight_road
 
 SCENE = straight_road([("vehicle", 30.0, 0.0, 0.0, 5.0, 0.0), ("vehicle", 10.0, 3.5, 0.0, 12.0, 0.0), ("traffic_cone", 60.0, -1.0, 0.0, 0.0, 0.0)])

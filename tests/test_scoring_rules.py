@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs.scoring.aggregation import follow_up_weights, two_stage_score
-from envs.scoring.scorer import score
+from navplan.envs.scoring.aggregation import follow_up_weights, two_stage_score
+from navplan.envs.scoring.scorer import score
 from tests.scenes import straight_plan, straight_road
 
 

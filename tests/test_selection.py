@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-import envs  # noqa: F401
-from envs.scene_cache import scene_cache
-from policies.base import Policy, stack_observations
-from policies.branches import OBSERVATION
-from policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
-from selection.candidates import candidate_alphas, interpolate
-from selection.dual import DualDrive
-from selection.gates import (
+import navplan.envs  # noqa: F401
+from navplan.envs.scene_cache import scene_cache
+from navplan.policies.base import Policy, stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
+from navplan.selection.candidates import candidate_alphas, interpolate
+from navplan.selection.dual import DualDrive
+from navplan.selection.gates import (
     fast_prior_fallback,
     indicators,
     learned_gate,
@@ -21,9 +21,9 @@ from selection.gates import (
     pair_features,
     shared_dominant,
 )
-from selection.hybrid import HybridDrive, hybrid_candidates
-from selection.oracle import BestOfN, oracle_select
-from selection.train_scorer import (
+from navplan.selection.hybrid import HybridDrive, hybrid_candidates
+from navplan.selection.oracle import BestOfN, oracle_select
+from navplan.selection.train_scorer import (
     ScorerTrainConfig,
     build_dataset,
     scorer_quality,
@@ -74,7 +74,7 @@ def test_scorer_predicts_every_subscore_and_a_pdms_shaped_meta_score(setting):
         setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12])
     assert set(out) == {"NC", "DAC", "DDC", "TTC", "C", "EP", "meta"}
     assert all(v.shape == (12, setting["data"]["plans"].shape[1]) and np.all((v >= 0) & (v <= 1)) for v in out.values())
-    np.testing.assert_allclose(out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5)
+    np.testing.assert_allclose(out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5)  # float32: 6 roundings
     quality = scorer_quality(setting["scorer"], setting["data"])
     assert "EP_mae" in quality and -1 <= quality["meta_spearman"] <= 1
 
@@ -108,8 +108,8 @@ def test_dualdrive_never_calls_slow_above_gamma_and_composes_over_hybrids(settin
 
 
 def test_forecast_features_judge_plans_against_the_observed_agents_only(setting):
-    from envs.scoring.scorer import score_many
-    from selection.forecast import FORECAST_FEATURES, forecast_features
+    from navplan.envs.scoring.scorer import score_many
+    from navplan.selection.forecast import FORECAST_FEATURES, forecast_features
 
     obs, scenes, plans = setting["obs"], setting["scenes"], setting["data"]["plans"][:12]
     features = forecast_features(obs, scenes, plans)
@@ -133,7 +133,7 @@ def test_forecast_features_judge_plans_against_the_observed_agents_only(setting)
 
 
 def test_pdm_closeds_rule_picks_the_best_forecast_pdms():
-    from selection.experiment import forecast_rule_choice
+    from navplan.selection.experiment import forecast_rule_choice
 
     # NC, DAC, DDC, TTC, C, progress / 50 m for three candidates of one scene
     features = np.array([[[1, 1, 1, 1, 1, 0.4], [0, 1, 1, 1, 1, 0.9], [1, 1, 1, 1, 1, 0.6]],
@@ -143,7 +143,7 @@ def test_pdm_closeds_rule_picks_the_best_forecast_pdms():
 
 
 def test_the_oracle_bounds_every_selector_on_the_same_candidates(setting):
-    from envs.scoring.scorer import score_many
+    from navplan.envs.scoring.scorer import score_many
 
     fast, slow = ConstantVelocityPolicy(), PDMClosedPolicy()
     candidates = hybrid_candidates([fast.plan(setting["obs"]), slow.plan(setting["obs"], setting["scenes"])])
@@ -181,7 +181,7 @@ def test_learned_gates_fit_on_pair_features():
 
 
 def test_attention_gate_learns_a_token_rule():
-    from selection.gates import AttentionGate
+    from navplan.selection.gates import AttentionGate
 
     rng = np.random.default_rng(1)
     tokens = rng.normal(size=(120, 5, 8)).astype(np.float32)
@@ -194,8 +194,8 @@ def test_attention_gate_learns_a_token_rule():
 def test_selection_experiment_writes_the_table(tmp_path):
     import json
 
-    from rl.imitation import make_planner
-    from selection.experiment import run_selection
+    from navplan.rl.imitation import make_planner
+    from navplan.selection.experiment import run_selection
 
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
@@ -221,8 +221,8 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
     import dataclasses
     import json
 
-    import selection.experiment as experiment
-    from selection.scorer import ScorerConfig
+    import navplan.selection.experiment as experiment
+    from navplan.selection.scorer import ScorerConfig
 
     rerun = []
     monkeypatch.setattr(experiment, "run_selection", lambda *args, **kwargs: rerun.append(args[3]) or {"seed": args[3]})
@@ -237,7 +237,7 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
 
 
 def test_study_aggregates_seeds_with_spread():
-    from selection.experiment import aggregate
+    from navplan.selection.experiment import aggregate
 
     def one(seed, fast, hybrid):
         rows = [{"method": m, "PDMS": v} for m, v in (("fast", fast), ("slow", 0.5), ("fast_best_of_3", fast), ("fast_best_of_6", fast),
@@ -261,7 +261,7 @@ def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_pa
 
     import pytest
 
-    from evaluation.gating_study import aggregate_gating
+    from navplan.evaluation.gating_study import aggregate_gating
 
     def seed_file(seed, fast, tau, scenes=4):
         path = tmp_path / f"gating_seed{seed}_{scenes}.json"
@@ -280,9 +280,9 @@ def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_pa
 def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
     import json
 
-    from evaluation.gating_study import run_gating
-    from evaluation.sae import SAEConfig
-    from rl.imitation import make_planner
+    from navplan.evaluation.gating_study import run_gating
+    from navplan.evaluation.sae import SAEConfig
+    from navplan.rl.imitation import make_planner
 
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
@@ -297,8 +297,8 @@ def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
 
 
 def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
-    from evaluation.backbone_controls import run_controls
-    from rl.imitation import make_planner
+    from navplan.evaluation.backbone_controls import run_controls
+    from navplan.rl.imitation import make_planner
 
     tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
     folders = {}

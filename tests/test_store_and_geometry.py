@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 import shapely
 
-from envs.data.store import (
+from navplan.envs.data.store import (
     StoreError,
     load_store,
     scenes_equal,
     store_metadata,
     write_store,
 )
-from envs.data.synthetic import generate_scene
-from envs.scoring.cache import ScoringCache
+from navplan.envs.data.synthetic import generate_scene
+from navplan.envs.scoring.cache import ScoringCache
 
 
 def test_store_round_trips_scenes_exactly(tmp_path):
@@ -60,7 +60,7 @@ def test_compiled_point_in_polygon_agrees_with_geos_on_and_off_edges():
 
 
 def test_cli_build_store_and_render_write_their_files(tmp_path, capsys):
-    from evaluation.cli import main
+    from navplan.evaluation.cli import main
 
     store = tmp_path / "mini.npz"
     assert main(["build-store", "synthetic-mini", "--limit", "3", "--out", str(store)]) == 0
@@ -72,11 +72,11 @@ def test_cli_build_store_and_render_write_their_files(tmp_path, capsys):
 
 
 def test_stored_scoring_caches_skip_pdm_closed_planning(tmp_path, monkeypatch):
-    from envs.data.sources import open_source
-    from envs.planning.baselines import constant_velocity_plan
-    from envs.scoring import cache as cache_module
-    from envs.scoring.scorer import score
-    from evaluation.build_store import build_store
+    from navplan.envs.data.sources import open_source
+    from navplan.envs.planning.baselines import constant_velocity_plan
+    from navplan.envs.scoring import cache as cache_module
+    from navplan.envs.scoring.scorer import score
+    from navplan.evaluation.build_store import build_store
 
     path = build_store("synthetic-mini", tmp_path / "mini.npz", limit=4, workers=1, progress=False)
     fresh = [score(generate_scene("synthetic-mini", i), constant_velocity_plan(generate_scene("synthetic-mini", i))[None], "v2") for i in range(4)]
@@ -94,7 +94,7 @@ def test_stored_scoring_caches_skip_pdm_closed_planning(tmp_path, monkeypatch):
 
 
 def test_build_store_resumes_from_finished_parts(tmp_path, monkeypatch):
-    from evaluation import build_store as module
+    from navplan.evaluation import build_store as module
 
     out = tmp_path / "val.npz"
     parts = out.with_name(out.name + ".parts")

@@ -6,9 +6,9 @@ from collections import Counter
 
 import numpy as np
 
-from envs.data.synthetic import SPLITS, TAGS, generate_scene, split_size
-from envs.planning.baselines import constant_velocity_plan, human_plan
-from envs.scoring.scorer import score
+from navplan.envs.data.synthetic import SPLITS, TAGS, generate_scene, split_size
+from navplan.envs.planning.baselines import constant_velocity_plan, human_plan
+from navplan.envs.scoring.scorer import score
 
 
 def test_same_index_gives_the_same_scene():
@@ -25,7 +25,7 @@ def test_splits_are_disjoint_and_differ():
 
 
 def test_every_tag_is_at_least_a_tenth_of_every_split():
-    from envs.data.synthetic import _tag_schedule
+    from navplan.envs.data.synthetic import _tag_schedule
 
     for split, (seed, size) in SPLITS.items():
         counts = Counter(_tag_schedule(seed, size))

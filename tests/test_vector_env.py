@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
-import envs  # noqa: F401
-from envs.data.synthetic import generate_scene
-from envs.planning.baselines import constant_velocity_plan
-from envs.scoring.scorer import score, score_many
+import navplan.envs  # noqa: F401
+from navplan.envs.data.synthetic import generate_scene
+from navplan.envs.planning.baselines import constant_velocity_plan
+from navplan.envs.scoring.scorer import score, score_many
 
 
 def _plans_for(tokens):
@@ -64,7 +64,7 @@ def test_vector_env_rejects_a_wrong_batch_and_stays_usable():
 
 @pytest.mark.parametrize("vector_class", [SyncVectorEnv, AsyncVectorEnv])
 def test_gymnasium_vector_envs_with_same_step_autoreset(vector_class):
-    fns = [lambda: gym.make("envs:NavsimPlan-v0", config={"scene_limit": 8}) for _ in range(2)]
+    fns = [lambda: gym.make("navplan.envs:NavsimPlan-v0", config={"scene_limit": 8}) for _ in range(2)]
     vec = vector_class(fns, autoreset_mode=AutoresetMode.SAME_STEP)
     try:
         _, info = vec.reset(seed=[0, 1])

@@ -18,11 +18,11 @@ from typing import Optional
 import numpy as np
 import pyarrow.feather as feather
 
-from envs.constants import CATEGORIES
-from envs.data.av2_map import Av2Map, load_av2_map
-from envs.data.av2_route import match_route
-from envs.geometry import absolute_to_relative
-from envs.scene import Scene, SceneError
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.data.av2_map import Av2Map, load_av2_map
+from navplan.envs.data.av2_route import match_route
+from navplan.envs.geometry import absolute_to_relative
+from navplan.envs.scene import Scene, SceneError
 
 AV2_TYPES = {
     "vehicle": ("REGULAR_VEHICLE", "LARGE_VEHICLE", "BUS", "SCHOOL_BUS", "ARTICULATED_BUS", "BOX_TRUCK", "TRUCK", "TRUCK_CAB",
@@ -248,7 +248,7 @@ def load_av2_logs(root: str | Path, frame_interval: Optional[int] = 1) -> list[S
     dirs = [root] if (root / "city_SE3_egovehicle.feather").exists() else sorted(p.parent for p in root.rglob("city_SE3_egovehicle.feather"))
     scenes = [scene for d in dirs for scene in SensorLog(d).scenes(frame_interval)]
     scenario_files = sorted(root.rglob("scenario_*.parquet"))
-    from envs.data.av2_scenario import load_scenario
+    from navplan.envs.data.av2_scenario import load_scenario
 
     for path in scenario_files:
         scenes += load_scenario(path, frame_interval)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from envs.scene import Area, Lane, MapData, Roadblock, SceneError
+from navplan.envs.scene import Area, Lane, MapData, Roadblock, SceneError
 
 SPEED_LIMIT_MPS = 11.176  # 25 mph: AV2 maps carry no speed limits
 CENTERLINE_SPACING_M = 1.0

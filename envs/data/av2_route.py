@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from envs.data.av2_map import Av2Map
-from envs.geometry import wrap_angle
+from navplan.envs.data.av2_map import Av2Map
+from navplan.envs.geometry import wrap_angle
 
 NEAR_M = 1.5
 MAX_HEADING_ERROR = np.deg2rad(60.0)

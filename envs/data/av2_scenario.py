@@ -15,18 +15,18 @@ from typing import Optional
 import numpy as np
 import pyarrow.parquet as parquet
 
-from envs.constants import CATEGORIES
-from envs.data.av2 import (
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.data.av2 import (
     FUTURE_FRAMES,
     HISTORY_FRAMES,
     ROUTE_AHEAD_S,
     ROUTE_BEHIND_S,
     Av2Error,
 )
-from envs.data.av2_map import load_av2_map
-from envs.data.av2_route import match_route
-from envs.geometry import absolute_to_relative
-from envs.scene import Scene
+from navplan.envs.data.av2_map import load_av2_map
+from navplan.envs.data.av2_route import match_route
+from navplan.envs.geometry import absolute_to_relative
+from navplan.envs.scene import Scene
 
 STEP_S = 0.1
 FRAME_STRIDE = 5

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from envs.constants import REAR_AXLE_TO_CENTER
-from envs.data.store import load_store, store_metadata, write_store
-from envs.geometry import absolute_to_relative
-from envs.scene import Lane, MapData, Roadblock, Scene
+from navplan.envs.constants import REAR_AXLE_TO_CENTER
+from navplan.envs.data.store import load_store, store_metadata, write_store
+from navplan.envs.geometry import absolute_to_relative
+from navplan.envs.scene import Lane, MapData, Roadblock, Scene
 
 DT = 0.1
 WARMUP_STEPS = 20  # 2 s of traffic before the first history frame

@@ -14,9 +14,9 @@ from typing import Any, Optional
 
 import numpy as np
 
-from envs.atomic import atomic_path
-from envs.constants import CATEGORIES, KEYFRAME_DT
-from envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError
+from navplan.envs.atomic import atomic_path
+from navplan.envs.constants import CATEGORIES, KEYFRAME_DT
+from navplan.envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError
 
 FORMAT = "navsim_ref_scene/1"
 _AGENT_KEYS = {"track_id", "type", "length", "width", "height", "states"}

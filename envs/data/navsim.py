@@ -18,17 +18,17 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from envs.constants import CATEGORIES
-from envs.data.nuplan_map import (
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.data.nuplan_map import (
     MAP_VERSION,
     NuPlanMapError,
     gpkg_path,
     map_root_from_env,
     open_map,
 )
-from envs.data.sources import UnknownSceneError
-from envs.geometry import absolute_to_relative, wrap_angle
-from envs.scene import Scene, SceneError
+from navplan.envs.data.sources import UnknownSceneError
+from navplan.envs.geometry import absolute_to_relative, wrap_angle
+from navplan.envs.scene import Scene, SceneError
 
 ALLOWED_GLOBALS = {
     ("builtins", name) for name in ("dict", "list", "tuple", "set", "frozenset", "str", "bytes", "bytearray", "int", "float", "bool", "complex", "slice", "range")

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from envs.scene import Area, Lane, MapData, Roadblock, SceneError
+from navplan.envs.scene import Area, Lane, MapData, Roadblock, SceneError
 
 MAP_VERSION = "nuplan-maps-v1.0"
 LOCATION_ALIASES = {"las_vegas": "us-nv-las-vegas-strip"}

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-from envs.scene import Area, Lane, MapData, Roadblock
+from navplan.envs.scene import Area, Lane, MapData, Roadblock
 
 
 def arc_path(start: np.ndarray, heading: float, length: float, curvature: float, step: float = 1.0) -> np.ndarray:

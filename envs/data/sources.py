@@ -10,8 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol, Sequence, Union, runtime_checkable
 
-from envs.data.synthetic import SPLITS, generate_scene, split_size
-from envs.scene import Scene
+from navplan.envs.data.synthetic import SPLITS, generate_scene, split_size
+from navplan.envs.scene import Scene
 
 
 class UnknownSceneError(KeyError):
@@ -107,25 +107,25 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
     if text in SPLITS:
         return SyntheticScenes(text, limit)
     if text.startswith("highway-") and text[len("highway-"):].isdigit():
-        from envs.data.highway import highway_scenes
+        from navplan.envs.data.highway import highway_scenes
 
         return _limited(SceneList(highway_scenes(int(text[len("highway-"):])), text), limit)
     path = Path(text)
     if path.suffix == ".npz":
-        from envs.data.store import load_store_entries
+        from navplan.envs.data.store import load_store_entries
 
         scenes, caches = load_store_entries(path)
         return _limited(SceneList(scenes, path.stem, caches), limit)
     if path.is_dir() and (next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)):
-        from envs.data.av2 import load_av2_logs
+        from navplan.envs.data.av2 import load_av2_logs
 
         return _limited(SceneList(load_av2_logs(path), path.name), limit)
     if path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
-        from envs.data.navsim import load_navsim_scenes
+        from navplan.envs.data.navsim import load_navsim_scenes
 
         return _limited(SceneList(load_navsim_scenes(path), path.name), limit)
     if path.is_dir() or path.suffix == ".json":
-        from envs.data.json_scene import load_json_scene
+        from navplan.envs.data.json_scene import load_json_scene
 
         files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json")) if path.is_dir() else [path]
         if not files:

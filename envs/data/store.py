@@ -17,8 +17,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from envs.atomic import atomic_path
-from envs.scene import Area, Lane, MapData, Roadblock, Scene, SceneError
+from navplan.envs.atomic import atomic_path
+from navplan.envs.scene import Area, Lane, MapData, Roadblock, Scene, SceneError
 
 STORE_FORMAT = "navplan_store/1"
 SCORER_VERSION = "navsim-v1.1+v2.2/navplan-1"  # stored scoring caches are valid only for this scorer

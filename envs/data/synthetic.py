@@ -16,10 +16,10 @@ from functools import lru_cache
 import numpy as np
 import shapely
 
-from envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH
-from envs.data.road_builder import MapBuilder, arc_path, offset
-from envs.geometry import absolute_to_relative, box_corners, ego_corners, wrap_angle
-from envs.scene import MapData, Scene
+from navplan.envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH
+from navplan.envs.data.road_builder import MapBuilder, arc_path, offset
+from navplan.envs.geometry import absolute_to_relative, box_corners, ego_corners, wrap_angle
+from navplan.envs.scene import MapData, Scene
 
 TAGS = (
     "simple_lane_keep",

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import PLAN_INTERVAL_S, PLAN_POSES
-from envs.geometry import absolute_to_relative
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
+from navplan.envs.constants import PLAN_INTERVAL_S, PLAN_POSES
+from navplan.envs.geometry import absolute_to_relative
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
 
 
 def constant_velocity_plan(scene: Scene) -> np.ndarray:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import (
+from navplan.envs.constants import (
     PDM_ACCEL_MAX,
     PDM_DECEL_MAX,
     PDM_HEADWAY,

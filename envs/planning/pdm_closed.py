@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from envs.constants import (
+from navplan.envs.constants import (
     EGO_HALF_LENGTH,
     EGO_WIDTH,
     PDM_FALLBACK_SPEED,
@@ -22,10 +22,10 @@ from envs.constants import (
     SIM_DT,
     SIM_STEPS,
 )
-from envs.geometry import ego_corners, wrap_angle
-from envs.planning.idm import idm_step
-from envs.scoring.pdm_observation import PlannerObservation
-from envs.scoring.route import Centerline, parallel_states
+from navplan.envs.geometry import ego_corners, wrap_angle
+from navplan.envs.planning.idm import idm_step
+from navplan.envs.scoring.pdm_observation import PlannerObservation
+from navplan.envs.scoring.route import Centerline, parallel_states
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import TWO_STAGE_SIGMA_SQ
+from navplan.envs.constants import TWO_STAGE_SIGMA_SQ
 
 
 def follow_up_weights(planned_end_xy: np.ndarray, follow_up_starts_xy: np.ndarray, sigma_sq: float = TWO_STAGE_SIGMA_SQ) -> np.ndarray:

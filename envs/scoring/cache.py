@@ -12,7 +12,7 @@ from typing import Optional
 import numpy as np
 import shapely
 
-from envs.constants import (
+from navplan.envs.constants import (
     PLAN_POSES,
     SIM_STATES,
     SIM_STEPS,
@@ -23,27 +23,27 @@ from envs.constants import (
     WEIGHT_PROGRESS,
     WEIGHT_TTC,
 )
-from envs.geometry import ego_corners, principal_value
-from envs.planning.pdm_closed import (
+from navplan.envs.geometry import ego_corners, principal_value
+from navplan.envs.planning.pdm_closed import (
     ProposalUnroller,
     extend_best,
     make_proposals,
     unroll_proposals,
 )
-from envs.scene import Scene
-from envs.scoring.drivable_map import DrivableMap, build_drivable_map
-from envs.scoring.metrics import MetricContext, plan_metrics
-from envs.scoring.observation import Observation, build_observation
-from envs.scoring.pdm_observation import PlannerObservation, planner_observation
-from envs.scoring.progress import ego_progress_v1, ego_progress_v2
-from envs.scoring.route import Centerline, RouteGraph
-from envs.scoring.traffic_lights import red_light_polygons
-from envs.simulation.reference import (
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.drivable_map import DrivableMap, build_drivable_map
+from navplan.envs.scoring.metrics import MetricContext, plan_metrics
+from navplan.envs.scoring.observation import Observation, build_observation
+from navplan.envs.scoring.pdm_observation import PlannerObservation, planner_observation
+from navplan.envs.scoring.progress import ego_progress_v1, ego_progress_v2
+from navplan.envs.scoring.route import Centerline, RouteGraph
+from navplan.envs.scoring.traffic_lights import red_light_polygons
+from navplan.envs.simulation.reference import (
     interpolate_linear,
     interpolate_poses,
     query_times_us,
 )
-from envs.simulation.rollout import simulate_plans, simulate_references
+from navplan.envs.simulation.rollout import simulate_plans, simulate_references
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from envs.constants import AGENT_BEHIND_DEG, COLLISION_STOPPED_SPEED
-from envs.scoring.box_intersection import box_circles, convex_intersects, relative_angle
+from navplan.envs.constants import AGENT_BEHIND_DEG, COLLISION_STOPPED_SPEED
+from navplan.envs.scoring.box_intersection import box_circles, convex_intersects, relative_angle
 
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 

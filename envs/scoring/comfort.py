@@ -12,7 +12,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.signal import savgol_filter
 
-from envs.constants import (
+from navplan.envs.constants import (
     MAX_ABS_LAT_ACCEL,
     MAX_ABS_LON_JERK,
     MAX_ABS_MAG_JERK,

@@ -15,8 +15,8 @@ import numba
 import numpy as np
 import shapely
 
-from envs.constants import MAP_RADIUS
-from envs.scene import MapData
+from navplan.envs.constants import MAP_RADIUS
+from navplan.envs.scene import MapData
 
 ROADBLOCK, LANE, LANE_CONNECTOR, INTERSECTION, CARPARK_AREA = range(5)
 DRIVABLE_LAYERS = (ROADBLOCK, INTERSECTION, CARPARK_AREA)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import (
+from navplan.envs.constants import (
     DRIVING_DIRECTION_COMPLIANCE_M,
     DRIVING_DIRECTION_HORIZON_S,
     DRIVING_DIRECTION_VIOLATION_M,

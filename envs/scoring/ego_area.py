@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from envs.scoring.drivable_map import (
+from navplan.envs.scoring.drivable_map import (
     DRIVABLE_LAYERS,
     INTERSECTION,
     LANE_LAYERS,

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import EC_ACCELERATION, EC_JERK, EC_YAW_ACCEL, EC_YAW_RATE, SIM_DT
-from envs.scoring.comfort import (
+from navplan.envs.constants import EC_ACCELERATION, EC_JERK, EC_YAW_ACCEL, EC_YAW_RATE, SIM_DT
+from navplan.envs.scoring.comfort import (
     AX,
     AY,
     _acceleration,

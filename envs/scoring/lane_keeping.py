@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from envs.constants import LANE_KEEPING_DEVIATION_M, LANE_KEEPING_STEPS
-from envs.scoring.route import Centerline
+from navplan.envs.constants import LANE_KEEPING_DEVIATION_M, LANE_KEEPING_STEPS
+from navplan.envs.scoring.route import Centerline
 
 
 def lane_keeping(centerline: Centerline, centers: np.ndarray, in_intersection: np.ndarray) -> np.ndarray:

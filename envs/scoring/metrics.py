@@ -11,19 +11,19 @@ from typing import Optional
 
 import numpy as np
 
-from envs.geometry import ego_corners
-from envs.scoring.collisions import no_at_fault_collisions
-from envs.scoring.comfort import is_comfortable_v1, is_comfortable_v2
-from envs.scoring.drivable_area import drivable_area_compliance
-from envs.scoring.drivable_map import DrivableMap
-from envs.scoring.driving_direction import driving_direction_compliance
-from envs.scoring.ego_area import ego_area, footprint_polygons
-from envs.scoring.lane_keeping import lane_keeping
-from envs.scoring.observation import Observation
-from envs.scoring.progress import raw_progress
-from envs.scoring.route import Centerline
-from envs.scoring.traffic_lights import traffic_light_compliance
-from envs.scoring.ttc import time_to_collision
+from navplan.envs.geometry import ego_corners
+from navplan.envs.scoring.collisions import no_at_fault_collisions
+from navplan.envs.scoring.comfort import is_comfortable_v1, is_comfortable_v2
+from navplan.envs.scoring.drivable_area import drivable_area_compliance
+from navplan.envs.scoring.drivable_map import DrivableMap
+from navplan.envs.scoring.driving_direction import driving_direction_compliance
+from navplan.envs.scoring.ego_area import ego_area, footprint_polygons
+from navplan.envs.scoring.lane_keeping import lane_keeping
+from navplan.envs.scoring.observation import Observation
+from navplan.envs.scoring.progress import raw_progress
+from navplan.envs.scoring.route import Centerline
+from navplan.envs.scoring.traffic_lights import traffic_light_compliance
+from navplan.envs.scoring.ttc import time_to_collision
 
 
 @dataclass(frozen=True)

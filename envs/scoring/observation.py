@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from envs.constants import AGENT_CATEGORIES, COLLISION_STOPPED_SPEED, SIM_DT
-from envs.geometry import box_corners, wrap_angle
-from envs.scene import Scene
+from navplan.envs.constants import AGENT_CATEGORIES, COLLISION_STOPPED_SPEED, SIM_DT
+from navplan.envs.geometry import box_corners, wrap_angle
+from navplan.envs.scene import Scene
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from envs.constants import (
+from navplan.envs.constants import (
     AGENT_CATEGORIES,
     CATEGORIES,
     MAP_RADIUS,
@@ -22,9 +22,9 @@ from envs.constants import (
     PDM_OBSERVATION_RES,
     SIM_DT,
 )
-from envs.geometry import box_corners, ego_corners, wrap_angle
-from envs.scene import Scene
-from envs.scoring.observation import Observation
+from navplan.envs.geometry import box_corners, ego_corners, wrap_angle
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.observation import Observation
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import PROGRESS_DISTANCE_THRESHOLD
-from envs.scoring.route import Centerline
+from navplan.envs.constants import PROGRESS_DISTANCE_THRESHOLD
+from navplan.envs.scoring.route import Centerline
 
 
 def raw_progress(centerline: Centerline, centers: np.ndarray) -> np.ndarray:

@@ -12,9 +12,9 @@ from typing import Optional
 import numpy as np
 import shapely
 
-from envs.geometry import ego_corners, wrap_angle
-from envs.scene import Lane, MapData, Roadblock
-from envs.scoring.drivable_map import LANE_LAYERS, DrivableMap
+from navplan.envs.geometry import ego_corners, wrap_angle
+from navplan.envs.scene import Lane, MapData, Roadblock
+from navplan.envs.scoring.drivable_map import LANE_LAYERS, DrivableMap
 
 
 def baseline_headings(points: np.ndarray) -> np.ndarray:

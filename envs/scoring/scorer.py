@@ -11,7 +11,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from envs.constants import (
+from navplan.envs.constants import (
     PLAN_POSES,
     PROGRESS_DISTANCE_THRESHOLD,
     WEIGHT_COMFORT,
@@ -21,13 +21,13 @@ from envs.constants import (
     WEIGHT_PROGRESS,
     WEIGHT_TTC,
 )
-from envs.scene import Scene
-from envs.scoring.cache import ScoringCache
-from envs.scoring.comfort import is_comfortable_v1
-from envs.scoring.extended_comfort import extended_comfort
-from envs.scoring.metrics import plan_metrics
-from envs.simulation.reference import plans_to_reference, plans_to_reference_many
-from envs.simulation.rollout import simulate_plans, simulate_references
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.comfort import is_comfortable_v1
+from navplan.envs.scoring.extended_comfort import extended_comfort
+from navplan.envs.scoring.metrics import plan_metrics
+from navplan.envs.simulation.reference import plans_to_reference, plans_to_reference_many
+from navplan.envs.simulation.rollout import simulate_plans, simulate_references
 
 SUBSCORES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "EC", "PDMS", "EPDMS")
 V1_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")

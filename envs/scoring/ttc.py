@@ -11,14 +11,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from envs.constants import (
+from navplan.envs.constants import (
     AGENT_AHEAD_DEG,
     AGENT_BEHIND_DEG,
     SIM_DT,
     TTC_FUTURE_STEPS,
     TTC_STOPPED_SPEED,
 )
-from envs.scoring.box_intersection import box_circles, convex_intersects, relative_angle
+from navplan.envs.scoring.box_intersection import box_circles, convex_intersects, relative_angle
 
 _AHEAD = np.deg2rad(AGENT_AHEAD_DEG)
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)

@@ -9,13 +9,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from envs.constants import (
+from navplan.envs.constants import (
     LQR_CURVATURE_RATE_PENALTY,
     LQR_INITIAL_CURVATURE_PENALTY,
     LQR_JERK_PENALTY,
     SIM_DT,
 )
-from envs.geometry import wrap_angle
+from navplan.envs.geometry import wrap_angle
 
 
 @lru_cache(maxsize=4)

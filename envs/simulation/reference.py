@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.constants import PLAN_INTERVAL_S, SIM_DT, SIM_STEPS
-from envs.geometry import principal_value, relative_to_absolute
+from navplan.envs.constants import PLAN_INTERVAL_S, SIM_DT, SIM_STEPS
+from navplan.envs.geometry import principal_value, relative_to_absolute
 
 
 def query_times_us(t0_us: int, horizon_s: float = SIM_STEPS * SIM_DT, dt: float = SIM_DT) -> np.ndarray:

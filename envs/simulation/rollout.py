@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-from envs.constants import (
+from navplan.envs.constants import (
     ACCEL_TIME_CONSTANT,
     LQR_HORIZON,
     LQR_Q_LATERAL,
@@ -27,8 +27,8 @@ from envs.constants import (
     STEERING_TIME_CONSTANT,
     WHEEL_BASE,
 )
-from envs.simulation.profile_fit import fit_profiles
-from envs.simulation.reference import plans_to_reference
+from navplan.envs.simulation.profile_fit import fit_profiles
+from navplan.envs.simulation.reference import plans_to_reference
 
 STATE_SIZE = 11
 

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from policies.backbones.base import Backbone
-from policies.backbones.cached import CachedFeatureBackbone
-from policies.backbones.image import ResNetBackbone, ViTBackbone
-from policies.backbones.vector import SceneVectorBackbone
+from navplan.policies.backbones.base import Backbone
+from navplan.policies.backbones.cached import CachedFeatureBackbone
+from navplan.policies.backbones.image import ResNetBackbone, ViTBackbone
+from navplan.policies.backbones.vector import SceneVectorBackbone
 
 BACKBONES = {
     "resnet": ResNetBackbone,
@@ -18,7 +18,7 @@ BACKBONES = {
 
 def make_backbone(name: str, **kwargs) -> Backbone:
     if name == "timm":
-        from policies.backbones.timm_backbone import TimmBackbone
+        from navplan.policies.backbones.timm_backbone import TimmBackbone
 
         return TimmBackbone(**kwargs)
     if name not in BACKBONES:

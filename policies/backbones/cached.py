@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from torch import nn
 
-from policies.backbones.base import Backbone
+from navplan.policies.backbones.base import Backbone
 
 
 class CachedFeatureBackbone(Backbone):

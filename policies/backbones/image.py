@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from policies.backbones.base import Backbone
+from navplan.policies.backbones.base import Backbone
 
 
 class BasicBlock(nn.Module):

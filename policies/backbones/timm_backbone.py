@@ -3,7 +3,7 @@ as tokens. Weights come only from a local file; nothing is downloaded."""
 
 from __future__ import annotations
 
-from policies.backbones.base import Backbone
+from navplan.policies.backbones.base import Backbone
 
 
 class TimmBackbone(Backbone):

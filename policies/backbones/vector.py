@@ -7,7 +7,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from policies.backbones.base import Backbone
+from navplan.policies.backbones.base import Backbone
 
 SIZES = {"small": {"dim": 128, "depth": 2, "heads": 4}, "large": {"dim": 384, "depth": 12, "heads": 8}}
 
