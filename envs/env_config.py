@@ -38,10 +38,17 @@ class NavsimPlanConfig:
             raise ValueError(f"config scene_order must be 'random' or 'cycle', got {self.scene_order!r}")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"config action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
-        if self.scene_limit is not None and (not isinstance(self.scene_limit, int) or self.scene_limit < 1):
+        if self.scene_limit is not None and (isinstance(self.scene_limit, bool) or not isinstance(self.scene_limit, int) or self.scene_limit < 1):
             raise ValueError(f"config scene_limit must be a positive integer or None, got {self.scene_limit!r}")
-        if not isinstance(self.cache_size, int) or self.cache_size < 1:
+        if isinstance(self.cache_size, bool) or not isinstance(self.cache_size, int) or self.cache_size < 1:
             raise ValueError(f"config cache_size must be a positive integer, got {self.cache_size!r}")
+        if not isinstance(self.human_filter, bool):
+            raise ValueError(f"config human_filter must be True or False, got {self.human_filter!r}")
+        if not isinstance(self.observation, ObservationConfig):
+            raise ValueError(f"config observation must be a dict of {sorted(f.name for f in dataclasses.fields(ObservationConfig))}, "
+                             f"got {self.observation!r}")
+        if isinstance(self.scenes, str) and not self.scenes.strip():
+            raise ValueError("config scenes is empty: give a split name (e.g. synthetic-train), highway-N, a path or package.module:Name")
 
     @classmethod
     def from_dict(cls, config: "Mapping[str, Any] | NavsimPlanConfig | None", **defaults: Any) -> "NavsimPlanConfig":
@@ -55,6 +62,9 @@ class NavsimPlanConfig:
         merged = {**defaults, **config}
         _reject_unknown(merged, cls, "config")
         observation = merged.get("observation", ObservationConfig())
+        if not isinstance(observation, (Mapping, ObservationConfig)):
+            raise ValueError(f"config observation must be a dict of {sorted(f.name for f in dataclasses.fields(ObservationConfig))}, "
+                             f"got {observation!r}")
         if isinstance(observation, Mapping):
             _reject_unknown(observation, ObservationConfig, "config observation")
             observation = ObservationConfig(**observation)

@@ -19,7 +19,7 @@ import numpy as np
 from navplan.envs.action_space import action_to_plans, plan_action_space
 from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
 from navplan.envs.observation import observation_space
-from navplan.envs.rendering import render_scene
+from navplan.envs.rendering import DrawnPlan, drawn_plan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
 from navplan.envs.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
 
@@ -52,8 +52,7 @@ class NavsimPlanEnv(gym.Env):
         self._entry: Optional[SceneEntry] = None
         self._cursor = 0
         self._done = False
-        self._last_plan: Optional[np.ndarray] = None
-        self._last_rollout: Optional[np.ndarray] = None
+        self._last_drawn: Optional[DrawnPlan] = None
 
     # --- episode ------------------------------------------------------------------------------
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
@@ -63,7 +62,7 @@ class NavsimPlanEnv(gym.Env):
         index = self._choose_scene(options or {})
         self._entry = self.scenes.get(index)
         self._done = False
-        self._last_plan = self._last_rollout = None
+        self._last_drawn = None
         return self._observation(), scene_info(self._entry)
 
     def step(self, action):
@@ -74,7 +73,7 @@ class NavsimPlanEnv(gym.Env):
         plan = action_to_plans(action, self.config.action_mode)
         scores = self._score(plan[None])
         self._done = True
-        self._last_plan, self._last_rollout = plan, scores.states[0]
+        self._last_drawn = drawn_plan("plan", plan, scores)
         return self._observation(), float(scores.reward[0]), True, False, step_info(scores, 0, self._entry)
 
     def score(self, plans) -> Scores:
@@ -89,7 +88,8 @@ class NavsimPlanEnv(gym.Env):
             return None
         if self._entry is None:
             raise RuntimeError("call reset() before render()")
-        return render_scene(self._entry.cache, self._last_plan, self._last_rollout)
+        return render_scene(self._entry.cache, () if self._last_drawn is None else (self._last_drawn,),
+                            score_name="PDMS" if self.config.version == "v1" else "EPDMS")
 
     # --- accessors for policies that need the true scene (log replay, PDM-Closed, oracles) ---------
     @property

@@ -23,7 +23,7 @@ from navplan.envs.action_space import action_to_plans, plan_action_space
 from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
 from navplan.envs.navsim_plan import INFO_SCORES
 from navplan.envs.observation import observation_space
-from navplan.envs.rendering import render_scene
+from navplan.envs.rendering import DrawnPlan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
 from navplan.envs.scoring.scorer import score_many
 
@@ -55,8 +55,7 @@ class NavsimPlanVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._entries: Optional[list[SceneEntry]] = None
         self._cursor = 0
-        self._last_plans: Optional[np.ndarray] = None
-        self._last_rollouts: Optional[np.ndarray] = None
+        self._last_drawn: Optional[list] = None  # [(entry, DrawnPlan)] of the last scored step, for render()
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)
@@ -64,7 +63,7 @@ class NavsimPlanVectorEnv(VectorEnv):
             self.single_action_space.seed(seed)
             self._cursor = int(self.np_random.integers(len(self.scenes)))
         self._entries = [self.scenes.get(i) for i in self._choose_scenes(options or {})]
-        self._last_plans = self._last_rollouts = None
+        self._last_drawn = None
         return self._observations(self._entries), self._scene_infos(self._entries)
 
     def step(self, actions):
@@ -73,11 +72,13 @@ class NavsimPlanVectorEnv(VectorEnv):
         plans = action_to_plans(actions, self.config.action_mode, batch=True)
         if len(plans) != self.num_envs:
             raise ValueError(f"actions must hold one plan per env: expected {self.num_envs}, got {len(plans)}")
-        rewards, final_info, rollouts = self._score_batch(self._entries, plans)
+        rewards, final_info, rollouts, collisions = self._score_batch(self._entries, plans)
         final_obs = np.empty(self.num_envs, dtype=object)
         for i, entry in enumerate(self._entries):
             final_obs[i] = entry.observation
-        self._last_plans, self._last_rollouts = plans, rollouts
+        if self.render_mode is not None:
+            self._last_drawn = [(entry, DrawnPlan("plan", plan, rollout, float(reward), None if not np.isfinite(step) else float(step)))
+                                for entry, plan, rollout, reward, step in zip(self._entries, plans, rollouts, rewards, collisions)]
         self._entries = [self.scenes.get(i) for i in self._draw(self.num_envs)]
         infos = self._scene_infos(self._entries)
         mask = np.ones(self.num_envs, bool)
@@ -98,7 +99,7 @@ class NavsimPlanVectorEnv(VectorEnv):
         plans = action_to_plans(plans, self.config.action_mode, batch=True)
         if len(plans) != self.num_envs:
             raise ValueError(f"plans must hold one plan per env: expected {self.num_envs}, got {len(plans)}")
-        return self._score_batch(self._entries, plans)
+        return self._score_batch(self._entries, plans)[:3]
 
     @property
     def current_indices(self) -> list[int]:
@@ -113,18 +114,21 @@ class NavsimPlanVectorEnv(VectorEnv):
     def render(self) -> Optional[tuple]:
         if self.render_mode is None or self._entries is None:
             return None
-        plans = self._last_plans if self._last_plans is not None else [None] * self.num_envs
-        rollouts = self._last_rollouts if self._last_rollouts is not None else [None] * self.num_envs
-        return tuple(render_scene(e.cache, p, r) for e, p, r in zip(self._entries, plans, rollouts))
+        score_name = "PDMS" if self.config.version == "v1" else "EPDMS"
+        if self._last_drawn is None:  # nothing scored yet: the scenes the envs are on
+            return tuple(render_scene(e.cache, score_name=score_name) for e in self._entries)
+        return tuple(render_scene(e.cache, (drawn,), score_name=score_name) for e, drawn in self._last_drawn)  # the scored scenes
 
     # --- internals ----------------------------------------------------------------------------
     def _score_batch(self, entries: list[SceneEntry], plans: np.ndarray):
-        """One scorer call per distinct scene; rewards [N], batched infos, rollouts [N, 41, 11]."""
+        """One scorer call per distinct scene; rewards [N], batched infos, rollouts [N, 41, 11], the
+        step of each plan's first at-fault collision [N] (inf: none, or filtered)."""
         n = len(entries)
         rewards = np.zeros(n)
         names = INFO_SCORES[self.config.version]
         columns = {name: np.zeros(n) for name in names + ("raw_progress",)}
         rollouts = np.zeros((n, 41, 11))
+        collisions = np.full(n, np.inf)
         groups: dict[int, list[int]] = {}
         for i, entry in enumerate(entries):
             groups.setdefault(entry.index, []).append(i)
@@ -133,6 +137,7 @@ class NavsimPlanVectorEnv(VectorEnv):
             rows = np.array(members)
             rewards[rows] = scores.reward
             rollouts[rows] = scores.states
+            collisions[rows] = np.where(scores.NC < 1, scores.collision_step, np.inf)
             for name in names:
                 columns[name][rows] = getattr(scores, name)
             columns["raw_progress"][rows] = scores.raw_progress
@@ -140,7 +145,7 @@ class NavsimPlanVectorEnv(VectorEnv):
         info.update(self._scene_infos(entries))
         for name in list(columns):
             info[f"_{name}"] = np.ones(n, bool)
-        return rewards, info, rollouts
+        return rewards, info, rollouts, collisions
 
     def _observations(self, entries: list[SceneEntry]) -> dict[str, np.ndarray]:
         keys = entries[0].observation.keys()

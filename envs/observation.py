@@ -71,8 +71,13 @@ class ObservationConfig:
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"observation.{name} must be a positive integer, got {value!r}")
         for name in ("agent_radius_m", "map_radius_m", "route_spacing_m", "bev_meters_per_pixel"):
-            if not float(getattr(self, name)) > 0:
-                raise ValueError(f"observation.{name} must be positive, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value > 0 or not np.isfinite(value):
+                raise ValueError(f"observation.{name} must be a positive number, got {value!r}")
+        if not isinstance(self.bev, bool):
+            raise ValueError(f"observation.bev must be True or False, got {self.bev!r}")
+        if self.features_path is not None and not isinstance(self.features_path, str):
+            raise ValueError(f"observation.features_path must be a path string or None, got {self.features_path!r}")
 
 
 def observation_space(config: ObservationConfig) -> spaces.Dict:

@@ -1,16 +1,21 @@
-"""`render_mode="rgb_array"`: a bird's-eye view of the scene, the plan and its simulated rollout.
+"""`render_mode="rgb_array"` and `navplan render`: a bird's-eye view of the scene, its plans, their
+simulated rollouts and what they scored.
 
-Drawn with Pillow (no display, no matplotlib figure per frame). Colours: road grey, route blue,
-lane centrelines white, vehicles navy, pedestrians and cyclists orange, static objects brown,
-red-light lanes red, ego green, human future yellow dots, plan red dots, rollout magenta line.
+Drawn with Pillow (no display, no matplotlib figure per frame), in the ego frame (x up the image).
+Road grey, route blue, lane centrelines white, red-light lanes red; agents now filled (vehicles
+navy, pedestrians and cyclists orange, static objects brown) and where the log has them at 1, 2, 3
+and 4 s as fading outlines; ego green; the human future yellow dots. Each plan gets its own colour:
+its poses as dots, its rollout as a line, a ring and cross where its rollout first collides at
+fault (NC < 1), and a legend line with its PDMS (v1) or EPDMS (v2).
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from dataclasses import dataclass
+from typing import Optional, Sequence
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from navplan.envs.atomic import atomic_path
 from navplan.envs.bev_raster import VULNERABLE, EgoCanvas, agent_boxes
@@ -27,21 +32,36 @@ VULNERABLE_COLOUR = (240, 140, 30)
 STATIC_COLOUR = (140, 100, 60)
 EGO = (40, 200, 90)
 HUMAN = (240, 220, 60)
-PLAN = (230, 50, 50)
-ROLLOUT = (230, 60, 230)
+PLAN_COLOURS = ((230, 50, 50), (60, 220, 230), (230, 60, 230), (250, 250, 250), (150, 230, 80))
+FUTURE_SECONDS = (1.0, 2.0, 3.0, 4.0)  # agent outlines drawn at these times, fading
+STEP_S = 0.1  # the rollout's step
 
 
-def render_scene(
-    cache: ScoringCache,
-    plan: Optional[np.ndarray] = None,
-    rollout: Optional[np.ndarray] = None,
-    pixels: int = 400,
-    meters_per_pixel: float = 0.25,
-) -> np.ndarray:
-    """uint8 image [pixels, pixels, 3]. `plan` [8, 3] ego frame; `rollout` [S, >=3] global states."""
+@dataclass(frozen=True)
+class DrawnPlan:
+    """A plan to draw: 8 ego-frame poses, optionally its simulated rollout [S, >=3] (global), its
+    score and the rollout step of its first at-fault collision."""
+
+    label: str
+    plan: np.ndarray
+    rollout: Optional[np.ndarray] = None
+    score: Optional[float] = None
+    collision_step: Optional[float] = None
+
+
+def drawn_plan(label: str, plan: np.ndarray, scores, index: int = 0) -> DrawnPlan:
+    """A `DrawnPlan` from the scorer's `Scores` of that plan (row `index`)."""
+    collided = scores.NC[index] < 1 and scores.collision_step is not None and np.isfinite(scores.collision_step[index])
+    return DrawnPlan(label, np.asarray(plan), scores.states[index], float(scores.reward[index]),
+                     float(scores.collision_step[index]) if collided else None)
+
+
+def render_scene(cache: ScoringCache, plans: Sequence[DrawnPlan] = (), pixels: int = 400, meters_per_pixel: float = 0.25,
+                 legend: bool = True, score_name: str = "PDMS") -> np.ndarray:
+    """uint8 image [pixels, pixels, 3] of the scene and `plans`."""
     scene = cache.scene
     canvas = EgoCanvas(scene.ego, pixels, meters_per_pixel)
-    image = Image.new("RGB", (pixels, pixels), BACKGROUND)
+    image = Image.new("RGBA", (pixels, pixels), BACKGROUND + (255,))
     draw = ImageDraw.Draw(image)
     route = set(cache.route_lane_ids)
     red = {lid for lid, lights in zip(scene.traffic_light_ids, scene.traffic_light_red) if lights.size and lights[0]}
@@ -54,23 +74,76 @@ def render_scene(
             draw.polygon(canvas.pixels_of(canvas.local(lane.polygon)), fill=RED_LIGHT if lane.id in red else ROUTE)
     for lane in scene.map.lanes:
         draw.line(canvas.pixels_of(canvas.local(lane.centerline)), fill=CENTERLINE, width=1)
-    corners, categories = agent_boxes(scene)
-    for box, category in zip(corners, categories):
-        colour = VEHICLE if category == 0 else VULNERABLE_COLOUR if category in VULNERABLE else STATIC_COLOUR
-        draw.polygon(canvas.pixels_of(canvas.local(box)), fill=colour, outline=(0, 0, 0))
+    image = _agents_over_time(image, canvas, scene)
+    draw = ImageDraw.Draw(image)
     ego = ego_corners(np.zeros(1), np.zeros(1), np.zeros(1))[0, :4]
     draw.polygon(canvas.pixels_of(ego), fill=EGO, outline=(0, 0, 0))
     radius = max(1.5, 0.4 / meters_per_pixel)
     if scene.human_future is not None:
         _dots(draw, canvas.pixels_of(scene.human_future[:, :2]), HUMAN, radius * 0.8)
-    if rollout is not None:
-        local = absolute_to_relative(scene.ego[:3], np.asarray(rollout)[:, :3])[:, :2]
-        draw.line(canvas.pixels_of(local), fill=ROLLOUT, width=max(1, int(round(radius))))
-    if plan is not None:
-        points = canvas.pixels_of(np.asarray(plan)[:, :2])
-        draw.line([canvas.pixels_of(np.zeros((1, 2)))[0]] + points, fill=PLAN, width=1)
-        _dots(draw, points, PLAN, radius)
-    return np.asarray(image, dtype=np.uint8)
+    for colour, drawn in zip(_colours(len(plans)), plans):
+        if drawn.rollout is not None:
+            local = absolute_to_relative(scene.ego[:3], np.asarray(drawn.rollout)[:, :3])[:, :2]
+            draw.line(canvas.pixels_of(local), fill=colour, width=max(1, int(round(radius * 0.6))))
+            if drawn.collision_step is not None:
+                _collision_mark(draw, canvas.pixels_of(local[int(drawn.collision_step)][None])[0], radius * 3)
+        points = canvas.pixels_of(np.asarray(drawn.plan)[:, :2])
+        draw.line([canvas.pixels_of(np.zeros((1, 2)))[0]] + points, fill=colour, width=1)
+        _dots(draw, points, colour, radius)
+    if legend:
+        _legend(draw, plans, score_name, scene.human_future is not None)
+    return np.asarray(image.convert("RGB"), dtype=np.uint8)
+
+
+def _colours(count: int) -> list[tuple[int, int, int]]:
+    return [PLAN_COLOURS[i % len(PLAN_COLOURS)] for i in range(count)]
+
+
+def _agent_colour(category: int) -> tuple[int, int, int]:
+    return VEHICLE if category == 0 else VULNERABLE_COLOUR if category in VULNERABLE else STATIC_COLOUR
+
+
+def _agents_over_time(image: Image.Image, canvas: EgoCanvas, scene) -> Image.Image:
+    """Each visible agent filled where it is now and outlined, fading, where the log has it later."""
+    overlay = Image.new("RGBA", image.size, (0, 0, 0, 0))
+    draw = ImageDraw.Draw(overlay)
+    times = np.asarray(scene.agent_times)
+    for seconds in sorted(FUTURE_SECONDS, reverse=True):
+        steps = np.flatnonzero(np.abs(times - seconds) < 1e-6)
+        if not len(steps):
+            continue
+        alpha = int(200 * (1.0 - seconds / 5.0))
+        for box, category in zip(*agent_boxes(scene, int(steps[0]))):
+            draw.polygon(canvas.pixels_of(canvas.local(box)), outline=_agent_colour(int(category)) + (alpha,))
+    image = Image.alpha_composite(image, overlay)
+    draw = ImageDraw.Draw(image)
+    for box, category in zip(*agent_boxes(scene)):
+        draw.polygon(canvas.pixels_of(canvas.local(box)), fill=_agent_colour(int(category)), outline=(0, 0, 0))
+    return image
+
+
+def _collision_mark(draw: ImageDraw.ImageDraw, point, size: float) -> None:
+    col, row = point
+    draw.ellipse((col - size, row - size, col + size, row + size), outline=(255, 40, 40), width=2)
+    draw.line((col - size, row - size, col + size, row + size), fill=(255, 40, 40), width=2)
+    draw.line((col - size, row + size, col + size, row - size), fill=(255, 40, 40), width=2)
+
+
+def _legend(draw: ImageDraw.ImageDraw, plans: Sequence[DrawnPlan], score_name: str, human: bool) -> None:
+    font = ImageFont.load_default()
+    entries = [(EGO, "ego"), (VEHICLE, "agents now, fading at 1-4 s")] + ([(HUMAN, "human future")] if human else [])
+    for colour, drawn in zip(_colours(len(plans)), plans):
+        text = drawn.label + ("" if drawn.score is None else f"  {score_name} {drawn.score:.3f}")
+        if drawn.collision_step is not None:
+            text += f"  collides at {drawn.collision_step * STEP_S:.1f} s (X)"
+        entries.append((colour, text))
+    line = 12
+    width = 12 + max(int(draw.textlength(text, font=font)) for _, text in entries) + 8
+    draw.rectangle((4, 4, 4 + width, 8 + line * len(entries)), fill=(0, 0, 0))
+    for n, (colour, text) in enumerate(entries):
+        top = 7 + n * line
+        draw.rectangle((8, top + 2, 15, top + 9), fill=colour)
+        draw.text((19, top), text, fill=(235, 235, 235), font=font)
 
 
 def _dots(draw: ImageDraw.ImageDraw, points, colour, radius: float) -> None:

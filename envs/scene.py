@@ -9,12 +9,14 @@ velocity (NAVSIM's conventions, `spec/navsim_data.md`).
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
 
-from envs.constants import CATEGORIES
+from navplan.envs.constants import CATEGORIES
 
 EGO_FIELDS = ("x", "y", "heading", "vx", "vy", "ax", "ay")
 COMMANDS = ("left", "straight", "right", "unknown")
@@ -174,6 +176,31 @@ class Scene:
             _finite(lane.polygon, f"map.lanes[{lane.id}].polygon")
             _finite(lane.centerline, f"map.lanes[{lane.id}].centerline")
         return self
+
+
+def scene_digest(scene: Scene) -> str:
+    """SHA-256 of everything a scene holds (arrays by dtype, shape and bytes): equal digests, equal
+    scenes; an edited speed limit or token changes it."""
+    hasher = hashlib.sha256()
+    _feed(hasher, scene)
+    return hasher.hexdigest()
+
+
+def _feed(hasher, value) -> None:
+    if isinstance(value, np.ndarray):
+        hasher.update(f"array{value.dtype.str}{value.shape}".encode())
+        hasher.update(np.ascontiguousarray(value).tobytes())
+    elif dataclasses.is_dataclass(value):
+        hasher.update(type(value).__name__.encode())
+        for f in dataclasses.fields(value):
+            hasher.update(f.name.encode())
+            _feed(hasher, getattr(value, f.name))
+    elif isinstance(value, (tuple, list)):
+        hasher.update(f"seq{len(value)}".encode())
+        for item in value:
+            _feed(hasher, item)
+    else:
+        hasher.update(f"{type(value).__name__}:{value!r};".encode())
 
 
 def _check(ok: bool, name: str, message: str) -> None:

@@ -35,6 +35,7 @@ class SceneCache:
         self.observation_config = observation
         self.size = size
         self._entries: OrderedDict[int, SceneEntry] = OrderedDict()
+        self._token_index: Optional[dict[str, int]] = None
 
     @classmethod
     def from_config(cls, config) -> "SceneCache":
@@ -43,6 +44,13 @@ class SceneCache:
 
     def __len__(self) -> int:
         return len(self.source)
+
+    @property
+    def token_index(self) -> dict[str, int]:
+        """token -> index of every scene of the source (built once: finding a frame's predecessor)."""
+        if self._token_index is None:
+            self._token_index = {self.source.token(i): i for i in range(len(self.source))}
+        return self._token_index
 
     def get(self, index: int) -> SceneEntry:
         entry = self._entries.get(index)

@@ -2,33 +2,54 @@
 v2 sub-score, PDMS, EPDMS (with EC where the source holds the previous frame, planning on it too),
 tags, validity and error.
 
-Rows are written in chunks (one parquet part per chunk, atomically) and merged at the end, so a
-killed run resumes where it stopped and ends with the same file as an uninterrupted one. Latency
-is not deterministic, so it goes to a sidecar `<out stem>.latency.parquet`, keeping the results
-file reproducible. Chunks run in local worker processes or on a Ray cluster.
+`policy` is anything `evaluation.policy_spec.resolve_policy` takes (a `Policy`, a callable, a
+built-in name, a saved planner folder, `package.module:Name`); `scenes` anything `open_source`
+takes. The policy is called on batches of `batch_size` scenes, with the observation it asks for
+(`observation_config`, else the env's default); a batch that fails is replanned scene by scene, so
+one bad scene is recorded as invalid (with its error) and the rest are scored.
+
+Rows are written in chunks (one parquet part per chunk, atomically) and merged at the end. The
+parts folder and every part carry the run's fingerprint (`envs.fingerprint`: policy, scenes,
+limit, batch size, observation, scorer, code), so a killed run resumes only its own unfinished
+chunks and ends with the same file as an uninterrupted one, and a run with other arguments is
+refused (or starts over with `overwrite`). The output is locked while it is written. Latency is
+not deterministic, so it goes to a sidecar `<out stem>.latency.parquet`, keeping the results file
+reproducible. Chunks run in local worker processes (which die with their parent) or on a Ray cluster.
 """
 
 from __future__ import annotations
 
-import multiprocessing
+import dataclasses
+import json
+import pickle
 import shutil
 import time
-from concurrent.futures import ProcessPoolExecutor
-from functools import lru_cache
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from navplan.envs.atomic import atomic_path
-from navplan.envs.data.sources import SceneSource, open_source
+from navplan.envs.atomic import atomic_path, strict_json, write_json
+from navplan.envs.data.sources import open_source, source_fingerprint
+from navplan.envs.fingerprint import (
+    FingerprintMismatch,
+    check_fingerprint,
+    digest,
+    make_fingerprint,
+    output_lock,
+    read_fingerprint,
+    write_fingerprint,
+)
 from navplan.envs.observation import ObservationConfig
-from navplan.envs.scene_cache import SceneCache
-from navplan.envs.scoring.scorer import score
-from navplan.policies.base import Policy, stack_observations
+from navplan.envs.processes import process_pool
+from navplan.envs.scene_cache import SceneCache, SceneEntry
+from navplan.envs.scoring.scorer import SCORER_VERSION, score
+from navplan.evaluation.policy_spec import PolicySpec, policy_label, resolve_policy
+from navplan.policies.base import Policy, check_plans_shape, stack_observations
 
 V1 = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")
 V2 = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
@@ -36,89 +57,136 @@ COLUMNS = ("token", "log_name", "tags", "valid", "error", *[f"{n}_v1" for n in V
 NAVSIM_V1_TABLE = ("NC", "DAC", "DDC", "TTC", "C", "EP", "PDMS")
 NAVSIM_V2_TABLE = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
 CHUNK = 32
+BATCH_SIZE = 32
+FINGERPRINT_KEY = b"navplan_fingerprint"
 
 
-def make_policy(spec: str) -> Policy:
-    """A rule-based policy by name, a saved `DiffusionPlanner` folder, or a JSON composition:
-    `{"hybrid": [A, B], "scorer": S}` or `{"dual": [FAST, SLOW], "scorer": S, "gamma": g}` over
-    saved planner / scorer folders (a string, so worker processes can rebuild it)."""
-    from navplan.policies.rule_based import RULE_BASED
+@dataclass(frozen=True)
+class Job:
+    """What a worker needs to rebuild the run: the policy and the scenes as specs (strings) or
+    pickled objects, the observation and the batch size."""
 
-    if spec in RULE_BASED:
-        return RULE_BASED[spec]()
-    if spec.lstrip().startswith("{"):
-        import json
-
-        from navplan.selection.dual import DualDrive
-        from navplan.selection.hybrid import HybridDrive
-        from navplan.selection.scorer import TrajectoryScorer
-
-        composed = json.loads(spec)
-        scorer = TrajectoryScorer.load(composed["scorer"])
-        if "hybrid" in composed:
-            return HybridDrive([make_policy(b) for b in composed["hybrid"]], scorer)
-        if "dual" in composed:
-            fast, slow = (make_policy(b) for b in composed["dual"])
-            return DualDrive(fast, slow, scorer, float(composed["gamma"]))
-        raise ValueError(f"a composed policy needs 'hybrid' or 'dual', got keys {sorted(composed)}")
-    folder = Path(spec)
-    if (folder / "config.json").exists():
-        from navplan.policies.planner import DiffusionPlanner
-
-        return DiffusionPlanner.load(folder)
-    raise ValueError(f"unknown policy {spec!r}: a name of {sorted(RULE_BASED)} or a saved planner folder")
+    policy: tuple[str, Any]  # ("spec", text) or ("pickle", bytes)
+    policy_kwargs: str  # JSON
+    scenes: tuple[str, Any]
+    observation: ObservationConfig
+    batch_size: int
 
 
-@lru_cache(maxsize=2)
-def _policy(spec: str) -> Policy:
-    return make_policy(spec)
+_BUILT: dict[str, Any] = {}  # per worker: each policy and scene cache built once
 
 
-@lru_cache(maxsize=2)
-def _scenes(spec: str) -> SceneCache:
-    return SceneCache(open_source(spec), ObservationConfig(bev=True), size=4096)
+def _built(key: str, build):
+    if key not in _BUILT:
+        if len(_BUILT) > 8:
+            _BUILT.clear()
+        _BUILT[key] = build()
+    return _BUILT[key]
 
 
-def _row(policy: Policy, cache: SceneCache, index: int, tokens: dict) -> tuple[dict, float]:
-    entry = cache.get(index)
+def _ref(value: Any, what: str) -> tuple[str, Any]:
+    if isinstance(value, (str, Path)):
+        return ("spec", str(value))
+    try:
+        return ("pickle", pickle.dumps(value))
+    except Exception as error:
+        raise ValueError(f"the {what} object cannot be sent to worker processes ({type(error).__name__}: {error}); "
+                         "pass it as a 'package.module:Name' spec, or run with one worker") from None
+
+
+def _job_policy(job: Job) -> Policy:
+    kind, value = job.policy
+    key = "policy:" + (value if kind == "spec" else digest(value.hex())) + job.policy_kwargs
+    return _built(key, lambda: resolve_policy(value if kind == "spec" else pickle.loads(value), json.loads(job.policy_kwargs)))
+
+
+def _job_scenes(job: Job) -> SceneCache:
+    kind, value = job.scenes
+    key = "scenes:" + (value if kind == "spec" else digest(value.hex())) + repr(job.observation)
+    return _built(key, lambda: SceneCache(open_source(value if kind == "spec" else pickle.loads(value)), job.observation, size=4096))
+
+
+def run_chunk(job: Job, indices: list[int], part: str, fingerprint_digest: str) -> int:
+    """Score one chunk of scenes into a parquet part (and its latency sidecar), atomically."""
+    return write_part(_job_policy(job), _job_scenes(job), indices, Path(part), fingerprint_digest, job.batch_size)
+
+
+def write_part(policy: Policy, cache: SceneCache, indices: list[int], part: Path, fingerprint_digest: str, batch_size: int) -> int:
+    tokens = cache.token_index
+    entries = [cache.get(i) for i in indices]
+    plans, errors, latency = _plans(policy, entries, batch_size)
+    previous = {}  # EC: the plan the policy makes on the previous frame, where the source holds it
+    wanted = [j for j, e in enumerate(entries) if errors[j] is None and e.cache.scene.previous_ego is not None
+              and e.cache.scene.previous_token in tokens]
+    if wanted:
+        before = [cache.get(tokens[entries[j].cache.scene.previous_token]) for j in wanted]
+        before_plans, before_errors, _ = _plans(policy, before, batch_size)
+        for j, plan, error in zip(wanted, before_plans, before_errors):
+            previous[j] = plan if error is None else error
+    rows = [_row(entry, plans[j], errors[j], previous.get(j)) for j, entry in enumerate(entries)]
+    metadata = {FINGERPRINT_KEY: fingerprint_digest.encode()}
+    with atomic_path(part, suffix=".parquet") as tmp:
+        pq.write_table(pa.Table.from_pylist(rows, schema=_schema().with_metadata(metadata)), tmp)
+    sidecar = pa.table({"token": [r["token"] for r in rows], "latency_ms": latency, "batch_size": [min(batch_size, len(rows))] * len(rows)})
+    with atomic_path(_latency_path(part), suffix=".parquet") as tmp:
+        pq.write_table(sidecar.replace_schema_metadata(metadata), tmp)
+    return len(indices)
+
+
+def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tuple[list, list, list[float]]:
+    """Plans [8, 3] per entry (None where planning failed), the error per entry (None where it did
+    not), and each entry's share of its batch's wall time (ms)."""
+    plans, errors, latency = [], [], []
+    for start in range(0, len(entries), batch_size):
+        batch = entries[start:start + batch_size]
+        began = time.perf_counter()
+        try:
+            out = list(_plan(policy, batch))
+            failed = [None] * len(batch)
+        except Exception:  # one bad scene must not sink the batch: plan them one by one
+            out, failed = [], []
+            for entry in batch:
+                try:
+                    out.append(_plan(policy, [entry])[0])
+                    failed.append(None)
+                except Exception as error:
+                    out.append(None)
+                    failed.append(error)
+        share = (time.perf_counter() - began) * 1000 / len(batch)
+        plans += out
+        errors += failed
+        latency += [share if e is None else float("nan") for e in failed]
+    return plans, errors, latency
+
+
+def _plan(policy: Policy, batch: Sequence[SceneEntry]) -> np.ndarray:
+    obs = stack_observations([e.observation for e in batch])
+    scenes = [e.cache.scene for e in batch] if policy.requires_scene else None
+    return check_plans_shape(policy.plan(obs, scenes), len(batch), policy.name)
+
+
+def _row(entry: SceneEntry, plan: Optional[np.ndarray], error: Optional[Exception], previous) -> dict:
     scene = entry.cache.scene
     row = {"token": scene.token, "log_name": scene.log_name, "tags": ",".join(scene.tags), "valid": True, "error": ""}
     try:
-        start = time.perf_counter()
-        plan = policy.plan(stack_observations([entry.observation]), [scene] if policy.requires_scene else None)[0]
-        latency = (time.perf_counter() - start) * 1000
+        if error is not None:
+            raise error
+        if isinstance(previous, Exception):
+            raise previous
         v1 = score(entry.cache, plan[None], "v1")
-        previous = None
-        if scene.previous_token in tokens and scene.previous_ego is not None:
-            before = cache.get(tokens[scene.previous_token])
-            previous = policy.plan(stack_observations([before.observation]), [before.cache.scene] if policy.requires_scene else None)
-        v2 = score(entry.cache, plan[None], "v2", previous_plans=previous)
+        v2 = score(entry.cache, plan[None], "v2", previous_plans=None if previous is None else previous[None])
         row.update({f"{n}_v1": float(getattr(v1, n)[0]) for n in V1})
         row.update({f"{n}_v2": float(getattr(v2, n)[0]) for n in V2})
-    except Exception as error:  # a failing scene is recorded and the run goes on
-        latency = float("nan")
-        row.update(valid=False, error=f"{type(error).__name__}: {error}"[:500])
+    except Exception as failure:  # a failing scene is recorded and the run goes on
+        row.update(valid=False, error=f"{type(failure).__name__}: {failure}"[:500])
         row.update({f"{n}_v1": float("nan") for n in V1})
         row.update({f"{n}_v2": float("nan") for n in V2})
-    return row, latency
+    return row
 
 
 def _latency_path(part: Path) -> Path:
-    """The latency sidecar of a results part, in the same folder: part-00003.latency.parquet."""
+    """The latency sidecar of a results file or part, in the same folder: part-00003.latency.parquet."""
     return part.with_name(part.stem + ".latency.parquet")
-
-
-def run_chunk(policy_spec: str, scenes_spec: str, indices: list[int], part: str) -> int:
-    policy, cache = _policy(policy_spec), _scenes(scenes_spec)
-    tokens = {cache.source.token(i): i for i in range(len(cache))}
-    rows, latencies = zip(*(_row(policy, cache, i, tokens) for i in indices))
-    table = pa.Table.from_pylist(list(rows), schema=_schema())
-    with atomic_path(part, suffix=".parquet") as tmp:
-        pq.write_table(table, tmp)
-    latency = pa.table({"token": [r["token"] for r in rows], "latency_ms": list(latencies)})
-    with atomic_path(_latency_path(Path(part)), suffix=".parquet") as tmp:
-        pq.write_table(latency, tmp)
-    return len(indices)
 
 
 def _schema() -> pa.Schema:
@@ -127,49 +195,94 @@ def _schema() -> pa.Schema:
     return pa.schema(fields + [pa.field(c, pa.float64()) for c in COLUMNS[5:]])
 
 
-def _part_ok(path: Path, count: int) -> bool:
+def _part_ok(path: Path, count: int, fingerprint_digest: str) -> bool:
+    """A finished part of this run: both files complete, with this run's fingerprint."""
     try:
-        return path.exists() and _latency_path(path).exists() and pq.read_metadata(path).num_rows == count
+        metadata = pq.read_metadata(path)
+        return (metadata.num_rows == count and _latency_path(path).exists() and pq.read_metadata(_latency_path(path)).num_rows == count
+                and (metadata.metadata or {}).get(FINGERPRINT_KEY) == fingerprint_digest.encode())
     except Exception:
         return False
 
 
-def evaluate(policy: str, scenes: str, out: str | Path, workers: int = 1, ray_address: Optional[str] = None, limit: Optional[int] = None,
-             progress: bool = True) -> pa.Table:
-    """Evaluate a policy (name or saved planner folder) on a scene source; returns the results table
-    joined with latency. Resumes from `<out>.parts/` if a previous run was interrupted."""
-    out = Path(out)
-    source: SceneSource = open_source(scenes)
-    count = len(source) if limit is None else min(limit, len(source))
-    chunks = [list(range(i, min(i + CHUNK, count))) for i in range(0, count, CHUNK)]
-    parts_dir = out.with_name(out.name + ".parts")
-    parts_dir.mkdir(parents=True, exist_ok=True)
-    parts = [parts_dir / f"part-{k:05d}.parquet" for k in range(len(chunks))]
-    todo = [k for k, p in enumerate(parts) if not _part_ok(p, len(chunks[k]))]
-    with tqdm(total=count, initial=count - sum(len(chunks[k]) for k in todo), desc=f"evaluate {policy}", disable=not progress) as bar:
-        if ray_address is not None:
-            import ray
+def recorded_fingerprint(path: str | Path) -> Optional[dict]:
+    """The fingerprint a finished results parquet was written with (None if it has none)."""
+    try:
+        metadata = pq.read_schema(path).metadata or {}
+        return json.loads(metadata[FINGERPRINT_KEY]) if FINGERPRINT_KEY in metadata else None
+    except (OSError, ValueError, pa.ArrowException):
+        return None
 
-            ray.init(address=ray_address, ignore_reinit_error=True, log_to_driver=False)
-            remote = ray.remote(run_chunk)
-            for done in ray.get([remote.remote(policy, scenes, chunks[k], str(parts[k])) for k in todo]):
-                bar.update(done)
-        elif workers > 1 and len(todo) > 1:
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn")) as pool:
-                for done in pool.map(run_chunk, [policy] * len(todo), [scenes] * len(todo), [chunks[k] for k in todo], [str(parts[k]) for k in todo]):
-                    bar.update(done)
-        else:
-            for k in todo:
-                bar.update(run_chunk(policy, scenes, chunks[k], str(parts[k])))
-    results = pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
-    latency = pa.concat_tables([pq.read_table(_latency_path(p)) for p in parts]) if parts else None
-    with atomic_path(out, suffix=".parquet") as tmp:
-        pq.write_table(results, tmp)
-    if latency is not None:
-        with atomic_path(out.with_name(out.stem + ".latency.parquet"), suffix=".parquet") as tmp:
-            pq.write_table(latency, tmp)
-        results = results.append_column("latency_ms", latency.column("latency_ms"))
-    shutil.rmtree(parts_dir)
+
+def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1, ray_address: Optional[str] = None,
+             limit: Optional[int] = None, progress: bool = True, batch_size: int = BATCH_SIZE, policy_kwargs: Optional[dict] = None,
+             overwrite: bool = False) -> pa.Table:
+    """Evaluate a policy on a scene source; returns the results table joined with latency. Resumes
+    from `<out>.parts/` if a run of the same fingerprint was interrupted; returns the finished file
+    if it already holds this run."""
+    for name, value in (("workers", workers), ("batch_size", batch_size)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
+        raise ValueError(f"limit must be a positive integer or None, got {limit!r}")
+    out = Path(out)
+    with output_lock(out):
+        source = open_source(scenes)
+        built = resolve_policy(policy, policy_kwargs)
+        observation = built.observation_config or ObservationConfig()
+        fingerprint = make_fingerprint(policy=built.fingerprint(), scenes=source_fingerprint(source), limit=limit, batch_size=batch_size,
+                                       observation=dataclasses.asdict(observation), scorer=SCORER_VERSION, columns=COLUMNS)
+        if out.exists() and not overwrite:
+            check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True)
+            return _with_latency(pq.read_table(out), out)
+        parts_dir = out.with_name(out.name + ".parts")
+        if parts_dir.exists():
+            if overwrite:
+                shutil.rmtree(parts_dir)
+            else:
+                check_fingerprint(read_fingerprint(parts_dir), fingerprint, str(parts_dir), finished=False)
+        parts_dir.mkdir(parents=True, exist_ok=True)
+        write_fingerprint(parts_dir, fingerprint)
+        key = digest(fingerprint)
+        count = len(source) if limit is None else min(limit, len(source))
+        chunks = [list(range(i, min(i + CHUNK, count))) for i in range(0, count, CHUNK)]
+        parts = [parts_dir / f"part-{k:05d}.parquet" for k in range(len(chunks))]
+        todo = [k for k, p in enumerate(parts) if not _part_ok(p, len(chunks[k]), key)]
+        with tqdm(total=count, initial=count - sum(len(chunks[k]) for k in todo), desc=f"evaluate {policy_label(policy)}", disable=not progress) as bar:
+            if ray_address is None and (workers == 1 or len(todo) <= 1):
+                cache = SceneCache(source, observation, size=4096)
+                for k in todo:
+                    bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size))
+            else:
+                job = Job(_ref(policy, "policy"), json.dumps(policy_kwargs or {}), _ref(scenes, "scene source"), observation, batch_size)
+                args = [(job, chunks[k], str(parts[k]), key) for k in todo]
+                if ray_address is not None:
+                    import ray
+
+                    ray.init(address=ray_address, ignore_reinit_error=True, log_to_driver=False)
+                    remote = ray.remote(run_chunk)
+                    for done in ray.get([remote.remote(*a) for a in args]):
+                        bar.update(done)
+                else:
+                    with process_pool(min(workers, len(todo))) as pool:
+                        for done in pool.map(run_chunk, *zip(*args)):
+                            bar.update(done)
+        metadata = {FINGERPRINT_KEY: json.dumps(fingerprint).encode()}
+        results = pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
+        latency = pa.concat_tables([pq.read_table(_latency_path(p)) for p in parts]) if parts else None
+        with atomic_path(out, suffix=".parquet") as tmp:
+            pq.write_table(results.replace_schema_metadata(metadata), tmp)
+        if latency is not None:
+            with atomic_path(_latency_path(out), suffix=".parquet") as tmp:
+                pq.write_table(latency.replace_schema_metadata(metadata), tmp)
+        shutil.rmtree(parts_dir)
+        return _with_latency(pq.read_table(out), out)
+
+
+def _with_latency(results: pa.Table, out: Path) -> pa.Table:
+    sidecar = _latency_path(out)
+    if results.num_rows and sidecar.exists():
+        return results.append_column("latency_ms", pq.read_table(sidecar).column("latency_ms"))
     return results
 
 
@@ -194,11 +307,15 @@ def _mean(values: list[float]) -> float:
     return float(np.nanmean(array)) if array.size and not np.all(np.isnan(array)) else float("nan")
 
 
+def _percent(value: float) -> str:
+    return "-" if value is None or not np.isfinite(value) else f"{100 * value:.1f}"
+
+
 def markdown_summary(result: dict, version: str = "v1") -> str:
     names = NAVSIM_V1_TABLE if version == "v1" else NAVSIM_V2_TABLE
     lines = ["| set | scenes | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for label, row in [("all", result["all"]), *result["by_tag"].items()]:
-        lines.append(f"| {label} | {row['scenes']} | " + " | ".join(f"{100 * row[f'{n}_{version}']:.1f}" for n in names) + " |")
+        lines.append(f"| {label} | {row['scenes']} | " + " | ".join(_percent(row[f'{n}_{version}']) for n in names) + " |")
     return "\n".join(lines)
 
 
@@ -206,18 +323,27 @@ def csv_summary(result: dict) -> str:
     header = ["set", "scenes", *[f"{n}_v1" for n in NAVSIM_V1_TABLE], *[f"{n}_v2" for n in NAVSIM_V2_TABLE]]
     lines = [",".join(header)]
     for label, row in [("all", result["all"]), *result["by_tag"].items()]:
-        lines.append(",".join([label, str(row["scenes"])] + [f"{row[h]:.6f}" for h in header[2:]]))
+        lines.append(",".join([label, str(row["scenes"])] + ["" if not np.isfinite(row[h]) else f"{row[h]:.6f}" for h in header[2:]]))
     return "\n".join(lines)
 
 
-def run_benchmark(policy: str, scenes: str, out: str, workers: int = 1, ray_address: Optional[str] = None, limit: Optional[int] = None) -> int:
-    table = evaluate(policy, scenes, out, workers, ray_address, limit)
+def failures(table: pa.Table, most: int = 10) -> list[str]:
+    """'token: error' of the invalid rows (the first `most`)."""
+    rows = [r for r in table.select(["token", "valid", "error"]).to_pylist() if not r["valid"]]
+    return [f"{r['token']}: {r['error']}" for r in rows[:most]]
+
+
+def write_tables(table: pa.Table, out: str | Path) -> dict:
+    """`<stem>.md` (v1 and v2 tables), `<stem>.csv` and `<stem>.json` (the summary with the run's
+    fingerprint, strict JSON) beside the results; returns the summary."""
     result = summary(table)
     stem = Path(out).with_suffix("")
     with atomic_path(f"{stem}.md") as tmp:
         tmp.write_text(markdown_summary(result, "v1") + "\n\n" + markdown_summary(result, "v2") + "\n")
     with atomic_path(f"{stem}.csv") as tmp:
         tmp.write_text(csv_summary(result) + "\n")
-    print(markdown_summary(result, "v1"))
-    print(f"{table.num_rows} scenes, {result['invalid']} invalid; tables in {stem}.md and {stem}.csv")
-    return 0
+    write_json(f"{stem}.json", {**result, "fingerprint": recorded_fingerprint(out)})
+    return strict_json(result)
+
+
+__all__ = ["evaluate", "summary", "write_tables", "failures", "markdown_summary", "FingerprintMismatch"]

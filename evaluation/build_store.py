@@ -2,25 +2,29 @@
 scoring cache (PDM-Closed for v1 and v2) computed in worker processes.
 
 Work is done in chunks written as part stores beside the output (`<out>.parts/`); a rerun after an
-interruption keeps the finished parts, so nothing already computed is lost. The parts are merged
-into the final file atomically and then removed.
+interruption keeps the finished parts, so nothing already computed is lost. The parts folder and
+every part carry the run's fingerprint (the source's content, the limit, the scorer, the code), so
+a rerun for another source or limit is refused (or starts over with `overwrite`) instead of mixing
+scenes; the output is locked while it is written, and the workers die with their parent. The parts
+are merged into the final file atomically and then removed.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import shutil
-from concurrent.futures import ProcessPoolExecutor
 from functools import lru_cache
 from pathlib import Path
 
 from tqdm import tqdm
 
-from navplan.envs.data.sources import SceneSource, open_source
+from navplan.envs.data.sources import SceneSource, open_source, source_fingerprint
 from navplan.envs.data.store import StoreError, load_store_entries, store_metadata, write_store
+from navplan.envs.fingerprint import check_fingerprint, digest, make_fingerprint, output_lock, read_fingerprint, write_fingerprint
+from navplan.envs.processes import process_pool
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import SCORER_VERSION
 
 CHUNK = 50
 
@@ -35,51 +39,71 @@ def scoring_caches(scene: Scene) -> dict:
     return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in ("v1", "v2")}
 
 
-def _build_part(spec: str, limit: int | None, indices: list[int], path: str) -> int:
+def _build_part(spec: str, limit: int | None, indices: list[int], path: str, fingerprint_digest: str) -> int:
     source = _source(spec, limit)
     scenes = [source.scene(i) for i in indices]
-    write_store(scenes, path, metadata={"indices": indices}, caches=[scoring_caches(s) for s in scenes])
+    write_store(scenes, path, metadata={"indices": indices, "fingerprint": fingerprint_digest}, caches=[scoring_caches(s) for s in scenes])
     return len(indices)
 
 
-def build_store(spec: str, out: str | Path, limit: int | None = None, workers: int | None = None, progress: bool = True) -> Path:
+def build_store(spec: str, out: str | Path, limit: int | None = None, workers: int | None = None, progress: bool = True,
+                overwrite: bool = False) -> Path:
     out = Path(out)
-    source = _source(str(spec), limit)
-    parts_dir = out.with_name(out.name + ".parts")
-    parts_dir.mkdir(parents=True, exist_ok=True)
-    chunks = [list(range(i, min(i + CHUNK, len(source)))) for i in range(0, len(source), CHUNK)]
-    paths = [parts_dir / f"part-{k:05d}.npz" for k in range(len(chunks))]
-    todo = [k for k, path in enumerate(paths) if not _part_done(path, chunks[k])]
-    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
-    with tqdm(total=len(source), initial=len(source) - sum(len(chunks[k]) for k in todo), desc=f"store {source.name}", disable=not progress) as bar:
-        if workers == 1:
-            for k in todo:
-                bar.update(_build_part(str(spec), limit, chunks[k], str(paths[k])))
-        else:
-            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                futures = [pool.submit(_build_part, str(spec), limit, chunks[k], str(paths[k])) for k in todo]
-                for future in futures:
-                    bar.update(future.result())
-    scenes, caches = [], []
-    for path in paths:
-        part_scenes, part_caches = load_store_entries(path)
-        scenes += part_scenes
-        caches += part_caches
-    write_store(scenes, out, metadata={"source": source.name, "count": len(scenes)}, caches=caches)
-    shutil.rmtree(parts_dir)
-    return out
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    with output_lock(out):
+        source = _source(str(spec), limit)
+        fingerprint = make_fingerprint(scenes=source_fingerprint(source), limit=limit, scorer=SCORER_VERSION)
+        if out.exists() and not overwrite:
+            try:
+                recorded = store_metadata(out).get("fingerprint")
+            except StoreError:
+                recorded = None
+            check_fingerprint(recorded, fingerprint, str(out), finished=True)
+            return out
+        parts_dir = out.with_name(out.name + ".parts")
+        if parts_dir.exists():
+            if overwrite:
+                shutil.rmtree(parts_dir)
+            else:
+                check_fingerprint(read_fingerprint(parts_dir), fingerprint, str(parts_dir), finished=False)
+        parts_dir.mkdir(parents=True, exist_ok=True)
+        write_fingerprint(parts_dir, fingerprint)
+        key = digest(fingerprint)
+        chunks = [list(range(i, min(i + CHUNK, len(source)))) for i in range(0, len(source), CHUNK)]
+        paths = [parts_dir / f"part-{k:05d}.npz" for k in range(len(chunks))]
+        todo = [k for k, path in enumerate(paths) if not _part_done(path, chunks[k], key)]
+        workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+        with tqdm(total=len(source), initial=len(source) - sum(len(chunks[k]) for k in todo), desc=f"store {source.name}", disable=not progress) as bar:
+            if workers == 1:
+                for k in todo:
+                    bar.update(_build_part(str(spec), limit, chunks[k], str(paths[k]), key))
+            else:
+                with process_pool(workers) as pool:
+                    futures = [pool.submit(_build_part, str(spec), limit, chunks[k], str(paths[k]), key) for k in todo]
+                    for future in futures:
+                        bar.update(future.result())
+        scenes, caches = [], []
+        for path in paths:
+            part_scenes, part_caches = load_store_entries(path)
+            scenes += part_scenes
+            caches += part_caches
+        write_store(scenes, out, metadata={"source": source.name, "count": len(scenes), "fingerprint": fingerprint}, caches=caches)
+        shutil.rmtree(parts_dir)
+        return out
 
 
-def _part_done(path: Path, indices: list[int]) -> bool:
+def _part_done(path: Path, indices: list[int], fingerprint_digest: str) -> bool:
     if not path.exists():
         return False
     try:
-        return store_metadata(path).get("indices") == indices
+        metadata = store_metadata(path)
+        return metadata.get("indices") == indices and metadata.get("fingerprint") == fingerprint_digest
     except StoreError:
         return False  # a part cut short by the interruption is redone
 
 
-def run_build_store(scenes: str, out: str, limit: int | None = None, workers: int | None = None) -> int:
-    path = build_store(scenes, out, limit, workers)
+def run_build_store(scenes: str, out: str, limit: int | None = None, workers: int | None = None, overwrite: bool = False) -> int:
+    path = build_store(scenes, out, limit, workers, overwrite=overwrite)
     print(f"wrote {store_metadata(path)['count']} scenes with their scoring caches to {path}")
     return 0

@@ -52,22 +52,17 @@ def vector_env_rows(num_envs: int = 64) -> list[dict]:
              "steps_per_s": round(_steps_per_s(batch), 1), "unit": "scored plans per second"}]
 
 
-def highway_rows(count: int = 1000) -> list[dict]:
-    from navplan.envs.data.highway import highway_scenes
-
-    rows = []
-    with tempfile.TemporaryDirectory() as cache:  # a cold build, timed honestly
+def highway_rows(count: int = 200) -> list[dict]:
+    """HighwayPlan-v0 on `count` scenes: the first pass from `gym.make` on an empty cache (every
+    scene made on its first episode, generation included), then warm episodes over the same scenes."""
+    with tempfile.TemporaryDirectory() as cache:  # a cold cache, timed honestly
         previous = os.environ.get("NAVPLAN_CACHE_DIR")
         os.environ["NAVPLAN_CACHE_DIR"] = cache
         try:
-            start = time.perf_counter()
-            highway_scenes(count, progress=False)
-            rows.append({"bench": "highway_cache", "scenes": count, "build_s": round(time.perf_counter() - start, 1),
-                         "workers": os.cpu_count()})
-            env = gym.make("HighwayPlan-v0", config={"scenes": f"highway-{count}"}).unwrapped
             first = time.perf_counter()
+            env = gym.make("HighwayPlan-v0", config={"scenes": f"highway-{count}"}).unwrapped
             plans = {}
-            for _ in range(count):  # first pass builds every scene's scoring cache
+            for _ in range(count):
                 env.reset()
                 plans[env.scene.token] = constant_velocity_plan(env.scene).astype(np.float32)
                 env.step(plans[env.scene.token])
@@ -83,10 +78,8 @@ def highway_rows(count: int = 1000) -> list[dict]:
         env.step(plans[env.scene.token])
         return 1
 
-    rows.append({"bench": "env", "env": "HighwayPlan-v0", "scenes": count, "steps_per_s": round(_steps_per_s(episode), 1),
-                 "first_pass_steps_per_s": round(first_pass, 1)})
-    rows.append(highway_env_row())
-    return rows
+    return [{"bench": "env", "env": "HighwayPlan-v0", "scenes": count, "steps_per_s": round(_steps_per_s(episode), 1),
+             "first_pass_steps_per_s": round(first_pass, 1)}, highway_env_row()]
 
 
 def highway_env_row() -> dict:

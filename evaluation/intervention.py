@@ -17,9 +17,7 @@ Choices the paper leaves open, exposed as arguments:
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +25,8 @@ import torch
 
 from navplan.envs.atomic import write_json
 from navplan.envs.feature_cache import write_features
+from navplan.envs.fingerprint import start_over_if_foreign
+from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.analyze import extract
@@ -84,7 +84,7 @@ def _train_and_score(args: tuple) -> dict:
     (train, train_limit), (val, val_limit), (test, test_limit) = splits
     observation = {"features_path": features_path}
     folder = Path(out) / name
-    summary = train_il(ILConfig(branch="slow", backbone="cached", backbone_kwargs={"dim": dim}, observation=observation,
+    summary = start_over_if_foreign(train_il, ILConfig(branch="slow", backbone="cached", backbone_kwargs={"dim": dim}, observation=observation,
                                 head_overrides=head_overrides, freeze_backbone=True, scenes=train, train_limit=train_limit, val_scenes=val,
                                 val_limit=val_limit, steps=il_steps, eval_every=max(1, il_steps // 2), seed=seed, threads=1, out=str(folder),
                                 progress=False))
@@ -116,7 +116,7 @@ def run_intervention(fast_dir: str, slow_dir: str, out: str = "results/intervent
         write_features(folder / f"{name}.npz", list(rows), features)
         jobs.append((name, str(folder / f"{name}.npz"), features.shape[-1], splits, il_steps, dict(head_overrides or {}), seed, out, high_score))
     if workers > 1:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        with process_pool(workers) as pool:
             rows = list(pool.map(_train_and_score, jobs))
     else:
         rows = [_train_and_score(job) for job in jobs]

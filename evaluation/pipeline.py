@@ -17,20 +17,20 @@ keeps the IL planner when RL does not raise its validation PDMS (model selection
 
 from __future__ import annotations
 
+import csv
 import json
-import math
 import shutil
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Optional
 
 import torch
 
 from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.data.synthetic import split_size
+from navplan.envs.data.synthetic import SPLIT_VERSION, split_size
+from navplan.envs.fingerprint import code_identity, start_over_if_foreign
+from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.evaluation import plots
 from navplan.evaluation.analyze import run_analysis
@@ -38,6 +38,7 @@ from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evalu
 from navplan.evaluation.build_store import build_store
 from navplan.evaluation.intervention import run_intervention
 from navplan.evaluation.sae import SAEConfig
+from navplan.evaluation.stage_progress import StageProgress
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -65,28 +66,32 @@ class DemoSize:
     sae_epochs: int
     intervention_steps: int
     workers: int
+    expected_s: dict
+    """Seconds each stage took in the last measured run on 2 cores: the progress line's ETA."""
     head: dict = field(default_factory=dict)
     """DiT head overrides of the `cpu` preset."""
 
 
 QUICK = DemoSize(train_scenes=96, val_scenes=24, test_scenes=24, il_steps={"fast": 40, "slow": 40}, rl_steps=3, rl_scenes_per_step=2,
-                 rl_group_size=4, scorer_epochs=2, sae_epochs=20, intervention_steps=10, workers=1, head=TINY_HEAD)
+                 rl_group_size=4, scorer_epochs=2, sae_epochs=20, intervention_steps=10, workers=1, head=TINY_HEAD,
+                 expected_s={"scenes": 5, "train": 40, "select_evaluate_analyse": 40, "evaluate_selectors": 10, "intervention": 15, "plots": 5})
 FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 900, "slow": 1500}, rl_steps=150,
-                rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=15, sae_epochs=300, intervention_steps=200, workers=2)
+                rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=15, sae_epochs=300, intervention_steps=200, workers=2,
+                expected_s={"scenes": 45, "train": 1025, "select_evaluate_analyse": 734, "evaluate_selectors": 136, "intervention": 355, "plots": 2})
 
 
 def _run_all(jobs: list[tuple[Callable, tuple]], workers: int) -> list:
-    """Run (function, args) jobs in `workers` spawned processes (in this one when workers == 1)."""
+    """Run (function, args) jobs in `workers` spawned processes that die with this one (in this one when workers == 1)."""
     if workers <= 1:
         return [fn(*args) for fn, args in jobs]
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+    with process_pool(workers) as pool:
         return [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
 
 
 def _il(name: str, size: DemoSize, folder: Path) -> dict:
-    return train_il(ILConfig(branch=name, head_overrides=size.head, freeze_backbone=name == "slow", train_limit=size.train_scenes,
-                             val_limit=size.val_scenes, steps=size.il_steps[name], eval_every=max(1, size.il_steps[name] // 4),
-                             threads=1, out=str(folder / "il"), progress=False))
+    return start_over_if_foreign(train_il, ILConfig(branch=name, head_overrides=size.head, freeze_backbone=name == "slow", train_limit=size.train_scenes,
+                                                    val_limit=size.val_scenes, steps=size.il_steps[name], eval_every=max(1, size.il_steps[name] // 4),
+                                                    threads=1, out=str(folder / "il"), progress=False))
 
 
 def _branch(name: str, size: DemoSize, folder: Path) -> tuple[dict, dict]:
@@ -98,8 +103,9 @@ def _rl(size: DemoSize, folder: Path) -> dict:
     """RL with the `evaluated-plan` recipe, the one `make bench-rl` measures, at the demo's sizes."""
     sizes = {"steps": size.rl_steps, "scenes_per_step": size.rl_scenes_per_step, "group_size": size.rl_group_size,
              "eval_every": max(1, min(RECIPES["evaluated-plan"]["eval_every"], size.rl_steps // 2))}
-    return refine(RLConfig(**{**RECIPES["evaluated-plan"], **sizes}, init=str(folder / "il" / "best"), scene_limit=size.train_scenes,
-                           val_limit=size.val_scenes, threads=1, out=str(folder / "rl"), progress=False))
+    return start_over_if_foreign(refine, RLConfig(**{**RECIPES["evaluated-plan"], **sizes}, init=str(folder / "il" / "best"),
+                                                  scene_limit=size.train_scenes, val_limit=size.val_scenes, threads=1, out=str(folder / "rl"),
+                                                  progress=False))
 
 
 def _evaluate_system(spec: str, scenes: str, parquet: Path, threads: int = 1) -> dict:
@@ -108,7 +114,7 @@ def _evaluate_system(spec: str, scenes: str, parquet: Path, threads: int = 1) ->
     One torch thread per worker: two workers of two spinning OpenMP threads each on two cores ran
     HybridDrive's evaluation 15 times slower."""
     torch.set_num_threads(threads)
-    means = summary(evaluate(spec, scenes, parquet, progress=False))["all"]
+    means = summary(start_over_if_foreign(evaluate, spec, scenes, parquet, progress=False))["all"]
     return {**{n: means[f"{n}_v1"] for n in NAVSIM_V1_TABLE}, **{n: means[f"{n}_v2"] for n in NAVSIM_V2_TABLE if n not in NAVSIM_V1_TABLE}}
 
 
@@ -131,23 +137,41 @@ def _evaluate_then_analyse(systems: dict[str, str], scenes: str, work: Path, bra
     return {name: by_spec[spec] for name, spec in systems.items()}, evaluated, analysis, analysis_s
 
 
+def _training_steps(work: Path, size: DemoSize) -> str:
+    """What the training runs' logs have reached: "fast IL 450/900, slow RL 20/150"."""
+    parts = []
+    for name in ("fast", "slow"):
+        for kind, total in (("il", size.il_steps[name]), ("rl", size.rl_steps)):
+            log = work / name / kind / "log.csv"
+            try:
+                with open(log, newline="") as handle:
+                    steps = [row["step"] for row in csv.DictReader(handle)]
+            except (OSError, KeyError, csv.Error):
+                continue
+            if steps:
+                parts.append(f"{name} {kind.upper()} {int(float(steps[-1]))}/{total}")
+    return ", ".join(parts)
+
+
 def run_pipeline(out: str = "results", quick: bool = True) -> dict:
     size = QUICK if quick else FULL
     root = Path(out)
     work = root / "demo"
     started = time.time()
     stages: dict[str, float] = {}
+    progress = StageProgress("demo quick" if quick else "demo", size.expected_s, every=10 if quick else 30)
 
-    def stage(name: str, fn):
+    def stage(name: str, fn, report: Callable[[], str] = lambda: ""):
         t = time.time()
-        value = fn()
+        with progress.stage(name, report):
+            value = fn()
         stages[name] = round(time.time() - t, 1)
         return value
 
     names = ("fast", "slow")
     test_store = work / "synthetic-test.npz"  # scored by every system: PDM-Closed computed once per scene, not once per system
-    stage("scenes", lambda: build_store("synthetic-test", test_store, size.test_scenes, size.workers, progress=False))
-    trained = stage("train", lambda: _run_all([(_branch, (n, size, work / n)) for n in names], size.workers))
+    stage("scenes", lambda: start_over_if_foreign(build_store, "synthetic-test", test_store, size.test_scenes, size.workers, progress=False))
+    trained = stage("train", lambda: _run_all([(_branch, (n, size, work / n)) for n in names], size.workers), lambda: _training_steps(work, size))
     training = {}
     branches = {}
     for name, (il_summary, rl_summary) in zip(names, trained):
@@ -178,12 +202,13 @@ def run_pipeline(out: str = "results", quick: bool = True) -> dict:
         il_steps=size.intervention_steps, head_overrides=size.head, sae=sae, workers=size.workers))
     stage("plots", lambda: _plots(root, branches, selection))
     report = {"systems": results, "wall_s": round(time.time() - started, 1), "stages": stages, "jobs_s": jobs_s, "quick": quick,
-              "test_scenes": size.test_scenes or split_size("synthetic-test"), "training": training, "gamma": gamma,
+              "test_scenes": size.test_scenes or split_size("synthetic-test"), "split_version": SPLIT_VERSION, "code": code_identity(),
+              "training": training, "gamma": gamma,
               "selection": {r["method"]: r["PDMS"] for r in selection["rows"]}, "dualdrive_slow_share": selection["rows"][-1]["slow_share"],
               "analysis": {"cka_backbone": analysis["backbone"]["cka"], "cka_decision": analysis["decision"]["cka"],
                            "sae_r2_cross_over_shared": analysis["sae_decision"]["r2_cross_x"] / max(analysis["sae_decision"]["r2_shared_x"], 1e-9)},
               "intervention": {r["variant"]: r["PDMS"] for r in intervention["rows"]}}
-    write_json(root / "summary.json", _strict(report))  # strict JSON: an undefined score (EC here) is null, not NaN
+    write_json(root / "summary.json", report)  # strict JSON: an undefined score (EC here) is null, not NaN
     with atomic_path(root / "report.md") as tmp:
         tmp.write_text(markdown_report(report))
     return report
@@ -221,16 +246,6 @@ def markdown_report(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _strict(value):
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _strict(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_strict(v) for v in value]
-    return value
-
-
 README_START, README_END = "<!-- demo-table:start -->", "<!-- demo-table:end -->"
 
 
@@ -242,7 +257,7 @@ def publish(results: str | Path, readme: str | Path = "README.md", docs: str | P
     docs.mkdir(parents=True, exist_ok=True)
     for name in ("gallery.png", "dualdrive.png"):
         shutil.copyfile(results / name, docs / name)
-    write_json(docs / "summary.json", _strict(report))
+    write_json(docs / "summary.json", report)
     text = readme.read_text()
     if README_START not in text or README_END not in text:
         raise ValueError(f"{readme} has no {README_START} ... {README_END} block for the demo table")

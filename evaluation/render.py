@@ -1,14 +1,16 @@
-"""`navplan render`: a bird's-eye PNG of one scene with a baseline's plan and its rollout."""
+"""`navplan render`: a bird's-eye PNG of one scene with baseline plans, their rollouts, their
+scores and collisions (`envs.rendering`)."""
 
 from __future__ import annotations
 
-import sys
+from typing import Sequence
 
 import numpy as np
 
-from navplan.envs.data.sources import UnknownSceneError, open_source
+from navplan.envs.data.sources import open_source
+from navplan.envs.object_spec import SpecError
 from navplan.envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
-from navplan.envs.rendering import render_scene, write_png
+from navplan.envs.rendering import drawn_plan, render_scene, write_png
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.scorer import score
 
@@ -16,6 +18,8 @@ PLANNERS = ("constant_velocity", "human", "pdm_closed", "none")
 
 
 def baseline_plan(name: str, cache: ScoringCache, version: str) -> np.ndarray | None:
+    if name not in PLANNERS:
+        raise SpecError(f"unknown plan {name!r}; known: {list(PLANNERS)}")
     if name == "constant_velocity":
         return constant_velocity_plan(cache.scene)
     if name == "human":
@@ -27,20 +31,18 @@ def baseline_plan(name: str, cache: ScoringCache, version: str) -> np.ndarray | 
     return None
 
 
-def run_render(scenes: str, token: str | None, planner: str, out: str, version: str = "v1") -> int:
+def run_render(scenes: str, token: str | None, planners: Sequence[str], out: str, version: str = "v1") -> int:
     source = open_source(scenes)
-    try:
-        index = 0 if token is None else source.index_of(token)
-    except UnknownSceneError as error:
-        print(f"navplan render: {error}", file=sys.stderr)
-        return 2
+    index = 0 if token is None else source.index_of(token)
     cache = ScoringCache(source.scene(index))
-    plan = baseline_plan(planner, cache, version)
-    rollout = None
-    if plan is not None:
+    drawn = []
+    for name in planners:
+        plan = baseline_plan(name, cache, version)
+        if plan is None:
+            continue
         scores = score(cache, plan[None], version)
-        rollout = scores.states[0]
-        print(f"{cache.scene.token}: {planner} {'PDMS' if version == 'v1' else 'EPDMS'} = {scores.reward[0]:.4f}")
-    write_png(render_scene(cache, plan, rollout), out)
+        drawn.append(drawn_plan(name, plan, scores))
+        print(f"{cache.scene.token}: {name} {'PDMS' if version == 'v1' else 'EPDMS'} = {scores.reward[0]:.4f}")
+    write_png(render_scene(cache, drawn, score_name="PDMS" if version == "v1" else "EPDMS"), out)
     print(f"wrote {out}")
     return 0

@@ -21,9 +21,10 @@ import torch
 from torch import nn
 
 from navplan.envs.atomic import atomic_path, write_json
+from navplan.envs.observation import ObservationConfig
 from navplan.envs.scene import Scene
 from navplan.policies.backbones import make_backbone
-from navplan.policies.base import ObsBatch, Policy, batch_size
+from navplan.policies.base import ObsBatch, Policy, batch_size, qualified_name, weights_digest
 from navplan.policies.diffusion import (
     DDIMSchedule,
     correlated,
@@ -53,6 +54,8 @@ class PlannerConfig:
     """Fields of DiTConfig to change (width, depth, heads, inference_steps, ...)."""
     freeze_backbone: bool = False
     name: str = "diffusion"
+    observation: dict = field(default_factory=lambda: {"bev": True})
+    """The env's observation config it was trained on (`ObservationConfig` fields): what it must be given."""
 
     def dit_config(self) -> DiTConfig:
         if self.head not in PRESETS:
@@ -200,6 +203,13 @@ class DiffusionPlanner(nn.Module, Policy):
         return torch.stack(out, dim=1)
 
     # --- Policy -----------------------------------------------------------------------------------
+    @property
+    def observation_config(self) -> ObservationConfig:
+        return ObservationConfig(**self.config.observation)
+
+    def fingerprint(self) -> dict:
+        return {"class": qualified_name(type(self)), "config": dataclasses.asdict(self.config), "weights_sha256": weights_digest(self.state_dict())}
+
     @contextmanager
     def _evaluating(self):
         """Eval mode for the duration of a call, then back to the caller's mode."""
@@ -217,6 +227,17 @@ class DiffusionPlanner(nn.Module, Policy):
         with self._evaluating():
             out = self.sample(self.encode(self.tensors(obs_batch)), eta=eta, generator=generator)
         return out["plans"].double().cpu().numpy()
+
+    @torch.no_grad()
+    def plan_samples(self, obs_batch: ObsBatch, seeds: Sequence[Optional[int]]) -> np.ndarray:
+        """[B, len(seeds), 8, 3]: per seed, `plan(obs_batch, eta=1, seed=s)` (None: the deterministic
+        plan, eta 0), the observation encoded once for all of them (the same plans as separate calls)."""
+        batch_size(obs_batch)
+        with self._evaluating():
+            cond = self.encode(self.tensors(obs_batch))
+            plans = [self.sample(cond, eta=0.0 if seed is None else 1.0, generator=None if seed is None else torch.Generator().manual_seed(seed))["plans"]
+                     for seed in seeds]
+        return torch.stack(plans, dim=1).double().cpu().numpy()
 
     @torch.no_grad()
     def features(self, obs_batch: ObsBatch) -> dict[str, np.ndarray]:

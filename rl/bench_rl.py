@@ -14,12 +14,11 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import multiprocessing
 import os
 import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from functools import lru_cache
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import numpy as np
 import torch
 
 from navplan.envs.atomic import atomic_path
+from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -60,21 +60,9 @@ def test_scores(planner: DiffusionPlanner, test, consecutive=None) -> dict:
     return scores
 
 
-def check_settings(folder: str, config: ILConfig | RLConfig) -> None:
-    """Refuse a run folder trained with other settings than `config` (a field its config predates
-    is taken at its default): reused or resumed, it would be reported under this bench's settings."""
-    path = Path(folder, "config.json")
-    if not path.exists():
-        return
-    theirs, ours = json.loads(path.read_text()), json.loads(json.dumps(dataclasses.asdict(config), default=str))
-    differ = sorted(k for k in ours if k in theirs and k not in ("out", "init", "progress", "threads") and json.dumps(theirs[k]) != json.dumps(ours[k]))
-    if differ:
-        raise ValueError(f"{folder} was trained with other {type(config).__name__} settings: {differ}")
-
-
 def reuse_il_run(source: str, config: ILConfig) -> None:
-    """Copy a finished IL run in, after checking that it was trained with these settings."""
-    check_settings(source, config)
+    """Copy a finished IL run in; `train_il` then returns it only if its fingerprint is this bench's
+    settings (thread counts may differ), else refuses it by name."""
     shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
 
 
@@ -85,12 +73,10 @@ def run(branch: str, seed: int, test, consecutive=None) -> dict:
                   out=f"{folder}/il", progress=False, threads=1)
     if IL_FROM and not os.path.exists(il.out):
         reuse_il_run(f"{IL_FROM}/{branch}/seed{seed}", il)
-    check_settings(il.out, il)
     il_run = train_il(il)
     il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test, consecutive)
     rl_config = RLConfig(**{**RECIPES[RECIPE], "steps": RL_STEPS, **OPTIONS}, init=f"{folder}/il/best", seed=seed, out=f"{folder}/rl",
                          progress=False, threads=1)
-    check_settings(rl_config.out, rl_config)
     rl = refine(rl_config)
     # the RL checkpoint with the best val PDMS among its evaluations (the IL start is not a candidate)
     rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test, consecutive)
@@ -172,7 +158,7 @@ def plot_val_curves(out: str | Path = OUT) -> Path:
 def main() -> int:
     jobs = [(branch, seed) for branch in ("fast", "slow") for seed in SEEDS]
     rows: dict[str, list[dict]] = {"fast": [], "slow": []}
-    with ProcessPoolExecutor(WORKERS, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with process_pool(WORKERS) as pool:
         futures = {pool.submit(_job, *job): job for job in jobs}
         for future in as_completed(futures):
             row = future.result()

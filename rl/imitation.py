@@ -23,13 +23,16 @@ import torch
 from tqdm import tqdm
 
 from navplan.envs.atomic import write_json
+from navplan.envs.data.sources import open_source, source_fingerprint
+from navplan.envs.fingerprint import file_digest, output_lock
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import BRANCHES, OBSERVATION
 from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
 from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.config_cli import check_positive
 from navplan.rl.data import demonstrations, evaluate_planner, observation_of
 from navplan.rl.losses import DiffusionILLoss
-from navplan.rl.run_log import RunLog, finished_summary
+from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,12 @@ class ILConfig:
     out: str = "results/il/fast"
     progress: bool = True
 
+    def __post_init__(self) -> None:
+        if self.branch not in BRANCHES:
+            raise ValueError(f"ILConfig.branch must be one of {sorted(BRANCHES)}, got {self.branch!r}")
+        check_positive(self, integers=("steps", "batch_size", "eval_every", "checkpoint_every", "threads"), numbers=("lr",),
+                       optional=("train_limit", "val_limit"))
+
 
 def lr_at(step: int, config) -> float:
     """Linear warm-up to `lr`, then cosine decay to `min_lr` at `steps`."""
@@ -83,21 +92,33 @@ def lr_at(step: int, config) -> float:
 
 
 def make_planner(branch: str, head: str, head_overrides: dict, freeze_backbone: bool, backbone: Optional[str] = None,
-                 backbone_kwargs: Optional[dict] = None) -> DiffusionPlanner:
+                 backbone_kwargs: Optional[dict] = None, observation: Optional[dict] = None) -> DiffusionPlanner:
     if branch not in BRANCHES:
         raise ValueError(f"unknown branch {branch!r}; known: {sorted(BRANCHES)}")
     base = BRANCHES[branch]
     if backbone is not None:
         base = dataclasses.replace(base, backbone=backbone, backbone_kwargs=dict(backbone_kwargs or {}))
+    if observation is not None:
+        base = dataclasses.replace(base, observation=dict(observation))
     return DiffusionPlanner(dataclasses.replace(base, head=head, head_overrides=dict(head_overrides), freeze_backbone=freeze_backbone))
 
 
-def train_il(config: ILConfig) -> dict:
+def train_il(config: ILConfig, overwrite: bool = False) -> dict:
+    """Train (or resume, or return the finished summary of) the run in `config.out`; a folder
+    holding another config's run is refused unless `overwrite`. The folder is locked meanwhile."""
+    with output_lock(config.out):
+        return _train_il(config, overwrite)
+
+
+def _train_il(config: ILConfig, overwrite: bool) -> dict:
     torch.set_num_threads(config.threads)
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
+    claim_run(out, run_fingerprint(config, scenes=source_fingerprint(open_source(config.scenes, config.train_limit)),
+                                   val_scenes=source_fingerprint(open_source(config.val_scenes, config.val_limit)),
+                                   features=file_digest(config.observation.get("features_path"))), overwrite)
     torch.manual_seed(config.seed)
-    planner = make_planner(config.branch, config.head, config.head_overrides, config.freeze_backbone, config.backbone, config.backbone_kwargs)
+    planner = make_planner(config.branch, config.head, config.head_overrides, config.freeze_backbone, config.backbone, config.backbone_kwargs,
+                           config.observation)
     loss_module = DiffusionILLoss(planner)
     optimizer = torch.optim.AdamW(planner.trainable_parameters(), lr=config.lr, weight_decay=config.weight_decay, betas=tuple(config.betas))
     ema = [p.detach().clone() for p in planner.parameters()] if config.ema_decay else None
@@ -151,8 +172,7 @@ def train_il(config: ILConfig) -> dict:
                                                    "step": done, "best": best})
     log.close()
     summary = {"best_val_pdms": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": time.time() - started}
-    write_json(out / "summary.json", summary)
-    return summary
+    return write_json(out / "summary.json", summary)  # as a reader gets it back: NaN as None
 
 
 def _with_ema(planner: DiffusionPlanner, ema):

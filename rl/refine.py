@@ -25,6 +25,8 @@ from torchrl.objectives.llm import MCAdvantage
 from tqdm import tqdm
 
 from navplan.envs.atomic import write_json
+from navplan.envs.data.sources import open_source, source_fingerprint
+from navplan.envs.fingerprint import output_lock
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
@@ -36,11 +38,12 @@ from navplan.policies.diffusion import (
 from navplan.policies.dit import drive_at
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.actor import DiffusionActor
+from navplan.rl.config_cli import check_positive
 from navplan.rl.data import demonstrations, evaluate_planner, observation_of
 from navplan.rl.imitation import lr_at
 from navplan.rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from navplan.rl.reward import RewardWeights
-from navplan.rl.run_log import RunLog, finished_summary
+from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
 from navplan.rl.torch_env import PlanningEnv
 
 SCORE_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "TLC", "LK", "HC", "PDMS", "EPDMS")
@@ -158,7 +161,9 @@ class RLConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        """Reject a misspelt choice at start, not after the first collection."""
+        """Reject a misspelt choice or a bad count at start, not after the first collection."""
+        check_positive(self, integers=("steps", "scenes_per_step", "group_size", "eval_every", "checkpoint_every", "threads"), numbers=("lr",),
+                       optional=("scene_limit", "val_limit", "explore_steps"))
         for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"RLConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
@@ -269,11 +274,20 @@ def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: l
     data.set("bc_mask", leaders.float())
 
 
-def refine(config: RLConfig) -> dict:
+def refine(config: RLConfig, overwrite: bool = False) -> dict:
+    """Refine (or resume, or return the finished summary of) the run in `config.out`; a folder
+    holding another config's run, or one from another init planner, is refused unless `overwrite`.
+    The folder is locked meanwhile."""
+    with output_lock(config.out):
+        return _refine(config, overwrite)
+
+
+def _refine(config: RLConfig, overwrite: bool) -> dict:
     torch.set_num_threads(config.threads)
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     planner = DiffusionPlanner.load(config.init)
+    claim_run(out, run_fingerprint(config, init=planner.fingerprint(), scenes=source_fingerprint(open_source(config.scenes, config.scene_limit)),
+                                   val_scenes=source_fingerprint(open_source(config.val_scenes, config.val_limit))), overwrite)
     if config.speed_scale_lr > 0:
         planner = planner.with_speed_scale(config.speed_decel_limit)
         if planner.head.config.speed_decel_limit != config.speed_decel_limit:
@@ -414,5 +428,4 @@ def refine(config: RLConfig) -> dict:
     summary.update({"best_val": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": wall,
                     "plans_per_s": (step - start) * frames / wall if wall > 0 else float("nan"),
                     "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan")})
-    write_json(out / "summary.json", summary)
-    return summary
+    return write_json(out / "summary.json", summary)  # as a reader gets it back: NaN as None

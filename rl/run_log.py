@@ -1,14 +1,46 @@
-"""Run logs: a CSV (rewritten atomically, so a resumed run drops rows past its checkpoint) and
-TensorBoard scalars when tensorboard is installed."""
+"""Run folders: the claim a run makes on its folder (its fingerprint: a run resumes or reuses only
+its own work, never another config's), and the logs, a CSV (rewritten atomically, so a resumed run
+drops rows past its checkpoint) and TensorBoard scalars when tensorboard is installed."""
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
+import shutil
 from pathlib import Path
 
 from navplan.envs.atomic import atomic_path
+from navplan.envs.fingerprint import check_fingerprint, make_fingerprint, read_fingerprint, write_fingerprint
+
+RUN_FILES = ("checkpoint.pt", "summary.json", "log.csv", "config.json", "fingerprint.json")
+UNFINGERPRINTED = ("out", "progress")  # where a run writes and whether it shows a bar do not change what it computes
+EXECUTION = ("threads",)  # changes the floats' last bits, not what is computed: a finished run is reused at another count
+
+
+def run_fingerprint(config, **sources) -> dict:
+    """A training run's fingerprint: every config field but `out` and `progress` (thread counts as
+    its execution), plus the fingerprints of what it reads (`sources`: scene sources, the planner it
+    starts from, feature files)."""
+    fields = dataclasses.asdict(config)
+    inputs = {k: v for k, v in fields.items() if k not in UNFINGERPRINTED + EXECUTION}
+    return make_fingerprint(execution={k: fields[k] for k in EXECUTION if k in fields}, config=inputs, **sources)
+
+
+def claim_run(folder: str | Path, fingerprint: dict, overwrite: bool = False) -> None:
+    """Make `folder` this run's: empty -> record the fingerprint; a run of the same inputs (and,
+    unfinished, the same code) -> keep it to resume or reuse; anything else -> `FingerprintMismatch`
+    naming the differences, or, with `overwrite`, delete it and start over."""
+    folder = Path(folder)
+    if any((folder / name).exists() for name in RUN_FILES):
+        if overwrite:
+            shutil.rmtree(folder)
+        else:
+            check_fingerprint(read_fingerprint(folder), fingerprint, str(folder), finished=(folder / "summary.json").exists())
+    folder.mkdir(parents=True, exist_ok=True)
+    if read_fingerprint(folder) is None:
+        write_fingerprint(folder, fingerprint)
 
 
 def finished_summary(folder: str | Path, step: int, steps: int) -> dict | None:

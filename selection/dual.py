@@ -21,10 +21,14 @@ class DualDrive(Policy):
         self.fast, self.slow, self.scorer, self.gamma, self.name = fast, slow, scorer, float(gamma), name
         self.hybrid = HybridDrive([fast, slow], scorer, alphas)
         self.requires_scene = scorer.requires_scene or fast.requires_scene or slow.requires_scene
+        self.observation_config = self.hybrid.observation_config
         self.calls = 0
         self.slow_calls = 0
         self.fast_seconds: list[float] = []
         self.slow_seconds: list[float] = []
+
+    def fingerprint(self) -> dict:
+        return {"class": "DualDrive", "hybrid": self.hybrid.fingerprint(), "gamma": self.gamma}
 
     def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
         start = time.perf_counter()

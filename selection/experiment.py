@@ -58,8 +58,7 @@ def _plans(planner: DiffusionPlanner, obs: dict, seed: int, batch: int = 64) -> 
     out = []
     for i in range(0, len(obs["ego_status"]), batch):
         chunk = {k: v[i:i + batch] for k, v in obs.items()}
-        plans = [planner.plan(chunk)] + [planner.plan(chunk, eta=1.0, seed=seed * 1_000_003 + 7919 * k + i) for k in range(1, SAMPLES + 1)]
-        out.append(np.stack(plans, axis=1))
+        out.append(planner.plan_samples(chunk, [None] + [seed * 1_000_003 + 7919 * k + i for k in range(1, SAMPLES + 1)]))
     return np.concatenate(out)
 
 

@@ -8,7 +8,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from navplan.envs.scene import Scene
-from navplan.policies.base import ObsBatch, Policy
+from navplan.policies.base import ObsBatch, Policy, shared_observation_config, state_fingerprint
 from navplan.selection.candidates import ALPHAS, interpolate
 from navplan.selection.scorer import TrajectoryScorer
 
@@ -31,7 +31,12 @@ class HybridDrive(Policy):
             raise ValueError("HybridDrive needs at least one branch")
         self.branches, self.scorer, self.alphas, self.name = list(branches), scorer, tuple(alphas), name
         self.requires_scene = scorer.requires_scene or any(b.requires_scene for b in self.branches)
+        self.observation_config = shared_observation_config([*self.branches, scorer])
         self.last_choice: Optional[np.ndarray] = None
+
+    def fingerprint(self) -> dict:
+        return {"class": "HybridDrive", "branches": [b.fingerprint() for b in self.branches], "scorer": state_fingerprint(self.scorer),
+                "alphas": list(self.alphas)}
 
     def select(self, obs_batch: ObsBatch, candidates: np.ndarray, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
         meta = self.scorer.score(obs_batch, candidates, scenes if self.scorer.requires_scene else None)["meta"]

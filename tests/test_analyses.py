@@ -186,7 +186,7 @@ def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
     assert not np.allclose(eased, scaled_plans(plans, 0.9)) and np.isfinite(eased).all()
 
 
-def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json_and_plot(tmp_path):
+def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json_and_plot(tmp_path, capsys):
     import json
 
     from navplan.envs.scene_cache import scene_cache
@@ -221,7 +221,7 @@ def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json
     own_v2 = evaluate_planner(DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6), "v2")
     assert row["HC"] == pytest.approx(own_v2["HC"]) and row["EPDMS"] == pytest.approx(own_v2["EPDMS"])
     assert row["PDMS"] == pytest.approx(own["PDMS"])  # the v1 columns stay v1
-    with pytest.raises(SystemExit):
-        main(["speed-scale", str(tmp_path / "fast"), "--scales", "0.9,fast"])
-    with pytest.raises(ValueError, match="choose-on"):
-        main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--choose-on", "synthetic-val", "--out", str(out)])
+    assert main(["speed-scale", str(tmp_path / "fast"), "--scales", "0.9,fast"]) == 2  # a usage error, named
+    assert "--scales must be comma-separated numbers" in capsys.readouterr().err
+    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--choose-on", "synthetic-val", "--out", str(out)]) == 1
+    assert "choose-on" in capsys.readouterr().err

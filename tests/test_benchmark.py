@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from navplan.evaluation.benchmark import evaluate, markdown_summary, summary
 from navplan.policies.base import Policy
@@ -46,13 +47,8 @@ class Exploding(Policy):
         raise RuntimeError("boom")
 
 
-def test_a_failing_scene_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
-    from navplan.evaluation import benchmark
-
-    monkeypatch.setattr(benchmark, "make_policy", lambda spec: Exploding())
-    benchmark._policy.cache_clear()
-    table = evaluate("exploding", "synthetic-mini", tmp_path / "x.parquet", limit=3, progress=False)
-    benchmark._policy.cache_clear()
+def test_a_failing_scene_is_recorded_and_the_run_goes_on(tmp_path):
+    table = evaluate(Exploding(), "synthetic-mini", tmp_path / "x.parquet", limit=3, progress=False)
     assert table.num_rows == 3 and not any(table.column("valid").to_pylist())
     assert table.column("error").to_pylist()[0] == "RuntimeError: boom"
     assert summary(table)["invalid"] == 3
@@ -79,12 +75,22 @@ def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tm
     from navplan.evaluation import benchmark
 
     out = tmp_path / "run.parquet"
-    parts = tmp_path / "run.parquet.parts"
-    parts.mkdir()
-    benchmark.run_chunk("constant_velocity", "synthetic-mini", list(range(benchmark.CHUNK)), str(parts / "part-00000.parquet"))
+    original = benchmark.write_part
     computed = []
-    original = benchmark.run_chunk
-    monkeypatch.setattr(benchmark, "run_chunk", lambda policy, scenes, indices, part: computed.append(indices[0]) or original(policy, scenes, indices, part))
+
+    def interrupted(policy, cache, indices, part, key, batch_size):
+        if computed:
+            raise KeyboardInterrupt  # killed during the second chunk
+        computed.append(indices[0])
+        return original(policy, cache, indices, part, key, batch_size)
+
+    monkeypatch.setattr(benchmark, "write_part", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate("constant_velocity", "synthetic-mini", out, limit=36, progress=False)
+    assert computed == [0] and (tmp_path / "run.parquet.parts" / "part-00000.parquet").exists()
+    computed.clear()
+    monkeypatch.setattr(benchmark, "write_part", lambda policy, cache, indices, part, key, batch_size:
+                        computed.append(indices[0]) or original(policy, cache, indices, part, key, batch_size))
     table = evaluate("constant_velocity", "synthetic-mini", out, limit=36, progress=False)
     assert computed == [benchmark.CHUNK] and table.num_rows == 36  # the finished first chunk was kept
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.latency.parquet", "run.parquet"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.latency.parquet", "run.parquet", "run.parquet.lock"]

@@ -258,3 +258,9 @@ def test_plan_in_batches_equals_one_call_and_hands_each_batch_its_scenes(policy)
     if policy.requires_scene:  # a scene list that does not line up with the observations is refused
         with pytest.raises(ValueError, match="needs the true scene"):
             policy.plan_in_batches(obs, scenes[:-1], batch=10)
+
+
+def test_plan_samples_encode_once_and_equal_separate_calls(batch):
+    planner = make_branch("slow")
+    separate = np.stack([planner.plan(batch)] + [planner.plan(batch, eta=1.0, seed=s) for s in (3, 9)], axis=1)
+    assert np.array_equal(planner.plan_samples(batch, [None, 3, 9]), separate)

@@ -403,18 +403,25 @@ def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
     assert out["next", "done"].all() and set(env.score_names) <= set(out["next"].keys())
 
 
-def test_bench_rl_refuses_a_run_folder_trained_with_other_settings(tmp_path):
-    """Re-scoring or resuming a bench folder must not report runs of other settings under this bench's."""
-    from navplan.envs.atomic import write_json
-    from navplan.rl.bench_rl import check_settings
+def test_a_run_folder_is_reused_only_for_its_own_settings(tmp_path):
+    """A finished run is reused at another thread count (a bench re-scoring runs made elsewhere) but
+    never under other settings; unfinished work is resumed only at the same count (bit-identical)."""
+    from navplan.envs.fingerprint import FingerprintMismatch
+    from navplan.rl.run_log import claim_run, run_fingerprint
 
-    config = RLConfig(init="a/il/best", out=str(tmp_path / "rl"), threads=2)
-    check_settings(config.out, config)  # nothing there yet
-    write_json(tmp_path / "rl" / "config.json", {**json.loads(json.dumps(dataclasses.asdict(config), default=str)), "init": "b", "threads": 1})
-    check_settings(config.out, config)  # paths and thread counts may differ
-    write_json(tmp_path / "rl" / "config.json", {**json.loads(json.dumps(dataclasses.asdict(config), default=str)), "lr": 3e-4})
-    with pytest.raises(ValueError, match=r"other RLConfig settings: \['lr'\]"):
-        check_settings(config.out, config)
+    folder = tmp_path / "rl"
+    config = RLConfig(init="a/il/best", out=str(folder), threads=2)
+    claim_run(folder, run_fingerprint(config))
+    (folder / "checkpoint.pt").write_bytes(b"")  # unfinished
+    claim_run(folder, run_fingerprint(config))
+    with pytest.raises(FingerprintMismatch, match=r"execution\.threads: 2 \(there\) != 1"):
+        claim_run(folder, run_fingerprint(dataclasses.replace(config, threads=1)))
+    (folder / "summary.json").write_text("{}")  # finished
+    claim_run(folder, run_fingerprint(dataclasses.replace(config, threads=1, out="elsewhere", progress=False)))
+    with pytest.raises(FingerprintMismatch, match=r"inputs\.config\.lr: 0\.0001 \(there\) != 0\.0003"):
+        claim_run(folder, run_fingerprint(dataclasses.replace(config, lr=3e-4)))
+    claim_run(folder, run_fingerprint(dataclasses.replace(config, lr=3e-4)), overwrite=True)
+    assert not (folder / "summary.json").exists() and json.loads((folder / "fingerprint.json").read_text())["inputs"]["config"]["lr"] == 3e-4
 
 
 def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():

@@ -98,11 +98,19 @@ def test_build_store_resumes_from_finished_parts(tmp_path, monkeypatch):
 
     out = tmp_path / "val.npz"
     parts = out.with_name(out.name + ".parts")
-    parts.mkdir()
-    module._build_part("synthetic-val", 80, list(range(0, 50)), str(parts / "part-00000.npz"))
+    original, calls = module._build_part, []
+
+    def killed_in_the_second_part(*args):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append(args[2])
+        return original(*args)
+
+    monkeypatch.setattr(module, "_build_part", killed_in_the_second_part)
+    with pytest.raises(KeyboardInterrupt):
+        module.build_store("synthetic-val", out, limit=80, workers=1, progress=False)
     (parts / "part-00001.npz").write_bytes(b"cut short by a kill")  # an interrupted part is redone
-    calls = []
-    original = module._build_part
+    calls.clear()
     monkeypatch.setattr(module, "_build_part", lambda *a: calls.append(a[2]) or original(*a))
     module.build_store("synthetic-val", out, limit=80, workers=1, progress=False)
     assert calls == [list(range(50, 80))]

@@ -2,23 +2,24 @@
 forward to give the logged futures, with an IDM/MOBIL-driven ego whose future is the human plan.
 
 highway-env is the proxy the field runs CI on; turning its frames into `Scene`s lets every policy,
-trainer and the exact PDM scorer run on it unchanged. Scenes are generated once per (count,
-lanes, vehicles) and cached as a scene store (`$NAVPLAN_CACHE_DIR`, default `~/.cache/navplan`).
+trainer and the exact PDM scorer run on it unchanged. `HighwayScenes` makes each scene when it is
+first drawn, in the calling process (no worker pool, so a plain script without an
+`if __name__ == "__main__"` guard works), and caches it as a one-scene store under
+`$NAVPLAN_CACHE_DIR` (default `~/.cache/navplan`); a later process loads it in a millisecond, and a
+corrupt cache file is made again.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from navplan.envs.constants import REAR_AXLE_TO_CENTER
-from navplan.envs.data.store import load_store, store_metadata, write_store
+from navplan.envs.data.sources import UnknownSceneError
+from navplan.envs.data.store import StoreError, load_store, write_store
 from navplan.envs.geometry import absolute_to_relative
 from navplan.envs.scene import Lane, MapData, Roadblock, Scene
 
@@ -30,46 +31,58 @@ BLOCK_LENGTH = 50.0  # m per roadblock of the cropped map
 MAP_BEHIND, MAP_AHEAD = 100.0, 300.0
 VEHICLE_SIZE = (5.0, 2.0, 1.5)  # highway-env's Vehicle.LENGTH, WIDTH; a height for the box
 GENERATOR_VERSION = 1
-CHUNK = 25  # scenes per worker task (one highway-env instance each)
 
 
 def cache_dir() -> Path:
     return Path(os.environ.get("NAVPLAN_CACHE_DIR", Path.home() / ".cache" / "navplan"))
 
 
-def highway_scenes(count: int, lanes: int = 3, vehicles: int = 20, seed: int = 0, progress: bool = True) -> list[Scene]:
-    """`count` highway scenes, from the cache when it holds them, else generated and cached."""
-    path = cache_dir() / f"highway-g{GENERATOR_VERSION}-n{count}-l{lanes}-v{vehicles}-s{seed}.npz"
-    wanted = {"generator": GENERATOR_VERSION, "count": count, "lanes": lanes, "vehicles": vehicles, "seed": seed}
-    if path.exists():
-        try:
-            if store_metadata(path) == wanted:
-                return load_store(path)
-        except ValueError as error:  # a corrupt cache is rebuilt, not trusted
-            warnings.warn(f"rebuilding the highway scene cache: {error}")
-    seeds = list(range(seed, seed + count))
-    chunks = [seeds[i: i + CHUNK] for i in range(0, count, CHUNK)]
-    workers = min(os.cpu_count() or 1, len(chunks))
-    scenes: list[Scene] = []
-    with tqdm(total=count, desc="highway-env scenes", disable=not progress) as bar:
-        if workers <= 1:
-            for chunk in chunks:
-                scenes += _generate_chunk(chunk, lanes, vehicles)
-                bar.update(len(chunk))
-        else:
-            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                for part in pool.map(_generate_chunk, chunks, [lanes] * len(chunks), [vehicles] * len(chunks)):
-                    scenes += part
-                    bar.update(len(part))
-    write_store(scenes, path, metadata=wanted)
-    return scenes
+class HighwayScenes:
+    """`count` highway-env scenes (episode seeds `seed`, `seed + 1`, ...), tokens `highway-<seed:06d>`,
+    each made on first use and cached on disk."""
 
+    def __init__(self, count: int, lanes: int = 3, vehicles: int = 20, seed: int = 0, limit: int | None = None):
+        if count < 1:
+            raise ValueError(f"highway-N needs N >= 1 scenes, got {count}")
+        self.name = f"highway-{count}"
+        self.lanes, self.vehicles, self.seed = lanes, vehicles, seed
+        self._size = count if limit is None else min(count, limit)
+        self._env = None
+        self.folder = cache_dir() / f"highway-g{GENERATOR_VERSION}-l{lanes}-v{vehicles}"
 
-def _generate_chunk(seeds: list[int], lanes: int, vehicles: int) -> list[Scene]:
-    env = _make_env(lanes, vehicles)
-    scenes = [generate_highway_scene(s, lanes, vehicles, env) for s in seeds]
-    env.close()
-    return scenes
+    def __len__(self) -> int:
+        return self._size
+
+    def token(self, index: int) -> str:
+        return f"highway-{self.seed + self._check(index):06d}"
+
+    def index_of(self, token: str) -> int:
+        if isinstance(token, str) and token.startswith("highway-") and token[8:].isdigit() and 0 <= int(token[8:]) - self.seed < self._size:
+            return int(token[8:]) - self.seed
+        raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({self._size} scenes, tokens {self.token(0)} ...)")
+
+    def scene(self, index: int) -> Scene:
+        episode = self.seed + self._check(index)
+        path = self.folder / f"{episode:06d}.npz"
+        if path.exists():
+            try:
+                return load_store(path)[0]
+            except StoreError as error:  # a corrupt cache file is made again, not trusted
+                warnings.warn(f"remaking highway scene {episode}: {error}")
+        if self._env is None:
+            self._env = _make_env(self.lanes, self.vehicles)
+        scene = generate_highway_scene(episode, self.lanes, self.vehicles, self._env)
+        write_store([scene], path, metadata={"generator": GENERATOR_VERSION, "episode": episode})
+        return scene
+
+    def fingerprint(self) -> dict:
+        return {"kind": "highway", "generator": GENERATOR_VERSION, "scenes": self._size, "lanes": self.lanes, "vehicles": self.vehicles,
+                "seed": self.seed}
+
+    def _check(self, index: int) -> int:
+        if not 0 <= index < self._size:
+            raise IndexError(f"scene index {index} out of range for {self.name!r} ({self._size} scenes)")
+        return int(index)
 
 
 def _make_env(lanes: int, vehicles: int):

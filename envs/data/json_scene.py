@@ -15,11 +15,12 @@ from typing import Any, Optional
 import numpy as np
 
 from navplan.envs.atomic import atomic_path
-from navplan.envs.constants import CATEGORIES, KEYFRAME_DT
+from navplan.envs.constants import CATEGORIES, KEYFRAME_DT, PLAN_POSES
 from navplan.envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError
 
 FORMAT = "navsim_ref_scene/1"
 _AGENT_KEYS = {"track_id", "type", "length", "width", "height", "states"}
+MAX_AGENT_TIME_S = 10.0  # agent states lie on the 0.5 s keyframe grid from 0 to here (NAVSIM's logs: 0 ... 5 s)
 
 
 @dataclass(frozen=True)
@@ -93,16 +94,21 @@ def parse_json_scene(data: dict) -> JsonScene:
         kind = _get(agent, "type", str, where)
         _require(kind in CATEGORIES, f"{where}.type", f"unknown category {kind!r} (known: {CATEGORIES})")
         categories[i] = CATEGORIES.index(kind)
-        sizes[i] = [
-            _get(agent, "length", (int, float), where),
-            _get(agent, "width", (int, float), where),
-            agent.get("height", float("nan")),
-        ]
+        for key in ("length", "width"):
+            _require(_finite_number(_get(agent, key, (int, float), where), f"{where}.{key}") > 0, f"{where}.{key}", "must be positive")
+        height = agent.get("height")
+        _require(height is None or (isinstance(height, (int, float)) and not isinstance(height, bool)), f"{where}.height", "must be a number")
+        sizes[i] = [agent["length"], agent["width"], float("nan") if height is None else height]
+        previous = -1
         for j, state in enumerate(_get(agent, "states", list, where)):
-            k = int(round(float(_get(state, "t", (int, float), f"{where}.states[{j}]")) / KEYFRAME_DT))
-            poses[i, k] = [state["x"], state["y"], state["heading"]]
-            velocities[i, k] = [state.get("vx", 0.0), state.get("vy", 0.0)]
+            at = f"{where}.states[{j}]"
+            k = _keyframe(_get(state, "t", (int, float), at), f"{at}.t")
+            _require(k > previous, f"{at}.t", "must increase from state to state")
+            previous = k
+            poses[i, k] = [_finite_number(_get(state, key, (int, float), at), f"{at}.{key}") for key in ("x", "y", "heading")]
+            velocities[i, k] = [_finite_number(_get(state, key, (int, float), at, default=0.0), f"{at}.{key}") for key in ("vx", "vy")]
             valid[i, k] = True
+        _require(valid[i].any(), f"{where}.states", "needs at least one state")
         agent_extra.append({key: value for key, value in agent.items() if key not in _AGENT_KEYS})
     sizes[np.isnan(sizes)] = 0.0
 
@@ -114,10 +120,10 @@ def parse_json_scene(data: dict) -> JsonScene:
     candidates = tuple(
         Candidate(
             name=str(_get(c, "name", str, f"candidates[{i}]")),
-            poses=_poses(_get(c, "poses", list, f"candidates[{i}]"), f"candidates[{i}].poses"),
+            poses=_poses(_get(c, "poses", list, f"candidates[{i}]"), f"candidates[{i}].poses", exactly=PLAN_POSES),
             previous_poses=None
             if c.get("previous_frame_poses") is None
-            else _poses(c["previous_frame_poses"], f"candidates[{i}].previous_frame_poses"),
+            else _poses(c["previous_frame_poses"], f"candidates[{i}].previous_frame_poses", exactly=PLAN_POSES),
         )
         for i, c in enumerate(_get(data, "candidates", list, default=[]))
     )
@@ -140,7 +146,7 @@ def parse_json_scene(data: dict) -> JsonScene:
         route_roadblock_ids=tuple(str(r) for r in _get(data, "route_roadblock_ids", list)),
         traffic_light_ids=light_ids,
         traffic_light_red=light_red,
-        human_future=None if human is None else _poses(human, "human_trajectory"),
+        human_future=None if human is None else _poses(human, "human_trajectory", at_least=PLAN_POSES),
         previous_ego=previous_ego,
         tags=tuple(str(t) for t in data.get("tags", [])),
     ).validate()
@@ -251,22 +257,41 @@ def _ego_dict(state: np.ndarray) -> dict:
     return {key: float(value) for key, value in zip(EGO_FIELDS, state)}
 
 
-def _poses(value: list, where: str) -> np.ndarray:
+def _poses(value: list, where: str, exactly: int | None = None, at_least: int = 1) -> np.ndarray:
+    """[N, 3] finite poses; a plan has exactly 8 (4 s at 0.5 s), a human trajectory at least 8."""
     try:
         poses = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise JsonSceneError(f"key {where!r}: must be a list of [x, y, heading]") from None
     _require(poses.ndim == 2 and poses.shape[1] == 3, where, f"must be [N, 3], got shape {poses.shape}")
+    if exactly is not None:
+        _require(len(poses) == exactly, where, f"must hold exactly {exactly} poses (0.5 s apart over 4 s), got {len(poses)}")
+    _require(len(poses) >= at_least, where, f"must hold at least {at_least} poses, got {len(poses)}")
     _require(bool(np.all(np.isfinite(poses))), where, "holds NaN or inf")
     return poses
 
 
+def _finite_number(value, where: str = "") -> float:
+    _require(isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value), where or "value", f"must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _keyframe(t: float, where: str) -> int:
+    """The index of an agent state's time on the 0.5 s keyframe grid (0 ... MAX_AGENT_TIME_S)."""
+    _require(np.isfinite(t) and 0.0 <= t <= MAX_AGENT_TIME_S, where, f"must lie in [0, {MAX_AGENT_TIME_S}] s, got {t!r}")
+    k = int(round(t / KEYFRAME_DT))
+    _require(abs(k * KEYFRAME_DT - t) < 1e-6, where, f"must lie on the {KEYFRAME_DT} s keyframe grid, got {t!r}")
+    return k
+
+
 def _agent_times(agents: list) -> np.ndarray:
+    """The keyframe grid up to the latest agent state (at least 5 s); bad times are refused by name later."""
     last = 0
     for agent in agents:
         for state in agent.get("states", []) if isinstance(agent, dict) else []:
-            if isinstance(state, dict) and isinstance(state.get("t"), (int, float)):
-                last = max(last, int(round(state["t"] / KEYFRAME_DT)))
+            t = state.get("t") if isinstance(state, dict) else None
+            if isinstance(t, (int, float)) and np.isfinite(t) and 0 <= t <= MAX_AGENT_TIME_S:
+                last = max(last, int(round(t / KEYFRAME_DT)))
     return np.arange(max(last, 10) + 1) * KEYFRAME_DT
 
 
@@ -276,7 +301,23 @@ def _ring(value: list, where: str) -> np.ndarray:
     except (TypeError, ValueError):
         raise JsonSceneError(f"key {where!r}: must be a list of [x, y]") from None
     _require(ring.ndim == 2 and ring.shape[1] == 2 and len(ring) >= 3, where, f"must be [N>=3, 2], got {ring.shape}")
+    _require(bool(np.all(np.isfinite(ring))), where, "holds NaN or inf")
     return ring
+
+
+def _centerline(value: list, where: str) -> np.ndarray:
+    try:
+        line = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise JsonSceneError(f"key {where!r}: must be a list of [x, y]") from None
+    _require(line.ndim == 2 and line.shape[1] == 2 and len(line) >= 2, where, f"must be [N>=2, 2], got {line.shape}")
+    _require(bool(np.all(np.isfinite(line))), where, "holds NaN or inf")
+    return line
+
+
+def _speed_limit(value, where: str) -> float:
+    _require(_finite_number(value, where) >= 0, where, f"must be a finite number >= 0 (m/s) or null, got {value!r}")
+    return float(value)
 
 
 def _map(obj: dict) -> MapData:
@@ -285,8 +326,8 @@ def _map(obj: dict) -> MapData:
             id=str(_get(lane, "id", (str, int), f"map.lanes[{i}]")),
             roadblock_id=str(_get(lane, "roadblock_id", (str, int), f"map.lanes[{i}]")),
             polygon=_ring(_get(lane, "polygon", list, f"map.lanes[{i}]"), f"map.lanes[{i}].polygon"),
-            centerline=np.asarray(_get(lane, "centerline", list, f"map.lanes[{i}]"), dtype=np.float64).reshape(-1, 2),
-            speed_limit_mps=None if lane.get("speed_limit_mps") is None else float(lane["speed_limit_mps"]),
+            centerline=_centerline(_get(lane, "centerline", list, f"map.lanes[{i}]"), f"map.lanes[{i}].centerline"),
+            speed_limit_mps=None if lane.get("speed_limit_mps") is None else _speed_limit(lane["speed_limit_mps"], f"map.lanes[{i}].speed_limit_mps"),
             incoming=tuple(str(x) for x in lane.get("incoming", [])),
             outgoing=tuple(str(x) for x in lane.get("outgoing", [])),
             connector=bool(lane.get("connector", False)),

@@ -8,10 +8,12 @@ nothing until a scene is drawn.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Protocol, Sequence, Union, runtime_checkable
+from typing import Any, Protocol, Sequence, Union, runtime_checkable
 
-from navplan.envs.data.synthetic import SPLITS, generate_scene, split_size
-from navplan.envs.scene import Scene
+from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, generate_scene, split_size
+from navplan.envs.fingerprint import digest
+from navplan.envs.object_spec import SpecError, import_object, is_object_spec
+from navplan.envs.scene import Scene, scene_digest
 
 
 class UnknownSceneError(KeyError):
@@ -34,6 +36,16 @@ class SceneSource(Protocol):
     def index_of(self, token: str) -> int: ...
 
 
+def source_fingerprint(source: SceneSource) -> dict:
+    """What a source holds, for the fingerprint of an output made from it: the source's own
+    `fingerprint()` if it has one, else its class, name, size and the digest of its tokens."""
+    if callable(getattr(source, "fingerprint", None)):
+        return source.fingerprint()
+    kind = type(source)
+    return {"kind": f"{kind.__module__}.{kind.__qualname__}", "name": getattr(source, "name", None), "scenes": len(source),
+            "tokens_sha256": digest([source.token(i) for i in range(len(source))])}
+
+
 class SyntheticScenes:
     """One split of the procedural generator; tokens are `<split>-<index:05d>`."""
 
@@ -43,6 +55,9 @@ class SyntheticScenes:
 
     def __len__(self) -> int:
         return self._size
+
+    def fingerprint(self) -> dict:
+        return {"kind": "synthetic", "split": self.name, "split_version": SPLIT_VERSION, "scenes": self._size}
 
     def token(self, index: int) -> str:
         return f"{self.name}-{self._check(index):05d}"
@@ -67,7 +82,7 @@ class SyntheticScenes:
 class SceneList:
     """Scenes already in memory (a reader's output, a store, hand-built tests)."""
 
-    def __init__(self, scenes: Sequence[Scene], name: str = "scenes", caches: Sequence[dict] | None = None):
+    def __init__(self, scenes: Sequence[Scene], name: str = "scenes", caches: Sequence[dict] | None = None, content_sha256: str | None = None):
         if len(scenes) == 0:
             raise ValueError(f"scene source {name!r} is empty")
         self.name = name
@@ -76,9 +91,16 @@ class SceneList:
         self._index = {scene.token: i for i, scene in enumerate(self._scenes)}
         if len(self._index) != len(self._scenes):
             raise ValueError(f"scene source {name!r} holds duplicate scene tokens")
+        self._content = content_sha256
 
     def __len__(self) -> int:
         return len(self._scenes)
+
+    def fingerprint(self) -> dict:
+        """The scenes' content (a store passes its checksummed manifest's digest; else every scene is hashed once)."""
+        if self._content is None:
+            self._content = digest([scene_digest(scene) for scene in self._scenes])
+        return {"kind": "scenes", "name": self.name, "scenes": len(self), "content_sha256": self._content}
 
     def token(self, index: int) -> str:
         return self._scenes[index].token
@@ -97,44 +119,128 @@ class SceneList:
             raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)") from None
 
 
+SOURCE_KINDS = ("synthetic", "highway", "object", "store", "av2", "navsim", "json")
+
+
+def source_kind(spec: Union[str, Path]) -> str:
+    """Which reader a scene spec goes to (one of `SOURCE_KINDS`); a usage error for one that names
+    nothing readable."""
+    text = str(spec)
+    if not text.strip():
+        raise SpecError("scenes is empty: give a split name (e.g. synthetic-test), highway-N, a path or package.module:Name")
+    if text in SPLITS:
+        return "synthetic"
+    if text.startswith("highway-") and text[len("highway-"):].isdigit():
+        return "highway"
+    path = Path(text)
+    if is_object_spec(text) and not path.exists():
+        return "object"
+    if not path.exists():
+        raise FileNotFoundError(f"scene source {text!r}: no such file or folder (known names: {sorted(SPLITS)}, highway-N, "
+                                "or package.module:Name)")
+    if path.suffix == ".npz":
+        return "store"
+    if path.is_dir() and (next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)):
+        return "av2"
+    if path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
+        return "navsim"
+    if path.is_dir() or path.suffix == ".json":
+        return "json"
+    raise SpecError(f"unknown scene source {text!r}: expected one of {sorted(SPLITS)}, highway-N, a .json file or folder, a .npz store, "
+                    "a folder of AV2 logs or NAVSIM pickles, or package.module:Name")
+
+
 def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -> SceneSource:
     """A split name (`synthetic-train`, ...), `highway-N` (N highway-env scenes, cached), a folder
     of Argoverse 2 logs, OpenScene log pickles (maps from `NUPLAN_MAPS_ROOT`), a
-    `navsim_ref_scene/1` JSON file or folder, a scene store (`.npz`), or a source object."""
+    `navsim_ref_scene/1` JSON file or folder, a scene store (`.npz`), a `package.module:Name` of the
+    user's own (a `SceneSource`, a sequence of `Scene`s, or a class or zero-argument factory of one),
+    or a source object."""
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
+        raise ValueError(f"scene limit must be a positive integer or None, got {limit!r}")
     if isinstance(spec, SceneSource) and not isinstance(spec, (str, Path)):
-        return spec
-    text = str(spec)
-    if text in SPLITS:
+        return _limited(spec, limit)
+    if not isinstance(spec, (str, Path)):
+        raise TypeError(f"scenes must be a source name, a path or a SceneSource, got {type(spec).__name__}")
+    text, path = str(spec), Path(spec)
+    kind = source_kind(text)
+    if kind == "synthetic":
         return SyntheticScenes(text, limit)
-    if text.startswith("highway-") and text[len("highway-"):].isdigit():
-        from navplan.envs.data.highway import highway_scenes
+    if kind == "highway":
+        from navplan.envs.data.highway import HighwayScenes
 
-        return _limited(SceneList(highway_scenes(int(text[len("highway-"):])), text), limit)
-    path = Path(text)
-    if path.suffix == ".npz":
-        from navplan.envs.data.store import load_store_entries
+        return HighwayScenes(int(text[len("highway-"):]), limit=limit)
+    if kind == "object":
+        return _limited(_user_source(text), limit)
+    if kind == "store":
+        from navplan.envs.data.store import load_store_entries, store_digest
 
         scenes, caches = load_store_entries(path)
-        return _limited(SceneList(scenes, path.stem, caches), limit)
-    if path.is_dir() and (next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)):
+        return _limited(SceneList(scenes, path.stem, caches, store_digest(path)), limit)
+    if kind == "av2":
         from navplan.envs.data.av2 import load_av2_logs
 
         return _limited(SceneList(load_av2_logs(path), path.name), limit)
-    if path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
+    if kind == "navsim":
         from navplan.envs.data.navsim import load_navsim_scenes
 
         return _limited(SceneList(load_navsim_scenes(path), path.name), limit)
-    if path.is_dir() or path.suffix == ".json":
-        from navplan.envs.data.json_scene import load_json_scene
+    from navplan.envs.data.json_scene import load_json_scene
 
-        files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json")) if path.is_dir() else [path]
-        if not files:
-            raise FileNotFoundError(f"no scene JSON files in {path}")
-        return _limited(SceneList([load_json_scene(f).scene for f in files], path.stem), limit)
-    raise ValueError(f"unknown scene source {text!r}: expected one of {sorted(SPLITS)}, highway-N, a .json file or folder, or a .npz store")
+    files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json")) if path.is_dir() else [path]
+    if not files:
+        raise FileNotFoundError(f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it")
+    return _limited(SceneList([load_json_scene(f).scene for f in files], path.stem), limit)
 
 
-def _limited(source: SceneList, limit: int | None) -> SceneSource:
+def _user_source(spec: str) -> SceneSource:
+    """The user's own source named by `package.module:Name`: a source, a sequence of scenes, or a
+    class / zero-argument factory returning one."""
+    value: Any = import_object(spec)
+    if isinstance(value, type) or (callable(value) and not isinstance(value, SceneSource)):
+        value = value()
+    if isinstance(value, SceneSource):
+        return value
+    if isinstance(value, (list, tuple)) and all(isinstance(s, Scene) for s in value):
+        return SceneList(value, spec)
+    raise TypeError(f"scenes {spec!r}: expected a SceneSource (len, token, scene, index_of), a sequence of Scene, or a "
+                    f"class or factory of one; got {type(value).__name__}")
+
+
+def _limited(source: SceneSource, limit: int | None) -> SceneSource:
     if limit is None or limit >= len(source):
         return source
-    return SceneList([source.scene(i) for i in range(limit)], source.name, [source.stored_cache(i) for i in range(limit)])
+    if isinstance(source, SceneList):
+        return SceneList([source.scene(i) for i in range(limit)], source.name, [source.stored_cache(i) for i in range(limit)])
+    return LimitedSource(source, limit)
+
+
+class LimitedSource:
+    """The first `limit` scenes of another source (built lazily, as the source builds them)."""
+
+    def __init__(self, source: SceneSource, limit: int):
+        self.source, self._size = source, limit
+        self.name = getattr(source, "name", type(source).__name__)
+
+    def __len__(self) -> int:
+        return self._size
+
+    def token(self, index: int) -> str:
+        return self.source.token(self._check(index))
+
+    def scene(self, index: int) -> Scene:
+        return self.source.scene(self._check(index))
+
+    def index_of(self, token: str) -> int:
+        index = self.source.index_of(token)
+        if index >= self._size:
+            raise UnknownSceneError(f"scene token {token!r} lies past the first {self._size} scenes of {self.name!r}")
+        return index
+
+    def fingerprint(self) -> dict:
+        return {"limited_to": self._size, "of": source_fingerprint(self.source)}
+
+    def _check(self, index: int) -> int:
+        if not 0 <= index < self._size:
+            raise IndexError(f"scene index {index} out of range for {self.name!r} ({self._size} scenes)")
+        return int(index)

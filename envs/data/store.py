@@ -2,8 +2,9 @@
 
 Layout: every array field of every scene is flattened and concatenated per field (one archive
 member per field, not per scene, so 10,000 scenes load in one pass); names, ids and shapes go in a
-JSON manifest member; the manifest carries a SHA-256 per member, checked on load, so a truncated or
-edited file is reported instead of silently giving other scenes.
+JSON manifest member; the manifest carries a SHA-256 per member and a `manifest_sha256` member holds
+the manifest's own, both checked on load, so a truncated or edited file (an array, a token, a speed
+limit) is reported instead of silently giving other scenes or a stale stored PDM-Closed.
 """
 
 from __future__ import annotations
@@ -19,9 +20,9 @@ import numpy as np
 
 from navplan.envs.atomic import atomic_path
 from navplan.envs.scene import Area, Lane, MapData, Roadblock, Scene, SceneError
+from navplan.envs.scoring.scorer import SCORER_VERSION
 
-STORE_FORMAT = "navplan_store/1"
-SCORER_VERSION = "navsim-v1.1+v2.2/navplan-1"  # stored scoring caches are valid only for this scorer
+STORE_FORMAT = "navplan_store/2"  # 2: the manifest is checksummed too
 CACHE_FIELDS = ("pdm_closed_v1", "pdm_closed_v2")  # PDM-Closed's poses [51, 3], the costly part of a scoring cache
 ARRAY_FIELDS = {
     "ego_times": np.float64, "ego_states": np.float64, "agent_categories": np.int64, "agent_sizes": np.float64,
@@ -75,9 +76,18 @@ def write_store(scenes: Iterable[Scene], path: str | os.PathLike, metadata: dict
         "dtypes": {name: str(array.dtype) for name, array in arrays.items()},
         "sha256": {name: hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() for name, array in arrays.items()},
     }
+    text = json.dumps(manifest).encode()
     with atomic_path(path) as tmp, open(tmp, "wb") as stream:
-        np.savez_compressed(stream, manifest=np.frombuffer(json.dumps(manifest).encode(), np.uint8), **arrays)
+        np.savez_compressed(stream, manifest=np.frombuffer(text, np.uint8),
+                            manifest_sha256=np.frombuffer(hashlib.sha256(text).hexdigest().encode(), np.uint8), **arrays)
     return path
+
+
+def store_digest(path: str | os.PathLike) -> str:
+    """The SHA-256 of the store's manifest, which holds every member's: one digest for its whole content."""
+    with _open(Path(path)) as archive:
+        _manifest(archive, Path(path))
+        return archive["manifest_sha256"].tobytes().decode()
 
 
 def store_metadata(path: str | os.PathLike) -> dict:
@@ -99,7 +109,7 @@ def load_store_entries(path: str | os.PathLike) -> tuple[list[Scene], list[dict[
         for name, digest in manifest["sha256"].items():
             try:
                 array = archive[name]
-            except (KeyError, ValueError, OSError, zipfile.BadZipFile) as error:
+            except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
                 raise StoreError(f"{path}: member {name!r} unreadable ({error})") from None
             if hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() != digest:
                 raise StoreError(f"{path}: member {name!r} fails its checksum (file corrupt or edited)")
@@ -131,19 +141,29 @@ def load_store_entries(path: str | os.PathLike) -> tuple[list[Scene], list[dict[
 def _open(path: Path):
     if not path.exists():
         raise StoreError(f"{path}: no such scene store")
+    if path.is_dir() or path.stat().st_size == 0:
+        raise StoreError(f"{path}: not a readable .npz scene store ({'a folder' if path.is_dir() else 'empty file'})")
     try:
         return np.load(path, allow_pickle=False)
-    except (ValueError, OSError, zipfile.BadZipFile) as error:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
         raise StoreError(f"{path}: not a readable .npz scene store ({error})") from None
 
 
 def _manifest(archive, path: Path) -> dict:
     try:
-        manifest = json.loads(archive["manifest"].tobytes().decode())
-    except (KeyError, ValueError, OSError, zipfile.BadZipFile) as error:
+        text = archive["manifest"].tobytes()
+        manifest = json.loads(text.decode())
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
         raise StoreError(f"{path}: manifest missing or unreadable ({error})") from None
-    if manifest.get("format") != STORE_FORMAT:
-        raise StoreError(f"{path}: format {manifest.get('format')!r}, this version reads {STORE_FORMAT!r}")
+    if not isinstance(manifest, dict) or manifest.get("format") != STORE_FORMAT:
+        found = manifest.get("format") if isinstance(manifest, dict) else None
+        raise StoreError(f"{path}: format {found!r}, this version reads {STORE_FORMAT!r} (rebuild it with navplan build-store)")
+    try:
+        recorded = archive["manifest_sha256"].tobytes().decode()
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
+        raise StoreError(f"{path}: manifest checksum missing or unreadable ({error})") from None
+    if hashlib.sha256(text).hexdigest() != recorded:
+        raise StoreError(f"{path}: the manifest fails its checksum (file corrupt or edited)")
     return manifest
 
 

@@ -29,6 +29,9 @@ TAGS = (
     "narrow_unclear_boundary",
     "occlusion_dense_clutter",
 )
+SPLIT_VERSION = 1
+"""What the generator makes of a split: bumped whenever a split's scenes change, so stores, runs and
+benchmarks of the old scenes are told apart from the new (their fingerprints carry it)."""
 SPLITS = {  # name: (seed, number of scenes)
     "synthetic-train": (1001, 1200),
     "synthetic-val": (2002, 240),

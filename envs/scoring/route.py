@@ -11,6 +11,7 @@ from typing import Optional
 
 import numpy as np
 import shapely
+import shapely.ops
 
 from navplan.envs.geometry import ego_corners, wrap_angle
 from navplan.envs.scene import Lane, MapData, Roadblock

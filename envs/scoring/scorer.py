@@ -29,6 +29,8 @@ from navplan.envs.scoring.metrics import plan_metrics
 from navplan.envs.simulation.reference import plans_to_reference, plans_to_reference_many
 from navplan.envs.simulation.rollout import simulate_plans, simulate_references
 
+SCORER_VERSION = "navsim-v1.1+v2.2/navplan-1"
+"""Bumped whenever a score changes: stored scoring caches and fingerprints of scored outputs carry it."""
 SUBSCORES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "EC", "PDMS", "EPDMS")
 V1_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")
 V2_NAMES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
@@ -59,6 +61,7 @@ class Scores:
     EPDMS: np.ndarray
     raw_progress: np.ndarray = field(repr=False)
     states: np.ndarray = field(repr=False)  # [K, 41, 11] simulated rollouts
+    collision_step: Optional[np.ndarray] = field(default=None, repr=False)  # [K] first at-fault collision (10 Hz step), inf if none
 
     @property
     def reward(self) -> np.ndarray:
@@ -172,7 +175,8 @@ def _aggregate_v1(m: dict, ref: dict, states: np.ndarray, k: int) -> Scores:
     best = np.maximum(masked, ref_masked)
     ep = np.where(best > PROGRESS_DISTANCE_THRESHOLD, masked / np.where(best > 0, best, 1.0), np.where(multiplier == 0, 0.0, 1.0))
     pdms = multiplier * (WEIGHT_PROGRESS * ep + WEIGHT_TTC * m["TTC"] + WEIGHT_COMFORT * m["C"]) / (WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_COMFORT)
-    return Scores("v1", m["NC"], m["DAC"], m["DDC"], _nan(k), ep, m["TTC"], m["C"], _nan(k), _nan(k), _nan(k), pdms, _nan(k), m["raw_progress"], states)
+    return Scores("v1", m["NC"], m["DAC"], m["DDC"], _nan(k), ep, m["TTC"], m["C"], _nan(k), _nan(k), _nan(k), pdms, _nan(k), m["raw_progress"], states,
+                  collision_step=m["collision_step"])
 
 
 def _aggregate_v2(m: dict, ref: dict, states: np.ndarray, ec: np.ndarray, human: Optional[dict]) -> Scores:
@@ -192,7 +196,7 @@ def _aggregate_v2(m: dict, ref: dict, states: np.ndarray, ec: np.ndarray, human:
     epdms = episode_epdms(values, ec)
     return Scores(
         "v2", values["NC"], values["DAC"], values["DDC"], values["TLC"], values["EP"], values["TTC"], _nan(k),
-        values["LK"], values["HC"], ec, _nan(k), epdms, m["raw_progress"], states,
+        values["LK"], values["HC"], ec, _nan(k), epdms, m["raw_progress"], states, collision_step=m["collision_step"],
     )
 
 

@@ -1,0 +1,39 @@
+"""`package.module:Name` specs: a user's own class, factory or object, named by import path, so a
+worker process (or a Ray worker) can build it again from a string."""
+
+from __future__ import annotations
+
+import importlib
+import re
+from typing import Any
+
+_SPEC = re.compile(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*")
+
+
+class SpecError(ValueError):
+    """An argument that names nothing navplan can open (a policy, a scene source); a usage error."""
+
+
+class ObjectSpecError(SpecError):
+    """A `package.module:Name` spec that does not name an importable object; the message says which part."""
+
+
+def is_object_spec(text: str) -> bool:
+    return bool(_SPEC.fullmatch(text))
+
+
+def import_object(spec: str) -> Any:
+    """The object `Name` (dots for attributes) of module `package.module`."""
+    if not is_object_spec(spec):
+        raise ObjectSpecError(f"{spec!r}: expected 'package.module:Name'")
+    module_name, attribute = spec.split(":", 1)
+    try:
+        value: Any = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        raise ObjectSpecError(f"{spec!r}: cannot import module {module_name!r} ({error})") from None
+    for part in attribute.split("."):
+        try:
+            value = getattr(value, part)
+        except AttributeError:
+            raise ObjectSpecError(f"{spec!r}: module {module_name!r} has no attribute {attribute!r}") from None
+    return value

@@ -1,0 +1,162 @@
+"""`navplan check-data PATH`: what a data folder holds before anything trains on it: its logs,
+frames and maps, found and missing, how many scenes would load, and the first failure by name.
+
+Reads NAVSIM / OpenScene log pickles (maps under `--maps` or `NUPLAN_MAPS_ROOT`), Argoverse 2
+sensor logs and motion-forecasting scenarios, `navsim_ref_scene/1` JSON files and scene stores.
+Every scene is built as `open_source` builds it, so the count is what the env would see.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Callable, Optional
+
+from navplan.envs.atomic import strict_json
+
+
+def check_data(path: str | Path, map_root: Optional[str] = None) -> dict:
+    """A report: {path, kind, items: [{name, kind, frames, windows, scenes, error, ...}], maps,
+    scenes, failed, first_failure}."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    if path.suffix == ".npz":
+        kind, items, maps = "store", [_store(path)], {}
+    elif path.is_dir() and (next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)):
+        kind, items, maps = "av2", _av2(path), {}
+    elif path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
+        kind = "navsim"
+        items, maps = _navsim(path, map_root)
+    elif path.suffix == ".json" or (path.is_dir() and next(path.glob("*.json"), None)):
+        kind, items, maps = "json", _json_scenes(path), {}
+    else:
+        return _report(path, "unknown", [{"name": str(path), "kind": "unknown", "scenes": 0,
+                                           "error": "no NAVSIM log pickles, AV2 logs, scene JSON files or .npz store found"}], {})
+    return _report(path, kind, items, maps)
+
+
+def _report(path: Path, kind: str, items: list[dict], maps: dict) -> dict:
+    failures = [f"{item['name']}: {item['error']}" for item in items if item.get("error")]
+    return {"path": str(path), "kind": kind, "items": items, "maps": maps, "scenes": sum(item.get("scenes", 0) for item in items),
+            "failed": len(failures), "first_failure": failures[0] if failures else None}
+
+
+def _attempt(item: dict, build: Callable[[], int]) -> dict:
+    """Run `build` (returns the scenes it made); a failure is recorded by its message."""
+    try:
+        item["scenes"] = build()
+        item["error"] = None
+    except (ValueError, KeyError, OSError, IndexError) as error:
+        item.setdefault("scenes", 0)
+        item["error"] = f"{type(error).__name__}: {error}"
+    return item
+
+
+def _store(path: Path) -> dict:
+    from navplan.envs.data.store import load_store_entries
+
+    return _attempt({"name": path.name, "kind": "store"}, lambda: len(load_store_entries(path)[0]))
+
+
+def _json_scenes(path: Path) -> list[dict]:
+    from navplan.envs.data.json_scene import load_json_scene
+
+    def build(file: Path) -> int:
+        load_json_scene(file)
+        return 1
+
+    files = [path] if path.is_file() else sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
+    return [_attempt({"name": f.name, "kind": "json"}, lambda f=f: build(f)) for f in files]
+
+
+def _av2(root: Path) -> list[dict]:
+    from navplan.envs.data.av2 import SensorLog, _annotations_path, _map_path
+    from navplan.envs.data.av2_scenario import load_scenario
+
+    items = []
+    for log_dir in sorted({p.parent for p in root.rglob("city_SE3_egovehicle.feather")}):
+        item = {"name": log_dir.name, "kind": "sensor_log"}
+        for key, find in (("annotations", _annotations_path), ("map", _map_path)):
+            try:
+                item[key] = find(log_dir).name
+            except ValueError:
+                item[key] = None
+
+        def build(log_dir=log_dir, item=item) -> int:
+            log = SensorLog(log_dir)
+            centres = log.window_centres()
+            item.update(frames=len(log.frames), windows=len(centres))
+            for j in centres:
+                log.scene(j)
+            return len(centres)
+
+        items.append(_attempt(item, build))
+    for path in sorted(root.rglob("scenario_*.parquet")):
+        item = {"name": path.parent.name, "kind": "scenario", "map": next((m.name for m in sorted(path.parent.glob("log_map_archive_*.json"))), None)}
+
+        def scenario(path=path, item=item) -> int:
+            item["windows"] = len(load_scenario(path))
+            return item["windows"]
+
+        items.append(_attempt(item, scenario))
+    return items
+
+
+def _navsim(root: Path, map_root: Optional[str]) -> tuple[list[dict], dict]:
+    from navplan.envs.data.navsim import NavsimLog, SceneFilter, _window_starts, log_paths, read_log
+    from navplan.envs.data.nuplan_map import MAP_VERSION, NuPlanMapError, gpkg_path
+
+    map_root = map_root or os.environ.get("NUPLAN_MAPS_ROOT")
+    version = os.environ.get("NUPLAN_MAP_VERSION", MAP_VERSION)
+    found, missing = set(), {}
+    items = []
+    paths = [root] if root.is_file() else sorted(root.rglob("*.pkl"))
+    if not paths:
+        paths = log_paths(root)
+    for path in paths:
+        item = {"name": path.name, "kind": "navsim_log"}
+
+        def build(path=path, item=item) -> int:
+            frames = read_log(path)
+            locations = sorted({str(f.get("map_location", "")) for f in frames})
+            starts, history = _window_starts(len(frames), SceneFilter()), SceneFilter().num_history_frames
+            no_route = sum(not frames[start + history - 1].get("roadblock_ids") for start in starts)  # NAVSIM's filter drops them
+            item.update(frames=len(frames), windows=len(starts), windows_without_route=no_route, maps=locations)
+            for location in locations:
+                if map_root is None:
+                    missing[location] = "no map root: pass --maps or set NUPLAN_MAPS_ROOT"
+                    continue
+                try:
+                    gpkg_path(Path(map_root), location, version)
+                    found.add(location)
+                except NuPlanMapError as error:
+                    missing[location] = str(error)
+            if map_root is None:
+                raise ValueError("no nuPlan map root: pass --maps or set NUPLAN_MAPS_ROOT")
+            return len(NavsimLog(path, map_root, version).scenes())
+
+        items.append(_attempt(item, build))
+    return items, {"root": map_root, "version": version, "found": sorted(found), "missing": missing}
+
+
+def format_report(report: dict) -> str:
+    lines = [f"{report['path']}: {report['kind']}"]
+    for item in report["items"]:
+        details = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in item.items() if k not in ("name", "kind", "scenes", "error") and v not in (None, []))
+        status = f"-> {item.get('scenes', 0)} scenes" if not item.get("error") else f"FAILED: {item['error']}"
+        lines.append(f"  {item['kind']} {item['name']}" + (f" ({details})" if details else "") + f" {status}")
+    if report["maps"]:
+        maps = report["maps"]
+        lines.append(f"  maps ({maps['root']}, {maps['version']}): found {maps['found'] or 'none'}"
+                     + "".join(f"\n    missing {name}: {why}" for name, why in maps["missing"].items()))
+    lines.append(f"{report['scenes']} scenes would load; {report['failed']} of {len(report['items'])} items failed"
+                 + (f"; first failure: {report['first_failure']}" if report["first_failure"] else ""))
+    return "\n".join(lines)
+
+
+def run_check_data(path: str, map_root: Optional[str] = None, as_json: bool = False) -> int:
+    report = check_data(path, map_root)
+    print(json.dumps(strict_json(report)) if as_json else format_report(report))
+    return 0 if report["failed"] == 0 and report["scenes"] > 0 else 1

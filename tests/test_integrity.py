@@ -1,0 +1,224 @@
+"""Resumable outputs never mix runs: benchmark parts, scene-store parts and training runs carry the
+fingerprint of what made them; another run is refused by name (or starts over with overwrite); an
+output is locked while written; workers die with their parent; HighwayPlan-v0 needs no main guard."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from navplan.envs.data.store import StoreError, load_store, store_metadata
+from navplan.envs.fingerprint import FingerprintMismatch, output_lock
+from navplan.evaluation import benchmark
+from navplan.evaluation.benchmark import evaluate, recorded_fingerprint, summary
+from navplan.evaluation.build_store import build_store
+from navplan.evaluation.cli import main
+
+
+def _interrupt_after_first_chunk(monkeypatch, module, name: str):
+    """Make `module.name` raise KeyboardInterrupt on its second call (a kill mid-run)."""
+    original, calls = getattr(module, name), []
+
+    def first_only(*args, **kwargs):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, first_only)
+    return original
+
+
+def test_a_killed_benchmark_rerun_with_another_policy_is_refused_by_name(tmp_path, monkeypatch):
+    out = tmp_path / "run.parquet"
+    original = _interrupt_after_first_chunk(monkeypatch, benchmark, "write_part")
+    with pytest.raises(KeyboardInterrupt):
+        evaluate("human", "synthetic-mini", out, progress=False)
+    monkeypatch.setattr(benchmark, "write_part", original)
+    with pytest.raises(FingerprintMismatch, match=r"unfinished work of another run:\n.*inputs\.policy\.class: .*LogReplayPolicy.*ConstantVelocityPolicy"):
+        evaluate("constant_velocity", "synthetic-mini", out, progress=False)
+    with pytest.raises(FingerprintMismatch, match=r"inputs\.limit: null \(there\) != 12"):
+        evaluate("human", "synthetic-mini", out, progress=False, limit=12)
+    started_over = evaluate("constant_velocity", "synthetic-mini", out, progress=False, overwrite=True)
+    alone = evaluate("constant_velocity", "synthetic-mini", tmp_path / "alone.parquet", progress=False)
+    assert summary(started_over)["all"]["PDMS_v1"] == summary(alone)["all"]["PDMS_v1"]
+    assert out.read_bytes() == (tmp_path / "alone.parquet").read_bytes()
+
+
+def test_a_finished_benchmark_is_reused_for_its_own_arguments_and_refuses_others(tmp_path, monkeypatch):
+    out = tmp_path / "cv.parquet"
+    first = evaluate("constant_velocity", "synthetic-mini", out, limit=8, progress=False)
+    written = out.read_bytes()
+    fingerprint = recorded_fingerprint(out)
+    assert fingerprint["inputs"]["scenes"]["split"] == "synthetic-mini" and fingerprint["code"]["navplan"]
+    monkeypatch.setattr(benchmark, "write_part", lambda *a: pytest.fail("a finished run was recomputed"))
+    again = evaluate("constant_velocity", "synthetic-mini", out, limit=8, progress=False)
+    assert out.read_bytes() == written and again.column("PDMS_v1").to_pylist() == first.column("PDMS_v1").to_pylist()
+    with pytest.raises(FingerprintMismatch, match="holds finished work of another run"):
+        evaluate("constant_velocity", "synthetic-val", out, limit=8, progress=False)
+
+
+def test_two_benchmarks_cannot_write_one_output_at_once(tmp_path, capsys):
+    out = tmp_path / "busy.parquet"
+    with output_lock(out):  # another run holds it: an OS-level lock, released by the kernel if that run dies
+        code = subprocess.run([sys.executable, "-m", "navplan.evaluation.cli", "benchmark", "--policy", "constant_velocity", "--scenes",
+                               "synthetic-mini", "--limit", "2", "--out", str(out)], capture_output=True, text=True)
+    assert code.returncode == 1 and "another run is writing it" in code.stderr and "Traceback" not in code.stderr
+    assert not out.exists()
+    assert main(["benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-mini", "--limit", "2", "--out", str(out)]) == 0
+
+
+def test_a_killed_lock_holder_never_blocks_the_next_run(tmp_path):
+    out = tmp_path / "held.parquet"
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import time
+        from navplan.envs.fingerprint import output_lock
+        with output_lock({str(out)!r}):
+            print("locked", flush=True)
+            time.sleep(600)
+    """)], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    with pytest.raises(Exception, match="another run is writing it"):
+        with output_lock(out):
+            pass
+    holder.send_signal(signal.SIGKILL)
+    holder.wait()
+    with output_lock(out):
+        pass
+
+
+def test_a_store_killed_then_built_for_another_split_is_refused(tmp_path, monkeypatch):
+    from navplan.evaluation import build_store as module
+
+    out = tmp_path / "store.npz"
+    original = _interrupt_after_first_chunk(monkeypatch, module, "_build_part")
+    with pytest.raises(KeyboardInterrupt):
+        build_store("synthetic-val", out, limit=120, workers=1, progress=False)
+    monkeypatch.setattr(module, "_build_part", original)
+    with pytest.raises(FingerprintMismatch, match=r"inputs\.scenes\.split: \"synthetic-val\" \(there\) != \"synthetic-test\""):
+        build_store("synthetic-test", out, limit=120, workers=1, progress=False)
+    build_store("synthetic-test", out, limit=120, workers=1, progress=False, overwrite=True)
+    assert {s.token.rsplit("-", 1)[0] for s in load_store(out)} == {"synthetic-test"}
+    assert store_metadata(out)["fingerprint"]["inputs"]["limit"] == 120
+    with pytest.raises(FingerprintMismatch, match="finished work of another run"):
+        build_store("synthetic-val", out, limit=120, workers=1, progress=False)
+
+
+def test_an_edited_store_manifest_is_refused_not_loaded_with_a_stale_pdm_closed(tmp_path):
+    import zipfile
+
+    out = build_store("synthetic-mini", tmp_path / "mini.npz", limit=2, workers=1, progress=False)
+    with zipfile.ZipFile(out) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    manifest = members["manifest.npy"]
+    edited = manifest.replace(b'"speed_limit_mps": 1', b'"speed_limit_mps": 2', 1)  # a speed limit edited in place, same length
+    assert edited != manifest
+    with zipfile.ZipFile(tmp_path / "edited.npz", "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, edited if name == "manifest.npy" else data)
+    with pytest.raises(StoreError, match="manifest fails its checksum"):
+        load_store(tmp_path / "edited.npz")
+
+
+def test_training_with_another_config_on_an_existing_run_is_refused(tmp_path, capsys):
+    from navplan.rl.imitation import ILConfig, train_il
+
+    config = ILConfig(branch="fast", head_overrides={"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, train_limit=16, val_limit=4,
+                      steps=2, batch_size=4, eval_every=2, out=str(tmp_path / "il"), progress=False, threads=1)
+    first = train_il(config)
+    assert train_il(config) == first  # the same run: its summary, nothing retrained
+    args = ["train-il", "--branch", "fast", "--head-overrides", json.dumps(config.head_overrides), "--train-limit", "16", "--val-limit", "4",
+            "--steps", "2", "--batch-size", "4", "--eval-every", "2", "--threads", "1", "--progress", "false", "--out", str(tmp_path / "il")]
+    assert main(args + ["--lr", "0.01"]) == 1
+    assert re.search(r"inputs\.config\.lr: 0\.001 \(there\) != 0\.01 \(this run\)", capsys.readouterr().err)
+    assert main(args + ["--lr", "0.01", "--overwrite"]) == 0
+    assert json.loads((tmp_path / "il" / "fingerprint.json").read_text())["inputs"]["config"]["lr"] == 0.01
+
+
+def test_workers_die_with_their_killed_parent(tmp_path):
+    parent = subprocess.Popen([sys.executable, "-m", "navplan.evaluation.cli", "build-store", "synthetic-train", "--limit", "400", "--workers", "2",
+                               "--out", str(tmp_path / "train.npz")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    workers: list[int] = []
+    while time.time() < deadline and len(workers) < 2:
+        workers = [pid for pid in _children(parent.pid) if "spawn_main" in _cmdline(pid)]
+        time.sleep(0.2)
+    assert len(workers) == 2, "the pool's workers did not start"
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(pid) for pid in workers):
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in workers), "a worker outlived its killed parent"
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(entry.name))
+            except (OSError, IndexError, ValueError):
+                continue
+    return out
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_highway_plan_runs_from_a_plain_script_without_a_main_guard(tmp_path):
+    script = tmp_path / "train.py"
+    script.write_text(textwrap.dedent("""
+        import gymnasium as gym
+        import navplan.envs
+
+        env = gym.make("HighwayPlan-v0", config={"scenes": "highway-50"})
+        obs, info = env.reset(seed=0)
+        for _ in range(3):
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            obs, info = env.reset()
+        print("episodes ran", info["scene_token"])
+    """))
+    env = {**os.environ, "NAVPLAN_CACHE_DIR": str(tmp_path / "cache")}
+    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("episodes ran highway-")
+    cached = sorted((tmp_path / "cache").rglob("*.npz"))
+    assert len(cached) == 4  # one scene made per episode drawn, not the whole set up front
+    cached[0].write_bytes(b"")  # a corrupt cache file is made again, not a crash
+    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+
+
+def test_summaries_are_strict_json_with_the_fingerprint(tmp_path):
+    out = tmp_path / "cv.parquet"
+    assert main(["benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-mini", "--limit", "3", "--out", str(out)]) == 0
+    text = (tmp_path / "cv.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    saved = json.loads(text)
+    assert saved["all"]["EC_v2"] is None and saved["fingerprint"] == recorded_fingerprint(out)
+    assert pq.read_metadata(tmp_path / "cv.latency.parquet").num_rows == 3
+
