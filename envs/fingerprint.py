@@ -11,16 +11,21 @@ the next (the kernel drops its lock).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
+import inspect
 import json
 import math
 import subprocess
+import types
 from contextlib import contextmanager
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterator
 
+import numpy as np
 from filelock import FileLock, Timeout
 
 from navplan.envs.atomic import write_json
@@ -44,11 +49,118 @@ def canonical(value: Any) -> Any:
         return [canonical(v) for v in value]
     if isinstance(value, Path):
         return str(value)
+    if isinstance(value, np.generic):
+        value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
         return repr(value)
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return repr(value)
+
+
+def feed_array(hasher, array) -> None:
+    """Add an array's dtype, shape and bytes to a running hash."""
+    array = np.ascontiguousarray(array)
+    hasher.update(f"array{array.dtype.str}{array.shape}".encode())
+    hasher.update(array.tobytes())
+
+
+def array_digest(array) -> str:
+    hasher = hashlib.sha256()
+    feed_array(hasher, array)
+    return hasher.hexdigest()
+
+
+def weights_digest(state: dict) -> str:
+    """SHA-256 over a state dict's tensors (name, dtype, shape, bytes), in name order."""
+    hasher = hashlib.sha256()
+    for key in sorted(state):
+        hasher.update(key.encode())
+        feed_array(hasher, state[key].detach().cpu().numpy())
+    return hasher.hexdigest()
+
+
+def code_digest(code: types.CodeType) -> str:
+    """SHA-256 of a code object's bytecode, names and constants, nested code objects (lambdas,
+    comprehensions, inner functions) by their own digest: the same source gives the same digest in
+    every process (a constant's repr would hold its memory address)."""
+    hasher = hashlib.sha256(code.co_code)
+    hasher.update(repr((code.co_names, code.co_varnames, code.co_freevars)).encode())
+    for constant in code.co_consts:
+        hasher.update(code_digest(constant).encode() if isinstance(constant, types.CodeType) else repr(constant).encode())
+    return hasher.hexdigest()
+
+
+def _is_users(kind: type) -> bool:
+    """A class of the user's (navplan's own code is named by `code_identity`, Python's by its version)."""
+    module = getattr(kind, "__module__", "") or ""
+    return not (module == "builtins" or module.startswith(("navplan.", "abc", "typing", "collections", "torch.", "numpy")))
+
+
+def class_code_digest(kind: type) -> str:
+    """SHA-256 of the code of every function a class and its bases (the user's, not navplan's)
+    define: an edited `plan()` is another policy."""
+    hasher = hashlib.sha256()
+    for klass in kind.__mro__:
+        if not _is_users(klass):
+            continue
+        for name, attribute in sorted(vars(klass).items()):
+            function = getattr(attribute, "__func__", attribute)
+            function = getattr(function, "fget", function)
+            if isinstance(function, types.FunctionType):
+                hasher.update(f"{klass.__qualname__}.{name}".encode() + code_digest(function.__code__).encode())
+    return hasher.hexdigest()
+
+
+def object_fingerprint(value: Any, depth: int = 0) -> Any:
+    """A JSON-able digest of an object's state: arrays, tensors and torch modules by the hash of
+    their bytes, functions by their code, defaults and closure, bound methods with their object,
+    objects with a `fingerprint()` by it, other objects by their class (its code where it is the
+    user's) and attributes, 4 levels deep. Global variables a function reads are not followed."""
+    if depth > 0 and callable(getattr(value, "fingerprint", None)) and not isinstance(value, type):
+        return value.fingerprint()
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, np.ndarray):
+        return {"array_sha256": array_digest(value)}
+    if callable(getattr(value, "state_dict", None)):  # a torch module (or anything with a state dict)
+        return {"class": _name(type(value)), "config": object_fingerprint(getattr(value, "config", None), depth + 1),
+                "weights_sha256": weights_digest(value.state_dict())}
+    if callable(getattr(value, "detach", None)) and callable(getattr(value, "numpy", None)):  # a tensor
+        return {"tensor_sha256": array_digest(value.detach().cpu().numpy())}
+    if isinstance(value, dict):
+        return {str(k): object_fingerprint(v, depth + 1) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, (list, tuple)):
+        return [object_fingerprint(v, depth + 1) for v in value]
+    if isinstance(value, (set, frozenset)):
+        return sorted(json.dumps(canonical(object_fingerprint(v, depth + 1))) for v in value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {"class": _name(type(value)), **{f.name: object_fingerprint(getattr(value, f.name), depth + 1) for f in dataclasses.fields(value)}}
+    if isinstance(value, functools.partial):
+        return {"partial": object_fingerprint(value.func, depth + 1), "args": object_fingerprint(value.args, depth + 1),
+                "keywords": object_fingerprint(value.keywords, depth + 1)}
+    if inspect.ismethod(value):
+        return {"method": object_fingerprint(value.__func__, depth + 1), "self": object_fingerprint(value.__self__, depth + 1)}
+    if isinstance(value, types.FunctionType):
+        closure = [cell.cell_contents for cell in value.__closure__ or ()]
+        return {"function": f"{value.__module__}.{value.__qualname__}", "code_sha256": code_digest(value.__code__),
+                "defaults": object_fingerprint(value.__defaults__, depth + 1), "kwdefaults": object_fingerprint(value.__kwdefaults__, depth + 1),
+                "closure": object_fingerprint(closure, depth + 1)}
+    if isinstance(value, type):
+        return {"class": _name(value), **({"code_sha256": class_code_digest(value)} if _is_users(value) else {})}
+    if depth < 4 and hasattr(value, "__dict__"):
+        return {**object_fingerprint(type(value), depth + 1), "state": object_fingerprint(vars(value), depth + 1)}
+    return _name(type(value))
+
+
+def _name(kind: type) -> str:
+    return f"{kind.__module__}.{kind.__qualname__}"
 
 
 def digest(value: Any) -> str:
@@ -67,10 +179,14 @@ def file_digest(path: str | Path | None) -> str | None:
     return hasher.hexdigest()
 
 
+SOURCE_FOLDERS = ("envs", "policies", "rl", "selection", "evaluation")
+
+
 @lru_cache(maxsize=1)
 def code_identity() -> dict:
-    """The package version and, where it runs from a git checkout, the commit (with `+dirty` when
-    tracked files differ from it); `None` for an installed wheel."""
+    """The package version and, where navplan runs from its own git checkout (an editable
+    install), the commit, with `+dirty.<digest of the uncommitted changes>` when its source differs
+    from the commit; None for an installed wheel (whatever repository it sits in)."""
     try:
         version = metadata.version("navplan")
     except metadata.PackageNotFoundError:
@@ -78,14 +194,26 @@ def code_identity() -> dict:
     return {"navplan": version, "commit": _git_commit(Path(__file__).resolve().parents[1])}
 
 
-def _git_commit(folder: Path) -> str | None:
+def _git_commit(root: Path) -> str | None:
+    """The commit of `root` if `root` is navplan's own checkout (its pyproject names navplan)."""
     try:
-        head = subprocess.run(["git", "-C", str(folder), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
-        if head.returncode != 0:
+        if 'name = "navplan"' not in (root / "pyproject.toml").read_text():
             return None
-        dirty = subprocess.run(["git", "-C", str(folder), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True,
-                               timeout=10).stdout.strip()
-        return head.stdout.strip() + ("+dirty" if dirty else "")
+
+        def git(*args: str) -> str:
+            return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10, check=True).stdout
+
+        if Path(git("rev-parse", "--show-toplevel").strip()).resolve() != root:
+            return None
+        head = git("rev-parse", "HEAD").strip()
+        changed = git("diff", "HEAD", "--binary", "--", "pyproject.toml", *SOURCE_FOLDERS)
+        untracked = git("ls-files", "--others", "--exclude-standard", "--", *SOURCE_FOLDERS).split()
+        if not changed and not untracked:
+            return head
+        hasher = hashlib.sha256(changed.encode())
+        for name in sorted(untracked):
+            hasher.update(name.encode() + (root / name).read_bytes())
+        return f"{head}+dirty.{hasher.hexdigest()[:12]}"
     except (OSError, subprocess.SubprocessError):
         return None
 
@@ -114,15 +242,16 @@ def _short(value: Any) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
-def check_fingerprint(recorded: dict | None, wanted: dict, where: str, finished: bool) -> None:
-    """Raise `FingerprintMismatch` unless the recorded work may be kept: the same inputs, and, for
-    unfinished work that this run would continue, the same code and execution too (a resumed run
-    ends bit-identical to an uninterrupted one)."""
+def check_fingerprint(recorded: dict | None, wanted: dict, where: str, finished: bool, same_code: bool | None = None) -> None:
+    """Raise `FingerprintMismatch` unless the recorded work may be kept: the same inputs, and, where
+    `same_code` (by default: for unfinished work that this run would continue), the same code and
+    execution too, so a resumed run ends bit-identical to an uninterrupted one and a derived output
+    of older code is not handed back as this code's."""
     if recorded is None:
         raise FingerprintMismatch(f"{where}: holds work without a fingerprint (made before fingerprints, or not by navplan); "
                                   "pass --overwrite (overwrite=True) to start over")
     problems = differences(recorded.get("inputs", {}), wanted["inputs"], "inputs.")
-    if not finished:
+    if (not finished) if same_code is None else same_code:
         problems += differences(recorded.get("code", {}), wanted["code"], "code.")
         problems += differences(recorded.get("execution", {}), wanted.get("execution", {}), "execution.")
     if problems:
@@ -152,6 +281,21 @@ def start_over_if_foreign(run, *args, **kwargs):
         return run(*args, **kwargs)
     except FingerprintMismatch:
         return run(*args, overwrite=True, **kwargs)
+
+
+def claim_parts(folder: str | Path, fingerprint: dict, overwrite: bool) -> None:
+    """Make `folder` the parts folder of this run: another run's parts are refused (or, with
+    `overwrite`, removed); the fingerprint is recorded for the next resume."""
+    import shutil
+
+    folder = Path(folder)
+    if folder.exists():
+        if overwrite:
+            shutil.rmtree(folder)
+        else:
+            check_fingerprint(read_fingerprint(folder), fingerprint, str(folder), finished=False)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_fingerprint(folder, fingerprint)
 
 
 @contextmanager

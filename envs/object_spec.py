@@ -31,6 +31,8 @@ def import_object(spec: str) -> Any:
         value: Any = importlib.import_module(module_name)
     except ModuleNotFoundError as error:
         raise ObjectSpecError(f"{spec!r}: cannot import module {module_name!r} ({error})") from None
+    except (ImportError, SyntaxError) as error:  # the module exists but does not import: say where
+        raise ObjectSpecError(f"{spec!r}: module {module_name!r} fails to import ({type(error).__name__}: {error})") from None
     for part in attribute.split("."):
         try:
             value = getattr(value, part)

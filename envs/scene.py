@@ -17,6 +17,7 @@ from typing import Optional
 import numpy as np
 
 from navplan.envs.constants import CATEGORIES
+from navplan.envs.fingerprint import feed_array
 
 EGO_FIELDS = ("x", "y", "heading", "vx", "vy", "ax", "ay")
 COMMANDS = ("left", "straight", "right", "unknown")
@@ -188,8 +189,7 @@ def scene_digest(scene: Scene) -> str:
 
 def _feed(hasher, value) -> None:
     if isinstance(value, np.ndarray):
-        hasher.update(f"array{value.dtype.str}{value.shape}".encode())
-        hasher.update(np.ascontiguousarray(value).tobytes())
+        feed_array(hasher, value)
     elif dataclasses.is_dataclass(value):
         hasher.update(type(value).__name__.encode())
         for f in dataclasses.fields(value):

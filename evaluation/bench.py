@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from navplan.envs.atomic import strict_json
 from navplan.envs.constants import CATEGORIES
 from navplan.envs.data.json_scene import JsonScene, json_scene_to_dict, write_json_scene
 from navplan.envs.data.synthetic import generate_scene
@@ -126,10 +127,10 @@ def main() -> int:
     print(json.dumps({"bench": "bench_scene", "path": str(BENCH_FILE), "sha256": digest}), flush=True)
     for version in ("v1", "v2"):
         for row in score_bench(version):
-            print(json.dumps(row), flush=True)
+            print(json.dumps(strict_json(row), allow_nan=False), flush=True)
     for rows in (single_env_rows, vector_env_rows, highway_rows, store_load_rows, plan_latency_rows):
         for row in rows():
-            print(json.dumps(row), flush=True)
+            print(json.dumps(strict_json(row), allow_nan=False), flush=True)
     return 0
 
 

@@ -35,15 +35,7 @@ from tqdm import tqdm
 
 from navplan.envs.atomic import atomic_path, strict_json, write_json
 from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import (
-    FingerprintMismatch,
-    check_fingerprint,
-    digest,
-    make_fingerprint,
-    output_lock,
-    read_fingerprint,
-    write_fingerprint,
-)
+from navplan.envs.fingerprint import FingerprintMismatch, check_fingerprint, claim_parts, digest, make_fingerprint, output_lock
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, SceneEntry
@@ -64,24 +56,17 @@ FINGERPRINT_KEY = b"navplan_fingerprint"
 @dataclass(frozen=True)
 class Job:
     """What a worker needs to rebuild the run: the policy and the scenes as specs (strings) or
-    pickled objects, the observation and the batch size."""
+    pickled objects, the observation and the batch size. Sent once per worker, not per chunk."""
 
     policy: tuple[str, Any]  # ("spec", text) or ("pickle", bytes)
     policy_kwargs: str  # JSON
     scenes: tuple[str, Any]
     observation: ObservationConfig
     batch_size: int
+    key: str  # the run's fingerprint digest: a worker builds each job once
 
 
-_BUILT: dict[str, Any] = {}  # per worker: each policy and scene cache built once
-
-
-def _built(key: str, build):
-    if key not in _BUILT:
-        if len(_BUILT) > 8:
-            _BUILT.clear()
-        _BUILT[key] = build()
-    return _BUILT[key]
+_WORKER: dict[str, Any] = {}  # in a worker process: the job's policy and scene cache, built once
 
 
 def _ref(value: Any, what: str) -> tuple[str, Any]:
@@ -94,57 +79,79 @@ def _ref(value: Any, what: str) -> tuple[str, Any]:
                          "pass it as a 'package.module:Name' spec, or run with one worker") from None
 
 
-def _job_policy(job: Job) -> Policy:
-    kind, value = job.policy
-    key = "policy:" + (value if kind == "spec" else digest(value.hex())) + job.policy_kwargs
-    return _built(key, lambda: resolve_policy(value if kind == "spec" else pickle.loads(value), json.loads(job.policy_kwargs)))
+def _unref(ref: tuple[str, Any]) -> Any:
+    kind, value = ref
+    return value if kind == "spec" else pickle.loads(value)
 
 
-def _job_scenes(job: Job) -> SceneCache:
-    kind, value = job.scenes
-    key = "scenes:" + (value if kind == "spec" else digest(value.hex())) + repr(job.observation)
-    return _built(key, lambda: SceneCache(open_source(value if kind == "spec" else pickle.loads(value)), job.observation, size=4096))
+def install_job(job: Job) -> None:
+    """A worker's initializer: build the job's policy and scene cache once for all its chunks."""
+    _WORKER["policy"] = resolve_policy(_unref(job.policy), json.loads(job.policy_kwargs))
+    _WORKER["scenes"] = SceneCache(open_source(_unref(job.scenes)), job.observation, size=4096)
+    _WORKER["batch_size"] = job.batch_size
+    _WORKER["key"] = job.key
 
 
-def run_chunk(job: Job, indices: list[int], part: str, fingerprint_digest: str) -> int:
-    """Score one chunk of scenes into a parquet part (and its latency sidecar), atomically."""
-    return write_part(_job_policy(job), _job_scenes(job), indices, Path(part), fingerprint_digest, job.batch_size)
+def run_chunk(indices: list[int], part: str, fingerprint_digest: str, job: Optional[Job] = None) -> int:
+    """Score one chunk of scenes into a parquet part (and its latency sidecar), atomically, with
+    the worker's installed job (`job` installs it first where no initializer ran: a Ray task)."""
+    if job is not None and _WORKER.get("key") != job.key:
+        install_job(job)
+    return write_part(_WORKER["policy"], _WORKER["scenes"], indices, Path(part), fingerprint_digest, _WORKER["batch_size"])
 
 
 def write_part(policy: Policy, cache: SceneCache, indices: list[int], part: Path, fingerprint_digest: str, batch_size: int) -> int:
     tokens = cache.token_index
-    entries = [cache.get(i) for i in indices]
-    plans, errors, latency = _plans(policy, entries, batch_size)
+    entries, failed = _entries(cache, indices)
+    built = [j for j, entry in enumerate(entries) if entry is not None]
+    plans, errors, latency, batches = [None] * len(indices), list(failed), [float("nan")] * len(indices), [0] * len(indices)
+    for j, plan, error, ms, size in zip(built, *_plans(policy, [entries[j] for j in built], batch_size)):
+        plans[j], errors[j], latency[j], batches[j] = plan, error, ms, size
     previous = {}  # EC: the plan the policy makes on the previous frame, where the source holds it
-    wanted = [j for j, e in enumerate(entries) if errors[j] is None and e.cache.scene.previous_ego is not None
-              and e.cache.scene.previous_token in tokens]
-    if wanted:
-        before = [cache.get(tokens[entries[j].cache.scene.previous_token]) for j in wanted]
-        before_plans, before_errors, _ = _plans(policy, before, batch_size)
-        for j, plan, error in zip(wanted, before_plans, before_errors):
-            previous[j] = plan if error is None else error
-    rows = [_row(entry, plans[j], errors[j], previous.get(j)) for j, entry in enumerate(entries)]
+    wanted = [j for j in built if errors[j] is None and entries[j].cache.scene.previous_ego is not None
+              and entries[j].cache.scene.previous_token in tokens]
+    before, before_failed = _entries(cache, [tokens[entries[j].cache.scene.previous_token] for j in wanted])
+    for j, entry, error in zip(wanted, before, before_failed):
+        previous[j] = error
+    have = [j for j, entry in zip(wanted, before) if entry is not None]
+    for j, plan, error, _, _ in zip(have, *_plans(policy, [e for e in before if e is not None], batch_size)):
+        previous[j] = plan if error is None else error
+    rows = [_row(cache, index, entries[j], plans[j], errors[j], previous.get(j)) for j, index in enumerate(indices)]
     metadata = {FINGERPRINT_KEY: fingerprint_digest.encode()}
     with atomic_path(part, suffix=".parquet") as tmp:
         pq.write_table(pa.Table.from_pylist(rows, schema=_schema().with_metadata(metadata)), tmp)
-    sidecar = pa.table({"token": [r["token"] for r in rows], "latency_ms": latency, "batch_size": [min(batch_size, len(rows))] * len(rows)})
+    sidecar = pa.table({"token": [r["token"] for r in rows], "latency_ms": latency, "batch_size": batches})
     with atomic_path(_latency_path(part), suffix=".parquet") as tmp:
         pq.write_table(sidecar.replace_schema_metadata(metadata), tmp)
     return len(indices)
 
 
-def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tuple[list, list, list[float]]:
+def _entries(cache: SceneCache, indices: Sequence[int]) -> tuple[list, list]:
+    """Each scene's cache entry (None where the scene could not be built) and the error (None where it could)."""
+    entries, errors = [], []
+    for index in indices:
+        try:
+            entries.append(cache.get(index))
+            errors.append(None)
+        except Exception as error:  # a scene that cannot be built is an invalid row, not the end of the run
+            entries.append(None)
+            errors.append(error)
+    return entries, errors
+
+
+def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tuple[list, list, list[float], list[int]]:
     """Plans [8, 3] per entry (None where planning failed), the error per entry (None where it did
-    not), and each entry's share of its batch's wall time (ms)."""
-    plans, errors, latency = [], [], []
+    not), each entry's share of its batch's wall time (ms) and the size of the batch it was planned in."""
+    plans, errors, latency, sizes = [], [], [], []
     for start in range(0, len(entries), batch_size):
         batch = entries[start:start + batch_size]
         began = time.perf_counter()
         try:
             out = list(_plan(policy, batch))
             failed = [None] * len(batch)
+            size = len(batch)
         except Exception:  # one bad scene must not sink the batch: plan them one by one
-            out, failed = [], []
+            out, failed, size = [], [], 1
             for entry in batch:
                 try:
                     out.append(_plan(policy, [entry])[0])
@@ -156,7 +163,8 @@ def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tu
         plans += out
         errors += failed
         latency += [share if e is None else float("nan") for e in failed]
-    return plans, errors, latency
+        sizes += [size] * len(batch)
+    return plans, errors, latency, sizes
 
 
 def _plan(policy: Policy, batch: Sequence[SceneEntry]) -> np.ndarray:
@@ -165,9 +173,12 @@ def _plan(policy: Policy, batch: Sequence[SceneEntry]) -> np.ndarray:
     return check_plans_shape(policy.plan(obs, scenes), len(batch), policy.name)
 
 
-def _row(entry: SceneEntry, plan: Optional[np.ndarray], error: Optional[Exception], previous) -> dict:
-    scene = entry.cache.scene
-    row = {"token": scene.token, "log_name": scene.log_name, "tags": ",".join(scene.tags), "valid": True, "error": ""}
+def _row(cache: SceneCache, index: int, entry: Optional[SceneEntry], plan: Optional[np.ndarray], error: Optional[Exception], previous) -> dict:
+    if entry is None:
+        row = {"token": cache.source.token(index), "log_name": "", "tags": "", "valid": True, "error": ""}
+    else:
+        scene = entry.cache.scene
+        row = {"token": scene.token, "log_name": scene.log_name, "tags": ",".join(scene.tags), "valid": True, "error": ""}
     try:
         if error is not None:
             raise error
@@ -217,15 +228,18 @@ def recorded_fingerprint(path: str | Path) -> Optional[dict]:
 def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1, ray_address: Optional[str] = None,
              limit: Optional[int] = None, progress: bool = True, batch_size: int = BATCH_SIZE, policy_kwargs: Optional[dict] = None,
              overwrite: bool = False) -> pa.Table:
-    """Evaluate a policy on a scene source; returns the results table joined with latency. Resumes
-    from `<out>.parts/` if a run of the same fingerprint was interrupted; returns the finished file
-    if it already holds this run."""
+    """Evaluate a policy on a scene source into `out` (.parquet; the tables `write_tables` writes go
+    beside it); returns the results table joined with latency. Resumes from `<out>.parts/` if a run
+    of the same fingerprint was interrupted; returns the finished file if it already holds this run
+    (made by this code)."""
     for name, value in (("workers", workers), ("batch_size", batch_size)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
         raise ValueError(f"limit must be a positive integer or None, got {limit!r}")
     out = Path(out)
+    if out.suffix != ".parquet":
+        raise ValueError(f"out must be a .parquet path (its tables and latency sidecar go beside it), got {str(out)!r}")
     with output_lock(out):
         source = open_source(scenes)
         built = resolve_policy(policy, policy_kwargs)
@@ -233,19 +247,16 @@ def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1,
         fingerprint = make_fingerprint(policy=built.fingerprint(), scenes=source_fingerprint(source), limit=limit, batch_size=batch_size,
                                        observation=dataclasses.asdict(observation), scorer=SCORER_VERSION, columns=COLUMNS)
         if out.exists() and not overwrite:
-            check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True)
-            return _with_latency(pq.read_table(out), out)
+            check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True, same_code=True)
+            table = _with_latency(pq.read_table(out), out)
+            write_tables(table, out)
+            return table
         parts_dir = out.with_name(out.name + ".parts")
-        if parts_dir.exists():
-            if overwrite:
-                shutil.rmtree(parts_dir)
-            else:
-                check_fingerprint(read_fingerprint(parts_dir), fingerprint, str(parts_dir), finished=False)
-        parts_dir.mkdir(parents=True, exist_ok=True)
-        write_fingerprint(parts_dir, fingerprint)
+        claim_parts(parts_dir, fingerprint, overwrite)
         key = digest(fingerprint)
         count = len(source) if limit is None else min(limit, len(source))
-        chunks = [list(range(i, min(i + CHUNK, count))) for i in range(0, count, CHUNK)]
+        size = max(CHUNK, batch_size)  # a chunk holds at least one whole batch
+        chunks = [list(range(i, min(i + size, count))) for i in range(0, count, size)]
         parts = [parts_dir / f"part-{k:05d}.parquet" for k in range(len(chunks))]
         todo = [k for k, p in enumerate(parts) if not _part_ok(p, len(chunks[k]), key)]
         with tqdm(total=count, initial=count - sum(len(chunks[k]) for k in todo), desc=f"evaluate {policy_label(policy)}", disable=not progress) as bar:
@@ -254,18 +265,13 @@ def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1,
                 for k in todo:
                     bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size))
             else:
-                job = Job(_ref(policy, "policy"), json.dumps(policy_kwargs or {}), _ref(scenes, "scene source"), observation, batch_size)
-                args = [(job, chunks[k], str(parts[k]), key) for k in todo]
+                job = Job(_ref(policy, "policy"), json.dumps(policy_kwargs or {}), _ref(scenes, "scene source"), observation, batch_size, key)
                 if ray_address is not None:
-                    import ray
-
-                    ray.init(address=ray_address, ignore_reinit_error=True, log_to_driver=False)
-                    remote = ray.remote(run_chunk)
-                    for done in ray.get([remote.remote(*a) for a in args]):
+                    for done in _on_ray(ray_address, job, [(chunks[k], str(parts[k]), key) for k in todo]):
                         bar.update(done)
                 else:
-                    with process_pool(min(workers, len(todo))) as pool:
-                        for done in pool.map(run_chunk, *zip(*args)):
+                    with process_pool(min(workers, len(todo)), install_job, (job,)) as pool:
+                        for done in pool.map(run_chunk, [chunks[k] for k in todo], [str(parts[k]) for k in todo], [key] * len(todo)):
                             bar.update(done)
         metadata = {FINGERPRINT_KEY: json.dumps(fingerprint).encode()}
         results = pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
@@ -276,7 +282,21 @@ def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1,
             with atomic_path(_latency_path(out), suffix=".parquet") as tmp:
                 pq.write_table(latency.replace_schema_metadata(metadata), tmp)
         shutil.rmtree(parts_dir)
-        return _with_latency(pq.read_table(out), out)
+        table = _with_latency(pq.read_table(out), out)
+        write_tables(table, out)
+        return table
+
+
+def _on_ray(address: str, job: Job, chunks: list[tuple]):
+    """Done counts of the chunks run as Ray tasks; the job is put in the object store once."""
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--ray needs ray: pip install 'navplan[ray]'") from None
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    job_ref = ray.put(job)
+    remote = ray.remote(run_chunk)
+    yield from ray.get([remote.remote(*chunk, job_ref) for chunk in chunks])
 
 
 def _with_latency(results: pa.Table, out: Path) -> pa.Table:

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from navplan.envs.data.sources import SceneSource, open_source, source_fingerprint
 from navplan.envs.data.store import StoreError, load_store_entries, store_metadata, write_store
-from navplan.envs.fingerprint import check_fingerprint, digest, make_fingerprint, output_lock, read_fingerprint, write_fingerprint
+from navplan.envs.fingerprint import check_fingerprint, claim_parts, digest, make_fingerprint, output_lock
 from navplan.envs.processes import process_pool
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
@@ -29,46 +29,48 @@ from navplan.envs.scoring.scorer import SCORER_VERSION
 CHUNK = 50
 
 
+VERSIONS = ("v1", "v2")
+
+
 @lru_cache(maxsize=2)
 def _source(spec: str, limit: int | None) -> SceneSource:
     return open_source(spec, limit)
 
 
-def scoring_caches(scene: Scene) -> dict:
+def scoring_caches(scene: Scene, versions: tuple[str, ...] = VERSIONS) -> dict:
     cache = ScoringCache(scene)
-    return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in ("v1", "v2")}
+    return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in versions}
 
 
-def _build_part(spec: str, limit: int | None, indices: list[int], path: str, fingerprint_digest: str) -> int:
+def _build_part(spec: str, limit: int | None, indices: list[int], path: str, fingerprint_digest: str, versions: tuple[str, ...] = VERSIONS) -> int:
     source = _source(spec, limit)
     scenes = [source.scene(i) for i in indices]
-    write_store(scenes, path, metadata={"indices": indices, "fingerprint": fingerprint_digest}, caches=[scoring_caches(s) for s in scenes])
+    write_store(scenes, path, metadata={"indices": indices, "fingerprint": fingerprint_digest}, caches=[scoring_caches(s, versions) for s in scenes])
     return len(indices)
 
 
 def build_store(spec: str, out: str | Path, limit: int | None = None, workers: int | None = None, progress: bool = True,
-                overwrite: bool = False) -> Path:
+                overwrite: bool = False, versions: tuple[str, ...] = VERSIONS) -> Path:
+    """`versions`: whose PDM-Closed each scene's stored cache holds (one a store's readers never
+    score is computed when a scene is first scored instead)."""
     out = Path(out)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if not versions or set(versions) - set(VERSIONS):
+        raise ValueError(f"versions must be a non-empty subset of {VERSIONS}, got {versions!r}")
+    versions = tuple(v for v in VERSIONS if v in versions)
     with output_lock(out):
         source = _source(str(spec), limit)
-        fingerprint = make_fingerprint(scenes=source_fingerprint(source), limit=limit, scorer=SCORER_VERSION)
+        fingerprint = make_fingerprint(scenes=source_fingerprint(source), limit=limit, scorer=SCORER_VERSION, cached_versions=list(versions))
         if out.exists() and not overwrite:
             try:
                 recorded = store_metadata(out).get("fingerprint")
             except StoreError:
                 recorded = None
-            check_fingerprint(recorded, fingerprint, str(out), finished=True)
+            check_fingerprint(recorded, fingerprint, str(out), finished=True, same_code=True)
             return out
         parts_dir = out.with_name(out.name + ".parts")
-        if parts_dir.exists():
-            if overwrite:
-                shutil.rmtree(parts_dir)
-            else:
-                check_fingerprint(read_fingerprint(parts_dir), fingerprint, str(parts_dir), finished=False)
-        parts_dir.mkdir(parents=True, exist_ok=True)
-        write_fingerprint(parts_dir, fingerprint)
+        claim_parts(parts_dir, fingerprint, overwrite)
         key = digest(fingerprint)
         chunks = [list(range(i, min(i + CHUNK, len(source)))) for i in range(0, len(source), CHUNK)]
         paths = [parts_dir / f"part-{k:05d}.npz" for k in range(len(chunks))]
@@ -77,10 +79,10 @@ def build_store(spec: str, out: str | Path, limit: int | None = None, workers: i
         with tqdm(total=len(source), initial=len(source) - sum(len(chunks[k]) for k in todo), desc=f"store {source.name}", disable=not progress) as bar:
             if workers == 1:
                 for k in todo:
-                    bar.update(_build_part(str(spec), limit, chunks[k], str(paths[k]), key))
+                    bar.update(_build_part(str(spec), limit, chunks[k], str(paths[k]), key, versions))
             else:
                 with process_pool(workers) as pool:
-                    futures = [pool.submit(_build_part, str(spec), limit, chunks[k], str(paths[k]), key) for k in todo]
+                    futures = [pool.submit(_build_part, str(spec), limit, chunks[k], str(paths[k]), key, versions) for k in todo]
                     for future in futures:
                         bar.update(future.result())
         scenes, caches = [], []

@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from navplan.envs.atomic import strict_json
+from navplan.envs.data.sources import source_kind
+from navplan.envs.object_spec import SpecError
 
 
 def check_data(path: str | Path, map_root: Optional[str] = None) -> dict:
@@ -22,19 +24,17 @@ def check_data(path: str | Path, map_root: Optional[str] = None) -> dict:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
-    if path.suffix == ".npz":
-        kind, items, maps = "store", [_store(path)], {}
-    elif path.is_dir() and (next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)):
-        kind, items, maps = "av2", _av2(path), {}
-    elif path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
-        kind = "navsim"
-        items, maps = _navsim(path, map_root)
-    elif path.suffix == ".json" or (path.is_dir() and next(path.glob("*.json"), None)):
-        kind, items, maps = "json", _json_scenes(path), {}
-    else:
-        return _report(path, "unknown", [{"name": str(path), "kind": "unknown", "scenes": 0,
-                                           "error": "no NAVSIM log pickles, AV2 logs, scene JSON files or .npz store found"}], {})
-    return _report(path, kind, items, maps)
+    try:
+        kind = source_kind(path)  # the reader `open_source` would use
+    except SpecError as error:
+        return _report(path, "unknown", [{"name": str(path), "kind": "unknown", "scenes": 0, "error": str(error)}], {})
+    if kind == "store":
+        return _report(path, kind, [_store(path)], {})
+    if kind == "av2":
+        return _report(path, kind, _av2(path), {})
+    if kind == "navsim":
+        return _report(path, kind, *_navsim(path, map_root))
+    return _report(path, kind, _json_scenes(path), {})
 
 
 def _report(path: Path, kind: str, items: list[dict], maps: dict) -> dict:
@@ -112,9 +112,10 @@ def _navsim(root: Path, map_root: Optional[str]) -> tuple[list[dict], dict]:
     version = os.environ.get("NUPLAN_MAP_VERSION", MAP_VERSION)
     found, missing = set(), {}
     items = []
-    paths = [root] if root.is_file() else sorted(root.rglob("*.pkl"))
-    if not paths:
-        paths = log_paths(root)
+    try:
+        paths = log_paths(root)  # the logs `open_source` reads, no more
+    except ValueError as error:
+        return [{"name": str(root), "kind": "navsim_log", "scenes": 0, "error": str(error)}], {}
     for path in paths:
         item = {"name": path.name, "kind": "navsim_log"}
 

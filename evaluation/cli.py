@@ -31,13 +31,9 @@ def positive_int(text: str) -> int:
 
 
 def json_object(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r} ({error})") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
-    return value
+    from navplan.rl.config_cli import parse_json
+
+    return parse_json(text, dict, "a JSON object")
 
 
 def print_json(value) -> None:
@@ -85,11 +81,11 @@ def _benchmark_arguments(p):
 
 
 def _benchmark(args) -> int:
-    from navplan.evaluation.benchmark import evaluate, markdown_summary, write_tables
+    from navplan.evaluation.benchmark import evaluate, markdown_summary, summary
 
     table = evaluate(args.policy, args.scenes, args.out, args.workers, args.ray, args.limit, batch_size=args.batch_size,
                      policy_kwargs=args.policy_kwargs, overwrite=args.overwrite)
-    result = write_tables(table, args.out)
+    result = summary(table)
     stem = os.path.splitext(args.out)[0]
     print(markdown_summary(result, "v1"))
     print(f"{table.num_rows} scenes, {result['invalid']} invalid; tables in {stem}.md, {stem}.csv and {stem}.json")
@@ -243,6 +239,7 @@ def _train_rl(args) -> int:
 def _demo_arguments(p):
     p.add_argument("--out", default="results", help="output folder (summary.json, report.md, plots)")
     p.add_argument("--quick", action="store_true", help="the same pipeline at tiny sizes (a few minutes; part of make test)")
+    p.add_argument("--rl", action="store_true", help="also RL-refine both branches at the size make bench-rl measures (~12 more minutes)")
     p.add_argument("--publish", action="store_true", help="then copy summary.json and two plots to docs/demo/ and rewrite the README table")
     p.add_argument("--baselines", action="store_true", help="only the rule-based baselines, a table per tag (--split, --limit)")
     p.add_argument("--split", default="synthetic-test", help="with --baselines: scene split to evaluate")
@@ -256,7 +253,7 @@ def _demo(args) -> int:
         return run_demo(args.split, args.limit, args.out)
     from navplan.evaluation.pipeline import markdown_report, publish, run_pipeline
 
-    print(markdown_report(run_pipeline(args.out, quick=args.quick)))
+    print(markdown_report(run_pipeline(args.out, quick=args.quick, rl=args.rl)))
     if args.publish:
         publish(args.out)
     return 0
@@ -297,6 +294,22 @@ def _select(args) -> int:
     for row in result["rows"]:
         print(f"{row['method']:>24}  PDMS {100 * row['PDMS']:.1f} +- {100 * row['spread']:.1f}")
     print_json(result["checks"])
+    return 0
+
+
+def _intervention_arguments(p):
+    p.add_argument("fast", help="saved fast planner folder")
+    p.add_argument("slow", help="saved slow planner folder")
+    p.add_argument("--out", default="results/intervention")
+    p.add_argument("--il-steps", type=positive_int, default=200, help="IL steps of each of the four heads")
+    p.add_argument("--workers", type=positive_int, default=2)
+
+
+def _intervention(args) -> int:
+    from navplan.evaluation.intervention import run_intervention
+
+    for row in run_intervention(args.fast, args.slow, args.out, il_steps=args.il_steps, workers=args.workers)["rows"]:
+        print_json(row)
     return 0
 
 
@@ -391,6 +404,8 @@ COMMANDS: dict[str, Command] = {
     "behaviour": Command("RQ2 over seeds: per-scene advantage, decisive wins by family, behaviour statistics", _behaviour_arguments, _behaviour),
     "select": Command("the RQ3 selection table (branches, Best-of-n, oracles, HybridDrive, DualDrive) over seeds", _select_arguments, _select),
     "gates": Command("the gating table: SAE-energy rules and learned gates against the oracle", _gates_arguments, _gates),
+    "intervention": Command("the intervention study: IL heads on SAE latents of both branches (shared / + unique)", _intervention_arguments,
+                            _intervention),
     "controls": Command("oracle Best-of-2 for every pair of planners, within vs across backbone families", _controls_arguments, _controls),
     "speed-scale": Command("PDMS of saved planners' plans driven slower or faster: how much caution buys", _speed_scale_arguments, _speed_scale),
     "bench": Command("print the speed benchmarks as JSON lines", lambda p: None, _bench),
@@ -402,10 +417,21 @@ INPUT_ERRORS = (ValueError, KeyError, TypeError, OSError, OutputLocked)
 """Bad files, scenes or outputs held by another run, each raised with a message that names it: exit 1."""
 
 
+class _Version(argparse.Action):
+    """`--version`: the package version and commit, looked up only when asked for."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help="show the version and commit, then exit"):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        identity = code_identity()
+        print(f"navplan {identity['navplan']} (commit {identity['commit'] or 'unknown'})")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
-    identity = code_identity()
     parser = argparse.ArgumentParser(prog="navplan", description="NAVSIM-faithful scoring, scenes and planners.")
-    parser.add_argument("--version", action="version", version=f"navplan {identity['navplan']} (commit {identity['commit'] or 'unknown'})")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True)
     for name, command in COMMANDS.items():
         command.arguments(sub.add_parser(name, help=command.help, description=command.help))

@@ -6,14 +6,13 @@ velocity and PDM-Closed, per scenario tag and overall, and writes them to result
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from navplan.envs.atomic import atomic_path
+from navplan.envs.atomic import atomic_path, write_json
 from navplan.envs.data.synthetic import TAGS, generate_scene, split_size
 from navplan.envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
 from navplan.envs.scoring.cache import ScoringCache
@@ -61,11 +60,6 @@ def markdown_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-
-
 def run_demo(split: str, limit: int | None, out: str) -> int:
     start = time.time()
     rows = evaluate_baselines(split, limit)
@@ -73,8 +67,9 @@ def run_demo(split: str, limit: int | None, out: str) -> int:
     table = markdown_table(summary)
     cv = [r for r in rows if r["policy"] == "constant_velocity"]
     cv_fail = float(np.mean([(r["NC"] < 1) or (r["DAC"] < 1) for r in cv]))
-    _atomic_write(Path(out) / "baselines.md", table + "\n")
-    _atomic_write(Path(out) / "baselines.json", json.dumps({"split": split, "summary": summary, "cv_fails_nc_or_dac": cv_fail, "wall_s": time.time() - start}, indent=1))
+    with atomic_path(Path(out) / "baselines.md") as tmp:
+        tmp.write_text(table + "\n")
+    write_json(Path(out) / "baselines.json", {"split": split, "summary": summary, "cv_fails_nc_or_dac": cv_fail, "wall_s": time.time() - start})
     print(f"\nPDMS sub-scores (%, NAVSIM v1.1) on {split}, {len(cv)} scenes\n")
     print(table)
     print(f"\nconstant velocity fails NC or DAC on {100 * cv_fail:.1f} % of scenes; wall {time.time() - start:.1f} s")

@@ -66,7 +66,8 @@ def highway_rows(count: int = 200) -> list[dict]:
                 env.reset()
                 plans[env.scene.token] = constant_velocity_plan(env.scene).astype(np.float32)
                 env.step(plans[env.scene.token])
-            first_pass = count / (time.perf_counter() - first)
+            first_seconds = time.perf_counter() - first
+            first_pass = count / first_seconds
         finally:
             if previous is None:
                 os.environ.pop("NAVPLAN_CACHE_DIR", None)
@@ -78,7 +79,8 @@ def highway_rows(count: int = 200) -> list[dict]:
         env.step(plans[env.scene.token])
         return 1
 
-    return [{"bench": "env", "env": "HighwayPlan-v0", "scenes": count, "steps_per_s": round(_steps_per_s(episode), 1),
+    return [{"bench": "highway_cache", "scenes": count, "build_s": round(first_seconds, 1), "workers": 1},  # made on demand, in the first pass
+            {"bench": "env", "env": "HighwayPlan-v0", "scenes": count, "steps_per_s": round(_steps_per_s(episode), 1),
              "first_pass_steps_per_s": round(first_pass, 1)}, highway_env_row()]
 
 

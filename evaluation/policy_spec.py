@@ -31,7 +31,7 @@ def resolve_policy(spec: PolicySpec, kwargs: Optional[dict] = None) -> Policy:
     if isinstance(spec, type):
         return _from_object(spec, kwargs, spec.__name__)
     if not isinstance(spec, (str, Path)):
-        raise TypeError(f"policy must be a Policy, a callable, a name, a folder or 'package.module:Name', got {type(spec).__name__}")
+        raise SpecError(f"policy must be a Policy, a callable, a name, a folder or 'package.module:Name', got {type(spec).__name__}")
     text = str(spec)
     from navplan.policies.rule_based import RULE_BASED
 
@@ -68,16 +68,16 @@ def _from_object(value: Any, kwargs: dict, where: str) -> Policy:
         try:
             built = value(**kwargs)
         except TypeError as error:
-            raise TypeError(f"policy {where!r} could not be built with kwargs {kwargs}: {error}") from None
+            raise SpecError(f"policy {where!r} could not be built with kwargs {kwargs}: {error}") from None
         if isinstance(built, Policy):
             return built
         if callable(built):
             return CallablePolicy(built, name=where)
-        raise TypeError(f"policy {where!r} built a {type(built).__name__}, not a Policy or a callable obs_batch -> plans")
+        raise SpecError(f"policy {where!r} built a {type(built).__name__}, not a Policy or a callable obs_batch -> plans")
     if callable(value):
         _no_kwargs(kwargs, f"{where} (a plan function)")
         return CallablePolicy(value, name=where)
-    raise TypeError(f"policy {where!r} is a {type(value).__name__}: expected a Policy class or object, a factory or a callable")
+    raise SpecError(f"policy {where!r} is a {type(value).__name__}: expected a Policy class or object, a factory or a callable")
 
 
 def _is_factory(function: Callable) -> bool:
@@ -91,7 +91,7 @@ def _is_factory(function: Callable) -> bool:
 
 def _no_kwargs(kwargs: dict, what: str) -> None:
     if kwargs:
-        raise ValueError(f"policy kwargs {sorted(kwargs)} given for {what}, which takes none")
+        raise SpecError(f"policy kwargs {sorted(kwargs)} given for {what}, which takes none")
 
 
 def _composed(text: str) -> Policy:

@@ -10,6 +10,7 @@ from typing import Iterable
 
 import numpy as np
 
+from navplan.envs.atomic import strict_json
 from navplan.envs.data.json_scene import JsonScene, load_json_scene
 from navplan.envs.scene import SceneError
 from navplan.envs.scoring.cache import ScoringCache
@@ -54,8 +55,12 @@ def run(paths: list[str], version: str, as_json: bool) -> int:
             failed += 1
             print(f"error: {error}", file=sys.stderr)
             continue
+        except Exception as error:  # an unreadable path or geometry the checks let through: this file fails, the rest are scored
+            failed += 1
+            print(f"error: {path}: {type(error).__name__}: {error}", file=sys.stderr)
+            continue
         if as_json:
-            print(json.dumps(result))
+            print(json.dumps(strict_json(result), allow_nan=False))
         else:
             _print_table(Path(path).name, result, versions)
     return 1 if failed else 0

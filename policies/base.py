@@ -11,16 +11,13 @@ their hash), so a benchmark never resumes another policy's results.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import inspect
-import math
 from abc import ABC, abstractmethod
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
 from navplan.envs.constants import PLAN_POSES
+from navplan.envs.fingerprint import object_fingerprint
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.scene import Scene
 
@@ -34,9 +31,10 @@ class Policy(ABC):
     """The observation the policy reads; None: the env's default (`ObservationConfig()`)."""
 
     def fingerprint(self) -> dict:
-        """What this policy is: its class and a digest of its state (override for a cheaper or
-        steadier one, e.g. the hash of saved weights)."""
-        return {"class": qualified_name(type(self)), "state": state_fingerprint(vars(self))}
+        """What this policy is: its class (with its code, where it is the user's) and a digest of its
+        attributes (`envs.fingerprint.object_fingerprint`). Override it for a steadier one where
+        the attributes hold run-time state (counters, caches) or random draws."""
+        return {**object_fingerprint(type(self)), "state": object_fingerprint(vars(self), depth=1)}
 
     @abstractmethod
     def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
@@ -65,7 +63,7 @@ class CallablePolicy(Policy):
 
     def __init__(self, function: Callable[[ObsBatch], Any], name: Optional[str] = None):
         if not callable(function):
-            raise TypeError(f"a policy must be a Policy or a callable obs_batch -> plans [B, 8, 3], got {type(function).__name__}")
+            raise ValueError(f"a policy must be a Policy or a callable obs_batch -> plans [B, 8, 3], got {type(function).__name__}")
         self.function = function
         self.name = name or getattr(function, "__name__", type(function).__name__)
 
@@ -73,7 +71,7 @@ class CallablePolicy(Policy):
         return check_plans_shape(self.function(obs_batch), batch_size(obs_batch), self.name)
 
     def fingerprint(self) -> dict:
-        return {"callable": state_fingerprint(self.function)}
+        return {"callable": object_fingerprint(self.function)}
 
 
 def shared_observation_config(parts: Sequence[Any]) -> Optional[ObservationConfig]:
@@ -87,49 +85,6 @@ def shared_observation_config(parts: Sequence[Any]) -> Optional[ObservationConfi
 
 def qualified_name(kind: type) -> str:
     return f"{kind.__module__}.{kind.__qualname__}"
-
-
-def state_fingerprint(value: Any, depth: int = 0) -> Any:
-    """A JSON-able digest of an object's state: arrays and torch modules by the hash of their
-    bytes, functions by their code, policies by their own `fingerprint()`, other objects by their
-    class and attributes (4 levels deep)."""
-    if isinstance(value, Policy) and depth > 0:
-        return value.fingerprint()
-    if value is None or isinstance(value, (bool, int, str)):
-        return value
-    if isinstance(value, float):
-        return value if math.isfinite(value) else repr(value)
-    if isinstance(value, np.ndarray):
-        return {"array": f"{value.dtype.str}{value.shape}", "sha256": hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest()}
-    if callable(getattr(value, "state_dict", None)):  # a torch module (or anything with a state dict)
-        return {"class": qualified_name(type(value)), "config": state_fingerprint(getattr(value, "config", None), depth + 1),
-                "weights_sha256": weights_digest(value.state_dict())}
-    if isinstance(value, dict):
-        return {str(k): state_fingerprint(v, depth + 1) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
-    if isinstance(value, (list, tuple)):
-        return [state_fingerprint(v, depth + 1) for v in value]
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {"class": qualified_name(type(value)), **{f.name: state_fingerprint(getattr(value, f.name), depth + 1) for f in dataclasses.fields(value)}}
-    if inspect.isfunction(value) or inspect.ismethod(value):
-        function = value.__func__ if inspect.ismethod(value) else value
-        code = function.__code__
-        return {"function": f"{function.__module__}.{function.__qualname__}",
-                "code_sha256": hashlib.sha256(code.co_code + repr(code.co_consts).encode()).hexdigest()}
-    if isinstance(value, type):
-        return qualified_name(value)
-    if depth < 4 and hasattr(value, "__dict__"):
-        return {"class": qualified_name(type(value)), "state": state_fingerprint(vars(value), depth + 1)}
-    return qualified_name(type(value))
-
-
-def weights_digest(state: dict) -> str:
-    """SHA-256 over a state dict's tensors (name, dtype, shape, bytes), in name order."""
-    hasher = hashlib.sha256()
-    for key in sorted(state):
-        tensor = state[key].detach().cpu().contiguous()
-        hasher.update(f"{key}{tensor.dtype}{tuple(tensor.shape)}".encode())
-        hasher.update(tensor.numpy().tobytes())
-    return hasher.hexdigest()
 
 
 def batch_size(obs_batch: ObsBatch) -> int:

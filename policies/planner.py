@@ -24,7 +24,8 @@ from navplan.envs.atomic import atomic_path, write_json
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.scene import Scene
 from navplan.policies.backbones import make_backbone
-from navplan.policies.base import ObsBatch, Policy, batch_size, qualified_name, weights_digest
+from navplan.envs.fingerprint import weights_digest
+from navplan.policies.base import ObsBatch, Policy, batch_size, qualified_name
 from navplan.policies.diffusion import (
     DDIMSchedule,
     correlated,
@@ -103,6 +104,7 @@ class DiffusionPlanner(nn.Module, Policy):
         tokens = obs["backbone_tokens"] if "backbone_tokens" in obs else self.backbone(obs)
         history = obs["ego_history"][:, :, :3].flatten(1)  # 4 poses (x, y, heading) in the current frame
         cond = self.head.condition(tokens, obs["ego_status"], history)
+        cond["backbone_tokens"] = tokens  # a frozen backbone's: reused by whoever conditions on the same scenes again
         cond["backbone_pooled"] = tokens.mean(dim=1)
         cond["ego_speed"] = torch.linalg.vector_norm(obs["ego_status"][:, 4:6], dim=-1)  # vx, vy: what an eased speed scale starts from
         return cond

@@ -34,6 +34,8 @@ class DiffusionActor(TensorDictModuleBase):
         self.speed_scale_std = speed_scale_std
         if speed_scale_std > 0:
             self.out_keys = [*self.out_keys, "speed_log_noise"]
+        if planner.backbone.frozen:  # RL's: the loss and BC reuse the tokens instead of running the backbone twice more
+            self.out_keys = [*self.out_keys, "backbone_tokens"]
         self.leader_every = leader_every  # > 0: every leader_every-th row plays the noise-free chain (a baseline)
 
     @torch.no_grad()
@@ -56,6 +58,8 @@ class DiffusionActor(TensorDictModuleBase):
             clean = self.planner.sample({k: v[leaders] for k, v in cond.items()}, eta=0.0)
             out["plans"][leaders] = clean["plans"]
             out["chain"][leaders] = clean["chain"]
+        if self.planner.backbone.frozen:
+            tensordict.set("backbone_tokens", cond["backbone_tokens"])
         tensordict.set("action", out["plans"].float())
         tensordict.set("chain", out["chain"])
         tensordict.set("chain_log_prob", self.planner.chain_log_prob(cond, out["chain"], self.eta, self.logprob_std_floor,

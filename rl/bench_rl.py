@@ -12,7 +12,6 @@ bench's folder> make bench-rl` re-measures its planners on the current synthetic
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import os
 import shutil
@@ -25,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from navplan.envs.atomic import atomic_path
+from navplan.envs.atomic import atomic_path, strict_json
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import OBSERVATION
@@ -163,9 +162,9 @@ def main() -> int:
         for future in as_completed(futures):
             row = future.result()
             rows[row["branch"]].append(row)
-            print(json.dumps(row), flush=True)
+            print(json.dumps(strict_json(row), allow_nan=False), flush=True)
     for branch, branch_rows in rows.items():
-        print(json.dumps(summarise(branch, sorted(branch_rows, key=lambda r: r["seed"]))), flush=True)
+        print(json.dumps(strict_json(summarise(branch, sorted(branch_rows, key=lambda r: r["seed"]))), allow_nan=False), flush=True)
     print(json.dumps({"bench": "rl_plot", "path": str(plot_val_curves())}), flush=True)
     return 0
 

@@ -37,8 +37,8 @@ def check_positive(config: Any, integers: tuple[str, ...] = (), numbers: tuple[s
             raise ValueError(f"{kind}.{name} must be a positive integer{' or None' if name in optional else ''}, got {value!r}")
     for name in numbers:
         value = getattr(config, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-            raise ValueError(f"{kind}.{name} must be a positive number, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
+            raise ValueError(f"{kind}.{name} must be a positive finite number, got {value!r}")
 
 
 def add_config_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
@@ -70,11 +70,11 @@ def value_parser(kind: Any) -> Callable[[str], Any]:
     if kind is str:
         return str
     if kind is tuple or origin is tuple:
-        return lambda text: tuple(_json(text, list, "a JSON list, e.g. [0.9, 0.95]"))
+        return lambda text: tuple(parse_json(text, list, "a JSON list, e.g. [0.9, 0.95]"))
     if kind is dict or origin is dict:
-        return lambda text: _json(text, dict, 'a JSON object, e.g. {"bev": true}')
+        return lambda text: parse_json(text, dict, 'a JSON object, e.g. {"bev": true}')
     if dataclasses.is_dataclass(kind):
-        return lambda text: _dataclass(kind, _json(text, dict, f"a JSON object of {kind.__name__} fields"))
+        return lambda text: _dataclass(kind, parse_json(text, dict, f"a JSON object of {kind.__name__} fields"))
     return str
 
 
@@ -101,7 +101,8 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
-def _json(text: str, kind: type, what: str):
+def parse_json(text: str, kind: type, what: str):
+    """An option's JSON value of type `kind`, or a usage error saying what was expected."""
     try:
         value = json.loads(text)
     except ValueError as error:

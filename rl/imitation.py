@@ -81,6 +81,8 @@ class ILConfig:
             raise ValueError(f"ILConfig.branch must be one of {sorted(BRANCHES)}, got {self.branch!r}")
         check_positive(self, integers=("steps", "batch_size", "eval_every", "checkpoint_every", "threads"), numbers=("lr",),
                        optional=("train_limit", "val_limit"))
+        if len(self.betas) != 2 or not all(isinstance(b, (int, float)) and 0 <= b < 1 for b in self.betas):
+            raise ValueError(f"ILConfig.betas must be two numbers in [0, 1), got {self.betas!r}")
 
 
 def lr_at(step: int, config) -> float:

@@ -253,7 +253,7 @@ def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: l
     leaders = torch.zeros(len(data), dtype=torch.bool)
     leaders[:: config.group_size] = True
     sampled = config.bc_reference == "sample"
-    cond = reference.encode({k: data[k][leaders] for k in keys})
+    cond = reference.encode({k: data[k][leaders] for k in [*keys, "backbone_tokens"] if k in data.keys()})  # the frozen backbone's tokens, shared
     ref = reference.sample(cond, eta=config.sample_eta if sampled else 0.0,
                            generator=torch.Generator().manual_seed(config.seed * 7_000_003 + step), std_floor=config.sample_std_floor,
                            noise_clip=config.noise_clip, explore_std=config.sample_std_floor if config.sample_eta == 0 and sampled else 0.0,

@@ -15,16 +15,17 @@ from navplan.envs.atomic import atomic_path
 from navplan.envs.fingerprint import check_fingerprint, make_fingerprint, read_fingerprint, write_fingerprint
 
 RUN_FILES = ("checkpoint.pt", "summary.json", "log.csv", "config.json", "fingerprint.json")
+RUN_FOLDERS = ("best", "tensorboard")
 UNFINGERPRINTED = ("out", "progress")  # where a run writes and whether it shows a bar do not change what it computes
 EXECUTION = ("threads",)  # changes the floats' last bits, not what is computed: a finished run is reused at another count
 
 
 def run_fingerprint(config, **sources) -> dict:
     """A training run's fingerprint: every config field but `out` and `progress` (thread counts as
-    its execution), plus the fingerprints of what it reads (`sources`: scene sources, the planner it
-    starts from, feature files)."""
+    its execution), plus the fingerprints of what it reads (`sources`: scene sources, feature files,
+    `init`: the planner it starts from, by its weights, in place of its path)."""
     fields = dataclasses.asdict(config)
-    inputs = {k: v for k, v in fields.items() if k not in UNFINGERPRINTED + EXECUTION}
+    inputs = {k: v for k, v in fields.items() if k not in UNFINGERPRINTED + EXECUTION + (("init",) if "init" in sources else ())}
     return make_fingerprint(execution={k: fields[k] for k in EXECUTION if k in fields}, config=inputs, **sources)
 
 
@@ -34,8 +35,11 @@ def claim_run(folder: str | Path, fingerprint: dict, overwrite: bool = False) ->
     naming the differences, or, with `overwrite`, delete it and start over."""
     folder = Path(folder)
     if any((folder / name).exists() for name in RUN_FILES):
-        if overwrite:
-            shutil.rmtree(folder)
+        if overwrite:  # only what a run writes: anything else in the folder stays
+            for name in RUN_FILES:
+                (folder / name).unlink(missing_ok=True)
+            for name in RUN_FOLDERS:
+                shutil.rmtree(folder / name, ignore_errors=True)
         else:
             check_fingerprint(read_fingerprint(folder), fingerprint, str(folder), finished=(folder / "summary.json").exists())
     folder.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 from navplan.envs.scene import Scene
-from navplan.policies.base import ObsBatch, Policy, shared_observation_config, state_fingerprint
+from navplan.envs.fingerprint import object_fingerprint
+from navplan.policies.base import ObsBatch, Policy, shared_observation_config
 from navplan.selection.candidates import ALPHAS, interpolate
 from navplan.selection.scorer import TrajectoryScorer
 
@@ -35,7 +36,7 @@ class HybridDrive(Policy):
         self.last_choice: Optional[np.ndarray] = None
 
     def fingerprint(self) -> dict:
-        return {"class": "HybridDrive", "branches": [b.fingerprint() for b in self.branches], "scorer": state_fingerprint(self.scorer),
+        return {"class": "HybridDrive", "branches": [b.fingerprint() for b in self.branches], "scorer": object_fingerprint(self.scorer),
                 "alphas": list(self.alphas)}
 
     def select(self, obs_batch: ObsBatch, candidates: np.ndarray, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:

@@ -34,6 +34,7 @@ def test_cca_recovers_planted_canonical_correlations():
     x = np.concatenate([a, rng.normal(size=(n, 2))], axis=1) @ (np.diag([1.0, 2.0, 0.5, 1.5, 1.0]) @ ortho_group.rvs(5, random_state=3))
     y = np.concatenate([b, rng.normal(size=(n, 3))], axis=1) @ (np.diag([2.0, 1.0, 1.0, 0.7, 1.2, 1.0]) @ ortho_group.rvs(6, random_state=4))
     result = pca_whitened_cca(x, y)
+    # a sampling tolerance, not a float one: the standard error of a correlation estimate at n = 20,000 is < 0.007
     np.testing.assert_allclose(result.correlations[:3], rho, atol=0.02)
     assert result.count_above(0.8) == 1 and result.mean_at(2) == pytest.approx((0.95 + 0.7) / 2, abs=0.02)
 
@@ -225,3 +226,17 @@ def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json
     assert "--scales must be comma-separated numbers" in capsys.readouterr().err
     assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--choose-on", "synthetic-val", "--out", str(out)]) == 1
     assert "choose-on" in capsys.readouterr().err
+
+
+def test_the_intervention_study_runs_on_its_own_and_writes_its_table(tmp_path):
+    from navplan.evaluation.intervention import VARIANTS, run_intervention
+    from navplan.evaluation.sae import SAEConfig
+    from navplan.rl.imitation import make_planner
+
+    tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
+    for name in ("fast", "slow"):
+        make_planner(name, "cpu", tiny, False).save(tmp_path / name)
+    result = run_intervention(str(tmp_path / "fast"), str(tmp_path / "slow"), str(tmp_path / "out"), train="synthetic-mini", val="synthetic-mini",
+                              test="synthetic-mini", limits=(24, 8, 12), il_steps=2, head_overrides=tiny, sae=SAEConfig(epochs=3, hidden=16), workers=1)
+    assert {row["variant"] for row in result["rows"]} == set(VARIANTS) and result["test_scenes"] == 12
+    assert all(0 <= row["PDMS"] <= 1 for row in result["rows"]) and (tmp_path / "out" / "intervention.json").exists()

@@ -32,6 +32,8 @@ def test_window_equals_the_reference_scene(path, logs):
     scene = logs[log8].scene(int(frame[1:]))
     assert scene.token == path.stem
     assert scene.route_roadblock_ids == reference.route_roadblock_ids
+    # float64 throughout; the reference files round to 1e-4 (half an ulp of the fourth decimal, plus the
+    # real 0.2 % longer frame spacing in velocities): 2e-4; sizes and centrelines are written to 1e-3
     np.testing.assert_allclose(scene.ego_states, reference.ego_states, atol=2e-4)
     np.testing.assert_allclose(scene.previous_ego, reference.previous_ego, atol=2e-4)
     np.testing.assert_allclose(scene.human_future[:8], reference.human_future, atol=2e-4)
@@ -64,7 +66,7 @@ def test_converted_window_scores_as_nasvims_official_code(path, logs):
     for i, candidate in enumerate(official["v1"]["candidates"]):
         for name in ("NC", "DAC", "DDC", "TTC", "C"):
             assert getattr(mine, name)[i] == candidate[name], (candidate["name"], name)
-        assert mine.PDMS[i] == pytest.approx(candidate["PDMS"], abs=5e-3)
+        assert mine.PDMS[i] == pytest.approx(candidate["PDMS"], abs=5e-3)  # EP differs by the real vs rounded timestamps (README)
 
 
 def test_every_window_of_the_shared_logs_converts_and_the_human_drives_well():

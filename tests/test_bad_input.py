@@ -127,6 +127,19 @@ def test_a_lane_with_speed_limit_zero_is_scored(base_scene, tmp_path):
     assert np.all(np.isfinite(result.PDMS))
 
 
+def test_navplan_evaluate_of_a_scene_with_speed_limit_zero_scores_it(base_scene, tmp_path):
+    """Once it reported "scenes": 0, "invalid": 1 with exit code 0 and no reason."""
+    data = copy.deepcopy(base_scene)
+    for lane in data["map"]["lanes"]:
+        lane["speed_limit_mps"] = 0.0
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "zero.json").write_text(json.dumps({**data, "name": "zero"}))
+    run = _cli("evaluate", "--source", "json", "--path", str(tmp_path / "scenes"), "--policy", "constant_velocity", "--json")
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert (result["scenes"], result["invalid"]) == (1, 0) and 0 <= result["PDMS"] <= 1
+
+
 def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "navplan.evaluation.cli", *args], capture_output=True, text=True, cwd=cwd)
 
@@ -217,7 +230,7 @@ def test_a_bad_evaluate_call_is_refused_naming_the_argument(case, tmp_path, monk
     monkeypatch.chdir(tmp_path)
     (tmp_path / "scenes.txt").write_text("not scenes")
     arguments = {"policy": "constant_velocity", "scenes": "synthetic-mini", "out": tmp_path / "x.parquet", "limit": 2, "progress": False, **overrides}
-    with pytest.raises((ValueError, TypeError, FileNotFoundError)) as raised:
+    with pytest.raises((ValueError, FileNotFoundError)) as raised:
         evaluate(**arguments)
     assert message in str(raised.value) and not (tmp_path / "x.parquet").exists()
 
@@ -264,6 +277,20 @@ def test_the_cli_refuses_bad_input_with_its_exit_code_and_a_named_message(case, 
     run = _cli(*arguments, cwd=tmp_path)
     assert run.returncode == code, run.stderr
     assert message in run.stderr and "Traceback" not in run.stderr
+
+
+def test_a_bad_file_in_a_scene_folder_fails_its_own_row_and_the_rest_are_scored(base_scene, tmp_path):
+    folder = tmp_path / "scenes"
+    folder.mkdir()
+    for name in ("a", "b", "c"):
+        (folder / f"{name}.json").write_text(json.dumps({**base_scene, "name": name}))
+    broken = copy.deepcopy(base_scene)
+    broken["agents"][0]["states"][0]["t"] = -1
+    (folder / "b.json").write_text(json.dumps({**broken, "name": "b"}))
+    run = _cli("benchmark", "--policy", "constant_velocity", "--scenes", str(folder), "--out", str(tmp_path / "r.parquet"))
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert f"invalid: b: JsonSceneError: {folder / 'b.json'}: key 'agents[0].states[0].t'" in run.stderr
+    assert "3 scenes, 1 invalid" in run.stdout
 
 
 def test_a_benchmark_whose_scenes_fail_exits_1_after_scoring_the_rest(tmp_path):

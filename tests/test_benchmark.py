@@ -93,4 +93,4 @@ def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tm
                         computed.append(indices[0]) or original(policy, cache, indices, part, key, batch_size))
     table = evaluate("constant_velocity", "synthetic-mini", out, limit=36, progress=False)
     assert computed == [benchmark.CHUNK] and table.num_rows == 36  # the finished first chunk was kept
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.latency.parquet", "run.parquet", "run.parquet.lock"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.json", "run.latency.parquet", "run.md", "run.parquet", "run.parquet.lock"]

@@ -145,9 +145,12 @@ def test_training_with_another_config_on_an_existing_run_is_refused(tmp_path, ca
     assert json.loads((tmp_path / "il" / "fingerprint.json").read_text())["inputs"]["config"]["lr"] == 0.01
 
 
-def test_workers_die_with_their_killed_parent(tmp_path):
-    parent = subprocess.Popen([sys.executable, "-m", "navplan.evaluation.cli", "build-store", "synthetic-train", "--limit", "400", "--workers", "2",
-                               "--out", str(tmp_path / "train.npz")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+@pytest.mark.parametrize("command", [["build-store", "synthetic-train", "--limit", "400", "--workers", "2", "--out", "train.npz"],
+                                     ["benchmark", "--policy", "pdm_closed", "--scenes", "synthetic-train", "--limit", "400", "--workers", "2",
+                                      "--out", "pdm.parquet"]], ids=["build-store", "benchmark"])
+def test_workers_die_with_their_killed_parent(tmp_path, command):
+    parent = subprocess.Popen([sys.executable, "-m", "navplan.evaluation.cli", *command], cwd=tmp_path, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     workers: list[int] = []
     while time.time() < deadline and len(workers) < 2:
@@ -160,6 +163,34 @@ def test_workers_die_with_their_killed_parent(tmp_path):
     while time.time() < deadline and any(_alive(pid) for pid in workers):
         time.sleep(0.1)
     assert not any(_alive(pid) for pid in workers), "a worker outlived its killed parent"
+
+
+def test_a_functions_fingerprint_is_the_same_in_every_process_and_follows_its_code_and_closure(tmp_path):
+    """Nested code objects (comprehensions, lambdas) are hashed by content, not by their address."""
+    module = tmp_path / "userplans.py"
+    source = textwrap.dedent("""
+        import functools
+        import numpy as np
+
+        def make(scale):
+            def plans(obs):
+                speeds = [float(v) for v in obs["ego_status"][:, 4]]
+                return np.array([[[scale * s * 0.5 * (i + 1), 0.0, 0.0] for i in range(8)] for s in speeds])
+            return plans
+
+        slow, fast = make(0.9), make(1.0)
+        partial = functools.partial(lambda obs, k: k, k=2)
+    """)
+    module.write_text(source)
+    show = ("import sys; sys.path.insert(0, sys.argv[1]); import userplans; from navplan.envs.fingerprint import digest, object_fingerprint; "
+            "print(*(digest(object_fingerprint(getattr(userplans, n))) for n in ('slow', 'fast', 'partial')))")
+    first, second = (subprocess.run([sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True).stdout.split()
+                     for _ in range(2))
+    assert first == second  # the same in another process
+    assert first[0] != first[1]  # the closure's scale tells the two planners apart
+    module.write_text(source.replace("0.5 * (i + 1)", "0.5 * (i + 2)"))
+    edited = subprocess.run([sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True).stdout.split()
+    assert edited[0] != first[0] and edited[2] == first[2]  # an edited function is another planner; the rest is unchanged
 
 
 def _children(pid: int) -> list[int]:

@@ -215,3 +215,23 @@ def test_cached_features_come_by_scene_token(tmp_path):
     short = gym.make("NavsimPlan-v0", config={"scene_limit": 3, "observation": {"features_path": str(path.with_name("short.npz"))}})
     with pytest.raises(KeyError, match="synthetic-train-00002"):
         short.reset(options={"scene_token": tokens[2]})
+
+
+def test_a_render_shows_a_legend_each_plans_score_and_a_collision_mark():
+    from navplan.envs.rendering import DrawnPlan, drawn_plan, render_scene
+    from navplan.envs.scoring.cache import ScoringCache
+    from navplan.envs.scoring.scorer import score
+    from tests.scenes import straight_plan, straight_road
+
+    cache = ScoringCache(straight_road(agents=[("vehicle", 25.0, 0.0, 0.0, 0.0, 0.0)]))  # a stopped car ahead in the ego lane
+    crash, stop = straight_plan(10.0), straight_plan(0.5)
+    scores = score(cache, np.stack([crash, stop]), "v1")
+    assert scores.NC[0] == 0 and scores.NC[1] == 1 and np.isfinite(scores.collision_step[0])
+    drawn = [drawn_plan("crash", crash, scores, 0), drawn_plan("stop", stop, scores, 1)]
+    assert drawn[0].collision_step == scores.collision_step[0] and drawn[1].collision_step is None
+    marked = render_scene(cache, drawn)
+    unmarked = render_scene(cache, [DrawnPlan(d.label, d.plan, d.rollout, d.score, None) for d in drawn])
+    mark = np.all(marked == (255, 40, 40), axis=-1)
+    assert mark.sum() > 20 and not np.all(unmarked == (255, 40, 40), axis=-1).any()
+    plain = render_scene(cache, drawn, legend=False)
+    assert (marked[4:40, 4:120] == 0).all(axis=-1).mean() > 0.3 and not (plain[4:40, 4:120] == 0).all(axis=-1).any()  # the legend's black box

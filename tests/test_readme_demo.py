@@ -7,7 +7,7 @@ import json
 import re
 from pathlib import Path
 
-from navplan.envs.data.synthetic import split_size
+from navplan.envs.data.synthetic import SPLIT_VERSION, split_size
 from navplan.evaluation.pipeline import README_END, README_START, TABLE_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,6 +27,8 @@ def test_readme_table_matches_the_published_demo_summary():
     summary = json.loads((ROOT / "docs" / "demo" / "summary.json").read_text())
     assert not summary["quick"], "the README must show a full-size demo, not --quick"
     assert summary["test_scenes"] == split_size("synthetic-test"), "synthetic-test changed size since the demo was published"
+    assert summary.get("split_version") == SPLIT_VERSION, "the demo was published for another version of the synthetic splits"
+    assert summary["code"]["navplan"] and "commit" in summary["code"]
     table = _readme_table()
     assert list(table) == list(summary["systems"])
     for system, values in table.items():

@@ -9,7 +9,6 @@ import re
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -202,7 +201,7 @@ def test_check_data_of_navsim_logs_counts_scenes_and_names_missing_maps(tmp_path
 
 def test_version_names_the_package_and_the_commit(capsys):
     assert main(["--version"]) == 0
-    assert re.fullmatch(r"navplan \d+\.\d+\.\d+ \(commit ([0-9a-f]{40}(\+dirty)?|unknown)\)\n", capsys.readouterr().out)
+    assert re.fullmatch(r"navplan \d+\.\d+\.\d+ \(commit ([0-9a-f]{40}(\+dirty\.[0-9a-f]{12})?|unknown)\)\n", capsys.readouterr().out)
 
 
 def test_the_readme_score_your_planner_example_runs_verbatim(tmp_path):
@@ -228,8 +227,18 @@ def test_policy_specs_are_refused_by_name():
         resolve_policy("no_such_module:Planner")
     with pytest.raises(ObjectSpecError, match="has no attribute 'Nope'"):
         resolve_policy("numpy:Nope")
-    with pytest.raises(ValueError, match="takes none"):
+    with pytest.raises(SpecError, match="takes none"):
         resolve_policy(Fine(), {"speed": 1})
-    with pytest.raises(TypeError, match="could not be built with kwargs"):
+    with pytest.raises(SpecError, match="could not be built with kwargs"):
         resolve_policy("navplan.policies.rule_based:ConstantVelocityPolicy", {"speed": 1})
     assert isinstance(resolve_policy(Fine), Fine)
+
+
+def test_the_benchmark_runs_its_chunks_as_ray_tasks(tmp_path, user_module):
+    ray = pytest.importorskip("ray", reason="ray is part of the test extras")
+    local = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "local.parquet", limit=36, progress=False)
+    try:
+        remote = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "ray.parquet", limit=36, progress=False, ray_address="local")
+    finally:
+        ray.shutdown()
+    np.testing.assert_array_equal(_scores(remote), _scores(local))

@@ -295,24 +295,23 @@ def _agent_times(agents: list) -> np.ndarray:
     return np.arange(max(last, 10) + 1) * KEYFRAME_DT
 
 
-def _ring(value: list, where: str) -> np.ndarray:
+def _points(value: list, where: str, at_least: int) -> np.ndarray:
+    """[N, 2] finite points, N >= `at_least` (3 for a polygon ring, 2 for a centreline)."""
     try:
-        ring = np.asarray(value, dtype=np.float64)
+        points = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise JsonSceneError(f"key {where!r}: must be a list of [x, y]") from None
-    _require(ring.ndim == 2 and ring.shape[1] == 2 and len(ring) >= 3, where, f"must be [N>=3, 2], got {ring.shape}")
-    _require(bool(np.all(np.isfinite(ring))), where, "holds NaN or inf")
-    return ring
+    _require(points.ndim == 2 and points.shape[1] == 2 and len(points) >= at_least, where, f"must be [N>={at_least}, 2], got {points.shape}")
+    _require(bool(np.all(np.isfinite(points))), where, "holds NaN or inf")
+    return points
+
+
+def _ring(value: list, where: str) -> np.ndarray:
+    return _points(value, where, 3)
 
 
 def _centerline(value: list, where: str) -> np.ndarray:
-    try:
-        line = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise JsonSceneError(f"key {where!r}: must be a list of [x, y]") from None
-    _require(line.ndim == 2 and line.shape[1] == 2 and len(line) >= 2, where, f"must be [N>=2, 2], got {line.shape}")
-    _require(bool(np.all(np.isfinite(line))), where, "holds NaN or inf")
-    return line
+    return _points(value, where, 2)
 
 
 def _speed_limit(value, where: str) -> float:

@@ -150,6 +150,42 @@ def source_kind(spec: Union[str, Path]) -> str:
                     "a folder of AV2 logs or NAVSIM pickles, or package.module:Name")
 
 
+class JsonSceneFiles:
+    """The `navsim_ref_scene/1` files of a folder, each read when its scene is drawn: a bad file
+    fails its own scene, by name, and the others are still read. Tokens are the file stems (the
+    format's `name`)."""
+
+    def __init__(self, files: Sequence[Path], name: str):
+        self.files, self.name = list(files), name
+        self._index = {f.stem: i for i, f in enumerate(self.files)}
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def token(self, index: int) -> str:
+        return self.files[index].stem
+
+    def scene(self, index: int) -> Scene:
+        from navplan.envs.data.json_scene import JsonSceneError, load_json_scene
+
+        path = self.files[index]
+        scene = load_json_scene(path).scene
+        if scene.token != path.stem:
+            raise JsonSceneError(f"{path}: key 'name': must equal the file stem {path.stem!r}, got {scene.token!r}")
+        return scene
+
+    def index_of(self, token: str) -> int:
+        try:
+            return self._index[token]
+        except (KeyError, TypeError):
+            raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)") from None
+
+    def fingerprint(self) -> dict:
+        from navplan.envs.fingerprint import file_digest
+
+        return {"kind": "json", "name": self.name, "scenes": len(self), "content_sha256": digest([(f.name, file_digest(f)) for f in self.files])}
+
+
 def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -> SceneSource:
     """A split name (`synthetic-train`, ...), `highway-N` (N highway-env scenes, cached), a folder
     of Argoverse 2 logs, OpenScene log pickles (maps from `NUPLAN_MAPS_ROOT`), a
@@ -161,7 +197,7 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
     if isinstance(spec, SceneSource) and not isinstance(spec, (str, Path)):
         return _limited(spec, limit)
     if not isinstance(spec, (str, Path)):
-        raise TypeError(f"scenes must be a source name, a path or a SceneSource, got {type(spec).__name__}")
+        raise SpecError(f"scenes must be a source name, a path or a SceneSource, got {type(spec).__name__}")
     text, path = str(spec), Path(spec)
     kind = source_kind(text)
     if kind == "synthetic":
@@ -185,12 +221,14 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
         from navplan.envs.data.navsim import load_navsim_scenes
 
         return _limited(SceneList(load_navsim_scenes(path), path.name), limit)
+    if path.is_dir():
+        files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
+        if not files:
+            raise FileNotFoundError(f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it")
+        return _limited(JsonSceneFiles(files, path.name), limit)
     from navplan.envs.data.json_scene import load_json_scene
 
-    files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json")) if path.is_dir() else [path]
-    if not files:
-        raise FileNotFoundError(f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it")
-    return _limited(SceneList([load_json_scene(f).scene for f in files], path.stem), limit)
+    return _limited(SceneList([load_json_scene(path).scene], path.stem), limit)
 
 
 def _user_source(spec: str) -> SceneSource:
@@ -203,7 +241,7 @@ def _user_source(spec: str) -> SceneSource:
         return value
     if isinstance(value, (list, tuple)) and all(isinstance(s, Scene) for s in value):
         return SceneList(value, spec)
-    raise TypeError(f"scenes {spec!r}: expected a SceneSource (len, token, scene, index_of), a sequence of Scene, or a "
+    raise SpecError(f"scenes {spec!r}: expected a SceneSource (len, token, scene, index_of), a sequence of Scene, or a "
                     f"class or factory of one; got {type(value).__name__}")
 
 
