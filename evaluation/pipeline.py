@@ -1,7 +1,8 @@
 """The demo pipeline (`make demo` = `navplan demo`; `navplan demo --quick` at tiny sizes inside
 `make test`): train both branches by imitation, refine both by RL on PDMS, train the trajectory
 scorer and choose DualDrive's gamma on validation, evaluate the baselines and every system on the
-test split with the benchmark runner, run the representation analyses and the intervention study,
+test split with the benchmark runner, run the representation analyses (the intervention study runs on
+its own: `navplan intervention`, too long for the demo's 20 minutes),
 and write to the output folder:
 
 - `summary.json`: one entry per system (PDMS, EPDMS and every sub-score as fractions), the wall
@@ -9,7 +10,7 @@ and write to the output folder:
 - `report.md`: the main table and the stage times; plots `gallery.png`, `dualdrive.png`,
   `analysis/cka.png`, `analysis/cca.png`, `analysis/tsne_decision.png`.
 
-Independent work (the two branches' IL and RL, the systems' evaluations, the intervention heads)
+Independent work (the two branches' IL and RL, the systems' evaluations)
 runs in two worker processes of one torch thread each, the CI machine's two cores. Each RL run
 keeps the IL planner when RL does not raise its validation PDMS (model selection on val only).
 `--quick` numbers show the plumbing, not the method.
@@ -21,7 +22,7 @@ import csv
 import json
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -36,7 +37,6 @@ from navplan.evaluation import plots
 from navplan.evaluation.analyze import run_analysis
 from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
 from navplan.evaluation.build_store import build_store
-from navplan.evaluation.intervention import run_intervention
 from navplan.evaluation.sae import SAEConfig
 from navplan.evaluation.stage_progress import StageProgress
 from navplan.policies.base import stack_observations
@@ -59,12 +59,14 @@ class DemoSize:
     test_scenes: Optional[int]
     il_steps: dict
     """Per branch: IL optimiser steps (batch 64, warm-up + cosine)."""
+    selection_train_scenes: Optional[int]
+    """Train scenes the selection scorer learns from (its candidates are planned and scored on each)."""
     rl_steps: int
+    """RL steps per branch (the `evaluated-plan` recipe); 0: no RL stage (the full demo's default)."""
     rl_scenes_per_step: int
     rl_group_size: int
     scorer_epochs: int
     sae_epochs: int
-    intervention_steps: int
     workers: int
     expected_s: dict
     """Seconds each stage took in the last measured run on 2 cores: the progress line's ETA."""
@@ -72,12 +74,14 @@ class DemoSize:
     """DiT head overrides of the `cpu` preset."""
 
 
-QUICK = DemoSize(train_scenes=96, val_scenes=24, test_scenes=24, il_steps={"fast": 40, "slow": 40}, rl_steps=3, rl_scenes_per_step=2,
-                 rl_group_size=4, scorer_epochs=2, sae_epochs=20, intervention_steps=10, workers=1, head=TINY_HEAD,
-                 expected_s={"scenes": 5, "train": 40, "select_evaluate_analyse": 40, "evaluate_selectors": 10, "intervention": 15, "plots": 5})
-FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 900, "slow": 1500}, rl_steps=150,
-                rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=15, sae_epochs=300, intervention_steps=200, workers=2,
-                expected_s={"scenes": 45, "train": 1025, "select_evaluate_analyse": 734, "evaluate_selectors": 136, "intervention": 355, "plots": 2})
+QUICK = DemoSize(train_scenes=96, val_scenes=24, test_scenes=24, il_steps={"fast": 40, "slow": 40}, selection_train_scenes=None, rl_steps=3, rl_scenes_per_step=2,
+                 rl_group_size=4, scorer_epochs=2, sae_epochs=20, workers=1, head=TINY_HEAD,
+                 expected_s={"scenes": 4, "train": 48, "select_evaluate_analyse": 27, "evaluate_selectors": 2, "plots": 2})
+FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 300, "slow": 600}, selection_train_scenes=600, rl_steps=0,
+                rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=5, sae_epochs=300, workers=2,
+                expected_s={"scenes": 180, "train": 260, "select_evaluate_analyse": 440, "evaluate_selectors": 153, "plots": 3})
+RL_STEPS = RECIPES["evaluated-plan"]["steps"]  # `navplan demo --rl`: RL at the size `make bench-rl` measures (150 steps, ~12 more minutes)
+RL_EXPECTED_S = 760
 
 
 def _run_all(jobs: list[tuple[Callable, tuple]], workers: int) -> list:
@@ -88,23 +92,23 @@ def _run_all(jobs: list[tuple[Callable, tuple]], workers: int) -> list:
         return [f.result() for f in [pool.submit(fn, *args) for fn, args in jobs]]
 
 
-def _il(name: str, size: DemoSize, folder: Path) -> dict:
-    return start_over_if_foreign(train_il, ILConfig(branch=name, head_overrides=size.head, freeze_backbone=name == "slow", train_limit=size.train_scenes,
-                                                    val_limit=size.val_scenes, steps=size.il_steps[name], eval_every=max(1, size.il_steps[name] // 4),
+def _il(name: str, size: DemoSize, folder: Path, stores: dict[str, str]) -> dict:
+    return start_over_if_foreign(train_il, ILConfig(branch=name, head_overrides=size.head, freeze_backbone=name == "slow", scenes=stores["train"],
+                                                    val_scenes=stores["val"], steps=size.il_steps[name], eval_every=max(1, size.il_steps[name] // 4),
                                                     threads=1, out=str(folder / "il"), progress=False))
 
 
-def _branch(name: str, size: DemoSize, folder: Path) -> tuple[dict, dict]:
-    """IL, then RL from its best checkpoint: one branch's training, in one worker."""
-    return _il(name, size, folder), _rl(size, folder)
+def _branch(name: str, size: DemoSize, folder: Path, stores: dict[str, str]) -> tuple[dict, Optional[dict]]:
+    """IL, then (with `rl_steps`) RL from its best checkpoint: one branch's training, in one worker."""
+    return _il(name, size, folder, stores), _rl(size, folder, stores) if size.rl_steps > 0 else None
 
 
-def _rl(size: DemoSize, folder: Path) -> dict:
+def _rl(size: DemoSize, folder: Path, stores: dict[str, str]) -> dict:
     """RL with the `evaluated-plan` recipe, the one `make bench-rl` measures, at the demo's sizes."""
     sizes = {"steps": size.rl_steps, "scenes_per_step": size.rl_scenes_per_step, "group_size": size.rl_group_size,
-             "eval_every": max(1, min(RECIPES["evaluated-plan"]["eval_every"], size.rl_steps // 2))}
+             "eval_every": max(1, min(RECIPES["evaluated-plan"]["eval_every"], size.rl_steps // 2))}  # at least twice a run
     return start_over_if_foreign(refine, RLConfig(**{**RECIPES["evaluated-plan"], **sizes}, init=str(folder / "il" / "best"),
-                                                  scene_limit=size.train_scenes, val_limit=size.val_scenes, threads=1, out=str(folder / "rl"),
+                                                  scene_limit=size.train_scenes, val_scenes=stores["val"], threads=1, out=str(folder / "rl"),
                                                   progress=False))
 
 
@@ -124,7 +128,7 @@ def _timed(fn, *args):
 
 
 def _evaluate_then_analyse(systems: dict[str, str], scenes: str, work: Path, branches: dict[str, str], analysis_out: Path,
-                           val_scenes: Optional[int], sae: SAEConfig, threads: int) -> tuple[dict, float, dict, float]:
+                           val_scenes: str, sae: SAEConfig, threads: int) -> tuple[dict, float, dict, float]:
     """The systems without a scorer on the test store (a branch whose RL run was not kept is its IL
     planner: evaluated once), then the RQ1 analyses on val: one worker's share of the demo."""
     start = time.time()
@@ -133,7 +137,7 @@ def _evaluate_then_analyse(systems: dict[str, str], scenes: str, work: Path, bra
         if spec not in by_spec:
             by_spec[spec] = _evaluate_system(spec, scenes, work / f"{name}.parquet", threads)
     evaluated = round(time.time() - start, 1)
-    analysis, analysis_s = _timed(run_analysis, branches["fast"], branches["slow"], "synthetic-val", str(analysis_out), val_scenes, sae, threads)
+    analysis, analysis_s = _timed(run_analysis, branches["fast"], branches["slow"], val_scenes, str(analysis_out), None, sae, threads)
     return {name: by_spec[spec] for name, spec in systems.items()}, evaluated, analysis, analysis_s
 
 
@@ -142,6 +146,8 @@ def _training_steps(work: Path, size: DemoSize) -> str:
     parts = []
     for name in ("fast", "slow"):
         for kind, total in (("il", size.il_steps[name]), ("rl", size.rl_steps)):
+            if total == 0:  # no RL asked for: an older run's log there is not this run's
+                continue
             log = work / name / kind / "log.csv"
             try:
                 with open(log, newline="") as handle:
@@ -153,8 +159,12 @@ def _training_steps(work: Path, size: DemoSize) -> str:
     return ", ".join(parts)
 
 
-def run_pipeline(out: str = "results", quick: bool = True) -> dict:
+def run_pipeline(out: str = "results", quick: bool = True, rl: bool = False) -> dict:
+    """The demo; `rl` adds RL at the recipe's benchmarked size to the full demo (the quick one
+    always runs a few RL steps, to exercise them)."""
     size = QUICK if quick else FULL
+    if rl and not quick:
+        size = replace(size, rl_steps=RL_STEPS, expected_s={**size.expected_s, "train": size.expected_s["train"] + RL_EXPECTED_S})
     root = Path(out)
     work = root / "demo"
     started = time.time()
@@ -169,45 +179,48 @@ def run_pipeline(out: str = "results", quick: bool = True) -> dict:
         return value
 
     names = ("fast", "slow")
-    test_store = work / "synthetic-test.npz"  # scored by every system: PDM-Closed computed once per scene, not once per system
-    stage("scenes", lambda: start_over_if_foreign(build_store, "synthetic-test", test_store, size.test_scenes, size.workers, progress=False))
-    trained = stage("train", lambda: _run_all([(_branch, (n, size, work / n)) for n in names], size.workers), lambda: _training_steps(work, size))
+    # each split generated once, with its PDM-Closed, for every stage and worker that reads it (PDM-Closed once per scene, not per system)
+    limits = {"train": size.train_scenes, "val": size.val_scenes, "test": size.test_scenes}
+    stores = {split: str(work / f"synthetic-{split}.npz") for split in limits}
+    cached = {"train": ("v1",), "val": ("v1", "v2"), "test": ("v1", "v2")}  # train is scored only by v1 (the scorer's labels)
+    stage("scenes", lambda: [start_over_if_foreign(build_store, f"synthetic-{split}", stores[split], limits[split], size.workers, progress=False,
+                                                   versions=cached[split]) for split in limits])
+    test_store = stores["test"]
+    trained = stage("train", lambda: _run_all([(_branch, (n, size, work / n, stores)) for n in names], size.workers),
+                    lambda: _training_steps(work, size))
     training = {}
     branches = {}
     for name, (il_summary, rl_summary) in zip(names, trained):
-        improved = rl_summary["best_val"] > il_summary["best_val_pdms"]  # the same val scenes, the IL best as the start
+        training[name] = {"il_val_pdms": il_summary["best_val_pdms"], "il_wall_s": round(il_summary["wall_s"], 1)}
+        improved = rl_summary is not None and rl_summary["best_val"] > il_summary["best_val_pdms"]  # the same val scenes, the IL best as the start
         branches[name] = str(work / name / ("rl" if improved else "il") / "best")
-        training[name] = {"il_val_pdms": il_summary["best_val_pdms"], "il_wall_s": round(il_summary["wall_s"], 1),
-                          "rl_val_pdms": rl_summary["best_val"], "rl_wall_s": round(rl_summary["wall_s"], 1), "rl_kept": bool(improved)}
+        if rl_summary is not None:
+            training[name].update(rl_val_pdms=rl_summary["best_val"], rl_wall_s=round(rl_summary["wall_s"], 1), rl_kept=bool(improved))
     threads = 1 if size.workers > 1 else 2
     sae = SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {}))
-    plain = {"human": "human", "constant_velocity": "constant_velocity", "pdm_closed": "pdm_closed",
-             "fast_il": str(work / "fast" / "il" / "best"), "fast": branches["fast"], "slow_il": str(work / "slow" / "il" / "best"),
-             "slow": branches["slow"]}
+    plain = {"human": "human", "constant_velocity": "constant_velocity", "pdm_closed": "pdm_closed"}
+    for name in names:  # with RL: the IL planner and the one val chose (RL's or IL's); without: the IL planner
+        plain.update({f"{name}_il": str(work / name / "il" / "best"), name: branches[name]} if size.rl_steps > 0 else {name: branches[name]})
     # the scorer's training and the systems that need no scorer (then the analyses) run side by side
     (selection, selection_s), (plain_results, plain_s, analysis, analysis_s) = stage("select_evaluate_analyse", lambda: _run_all([
-        (_timed, (run_selection, branches["fast"], branches["slow"], str(root / "selection_seed0.json"), 0, size.train_scenes,
-                  size.scorer_epochs, threads, size.test_scenes)),
-        (_evaluate_then_analyse, (plain, str(test_store), work, branches, root / "analysis", size.val_scenes, sae, threads))], size.workers))
+        (_timed, (run_selection, branches["fast"], branches["slow"], str(root / "selection_seed0.json"), 0, size.selection_train_scenes,
+                  size.scorer_epochs, threads, None, None, stores)),
+        (_evaluate_then_analyse, (plain, test_store, work, branches, root / "analysis", stores["val"], sae, threads))], size.workers))
     write_json(root / "selection.json", aggregate([selection]))  # the RQ3 table in the study's layout (one seed here: spread 0)
     scorer = str(root / "scorer")
     gamma = next(r["gamma"] for r in selection["rows"] if r["method"] == "dualdrive")
     composed = {"hybriddrive": json.dumps({"hybrid": [branches["fast"], branches["slow"]], "scorer": scorer}),
                 "dualdrive": json.dumps({"dual": [branches["fast"], branches["slow"]], "scorer": scorer, "gamma": gamma})}
-    jobs = [(_evaluate_system, (spec, str(test_store), work / f"{name}.parquet", threads)) for name, spec in composed.items()]
+    jobs = [(_evaluate_system, (spec, test_store, work / f"{name}.parquet", threads)) for name, spec in composed.items()]
     results = {**plain_results, **dict(zip(composed, stage("evaluate_selectors", lambda: _run_all(jobs, size.workers))))}
     jobs_s = {"selection": selection_s, "evaluate_plain": plain_s, "analysis": analysis_s}
-    intervention = stage("intervention", lambda: run_intervention(
-        branches["fast"], branches["slow"], str(root / "intervention"), limits=(size.train_scenes, size.val_scenes, size.test_scenes),
-        il_steps=size.intervention_steps, head_overrides=size.head, sae=sae, workers=size.workers))
     stage("plots", lambda: _plots(root, branches, selection))
     report = {"systems": results, "wall_s": round(time.time() - started, 1), "stages": stages, "jobs_s": jobs_s, "quick": quick,
               "test_scenes": size.test_scenes or split_size("synthetic-test"), "split_version": SPLIT_VERSION, "code": code_identity(),
               "training": training, "gamma": gamma,
               "selection": {r["method"]: r["PDMS"] for r in selection["rows"]}, "dualdrive_slow_share": selection["rows"][-1]["slow_share"],
               "analysis": {"cka_backbone": analysis["backbone"]["cka"], "cka_decision": analysis["decision"]["cka"],
-                           "sae_r2_cross_over_shared": analysis["sae_decision"]["r2_cross_x"] / max(analysis["sae_decision"]["r2_shared_x"], 1e-9)},
-              "intervention": {r["variant"]: r["PDMS"] for r in intervention["rows"]}}
+                           "sae_r2_cross_over_shared": analysis["sae_decision"]["r2_cross_x"] / max(analysis["sae_decision"]["r2_shared_x"], 1e-9)}}
     write_json(root / "summary.json", report)  # strict JSON: an undefined score (EC here) is null, not NaN
     with atomic_path(root / "report.md") as tmp:
         tmp.write_text(markdown_report(report))
@@ -238,10 +251,10 @@ def markdown_table(report: dict) -> str:
 def markdown_report(report: dict) -> str:
     lines = [f"# navplan demo ({'quick' if report['quick'] else 'full'}, synthetic-test, {report['wall_s']} s)", "", markdown_table(report), "",
              "Stages (s): " + ", ".join(f"{k} {v}" for k, v in report["stages"].items()), "",
-             "Training (val PDMS): " + ", ".join(f"{n} IL {100 * t['il_val_pdms']:.1f} / RL {100 * t['rl_val_pdms']:.1f}"
-                                                  f" ({'RL kept' if t['rl_kept'] else 'IL kept'})" for n, t in report["training"].items()), "",
+             "Training (val PDMS): " + ", ".join(f"{n} IL {100 * t['il_val_pdms']:.1f}" + (
+                 f" / RL {100 * t['rl_val_pdms']:.1f} ({'RL kept' if t['rl_kept'] else 'IL kept'})" if "rl_val_pdms" in t else " (no RL: navplan demo --rl)")
+                 for n, t in report["training"].items()), "",
              "Selection (PDMS %): " + ", ".join(f"{k} {100 * v:.1f}" for k, v in report["selection"].items()), "",
-             "Intervention (PDMS %): " + ", ".join(f"{k} {100 * v:.1f}" for k, v in report["intervention"].items()), "",
              "![cases](gallery.png)", "![DualDrive](dualdrive.png)", "![CKA](analysis/cka.png)"]
     return "\n".join(lines) + "\n"
 

@@ -159,10 +159,14 @@ def split_sizes(train_limit: int | None, eval_limit: int | None) -> dict[str, in
 
 
 def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.json", seed: int = 0, train_limit: int | None = None,
-                  scorer_epochs: int = 30, threads: int = 2, eval_limit: int | None = None, scorer_out: str | None = None) -> dict:
+                  scorer_epochs: int = 30, threads: int = 2, eval_limit: int | None = None, scorer_out: str | None = None,
+                  sources: dict[str, str] | None = None) -> dict:
+    """`sources` may give each split's scenes another way (e.g. a scene store of it, with its
+    stored PDM-Closed): {"train": ..., "val": ..., "test": ...}; by default the generated splits."""
     torch.set_num_threads(threads)
     fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
-    splits = {name: _split(scene_cache(f"synthetic-{name}", OBSERVATION, train_limit if name == "train" else eval_limit), fast, slow, seed,
+    specs = {name: f"synthetic-{name}" for name in ("train", "val", "test")} | dict(sources or {})
+    splits = {name: _split(scene_cache(specs[name], OBSERVATION, train_limit if name == "train" else eval_limit), fast, slow, seed,
                            samples=name == "test") for name in ("train", "val", "test")}
     rng = np.random.default_rng(seed)
     for split in splits.values():
@@ -233,7 +237,7 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     result = {"rows": rows, "seed": seed, "scenes": n, "scorer_quality": quality, "dualdrive_sweep": sweep, "tail_risk": tail,
               "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"), "latency_ms": latency,
               "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config), "table_version": TABLE_VERSION,
-              "split_sizes": split_sizes(train_limit, eval_limit)}
+              "split_sizes": {name: len(split["entries"]) for name, split in splits.items()}}
     write_json(out, result)
     return result
 

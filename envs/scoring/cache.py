@@ -166,16 +166,20 @@ class ScoringCache:
     def _plan_pdm_closed(self, version: str) -> np.ndarray:
         if version in self._stored_pdm_closed:
             return np.asarray(self._stored_pdm_closed[version], dtype=np.float64)
-        lane = self.graph.lanes[self.starting_lane]
-        observation = planner_observation(self.scene, self.ego, self.red_lights_now)
-        proposals = make_proposals(self.centerline, lane.speed_limit_mps)
-        unroller = ProposalUnroller(proposals, observation, self.ego)
-        poses = unroll_proposals(unroller)
-        states = simulate_references(poses, self.ego)
+        observation, unroller, states = self._pdm_proposals
         ctx = self.forecast_context(observation, version)
         metrics = plan_metrics(states, ctx, version)
         scores = proposal_scores(metrics, version)
         return extend_best(unroller, int(np.argmax(scores)))
+
+    @cached_property
+    def _pdm_proposals(self) -> tuple:
+        """PDM-Closed's proposals unrolled over 4 s and simulated: (observation, unroller, states), built once
+        for v1 and v2, which differ only in how they score them (most of a plan's cost)."""
+        lane = self.graph.lanes[self.starting_lane]
+        observation = planner_observation(self.scene, self.ego, self.red_lights_now)
+        unroller = ProposalUnroller(make_proposals(self.centerline, lane.speed_limit_mps), observation, self.ego)
+        return observation, unroller, simulate_references(unroll_proposals(unroller), self.ego)
 
     @cached_property
     def red_lights_now(self) -> list:
