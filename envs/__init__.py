@@ -1,6 +1,6 @@
 """navplan environments: scenes, the non-reactive rollout, NAVSIM's PDM scorer, gymnasium envs.
 
-Importing `envs` registers `NavsimPlan-v0` and `HighwayPlan-v0` (also reachable as
+Importing `navplan.envs` registers `NavsimPlan-v0` and `HighwayPlan-v0` (also reachable as
 `gym.make("navplan.envs:NavsimPlan-v0")`, which subprocess vector envs need).
 """
 

@@ -99,7 +99,7 @@ def _is_users(kind: type) -> bool:
 
 def class_code_digest(kind: type) -> str:
     """SHA-256 of the code of every function a class and its bases (the user's, not navplan's)
-    define: an edited `plan()` is another policy."""
+    define, and of their other class attributes: an edited `plan()` or `fraction = 0.8` is another policy."""
     hasher = hashlib.sha256()
     for klass in kind.__mro__:
         if not _is_users(klass):
@@ -109,6 +109,9 @@ def class_code_digest(kind: type) -> str:
             function = getattr(function, "fget", function)
             if isinstance(function, types.FunctionType):
                 hasher.update(f"{klass.__qualname__}.{name}".encode() + code_digest(function.__code__).encode())
+            elif not (name.startswith("__") and name.endswith("__")) and not isinstance(attribute, type):
+                value = json.dumps(canonical(object_fingerprint(attribute, 2)), sort_keys=True)
+                hasher.update(f"{klass.__qualname__}.{name}=".encode() + value.encode())
     return hasher.hexdigest()
 
 

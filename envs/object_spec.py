@@ -4,7 +4,9 @@ worker process (or a Ray worker) can build it again from a string."""
 from __future__ import annotations
 
 import importlib
+import os
 import re
+import sys
 from typing import Any
 
 _SPEC = re.compile(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*")
@@ -27,6 +29,8 @@ def import_object(spec: str) -> Any:
     if not is_object_spec(spec):
         raise ObjectSpecError(f"{spec!r}: expected 'package.module:Name'")
     module_name, attribute = spec.split(":", 1)
+    if "" not in sys.path and os.getcwd() not in sys.path:  # as `python -m` would: the user's project folder (spawned workers inherit it)
+        sys.path.append(os.getcwd())
     try:
         value: Any = importlib.import_module(module_name)
     except ModuleNotFoundError as error:

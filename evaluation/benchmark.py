@@ -182,8 +182,9 @@ def _row(cache: SceneCache, index: int, entry: Optional[SceneEntry], plan: Optio
     try:
         if error is not None:
             raise error
-        if isinstance(previous, Exception):
-            raise previous
+        if isinstance(previous, Exception):  # this frame's plan still counts; only its EC goes undefined
+            row["error"] = f"EC not scored: previous frame: {type(previous).__name__}: {previous}"[:500]
+            previous = None
         v1 = score(entry.cache, plan[None], "v1")
         v2 = score(entry.cache, plan[None], "v2", previous_plans=None if previous is None else previous[None])
         row.update({f"{n}_v1": float(getattr(v1, n)[0]) for n in V1})
@@ -244,10 +245,12 @@ def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1,
         source = open_source(scenes)
         built = resolve_policy(policy, policy_kwargs)
         observation = built.observation_config or ObservationConfig()
-        fingerprint = make_fingerprint(policy=built.fingerprint(), scenes=source_fingerprint(source), limit=limit, batch_size=batch_size,
+        fingerprint = make_fingerprint(policy=built.fingerprint(), policy_kwargs=policy_kwargs or {}, scenes=source_fingerprint(source),
+                                       limit=limit, batch_size=batch_size,
                                        observation=dataclasses.asdict(observation), scorer=SCORER_VERSION, columns=COLUMNS)
         if out.exists() and not overwrite:
             check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True, same_code=True)
+            shutil.rmtree(out.with_name(out.name + ".parts"), ignore_errors=True)  # left by a run killed after writing `out`
             table = _with_latency(pq.read_table(out), out)
             write_tables(table, out)
             return table
@@ -276,11 +279,11 @@ def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1,
         metadata = {FINGERPRINT_KEY: json.dumps(fingerprint).encode()}
         results = pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
         latency = pa.concat_tables([pq.read_table(_latency_path(p)) for p in parts]) if parts else None
-        with atomic_path(out, suffix=".parquet") as tmp:
-            pq.write_table(results.replace_schema_metadata(metadata), tmp)
-        if latency is not None:
+        if latency is not None:  # the sidecar first: a finished `out` always has its own beside it
             with atomic_path(_latency_path(out), suffix=".parquet") as tmp:
                 pq.write_table(latency.replace_schema_metadata(metadata), tmp)
+        with atomic_path(out, suffix=".parquet") as tmp:
+            pq.write_table(results.replace_schema_metadata(metadata), tmp)
         shutil.rmtree(parts_dir)
         table = _with_latency(pq.read_table(out), out)
         write_tables(table, out)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 from functools import lru_cache
 from pathlib import Path
 
@@ -33,7 +34,8 @@ VERSIONS = ("v1", "v2")
 
 
 @lru_cache(maxsize=2)
-def _source(spec: str, limit: int | None) -> SceneSource:
+def _worker_source(spec: str, limit: int | None) -> SceneSource:
+    """A worker's source, opened once for all its parts (each build's workers are new processes)."""
     return open_source(spec, limit)
 
 
@@ -42,11 +44,23 @@ def scoring_caches(scene: Scene, versions: tuple[str, ...] = VERSIONS) -> dict:
     return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in versions}
 
 
-def _build_part(spec: str, limit: int | None, indices: list[int], path: str, fingerprint_digest: str, versions: tuple[str, ...] = VERSIONS) -> int:
-    source = _source(spec, limit)
-    scenes = [source.scene(i) for i in indices]
-    write_store(scenes, path, metadata={"indices": indices, "fingerprint": fingerprint_digest}, caches=[scoring_caches(s, versions) for s in scenes])
+def _build_part(source: SceneSource, indices: list[int], path: str, fingerprint_digest: str, versions: tuple[str, ...] = VERSIONS) -> int:
+    """One part store; a scene that cannot be read or planned is left out and named in the part's `failed`."""
+    scenes, caches, failed = [], [], []
+    for index in indices:
+        try:
+            scene = source.scene(index)
+            caches.append(scoring_caches(scene, versions))
+            scenes.append(scene)
+        except Exception as error:  # one bad scene is named, and the rest of the store is built
+            failed.append({"index": index, "error": f"{type(error).__name__}: {error}"})
+    write_store(scenes, path, metadata={"indices": indices, "fingerprint": fingerprint_digest, "failed": failed}, caches=caches)
     return len(indices)
+
+
+def _build_part_in_worker(spec: str, limit: int | None, indices: list[int], path: str, fingerprint_digest: str,
+                          versions: tuple[str, ...] = VERSIONS) -> int:
+    return _build_part(_worker_source(spec, limit), indices, path, fingerprint_digest, versions)
 
 
 def build_store(spec: str, out: str | Path, limit: int | None = None, workers: int | None = None, progress: bool = True,
@@ -60,7 +74,7 @@ def build_store(spec: str, out: str | Path, limit: int | None = None, workers: i
         raise ValueError(f"versions must be a non-empty subset of {VERSIONS}, got {versions!r}")
     versions = tuple(v for v in VERSIONS if v in versions)
     with output_lock(out):
-        source = _source(str(spec), limit)
+        source = open_source(str(spec), limit)
         fingerprint = make_fingerprint(scenes=source_fingerprint(source), limit=limit, scorer=SCORER_VERSION, cached_versions=list(versions))
         if out.exists() and not overwrite:
             try:
@@ -79,18 +93,22 @@ def build_store(spec: str, out: str | Path, limit: int | None = None, workers: i
         with tqdm(total=len(source), initial=len(source) - sum(len(chunks[k]) for k in todo), desc=f"store {source.name}", disable=not progress) as bar:
             if workers == 1:
                 for k in todo:
-                    bar.update(_build_part(str(spec), limit, chunks[k], str(paths[k]), key, versions))
+                    bar.update(_build_part(source, chunks[k], str(paths[k]), key, versions))
             else:
                 with process_pool(workers) as pool:
-                    futures = [pool.submit(_build_part, str(spec), limit, chunks[k], str(paths[k]), key, versions) for k in todo]
+                    futures = [pool.submit(_build_part_in_worker, str(spec), limit, chunks[k], str(paths[k]), key, versions) for k in todo]
                     for future in futures:
                         bar.update(future.result())
-        scenes, caches = [], []
+        scenes, caches, failed = [], [], []
         for path in paths:
             part_scenes, part_caches = load_store_entries(path)
             scenes += part_scenes
             caches += part_caches
-        write_store(scenes, out, metadata={"source": source.name, "count": len(scenes), "fingerprint": fingerprint}, caches=caches)
+            failed += store_metadata(path).get("failed", [])
+        if not scenes:
+            raise ValueError(f"{spec}: none of its {len(source)} scenes could be built; the first: scene {failed[0]['index']}: {failed[0]['error']}")
+        write_store(scenes, out, metadata={"source": source.name, "count": len(scenes), "failed": failed, "fingerprint": fingerprint},
+                    caches=caches)
         shutil.rmtree(parts_dir)
         return out
 
@@ -107,5 +125,9 @@ def _part_done(path: Path, indices: list[int], fingerprint_digest: str) -> bool:
 
 def run_build_store(scenes: str, out: str, limit: int | None = None, workers: int | None = None, overwrite: bool = False) -> int:
     path = build_store(scenes, out, limit, workers, overwrite=overwrite)
-    print(f"wrote {store_metadata(path)['count']} scenes with their scoring caches to {path}")
-    return 0
+    metadata = store_metadata(path)
+    failed = metadata.get("failed", [])
+    for failure in failed:
+        print(f"scene {failure['index']} left out: {failure['error']}", file=sys.stderr)
+    print(f"wrote {metadata['count']} scenes with their scoring caches to {path}" + (f"; {len(failed)} could not be built" if failed else ""))
+    return 1 if failed else 0

@@ -38,6 +38,8 @@ def check_data(path: str | Path, map_root: Optional[str] = None) -> dict:
 
 
 def _report(path: Path, kind: str, items: list[dict], maps: dict) -> dict:
+    if not items:  # nothing of the kind found: say what was looked for, not "0 of 0 failed"
+        items = [{"name": str(path), "kind": kind, "scenes": 0, "error": f"no {kind} scene files found in it"}]
     failures = [f"{item['name']}: {item['error']}" for item in items if item.get("error")]
     return {"path": str(path), "kind": kind, "items": items, "maps": maps, "scenes": sum(item.get("scenes", 0) for item in items),
             "failed": len(failures), "first_failure": failures[0] if failures else None}
@@ -48,7 +50,7 @@ def _attempt(item: dict, build: Callable[[], int]) -> dict:
     try:
         item["scenes"] = build()
         item["error"] = None
-    except (ValueError, KeyError, OSError, IndexError) as error:
+    except Exception as error:  # a diagnosis: whatever a reader raises on this item is what the user needs to see
         item.setdefault("scenes", 0)
         item["error"] = f"{type(error).__name__}: {error}"
     return item

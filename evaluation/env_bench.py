@@ -79,7 +79,8 @@ def highway_rows(count: int = 200) -> list[dict]:
         env.step(plans[env.scene.token])
         return 1
 
-    return [{"bench": "highway_cache", "scenes": count, "build_s": round(first_seconds, 1), "workers": 1},  # made on demand, in the first pass
+    # the cache is no longer built ahead: build_s is the first pass that makes it (generation, reset and step of each scene)
+    return [{"bench": "highway_cache", "scenes": count, "build_s": round(first_seconds, 1), "workers": 1, "made": "on demand, first pass"},
             {"bench": "env", "env": "HighwayPlan-v0", "scenes": count, "steps_per_s": round(_steps_per_s(episode), 1),
              "first_pass_steps_per_s": round(first_pass, 1)}, highway_env_row()]
 

@@ -79,7 +79,7 @@ QUICK = DemoSize(train_scenes=96, val_scenes=24, test_scenes=24, il_steps={"fast
                  expected_s={"scenes": 4, "train": 48, "select_evaluate_analyse": 27, "evaluate_selectors": 2, "plots": 2})
 FULL = DemoSize(train_scenes=None, val_scenes=120, test_scenes=None, il_steps={"fast": 300, "slow": 600}, selection_train_scenes=600, rl_steps=0,
                 rl_scenes_per_step=16, rl_group_size=16, scorer_epochs=5, sae_epochs=300, workers=2,
-                expected_s={"scenes": 180, "train": 260, "select_evaluate_analyse": 440, "evaluate_selectors": 153, "plots": 3})
+                expected_s={"scenes": 164, "train": 284, "select_evaluate_analyse": 400, "evaluate_selectors": 140, "plots": 3})
 RL_STEPS = RECIPES["evaluated-plan"]["steps"]  # `navplan demo --rl`: RL at the size `make bench-rl` measures (150 steps, ~12 more minutes)
 RL_EXPECTED_S = 760
 

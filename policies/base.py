@@ -66,12 +66,13 @@ class CallablePolicy(Policy):
             raise ValueError(f"a policy must be a Policy or a callable obs_batch -> plans [B, 8, 3], got {type(function).__name__}")
         self.function = function
         self.name = name or getattr(function, "__name__", type(function).__name__)
+        self.observation_config = getattr(function, "observation_config", None)  # a callable object may ask for its observation
 
     def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
         return check_plans_shape(self.function(obs_batch), batch_size(obs_batch), self.name)
 
     def fingerprint(self) -> dict:
-        return {"callable": object_fingerprint(self.function)}
+        return {"callable": object_fingerprint(self.function, depth=1)}  # depth 1: a callable object's own fingerprint() counts
 
 
 def shared_observation_config(parts: Sequence[Any]) -> Optional[ObservationConfig]:

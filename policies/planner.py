@@ -64,6 +64,10 @@ class PlannerConfig:
         return dataclasses.replace(PRESETS[self.head], **self.head_overrides)
 
 
+class PlannerLoadError(ValueError):
+    """A saved planner folder whose config or weights cannot be read; the message names the file."""
+
+
 class DiffusionPlanner(nn.Module, Policy):
     def __init__(self, config: PlannerConfig = PlannerConfig()):
         nn.Module.__init__(self)
@@ -289,7 +293,13 @@ class DiffusionPlanner(nn.Module, Policy):
         for name in ("config.json", "model.safetensors"):
             if not (folder / name).exists():
                 raise FileNotFoundError(f"{folder / name} is missing: not a saved DiffusionPlanner")
-        config = PlannerConfig(**json.loads((folder / "config.json").read_text()))
+        try:
+            config = PlannerConfig(**json.loads((folder / "config.json").read_text()))
+        except (ValueError, TypeError) as error:  # not JSON, or fields PlannerConfig does not have
+            raise PlannerLoadError(f"{folder / 'config.json'}: not a DiffusionPlanner config ({error})") from None
         planner = cls(config)
-        planner.load_state_dict(load_file(str(folder / "model.safetensors")))
+        try:
+            planner.load_state_dict(load_file(str(folder / "model.safetensors")))
+        except Exception as error:  # safetensors' own error type, or torch's RuntimeError for weights of another shape
+            raise PlannerLoadError(f"{folder / 'model.safetensors'}: cannot load the weights ({type(error).__name__}: {error})") from None
         return planner

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from navplan.envs.atomic import write_json
 from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import file_digest, output_lock
+from navplan.envs.fingerprint import file_digest, output_lock, read_fingerprint
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import BRANCHES, OBSERVATION
 from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
@@ -174,6 +174,7 @@ def _train_il(config: ILConfig, overwrite: bool) -> dict:
                                                    "step": done, "best": best})
     log.close()
     summary = {"best_val_pdms": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": time.time() - started}
+    summary["fingerprint"] = read_fingerprint(out)  # what produced this run, in its summary too
     return write_json(out / "summary.json", summary)  # as a reader gets it back: NaN as None
 
 

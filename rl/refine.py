@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from navplan.envs.atomic import write_json
 from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import output_lock
+from navplan.envs.fingerprint import output_lock, read_fingerprint
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
@@ -428,4 +428,5 @@ def _refine(config: RLConfig, overwrite: bool) -> dict:
     summary.update({"best_val": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": wall,
                     "plans_per_s": (step - start) * frames / wall if wall > 0 else float("nan"),
                     "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan")})
+    summary["fingerprint"] = read_fingerprint(out)  # what produced this run, in its summary too
     return write_json(out / "summary.json", summary)  # as a reader gets it back: NaN as None

@@ -39,10 +39,13 @@ def make_flat_env(config: SB3Config) -> gym.Env:
 
 def train_ppo(config: SB3Config) -> dict:
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
 
     env = make_flat_env(config)
+    out = Path(config.out)
     model = PPO("MlpPolicy", env, n_steps=config.n_steps, batch_size=config.batch_size, learning_rate=config.learning_rate,
                 seed=config.seed, device="cpu", verbose=0)
+    model.set_logger(configure(str(out), ["csv"]))  # progress.csv in the run's folder (SB3's default is a new folder under /tmp)
     model.learn(total_timesteps=config.total_timesteps)
     rewards = []
     obs, _ = env.reset(seed=config.seed + 10_000)
@@ -51,8 +54,6 @@ def train_ppo(config: SB3Config) -> dict:
         obs, reward, _, _, _ = env.step(action)
         rewards.append(reward)
         obs, _ = env.reset()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     model.save(out / "ppo")
     summary = {"env": config.env, "timesteps": config.total_timesteps, "eval_mean_reward": float(np.mean(rewards)), "config": asdict(config)}
     write_json(out / "summary.json", summary)

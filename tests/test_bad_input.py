@@ -64,6 +64,8 @@ SCENE_FILES = [  # (id, mutation, what the message names)
     ("agent of negative length", _set("agents.0.length", -4.0), "agents[0].length': must be positive"),
     ("agent width infinite", _set("agents.0.width", float("inf")), "agents[0].width': must be a finite number"),
     ("agents not a list", _set("agents", {"a": 1}), "key 'agents': has the wrong type dict"),
+    ("agent states a number", _set("agents.0.states", 5), "agents[0].states': has the wrong type int"),
+    ("lane successors a number", _set("map.lanes.0.outgoing", 7), "map.lanes[0].outgoing': must be a list of ids, got 7"),
     ("candidate of 5 poses", _set("candidates.0.poses", [[1.0, 0.0, 0.0]] * 5), "candidates[0].poses': must hold exactly 8 poses"),
     ("previous plan of 9 poses", _set("candidates.0.previous_frame_poses", [[1.0, 0.0, 0.0]] * 9), "previous_frame_poses': must hold exactly 8"),
     ("candidate pose NaN", _set("candidates.0.poses.3", [float("nan"), 0.0, 0.0]), "candidates[0].poses': holds NaN or inf"),
@@ -230,7 +232,7 @@ def test_a_bad_evaluate_call_is_refused_naming_the_argument(case, tmp_path, monk
     monkeypatch.chdir(tmp_path)
     (tmp_path / "scenes.txt").write_text("not scenes")
     arguments = {"policy": "constant_velocity", "scenes": "synthetic-mini", "out": tmp_path / "x.parquet", "limit": 2, "progress": False, **overrides}
-    with pytest.raises((ValueError, FileNotFoundError)) as raised:
+    with pytest.raises(ValueError) as raised:  # a missing path too (SceneSourceNotFound is a ValueError and a FileNotFoundError)
         evaluate(**arguments)
     assert message in str(raised.value) and not (tmp_path / "x.parquet").exists()
 
@@ -264,6 +266,7 @@ CLI_CASES = [  # (id, arguments, exit code, what stderr names)
     ("check-data missing folder", ["check-data", "/no/such"], 2, "/no/such: no such file or folder"),
     ("score a missing file", ["score", "/no/such.json"], 1, "/no/such.json: no such file"),
     ("generate --limit -1", ["generate", "synthetic-mini", "--out", "{tmp}/g", "--limit", "-1"], 2, "argument --limit"),
+    ("generate unknown split", ["generate", "synthetic-nosuch", "--out", "{tmp}/g"], 2, "unknown split 'synthetic-nosuch'"),
     ("select an odd number of planners", ["select", "a"], 2, "select needs FAST SLOW pairs"),
     ("controls without BACKBONE=FOLDER", ["controls", "resnet"], 2, "controls takes BACKBONE=FOLDER items"),
 ]
@@ -293,6 +296,23 @@ def test_a_bad_file_in_a_scene_folder_fails_its_own_row_and_the_rest_are_scored(
     assert "3 scenes, 1 invalid" in run.stdout
 
 
+def test_a_bad_file_in_a_scene_folder_is_left_out_of_its_store_by_name_and_the_rest_are_stored(base_scene, tmp_path):
+    folder = tmp_path / "scenes"
+    folder.mkdir()
+    for name in ("a", "b", "c"):
+        (folder / f"{name}.json").write_text(json.dumps({**base_scene, "name": name}))
+    broken = copy.deepcopy(base_scene)
+    del broken["agents"][0]["states"][0]["x"]
+    (folder / "b.json").write_text(json.dumps({**broken, "name": "b"}))
+    run = _cli("build-store", str(folder), "--out", str(tmp_path / "s.npz"), "--workers", "1")
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert f"scene 1 left out: JsonSceneError: {folder / 'b.json'}: key 'agents[0].states[0].x'" in run.stderr, run.stderr
+    assert "wrote 2 scenes" in run.stdout and "1 could not be built" in run.stdout
+    from navplan.envs.data.store import load_store
+
+    assert [s.token for s in load_store(tmp_path / "s.npz")] == ["a", "c"]
+
+
 def test_a_benchmark_whose_scenes_fail_exits_1_after_scoring_the_rest(tmp_path):
     module = tmp_path / "flaky.py"
     module.write_text("import numpy as np\n"
@@ -309,3 +329,16 @@ def test_a_benchmark_whose_scenes_fail_exits_1_after_scoring_the_rest(tmp_path):
     assert "invalid: synthetic-mini-" in run.stderr and "ValueError: too fast for me" in run.stderr
     assert "12 scenes," in run.stdout and " 0 invalid" not in run.stdout
 
+
+
+def test_a_planner_folder_with_broken_weights_or_config_is_named(tmp_path):
+    folder = tmp_path / "planner"
+    folder.mkdir()
+    (folder / "config.json").write_text("{}")
+    (folder / "model.safetensors").write_bytes(b"not safetensors")
+    run = _cli("benchmark", "--policy", str(folder), "--scenes", "synthetic-mini", "--limit", "1", "--out", str(tmp_path / "r.parquet"))
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert f"{folder / 'model.safetensors'}: cannot load the weights" in run.stderr, run.stderr
+    (folder / "config.json").write_text('{"branch": "fast", "layers": 3}')
+    run = _cli("benchmark", "--policy", str(folder), "--scenes", "synthetic-mini", "--limit", "1", "--out", str(tmp_path / "r.parquet"))
+    assert run.returncode == 1 and f"{folder / 'config.json'}: not a DiffusionPlanner config" in run.stderr, run.stderr

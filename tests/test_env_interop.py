@@ -43,9 +43,11 @@ def test_sb3_check_env_passes_in_flat_mode():
 
 def test_sb3_ppo_smoke_run_on_highway_plan():
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     env = gym.wrappers.FlattenObservation(gym.make("HighwayPlan-v0", config={**HIGHWAY, "action_mode": "flat_normalized"}))
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu", verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a folder under /tmp
     model.learn(total_timesteps=256)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert action.shape == (24,) and np.all(np.abs(action) <= 1)

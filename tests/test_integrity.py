@@ -14,6 +14,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -191,6 +192,57 @@ def test_a_functions_fingerprint_is_the_same_in_every_process_and_follows_its_co
     module.write_text(source.replace("0.5 * (i + 1)", "0.5 * (i + 2)"))
     edited = subprocess.run([sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True).stdout.split()
     assert edited[0] != first[0] and edited[2] == first[2]  # an edited function is another planner; the rest is unchanged
+
+
+def test_a_policys_fingerprint_follows_its_class_attributes_kwargs_and_own_fingerprint(tmp_path, monkeypatch):
+    from navplan.envs.fingerprint import object_fingerprint
+    from navplan.envs.observation import ObservationConfig
+    from navplan.policies.base import CallablePolicy
+    from navplan.policies.rule_based import ConstantVelocityPolicy
+
+    def planner_class(fraction: float) -> type:
+        return type("Tuned", (ConstantVelocityPolicy,), {"__module__": "userplans", "fraction": fraction})
+
+    fingerprints = [object_fingerprint(planner_class(f)()) for f in (0.9, 0.9, 0.8)]
+    assert fingerprints[0] == fingerprints[1] != fingerprints[2]  # `fraction = 0.8` in the class is another policy
+
+    class Remote:
+        observation_config = ObservationConfig(bev=True)
+
+        def __init__(self, version):
+            self.version = version
+
+        def __call__(self, obs):
+            return np.zeros((len(obs["ego_status"]), 8, 3))
+
+        def fingerprint(self):
+            return {"model": self.version}
+
+    wrapped = CallablePolicy(Remote("v7"))
+    assert wrapped.fingerprint() == {"callable": {"model": "v7"}} and wrapped.observation_config == ObservationConfig(bev=True)
+    (tmp_path / "userfactory.py").write_text("from navplan.policies.rule_based import ConstantVelocityPolicy\n"
+                                             "def make(**settings):  # settings it reads elsewhere: not in the policy's state\n"
+                                             "    return ConstantVelocityPolicy()\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert len(evaluate("userfactory:make", "synthetic-mini", tmp_path / "cv.parquet", limit=2, progress=False, policy_kwargs={"k": 1})) == 2
+    with pytest.raises(FingerprintMismatch, match="policy_kwargs"):
+        evaluate("userfactory:make", "synthetic-mini", tmp_path / "cv.parquet", limit=2, progress=False, policy_kwargs={"k": 2})
+    class NoScenes:  # a user's source that found nothing: refused, not a run over 0 scenes with rc 0
+        name = "no_scenes"
+
+        def __len__(self):
+            return 0
+
+        def token(self, index):
+            raise IndexError(index)
+
+        scene = token
+
+        def index_of(self, token):
+            raise KeyError(token)
+
+    with pytest.raises(ValueError, match="'no_scenes': the source holds no scenes"):
+        evaluate("constant_velocity", NoScenes(), tmp_path / "none.parquet", progress=False)
 
 
 def _children(pid: int) -> list[int]:

@@ -172,7 +172,7 @@ def test_observation_is_in_the_ego_frame_and_hides_occluded_agents():
     for seed in range(40):
         obs, _ = env.reset(seed=seed)
         scene = env.scene
-        assert np.allclose(obs["ego_history"][-1, :3], 0.0, atol=1e-5)
+        assert np.allclose(obs["ego_history"][-1, :3], 0.0, atol=1e-5)  # the ego in its own frame: zero to float32 rounding of the transform
         assert abs(obs["route"][0, 1]) < 4.0  # the route starts at the ego's lane
         visible = scene.agent_valid[:, 0] & ~(scene.agent_occluded if scene.agent_occluded is not None else False)
         assert obs["agents_mask"].sum() <= visible.sum()

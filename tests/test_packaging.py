@@ -61,8 +61,8 @@ def test_a_project_with_its_own_envs_and_rl_folders_gets_navplans(tmp_path):
     project = _user_project(tmp_path)
     run = subprocess.run([sys.executable, "-c", MAKE_ENV], cwd=project, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
-    navplan = Path(sys.executable).parent / "navplan"
-    run = subprocess.run([str(navplan), "benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-mini", "--limit", "2",
-                          "--out", "cv.parquet"], cwd=project, capture_output=True, text=True)
+    # -m puts the project folder first on sys.path, where a bare `import envs` or `import rl` would find the user's
+    run = subprocess.run([sys.executable, "-m", "navplan.evaluation.cli", "benchmark", "--policy", "constant_velocity", "--scenes",
+                          "synthetic-mini", "--limit", "2", "--out", "cv.parquet"], cwd=project, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert (project / "cv.parquet").exists() and "2 scenes, 0 invalid" in run.stdout

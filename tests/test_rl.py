@@ -382,6 +382,7 @@ def test_sb3_ppo_baselines_train_in_flat_mode(env_name, scenes, tmp_path):
     summary = train_ppo(SB3Config(env=env_name, scenes=scenes, total_timesteps=128, n_steps=64, batch_size=32, eval_episodes=5,
                                   out=str(tmp_path / "ppo")))
     assert 0.0 <= summary["eval_mean_reward"] <= 1.0 and (tmp_path / "ppo" / "ppo.zip").exists()
+    assert "time/total_timesteps" in (tmp_path / "ppo" / "progress.csv").read_text().splitlines()[0]  # the training log, in the run
 
 
 def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
@@ -399,6 +400,7 @@ def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
     td["action"] = torch.as_tensor(np.stack([constant_velocity_plan(s) for s in scenes]), dtype=torch.float32)
     out = env.step(td)
     expected = [score(s, td["action"][i].double().numpy()[None]).PDMS[0] for i, s in enumerate(scenes)]
+    # the reward is PDMS (float64, in [0, 1]) stored as float32: its rounding is < 6e-8 relative, well inside 1e-6
     np.testing.assert_allclose(out["next", "reward"].flatten().numpy(), expected, rtol=1e-6)
     assert out["next", "done"].all() and set(env.score_names) <= set(out["next"].keys())
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import zipfile
 
 import numpy as np
@@ -103,7 +104,7 @@ def test_build_store_resumes_from_finished_parts(tmp_path, monkeypatch):
     def killed_in_the_second_part(*args):
         if calls:
             raise KeyboardInterrupt
-        calls.append(args[2])
+        calls.append(args[1])
         return original(*args)
 
     monkeypatch.setattr(module, "_build_part", killed_in_the_second_part)
@@ -111,9 +112,12 @@ def test_build_store_resumes_from_finished_parts(tmp_path, monkeypatch):
         module.build_store("synthetic-val", out, limit=80, workers=1, progress=False)
     (parts / "part-00001.npz").write_bytes(b"cut short by a kill")  # an interrupted part is redone
     calls.clear()
-    monkeypatch.setattr(module, "_build_part", lambda *a: calls.append(a[2]) or original(*a))
+    monkeypatch.setattr(module, "_build_part", lambda *a: calls.append(a[1]) or original(*a))
     module.build_store("synthetic-val", out, limit=80, workers=1, progress=False)
     assert calls == [list(range(50, 80))]
     scenes = load_store(out)
     assert [s.token for s in scenes] == [f"synthetic-val-{i:05d}" for i in range(80)]
     assert not parts.exists()
+    time.sleep(2.1)  # past the zip format's 2 s clock: a member stamped with the time of writing would differ
+    uninterrupted = module.build_store("synthetic-val", tmp_path / "uninterrupted.npz", limit=80, workers=1, progress=False)
+    assert out.read_bytes() == uninterrupted.read_bytes()

@@ -48,6 +48,15 @@ def make_planner():
     return SlowPlanner()
 
 
+def counted_planner():
+    """A factory that notes the process building it in the file USERPLANNERS_BUILDS names."""
+    import os
+
+    with open(os.environ["USERPLANNERS_BUILDS"], "a") as builds:
+        builds.write(f"{os.getpid()}\\n")
+    return SlowPlanner()
+
+
 planner = SlowPlanner()
 
 
@@ -121,6 +130,20 @@ def test_a_spec_is_rebuilt_in_each_worker_and_batches_do_not_change_rows(tmp_pat
     assert set(latency.column("batch_size").to_pylist()) <= {7, 4} and np.isfinite(latency.column("latency_ms").to_numpy()).all()
 
 
+def test_a_factory_is_built_once_per_worker_not_per_chunk(tmp_path, user_module, monkeypatch):
+    import os
+
+    import navplan.evaluation.benchmark as benchmark
+
+    builds = tmp_path / "builds.txt"
+    monkeypatch.setenv("USERPLANNERS_BUILDS", str(builds))
+    monkeypatch.setattr(benchmark, "CHUNK", 4)  # 6 chunks for 2 workers
+    table = evaluate("userplanners:counted_planner", "synthetic-mini", tmp_path / "c.parquet", limit=24, progress=False, workers=2, batch_size=4)
+    assert len(table) == 24 and all(table.column("valid").to_pylist())
+    in_workers = [pid for pid in builds.read_text().split() if pid != str(os.getpid())]  # the parent builds it once for its fingerprint
+    assert len(in_workers) == 2 == len(set(in_workers)), in_workers
+
+
 def test_the_policy_gets_the_observation_it_asks_for_and_a_failing_scene_is_isolated(tmp_path, user_module):
     table = evaluate("userplanners:BevReader", "synthetic-mini", tmp_path / "bev.parquet", limit=4, progress=False)
     assert all(table.column("valid").to_pylist()), table.column("error").to_pylist()
@@ -178,6 +201,9 @@ def test_check_data_reports_what_a_folder_holds_and_names_the_first_failure(tmp_
     text = capsys.readouterr().out
     assert "19 scenes would load; 1 of 2 items failed" in text
     assert re.search(r"first failure: 7fab2350-\S+: Av2Error: .*no map/log_map_archive_\*\.json", text)
+    (tmp_path / "empty").mkdir()
+    assert main(["check-data", str(tmp_path / "empty")]) == 1
+    assert f"first failure: {tmp_path / 'empty'}: no json scene files found in it" in capsys.readouterr().out
 
 
 def test_check_data_of_navsim_logs_counts_scenes_and_names_missing_maps(tmp_path, capsys, monkeypatch):

@@ -288,11 +288,19 @@ def _agent_times(agents: list) -> np.ndarray:
     """The keyframe grid up to the latest agent state (at least 5 s); bad times are refused by name later."""
     last = 0
     for agent in agents:
-        for state in agent.get("states", []) if isinstance(agent, dict) else []:
+        states = agent.get("states", []) if isinstance(agent, dict) else []
+        for state in states if isinstance(states, list) else []:
             t = state.get("t") if isinstance(state, dict) else None
             if isinstance(t, (int, float)) and np.isfinite(t) and 0 <= t <= MAX_AGENT_TIME_S:
                 last = max(last, int(round(t / KEYFRAME_DT)))
     return np.arange(max(last, 10) + 1) * KEYFRAME_DT
+
+
+def _ids(value, where: str) -> tuple[str, ...]:
+    """Connected lane / roadblock ids: a list of ids (numbers are read as their text)."""
+    _require(isinstance(value, list) and all(isinstance(x, (str, int)) and not isinstance(x, bool) for x in value), where,
+             f"must be a list of ids, got {value!r}")
+    return tuple(str(x) for x in value)
 
 
 def _points(value: list, where: str, at_least: int) -> np.ndarray:
@@ -327,8 +335,8 @@ def _map(obj: dict) -> MapData:
             polygon=_ring(_get(lane, "polygon", list, f"map.lanes[{i}]"), f"map.lanes[{i}].polygon"),
             centerline=_centerline(_get(lane, "centerline", list, f"map.lanes[{i}]"), f"map.lanes[{i}].centerline"),
             speed_limit_mps=None if lane.get("speed_limit_mps") is None else _speed_limit(lane["speed_limit_mps"], f"map.lanes[{i}].speed_limit_mps"),
-            incoming=tuple(str(x) for x in lane.get("incoming", [])),
-            outgoing=tuple(str(x) for x in lane.get("outgoing", [])),
+            incoming=_ids(lane.get("incoming", []), f"map.lanes[{i}].incoming"),
+            outgoing=_ids(lane.get("outgoing", []), f"map.lanes[{i}].outgoing"),
             connector=bool(lane.get("connector", False)),
         )
         for i, lane in enumerate(_get(obj, "lanes", list, "map"))
@@ -337,9 +345,9 @@ def _map(obj: dict) -> MapData:
         Roadblock(
             id=str(_get(block, "id", (str, int), f"map.roadblocks[{i}]")),
             polygon=_ring(_get(block, "polygon", list, f"map.roadblocks[{i}]"), f"map.roadblocks[{i}].polygon"),
-            lanes=tuple(str(x) for x in block.get("lanes", [])),
-            incoming=tuple(str(x) for x in block.get("incoming", [])),
-            outgoing=tuple(str(x) for x in block.get("outgoing", [])),
+            lanes=_ids(block.get("lanes", []), f"map.roadblocks[{i}].lanes"),
+            incoming=_ids(block.get("incoming", []), f"map.roadblocks[{i}].incoming"),
+            outgoing=_ids(block.get("outgoing", []), f"map.roadblocks[{i}].outgoing"),
             connector=bool(block.get("connector", False)),
         )
         for i, block in enumerate(_get(obj, "roadblocks", list, "map"))

@@ -16,6 +16,10 @@ from navplan.envs.object_spec import SpecError, import_object, is_object_spec
 from navplan.envs.scene import Scene, scene_digest
 
 
+class SceneSourceNotFound(SpecError, FileNotFoundError):
+    """A scene source that names no file, folder or known split (a ValueError and a FileNotFoundError)."""
+
+
 class UnknownSceneError(KeyError):
     """A scene token that the source does not hold."""
 
@@ -136,7 +140,7 @@ def source_kind(spec: Union[str, Path]) -> str:
     if is_object_spec(text) and not path.exists():
         return "object"
     if not path.exists():
-        raise FileNotFoundError(f"scene source {text!r}: no such file or folder (known names: {sorted(SPLITS)}, highway-N, "
+        raise SceneSourceNotFound(f"scene source {text!r}: no such file or folder (known names: {sorted(SPLITS)}, highway-N, "
                                 "or package.module:Name)")
     if path.suffix == ".npz":
         return "store"
@@ -224,7 +228,7 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
     if path.is_dir():
         files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
         if not files:
-            raise FileNotFoundError(f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it")
+            raise SceneSourceNotFound(f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it")
         return _limited(JsonSceneFiles(files, path.name), limit)
     from navplan.envs.data.json_scene import load_json_scene
 
@@ -246,6 +250,8 @@ def _user_source(spec: str) -> SceneSource:
 
 
 def _limited(source: SceneSource, limit: int | None) -> SceneSource:
+    if len(source) == 0:  # a run over no scenes would report nothing and exit 0
+        raise SpecError(f"scenes {getattr(source, 'name', type(source).__name__)!r}: the source holds no scenes")
     if limit is None or limit >= len(source):
         return source
     if isinstance(source, SceneList):

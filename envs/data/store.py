@@ -38,6 +38,9 @@ class StoreError(SceneError):
     """A scene store is missing, corrupt, or of another format version; the message names the file."""
 
 
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the zip format's earliest date: no time of writing in a store's bytes
+
+
 class _Packer:
     """Collects ragged arrays per member and records each piece's shape (None for an absent one)."""
 
@@ -77,10 +80,22 @@ def write_store(scenes: Iterable[Scene], path: str | os.PathLike, metadata: dict
         "sha256": {name: hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() for name, array in arrays.items()},
     }
     text = json.dumps(manifest).encode()
-    with atomic_path(path) as tmp, open(tmp, "wb") as stream:
-        np.savez_compressed(stream, manifest=np.frombuffer(text, np.uint8),
-                            manifest_sha256=np.frombuffer(hashlib.sha256(text).hexdigest().encode(), np.uint8), **arrays)
+    members = {"manifest": np.frombuffer(text, np.uint8), "manifest_sha256": np.frombuffer(hashlib.sha256(text).hexdigest().encode(), np.uint8),
+               **arrays}
+    with atomic_path(path) as tmp:
+        _write_npz(tmp, members)
     return path
+
+
+def _write_npz(path: Path, members: dict[str, np.ndarray]) -> None:
+    """`np.savez_compressed` with every member dated 1980-01-01: the same scenes give the same bytes
+    (numpy stamps the time of writing), so a resumed build ends identical to an uninterrupted one."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
+        for name, array in members.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with archive.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
 
 
 def store_digest(path: str | os.PathLike) -> str:

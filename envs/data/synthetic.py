@@ -20,6 +20,7 @@ from navplan.envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH
 from navplan.envs.data.road_builder import MapBuilder, arc_path, offset
 from navplan.envs.geometry import absolute_to_relative, box_corners, ego_corners, wrap_angle
 from navplan.envs.scene import MapData, Scene
+from navplan.envs.object_spec import SpecError
 
 TAGS = (
     "simple_lane_keep",
@@ -32,6 +33,13 @@ TAGS = (
 SPLIT_VERSION = 1
 """What the generator makes of a split: bumped whenever a split's scenes change, so stores, runs and
 benchmarks of the old scenes are told apart from the new (their fingerprints carry it)."""
+class UnknownSplitError(SpecError, KeyError):
+    """A split name the generator does not know (a usage error; a KeyError for callers that catch one)."""
+
+    def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
+        return str(self.args[0])
+
+
 SPLITS = {  # name: (seed, number of scenes)
     "synthetic-train": (1001, 1200),
     "synthetic-val": (2002, 240),
@@ -371,7 +379,7 @@ def _occlusion(centers: np.ndarray, corners: np.ndarray, ego_xy: np.ndarray) -> 
 def generate_scene(split: str, index: int) -> Scene:
     """Scene `index` of a split; the same arguments always give the same scene."""
     if split not in SPLITS:
-        raise KeyError(f"unknown split {split!r}; known: {sorted(SPLITS)}")
+        raise UnknownSplitError(f"unknown split {split!r}; known: {sorted(SPLITS)}")
     seed, size = SPLITS[split]
     if not 0 <= index < size:
         raise IndexError(f"{split} has {size} scenes; index {index} is out of range")
@@ -474,7 +482,7 @@ def _tag_schedule(seed: int, size: int) -> tuple[str, ...]:
 
 def split_size(split: str) -> int:
     if split not in SPLITS:
-        raise KeyError(f"unknown split {split!r}; known: {sorted(SPLITS)}")
+        raise UnknownSplitError(f"unknown split {split!r}; known: {sorted(SPLITS)}")
     return SPLITS[split][1]
 
 
