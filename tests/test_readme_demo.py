@@ -58,3 +58,31 @@ def test_publish_rewrites_only_the_table_block(tmp_path):
     publish(results, readme, tmp_path / "docs")
     assert readme.read_text() == f"intro\n{README_START}\n{markdown_table(report)}\n{README_END}\noutro\n"
     assert (tmp_path / "docs" / "dualdrive.png").exists()
+
+
+def test_the_demo_times_the_readme_quotes_are_the_published_run():
+    summary = json.loads((ROOT / "docs" / "demo" / "summary.json").read_text())
+    text = " ".join((ROOT / "README.md").read_text().split())
+    wall = round(summary["wall_s"])
+    assert f"{wall} s on 2 cores in the last run" in text and f"(~{round(wall / 60)} minutes on 2 cores)" in text
+    stages = re.search(r"The last full `make demo` \((\d+) s on 2 cores: (.*?)\), in %:", text)
+    assert stages and int(stages.group(1)) == wall
+    quoted = [int(s) for s in re.findall(r"(\d+) s\b", stages.group(2))]
+    assert quoted == [round(v) for v in summary["stages"].values()], (quoted, summary["stages"])
+
+
+def test_the_later_bench_figures_the_readme_quotes_are_in_their_file():
+    rows = [json.loads(line) for line in (ROOT / "docs" / "results" / "bench_2026-12-17.jsonl").read_text().splitlines()]
+
+    def row(**match):
+        return next(r for r in rows if all(r.get(k) == v for k, v in match.items()))
+
+    text = " ".join((ROOT / "README.md").read_text().split())
+    highway = row(bench="env", env="HighwayPlan-v0")
+    quoted = [f"v1 at K = 64 {row(bench='score', version='v1', k=64)['plans_per_s']:,.0f} plans/s",
+              f"{highway['steps_per_s']:,.0f} steps/s warm over {highway['scenes']} scenes",
+              f"{highway['first_pass_steps_per_s']} steps/s on the first pass",
+              f"({row(bench='highway_cache')['build_s']:.0f} s for {highway['scenes']} scenes",
+              f"against {row(bench='env', env='highway-fast-v0')['steps_per_s']:.0f} for `highway-fast-v0`"]
+    for quote in quoted:
+        assert quote in text, quote
