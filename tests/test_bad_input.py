@@ -282,14 +282,19 @@ def test_the_cli_refuses_bad_input_with_its_exit_code_and_a_named_message(case, 
     assert message in run.stderr and "Traceback" not in run.stderr
 
 
-def test_a_bad_file_in_a_scene_folder_fails_its_own_row_and_the_rest_are_scored(base_scene, tmp_path):
+def _folder_with_a_bad_file(base_scene: dict, tmp_path: Path, break_it) -> Path:
+    """scenes/a.json, b.json, c.json, with `break_it` applied to b's scene."""
     folder = tmp_path / "scenes"
     folder.mkdir()
-    for name in ("a", "b", "c"):
-        (folder / f"{name}.json").write_text(json.dumps({**base_scene, "name": name}))
     broken = copy.deepcopy(base_scene)
-    broken["agents"][0]["states"][0]["t"] = -1
-    (folder / "b.json").write_text(json.dumps({**broken, "name": "b"}))
+    break_it(broken)
+    for name, scene in (("a", base_scene), ("b", broken), ("c", base_scene)):
+        (folder / f"{name}.json").write_text(json.dumps({**scene, "name": name}))
+    return folder
+
+
+def test_a_bad_file_in_a_scene_folder_fails_its_own_row_and_the_rest_are_scored(base_scene, tmp_path):
+    folder = _folder_with_a_bad_file(base_scene, tmp_path, _set("agents.0.states.0.t", -1))
     run = _cli("benchmark", "--policy", "constant_velocity", "--scenes", str(folder), "--out", str(tmp_path / "r.parquet"))
     assert run.returncode == 1 and "Traceback" not in run.stderr
     assert f"invalid: b: JsonSceneError: {folder / 'b.json'}: key 'agents[0].states[0].t'" in run.stderr
@@ -297,13 +302,7 @@ def test_a_bad_file_in_a_scene_folder_fails_its_own_row_and_the_rest_are_scored(
 
 
 def test_a_bad_file_in_a_scene_folder_is_left_out_of_its_store_by_name_and_the_rest_are_stored(base_scene, tmp_path):
-    folder = tmp_path / "scenes"
-    folder.mkdir()
-    for name in ("a", "b", "c"):
-        (folder / f"{name}.json").write_text(json.dumps({**base_scene, "name": name}))
-    broken = copy.deepcopy(base_scene)
-    del broken["agents"][0]["states"][0]["x"]
-    (folder / "b.json").write_text(json.dumps({**broken, "name": "b"}))
+    folder = _folder_with_a_bad_file(base_scene, tmp_path, _delete("agents.0.states.0.x"))
     run = _cli("build-store", str(folder), "--out", str(tmp_path / "s.npz"), "--workers", "1")
     assert run.returncode == 1 and "Traceback" not in run.stderr
     assert f"scene 1 left out: JsonSceneError: {folder / 'b.json'}: key 'agents[0].states[0].x'" in run.stderr, run.stderr
