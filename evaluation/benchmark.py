@@ -150,19 +150,21 @@ def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tu
             out = list(_plan(policy, batch))
             failed = [None] * len(batch)
             size = len(batch)
-        except Exception:  # one bad scene must not sink the batch: plan them one by one
-            out, failed, size = [], [], 1
+            took = [(time.perf_counter() - began) * 1000 / len(batch)] * len(batch)
+        except Exception:  # one bad scene must not sink the batch: plan them one by one (timed alone, not with the failed try)
+            out, failed, took, size = [], [], [], 1
             for entry in batch:
+                began = time.perf_counter()
                 try:
                     out.append(_plan(policy, [entry])[0])
                     failed.append(None)
                 except Exception as error:
                     out.append(None)
                     failed.append(error)
-        share = (time.perf_counter() - began) * 1000 / len(batch)
+                took.append((time.perf_counter() - began) * 1000)
         plans += out
         errors += failed
-        latency += [share if e is None else float("nan") for e in failed]
+        latency += [ms if e is None else float("nan") for ms, e in zip(took, failed)]
         sizes += [size] * len(batch)
     return plans, errors, latency, sizes
 

@@ -66,9 +66,12 @@ def _from_object(value: Any, kwargs: dict, where: str) -> Policy:
         return value
     if isinstance(value, type) or (callable(value) and _is_factory(value)):
         try:
-            built = value(**kwargs)
-        except TypeError as error:
+            inspect.signature(value).bind(**kwargs)
+        except TypeError as error:  # the kwargs do not fit its signature (a TypeError inside it is the user's own)
             raise SpecError(f"policy {where!r} could not be built with kwargs {kwargs}: {error}") from None
+        except ValueError:  # no signature to check (a builtin): calling it tells
+            pass
+        built = value(**kwargs)
         if isinstance(built, Policy):
             return built
         if callable(built):
@@ -86,7 +89,8 @@ def _is_factory(function: Callable) -> bool:
         parameters = inspect.signature(function).parameters.values()
     except (TypeError, ValueError):
         return False
-    return not any(p.default is inspect.Parameter.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) for p in parameters)
+    return not any(p.kind is p.VAR_POSITIONAL or (p.default is inspect.Parameter.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD))
+                   for p in parameters)
 
 
 def _no_kwargs(kwargs: dict, what: str) -> None:

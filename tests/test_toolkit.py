@@ -240,7 +240,7 @@ def test_the_readme_score_your_planner_example_runs_verbatim(tmp_path):
     assert (tmp_path / "results" / "cautious.parquet").exists()
 
 
-def test_policy_specs_are_refused_by_name():
+def test_policy_specs_are_refused_by_name(tmp_path, monkeypatch):
     from navplan.envs.object_spec import ObjectSpecError, SpecError
 
     class Fine(Policy):
@@ -258,6 +258,19 @@ def test_policy_specs_are_refused_by_name():
     with pytest.raises(SpecError, match="could not be built with kwargs"):
         resolve_policy("navplan.policies.rule_based:ConstantVelocityPolicy", {"speed": 1})
     assert isinstance(resolve_policy(Fine), Fine)
+    (tmp_path / "userspecs.py").write_text(textwrap.dedent("""
+        import numpy as np
+
+        def plans_of(*batches):  # takes the batch: a plan function, not a factory
+            return np.zeros((len(batches[0]["ego_status"]), 8, 3))
+
+        def broken_factory():
+            raise TypeError("a bug inside the user's factory")
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert resolve_policy("userspecs:plans_of").plan({"ego_status": np.zeros((2, 8))}).shape == (2, 8, 3)
+    with pytest.raises(TypeError, match="a bug inside"):  # the user's own error, not blamed on the kwargs
+        resolve_policy("userspecs:broken_factory")
 
 
 def test_the_benchmark_runs_its_chunks_as_ray_tasks(tmp_path, user_module):
