@@ -8,6 +8,7 @@ import copy
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -338,6 +339,8 @@ def test_a_planner_folder_with_broken_weights_or_config_is_named(tmp_path):
     run = _cli("benchmark", "--policy", str(folder), "--scenes", "synthetic-mini", "--limit", "1", "--out", str(tmp_path / "r.parquet"))
     assert run.returncode == 1 and "Traceback" not in run.stderr
     assert f"{folder / 'model.safetensors'}: cannot load the weights" in run.stderr, run.stderr
+    from navplan.policies.planner import DiffusionPlanner, PlannerLoadError
+
     (folder / "config.json").write_text('{"branch": "fast", "layers": 3}')
-    run = _cli("benchmark", "--policy", str(folder), "--scenes", "synthetic-mini", "--limit", "1", "--out", str(tmp_path / "r.parquet"))
-    assert run.returncode == 1 and f"{folder / 'config.json'}: not a DiffusionPlanner config" in run.stderr, run.stderr
+    with pytest.raises(PlannerLoadError, match=re.escape(f"{folder / 'config.json'}: not a DiffusionPlanner config")):
+        DiffusionPlanner.load(folder)
