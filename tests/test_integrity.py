@@ -245,6 +245,37 @@ def test_a_policys_fingerprint_follows_its_class_attributes_kwargs_and_own_finge
         evaluate("constant_velocity", NoScenes(), tmp_path / "none.parquet", progress=False)
 
 
+def test_a_user_source_without_a_fingerprint_is_known_by_its_code_and_tokens():
+    from navplan.envs.data.sources import SyntheticScenes, source_fingerprint
+
+    def reader(condition: str):
+        namespace = {}
+        exec(textwrap.dedent(f"""
+            class Mine:
+                name = "mine"
+
+                def __init__(self, base):
+                    self.base = base
+
+                def __len__(self):
+                    return len(self.base)
+
+                def token(self, index):
+                    return self.base.token(index)
+
+                def scene(self, index):
+                    return self.base.scene(index) if {condition} else None
+
+                def index_of(self, token):
+                    return self.base.index_of(token)
+        """), {"__name__": "userreader"}, namespace)
+        return namespace["Mine"](SyntheticScenes("synthetic-mini", limit=2))
+
+    same, edited = source_fingerprint(reader("True")), source_fingerprint(reader("index >= 0"))
+    assert same == source_fingerprint(reader("True")) and same["tokens_sha256"] == edited["tokens_sha256"]
+    assert same["code_sha256"] != edited["code_sha256"]  # an edited reader is another source
+
+
 def _children(pid: int) -> list[int]:
     out = []
     for entry in Path("/proc").iterdir():

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence, Union, runtime_checkable
 
 from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, generate_scene, split_size
-from navplan.envs.fingerprint import digest
+from navplan.envs.fingerprint import class_code_digest, digest
 from navplan.envs.object_spec import SpecError, import_object, is_object_spec
 from navplan.envs.scene import Scene, scene_digest
 
@@ -45,9 +45,9 @@ def source_fingerprint(source: SceneSource) -> dict:
     `fingerprint()` if it has one, else its class, name, size and the digest of its tokens."""
     if callable(getattr(source, "fingerprint", None)):
         return source.fingerprint()
-    kind = type(source)
-    return {"kind": f"{kind.__module__}.{kind.__qualname__}", "name": getattr(source, "name", None), "scenes": len(source),
-            "tokens_sha256": digest([source.token(i) for i in range(len(source))])}
+    kind = type(source)  # its code too (an edited reader is another source), not its state: a cache it fills would differ by run
+    return {"kind": f"{kind.__module__}.{kind.__qualname__}", "code_sha256": class_code_digest(kind), "name": getattr(source, "name", None),
+            "scenes": len(source), "tokens_sha256": digest([source.token(i) for i in range(len(source))])}
 
 
 class SyntheticScenes:
