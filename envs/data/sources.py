@@ -20,8 +20,8 @@ class SceneSourceNotFound(SpecError, FileNotFoundError):
     """A scene source that names no file, folder or known split (a ValueError and a FileNotFoundError)."""
 
 
-class UnknownSceneError(KeyError):
-    """A scene token that the source does not hold."""
+class UnknownSceneError(SpecError, KeyError):
+    """A scene token that the source does not hold (a usage error; a KeyError for callers that catch one)."""
 
     def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
         return str(self.args[0])
