@@ -4,9 +4,7 @@ worker process (or a Ray worker) can build it again from a string."""
 from __future__ import annotations
 
 import importlib
-import os
 import re
-import sys
 from typing import Any
 
 _SPEC = re.compile(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*")
@@ -14,6 +12,13 @@ _SPEC = re.compile(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_
 
 class SpecError(ValueError):
     """An argument that names nothing navplan can open (a policy, a scene source); a usage error."""
+
+
+class UnknownNameError(SpecError, KeyError):
+    """A name (a split, a scene token) that its source does not hold: a usage error, and a KeyError for callers that catch one."""
+
+    def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
+        return str(self.args[0])
 
 
 class ObjectSpecError(SpecError):
@@ -29,8 +34,6 @@ def import_object(spec: str) -> Any:
     if not is_object_spec(spec):
         raise ObjectSpecError(f"{spec!r}: expected 'package.module:Name'")
     module_name, attribute = spec.split(":", 1)
-    if "" not in sys.path and os.getcwd() not in sys.path:  # as `python -m` would: the user's project folder (spawned workers inherit it)
-        sys.path.append(os.getcwd())
     try:
         value: Any = importlib.import_module(module_name)
     except ModuleNotFoundError as error:

@@ -33,7 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from navplan.envs.atomic import atomic_path, strict_json, write_json
+from navplan.envs.atomic import atomic_path, write_json
 from navplan.envs.data.sources import open_source, source_fingerprint
 from navplan.envs.fingerprint import FingerprintMismatch, check_fingerprint, claim_parts, digest, make_fingerprint, output_lock
 from navplan.envs.observation import ObservationConfig
@@ -358,9 +358,9 @@ def failures(table: pa.Table, most: int = 10) -> list[str]:
     return [f"{r['token']}: {r['error']}" for r in rows[:most]]
 
 
-def write_tables(table: pa.Table, out: str | Path) -> dict:
+def write_tables(table: pa.Table, out: str | Path) -> None:
     """`<stem>.md` (v1 and v2 tables), `<stem>.csv` and `<stem>.json` (the summary with the run's
-    fingerprint, strict JSON) beside the results; returns the summary."""
+    fingerprint, strict JSON) beside the results."""
     result = summary(table)
     stem = Path(out).with_suffix("")
     with atomic_path(f"{stem}.md") as tmp:
@@ -368,7 +368,6 @@ def write_tables(table: pa.Table, out: str | Path) -> dict:
     with atomic_path(f"{stem}.csv") as tmp:
         tmp.write_text(csv_summary(result) + "\n")
     write_json(f"{stem}.json", {**result, "fingerprint": recorded_fingerprint(out)})
-    return strict_json(result)
 
 
 __all__ = ["evaluate", "summary", "write_tables", "failures", "markdown_summary", "FingerprintMismatch"]

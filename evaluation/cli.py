@@ -439,6 +439,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if "" not in sys.path and os.getcwd() not in sys.path:  # the console script, as `python -m` would: a user's package:Name imports
+        sys.path.append(os.getcwd())                         # from the folder it runs in (spawned workers inherit sys.path)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 
+from navplan.envs.fingerprint import code_identity
 from navplan.evaluation.cli import main
 
 
@@ -27,4 +28,4 @@ def test_quick_demo_writes_the_summary_report_and_plots(tmp_path, capsys):
     shown = capsys.readouterr()
     assert "| hybriddrive |" in report and "| hybriddrive |" in shown.out
     assert re.search(r"\[demo quick \d+:\d\d\] stage 2/5 train: .*ETA \d+:\d\d", shown.err)  # the progress line: stage, time, ETA
-    assert "stage plots done in" in shown.err and summary["split_version"] >= 1 and summary["code"]["navplan"]
+    assert "stage plots done in" in shown.err and summary["split_version"] >= 1 and summary["code"] == code_identity()

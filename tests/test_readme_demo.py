@@ -28,7 +28,7 @@ def test_readme_table_matches_the_published_demo_summary():
     assert not summary["quick"], "the README must show a full-size demo, not --quick"
     assert summary["test_scenes"] == split_size("synthetic-test"), "synthetic-test changed size since the demo was published"
     assert summary.get("split_version") == SPLIT_VERSION, "the demo was published for another version of the synthetic splits"
-    assert summary["code"]["navplan"] and "commit" in summary["code"]
+    assert re.fullmatch(r"[0-9a-f]{40}(\+dirty\.[0-9a-f]{12})?", summary["code"]["commit"] or ""), summary["code"]
     table = _readme_table()
     assert list(table) == list(summary["systems"])
     for system, values in table.items():

@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence, Union, runtime_checkable
 
 from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, generate_scene, split_size
-from navplan.envs.fingerprint import class_code_digest, digest
-from navplan.envs.object_spec import SpecError, import_object, is_object_spec
+from navplan.envs.fingerprint import class_code_digest, digest, file_digest
+from navplan.envs.object_spec import SpecError, UnknownNameError, import_object, is_object_spec
 from navplan.envs.scene import Scene, scene_digest
 
 
@@ -20,11 +20,8 @@ class SceneSourceNotFound(SpecError, FileNotFoundError):
     """A scene source that names no file, folder or known split (a ValueError and a FileNotFoundError)."""
 
 
-class UnknownSceneError(SpecError, KeyError):
-    """A scene token that the source does not hold (a usage error; a KeyError for callers that catch one)."""
-
-    def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
-        return str(self.args[0])
+class UnknownSceneError(UnknownNameError):
+    """A scene token that the source does not hold."""
 
 
 @runtime_checkable
@@ -185,8 +182,6 @@ class JsonSceneFiles:
             raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)") from None
 
     def fingerprint(self) -> dict:
-        from navplan.envs.fingerprint import file_digest
-
         return {"kind": "json", "name": self.name, "scenes": len(self), "content_sha256": digest([(f.name, file_digest(f)) for f in self.files])}
 
 

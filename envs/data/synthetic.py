@@ -20,7 +20,7 @@ from navplan.envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH
 from navplan.envs.data.road_builder import MapBuilder, arc_path, offset
 from navplan.envs.geometry import absolute_to_relative, box_corners, ego_corners, wrap_angle
 from navplan.envs.scene import MapData, Scene
-from navplan.envs.object_spec import SpecError
+from navplan.envs.object_spec import UnknownNameError
 
 TAGS = (
     "simple_lane_keep",
@@ -33,11 +33,8 @@ TAGS = (
 SPLIT_VERSION = 1
 """What the generator makes of a split: bumped whenever a split's scenes change, so stores, runs and
 benchmarks of the old scenes are told apart from the new (their fingerprints carry it)."""
-class UnknownSplitError(SpecError, KeyError):
-    """A split name the generator does not know (a usage error; a KeyError for callers that catch one)."""
-
-    def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
-        return str(self.args[0])
+class UnknownSplitError(UnknownNameError):
+    """A split name the generator does not know."""
 
 
 SPLITS = {  # name: (seed, number of scenes)
