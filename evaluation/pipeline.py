@@ -104,11 +104,12 @@ def _branch(name: str, size: DemoSize, folder: Path, stores: dict[str, str]) -> 
 
 
 def _rl(size: DemoSize, folder: Path, stores: dict[str, str]) -> dict:
-    """RL with the `evaluated-plan` recipe, the one `make bench-rl` measures, at the demo's sizes."""
+    """RL with the `evaluated-plan` recipe, the one `make bench-rl` measures, at the demo's sizes; on the
+    recipe's own scenes (`synthetic-rl`, which IL never imitated), not the train store."""
     sizes = {"steps": size.rl_steps, "scenes_per_step": size.rl_scenes_per_step, "group_size": size.rl_group_size,
              "eval_every": max(1, min(RECIPES["evaluated-plan"]["eval_every"], size.rl_steps // 2))}  # at least twice a run
     return start_over_if_foreign(refine, RLConfig(**{**RECIPES["evaluated-plan"], **sizes}, init=str(folder / "il" / "best"),
-                                                  scenes=stores["train"], val_scenes=stores["val"], threads=1, out=str(folder / "rl"),
+                                                  scene_limit=size.train_scenes, val_scenes=stores["val"], threads=1, out=str(folder / "rl"),
                                                   progress=False))
 
 
