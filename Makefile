@@ -1,4 +1,5 @@
-# Set-up is two commands on a fresh machine: `make demo` and `make test`.
+# Set-up is two commands on a fresh machine: `make demo` and `make test`. The studies and benches live in
+# experiments/ and run as `python -m experiments.<study>`; `make demo ARGS=--quick`, `make bench-rl ARGS="--seeds 0"`.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -17,16 +18,18 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/navplan demo
+	$(BIN)/python -m experiments.demo $(ARGS)
 
 test: $(STAMP)
+	$(BIN)/ruff format --check .
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -n 2 tests
 
 bench: $(STAMP)
-	@$(BIN)/python -m navplan.evaluation.bench
+	@$(BIN)/python -m experiments.bench
 
 bench-rl: $(STAMP)
-	@$(BIN)/python -m navplan.rl.bench_rl
+	@$(BIN)/python -m experiments.bench_rl $(ARGS)
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -57,7 +57,8 @@ def action_to_plans(action, mode: str, batch: bool = False) -> np.ndarray:
         bad = tuple(int(i) for i in np.argwhere(outside)[0])
         axis = "xy"[bad[-1]]
         raise ValueError(
-            f"plan {axis} = {plans[bad]:.4g} m at index {bad} is outside [{PLAN_LOW[bad[-1]]:g}, {PLAN_HIGH[bad[-1]]:g}]"
+            f"plan {axis} = {plans[bad]:.4g} m at index {bad} is outside [{PLAN_LOW[bad[-1]]:g}, "
+            f"{PLAN_HIGH[bad[-1]]:g}]"
         )
     return plans
 

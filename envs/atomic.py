@@ -6,9 +6,9 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 
 @contextmanager
@@ -30,7 +30,9 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
 def strict_json(value):
     """`value` with NaN and +-inf floats as None, so it is strict JSON (`null`) that every reader
     parses; numpy scalars become Python numbers."""
-    if isinstance(value, float) or (hasattr(value, "dtype") and getattr(value, "shape", None) == () and value.dtype.kind == "f"):
+    if isinstance(value, float) or (
+        hasattr(value, "dtype") and getattr(value, "shape", None) == () and value.dtype.kind == "f"
+    ):
         return float(value) if math.isfinite(value) else None
     if hasattr(value, "dtype") and getattr(value, "shape", None) == ():
         return value.item()

@@ -37,7 +37,7 @@ class EgoCanvas:
         """Ego-frame points [N, 2] -> Pillow (column, row) tuples."""
         cols = self.col0 - local_xy[:, 1] * self.scale
         rows = self.row0 - local_xy[:, 0] * self.scale
-        return list(zip(cols.tolist(), rows.tolist()))
+        return list(zip(cols.tolist(), rows.tolist(), strict=False))
 
 
 def agent_boxes(scene: Scene, step: int = 0, visible_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -48,7 +48,9 @@ def agent_boxes(scene: Scene, step: int = 0, visible_only: bool = True) -> tuple
     if visible_only and scene.agent_occluded is not None:
         keep &= ~scene.agent_occluded
     poses, sizes = scene.agent_poses[keep, step], scene.agent_sizes[keep]
-    corners = box_corners(poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2]), sizes[:, 0] / 2, sizes[:, 1] / 2)
+    corners = box_corners(
+        poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2]), sizes[:, 0] / 2, sizes[:, 1] / 2
+    )
     return corners[:, :4], scene.agent_categories[keep]
 
 
@@ -59,7 +61,11 @@ def rasterize(cache: ScoringCache, pixels: int, meters_per_pixel: float) -> np.n
     layers = {name: Image.new("L", (pixels, pixels), 0) for name in CHANNELS}
     draw = {name: ImageDraw.Draw(image) for name, image in layers.items()}
     route = set(cache.route_lane_ids)
-    red = {lid for lid, lights in zip(scene.traffic_light_ids, scene.traffic_light_red) if lights.size and lights[0]}
+    red = {
+        lid
+        for lid, lights in zip(scene.traffic_light_ids, scene.traffic_light_red, strict=False)
+        if lights.size and lights[0]
+    }
     for block in scene.map.roadblocks:
         draw["drivable"].polygon(canvas.pixels_of(canvas.local(block.polygon)), fill=255)
     for area in scene.map.carpark_areas:
@@ -72,7 +78,7 @@ def rasterize(cache: ScoringCache, pixels: int, meters_per_pixel: float) -> np.n
             draw["red_lights"].polygon(polygon, fill=255)
         draw["centerlines"].line(canvas.pixels_of(canvas.local(lane.centerline)), fill=255, width=1)
     corners, categories = agent_boxes(scene)
-    for box, category in zip(corners, categories):
+    for box, category in zip(corners, categories, strict=False):
         name = "vehicles" if category == 0 else "vulnerable" if category in VULNERABLE else "static"
         draw[name].polygon(canvas.pixels_of(canvas.local(box)), fill=255)
     return np.stack([np.asarray(layers[name], dtype=np.float32) / 255.0 for name in CHANNELS])

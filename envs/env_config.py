@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional
+from typing import Any
 
 from navplan.envs.action_space import ACTION_MODES
 from navplan.envs.observation import ObservationConfig
@@ -18,7 +19,7 @@ class NavsimPlanConfig:
     """Reward: "v1" -> PDMS; "v2" -> per-frame EPDMS without EC (weights over 14)."""
     scenes: Any = "synthetic-train"
     """A synthetic split name, a `navsim_ref_scene/1` JSON file or folder, a `.npz` scene store, or a SceneSource."""
-    scene_limit: Optional[int] = None
+    scene_limit: int | None = None
     """Use only the first N scenes of the source."""
     scene_order: str = "random"
     """"random": each reset draws a scene with the env's seeded RNG; "cycle": scenes in order."""
@@ -38,20 +39,25 @@ class NavsimPlanConfig:
             raise ValueError(f"config scene_order must be 'random' or 'cycle', got {self.scene_order!r}")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"config action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
-        if self.scene_limit is not None and (isinstance(self.scene_limit, bool) or not isinstance(self.scene_limit, int) or self.scene_limit < 1):
+        if self.scene_limit is not None and (
+            isinstance(self.scene_limit, bool) or not isinstance(self.scene_limit, int) or self.scene_limit < 1
+        ):
             raise ValueError(f"config scene_limit must be a positive integer or None, got {self.scene_limit!r}")
         if isinstance(self.cache_size, bool) or not isinstance(self.cache_size, int) or self.cache_size < 1:
             raise ValueError(f"config cache_size must be a positive integer, got {self.cache_size!r}")
         if not isinstance(self.human_filter, bool):
             raise ValueError(f"config human_filter must be True or False, got {self.human_filter!r}")
         if not isinstance(self.observation, ObservationConfig):
-            raise ValueError(f"config observation must be a dict of {sorted(f.name for f in dataclasses.fields(ObservationConfig))}, "
-                             f"got {self.observation!r}")
+            fields = sorted(f.name for f in dataclasses.fields(ObservationConfig))
+            raise ValueError(f"config observation must be a dict of {fields}, got {self.observation!r}")
         if isinstance(self.scenes, str) and not self.scenes.strip():
-            raise ValueError("config scenes is empty: give a split name (e.g. synthetic-train), highway-N, a path or package.module:Name")
+            raise ValueError(
+                "config scenes is empty: give a split name (e.g. synthetic-train), highway-N, a path or "
+                "package.module:Name"
+            )
 
     @classmethod
-    def from_dict(cls, config: "Mapping[str, Any] | NavsimPlanConfig | None", **defaults: Any) -> "NavsimPlanConfig":
+    def from_dict(cls, config: Mapping[str, Any] | NavsimPlanConfig | None, **defaults: Any) -> NavsimPlanConfig:
         """Build from a mapping; `defaults` are the env's own defaults (overridden by `config`)."""
         if isinstance(config, cls):
             return config
@@ -63,8 +69,8 @@ class NavsimPlanConfig:
         _reject_unknown(merged, cls, "config")
         observation = merged.get("observation", ObservationConfig())
         if not isinstance(observation, (Mapping, ObservationConfig)):
-            raise ValueError(f"config observation must be a dict of {sorted(f.name for f in dataclasses.fields(ObservationConfig))}, "
-                             f"got {observation!r}")
+            fields = sorted(f.name for f in dataclasses.fields(ObservationConfig))
+            raise ValueError(f"config observation must be a dict of {fields}, got {observation!r}")
         if isinstance(observation, Mapping):
             _reject_unknown(observation, ObservationConfig, "config observation")
             observation = ObservationConfig(**observation)

@@ -31,7 +31,9 @@ class FeatureFile:
                     raise ValueError(f"feature file {self.path} needs arrays 'tokens' [S] and 'features' [S, L, d]")
                 tokens, features = data["tokens"], np.asarray(data["features"], dtype=np.float32)
             if features.ndim != 3 or len(tokens) != len(features):
-                raise ValueError(f"feature file {self.path}: features must be [S, L, d] with S = len(tokens), got {features.shape}")
+                raise ValueError(
+                    f"feature file {self.path}: features must be [S, L, d] with S = len(tokens), got {features.shape}"
+                )
             self._rows = {str(token): features[i] for i, token in enumerate(tokens)}
         shapes = {row.shape for row in self._rows.values()}
         if len(shapes) != 1:

@@ -19,11 +19,12 @@ import json
 import math
 import subprocess
 import types
+from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from filelock import FileLock, Timeout
@@ -87,14 +88,18 @@ def code_digest(code: types.CodeType) -> str:
     hasher = hashlib.sha256(code.co_code)
     hasher.update(repr((code.co_names, code.co_varnames, code.co_freevars)).encode())
     for constant in code.co_consts:
-        hasher.update(code_digest(constant).encode() if isinstance(constant, types.CodeType) else repr(constant).encode())
+        hasher.update(
+            code_digest(constant).encode() if isinstance(constant, types.CodeType) else repr(constant).encode()
+        )
     return hasher.hexdigest()
 
 
 def _is_users(kind: type) -> bool:
     """A class of the user's (navplan's own code is named by `code_identity`, Python's by its version)."""
     module = getattr(kind, "__module__", "") or ""
-    return not (module == "builtins" or module.startswith(("navplan.", "abc", "typing", "collections", "torch.", "numpy")))
+    return not (
+        module == "builtins" or module.startswith(("navplan.", "abc", "typing", "collections", "torch.", "numpy"))
+    )
 
 
 def class_code_digest(kind: type) -> str:
@@ -133,8 +138,11 @@ def object_fingerprint(value: Any, depth: int = 0) -> Any:
     if isinstance(value, np.ndarray):
         return {"array_sha256": array_digest(value)}
     if callable(getattr(value, "state_dict", None)):  # a torch module (or anything with a state dict)
-        return {"class": _name(type(value)), "config": object_fingerprint(getattr(value, "config", None), depth + 1),
-                "weights_sha256": weights_digest(value.state_dict())}
+        return {
+            "class": _name(type(value)),
+            "config": object_fingerprint(getattr(value, "config", None), depth + 1),
+            "weights_sha256": weights_digest(value.state_dict()),
+        }
     if callable(getattr(value, "detach", None)) and callable(getattr(value, "numpy", None)):  # a tensor
         return {"tensor_sha256": array_digest(value.detach().cpu().numpy())}
     if isinstance(value, dict):
@@ -144,17 +152,30 @@ def object_fingerprint(value: Any, depth: int = 0) -> Any:
     if isinstance(value, (set, frozenset)):
         return sorted(json.dumps(canonical(object_fingerprint(v, depth + 1))) for v in value)
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {"class": _name(type(value)), **{f.name: object_fingerprint(getattr(value, f.name), depth + 1) for f in dataclasses.fields(value)}}
+        return {
+            "class": _name(type(value)),
+            **{f.name: object_fingerprint(getattr(value, f.name), depth + 1) for f in dataclasses.fields(value)},
+        }
     if isinstance(value, functools.partial):
-        return {"partial": object_fingerprint(value.func, depth + 1), "args": object_fingerprint(value.args, depth + 1),
-                "keywords": object_fingerprint(value.keywords, depth + 1)}
+        return {
+            "partial": object_fingerprint(value.func, depth + 1),
+            "args": object_fingerprint(value.args, depth + 1),
+            "keywords": object_fingerprint(value.keywords, depth + 1),
+        }
     if inspect.ismethod(value):
-        return {"method": object_fingerprint(value.__func__, depth + 1), "self": object_fingerprint(value.__self__, depth + 1)}
+        return {
+            "method": object_fingerprint(value.__func__, depth + 1),
+            "self": object_fingerprint(value.__self__, depth + 1),
+        }
     if isinstance(value, types.FunctionType):
         closure = [cell.cell_contents for cell in value.__closure__ or ()]
-        return {"function": f"{value.__module__}.{value.__qualname__}", "code_sha256": code_digest(value.__code__),
-                "defaults": object_fingerprint(value.__defaults__, depth + 1), "kwdefaults": object_fingerprint(value.__kwdefaults__, depth + 1),
-                "closure": object_fingerprint(closure, depth + 1)}
+        return {
+            "function": f"{value.__module__}.{value.__qualname__}",
+            "code_sha256": code_digest(value.__code__),
+            "defaults": object_fingerprint(value.__defaults__, depth + 1),
+            "kwdefaults": object_fingerprint(value.__kwdefaults__, depth + 1),
+            "closure": object_fingerprint(closure, depth + 1),
+        }
     if isinstance(value, type):
         return {"class": _name(value), **({"code_sha256": class_code_digest(value)} if _is_users(value) else {})}
     if depth < 4 and hasattr(value, "__dict__"):
@@ -204,7 +225,9 @@ def _git_commit(root: Path) -> str | None:
             return None
 
         def git(*args: str) -> str:
-            return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10, check=True).stdout
+            return subprocess.run(
+                ["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10, check=True
+            ).stdout
 
         if Path(git("rev-parse", "--show-toplevel").strip()).resolve() != root:
             return None
@@ -245,22 +268,29 @@ def _short(value: Any) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
-def check_fingerprint(recorded: dict | None, wanted: dict, where: str, finished: bool, same_code: bool | None = None) -> None:
+def check_fingerprint(
+    recorded: dict | None, wanted: dict, where: str, finished: bool, same_code: bool | None = None
+) -> None:
     """Raise `FingerprintMismatch` unless the recorded work may be kept: the same inputs, and, where
     `same_code` (by default: for unfinished work that this run would continue), the same code and
     execution too, so a resumed run ends bit-identical to an uninterrupted one and a derived output
     of older code is not handed back as this code's."""
     if recorded is None:
-        raise FingerprintMismatch(f"{where}: holds work without a fingerprint (made before fingerprints, or not by navplan); "
-                                  "pass --overwrite (overwrite=True) to start over")
+        raise FingerprintMismatch(
+            f"{where}: holds work without a fingerprint (made before fingerprints, or not by navplan); "
+            "pass --overwrite (overwrite=True) to start over"
+        )
     problems = differences(recorded.get("inputs", {}), wanted["inputs"], "inputs.")
     if (not finished) if same_code is None else same_code:
         problems += differences(recorded.get("code", {}), wanted["code"], "code.")
         problems += differences(recorded.get("execution", {}), wanted.get("execution", {}), "execution.")
     if problems:
         state = "finished" if finished else "unfinished"
-        raise FingerprintMismatch(f"{where}: holds {state} work of another run:\n  " + "\n  ".join(problems) +
-                                  "\npass --overwrite (overwrite=True) to start over, or write to another output")
+        raise FingerprintMismatch(
+            f"{where}: holds {state} work of another run:\n  "
+            + "\n  ".join(problems)
+            + "\npass --overwrite (overwrite=True) to start over, or write to another output"
+        )
 
 
 def read_fingerprint(folder: str | Path) -> dict | None:
@@ -312,7 +342,9 @@ def output_lock(path: str | Path) -> Iterator[None]:
     try:
         lock.acquire()
     except Timeout:
-        raise OutputLocked(f"{path}: another run is writing it (lock {path}.lock held); wait for it or write elsewhere") from None
+        raise OutputLocked(
+            f"{path}: another run is writing it (lock {path}.lock held); wait for it or write elsewhere"
+        ) from None
     try:
         yield
     finally:

@@ -7,8 +7,6 @@ highway-env simulation.
 
 from __future__ import annotations
 
-from typing import Optional
-
 from navplan.envs.navsim_plan import NavsimPlanEnv
 from navplan.envs.navsim_vector import NavsimPlanVectorEnv
 
@@ -16,10 +14,22 @@ HIGHWAY_DEFAULTS = {"scenes": "highway-1000", "scene_order": "cycle"}
 
 
 class HighwayPlanEnv(NavsimPlanEnv):
-    def __init__(self, config: Optional[dict] = None, render_mode: Optional[str] = None):
+    """`HighwayPlan-v0`: `NavsimPlanEnv` (same spaces, reward, episode end and `config`) on
+    highway-env scenes, `config={"scenes": "highway-N"}` (1,000 by default), cycled in order."""
+
+    def __init__(self, config: dict | None = None, render_mode: str | None = None):
         super().__init__(config, render_mode, _defaults=HIGHWAY_DEFAULTS)
 
 
 class HighwayPlanVectorEnv(NavsimPlanVectorEnv):
-    def __init__(self, num_envs: int = 1, config: Optional[dict] = None, group_size: int = 1, render_mode: Optional[str] = None, **kwargs):
+    """The native vector form of `HighwayPlan-v0` (`NavsimPlanVectorEnv` on highway-env scenes)."""
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: dict | None = None,
+        group_size: int = 1,
+        render_mode: str | None = None,
+        **kwargs,
+    ):
         super().__init__(num_envs, config, group_size, render_mode, _defaults=HIGHWAY_DEFAULTS, **kwargs)

@@ -5,13 +5,14 @@
     obs, reward, terminated, truncated, info = env.step(plan)   # terminated is always True
 
 `info` after `step` holds the version's sub-scores (v1: NC DAC DDC EP TTC C PDMS; v2: NC DAC
-DDC TLC EP TTC LK HC EPDMS), the raw progress, the scene token and the log name. `env.unwrapped.score(plans)` scores a batch of plans
+DDC TLC EP TTC LK HC EPDMS), the raw progress, the scene token and the log name. `env.unwrapped.score(plans)`
+scores a batch of plans
 on the current scene without changing any state.
 """
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -40,22 +41,55 @@ def scene_info(entry: SceneEntry) -> dict[str, Any]:
 
 
 class NavsimPlanEnv(gym.Env):
+    """`NavsimPlan-v0`: plan one recorded scene, scored as NAVSIM scores it.
+
+    ## Description
+    One episode is one scene of the configured source (a synthetic split, a NAVSIM / OpenScene or
+    Argoverse 2 folder, JSON scenes, a store, or a `SceneSource` of your own). The planner sees the
+    ego-frame observation of the current frame and answers with one 4 s plan; the plan is tracked by
+    NAVSIM's LQR controller on a kinematic bicycle at 10 Hz while the other agents replay their logs.
+
+    ## Action space
+    `Box((8, 3))`: poses (x m, y m, heading rad) in the ego frame at 0.5 s, x in [-50, 150], y in
+    [-100, 100], heading in [-pi, pi]; with `action_mode="flat_normalized"`, `Box(-1, 1, (24,))`
+    mapped linearly onto those bounds. A malformed plan raises `ValueError` naming what is wrong.
+
+    ## Observation space
+    A `Dict` (`envs.observation`): `ego_status` [8], `ego_history` [4, 5], `agents` [32, 15] with
+    `agents_mask`, `map_polylines` [48, 20, 2] with `map_attributes` and `map_mask`, `route` [20, 3],
+    and `bev` [7, 64, 64] when `observation={"bev": True}`; sizes are configurable.
+
+    ## Reward
+    PDMS (`version="v1"`) or per-frame EPDMS without EC (`"v2"`), in [0, 1]; `info` holds the
+    version's sub-scores, `raw_progress`, `scene_token` and `log_name`.
+
+    ## Episode end
+    `terminated` is True after the one step; `truncated` is always False.
+
+    ## Arguments
+    `gym.make("NavsimPlan-v0", config={...}, render_mode="rgb_array")`: `config` keys are the fields
+    of `envs.env_config.NavsimPlanConfig` (`version`, `scenes`, `scene_limit`, `scene_order`,
+    `action_mode`, `observation`, `human_filter`, `cache_size`); an unknown key raises.
+    `reset(options={"scene_token": ...})` picks a scene; `score(plans)` scores plans on the current
+    scene without changing state.
+    """
+
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
-    def __init__(self, config: Optional[dict] = None, render_mode: Optional[str] = None, _defaults: Optional[dict] = None):
+    def __init__(self, config: dict | None = None, render_mode: str | None = None, _defaults: dict | None = None):
         self.config = NavsimPlanConfig.from_dict(config, **(_defaults or {}))
         check_render_mode(render_mode)
         self.render_mode = render_mode
         self.scenes = SceneCache.from_config(self.config)
         self.action_space = plan_action_space(self.config.action_mode)
         self.observation_space = observation_space(self.config.observation)
-        self._entry: Optional[SceneEntry] = None
+        self._entry: SceneEntry | None = None
         self._cursor = 0
         self._done = False
-        self._last_drawn: Optional[DrawnPlan] = None
+        self._last_drawn: DrawnPlan | None = None
 
     # --- episode ------------------------------------------------------------------------------
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:  # a seed also fixes where the cycle starts: same seed, same scenes
             self._cursor = int(self.np_random.integers(len(self.scenes)))
@@ -82,14 +116,17 @@ class NavsimPlanEnv(gym.Env):
             raise RuntimeError("call reset() before score()")
         return self._score(check_plans(plans))
 
-    def render(self) -> Optional[np.ndarray]:
+    def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to gym.make")
             return None
         if self._entry is None:
             raise RuntimeError("call reset() before render()")
-        return render_scene(self._entry.cache, () if self._last_drawn is None else (self._last_drawn,),
-                            score_name="PDMS" if self.config.version == "v1" else "EPDMS")
+        return render_scene(
+            self._entry.cache,
+            () if self._last_drawn is None else (self._last_drawn,),
+            score_name="PDMS" if self.config.version == "v1" else "EPDMS",
+        )
 
     # --- accessors for policies that need the true scene (log replay, PDM-Closed, oracles) ---------
     @property

@@ -12,7 +12,7 @@ observation is the next scene's, and the scored step's info and observation are 
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -35,11 +35,28 @@ def _check_group_size(size, num_envs: int) -> int:
 
 
 class NavsimPlanVectorEnv(VectorEnv):
+    """`gym.make_vec("NavsimPlan-v0", num_envs, vectorization_mode="vector_entry_point")`: N envs
+    whose plans are scored in one batch (one rollout for all plans, one metric pass per distinct
+    scene).
+
+    Spaces, reward and `config` are `NavsimPlanEnv`'s, batched. Every step ends each env's episode
+    and resets it (`AutoresetMode.SAME_STEP`): the scored step is in `info["final_info"]` and
+    `info["final_obs"]`. `group_size=G` makes G consecutive envs share a scene (group-relative RL);
+    `reset(options={"scene_tokens": [...]})` picks the scenes.
+    """
+
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2, "autoreset_mode": AutoresetMode.SAME_STEP}
     autoreset_mode = AutoresetMode.SAME_STEP  # read by TorchRL's GymWrapper, as on gymnasium's own vector envs
 
-    def __init__(self, num_envs: int = 1, config: Optional[dict] = None, group_size: int = 1,
-                 render_mode: Optional[str] = None, _defaults: Optional[dict] = None, **_ignored: Any):
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: dict | None = None,
+        group_size: int = 1,
+        render_mode: str | None = None,
+        _defaults: dict | None = None,
+        **_ignored: Any,
+    ):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         _check_group_size(group_size, int(num_envs))
@@ -53,11 +70,11 @@ class NavsimPlanVectorEnv(VectorEnv):
         self.single_observation_space = observation_space(self.config.observation)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._entries: Optional[list[SceneEntry]] = None
+        self._entries: list[SceneEntry] | None = None
         self._cursor = 0
-        self._last_drawn: Optional[list] = None  # [(entry, DrawnPlan)] of the last scored step, for render()
+        self._last_drawn: list | None = None  # [(entry, DrawnPlan)] of the last scored step, for render()
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
             self.single_action_space.seed(seed)
@@ -77,8 +94,12 @@ class NavsimPlanVectorEnv(VectorEnv):
         for i, entry in enumerate(self._entries):
             final_obs[i] = entry.observation
         if self.render_mode is not None:
-            self._last_drawn = [(entry, DrawnPlan("plan", plan, rollout, float(reward), None if not np.isfinite(step) else float(step)))
-                                for entry, plan, rollout, reward, step in zip(self._entries, plans, rollouts, rewards, collisions)]
+            self._last_drawn = [
+                (entry, DrawnPlan("plan", plan, rollout, float(reward), None if not np.isfinite(step) else float(step)))
+                for entry, plan, rollout, reward, step in zip(
+                    self._entries, plans, rollouts, rewards, collisions, strict=False
+                )
+            ]
         self._entries = [self.scenes.get(i) for i in self._draw(self.num_envs)]
         infos = self._scene_infos(self._entries)
         mask = np.ones(self.num_envs, bool)
@@ -111,13 +132,15 @@ class NavsimPlanVectorEnv(VectorEnv):
         """The scenes the envs are on (for policies with `requires_scene`)."""
         return [] if self._entries is None else [entry.cache.scene for entry in self._entries]
 
-    def render(self) -> Optional[tuple]:
+    def render(self) -> tuple | None:
         if self.render_mode is None or self._entries is None:
             return None
         score_name = "PDMS" if self.config.version == "v1" else "EPDMS"
         if self._last_drawn is None:  # nothing scored yet: the scenes the envs are on
             return tuple(render_scene(e.cache, score_name=score_name) for e in self._entries)
-        return tuple(render_scene(e.cache, (drawn,), score_name=score_name) for e, drawn in self._last_drawn)  # the scored scenes
+        return tuple(
+            render_scene(e.cache, (drawn,), score_name=score_name) for e, drawn in self._last_drawn
+        )  # the scored scenes
 
     # --- internals ----------------------------------------------------------------------------
     def _score_batch(self, entries: list[SceneEntry], plans: np.ndarray):
@@ -133,7 +156,9 @@ class NavsimPlanVectorEnv(VectorEnv):
         for i, entry in enumerate(entries):
             groups.setdefault(entry.index, []).append(i)
         batches = [(entries[members[0]].cache, plans[members]) for members in groups.values()]
-        for members, scores in zip(groups.values(), score_many(batches, self.config.version, self.config.human_filter)):
+        for members, scores in zip(
+            groups.values(), score_many(batches, self.config.version, self.config.human_filter), strict=False
+        ):
             rows = np.array(members)
             rewards[rows] = scores.reward
             rollouts[rows] = scores.states
@@ -166,7 +191,9 @@ class NavsimPlanVectorEnv(VectorEnv):
         if "scene_tokens" in options:
             tokens = list(options["scene_tokens"])
             if len(tokens) != self.num_envs:
-                raise ValueError(f"scene_tokens must list one token per env: expected {self.num_envs}, got {len(tokens)}")
+                raise ValueError(
+                    f"scene_tokens must list one token per env: expected {self.num_envs}, got {len(tokens)}"
+                )
             return [self.scenes.source.index_of(token) for token in tokens]
         return self._draw(self.num_envs)
 
@@ -182,6 +209,12 @@ class NavsimPlanVectorEnv(VectorEnv):
         return [int(p) for p in picks for _ in range(self.group_size)]
 
 
-def make_vector(num_envs: int, config: Optional[dict] = None, group_size: int = 1) -> NavsimPlanVectorEnv:
+def make_vector(num_envs: int, config: dict | None = None, group_size: int = 1) -> NavsimPlanVectorEnv:
     """`gym.make_vec("NavsimPlan-v0", num_envs, vectorization_mode="vector_entry_point")` spelled directly."""
-    return gym.make_vec("NavsimPlan-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", config=config, group_size=group_size)
+    return gym.make_vec(
+        "NavsimPlan-v0",
+        num_envs=num_envs,
+        vectorization_mode="vector_entry_point",
+        config=config,
+        group_size=group_size,
+    )

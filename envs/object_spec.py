@@ -15,7 +15,8 @@ class SpecError(ValueError):
 
 
 class UnknownNameError(SpecError, KeyError):
-    """A name (a split, a scene token) that its source does not hold: a usage error, and a KeyError for callers that catch one."""
+    """A name (a split, a scene token) that its source does not hold: a usage error, and a KeyError for callers
+    that catch one."""
 
     def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
         return str(self.args[0])
@@ -39,7 +40,9 @@ def import_object(spec: str) -> Any:
     except ModuleNotFoundError as error:
         raise ObjectSpecError(f"{spec!r}: cannot import module {module_name!r} ({error})") from None
     except (ImportError, SyntaxError) as error:  # the module exists but does not import: say where
-        raise ObjectSpecError(f"{spec!r}: module {module_name!r} fails to import ({type(error).__name__}: {error})") from None
+        raise ObjectSpecError(
+            f"{spec!r}: module {module_name!r} fails to import ({type(error).__name__}: {error})"
+        ) from None
     for part in attribute.split("."):
         try:
             value = getattr(value, part)

@@ -21,7 +21,6 @@ would miss them. Padded entries are zero and flagged 0 in their mask.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 from gymnasium import spaces
@@ -32,9 +31,20 @@ from navplan.envs.feature_cache import open_features
 from navplan.envs.geometry import absolute_to_relative
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.simulation.state_index import StateIndex
 
-OBSERVATION_KEYS = ("ego_status", "ego_history", "agents", "agents_mask", "map_polylines", "map_attributes", "map_mask", "route", "bev",
-                    "features")
+OBSERVATION_KEYS = (
+    "ego_status",
+    "ego_history",
+    "agents",
+    "agents_mask",
+    "map_polylines",
+    "map_attributes",
+    "map_mask",
+    "route",
+    "bev",
+    "features",
+)
 HISTORY_FRAMES = 4
 AGENT_FEATURES = 8 + len(CATEGORIES)
 MAP_ATTRIBUTES = 4
@@ -62,7 +72,7 @@ class ObservationConfig:
     """Add the `bev` raster (needed by the image backbones)."""
     bev_pixels: int = 64
     bev_meters_per_pixel: float = 1.0
-    features_path: Optional[str] = None
+    features_path: str | None = None
     """Add `features`: per-scene-token tokens [L, d] from an .npz / .safetensors file."""
 
     def __post_init__(self):
@@ -72,7 +82,12 @@ class ObservationConfig:
                 raise ValueError(f"observation.{name} must be a positive integer, got {value!r}")
         for name in ("agent_radius_m", "map_radius_m", "route_spacing_m", "bev_meters_per_pixel"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value > 0 or not np.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.integer, np.floating))
+                or not value > 0
+                or not np.isfinite(value)
+            ):
                 raise ValueError(f"observation.{name} must be a positive number, got {value!r}")
         if not isinstance(self.bev, bool):
             raise ValueError(f"observation.bev must be True or False, got {self.bev!r}")
@@ -134,10 +149,11 @@ def _ego_history(scene: Scene) -> np.ndarray:
     out = np.zeros((HISTORY_FRAMES, 5))
     out[:, :3] = absolute_to_relative(ego[:3], states[:, :3])
     # body-frame velocities of past frames, rotated into the current ego frame
-    dh = states[:, 2] - ego[2]
+    dh = states[:, StateIndex.HEADING] - ego[StateIndex.HEADING]
     c, s = np.cos(dh), np.sin(dh)
-    out[:, 3] = c * states[:, 3] - s * states[:, 4]
-    out[:, 4] = s * states[:, 3] + c * states[:, 4]
+    vx, vy = states[:, StateIndex.VELOCITY_X], states[:, StateIndex.VELOCITY_Y]
+    out[:, 3] = c * vx - s * vy
+    out[:, 4] = s * vx + c * vy
     return out
 
 
@@ -186,12 +202,19 @@ def _map(cache: ScoringCache, config: ObservationConfig) -> dict[str, np.ndarray
     lanes = scene.map.lanes
     if lanes:
         ego = scene.ego
-        local = [absolute_to_relative(ego[:3], np.column_stack([lane.centerline, np.zeros(len(lane.centerline))]))[:, :2] for lane in lanes]
+        local = [
+            absolute_to_relative(ego[:3], np.column_stack([lane.centerline, np.zeros(len(lane.centerline))]))[:, :2]
+            for lane in lanes
+        ]
         nearest = np.array([np.min(np.hypot(points[:, 0], points[:, 1])) for points in local])
         chosen = np.flatnonzero(nearest <= config.map_radius_m)
         chosen = chosen[np.argsort(nearest[chosen], kind="stable")][:m]
         route = set(cache.route_lane_ids)
-        red = {lid for lid, lights in zip(scene.traffic_light_ids, scene.traffic_light_red) if lights.size and lights[0]}
+        red = {
+            lid
+            for lid, lights in zip(scene.traffic_light_ids, scene.traffic_light_red, strict=False)
+            if lights.size and lights[0]
+        }
         for row, index in enumerate(chosen):
             lane = lanes[index]
             polylines[row] = _resample(local[index], p)

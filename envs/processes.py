@@ -12,13 +12,13 @@ import multiprocessing
 import os
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from typing import Callable, Optional
 
 POLL_S = 0.5
 
 
-def exit_with_parent(parent: Optional[int] = None) -> None:
+def exit_with_parent(parent: int | None = None) -> None:
     """Start a daemon thread that exits this process as soon as `parent` (default: the current
     parent) is gone: re-parented processes see another parent id."""
     parent = os.getppid() if parent is None else parent
@@ -31,14 +31,18 @@ def exit_with_parent(parent: Optional[int] = None) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _start_worker(parent: int, initializer: Optional[Callable], args: tuple) -> None:
+def _start_worker(parent: int, initializer: Callable | None, args: tuple) -> None:
     exit_with_parent(parent)
     if initializer is not None:
         initializer(*args)
 
 
-def process_pool(workers: int, initializer: Optional[Callable] = None, initargs: tuple = ()) -> ProcessPoolExecutor:
+def process_pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()) -> ProcessPoolExecutor:
     """A pool of `workers` spawned processes (no inherited threads or locks) that exit when this
     process dies."""
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_start_worker,
-                               initargs=(os.getpid(), initializer, initargs))
+    return ProcessPoolExecutor(
+        workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_start_worker,
+        initargs=(os.getpid(), initializer, initargs),
+    )

@@ -11,8 +11,8 @@ fault (NC < 1), and a legend line with its PDMS (v1) or EPDMS (v2).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -44,27 +44,42 @@ class DrawnPlan:
 
     label: str
     plan: np.ndarray
-    rollout: Optional[np.ndarray] = None
-    score: Optional[float] = None
-    collision_step: Optional[float] = None
+    rollout: np.ndarray | None = None
+    score: float | None = None
+    collision_step: float | None = None
 
 
 def drawn_plan(label: str, plan: np.ndarray, scores, index: int = 0) -> DrawnPlan:
     """A `DrawnPlan` from the scorer's `Scores` of that plan (row `index`)."""
     collided = scores.NC[index] < 1 and scores.collision_step is not None and np.isfinite(scores.collision_step[index])
-    return DrawnPlan(label, np.asarray(plan), scores.states[index], float(scores.reward[index]),
-                     float(scores.collision_step[index]) if collided else None)
+    return DrawnPlan(
+        label,
+        np.asarray(plan),
+        scores.states[index],
+        float(scores.reward[index]),
+        float(scores.collision_step[index]) if collided else None,
+    )
 
 
-def render_scene(cache: ScoringCache, plans: Sequence[DrawnPlan] = (), pixels: int = 400, meters_per_pixel: float = 0.25,
-                 legend: bool = True, score_name: str = "PDMS") -> np.ndarray:
+def render_scene(
+    cache: ScoringCache,
+    plans: Sequence[DrawnPlan] = (),
+    pixels: int = 400,
+    meters_per_pixel: float = 0.25,
+    legend: bool = True,
+    score_name: str = "PDMS",
+) -> np.ndarray:
     """uint8 image [pixels, pixels, 3] of the scene and `plans`."""
     scene = cache.scene
     canvas = EgoCanvas(scene.ego, pixels, meters_per_pixel)
     image = Image.new("RGBA", (pixels, pixels), BACKGROUND + (255,))
     draw = ImageDraw.Draw(image)
     route = set(cache.route_lane_ids)
-    red = {lid for lid, lights in zip(scene.traffic_light_ids, scene.traffic_light_red) if lights.size and lights[0]}
+    red = {
+        lid
+        for lid, lights in zip(scene.traffic_light_ids, scene.traffic_light_red, strict=False)
+        if lights.size and lights[0]
+    }
     for block in scene.map.roadblocks:
         draw.polygon(canvas.pixels_of(canvas.local(block.polygon)), fill=ROAD)
     for area in scene.map.carpark_areas:
@@ -81,7 +96,7 @@ def render_scene(cache: ScoringCache, plans: Sequence[DrawnPlan] = (), pixels: i
     radius = max(1.5, 0.4 / meters_per_pixel)
     if scene.human_future is not None:
         _dots(draw, canvas.pixels_of(scene.human_future[:, :2]), HUMAN, radius * 0.8)
-    for colour, drawn in zip(_colours(len(plans)), plans):
+    for colour, drawn in zip(_colours(len(plans)), plans, strict=False):
         if drawn.rollout is not None:
             local = absolute_to_relative(scene.ego[:3], np.asarray(drawn.rollout)[:, :3])[:, :2]
             draw.line(canvas.pixels_of(local), fill=colour, width=max(1, int(round(radius * 0.6))))
@@ -113,11 +128,11 @@ def _agents_over_time(image: Image.Image, canvas: EgoCanvas, scene) -> Image.Ima
         if not len(steps):
             continue
         alpha = int(200 * (1.0 - seconds / 5.0))
-        for box, category in zip(*agent_boxes(scene, int(steps[0]))):
+        for box, category in zip(*agent_boxes(scene, int(steps[0])), strict=False):
             draw.polygon(canvas.pixels_of(canvas.local(box)), outline=_agent_colour(int(category)) + (alpha,))
     image = Image.alpha_composite(image, overlay)
     draw = ImageDraw.Draw(image)
-    for box, category in zip(*agent_boxes(scene)):
+    for box, category in zip(*agent_boxes(scene), strict=False):
         draw.polygon(canvas.pixels_of(canvas.local(box)), fill=_agent_colour(int(category)), outline=(0, 0, 0))
     return image
 
@@ -132,7 +147,7 @@ def _collision_mark(draw: ImageDraw.ImageDraw, point, size: float) -> None:
 def _legend(draw: ImageDraw.ImageDraw, plans: Sequence[DrawnPlan], score_name: str, human: bool) -> None:
     font = ImageFont.load_default()
     entries = [(EGO, "ego"), (VEHICLE, "agents now, fading at 1-4 s")] + ([(HUMAN, "human future")] if human else [])
-    for colour, drawn in zip(_colours(len(plans)), plans):
+    for colour, drawn in zip(_colours(len(plans)), plans, strict=False):
         text = drawn.label + ("" if drawn.score is None else f"  {score_name} {drawn.score:.3f}")
         if drawn.collision_step is not None:
             text += f"  collides at {drawn.collision_step * STEP_S:.1f} s (X)"

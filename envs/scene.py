@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
@@ -36,7 +35,7 @@ class Lane:
     roadblock_id: str
     polygon: np.ndarray  # [N, 2] exterior ring
     centerline: np.ndarray  # [M, 2]
-    speed_limit_mps: Optional[float]
+    speed_limit_mps: float | None
     incoming: tuple[str, ...]
     outgoing: tuple[str, ...]
     connector: bool
@@ -104,15 +103,15 @@ class Scene:
     route_roadblock_ids: tuple[str, ...]
     traffic_light_ids: tuple[str, ...] = ()
     traffic_light_red: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))  # [L, T]
-    agent_occluded: Optional[np.ndarray] = None  # [A] hidden from the ego at t = 0 (line of sight)
-    human_future: Optional[np.ndarray] = None  # [F, 3] ego-frame poses at 0.5 s
-    previous_ego: Optional[np.ndarray] = None  # [7] ego state of the previous frame (-0.5 s)
-    previous_token: Optional[str] = None
+    agent_occluded: np.ndarray | None = None  # [A] hidden from the ego at t = 0 (line of sight)
+    human_future: np.ndarray | None = None  # [F, 3] ego-frame poses at 0.5 s
+    previous_ego: np.ndarray | None = None  # [7] ego state of the previous frame (-0.5 s)
+    previous_token: str | None = None
     driving_command: int = 3
     tags: tuple[str, ...] = ()
     camera_paths: tuple[str, ...] = ()
-    lidar_path: Optional[str] = None
-    feature_key: Optional[str] = None
+    lidar_path: str | None = None
+    feature_key: str | None = None
 
     @property
     def ego(self) -> np.ndarray:
@@ -123,7 +122,7 @@ class Scene:
     def num_agents(self) -> int:
         return len(self.agent_ids)
 
-    def validate(self) -> "Scene":
+    def validate(self) -> Scene:
         """Raise `SceneError` naming the first bad field; return self when all is well."""
         _check(isinstance(self.token, str) and self.token != "", "token", "must be a non-empty string")
         _check(self.source in SOURCES, "source", f"must be one of {SOURCES}, got {self.source!r}")
@@ -208,7 +207,7 @@ def _check(ok: bool, name: str, message: str) -> None:
         raise SceneError(f"Scene.{name}: {message}")
 
 
-def _shape(array: np.ndarray, name: str, ndim: int, shape: Optional[tuple] = None) -> int:
+def _shape(array: np.ndarray, name: str, ndim: int, shape: tuple | None = None) -> int:
     _check(isinstance(array, np.ndarray), name, f"must be a numpy array, got {type(array).__name__}")
     _check(array.ndim == ndim, name, f"must have {ndim} dimensions, got shape {array.shape}")
     if shape is not None:

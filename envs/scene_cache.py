@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -35,10 +34,10 @@ class SceneCache:
         self.observation_config = observation
         self.size = size
         self._entries: OrderedDict[int, SceneEntry] = OrderedDict()
-        self._token_index: Optional[dict[str, int]] = None
+        self._token_index: dict[str, int] | None = None
 
     @classmethod
-    def from_config(cls, config) -> "SceneCache":
+    def from_config(cls, config) -> SceneCache:
         """The cache of an env config (`NavsimPlanConfig`): its scene source, observation, size."""
         return cls(open_source(config.scenes, config.scene_limit), config.observation, config.cache_size)
 
@@ -58,7 +57,9 @@ class SceneCache:
             self._entries.move_to_end(index)
             return entry
         stored = self.source.stored_cache(index) if hasattr(self.source, "stored_cache") else {}
-        cache = ScoringCache(self.source.scene(index), {name.removeprefix("pdm_closed_"): poses for name, poses in stored.items()})
+        cache = ScoringCache(
+            self.source.scene(index), {name.removeprefix("pdm_closed_"): poses for name, poses in stored.items()}
+        )
         observation = {key: _frozen(value) for key, value in build_observation(cache, self.observation_config).items()}
         entry = SceneEntry(index, cache, observation)
         self._entries[index] = entry
@@ -72,7 +73,11 @@ def _frozen(array: np.ndarray) -> np.ndarray:
     return array
 
 
-def scene_cache(scenes, observation: dict, limit: Optional[int] = None) -> SceneCache:
+def scene_cache(scenes, observation: dict, limit: int | None = None) -> SceneCache:
     """Every scene of a source (split name, folder, store) kept in memory, with the observation of
     `observation` (an env config's dict): training and studies revisit them all."""
-    return SceneCache.from_config(NavsimPlanConfig.from_dict({"scenes": scenes, "scene_limit": limit, "observation": observation, "cache_size": 10**6}))
+    return SceneCache.from_config(
+        NavsimPlanConfig.from_dict(
+            {"scenes": scenes, "scene_limit": limit, "observation": observation, "cache_size": 10**6}
+        )
+    )

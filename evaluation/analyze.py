@@ -27,7 +27,7 @@ def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, 
     """Backbone [N, d] and flattened decision [N, 8 * 512] features, plus the plans [N, 8, 3]."""
     parts = {"backbone": [], "decision": [], "plans": []}
     for i in range(0, len(obs["ego_status"]), batch):
-        chunk = {k: v[i:i + batch] for k, v in obs.items()}
+        chunk = {k: v[i : i + batch] for k, v in obs.items()}
         features = planner.features(chunk)
         parts["backbone"].append(features["backbone"])
         parts["decision"].append(features["decision"].reshape(len(features["decision"]), -1))
@@ -35,28 +35,53 @@ def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, 
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
-def run_analysis(fast_dir: str, slow_dir: str, split: str = "synthetic-val", out: str = "results/analysis", limit: int | None = None,
-                 sae: SAEConfig = SAEConfig(), threads: int = 2, sae_sweep: bool = False) -> dict:
+def run_analysis(
+    fast_dir: str,
+    slow_dir: str,
+    split: str = "synthetic-val",
+    out: str = "results/analysis",
+    limit: int | None = None,
+    sae: SAEConfig = SAEConfig(),
+    threads: int = 2,
+    sae_sweep: bool = False,
+) -> dict:
     torch.set_num_threads(threads)
     cache = scene_cache(split, OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
     obs = stack_observations([e.observation for e in entries])
     fast, slow = extract(DiffusionPlanner.load(fast_dir), obs), extract(DiffusionPlanner.load(slow_dir), obs)
-    pdms = {name: np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, f["plans"])])])
-            for name, f in (("fast", fast), ("slow", slow))}
+    pdms = {
+        name: np.array(
+            [r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, f["plans"], strict=False)])]
+        )
+        for name, f in (("fast", fast), ("slow", slow))
+    }
     result: dict = {"split": split, "scenes": len(entries), "pdms": {k: float(v.mean()) for k, v in pdms.items()}}
     spectra = {}
     for level in ("backbone", "decision"):
         cca = pca_whitened_cca(fast[level], slow[level])
         spectra[level] = cca.correlations
-        result[level] = {"cka": linear_cka(fast[level], slow[level]), "cca_mean@10": cca.mean_at(10), "cca_count_above_0.8": cca.count_above(0.8),
-                         "cca_aligned_energy": cca.aligned_energy(), "cca_dims": list(cca.dims)}
-    config = replace(sae, shared_dim=min(sae.shared_dim, fast["decision"].shape[1]), unique_dim=min(sae.unique_dim, fast["decision"].shape[1]))
+        result[level] = {
+            "cka": linear_cka(fast[level], slow[level]),
+            "cca_mean@10": cca.mean_at(10),
+            "cca_count_above_0.8": cca.count_above(0.8),
+            "cca_aligned_energy": cca.aligned_energy(),
+            "cca_dims": list(cca.dims),
+        }
+    config = replace(
+        sae,
+        shared_dim=min(sae.shared_dim, fast["decision"].shape[1]),
+        unique_dim=min(sae.unique_dim, fast["decision"].shape[1]),
+    )
     model, sx, sy = train_sae(slow["decision"], fast["decision"], config)
     metrics = sae_metrics(model, sx, sy, slow["decision"], fast["decision"])
     control = shuffled_control(slow["decision"], fast["decision"], config)
-    result["sae_decision"] = {**{k: v for k, v in metrics.items() if k != "attribution"}, "attribution": metrics["attribution"],
-                              "shuffled_cka_shared": control["cka_shared"], "shuffled_cka_original": control["cka_original"]}
+    result["sae_decision"] = {
+        **{k: v for k, v in metrics.items() if k != "attribution"},
+        "attribution": metrics["attribution"],
+        "shuffled_cka_shared": control["cka_shared"],
+        "shuffled_cka_original": control["cka_original"],
+    }
     if sae_sweep:  # the paper's sweep over use_raw_mse x cross_weight, same features
         Path(out).mkdir(parents=True, exist_ok=True)
         write_json(Path(out) / "sae_sweep.json", sweep(slow["decision"], fast["decision"], config), default=float)

@@ -1,4 +1,4 @@
-"""Behaviour analyses of the paper's RQ2: per-scene advantage and decisive wins between two
+"""Behavior analyses of the paper's RQ2: per-scene advantage and decisive wins between two
 branches over seeds, the breakdown by tag, and driving-style statistics of plans."""
 
 from __future__ import annotations
@@ -25,19 +25,24 @@ def decisive_wins(scores_a: np.ndarray, scores_b: np.ndarray, tau: float) -> dic
     return {"a": int(np.sum(np.all(a - b > tau, axis=0))), "b": int(np.sum(np.all(b - a > tau, axis=0)))}
 
 
-def win_table(scores_a: np.ndarray, scores_b: np.ndarray, tags: list[tuple[str, ...]], simple: set[str], taus=TAUS) -> dict:
+def win_table(
+    scores_a: np.ndarray, scores_b: np.ndarray, tags: list[tuple[str, ...]], simple: set[str], taus=TAUS
+) -> dict:
     """Decisive wins per tau, overall and for simple vs complex scenes (a scene is simple when all
     its tags are in `simple`)."""
     is_simple = np.array([bool(t) and set(t) <= simple for t in tags])
     a, b = np.atleast_2d(scores_a), np.atleast_2d(scores_b)
     out = {}
     for tau in taus:
-        out[tau] = {"all": decisive_wins(a, b, tau), "simple": decisive_wins(a[:, is_simple], b[:, is_simple], tau),
-                    "complex": decisive_wins(a[:, ~is_simple], b[:, ~is_simple], tau)}
+        out[tau] = {
+            "all": decisive_wins(a, b, tau),
+            "simple": decisive_wins(a[:, is_simple], b[:, is_simple], tau),
+            "complex": decisive_wins(a[:, ~is_simple], b[:, ~is_simple], tau),
+        }
     return out
 
 
-def behaviour_statistics(plans: np.ndarray, obstacle_distance: np.ndarray | None = None) -> dict[str, float]:
+def behavior_statistics(plans: np.ndarray, obstacle_distance: np.ndarray | None = None) -> dict[str, float]:
     """Style of plans [N, 8, 3] (ego frame, 0.5 s): mean path speed (m/s), path length (m), minimum
     longitudinal acceleration (m/s^2), cumulative deceleration (m/s), hard-brake segments per plan,
     and the mean minimum obstacle distance (m) when given [N]."""
@@ -45,10 +50,13 @@ def behaviour_statistics(plans: np.ndarray, obstacle_distance: np.ndarray | None
     step = np.linalg.norm(np.diff(xy, axis=1), axis=2)  # [N, 8]
     speed = step / PLAN_INTERVAL_S
     accel = np.diff(speed, axis=1) / PLAN_INTERVAL_S  # [N, 7]
-    out = {"mean_speed": float(speed.mean()), "path_length": float(step.sum(axis=1).mean()),
-           "min_long_accel": float(accel.min(axis=1).mean()),
-           "cumulative_deceleration": float((np.clip(-accel, 0, None) * PLAN_INTERVAL_S).sum(axis=1).mean()),
-           "hard_brake_segments": float((accel < HARD_BRAKE).sum(axis=1).mean())}
+    out = {
+        "mean_speed": float(speed.mean()),
+        "path_length": float(step.sum(axis=1).mean()),
+        "min_long_accel": float(accel.min(axis=1).mean()),
+        "cumulative_deceleration": float((np.clip(-accel, 0, None) * PLAN_INTERVAL_S).sum(axis=1).mean()),
+        "hard_brake_segments": float((accel < HARD_BRAKE).sum(axis=1).mean()),
+    }
     if obstacle_distance is not None:
         out["min_obstacle_distance"] = float(np.mean(obstacle_distance))
     return out

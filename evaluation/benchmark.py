@@ -24,9 +24,10 @@ import json
 import pickle
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -35,19 +36,28 @@ from tqdm import tqdm
 
 from navplan.envs.atomic import atomic_path, write_json
 from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import FingerprintMismatch, check_fingerprint, claim_parts, digest, make_fingerprint, output_lock
+from navplan.envs.fingerprint import (
+    FingerprintMismatch,
+    check_fingerprint,
+    claim_parts,
+    digest,
+    make_fingerprint,
+    output_lock,
+)
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, SceneEntry
+from navplan.envs.scoring.metric_table import score_names
 from navplan.envs.scoring.scorer import SCORER_VERSION, score
 from navplan.evaluation.policy_spec import PolicySpec, policy_label, resolve_policy
 from navplan.policies.base import Policy, check_plans_shape, stack_observations
 
-V1 = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")
-V2 = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
+V1 = score_names("v1")
+V2 = score_names("v2")
 COLUMNS = ("token", "log_name", "tags", "valid", "error", *[f"{n}_v1" for n in V1], *[f"{n}_v2" for n in V2])
-NAVSIM_V1_TABLE = ("NC", "DAC", "DDC", "TTC", "C", "EP", "PDMS")
-NAVSIM_V2_TABLE = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
+NAVSIM_V1_TABLE = ("NC", "DAC", "DDC", "TTC", "C", "EP", "PDMS")  # the order of NAVSIM's v1 leaderboard
+assert sorted(NAVSIM_V1_TABLE) == sorted(V1)
+NAVSIM_V2_TABLE = V2
 CHUNK = 32
 BATCH_SIZE = 32
 FINGERPRINT_KEY = b"navplan_fingerprint"
@@ -75,8 +85,10 @@ def _ref(value: Any, what: str) -> tuple[str, Any]:
     try:
         return ("pickle", pickle.dumps(value))
     except Exception as error:
-        raise ValueError(f"the {what} object cannot be sent to worker processes ({type(error).__name__}: {error}); "
-                         "pass it as a 'package.module:Name' spec, or run with one worker") from None
+        raise ValueError(
+            f"the {what} object cannot be sent to worker processes ({type(error).__name__}: {error}); "
+            "pass it as a 'package.module:Name' spec, or run with one worker"
+        ) from None
 
 
 def _unref(ref: tuple[str, Any]) -> Any:
@@ -92,29 +104,45 @@ def install_job(job: Job) -> None:
     _WORKER["key"] = job.key
 
 
-def run_chunk(indices: list[int], part: str, fingerprint_digest: str, job: Optional[Job] = None) -> int:
+def run_chunk(indices: list[int], part: str, fingerprint_digest: str, job: Job | None = None) -> int:
     """Score one chunk of scenes into a parquet part (and its latency sidecar), atomically, with
     the worker's installed job (`job` installs it first where no initializer ran: a Ray task)."""
     if job is not None and _WORKER.get("key") != job.key:
         install_job(job)
-    return write_part(_WORKER["policy"], _WORKER["scenes"], indices, Path(part), fingerprint_digest, _WORKER["batch_size"])
+    return write_part(
+        _WORKER["policy"], _WORKER["scenes"], indices, Path(part), fingerprint_digest, _WORKER["batch_size"]
+    )
 
 
-def write_part(policy: Policy, cache: SceneCache, indices: list[int], part: Path, fingerprint_digest: str, batch_size: int) -> int:
+def write_part(
+    policy: Policy, cache: SceneCache, indices: list[int], part: Path, fingerprint_digest: str, batch_size: int
+) -> int:
     tokens = cache.token_index
     entries, failed = _entries(cache, indices)
     built = [j for j, entry in enumerate(entries) if entry is not None]
-    plans, errors, latency, batches = [None] * len(indices), list(failed), [float("nan")] * len(indices), [0] * len(indices)
-    for j, plan, error, ms, size in zip(built, *_plans(policy, [entries[j] for j in built], batch_size)):
+    plans, errors, latency, batches = (
+        [None] * len(indices),
+        list(failed),
+        [float("nan")] * len(indices),
+        [0] * len(indices),
+    )
+    for j, plan, error, ms, size in zip(built, *_plans(policy, [entries[j] for j in built], batch_size), strict=False):
         plans[j], errors[j], latency[j], batches[j] = plan, error, ms, size
     previous = {}  # EC: the plan the policy makes on the previous frame, where the source holds it
-    wanted = [j for j in built if errors[j] is None and entries[j].cache.scene.previous_ego is not None
-              and entries[j].cache.scene.previous_token in tokens]
+    wanted = [
+        j
+        for j in built
+        if errors[j] is None
+        and entries[j].cache.scene.previous_ego is not None
+        and entries[j].cache.scene.previous_token in tokens
+    ]
     before, before_failed = _entries(cache, [tokens[entries[j].cache.scene.previous_token] for j in wanted])
-    for j, entry, error in zip(wanted, before, before_failed):
+    for j, error in zip(wanted, before_failed, strict=False):
         previous[j] = error
-    have = [j for j, entry in zip(wanted, before) if entry is not None]
-    for j, plan, error, _, _ in zip(have, *_plans(policy, [e for e in before if e is not None], batch_size)):
+    have = [j for j, entry in zip(wanted, before, strict=False) if entry is not None]
+    for j, plan, error, _, _ in zip(
+        have, *_plans(policy, [e for e in before if e is not None], batch_size), strict=False
+    ):
         previous[j] = plan if error is None else error
     rows = [_row(cache, index, entries[j], plans[j], errors[j], previous.get(j)) for j, index in enumerate(indices)]
     metadata = {FINGERPRINT_KEY: fingerprint_digest.encode()}
@@ -144,14 +172,16 @@ def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tu
     not), each entry's share of its batch's wall time (ms) and the size of the batch it was planned in."""
     plans, errors, latency, sizes = [], [], [], []
     for start in range(0, len(entries), batch_size):
-        batch = entries[start:start + batch_size]
+        batch = entries[start : start + batch_size]
         began = time.perf_counter()
         try:
             out = list(_plan(policy, batch))
             failed = [None] * len(batch)
             size = len(batch)
             took = [(time.perf_counter() - began) * 1000 / len(batch)] * len(batch)
-        except Exception:  # one bad scene must not sink the batch: plan them one by one (timed alone, not with the failed try)
+        except (
+            Exception
+        ):  # one bad scene must not sink the batch: plan them one by one (timed alone, not with the failed try)
             out, failed, took, size = [], [], [], 1
             for entry in batch:
                 began = time.perf_counter()
@@ -164,7 +194,7 @@ def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tu
                 took.append((time.perf_counter() - began) * 1000)
         plans += out
         errors += failed
-        latency += [ms if e is None else float("nan") for ms, e in zip(took, failed)]
+        latency += [ms if e is None else float("nan") for ms, e in zip(took, failed, strict=False)]
         sizes += [size] * len(batch)
     return plans, errors, latency, sizes
 
@@ -175,12 +205,20 @@ def _plan(policy: Policy, batch: Sequence[SceneEntry]) -> np.ndarray:
     return check_plans_shape(policy.plan(obs, scenes), len(batch), policy.name)
 
 
-def _row(cache: SceneCache, index: int, entry: Optional[SceneEntry], plan: Optional[np.ndarray], error: Optional[Exception], previous) -> dict:
+def _row(
+    cache: SceneCache, index: int, entry: SceneEntry | None, plan: np.ndarray | None, error: Exception | None, previous
+) -> dict:
     if entry is None:
         row = {"token": cache.source.token(index), "log_name": "", "tags": "", "valid": True, "error": ""}
     else:
         scene = entry.cache.scene
-        row = {"token": scene.token, "log_name": scene.log_name, "tags": ",".join(scene.tags), "valid": True, "error": ""}
+        row = {
+            "token": scene.token,
+            "log_name": scene.log_name,
+            "tags": ",".join(scene.tags),
+            "valid": True,
+            "error": "",
+        }
     try:
         if error is not None:
             raise error
@@ -204,8 +242,13 @@ def _latency_path(part: Path) -> Path:
 
 
 def _schema() -> pa.Schema:
-    fields = [pa.field("token", pa.string()), pa.field("log_name", pa.string()), pa.field("tags", pa.string()),
-              pa.field("valid", pa.bool_()), pa.field("error", pa.string())]
+    fields = [
+        pa.field("token", pa.string()),
+        pa.field("log_name", pa.string()),
+        pa.field("tags", pa.string()),
+        pa.field("valid", pa.bool_()),
+        pa.field("error", pa.string()),
+    ]
     return pa.schema(fields + [pa.field(c, pa.float64()) for c in COLUMNS[5:]])
 
 
@@ -213,13 +256,17 @@ def _part_ok(path: Path, count: int, fingerprint_digest: str) -> bool:
     """A finished part of this run: both files complete, with this run's fingerprint."""
     try:
         metadata = pq.read_metadata(path)
-        return (metadata.num_rows == count and _latency_path(path).exists() and pq.read_metadata(_latency_path(path)).num_rows == count
-                and (metadata.metadata or {}).get(FINGERPRINT_KEY) == fingerprint_digest.encode())
+        return (
+            metadata.num_rows == count
+            and _latency_path(path).exists()
+            and pq.read_metadata(_latency_path(path)).num_rows == count
+            and (metadata.metadata or {}).get(FINGERPRINT_KEY) == fingerprint_digest.encode()
+        )
     except Exception:
         return False
 
 
-def recorded_fingerprint(path: str | Path) -> Optional[dict]:
+def recorded_fingerprint(path: str | Path) -> dict | None:
     """The fingerprint a finished results parquet was written with (None if it has none)."""
     try:
         metadata = pq.read_schema(path).metadata or {}
@@ -228,9 +275,18 @@ def recorded_fingerprint(path: str | Path) -> Optional[dict]:
         return None
 
 
-def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1, ray_address: Optional[str] = None,
-             limit: Optional[int] = None, progress: bool = True, batch_size: int = BATCH_SIZE, policy_kwargs: Optional[dict] = None,
-             overwrite: bool = False) -> pa.Table:
+def evaluate(
+    policy: PolicySpec,
+    scenes: Any,
+    out: str | Path,
+    workers: int = 1,
+    ray_address: str | None = None,
+    limit: int | None = None,
+    progress: bool = True,
+    batch_size: int = BATCH_SIZE,
+    policy_kwargs: dict | None = None,
+    overwrite: bool = False,
+) -> pa.Table:
     """Evaluate a policy on a scene source into `out` (.parquet; the tables `write_tables` writes go
     beside it); returns the results table joined with latency. Resumes from `<out>.parts/` if a run
     of the same fingerprint was interrupted; returns the finished file if it already holds this run
@@ -247,12 +303,21 @@ def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1,
         source = open_source(scenes)
         built = resolve_policy(policy, policy_kwargs)
         observation = built.observation_config or ObservationConfig()
-        fingerprint = make_fingerprint(policy=built.fingerprint(), policy_kwargs=policy_kwargs or {}, scenes=source_fingerprint(source),
-                                       limit=limit, batch_size=batch_size,
-                                       observation=dataclasses.asdict(observation), scorer=SCORER_VERSION, columns=COLUMNS)
+        fingerprint = make_fingerprint(
+            policy=built.fingerprint(),
+            policy_kwargs=policy_kwargs or {},
+            scenes=source_fingerprint(source),
+            limit=limit,
+            batch_size=batch_size,
+            observation=dataclasses.asdict(observation),
+            scorer=SCORER_VERSION,
+            columns=COLUMNS,
+        )
         if out.exists() and not overwrite:
             check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True, same_code=True)
-            shutil.rmtree(out.with_name(out.name + ".parts"), ignore_errors=True)  # left by a run killed after writing `out`
+            shutil.rmtree(
+                out.with_name(out.name + ".parts"), ignore_errors=True
+            )  # left by a run killed after writing `out`
             table = _with_latency(pq.read_table(out), out)
             write_tables(table, out)
             return table
@@ -264,22 +329,38 @@ def evaluate(policy: PolicySpec, scenes: Any, out: str | Path, workers: int = 1,
         chunks = [list(range(i, min(i + size, count))) for i in range(0, count, size)]
         parts = [parts_dir / f"part-{k:05d}.parquet" for k in range(len(chunks))]
         todo = [k for k, p in enumerate(parts) if not _part_ok(p, len(chunks[k]), key)]
-        with tqdm(total=count, initial=count - sum(len(chunks[k]) for k in todo), desc=f"evaluate {policy_label(policy)}", disable=not progress) as bar:
+        with tqdm(
+            total=count,
+            initial=count - sum(len(chunks[k]) for k in todo),
+            desc=f"evaluate {policy_label(policy)}",
+            disable=not progress,
+        ) as bar:
             if ray_address is None and (workers == 1 or len(todo) <= 1):
                 cache = SceneCache(source, observation, size=4096)
                 for k in todo:
                     bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size))
             else:
-                job = Job(_ref(policy, "policy"), json.dumps(policy_kwargs or {}), _ref(scenes, "scene source"), observation, batch_size, key)
+                job = Job(
+                    _ref(policy, "policy"),
+                    json.dumps(policy_kwargs or {}),
+                    _ref(scenes, "scene source"),
+                    observation,
+                    batch_size,
+                    key,
+                )
                 if ray_address is not None:
                     for done in _on_ray(ray_address, job, [(chunks[k], str(parts[k]), key) for k in todo]):
                         bar.update(done)
                 else:
                     with process_pool(min(workers, len(todo)), install_job, (job,)) as pool:
-                        for done in pool.map(run_chunk, [chunks[k] for k in todo], [str(parts[k]) for k in todo], [key] * len(todo)):
+                        for done in pool.map(
+                            run_chunk, [chunks[k] for k in todo], [str(parts[k]) for k in todo], [key] * len(todo)
+                        ):
                             bar.update(done)
         metadata = {FINGERPRINT_KEY: json.dumps(fingerprint).encode()}
-        results = pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
+        results = (
+            pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
+        )
         latency = pa.concat_tables([pq.read_table(_latency_path(p)) for p in parts]) if parts else None
         if latency is not None:  # the sidecar first: a finished `out` always has its own beside it
             with atomic_path(_latency_path(out), suffix=".parquet") as tmp:
@@ -324,7 +405,11 @@ def summary(table: pa.Table) -> dict:
         return out
 
     tags = sorted({t for r in rows for t in r["tags"].split(",") if t})
-    return {"all": means(rows), "invalid": table.num_rows - len(rows), "by_tag": {t: means([r for r in rows if t in r["tags"].split(",")]) for t in tags}}
+    return {
+        "all": means(rows),
+        "invalid": table.num_rows - len(rows),
+        "by_tag": {t: means([r for r in rows if t in r["tags"].split(",")]) for t in tags},
+    }
 
 
 def _mean(values: list[float]) -> float:
@@ -340,7 +425,9 @@ def markdown_summary(result: dict, version: str = "v1") -> str:
     names = NAVSIM_V1_TABLE if version == "v1" else NAVSIM_V2_TABLE
     lines = ["| set | scenes | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for label, row in [("all", result["all"]), *result["by_tag"].items()]:
-        lines.append(f"| {label} | {row['scenes']} | " + " | ".join(_percent(row[f'{n}_{version}']) for n in names) + " |")
+        lines.append(
+            f"| {label} | {row['scenes']} | " + " | ".join(_percent(row[f"{n}_{version}"]) for n in names) + " |"
+        )
     return "\n".join(lines)
 
 
@@ -348,7 +435,11 @@ def csv_summary(result: dict) -> str:
     header = ["set", "scenes", *[f"{n}_v1" for n in NAVSIM_V1_TABLE], *[f"{n}_v2" for n in NAVSIM_V2_TABLE]]
     lines = [",".join(header)]
     for label, row in [("all", result["all"]), *result["by_tag"].items()]:
-        lines.append(",".join([label, str(row["scenes"])] + ["" if not np.isfinite(row[h]) else f"{row[h]:.6f}" for h in header[2:]]))
+        lines.append(
+            ",".join(
+                [label, str(row["scenes"])] + ["" if not np.isfinite(row[h]) else f"{row[h]:.6f}" for h in header[2:]]
+            )
+        )
     return "\n".join(lines)
 
 

@@ -26,6 +26,7 @@ from navplan.envs.processes import process_pool
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.scorer import SCORER_VERSION
+from navplan.evaluation.commands import SCENES_HELP, Command, positive_int
 
 CHUNK = 50
 
@@ -44,7 +45,9 @@ def scoring_caches(scene: Scene, versions: tuple[str, ...] = VERSIONS) -> dict:
     return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in versions}
 
 
-def _build_part(source: SceneSource, indices: list[int], path: str, fingerprint_digest: str, versions: tuple[str, ...] = VERSIONS) -> int:
+def _build_part(
+    source: SceneSource, indices: list[int], path: str, fingerprint_digest: str, versions: tuple[str, ...] = VERSIONS
+) -> int:
     """One part store; a scene that cannot be read or planned is left out and named in the part's `failed`."""
     scenes, caches, failed = [], [], []
     for index in indices:
@@ -54,17 +57,32 @@ def _build_part(source: SceneSource, indices: list[int], path: str, fingerprint_
             scenes.append(scene)
         except Exception as error:  # one bad scene is named, and the rest of the store is built
             failed.append({"index": index, "error": f"{type(error).__name__}: {error}"})
-    write_store(scenes, path, metadata={"indices": indices, "fingerprint": fingerprint_digest, "failed": failed}, caches=caches)
+    write_store(
+        scenes, path, metadata={"indices": indices, "fingerprint": fingerprint_digest, "failed": failed}, caches=caches
+    )
     return len(indices)
 
 
-def _build_part_in_worker(spec: str, limit: int | None, indices: list[int], path: str, fingerprint_digest: str,
-                          versions: tuple[str, ...] = VERSIONS) -> int:
+def _build_part_in_worker(
+    spec: str,
+    limit: int | None,
+    indices: list[int],
+    path: str,
+    fingerprint_digest: str,
+    versions: tuple[str, ...] = VERSIONS,
+) -> int:
     return _build_part(_worker_source(spec, limit), indices, path, fingerprint_digest, versions)
 
 
-def build_store(spec: str, out: str | Path, limit: int | None = None, workers: int | None = None, progress: bool = True,
-                overwrite: bool = False, versions: tuple[str, ...] = VERSIONS) -> Path:
+def build_store(
+    spec: str,
+    out: str | Path,
+    limit: int | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    overwrite: bool = False,
+    versions: tuple[str, ...] = VERSIONS,
+) -> Path:
     """`versions`: whose PDM-Closed each scene's stored cache holds (one a store's readers never
     score is computed when a scene is first scored instead)."""
     out = Path(out)
@@ -75,7 +93,9 @@ def build_store(spec: str, out: str | Path, limit: int | None = None, workers: i
     versions = tuple(v for v in VERSIONS if v in versions)
     with output_lock(out):
         source = open_source(str(spec), limit)
-        fingerprint = make_fingerprint(scenes=source_fingerprint(source), limit=limit, scorer=SCORER_VERSION, cached_versions=list(versions))
+        fingerprint = make_fingerprint(
+            scenes=source_fingerprint(source), limit=limit, scorer=SCORER_VERSION, cached_versions=list(versions)
+        )
         if out.exists() and not overwrite:
             try:
                 recorded = store_metadata(out).get("fingerprint")
@@ -90,13 +110,21 @@ def build_store(spec: str, out: str | Path, limit: int | None = None, workers: i
         paths = [parts_dir / f"part-{k:05d}.npz" for k in range(len(chunks))]
         todo = [k for k, path in enumerate(paths) if not _part_done(path, chunks[k], key)]
         workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
-        with tqdm(total=len(source), initial=len(source) - sum(len(chunks[k]) for k in todo), desc=f"store {source.name}", disable=not progress) as bar:
+        with tqdm(
+            total=len(source),
+            initial=len(source) - sum(len(chunks[k]) for k in todo),
+            desc=f"store {source.name}",
+            disable=not progress,
+        ) as bar:
             if workers == 1:
                 for k in todo:
                     bar.update(_build_part(source, chunks[k], str(paths[k]), key, versions))
             else:
                 with process_pool(workers) as pool:
-                    futures = [pool.submit(_build_part_in_worker, str(spec), limit, chunks[k], str(paths[k]), key, versions) for k in todo]
+                    futures = [
+                        pool.submit(_build_part_in_worker, str(spec), limit, chunks[k], str(paths[k]), key, versions)
+                        for k in todo
+                    ]
                     for future in futures:
                         bar.update(future.result())
         scenes, caches, failed = [], [], []
@@ -106,9 +134,16 @@ def build_store(spec: str, out: str | Path, limit: int | None = None, workers: i
             caches += part_caches
             failed += store_metadata(path).get("failed", [])
         if not scenes:
-            raise ValueError(f"{spec}: none of its {len(source)} scenes could be built; the first: scene {failed[0]['index']}: {failed[0]['error']}")
-        write_store(scenes, out, metadata={"source": source.name, "count": len(scenes), "failed": failed, "fingerprint": fingerprint},
-                    caches=caches)
+            raise ValueError(
+                f"{spec}: none of its {len(source)} scenes could be built; the first: scene "
+                f"{failed[0]['index']}: {failed[0]['error']}"
+            )
+        write_store(
+            scenes,
+            out,
+            metadata={"source": source.name, "count": len(scenes), "failed": failed, "fingerprint": fingerprint},
+            caches=caches,
+        )
         shutil.rmtree(parts_dir)
         return out
 
@@ -123,11 +158,33 @@ def _part_done(path: Path, indices: list[int], fingerprint_digest: str) -> bool:
         return False  # a part cut short by the interruption is redone
 
 
-def run_build_store(scenes: str, out: str, limit: int | None = None, workers: int | None = None, overwrite: bool = False) -> int:
+def run_build_store(
+    scenes: str, out: str, limit: int | None = None, workers: int | None = None, overwrite: bool = False
+) -> int:
     path = build_store(scenes, out, limit, workers, overwrite=overwrite)
     metadata = store_metadata(path)
     failed = metadata.get("failed", [])
     for failure in failed:
         print(f"scene {failure['index']} left out: {failure['error']}", file=sys.stderr)
-    print(f"wrote {metadata['count']} scenes with their scoring caches to {path}" + (f"; {len(failed)} could not be built" if failed else ""))
+    print(
+        f"wrote {metadata['count']} scenes with their scoring caches to {path}"
+        + (f"; {len(failed)} could not be built" if failed else "")
+    )
     return 1 if failed else 0
+
+
+def _arguments(parser) -> None:
+    parser.add_argument("scenes", metavar="SPEC", help=SCENES_HELP)
+    parser.add_argument("--out", required=True, help="store path (.npz)")
+    parser.add_argument("--limit", type=positive_int, default=None, help="only the first N scenes")
+    parser.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: one per core)")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="start over where --out holds another source's store or parts"
+    )
+
+
+COMMAND = Command(
+    "write scenes to one checksummed .npz scene store",
+    _arguments,
+    lambda args: run_build_store(args.scenes, args.out, args.limit, args.workers, args.overwrite),
+)

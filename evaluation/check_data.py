@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
 
 from navplan.envs.atomic import strict_json
 from navplan.envs.data.sources import source_kind
 from navplan.envs.object_spec import SpecError
+from navplan.evaluation.commands import Command
 
 
-def check_data(path: str | Path, map_root: Optional[str] = None) -> dict:
+def check_data(path: str | Path, map_root: str | None = None) -> dict:
     """A report: {path, kind, items: [{name, kind, frames, windows, scenes, error, ...}], maps,
     scenes, failed, first_failure}."""
     path = Path(path)
@@ -41,8 +42,15 @@ def _report(path: Path, kind: str, items: list[dict], maps: dict) -> dict:
     if not items:  # nothing of the kind found: say what was looked for, not "0 of 0 failed"
         items = [{"name": str(path), "kind": kind, "scenes": 0, "error": f"no {kind} scene files found in it"}]
     failures = [f"{item['name']}: {item['error']}" for item in items if item.get("error")]
-    return {"path": str(path), "kind": kind, "items": items, "maps": maps, "scenes": sum(item.get("scenes", 0) for item in items),
-            "failed": len(failures), "first_failure": failures[0] if failures else None}
+    return {
+        "path": str(path),
+        "kind": kind,
+        "items": items,
+        "maps": maps,
+        "scenes": sum(item.get("scenes", 0) for item in items),
+        "failed": len(failures),
+        "first_failure": failures[0] if failures else None,
+    }
 
 
 def _attempt(item: dict, build: Callable[[], int]) -> dict:
@@ -69,7 +77,9 @@ def _json_scenes(path: Path) -> list[dict]:
         load_json_scene(file)
         return 1
 
-    files = [path] if path.is_file() else sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
+    files = (
+        [path] if path.is_file() else sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
+    )
     return [_attempt({"name": f.name, "kind": "json"}, lambda f=f: build(f)) for f in files]
 
 
@@ -96,7 +106,11 @@ def _av2(root: Path) -> list[dict]:
 
         items.append(_attempt(item, build))
     for path in sorted(root.rglob("scenario_*.parquet")):
-        item = {"name": path.parent.name, "kind": "scenario", "map": next((m.name for m in sorted(path.parent.glob("log_map_archive_*.json"))), None)}
+        item = {
+            "name": path.parent.name,
+            "kind": "scenario",
+            "map": next((m.name for m in sorted(path.parent.glob("log_map_archive_*.json"))), None),
+        }
 
         def scenario(path=path, item=item) -> int:
             item["windows"] = len(load_scenario(path))
@@ -106,7 +120,7 @@ def _av2(root: Path) -> list[dict]:
     return items
 
 
-def _navsim(root: Path, map_root: Optional[str]) -> tuple[list[dict], dict]:
+def _navsim(root: Path, map_root: str | None) -> tuple[list[dict], dict]:
     from navplan.envs.data.navsim import NavsimLog, SceneFilter, _window_starts, log_paths, read_log
     from navplan.envs.data.nuplan_map import MAP_VERSION, NuPlanMapError, gpkg_path
 
@@ -125,7 +139,9 @@ def _navsim(root: Path, map_root: Optional[str]) -> tuple[list[dict], dict]:
             frames = read_log(path)
             locations = sorted({str(f.get("map_location", "")) for f in frames})
             starts, history = _window_starts(len(frames), SceneFilter()), SceneFilter().num_history_frames
-            no_route = sum(not frames[start + history - 1].get("roadblock_ids") for start in starts)  # NAVSIM's filter drops them
+            no_route = sum(
+                not frames[start + history - 1].get("roadblock_ids") for start in starts
+            )  # NAVSIM's filter drops them
             item.update(frames=len(frames), windows=len(starts), windows_without_route=no_route, maps=locations)
             for location in locations:
                 if map_root is None:
@@ -147,19 +163,45 @@ def _navsim(root: Path, map_root: Optional[str]) -> tuple[list[dict], dict]:
 def format_report(report: dict) -> str:
     lines = [f"{report['path']}: {report['kind']}"]
     for item in report["items"]:
-        details = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in item.items() if k not in ("name", "kind", "scenes", "error") and v not in (None, []))
+        details = ", ".join(
+            f"{k.replace('_', ' ')} {v}"
+            for k, v in item.items()
+            if k not in ("name", "kind", "scenes", "error") and v not in (None, [])
+        )
         status = f"-> {item.get('scenes', 0)} scenes" if not item.get("error") else f"FAILED: {item['error']}"
         lines.append(f"  {item['kind']} {item['name']}" + (f" ({details})" if details else "") + f" {status}")
     if report["maps"]:
         maps = report["maps"]
-        lines.append(f"  maps ({maps['root']}, {maps['version']}): found {maps['found'] or 'none'}"
-                     + "".join(f"\n    missing {name}: {why}" for name, why in maps["missing"].items()))
-    lines.append(f"{report['scenes']} scenes would load; {report['failed']} of {len(report['items'])} items failed"
-                 + (f"; first failure: {report['first_failure']}" if report["first_failure"] else ""))
+        lines.append(
+            f"  maps ({maps['root']}, {maps['version']}): found {maps['found'] or 'none'}"
+            + "".join(f"\n    missing {name}: {why}" for name, why in maps["missing"].items())
+        )
+    lines.append(
+        f"{report['scenes']} scenes would load; {report['failed']} of {len(report['items'])} items failed"
+        + (f"; first failure: {report['first_failure']}" if report["first_failure"] else "")
+    )
     return "\n".join(lines)
 
 
-def run_check_data(path: str, map_root: Optional[str] = None, as_json: bool = False) -> int:
+def run_check_data(path: str, map_root: str | None = None, as_json: bool = False) -> int:
     report = check_data(path, map_root)
     print(json.dumps(strict_json(report)) if as_json else format_report(report))
     return 0 if report["failed"] == 0 and report["scenes"] > 0 else 1
+
+
+def _arguments(parser) -> None:
+    parser.add_argument(
+        "--scenes",
+        required=True,
+        metavar="PATH",
+        help="a NAVSIM / OpenScene log folder, an AV2 folder, scene JSON files or a .npz store",
+    )
+    parser.add_argument("--maps", default=None, help="nuPlan map root (default: $NUPLAN_MAPS_ROOT)")
+    parser.add_argument("--json", action="store_true", help="the report as one JSON object")
+
+
+COMMAND = Command(
+    "what a data folder holds: logs, frames, maps found and missing, scenes that would load",
+    _arguments,
+    lambda args: run_check_data(args.scenes, args.maps, args.json),
+)

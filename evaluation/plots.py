@@ -4,8 +4,8 @@ file atomically and returns its path."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 
@@ -35,23 +35,25 @@ def case_gallery(cases: Sequence[dict], path: str | Path, columns: int = 4) -> P
     rows = int(np.ceil(len(cases) / columns))
     figure, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.2 * rows), squeeze=False)
     colours = ["tab:red", "tab:cyan", "tab:green", "tab:purple"]
-    for ax, case in zip(axes.ravel(), cases):
+    for ax, case in zip(axes.ravel(), cases, strict=False):
         cache: ScoringCache = case["cache"]
         ax.imshow(render_scene(cache, pixels=PIXELS, meters_per_pixel=METERS_PER_PIXEL))
         canvas = EgoCanvas(np.zeros(3), PIXELS, METERS_PER_PIXEL)  # plans are already in the ego frame
-        for colour, (label, plan) in zip(colours, case["plans"].items()):
+        for colour, (label, plan) in zip(colours, case["plans"].items(), strict=False):
             cols, rows_px = np.array(canvas.pixels_of(np.asarray(plan)[:, :2])).T
             ax.plot(cols, rows_px, "o-", color=colour, markersize=3, linewidth=1.5, label=label)
         ax.set_title(case.get("title", cache.scene.token), fontsize=8)
         ax.axis("off")
-    for ax in axes.ravel()[len(cases):]:
+    for ax in axes.ravel()[len(cases) :]:
         ax.axis("off")
     if cases:
         axes.ravel()[0].legend(fontsize=7, loc="lower left")
     return _save(figure, path)
 
 
-def dualdrive_tradeoff(fast_share: Sequence[float], pdms: Sequence[float], latency_ms: Sequence[float], path: str | Path) -> Path:
+def dualdrive_tradeoff(
+    fast_share: Sequence[float], pdms: Sequence[float], latency_ms: Sequence[float], path: str | Path
+) -> Path:
     figure, left = plt.subplots(figsize=(5.5, 3.5))
     left.plot(fast_share, 100 * np.asarray(pdms), "o-", color="tab:blue")
     left.set_xlabel("fast-path share")
@@ -86,7 +88,9 @@ def tsne_by_winner(features: np.ndarray, winner: np.ndarray, path: str | Path, s
     from sklearn.manifold import TSNE
 
     perplexity = float(min(30, max(2, (len(features) - 1) // 3)))
-    embedded = TSNE(2, perplexity=perplexity, random_state=seed, init="pca").fit_transform(np.asarray(features, dtype=np.float64))
+    embedded = TSNE(2, perplexity=perplexity, random_state=seed, init="pca").fit_transform(
+        np.asarray(features, dtype=np.float64)
+    )
     figure, ax = plt.subplots(figsize=(4.5, 4))
     for value, label, colour in ((True, "slow better", "tab:orange"), (False, "fast better", "tab:blue")):
         mask = np.asarray(winner) == value

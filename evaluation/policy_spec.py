@@ -13,16 +13,17 @@ from __future__ import annotations
 
 import inspect
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Optional, Union
+from typing import Any
 
 from navplan.envs.object_spec import SpecError, import_object, is_object_spec
 from navplan.policies.base import CallablePolicy, Policy
 
-PolicySpec = Union[Policy, Callable, str, Path]
+PolicySpec = Policy | Callable | str | Path
 
 
-def resolve_policy(spec: PolicySpec, kwargs: Optional[dict] = None) -> Policy:
+def resolve_policy(spec: PolicySpec, kwargs: dict | None = None) -> Policy:
     """The `Policy` a spec names; `kwargs` go to a class, a factory or a built-in's constructor."""
     kwargs = dict(kwargs or {})
     if isinstance(spec, Policy) or (callable(spec) and not isinstance(spec, (str, Path, type))):
@@ -31,7 +32,9 @@ def resolve_policy(spec: PolicySpec, kwargs: Optional[dict] = None) -> Policy:
     if isinstance(spec, type):
         return _from_object(spec, kwargs, spec.__name__)
     if not isinstance(spec, (str, Path)):
-        raise SpecError(f"policy must be a Policy, a callable, a name, a folder or 'package.module:Name', got {type(spec).__name__}")
+        raise SpecError(
+            f"policy must be a Policy, a callable, a name, a folder or 'package.module:Name', got {type(spec).__name__}"
+        )
     text = str(spec)
     from navplan.policies.rule_based import RULE_BASED
 
@@ -48,8 +51,11 @@ def resolve_policy(spec: PolicySpec, kwargs: Optional[dict] = None) -> Policy:
         return DiffusionPlanner.load(folder)
     if is_object_spec(text) and not folder.exists():
         return _from_object(import_object(text), kwargs, text)
-    raise SpecError(f"unknown policy {text!r}: a name of {sorted(RULE_BASED)}, a saved planner folder (config.json + model.safetensors), "
-                     "'package.module:Name' or a JSON composition")
+    raise SpecError(
+        f"unknown policy {text!r}: a name of {sorted(RULE_BASED)}, a saved planner folder (config.json + "
+        f"model.safetensors), "
+        "'package.module:Name' or a JSON composition"
+    )
 
 
 def policy_label(spec: PolicySpec) -> str:
@@ -76,11 +82,15 @@ def _from_object(value: Any, kwargs: dict, where: str) -> Policy:
             return built
         if callable(built):
             return CallablePolicy(built, name=where)
-        raise SpecError(f"policy {where!r} built a {type(built).__name__}, not a Policy or a callable obs_batch -> plans")
+        raise SpecError(
+            f"policy {where!r} built a {type(built).__name__}, not a Policy or a callable obs_batch -> plans"
+        )
     if callable(value):
         _no_kwargs(kwargs, f"{where} (a plan function)")
         return CallablePolicy(value, name=where)
-    raise SpecError(f"policy {where!r} is a {type(value).__name__}: expected a Policy class or object, a factory or a callable")
+    raise SpecError(
+        f"policy {where!r} is a {type(value).__name__}: expected a Policy class or object, a factory or a callable"
+    )
 
 
 def _is_factory(function: Callable) -> bool:
@@ -89,8 +99,11 @@ def _is_factory(function: Callable) -> bool:
         parameters = inspect.signature(function).parameters.values()
     except (TypeError, ValueError):
         return False
-    return not any(p.kind is p.VAR_POSITIONAL or (p.default is inspect.Parameter.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD))
-                   for p in parameters)
+    return not any(
+        p.kind is p.VAR_POSITIONAL
+        or (p.default is inspect.Parameter.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD))
+        for p in parameters
+    )
 
 
 def _no_kwargs(kwargs: dict, what: str) -> None:
@@ -108,7 +121,8 @@ def _composed(text: str) -> Policy:
     except ValueError as error:
         raise ValueError(f"composed policy {text[:60]!r}: not valid JSON ({error})") from None
     if not isinstance(composed, dict) or "scorer" not in composed or not ({"hybrid", "dual"} & set(composed)):
-        raise ValueError(f"a composed policy needs 'hybrid' or 'dual' and 'scorer', got {sorted(composed) if isinstance(composed, dict) else composed!r}")
+        got = sorted(composed) if isinstance(composed, dict) else composed
+        raise ValueError(f"a composed policy needs 'hybrid' or 'dual' and 'scorer', got {got!r}")
     scorer = TrajectoryScorer.load(composed["scorer"])
     if "hybrid" in composed:
         return HybridDrive([resolve_policy(b) for b in composed["hybrid"]], scorer)

@@ -3,7 +3,7 @@ scores and collisions (`envs.rendering`)."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -13,6 +13,7 @@ from navplan.envs.planning.baselines import constant_velocity_plan, human_plan, 
 from navplan.envs.rendering import drawn_plan, render_scene, write_png
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.scorer import score
+from navplan.evaluation.commands import Command, add_scenes_argument
 
 PLANNERS = ("constant_velocity", "human", "pdm_closed", "none")
 
@@ -46,3 +47,23 @@ def run_render(scenes: str, token: str | None, planners: Sequence[str], out: str
     write_png(render_scene(cache, drawn, score_name="PDMS" if version == "v1" else "EPDMS"), out)
     print(f"wrote {out}")
     return 0
+
+
+def _arguments(parser) -> None:
+    add_scenes_argument(parser)
+    parser.add_argument("--token", default=None, help="scene token (default: the first scene)")
+    parser.add_argument(
+        "--plan",
+        nargs="+",
+        default=["constant_velocity"],
+        help="constant_velocity | human | pdm_closed | none (one or more)",
+    )
+    parser.add_argument("--version", choices=("v1", "v2"), default="v1")
+    parser.add_argument("--out", default="results/scene.png", help="PNG path")
+
+
+COMMAND = Command(
+    "write a bird's-eye PNG of a scene with baseline plans, their rollouts and scores",
+    _arguments,
+    lambda args: run_render(args.scenes, args.token, args.plan, args.out, args.version),
+)

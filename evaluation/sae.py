@@ -45,7 +45,9 @@ class SAEConfig:
 
 
 def _mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(d_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, d_out))
+    return nn.Sequential(
+        nn.Linear(d_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, d_out)
+    )
 
 
 def _cov(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -73,11 +75,18 @@ class SharedUniqueSAE(nn.Module):
     def reconstructions(self, x, y) -> dict[str, torch.Tensor]:
         zsx, zux, zsy, zuy = self.latents(x, y)
         return {
-            "x": self.ws_x(zsx) + self.wu_x(zux) + self.b_x, "y": self.ws_y(zsy) + self.wu_y(zuy) + self.b_y,
-            "x_s": self.ws_x(zsx) + self.b_x, "y_s": self.ws_y(zsy) + self.b_y,
-            "x_cross": self.ws_x(zsy) + self.b_x, "y_cross": self.ws_y(zsx) + self.b_y,
-            "x_mix": self.ws_x(zsy) + self.wu_x(zux) + self.b_x, "y_mix": self.ws_y(zsx) + self.wu_y(zuy) + self.b_y,
-            "zsx": zsx, "zux": zux, "zsy": zsy, "zuy": zuy,
+            "x": self.ws_x(zsx) + self.wu_x(zux) + self.b_x,
+            "y": self.ws_y(zsy) + self.wu_y(zuy) + self.b_y,
+            "x_s": self.ws_x(zsx) + self.b_x,
+            "y_s": self.ws_y(zsy) + self.b_y,
+            "x_cross": self.ws_x(zsy) + self.b_x,
+            "y_cross": self.ws_y(zsx) + self.b_y,
+            "x_mix": self.ws_x(zsy) + self.wu_x(zux) + self.b_x,
+            "y_mix": self.ws_y(zsx) + self.wu_y(zuy) + self.b_y,
+            "zsx": zsx,
+            "zux": zux,
+            "zsy": zsy,
+            "zuy": zuy,
         }
 
     def loss(self, x, y, scale_x=None, scale_y=None) -> dict[str, torch.Tensor]:
@@ -104,8 +113,14 @@ class SharedUniqueSAE(nn.Module):
         terms["vic"] = c.vic_alpha * inv + c.vic_beta * var + c.vic_gamma * cov
         terms["ort"] = _cov(zsx, zux).pow(2).sum() + _cov(zsy, zuy).pow(2).sum()
         terms["sp"] = zux.abs().sum() / len(x) + zuy.abs().sum() / len(x)
-        terms["total"] = (c.rec_weight * terms["rec"] + c.shared_weight * terms["sh"] + c.cross_weight * terms["cross"]
-                          + c.vic_weight * terms["vic"] + c.ort_weight * terms["ort"] + c.sparsity_weight * terms["sp"])
+        terms["total"] = (
+            c.rec_weight * terms["rec"]
+            + c.shared_weight * terms["sh"]
+            + c.cross_weight * terms["cross"]
+            + c.vic_weight * terms["vic"]
+            + c.ort_weight * terms["ort"]
+            + c.sparsity_weight * terms["sp"]
+        )
         return terms
 
 
@@ -117,14 +132,16 @@ class Standardizer:
     std: np.ndarray
 
     @classmethod
-    def fit(cls, x: np.ndarray) -> "Standardizer":
+    def fit(cls, x: np.ndarray) -> Standardizer:
         return cls(x.mean(0), x.std(0) + 1e-8)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return (x - self.mean) / self.std
 
 
-def train_sae(x: np.ndarray, y: np.ndarray, config: SAEConfig = SAEConfig()) -> tuple[SharedUniqueSAE, Standardizer, Standardizer]:
+def train_sae(
+    x: np.ndarray, y: np.ndarray, config: SAEConfig = SAEConfig()
+) -> tuple[SharedUniqueSAE, Standardizer, Standardizer]:
     """Fit on paired training features [N, dx], [N, dy]; returns the SAE and both standardisers."""
     torch.manual_seed(config.seed)
     sx, sy = Standardizer.fit(x), Standardizer.fit(y)
@@ -137,7 +154,7 @@ def train_sae(x: np.ndarray, y: np.ndarray, config: SAEConfig = SAEConfig()) -> 
     for epoch in range(config.epochs):
         order = torch.as_tensor(np.random.default_rng([config.seed, epoch]).permutation(n))
         for i in range(0, n, config.batch_size):
-            idx = order[i:i + config.batch_size]
+            idx = order[i : i + config.batch_size]
             if len(idx) < 4:
                 continue
             loss = model.loss(tx[idx], ty[idx], scale_x, scale_y)["total"]
@@ -156,7 +173,12 @@ def sae_metrics(model: SharedUniqueSAE, sx: Standardizer, sy: Standardizer, x: n
     """R2 full / shared / cross per branch, the self-cross gap, shared-space CKA, original-space CKA,
     and the output-space variance attribution, in standardised space."""
     xs, ys = sx(x), sy(y)
-    r = {k: v.numpy() for k, v in model.reconstructions(torch.as_tensor(xs, dtype=torch.float32), torch.as_tensor(ys, dtype=torch.float32)).items()}
+    r = {
+        k: v.numpy()
+        for k, v in model.reconstructions(
+            torch.as_tensor(xs, dtype=torch.float32), torch.as_tensor(ys, dtype=torch.float32)
+        ).items()
+    }
     out = {}
     for name, target in (("x", xs), ("y", ys)):
         out[f"r2_full_{name}"] = _r2(r[name], target)
@@ -174,10 +196,17 @@ def contributions(model: SharedUniqueSAE, xs: np.ndarray, ys: np.ndarray) -> dic
     """Additive decoder contributions x_s, x_u, y_s, y_u (standardised inputs)."""
     tx, ty = torch.as_tensor(xs, dtype=torch.float32), torch.as_tensor(ys, dtype=torch.float32)
     zsx, zux, zsy, zuy = model.latents(tx, ty)
-    return {"x_s": model.ws_x(zsx).numpy(), "x_u": model.wu_x(zux).numpy(), "y_s": model.ws_y(zsy).numpy(), "y_u": model.wu_y(zuy).numpy()}
+    return {
+        "x_s": model.ws_x(zsx).numpy(),
+        "x_u": model.wu_x(zux).numpy(),
+        "y_s": model.ws_y(zsy).numpy(),
+        "y_u": model.wu_y(zuy).numpy(),
+    }
 
 
-def energies(model: SharedUniqueSAE, sx: Standardizer, sy: Standardizer, x: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
+def energies(
+    model: SharedUniqueSAE, sx: Standardizer, sy: Standardizer, x: np.ndarray, y: np.ndarray
+) -> dict[str, np.ndarray]:
     """Squared-l2 energies per scene E^s, E^u of each branch: the inputs of the rule-based gates."""
     parts = contributions(model, sx(x), sy(y))
     return {k: np.sum(v**2, axis=1) for k, v in parts.items()}
@@ -193,8 +222,14 @@ def variance_attribution(model: SharedUniqueSAE, xs: np.ndarray, ys: np.ndarray)
         residual = target - (s + u + bias)
         total = np.sum(np.var(target, axis=0))
         cov = np.sum(np.mean((s - s.mean(0)) * (u - u.mean(0)), axis=0))
-        out.update({f"{name}_shared": float(np.sum(np.var(s, axis=0)) / total), f"{name}_unique": float(np.sum(np.var(u, axis=0)) / total),
-                    f"{name}_cov": float(2 * cov / total), f"{name}_residual": float(np.sum(np.var(residual, axis=0)) / total)})
+        out.update(
+            {
+                f"{name}_shared": float(np.sum(np.var(s, axis=0)) / total),
+                f"{name}_unique": float(np.sum(np.var(u, axis=0)) / total),
+                f"{name}_cov": float(2 * cov / total),
+                f"{name}_residual": float(np.sum(np.var(residual, axis=0)) / total),
+            }
+        )
     return out
 
 
@@ -205,7 +240,9 @@ def shuffled_control(x: np.ndarray, y: np.ndarray, config: SAEConfig = SAEConfig
     return sae_metrics(model, sx, sy, x, y[order])
 
 
-def sweep(x: np.ndarray, y: np.ndarray, base: SAEConfig = SAEConfig(), cross_weights=(0.0, 0.1, 0.2, 0.5, 1.0)) -> list[dict]:
+def sweep(
+    x: np.ndarray, y: np.ndarray, base: SAEConfig = SAEConfig(), cross_weights=(0.0, 0.1, 0.2, 0.5, 1.0)
+) -> list[dict]:
     """The paper's sweep over use_raw_mse x cross_weight."""
     from dataclasses import replace
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -14,7 +14,9 @@ from navplan.envs.atomic import strict_json
 from navplan.envs.data.json_scene import JsonScene, load_json_scene
 from navplan.envs.scene import SceneError
 from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.metric_table import metric_names
 from navplan.envs.scoring.scorer import V1_NAMES, score
+from navplan.evaluation.commands import Command
 
 
 def score_json_scene(item: JsonScene, versions: Iterable[str]) -> dict:
@@ -24,7 +26,11 @@ def score_json_scene(item: JsonScene, versions: Iterable[str]) -> dict:
     out: dict = {"scene": item.scene.token}
     for version in versions:
         previous = None
-        if version == "v2" and item.scene.previous_ego is not None and all(c.previous_poses is not None for c in item.candidates):
+        if (
+            version == "v2"
+            and item.scene.previous_ego is not None
+            and all(c.previous_poses is not None for c in item.candidates)
+        ):
             previous = np.stack([c.previous_poses for c in item.candidates])
         result = score(cache, plans, version, previous_plans=previous)
         rows = []
@@ -33,12 +39,17 @@ def score_json_scene(item: JsonScene, versions: Iterable[str]) -> dict:
             if version == "v1":
                 row.update({n: float(getattr(result, n)[i]) for n in V1_NAMES})
             else:
-                for n in ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC"):
+                for n in metric_names("v2"):
                     value = float(getattr(result, n)[i])
                     row[n] = None if math.isnan(value) else value
                 row["EPDMS_one_stage"] = float(result.EPDMS[i])
             rows.append(row)
-        out[version] = {"navsim": version, "scene": item.scene.token, "route_lane_ids": list(cache.route_lane_ids), "candidates": rows}
+        out[version] = {
+            "navsim": version,
+            "scene": item.scene.token,
+            "route_lane_ids": list(cache.route_lane_ids),
+            "candidates": rows,
+        }
     return out
 
 
@@ -55,7 +66,9 @@ def run(paths: list[str], version: str, as_json: bool) -> int:
             failed += 1
             print(f"error: {error}", file=sys.stderr)
             continue
-        except Exception as error:  # an unreadable path or geometry the checks let through: this file fails, the rest are scored
+        except (
+            Exception
+        ) as error:  # an unreadable path or geometry the checks let through: this file fails, the rest are scored
             failed += 1
             print(f"error: {path}: {type(error).__name__}: {error}", file=sys.stderr)
             continue
@@ -75,3 +88,16 @@ def _print_table(name: str, result: dict, versions) -> None:
         for row in rows:
             cells = "".join(f"{'-' if row[c] is None else format(row[c], '.3f'):>8}" for c in columns)
             print("  " + f"{row['name'][:28]:<28}" + cells)
+
+
+def _arguments(parser) -> None:
+    parser.add_argument("files", nargs="+", help="scene files (navsim_ref_scene/1)")
+    parser.add_argument("--version", choices=("v1", "v2", "both"), default="both", help="PDMS (v1), EPDMS (v2) or both")
+    parser.add_argument("--json", action="store_true", help="one JSON object per file, laid out like *.official.json")
+
+
+COMMAND = Command(
+    "score the candidates of navsim_ref_scene/1 JSON files",
+    _arguments,
+    lambda args: run(args.files, args.version, args.json),
+)

@@ -4,7 +4,7 @@ replaced in one step, so a run killed at any moment resumes from the last comple
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import torch
 
@@ -18,7 +18,7 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path) -> Optional[dict[str, Any]]:
+def load_checkpoint(path: str | Path) -> dict[str, Any] | None:
     """The checkpoint at `path`, or None if there is none yet."""
     path = Path(path)
     if not path.exists():

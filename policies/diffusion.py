@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 import torch
 
@@ -27,7 +26,7 @@ def denormalize_trajectory(x: torch.Tensor) -> torch.Tensor:
 def scale_positions(x: torch.Tensor, scale: torch.Tensor | float) -> torch.Tensor:
     """x [..., 8, 3] normalised with the plan's positions (x, y in metres, the ego at the origin)
     multiplied by `scale`, headings kept: the plan shrunk toward the ego (s < 1, slower) or
-    stretched, as `navplan speed-scale` scales plans; s x_n + (s - 1)(1 + 2 low / range) per
+    stretched, as `experiments.speed_scale` scales plans; s x_n + (s - 1)(1 + 2 low / range) per
     channel, so that s = 1 gives x bit for bit."""
     shift = 1.0 + 2.0 * TRAJ_LOW[:2].to(x) / TRAJ_RANGE[:2].to(x)
     return torch.cat([scale * x[..., :2] + (scale - 1.0) * shift, x[..., 2:]], dim=-1)
@@ -36,7 +35,9 @@ def scale_positions(x: torch.Tensor, scale: torch.Tensor | float) -> torch.Tenso
 PLAN_DT = 0.5  # s between the plan's poses
 
 
-def comfort_scaled_plans(plans: torch.Tensor, scale: torch.Tensor | float, ego_speed: torch.Tensor, decel_limit: float) -> torch.Tensor:
+def comfort_scaled_plans(
+    plans: torch.Tensor, scale: torch.Tensor | float, ego_speed: torch.Tensor, decel_limit: float
+) -> torch.Tensor:
     """plans [N, 8, 3] (metres, the ego at the origin) driven along the same path at `scale` times
     their speed, with the change of pace eased: each 0.5 s segment's speed is s v_k clipped to within
     `decel_limit` m/s² of the previous segment's new speed (the ego's `ego_speed` [N] before the
@@ -60,14 +61,21 @@ def comfort_scaled_plans(plans: torch.Tensor, scale: torch.Tensor | float, ego_s
         paced.append(previous)
     distance = torch.cumsum(torch.stack(paced, dim=1) * PLAN_DT, dim=1)  # [N, 8] arc length of each new pose
     along = torch.cumsum(segment, dim=1)  # arc length of each old pose
-    first = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous())  # the segment each new pose falls in
+    first = torch.searchsorted(
+        along.detach().contiguous(), distance.detach().contiguous()
+    )  # the segment each new pose falls in
     last = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous(), right=True)
-    # a new pose exactly at several old ones (a standstill: zero-length segments) takes the one of its own index among them
+    # a new pose exactly at several old ones (a standstill: zero-length segments) takes the one of its own
+    # index among them
     own = torch.arange(plans.shape[1], device=plans.device).expand(n, -1)
-    index = torch.where(last > first, torch.minimum(torch.maximum(own, first), last - 1), first).clamp(max=plans.shape[1] - 1)
+    index = torch.where(last > first, torch.minimum(torch.maximum(own, first), last - 1), first).clamp(
+        max=plans.shape[1] - 1
+    )
     start = torch.gather(torch.cat([segment.new_zeros(n, 1), along], dim=1), 1, index)
     length = torch.gather(segment, 1, index)
-    fraction = torch.where(length < 1e-6, 1.0, (distance - start) / length.clamp(min=1e-6))[..., None]  # > 1 only past the path's end: extended straight
+    fraction = torch.where(length < 1e-6, 1.0, (distance - start) / length.clamp(min=1e-6))[
+        ..., None
+    ]  # > 1 only past the path's end: extended straight
     before = torch.gather(points, 1, index[..., None].expand(-1, -1, 3))
     after = torch.gather(points, 1, (index + 1)[..., None].expand(-1, -1, 3))
     xy = before[..., :2] + fraction * (after[..., :2] - before[..., :2])
@@ -116,7 +124,9 @@ class DDIMSchedule:
         return out
 
 
-def ddim_mean(x_t: torch.Tensor, eps: torch.Tensor, a: float, a_prev: float, sigma: float, clip: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+def ddim_mean(
+    x_t: torch.Tensor, eps: torch.Tensor, a: float, a_prev: float, sigma: float, clip: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor]:
     """DDIM posterior mean with x0 clamped to [-clip, clip] and eps re-derived from it; also x0."""
     x0 = ((x_t - math.sqrt(1 - a) * eps) / math.sqrt(a)).clamp(-clip, clip)
     eps = (x_t - math.sqrt(a) * x0) / math.sqrt(1 - a)
@@ -124,7 +134,7 @@ def ddim_mean(x_t: torch.Tensor, eps: torch.Tensor, a: float, a_prev: float, sig
     return math.sqrt(a_prev) * x0 + direction, x0
 
 
-def first_exploring_step(steps: int, eta: float, explore_steps: Optional[int]) -> int:
+def first_exploring_step(steps: int, eta: float, explore_steps: int | None) -> int:
     """Index of the first DDIM step that draws noise: every step with eta > 0 (ReCogDrive), the last
     `explore_steps` of the deterministic chain otherwise (None: all): `sample` and
     `chain_log_prob` must agree on it, or the log-prob is that of another policy."""
@@ -137,11 +147,13 @@ def smooth_noise_factor(length: float, poses: int = 8) -> torch.Tensor:
     different speed profile or lateral offset) instead of jittering each pose, which breaks
     comfort in almost every sample."""
     index = torch.arange(poses, dtype=torch.float64)
-    kernel = torch.exp(-((index[:, None] - index[None]) ** 2) / (2 * length**2)) + 1e-3 * torch.eye(poses, dtype=torch.float64)
+    kernel = torch.exp(-((index[:, None] - index[None]) ** 2) / (2 * length**2)) + 1e-3 * torch.eye(
+        poses, dtype=torch.float64
+    )
     return torch.linalg.cholesky(kernel / kernel.diagonal().max()).float()
 
 
-def speed_scaled_factor(factor: Optional[torch.Tensor], mean: torch.Tensor, ratio: float) -> Optional[torch.Tensor]:
+def speed_scaled_factor(factor: torch.Tensor | None, mean: torch.Tensor, ratio: float) -> torch.Tensor | None:
     """Per-sample factors [B, 3, 8, 8] of the exploration covariance: L L^T on every channel plus, on
     x, ratio^2 u u^T with u = d x_normalised / d s, the direction in which all of the plan's
     longitudinal positions (metres ahead of the ego) scale by a common s = 1 + N(0, (ratio std)^2):
@@ -163,8 +175,9 @@ def correlated(noise: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:
     return (factor @ noise.transpose(1, 2).unsqueeze(-1)).squeeze(-1).transpose(1, 2)
 
 
-def exploration_log_prob(x: torch.Tensor, mean: torch.Tensor, std: float, factor: Optional[torch.Tensor] = None,
-                         min_quadratic: float = -8.0) -> torch.Tensor:
+def exploration_log_prob(
+    x: torch.Tensor, mean: torch.Tensor, std: float, factor: torch.Tensor | None = None, min_quadratic: float = -8.0
+) -> torch.Tensor:
     """Log-density of x [B, 8, 3] under N(mean, std^2 L L^T) per channel (L = `factor` [8, 8] or
     per-sample [B, 3, 8, 8], identity if None), averaged per element -> [B]. Only the quadratic part
     is clamped (at an average |z| of 4): DPPO's clamp of the whole density to [-5, 2] assumes std >=
@@ -181,7 +194,9 @@ def exploration_log_prob(x: torch.Tensor, mean: torch.Tensor, std: float, factor
     return quadratic - log_det - math.log(std) - 0.5 * math.log(2 * math.pi)
 
 
-def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, std: float | torch.Tensor, clamp: tuple[float, float] = (-5.0, 2.0)) -> torch.Tensor:
+def gaussian_log_prob(
+    x: torch.Tensor, mean: torch.Tensor, std: float | torch.Tensor, clamp: tuple[float, float] = (-5.0, 2.0)
+) -> torch.Tensor:
     """Element-wise Gaussian log-density, clamped (DPPO / ReCogDrive), averaged over [8, 3] -> [B]."""
     std = torch.as_tensor(std, dtype=x.dtype, device=x.device)
     log_prob = -((x - mean) ** 2) / (2 * std**2) - torch.log(std) - 0.5 * math.log(2 * math.pi)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Optional
 
 import torch
 import torch.nn.functional as F
@@ -70,7 +69,9 @@ def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -
     half = dim // 2
     freqs = torch.exp(-math.log(max_period) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
     args = t.float()[:, None] * freqs[None]
-    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1).to(t.dtype)  # computed in float32 whatever the head's dtype
+    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1).to(
+        t.dtype
+    )  # computed in float32 whatever the head's dtype
 
 
 class Mlp(nn.Module):
@@ -182,7 +183,9 @@ class DiTHead(nn.Module):
         self.action_head = Mlp(config.decision_dim, config.mlp_hidden, 3)
         self.speed_log_scale = nn.Parameter(torch.zeros(())) if config.speed_scale else None
 
-    def scale_speed(self, x: torch.Tensor, cond: dict[str, torch.Tensor], log_offset: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def scale_speed(
+        self, x: torch.Tensor, cond: dict[str, torch.Tensor], log_offset: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """The last step's mean x [B, 8, 3] (normalised) driven at the learnt speed scale: positions
         scaled (`scale_positions`; exactly x when the head has none or it is 1) or, with a
         `speed_decel_limit`, the pace eased (`comfort_scaled_plans`, from `cond["ego_speed"]`);
@@ -198,18 +201,34 @@ class DiTHead(nn.Module):
         """What stays fixed along a denoising chain: projected tokens [B, L, w], their mean, the
         history embedding and the status embedding."""
         context = self.projector(tokens)
-        return {"context": context, "pooled": context.mean(dim=1), "history": self.history_encoder(history),
-                "status": self.status_encoder(status)}
+        return {
+            "context": context,
+            "pooled": context.mean(dim=1),
+            "history": self.history_encoder(history),
+            "status": self.status_encoder(status),
+        }
 
-    def forward(self, x_t: torch.Tensor, t: torch.Tensor, cond: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, x_t: torch.Tensor, t: torch.Tensor, cond: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """x_t [B, 8, 3] normalised, t [B] -> (epsilon [B, 8, 3], decision feature [B, 8, 512])."""
         w = self.config.width
         b = x_t.shape[0]
         action = self.action_in(x_t)
-        action = self.action_mix(torch.cat([action, timestep_embedding(t, w)[:, None].expand(b, PLAN_POSES, w)], dim=-1))
+        action = self.action_mix(
+            torch.cat([action, timestep_embedding(t, w)[:, None].expand(b, PLAN_POSES, w)], dim=-1)
+        )
         action = action + self.position[None]
-        tokens = self.fusion(torch.cat([cond["history"][:, None].expand(b, PLAN_POSES, w),
-                                        cond["pooled"][:, None].expand(b, PLAN_POSES, w), action], dim=-1))
+        tokens = self.fusion(
+            torch.cat(
+                [
+                    cond["history"][:, None].expand(b, PLAN_POSES, w),
+                    cond["pooled"][:, None].expand(b, PLAN_POSES, w),
+                    action,
+                ],
+                dim=-1,
+            )
+        )
         c = self.time_mlp(timestep_embedding(t, self.config.timestep_dim)) + cond["status"]
         for block in self.blocks:
             tokens = block(tokens, c, cond["context"])

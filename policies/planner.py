@@ -11,20 +11,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
 from navplan.envs.atomic import atomic_path, write_json
+from navplan.envs.fingerprint import weights_digest
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.scene import Scene
 from navplan.policies.backbones import make_backbone
-from navplan.envs.fingerprint import weights_digest
 from navplan.policies.base import ObsBatch, Policy, batch_size, qualified_name
 from navplan.policies.diffusion import (
     DDIMSchedule,
@@ -69,6 +69,18 @@ class PlannerLoadError(ValueError):
 
 
 class DiffusionPlanner(nn.Module, Policy):
+    """A `Policy` made of a scene backbone (`policies.backbones`) and the ReCogDrive DiT head: DDIM
+    over normalised 8 x 3 plans, conditioned on the backbone's tokens and the ego status.
+
+    `plan(obs_batch)` is the deterministic chain (eta 0, from the prior mean); `sample(cond, ...)` the
+    stochastic one RL explores with; `il_loss` the imitation objective; `chain_log_prob` the per-step
+    log-probs RL's losses take. `save(folder)` / `load(folder)` write and read `model.safetensors` +
+    `config.json` (nothing is downloaded). Example:
+
+        >>> planner = DiffusionPlanner.load("results/il/fast/best")
+        >>> plans = planner.plan(obs_batch)  # [B, 8, 3] metres, ego frame
+    """
+
     def __init__(self, config: PlannerConfig = PlannerConfig()):
         nn.Module.__init__(self)
         self.config = config
@@ -87,13 +99,15 @@ class DiffusionPlanner(nn.Module, Policy):
         """Tokens [N, L, d] of a frozen backbone, in batches (to cache them for training)."""
         self.backbone.eval()
         n = len(next(iter(obs.values())))
-        return torch.cat([self.backbone({k: v[i:i + batch_size] for k, v in obs.items()}) for i in range(0, n, batch_size)])
+        return torch.cat(
+            [self.backbone({k: v[i : i + batch_size] for k, v in obs.items()}) for i in range(0, n, batch_size)]
+        )
 
     def tensors(self, obs_batch: ObsBatch) -> dict[str, torch.Tensor]:
         device = self.alphas_cumprod.device
         return {k: torch.as_tensor(np.asarray(v), dtype=torch.float32, device=device) for k, v in obs_batch.items()}
 
-    def encode(self, obs: dict[str, torch.Tensor], groups: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
+    def encode(self, obs: dict[str, torch.Tensor], groups: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """The conditioning of a chain: backbone tokens projected, pooled; status; history.
 
         `obs["backbone_tokens"]`, when present, replaces the backbone forward (a frozen backbone's
@@ -110,16 +124,25 @@ class DiffusionPlanner(nn.Module, Policy):
         cond = self.head.condition(tokens, obs["ego_status"], history)
         cond["backbone_tokens"] = tokens  # a frozen backbone's: reused by whoever conditions on the same scenes again
         cond["backbone_pooled"] = tokens.mean(dim=1)
-        cond["ego_speed"] = torch.linalg.vector_norm(obs["ego_status"][:, 4:6], dim=-1)  # vx, vy: what an eased speed scale starts from
+        cond["ego_speed"] = torch.linalg.vector_norm(
+            obs["ego_status"][:, 4:6], dim=-1
+        )  # vx, vy: what an eased speed scale starts from
         return cond
 
     # --- diffusion --------------------------------------------------------------------------------
-    def il_loss(self, obs: dict[str, torch.Tensor], target: torch.Tensor, generator: Optional[torch.Generator] = None) -> torch.Tensor:
+    def il_loss(
+        self, obs: dict[str, torch.Tensor], target: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """epsilon-MSE of the DDPM forward process on the normalised target plans [B, 8, 3]."""
         return self.denoising_loss(self.encode(obs), target, generator)
 
-    def denoising_loss(self, cond: dict[str, torch.Tensor], target: torch.Tensor, generator: Optional[torch.Generator] = None,
-                       weights: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def denoising_loss(
+        self,
+        cond: dict[str, torch.Tensor],
+        target: torch.Tensor,
+        generator: torch.Generator | None = None,
+        weights: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """epsilon-MSE on target plans [B, 8, 3] (metres) under an encoded conditioning, optionally
         weighted per plan (weights [B], e.g. advantage weights of RL samples)."""
         x0 = normalize_trajectory(target)
@@ -132,10 +155,19 @@ class DiffusionPlanner(nn.Module, Policy):
         per_plan = ((eps - noise) ** 2).mean(dim=(1, 2))
         return per_plan.mean() if weights is None else (per_plan * weights).sum() / weights.sum().clamp(min=1e-8)
 
-    def sample(self, cond: dict[str, torch.Tensor], eta: float = 0.0, generator: Optional[torch.Generator] = None,
-               std_floor: float = 1e-4, noise_clip: float = 1.0, explore_std: float = 0.0,
-               explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0,
-               speed_log_noise: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
+    def sample(
+        self,
+        cond: dict[str, torch.Tensor],
+        eta: float = 0.0,
+        generator: torch.Generator | None = None,
+        std_floor: float = 1e-4,
+        noise_clip: float = 1.0,
+        explore_std: float = 0.0,
+        explore_length: float = 0.0,
+        explore_steps: int | None = None,
+        explore_speed_std: float = 0.0,
+        speed_log_noise: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
         """A DDIM chain. Returns `chain` [B, K + 1, 8, 3] (normalised x_T ... x_0), `plans` [B, 8, 3]
         (metres), `decision` [B, 8, 512] at the last step, `std` [K] used per step and `unscaled`
         [B, 8, 3], the last step's mean before the head's speed scale.
@@ -149,9 +181,16 @@ class DiffusionPlanner(nn.Module, Policy):
         1 + N(0, explore_speed_std^2) (`speed_scaled_factor`: braking and faster plans);
         `speed_log_noise` [B] offsets each chain's learnt log speed scale (RL exploring the scale)."""
         b = cond["status"].shape[0]
-        device, dtype = cond["status"].device, cond["status"].dtype  # float32 as trained; float64 where a test needs the exact density
+        device, dtype = (
+            cond["status"].device,
+            cond["status"].dtype,
+        )  # float32 as trained; float64 where a test needs the exact density
         shape = (b, 8, 3)
-        x = torch.zeros(shape, device=device, dtype=dtype) if eta == 0 else torch.randn(shape, generator=generator, device=device, dtype=dtype)
+        x = (
+            torch.zeros(shape, device=device, dtype=dtype)
+            if eta == 0
+            else torch.randn(shape, generator=generator, device=device, dtype=dtype)
+        )
         chain, stds = [x], []
         decision = None
         factor = smooth_noise_factor(explore_length).to(device=device, dtype=dtype) if explore_length > 0 else None
@@ -165,23 +204,40 @@ class DiffusionPlanner(nn.Module, Policy):
                 mean = self.head.scale_speed(mean, cond, speed_log_noise)
             if eta == 0 and explore_std > 0 and k >= first_noisy:
                 std = explore_std
-                noise = torch.randn(shape, generator=generator, device=device, dtype=dtype).clamp(-noise_clip, noise_clip)
+                noise = torch.randn(shape, generator=generator, device=device, dtype=dtype).clamp(
+                    -noise_clip, noise_clip
+                )
                 step_factor = speed_scaled_factor(factor, mean, explore_speed_std / std)
                 x = mean + std * (noise if step_factor is None else correlated(noise, step_factor))
             elif eta == 0:
                 x, std = mean, 0.0
             else:
                 std = max(sigma, std_floor)
-                noise = torch.randn(shape, generator=generator, device=device, dtype=dtype).clamp(-noise_clip, noise_clip)
+                noise = torch.randn(shape, generator=generator, device=device, dtype=dtype).clamp(
+                    -noise_clip, noise_clip
+                )
                 x = mean + std * noise
             chain.append(x)
             stds.append(std)
         final = x.clamp(-1.0, 1.0)
-        return {"chain": torch.stack(chain, dim=1), "plans": denormalize_trajectory(final), "decision": decision,
-                "std": torch.tensor(stds, dtype=dtype), "unscaled": unscaled}
+        return {
+            "chain": torch.stack(chain, dim=1),
+            "plans": denormalize_trajectory(final),
+            "decision": decision,
+            "std": torch.tensor(stds, dtype=dtype),
+            "unscaled": unscaled,
+        }
 
-    def chain_log_prob(self, cond: dict[str, torch.Tensor], chain: torch.Tensor, eta: float = 1.0, std_floor: float = 0.1,
-                       explore_length: float = 0.0, explore_steps: Optional[int] = None, explore_speed_std: float = 0.0) -> torch.Tensor:
+    def chain_log_prob(
+        self,
+        cond: dict[str, torch.Tensor],
+        chain: torch.Tensor,
+        eta: float = 1.0,
+        std_floor: float = 0.1,
+        explore_length: float = 0.0,
+        explore_steps: int | None = None,
+        explore_speed_std: float = 0.0,
+    ) -> torch.Tensor:
         """Per-step log-probs [B, K] of a stored chain under the current network: each transition
         x_k -> x_{k+1} is N(mu_theta(x_k, t_k), max(sigma_k, floor)), clamped, averaged over 8 x 3;
         with eta = 0 the exploration Gaussian `sample` drew from (std `std_floor`, correlated along the
@@ -214,7 +270,11 @@ class DiffusionPlanner(nn.Module, Policy):
         return ObservationConfig(**self.config.observation)
 
     def fingerprint(self) -> dict:
-        return {"class": qualified_name(type(self)), "config": dataclasses.asdict(self.config), "weights_sha256": weights_digest(self.state_dict())}
+        return {
+            "class": qualified_name(type(self)),
+            "config": dataclasses.asdict(self.config),
+            "weights_sha256": weights_digest(self.state_dict()),
+        }
 
     @contextmanager
     def _evaluating(self):
@@ -227,7 +287,9 @@ class DiffusionPlanner(nn.Module, Policy):
             self.train(was_training)
 
     @torch.no_grad()
-    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None, eta: float = 0.0, seed: Optional[int] = None) -> np.ndarray:
+    def plan(
+        self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None, eta: float = 0.0, seed: int | None = None
+    ) -> np.ndarray:
         batch_size(obs_batch)
         generator = None if seed is None else torch.Generator().manual_seed(seed)
         with self._evaluating():
@@ -235,14 +297,20 @@ class DiffusionPlanner(nn.Module, Policy):
         return out["plans"].double().cpu().numpy()
 
     @torch.no_grad()
-    def plan_samples(self, obs_batch: ObsBatch, seeds: Sequence[Optional[int]]) -> np.ndarray:
+    def plan_samples(self, obs_batch: ObsBatch, seeds: Sequence[int | None]) -> np.ndarray:
         """[B, len(seeds), 8, 3]: per seed, `plan(obs_batch, eta=1, seed=s)` (None: the deterministic
         plan, eta 0), the observation encoded once for all of them (the same plans as separate calls)."""
         batch_size(obs_batch)
         with self._evaluating():
             cond = self.encode(self.tensors(obs_batch))
-            plans = [self.sample(cond, eta=0.0 if seed is None else 1.0, generator=None if seed is None else torch.Generator().manual_seed(seed))["plans"]
-                     for seed in seeds]
+            plans = [
+                self.sample(
+                    cond,
+                    eta=0.0 if seed is None else 1.0,
+                    generator=None if seed is None else torch.Generator().manual_seed(seed),
+                )["plans"]
+                for seed in seeds
+            ]
         return torch.stack(plans, dim=1).double().cpu().numpy()
 
     @torch.no_grad()
@@ -253,17 +321,22 @@ class DiffusionPlanner(nn.Module, Policy):
         with self._evaluating():
             cond = self.encode(self.tensors(obs_batch))
             out = self.sample(cond, eta=0.0)
-        return {"backbone": cond["backbone_pooled"].cpu().numpy(), "decision": out["decision"].cpu().numpy(),
-                "plans": out["plans"].double().cpu().numpy()}
+        return {
+            "backbone": cond["backbone_pooled"].cpu().numpy(),
+            "decision": out["decision"].cpu().numpy(),
+            "plans": out["plans"].double().cpu().numpy(),
+        }
 
-    def with_speed_scale(self, decel_limit: float = 0.0) -> "DiffusionPlanner":
+    def with_speed_scale(self, decel_limit: float = 0.0) -> DiffusionPlanner:
         """This planner with a learnt speed scale in its head (`DiTConfig.speed_scale`, eased within
         `decel_limit` m/s² if > 0: `speed_decel_limit`), starting at 1: the same plans (to rounding
         when eased), one more head parameter; itself if it has one already."""
         if self.head.speed_log_scale is not None:
             return self
-        config = dataclasses.replace(self.config, head_overrides={**self.config.head_overrides, "speed_scale": True,
-                                                                  "speed_decel_limit": float(decel_limit)})
+        config = dataclasses.replace(
+            self.config,
+            head_overrides={**self.config.head_overrides, "speed_scale": True, "speed_decel_limit": float(decel_limit)},
+        )
         planner = type(self)(config).to(self.alphas_cumprod.device)
         missing, unexpected = planner.load_state_dict(self.state_dict(), strict=False)
         assert missing == ["head.speed_log_scale"] and not unexpected, (missing, unexpected)
@@ -286,7 +359,7 @@ class DiffusionPlanner(nn.Module, Policy):
         return folder
 
     @classmethod
-    def load(cls, folder: str | Path) -> "DiffusionPlanner":
+    def load(cls, folder: str | Path) -> DiffusionPlanner:
         from safetensors.torch import load_file
 
         folder = Path(folder)
@@ -301,5 +374,7 @@ class DiffusionPlanner(nn.Module, Policy):
         try:
             planner.load_state_dict(load_file(str(folder / "model.safetensors")))
         except Exception as error:  # safetensors' own error type, or torch's RuntimeError for weights of another shape
-            raise PlannerLoadError(f"{folder / 'model.safetensors'}: cannot load the weights ({type(error).__name__}: {error})") from None
+            raise PlannerLoadError(
+                f"{folder / 'model.safetensors'}: cannot load the weights ({type(error).__name__}: {error})"
+            ) from None
         return planner

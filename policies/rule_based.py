@@ -3,7 +3,7 @@ alone), log replay of the human future, and PDM-Closed (envs' reference planner)
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -19,7 +19,7 @@ class ConstantVelocityPolicy(Policy):
 
     name = "constant_velocity"
 
-    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+    def plan(self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None) -> np.ndarray:
         status = np.asarray(obs_batch["ego_status"], dtype=np.float64)
         speed = np.hypot(status[:, 4], status[:, 5])  # ego_status = command one-hot (4), vx, vy, ax, ay
         plans = np.zeros((batch_size(obs_batch), PLAN_POSES, 3))
@@ -33,7 +33,7 @@ class LogReplayPolicy(Policy):
     name = "human"
     requires_scene = True
 
-    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+    def plan(self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None) -> np.ndarray:
         return np.stack([human_plan(scene) for scene in self._scenes(obs_batch, scenes)])
 
 
@@ -46,8 +46,10 @@ class PDMClosedPolicy(Policy):
     def __init__(self, version: str = "v1"):
         self.version = version
 
-    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
-        return np.stack([pdm_closed_plan(ScoringCache(scene), self.version) for scene in self._scenes(obs_batch, scenes)])
+    def plan(self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None) -> np.ndarray:
+        return np.stack(
+            [pdm_closed_plan(ScoringCache(scene), self.version) for scene in self._scenes(obs_batch, scenes)]
+        )
 
 
 RULE_BASED = {"constant_velocity": ConstantVelocityPolicy, "human": LogReplayPolicy, "pdm_closed": PDMClosedPolicy}

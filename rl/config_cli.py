@@ -11,7 +11,8 @@ import json
 import textwrap
 import types
 import typing
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -19,13 +20,19 @@ def field_docs(cls: type) -> dict[str, str]:
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body
     docs = {}
-    for node, following in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(following, ast.Expr) and isinstance(getattr(following, "value", None), ast.Constant):
+    for node, following in zip(body, body[1:], strict=False):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(following, ast.Expr)
+            and isinstance(getattr(following, "value", None), ast.Constant)
+        ):
             docs[node.target.id] = " ".join(str(following.value.value).split())
     return docs
 
 
-def check_positive(config: Any, integers: tuple[str, ...] = (), numbers: tuple[str, ...] = (), optional: tuple[str, ...] = ()) -> None:
+def check_positive(
+    config: Any, integers: tuple[str, ...] = (), numbers: tuple[str, ...] = (), optional: tuple[str, ...] = ()
+) -> None:
     """Refuse a config whose count fields (`integers`, `optional` ones may be None) are not positive
     integers, or whose `numbers` are not positive: the error names the field, at construction."""
     kind = type(config).__name__
@@ -34,7 +41,9 @@ def check_positive(config: Any, integers: tuple[str, ...] = (), numbers: tuple[s
         if value is None and name in optional:
             continue
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{kind}.{name} must be a positive integer{' or None' if name in optional else ''}, got {value!r}")
+            raise ValueError(
+                f"{kind}.{name} must be a positive integer{' or None' if name in optional else ''}, got {value!r}"
+            )
     for name in numbers:
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
@@ -48,9 +57,14 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, default=None, type=value_parser(hints[f.name]),
-                            metavar="VALUE" if default is None else type(default).__name__.upper(),
-                            help=f"{docs.get(f.name, '')} (default: {default!r})")
+        parser.add_argument(
+            f"--{f.name.replace('_', '-')}",
+            dest=f.name,
+            default=None,
+            type=value_parser(hints[f.name]),
+            metavar="VALUE" if default is None else type(default).__name__.upper(),
+            help=f"{docs.get(f.name, '')} (default: {default!r})",
+        )
 
 
 def value_parser(kind: Any) -> Callable[[str], Any]:

@@ -10,9 +10,14 @@ from tqdm import tqdm
 
 from navplan.envs.observation import OBSERVATION_KEYS
 from navplan.envs.scene_cache import SceneCache
+from navplan.envs.scoring.metric_table import ALL_SCORES
 from navplan.envs.scoring.scorer import score, score_many
 from navplan.policies.base import stack_observations
 from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.training import stream_seed
+
+SCORE_NAMES = tuple(name for name in ALL_SCORES if name != "EC")
+"""The scores a planner's evaluation averages (EC needs the previous frame's plan: `evaluate_extended_comfort`)."""
 
 
 def demonstrations(cache: SceneCache, progress: bool = True) -> TensorDict:
@@ -44,8 +49,14 @@ def observation_of(td: TensorDict) -> dict[str, torch.Tensor]:
 
 
 @torch.no_grad()
-def evaluate_planner(planner: DiffusionPlanner, cache: SceneCache, version: str = "v1", batch_size: int = 64, eta: float = 0.0,
-                     seed: int = 0) -> dict[str, float]:
+def evaluate_planner(
+    planner: DiffusionPlanner,
+    cache: SceneCache,
+    version: str = "v1",
+    batch_size: int = 64,
+    eta: float = 0.0,
+    seed: int = 0,
+) -> dict[str, float]:
     """Mean sub-scores of the planner's plans over every scene of `cache`: deterministic (eta = 0),
     or ReCogDrive's stochastic evaluation (eta = 1, std floor 1e-4, noise clipped to 1), seeded."""
     planner.eval()
@@ -53,11 +64,14 @@ def evaluate_planner(planner: DiffusionPlanner, cache: SceneCache, version: str 
     for start in range(0, len(cache), batch_size):
         entries = [cache.get(i) for i in range(start, min(start + batch_size, len(cache)))]
         obs = stack_observations([e.observation for e in entries])
-        plans = planner.plan(obs, eta=eta, seed=None if eta == 0 else seed * 1_000_003 + start)
-        for result in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], version):
-            for name in ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "PDMS", "EPDMS"):
+        plans = planner.plan(obs, eta=eta, seed=None if eta == 0 else stream_seed(seed, "train_noise", start))
+        for result in score_many([(e.cache, p[None]) for e, p in zip(entries, plans, strict=False)], version):
+            for name in SCORE_NAMES:
                 totals.setdefault(name, []).append(float(getattr(result, name)[0]))
-    return {name: float(np.nanmean(values)) if not np.all(np.isnan(values)) else float("nan") for name, values in totals.items()}
+    return {
+        name: float(np.nanmean(values)) if not np.all(np.isnan(values)) else float("nan")
+        for name, values in totals.items()
+    }
 
 
 @torch.no_grad()
@@ -80,5 +94,7 @@ def evaluate_extended_comfort(planner: DiffusionPlanner, cache: SceneCache, batc
             continue
         ec.append(float(score(entry.cache, plans[i][None], "v2", previous_plans=plans[before][None]).EC[0]))
     if not ec:
-        raise ValueError(f"no scene of {cache.source.name!r} has its previous frame in the source, so EC cannot be measured")
+        raise ValueError(
+            f"no scene of {cache.source.name!r} has its previous frame in the source, so EC cannot be measured"
+        )
     return {"EC": float(np.mean(ec)), "windows": len(ec)}

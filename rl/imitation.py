@@ -10,13 +10,11 @@ resumes exactly (same data order and noise: both are drawn from (seed, step)).
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import torch
@@ -27,21 +25,22 @@ from navplan.envs.data.sources import open_source, source_fingerprint
 from navplan.envs.fingerprint import file_digest, output_lock, read_fingerprint
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import BRANCHES, OBSERVATION
-from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.config_cli import check_positive
 from navplan.rl.data import demonstrations, evaluate_planner, observation_of
 from navplan.rl.losses import DiffusionILLoss
 from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
+from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, stream_generator
 
 
 @dataclass(frozen=True)
 class ILConfig:
     branch: str = "fast"
     """Planner to train: a demo branch name ("fast", "slow")."""
-    backbone: Optional[str] = None
+    backbone: str | None = None
     """Another `policies.backbones` name instead of the branch's (e.g. "cached" over `features`)."""
     backbone_kwargs: dict = field(default_factory=dict)
+    """Keyword arguments of the backbone."""
     observation: dict = field(default_factory=lambda: dict(OBSERVATION))
     """The env's observation config (`bev`, `features_path`, sizes) for training and validation."""
     head: str = "cpu"
@@ -52,35 +51,52 @@ class ILConfig:
     """Keep the backbone fixed (the paper's VLM branch) or train it jointly (its vision branch)."""
     scenes: str = "synthetic-train"
     """Training scene source (split, highway-N, folder, store)."""
-    train_limit: Optional[int] = None
+    train_limit: int | None = None
+    """Only the first N training scenes (None: all)."""
     val_scenes: str = "synthetic-val"
     """Validation source: checkpoints are chosen by its PDMS."""
-    val_limit: Optional[int] = None
+    val_limit: int | None = None
+    """Only the first N validation scenes (None: all)."""
     steps: int = 2000
     """Optimiser steps."""
     batch_size: int = 64
+    """Demonstrations per step."""
     lr: float = 1e-3
     """Peak learning rate (ReCogDrive: 1e-4 over 200 GPU epochs; a CPU run needs larger steps)."""
     min_lr: float = 1e-6
+    """Where the cosine decay ends at `steps`."""
     weight_decay: float = 1e-4
+    """AdamW weight decay."""
     betas: tuple = (0.9, 0.95)
+    """AdamW betas."""
     warmup_steps: int = 100
+    """Linear warm-up steps before the cosine decay."""
     grad_clip: float = 1.0
-    ema_decay: Optional[float] = None
+    """Clip of the gradient's global norm."""
+    ema_decay: float | None = None
     """Keep an EMA of the weights and evaluate / export it (None = off)."""
     eval_every: int = 250
+    """Steps between validation evaluations."""
     checkpoint_every: int = 50
+    """Steps between checkpoints (a killed run resumes from the last)."""
     seed: int = 0
+    """Seeds the weights, the data order and the diffusion noise."""
     threads: int = 2
     """torch threads; a resumed run must use the same number to be bit-identical."""
     out: str = "results/il/fast"
+    """Run folder: config, fingerprint, log, checkpoint, `best` planner, summary."""
     progress: bool = True
+    """Show a progress bar."""
 
     def __post_init__(self) -> None:
         if self.branch not in BRANCHES:
             raise ValueError(f"ILConfig.branch must be one of {sorted(BRANCHES)}, got {self.branch!r}")
-        check_positive(self, integers=("steps", "batch_size", "eval_every", "checkpoint_every", "threads"), numbers=("lr",),
-                       optional=("train_limit", "val_limit"))
+        check_positive(
+            self,
+            integers=("steps", "batch_size", "eval_every", "checkpoint_every", "threads"),
+            numbers=("lr",),
+            optional=("train_limit", "val_limit"),
+        )
         if len(self.betas) != 2 or not all(isinstance(b, (int, float)) and 0 <= b < 1 for b in self.betas):
             raise ValueError(f"ILConfig.betas must be two numbers in [0, 1), got {self.betas!r}")
 
@@ -93,8 +109,15 @@ def lr_at(step: int, config) -> float:
     return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
-def make_planner(branch: str, head: str, head_overrides: dict, freeze_backbone: bool, backbone: Optional[str] = None,
-                 backbone_kwargs: Optional[dict] = None, observation: Optional[dict] = None) -> DiffusionPlanner:
+def make_planner(
+    branch: str,
+    head: str,
+    head_overrides: dict,
+    freeze_backbone: bool,
+    backbone: str | None = None,
+    backbone_kwargs: dict | None = None,
+    observation: dict | None = None,
+) -> DiffusionPlanner:
     if branch not in BRANCHES:
         raise ValueError(f"unknown branch {branch!r}; known: {sorted(BRANCHES)}")
     base = BRANCHES[branch]
@@ -102,7 +125,9 @@ def make_planner(branch: str, head: str, head_overrides: dict, freeze_backbone: 
         base = dataclasses.replace(base, backbone=backbone, backbone_kwargs=dict(backbone_kwargs or {}))
     if observation is not None:
         base = dataclasses.replace(base, observation=dict(observation))
-    return DiffusionPlanner(dataclasses.replace(base, head=head, head_overrides=dict(head_overrides), freeze_backbone=freeze_backbone))
+    return DiffusionPlanner(
+        dataclasses.replace(base, head=head, head_overrides=dict(head_overrides), freeze_backbone=freeze_backbone)
+    )
 
 
 def train_il(config: ILConfig, overwrite: bool = False) -> dict:
@@ -115,22 +140,33 @@ def train_il(config: ILConfig, overwrite: bool = False) -> dict:
 def _train_il(config: ILConfig, overwrite: bool) -> dict:
     torch.set_num_threads(config.threads)
     out = Path(config.out)
-    claim_run(out, run_fingerprint(config, scenes=source_fingerprint(open_source(config.scenes, config.train_limit)),
-                                   val_scenes=source_fingerprint(open_source(config.val_scenes, config.val_limit)),
-                                   features=file_digest(config.observation.get("features_path"))), overwrite)
+    claim_run(
+        out,
+        run_fingerprint(
+            config,
+            scenes=source_fingerprint(open_source(config.scenes, config.train_limit)),
+            val_scenes=source_fingerprint(open_source(config.val_scenes, config.val_limit)),
+            features=file_digest(config.observation.get("features_path")),
+        ),
+        overwrite,
+    )
     torch.manual_seed(config.seed)
-    planner = make_planner(config.branch, config.head, config.head_overrides, config.freeze_backbone, config.backbone, config.backbone_kwargs,
-                           config.observation)
+    planner = make_planner(
+        config.branch,
+        config.head,
+        config.head_overrides,
+        config.freeze_backbone,
+        config.backbone,
+        config.backbone_kwargs,
+        config.observation,
+    )
     loss_module = DiffusionILLoss(planner)
-    optimizer = torch.optim.AdamW(planner.trainable_parameters(), lr=config.lr, weight_decay=config.weight_decay, betas=tuple(config.betas))
-    ema = [p.detach().clone() for p in planner.parameters()] if config.ema_decay else None
-    start, best = 0, {"PDMS": -1.0, "step": -1}
-    state = load_checkpoint(out / "checkpoint.pt")
-    if state is not None:
-        planner.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        ema = state["ema"]
-        start, best = state["step"], state["best"]
+    optimizer = torch.optim.AdamW(
+        planner.trainable_parameters(), lr=config.lr, weight_decay=config.weight_decay, betas=tuple(config.betas)
+    )
+    average = WeightAverage(planner, config.ema_decay) if config.ema_decay else None
+    state = TrainingState(out / "checkpoint.pt", planner, optimizer, average, BestCheckpoint(out / "best")).resume()
+    start = state.step
     if (finished := finished_summary(out, start, config.steps)) is not None:
         return finished
     write_json(out / "config.json", dataclasses.asdict(config))
@@ -142,56 +178,44 @@ def _train_il(config: ILConfig, overwrite: bool) -> dict:
     n = train.batch_size[0]
     per_epoch = max(1, n // config.batch_size)
     started = time.time()
-    bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc=f"IL {config.branch}", disable=not config.progress)
+    bar = tqdm(
+        range(start, config.steps),
+        initial=start,
+        total=config.steps,
+        desc=f"IL {config.branch}",
+        disable=not config.progress,
+    )
     for step in bar:
         epoch, within = divmod(step, per_epoch)
         order = np.random.default_rng([config.seed, epoch]).permutation(n)  # data order from (seed, epoch)
-        batch = train[torch.as_tensor(order[within * config.batch_size:(within + 1) * config.batch_size])]
+        batch = train[torch.as_tensor(order[within * config.batch_size : (within + 1) * config.batch_size])]
         for group in optimizer.param_groups:
             group["lr"] = lr_at(step, config)
         planner.train()
-        loss = loss_module(batch, torch.Generator().manual_seed(config.seed * 1_000_003 + step))["loss_diffusion"]
+        loss = loss_module(batch, stream_generator(config.seed, "train_noise", step))["loss_diffusion"]
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(planner.trainable_parameters(), config.grad_clip)
         optimizer.step()
-        if ema is not None:
-            with torch.no_grad():
-                for e, p in zip(ema, planner.parameters()):
-                    e.mul_(config.ema_decay).add_(p.detach(), alpha=1 - config.ema_decay)
-        done = step + 1
+        if average is not None:
+            average.update(planner)
+        done = state.step = step + 1
         values = {"loss_diffusion": loss.item(), "grad_norm": float(grad_norm), "lr": lr_at(step, config)}
         if done % config.eval_every == 0 or done == config.steps:
-            metrics = _evaluate(planner, ema, val)
+            evaluated = state.evaluated()
+            metrics = evaluate_planner(evaluated, val)
             values.update({f"val_{k}": v for k, v in metrics.items()})
-            if metrics["PDMS"] > best["PDMS"]:
-                best = {"PDMS": metrics["PDMS"], "step": done}
-                _export(planner, ema, out / "best")
+            state.best.offer(metrics["PDMS"], done, evaluated.save)
             bar.set_postfix(loss=f"{loss.item():.4f}", val_pdms=f"{metrics['PDMS']:.3f}")
         log.log(done, values)
         if done % config.checkpoint_every == 0 or done == config.steps:
-            save_checkpoint(out / "checkpoint.pt", {"model": planner.state_dict(), "optimizer": optimizer.state_dict(), "ema": ema,
-                                                   "step": done, "best": best})
+            state.save()
     log.close()
-    summary = {"best_val_pdms": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": time.time() - started}
+    summary = {
+        "best_val_pdms": state.best.score,
+        "best_step": state.best.step,
+        "steps": config.steps,
+        "wall_s": time.time() - started,
+    }
     summary["fingerprint"] = read_fingerprint(out)  # what produced this run, in its summary too
     return write_json(out / "summary.json", summary)  # as a reader gets it back: NaN as None
-
-
-def _with_ema(planner: DiffusionPlanner, ema):
-    """The planner with its EMA weights (buffers such as batch-norm statistics as trained)."""
-    if ema is None:
-        return planner
-    averaged = copy.deepcopy(planner)
-    with torch.no_grad():
-        for p, e in zip(averaged.parameters(), ema):
-            p.copy_(e)
-    return averaged
-
-
-def _evaluate(planner: DiffusionPlanner, ema, val) -> dict:
-    return evaluate_planner(_with_ema(planner, ema), val)
-
-
-def _export(planner: DiffusionPlanner, ema, folder: Path) -> None:
-    _with_ema(planner, ema).save(folder)

@@ -15,7 +15,6 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import torch
 from tensordict import TensorDictBase
@@ -29,24 +28,23 @@ from navplan.envs.data.sources import open_source, source_fingerprint
 from navplan.envs.fingerprint import output_lock, read_fingerprint
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import OBSERVATION
-from navplan.policies.checkpoint import load_checkpoint, save_checkpoint
 from navplan.policies.diffusion import (
     denormalize_trajectory,
     exploration_log_prob,
     smooth_noise_factor,
 )
 from navplan.policies.dit import drive_at
+from navplan.policies.exploration import Exploration
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.actor import DiffusionActor
 from navplan.rl.config_cli import check_positive
-from navplan.rl.data import demonstrations, evaluate_planner, observation_of
+from navplan.rl.data import SCORE_NAMES, demonstrations, evaluate_planner, observation_of
 from navplan.rl.imitation import lr_at
 from navplan.rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from navplan.rl.reward import RewardWeights
 from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
 from navplan.rl.torch_env import PlanningEnv
-
-SCORE_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "TLC", "LK", "HC", "PDMS", "EPDMS")
+from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, stream_generator
 
 
 @dataclass(frozen=True)
@@ -54,14 +52,19 @@ class RLConfig:
     init: str = "results/il/fast/best"
     """Folder of the saved IL planner (`DiffusionPlanner.save`): the starting point and the BC reference."""
     scenes: str = "synthetic-train"
-    scene_limit: Optional[int] = None
+    """Training scenes (any scene spec: a split, a data folder, a store, package.module:Name)."""
+    scene_limit: int | None = None
+    """Only the first N training scenes (None: all)."""
     val_scenes: str = "synthetic-val"
-    val_limit: Optional[int] = None
+    """Validation scenes: the best checkpoint is chosen by their PDMS (EPDMS with version v2)."""
+    val_limit: int | None = None
+    """Only the first N validation scenes (None: all)."""
     version: str = "v1"
     """Reward: PDMS ("v1") or EPDMS without EC ("v2")."""
     weights: RewardWeights = field(default_factory=RewardWeights)
     """Weights inside the reward (ReCogDrive trains with progress 10; NAVSIM's default is 5)."""
     steps: int = 100
+    """Optimiser steps, one collected batch of B x G plans each."""
     scenes_per_step: int = 8
     """B: distinct scenes per optimiser step."""
     group_size: int = 8
@@ -78,22 +81,19 @@ class RLConfig:
     plan the policy would drive now (as DiffusionDriveV2 keeps samples only if they beat the log)."""
     normalize_advantage: bool = True
     """With the deterministic baseline: divide by the group's reward std. Off, advantages stay in
-    PDMS units, so an avoided collision (~0.8) outweighs a progress nudge (~0.01); normalised, the
-    two weigh alike and the head learns mostly to drive faster."""
+    PDMS units, so an avoided collision outweighs a progress nudge; normalised, the two weigh alike."""
     positive_advantage: bool = False
     """Zero the negative group advantages (DiffusionDriveV2): pull toward the group's better plans
     only, never push away from the worse ones, whose direction says little about where to go."""
     awr_temperature: float = 1.0
     """DAWR's T on group-normalised advantages (only with objective "dawr")."""
     lr: float = 1e-4
+    """Peak learning rate of the head."""
     speed_scale_lr: float = 0.0
     """> 0: the head gains a learnt common scale of its plans' positions (`DiTConfig.speed_scale`,
-    starting at 1; the slowdown `navplan speed-scale` sweeps), trained at this lr (following `lr`'s
+    starting at 1; the slowdown `experiments.speed_scale` sweeps), trained at this lr (following `lr`'s
     schedule), BC's reference driven at it; 0: the head as IL left it (ReCogDrive's has no such
-    scale). One number for every scene, so a step's 256 samples all speak to it. Scaling every
-    position (`speed_decel_limit` 0) at 1e-2 it falls to 0.79-0.92 in 150 steps and raises test
-    PDMS by 2.0-4.5 points, through NC, but braking at once costs v2 history comfort (HC) 3.8-15.5
-    points; eased (`speed_decel_limit`) and explored (`speed_scale_std`) it does not (README)."""
+    scale). One number for every scene, so every sample of a step speaks to it."""
     speed_decel_limit: float = 0.0
     """With `speed_scale_lr`: 0 scales every position by s; > 0 drives the path at s times its pace,
     the change eased in at most this many m/s² and never braking harder than the plan itself
@@ -101,21 +101,21 @@ class RLConfig:
     speed_scale_std: float = 0.0
     """With `speed_scale_lr` and objective "plan": each sampled plan drives at its own scale
     s exp(N(0, std^2)) (the group's noise-free plan at s), and s learns from the score of that draw
-    (REINFORCE on log s): what a scale does to the reward, measured, where the plan-space pull
-    credits s only through how the scale moves the poses the pose noise explores."""
+    (REINFORCE on log s)."""
     optimizer: str = "adamw"
-    """"adamw" (ReCogDrive) or "sgd" (momentum 0.9): Adam moves every weight by about lr whatever its
-    gradient, a random walk of the whole head when the policy gradient is mostly noise; SGD moves
-    along the gradient only."""
+    """"adamw" (ReCogDrive) or "sgd" (momentum 0.9, along the gradient only)."""
     warmup_steps: int = 0
-    """Linear warm-up before the cosine decay (ReCogDrive: 0); Adam's first updates are sign-like and
-    jolt a converged head at full lr."""
+    """Linear warm-up steps before the cosine decay (ReCogDrive: 0)."""
     min_lr: float = 0.0
     """Where the cosine ends at `steps` (ReCogDrive's RL: 0)."""
     weight_decay: float = 1e-4
+    """AdamW / SGD weight decay of the head's weights."""
     grad_clip: float = 1.0
+    """Clip of the gradient's global norm."""
     gamma_denoising: float = 0.6
+    """DiffGRPO's discount over denoising steps: step k weighs gamma^(K-1-k)."""
     bc_coeff: float = 0.1
+    """Weight of the BC term toward the frozen IL policy."""
     bc_reference: str = "sample"
     """The BC term's chains: "sample" (ReCogDrive: one chain the frozen IL policy samples per scene,
     with this run's exploration noise) or "deterministic" (the IL policy's noise-free evaluated chain:
@@ -125,81 +125,127 @@ class RLConfig:
     added to each RL step, as DiffusionDriveV2 keeps an IL term: an anchor on the logged driving that
     keeps the head where imitation put it while the reward moves it."""
     il_batch: int = 64
+    """Training scenes per step in the IL term (with il_coeff > 0)."""
     anchor_scenes: int = 0
     """A trust region in plan space: each step, this many random training scenes have their noise-free
     plan pulled toward the frozen IL policy's (squared distance in the exploration metric, x
     `anchor_coeff`), so a step changes the plans the batch's rewards speak for, not every other
     scene's (where a small drift flips collisions both ways)."""
     anchor_coeff: float = 1.0
-    clip_epsilon: Optional[float] = None
+    """Weight of the trust-region term (with anchor_scenes > 0)."""
+    clip_epsilon: float | None = None
     """None: ReCogDrive's one-step REINFORCE; a float: PPO-style ratio clipping (DPPO uses 0.01)."""
     sample_eta: float = 1.0
     """1: ReCogDrive's exploration (chains from noise, DDIM eta = 1); 0: the deterministic chain that is
     evaluated, with N(0, sample_std_floor) added per step (log-probs then use that std too)."""
     sample_std_floor: float = 0.04
+    """The exploration's std: the per-step floor (sample_eta 1) or the noise's std (sample_eta 0)."""
     sample_smoothness: float = 0.0
     """With sample_eta 0: correlation length (in poses) of the exploration noise along the plan; 0 is
-    white noise per pose, whose samples almost all fail comfort."""
-    explore_steps: Optional[int] = None
+    white noise per pose."""
+    explore_steps: int | None = None
     """With sample_eta 0: exploration noise on the last n DDIM steps only (None: every step)."""
     sample_speed_std: float = 0.0
-    """With sample_eta 0: std of a common scaling of the plan's longitudinal positions added to the
-    exploration (0.1: 4 m at 40 m ahead). The pose noise moves a plan by ~1 m and almost never turns
-    a collision into a miss; braking (or pressing on) plans do, so the reward can speak to NC."""
+    """With sample_eta 0: std of a common scaling of the plan's longitudinal positions, added to the
+    pose noise (braking or pressing on)."""
     noise_clip: float = 5.0
+    """With sample_eta 1: the per-step noise is clipped to this many stds."""
     logprob_std_floor: float = 0.1
+    """With sample_eta 1: the std floor of the chain log-probs."""
     collector: str = "local"
     """"local" (TorchRL Collector) or "ray" (TorchRL RayCollector on a local Ray instance)."""
-    ema_decay: Optional[float] = None
+    ema_decay: float | None = None
     """Polyak averaging of the head's weights (e.g. 0.95, a window of ~20 steps): evaluated and saved
     instead of the raw weights, which make excursions (a step that flips collisions in many scenes)."""
     eval_every: int = 25
+    """Steps between validation evaluations."""
     checkpoint_every: int = 5
+    """Steps between checkpoints (a killed run resumes from the last)."""
     seed: int = 0
+    """Seeds every random stream of the run (`rl.training.SEED_STREAMS`)."""
     threads: int = 2
+    """torch threads."""
     out: str = "results/rl/fast"
+    """Run folder: config, fingerprint, log, checkpoint, best planner, summary."""
     progress: bool = True
+    """Show a progress bar."""
+
+    @property
+    def exploration(self) -> Exploration:
+        """How the actor samples, the losses take log-probs and BC draws its references: one object for all three."""
+        return Exploration(
+            eta=self.sample_eta,
+            std=self.sample_std_floor,
+            length=self.sample_smoothness,
+            steps=self.explore_steps,
+            speed_std=self.sample_speed_std,
+            noise_clip=self.noise_clip,
+            logprob_std_floor=self.logprob_std_floor,
+        )
 
     def __post_init__(self) -> None:
         """Reject a misspelt choice or a bad count at start, not after the first collection."""
-        check_positive(self, integers=("steps", "scenes_per_step", "group_size", "eval_every", "checkpoint_every", "threads"), numbers=("lr",),
-                       optional=("scene_limit", "val_limit", "explore_steps"))
+        check_positive(
+            self,
+            integers=("steps", "scenes_per_step", "group_size", "eval_every", "checkpoint_every", "threads"),
+            numbers=("lr",),
+            optional=("scene_limit", "val_limit", "explore_steps"),
+        )
         for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"RLConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.sample_speed_std > 0 and self.sample_eta != 0:
             raise ValueError("sample_speed_std scales the deterministic chain's plan: it needs sample_eta 0")
         if self.speed_scale_std > 0 and (self.speed_scale_lr <= 0 or self.objective != "plan"):
-            raise ValueError("speed_scale_std explores the learnt speed scale: it needs speed_scale_lr > 0 and objective 'plan'")
+            raise ValueError(
+                "speed_scale_std explores the learnt speed scale: it needs speed_scale_lr > 0 and objective 'plan'"
+            )
         if self.objective == "plan" and (self.sample_eta != 0 or self.explore_steps != 1):
-            raise ValueError("objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1")
+            raise ValueError(
+                "objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1"
+            )
 
 
-CHOICES = {"objective": ("diffgrpo", "plan", "dawr"), "baseline": ("group", "deterministic"), "optimizer": ("adamw", "sgd"),
-           "bc_reference": ("sample", "deterministic"), "collector": ("local", "ray"), "version": ("v1", "v2")}
+CHOICES = {
+    "objective": ("diffgrpo", "plan", "dawr"),
+    "baseline": ("group", "deterministic"),
+    "optimizer": ("adamw", "sgd"),
+    "bc_reference": ("sample", "deterministic"),
+    "collector": ("local", "ray"),
+    "version": ("v1", "v2"),
+}
 
 
 RECIPES: dict[str, dict] = {
+    # ReCogDrive's DiffGRPO as coded upstream: chains from noise, group-normalised advantages, BC on sampled chains
     "recogdrive": {},
-    # DiffGRPO's group advantages around the plan that is evaluated (the RL notes in the README): noise
-    # on the last DDIM step only, correlated along the poses, plus a common scaling of the plan's
-    # longitudinal positions (braking / pressing on); the noise-free plan of each group is the baseline,
-    # advantages in PDMS units (an avoided collision outweighs a progress nudge) and only plans that
-    # beat it pull; the pull goes through the whole deterministic chain; BC toward the IL policy's own
-    # noise-free chain; the weights' Polyak average evaluated and saved. On `synthetic-rl`, scenes
-    # the IL planner never imitated: on its own training scenes it has learnt their hidden futures
-    # (which leads will brake) and the reward there says little about caution. 150 steps of B 16 x G 16.
-    # The head gains one learnt speed scale s, eased in within 2 m/s² (a braking plan is never braked
-    # harder, so v2's HC holds) and explored per sample (s exp(N(0, 0.1^2))), learning from the score
-    # of those draws alone: the IL plans lose most of their PDMS to collisions that driving slower avoids.
-    "evaluated-plan": dict(objective="plan", sample_eta=0.0, explore_steps=1, sample_std_floor=0.03, sample_smoothness=2.5,
-                           sample_speed_std=0.15, baseline="deterministic", normalize_advantage=False, positive_advantage=True,
-                           bc_reference="deterministic", scenes="synthetic-rl", warmup_steps=10, scenes_per_step=16, group_size=16,
-                           lr=1e-3, steps=150, eval_every=25, ema_decay=0.95, speed_scale_lr=0.02, speed_decel_limit=2.0,
-                           speed_scale_std=0.1),
+    # group advantages around the evaluated noise-free plan, with a learnt, explored speed scale (docs/experiments.md)
+    "evaluated-plan": dict(
+        objective="plan",
+        sample_eta=0.0,
+        explore_steps=1,
+        sample_std_floor=0.03,
+        sample_smoothness=2.5,
+        sample_speed_std=0.15,
+        baseline="deterministic",
+        normalize_advantage=False,
+        positive_advantage=True,
+        bc_reference="deterministic",
+        scenes="synthetic-rl",
+        warmup_steps=10,
+        scenes_per_step=16,
+        group_size=16,
+        lr=1e-3,
+        steps=150,
+        eval_every=25,
+        ema_decay=0.95,
+        speed_scale_lr=0.02,
+        speed_decel_limit=2.0,
+        speed_scale_std=0.1,
+    ),
 }
-"""Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`): ReCogDrive's
-own (the defaults) and the one that raised validation PDMS on this project's planners."""
+"""Named settings for `RLConfig(**RECIPES[name], ...)` (`navplan train-rl --recipe NAME`), one line each on
+what it is for."""
 
 
 @torch.no_grad()
@@ -207,7 +253,7 @@ def reference_plans(reference: DiffusionPlanner, demos, batch_size: int = 64) ->
     """[S, 8, 3] the frozen IL policy's noise-free x0 (normalised, before the clamp) per training scene."""
     out = []
     for start in range(0, len(demos), batch_size):
-        rows = demos[start:start + batch_size]
+        rows = demos[start : start + batch_size]
         out.append(reference.sample(reference.encode(observation_of(rows)), eta=0.0)["chain"][:, -1])
     return torch.cat(out)
 
@@ -218,13 +264,25 @@ def make_collector(config: RLConfig, actor: DiffusionActor, env_kwargs: dict, st
     if config.collector == "ray":
         from torchrl.collectors.distributed import RayCollector
 
-        collector = RayCollector([lambda: PlanningEnv(**env_kwargs, resets=start)], policy=actor, frames_per_batch=frames,
-                                 total_frames=frames * (config.steps - start), num_collectors=1, collector_class=Collector,
-                                 collector_kwargs={"auto_register_policy_transforms": False},
-                                 ray_init_config={"num_cpus": max(2, config.threads), "include_dashboard": False, "log_to_driver": False})
+        collector = RayCollector(
+            [lambda: PlanningEnv(**env_kwargs, resets=start)],
+            policy=actor,
+            frames_per_batch=frames,
+            total_frames=frames * (config.steps - start),
+            num_collectors=1,
+            collector_class=Collector,
+            collector_kwargs={"auto_register_policy_transforms": False},
+            ray_init_config={"num_cpus": max(2, config.threads), "include_dashboard": False, "log_to_driver": False},
+        )
         return collector, None  # the remote copy is pickled with the loaded weights; updates sync after each step
     env = PlanningEnv(**env_kwargs, resets=start)
-    collector = Collector(env, actor, frames_per_batch=frames, total_frames=frames * (config.steps - start), auto_register_policy_transforms=False)
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=frames,
+        total_frames=frames * (config.steps - start),
+        auto_register_policy_transforms=False,
+    )
     return collector, env
 
 
@@ -243,8 +301,14 @@ def set_advantages(data: TensorDictBase, config: RLConfig) -> None:
 
 
 @torch.no_grad()
-def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: list[str], config: RLConfig, step: int,
-                      speed_scale: Optional[torch.Tensor] = None) -> None:
+def set_bc_references(
+    data: TensorDictBase,
+    reference: DiffusionPlanner,
+    keys: list[str],
+    config: RLConfig,
+    step: int,
+    speed_scale: torch.Tensor | None = None,
+) -> None:
     """`ref_chain`, `ref_action` and `bc_mask` on each group's first row: the frozen IL policy's chain
     for that scene (sampled with this run's exploration, or its noise-free chain), its noise drawn
     from (seed, step) so a resumed run draws the same; with a learnt `speed_scale` (log) its plan is
@@ -253,17 +317,22 @@ def set_bc_references(data: TensorDictBase, reference: DiffusionPlanner, keys: l
     leaders = torch.zeros(len(data), dtype=torch.bool)
     leaders[:: config.group_size] = True
     sampled = config.bc_reference == "sample"
-    cond = reference.encode({k: data[k][leaders] for k in [*keys, "backbone_tokens"] if k in data.keys()})  # the frozen backbone's tokens, shared
-    ref = reference.sample(cond, eta=config.sample_eta if sampled else 0.0,
-                           generator=torch.Generator().manual_seed(config.seed * 7_000_003 + step), std_floor=config.sample_std_floor,
-                           noise_clip=config.noise_clip, explore_std=config.sample_std_floor if config.sample_eta == 0 and sampled else 0.0,
-                           explore_length=config.sample_smoothness, explore_steps=config.explore_steps,
-                           explore_speed_std=config.sample_speed_std if sampled else 0.0)
+    cond = reference.encode(
+        {k: data[k][leaders] for k in [*keys, "backbone_tokens"] if k in data.keys()}
+    )  # the frozen backbone's tokens, shared
+    generator = stream_generator(config.seed, "bc_reference", step)
+    ref = reference.sample(cond, generator=generator, **config.exploration.sample_kwargs(explore=sampled))
     chain, plans = ref["chain"], ref["plans"]
-    if speed_scale is not None:  # relative to the scale the frozen IL policy drives at (none: 1), eased as the head eases
+    if (
+        speed_scale is not None
+    ):  # relative to the scale the frozen IL policy drives at (none: 1), eased as the head eases
         own = reference.head.speed_log_scale
-        chain[:, -1] = drive_at(chain[:, -1], (speed_scale - (0.0 if own is None else own)).exp(), cond["ego_speed"],
-                                reference.head.config.speed_decel_limit)
+        chain[:, -1] = drive_at(
+            chain[:, -1],
+            (speed_scale - (0.0 if own is None else own)).exp(),
+            cond["ego_speed"],
+            reference.head.config.speed_decel_limit,
+        )
         plans = denormalize_trajectory(chain[:, -1].clamp(-1.0, 1.0))
     ref_chain = torch.zeros_like(data["chain"])
     ref_chain[leaders] = chain
@@ -282,17 +351,108 @@ def refine(config: RLConfig, overwrite: bool = False) -> dict:
         return _refine(config, overwrite)
 
 
+@dataclass
+class RLRun:
+    """Everything a run's steps read and update, built once by `_build`."""
+
+    config: RLConfig
+    out: Path
+    planner: DiffusionPlanner
+    reference: DiffusionPlanner
+    """The frozen IL policy: BC's target and the trust region's anchor."""
+    trainable: list
+    speed_scale: torch.nn.Parameter | None
+    state: TrainingState
+    actor: DiffusionActor
+    loss_module: torch.nn.Module
+    buffer: ReplayBuffer
+    val: object
+    demos: TensorDictBase | None
+    env_kwargs: dict
+
+    @property
+    def frames(self) -> int:
+        return self.config.scenes_per_step * self.config.group_size
+
+    def evaluated_speed_scale(self) -> float:
+        """The learnt speed scale of the weights that are evaluated (the average where there is one)."""
+        average = self.state.average
+        value = self.speed_scale if average is None else average.of(self.planner, self.speed_scale)
+        return value.exp().item()
+
+
 def _refine(config: RLConfig, overwrite: bool) -> dict:
+    run = _build(config, overwrite)
+    if isinstance(run, dict):  # the run in `out` is finished: its summary
+        return run
+    state = run.state
+    write_json(run.out / "config.json", dataclasses.asdict(config), default=str)
+    start = state.step
+    log = RunLog(run.out, resume_step=start)
+    summary = {"start_step": start}
+    if start == 0:
+        summary["val_before"] = evaluate_planner(run.planner, run.val, config.version)
+        log.log(0, {f"val_{k}": v for k, v in summary["val_before"].items()})
+    collector, env = make_collector(config, run.actor, run.env_kwargs, start) if start < config.steps else ([], None)
+    started = time.time()
+    bar = tqdm(total=config.steps, initial=start, desc="RL", disable=not config.progress)
+    for batch in collector:
+        values = _step(run, batch, state.step)
+        if config.collector == "ray":
+            collector.update_policy_weights_()
+        state.step += 1
+        values.update(_evaluate(run, state.step))
+        log.log(state.step, values)
+        _checkpoint(run, state.step)
+        bar.update(1)
+        bar.set_postfix(reward=f"{values['reward']:.3f}")
+        if state.step >= config.steps:
+            break
+    wall = time.time() - started
+    if hasattr(collector, "shutdown"):
+        collector.shutdown()
+    bar.close()
+    log.close()
+    if run.speed_scale is not None and (run.out / "best").exists():  # the scale of the planner saved as best
+        summary["speed_scale"] = DiffusionPlanner.load(run.out / "best").head.speed_log_scale.exp().item()
+    summary.update(
+        {
+            "best_val": state.best.score,
+            "best_step": state.best.step,
+            "steps": config.steps,
+            "wall_s": wall,
+            "plans_per_s": (state.step - start) * run.frames / wall if wall > 0 else float("nan"),
+            "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan"),
+        }
+    )
+    summary["fingerprint"] = read_fingerprint(run.out)  # what produced this run, in its summary too
+    return write_json(run.out / "summary.json", summary)  # as a reader gets it back: NaN as None
+
+
+def _build(config: RLConfig, overwrite: bool) -> RLRun | dict:
+    """Claim the output, load the planner and its frozen copy, the optimiser, the weight average and
+    the checkpoint to resume from (the finished run's summary if it is done), then the actor, the
+    loss, the buffer and the scenes."""
     torch.set_num_threads(config.threads)
     out = Path(config.out)
     planner = DiffusionPlanner.load(config.init)
-    claim_run(out, run_fingerprint(config, init=planner.fingerprint(), scenes=source_fingerprint(open_source(config.scenes, config.scene_limit)),
-                                   val_scenes=source_fingerprint(open_source(config.val_scenes, config.val_limit))), overwrite)
+    claim_run(
+        out,
+        run_fingerprint(
+            config,
+            init=planner.fingerprint(),
+            scenes=source_fingerprint(open_source(config.scenes, config.scene_limit)),
+            val_scenes=source_fingerprint(open_source(config.val_scenes, config.val_limit)),
+        ),
+        overwrite,
+    )
     if config.speed_scale_lr > 0:
         planner = planner.with_speed_scale(config.speed_decel_limit)
         if planner.head.config.speed_decel_limit != config.speed_decel_limit:
-            raise ValueError(f"{config.init} has a speed scale eased within {planner.head.config.speed_decel_limit} m/s²; "
-                             f"speed_decel_limit asks for {config.speed_decel_limit}")
+            raise ValueError(
+                f"{config.init} has a speed scale eased within {planner.head.config.speed_decel_limit} m/s²; "
+                f"speed_decel_limit asks for {config.speed_decel_limit}"
+            )
     planner.backbone.freeze()
     reference = copy.deepcopy(planner).eval()  # the frozen IL policy: BC target
     for p in reference.parameters():
@@ -311,122 +471,154 @@ def _refine(config: RLConfig, overwrite: bool) -> dict:
         optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
     else:
         optimizer = torch.optim.SGD(groups, lr=config.lr, momentum=0.9, weight_decay=config.weight_decay)
-    start, best = 0, {"PDMS": -1.0, "step": -1}
-    averaged = copy.deepcopy(planner).eval() if config.ema_decay else None
-    evaluated = averaged if averaged is not None else planner  # what is scored on val and saved as best
-    state = load_checkpoint(out / "checkpoint.pt")
-    if state is not None:
-        planner.load_state_dict(state["model"])
-        if state.get("ema") is not None:
-            averaged.load_state_dict(state["ema"])
-        optimizer.load_state_dict(state["optimizer"])
-        start, best = state["step"], state["best"]
-    if (finished := finished_summary(out, start, config.steps)) is not None:
+    average = WeightAverage(planner, config.ema_decay) if config.ema_decay else None
+    state = TrainingState(out / "checkpoint.pt", planner, optimizer, average, BestCheckpoint(out / "best")).resume()
+    if (finished := finished_summary(out, state.step, config.steps)) is not None:
         return finished
-    write_json(out / "config.json", dataclasses.asdict(config), default=str)
-    env_kwargs = dict(num_envs=config.scenes_per_step * config.group_size, group_size=config.group_size,
-                      config={"scenes": config.scenes, "scene_limit": config.scene_limit, "observation": OBSERVATION, "version": config.version},
-                      weights=config.weights, seed=config.seed)
-    logprob_floor = config.logprob_std_floor if config.sample_eta > 0 else config.sample_std_floor
-    actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), seed=config.seed, eta=config.sample_eta,
-                           std_floor=config.sample_std_floor, noise_clip=config.noise_clip, logprob_std_floor=logprob_floor,
-                           explore_length=config.sample_smoothness, explore_steps=config.explore_steps, leader_every=config.group_size if config.baseline == "deterministic" else 0,
-                           explore_speed_std=config.sample_speed_std, speed_scale_std=config.speed_scale_std)
-    actor.calls = start
+    env_kwargs = dict(
+        num_envs=config.scenes_per_step * config.group_size,
+        group_size=config.group_size,
+        config={
+            "scenes": config.scenes,
+            "scene_limit": config.scene_limit,
+            "observation": OBSERVATION,
+            "version": config.version,
+        },
+        weights=config.weights,
+        seed=config.seed,
+    )
+    exploration = config.exploration
+    actor = DiffusionActor(
+        planner,
+        list(PlanningEnv.observation_keys(OBSERVATION)),
+        exploration,
+        seed=config.seed,
+        leader_every=config.group_size if config.baseline == "deterministic" else 0,
+        speed_scale_std=config.speed_scale_std,
+    )
+    actor.calls = state.step
     if config.objective == "diffgrpo":
-        loss_module = DiffGRPOLoss(planner, config.gamma_denoising, config.bc_coeff, config.clip_epsilon, logprob_floor, config.sample_eta,
-                                   config.sample_smoothness, config.explore_steps, config.sample_speed_std)
+        loss_module = DiffGRPOLoss(
+            planner,
+            exploration,
+            gamma_denoising=config.gamma_denoising,
+            bc_coeff=config.bc_coeff,
+            clip_epsilon=config.clip_epsilon,
+        )
     elif config.objective == "plan":
-        loss_module = EvaluatedPlanGRPOLoss(planner, config.sample_std_floor, config.group_size, config.sample_smoothness, config.bc_coeff,
-                                            config.sample_speed_std, config.speed_scale_std)
+        loss_module = EvaluatedPlanGRPOLoss(
+            planner, exploration, config.group_size, bc_coeff=config.bc_coeff, speed_scale_std=config.speed_scale_std
+        )
     else:
-        loss_module = DiffusionAWRLoss(planner, config.awr_temperature, bc_coeff=config.bc_coeff)
-    frames = config.scenes_per_step * config.group_size
-    buffer = ReplayBuffer(storage=LazyTensorStorage(frames))
-    buffer.append_transform(MCAdvantage(grpo_size=config.group_size, prompt_key="scene_index", rewards_key=("next", "reward"),
-                                        done_key=("next", "done"), trajectory_return="sum"))
+        loss_module = DiffusionAWRLoss(planner, temperature=config.awr_temperature, bc_coeff=config.bc_coeff)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(config.scenes_per_step * config.group_size))
+    buffer.append_transform(
+        MCAdvantage(
+            grpo_size=config.group_size,
+            prompt_key="scene_index",
+            rewards_key=("next", "reward"),
+            done_key=("next", "done"),
+            trajectory_return="sum",
+        )
+    )
     val = scene_cache(config.val_scenes, OBSERVATION, config.val_limit)
     demos = None
     if config.il_coeff > 0 or config.anchor_scenes > 0:
         demos = demonstrations(scene_cache(config.scenes, OBSERVATION, config.scene_limit), progress=False)
         if config.anchor_scenes > 0:
             demos.set("reference_x0", reference_plans(reference, demos))
-    factor = smooth_noise_factor(config.sample_smoothness) if config.sample_smoothness > 0 else None
-    log = RunLog(out, resume_step=start)
-    summary = {"start_step": start}
-    if start == 0:
-        summary["val_before"] = evaluate_planner(planner, val, config.version)
-        log.log(0, {f"val_{k}": v for k, v in summary["val_before"].items()})
-    collector, env = make_collector(config, actor, env_kwargs, start) if start < config.steps else ([], None)
-    started = time.time()
-    bar = tqdm(total=config.steps, initial=start, desc="RL", disable=not config.progress)
-    step = start
-    for batch in collector:
-        data = batch.reshape(-1)
-        buffer.extend(data)
-        data = buffer[:]
-        buffer.empty()
-        set_advantages(data, config)
-        set_bc_references(data, reference, actor.in_keys, config, step, speed_scale if config.speed_scale_lr > 0 else None)
-        for group in optimizer.param_groups:
-            group["lr"] = lr_at(step, config) * group.get("lr_factor", 1.0)  # a checkpoint from before the factor: 1
-        if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
-            losses = loss_module(data, torch.Generator().manual_seed(config.seed * 9_000_011 + step))
-        else:
-            losses = loss_module(data)
-        if config.il_coeff > 0:  # the IL anchor's batch and diffusion noise are drawn from (seed, step): resumable
-            anchor = torch.Generator().manual_seed(config.seed * 11_000_027 + step)
-            rows = demos[torch.randint(0, len(demos), (config.il_batch,), generator=anchor)]
-            losses.set("loss_il", config.il_coeff * planner.il_loss(observation_of(rows), rows["target"], anchor))
-        if config.anchor_scenes > 0:
-            rows = demos[torch.randint(0, len(demos), (config.anchor_scenes,), generator=torch.Generator().manual_seed(config.seed * 13_000_027 + step))]
-            x0 = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
-            distance = exploration_log_prob(x0, x0, config.sample_std_floor, factor) - \
-                exploration_log_prob(rows["reference_x0"], x0, config.sample_std_floor, factor)
-            losses.set("loss_anchor", config.anchor_coeff * distance.mean())
-        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
-        optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(trainable, config.grad_clip)
-        optimizer.step()
-        if averaged is not None:
-            with torch.no_grad():
-                for a, p in zip(averaged.parameters(), planner.parameters()):
-                    a.mul_(config.ema_decay).add_(p.detach(), alpha=1 - config.ema_decay)
-        if config.collector == "ray":
-            collector.update_policy_weights_()
-        step += 1
-        values = {"reward": data["next", "reward"].mean().item(), "reward_std": data["next", "reward"].std().item(),
-                  **({"reward_deterministic": data["next", "reward"].reshape(-1, config.group_size)[:, 0].mean().item()}
-                     if config.baseline == "deterministic" else {}),
-                  "grad_norm": float(grad_norm), "lr": lr_at(step - 1, config),
-                  **({"speed_scale": evaluated.head.speed_log_scale.exp().item()} if speed_scale is not None else {}),
-                  **{k: v.item() for k, v in losses.items()},
-                  **{f"train_{name}": data["next", name].mean().item() for name in SCORE_NAMES if ("next", name) in data.keys(True)}}
-        if step % config.eval_every == 0 or step == config.steps:
-            metrics = evaluate_planner(evaluated, val, config.version)
-            values.update({f"val_{k}": v for k, v in metrics.items()})
-            key = "PDMS" if config.version == "v1" else "EPDMS"
-            if metrics[key] > best["PDMS"]:
-                best = {"PDMS": metrics[key], "step": step}
-                evaluated.save(out / "best")
-        log.log(step, values)
-        if step % config.checkpoint_every == 0 or step == config.steps:
-            save_checkpoint(out / "checkpoint.pt", {"model": planner.state_dict(), "optimizer": optimizer.state_dict(), "step": step, "best": best,
-                                                   "ema": averaged.state_dict() if averaged is not None else None})
-        bar.update(1)
-        bar.set_postfix(reward=f"{values['reward']:.3f}")
-        if step >= config.steps:
-            break
-    wall = time.time() - started
-    if hasattr(collector, "shutdown"):
-        collector.shutdown()
-    bar.close()
-    log.close()
-    if speed_scale is not None and (out / "best").exists():  # the scale of the planner saved as best
-        summary["speed_scale"] = DiffusionPlanner.load(out / "best").head.speed_log_scale.exp().item()
-    summary.update({"best_val": best["PDMS"], "best_step": best["step"], "steps": config.steps, "wall_s": wall,
-                    "plans_per_s": (step - start) * frames / wall if wall > 0 else float("nan"),
-                    "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan")})
-    summary["fingerprint"] = read_fingerprint(out)  # what produced this run, in its summary too
-    return write_json(out / "summary.json", summary)  # as a reader gets it back: NaN as None
+    return RLRun(
+        config,
+        out,
+        planner,
+        reference,
+        trainable,
+        speed_scale,
+        state,
+        actor,
+        loss_module,
+        buffer,
+        val,
+        demos,
+        env_kwargs,
+    )
+
+
+def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
+    """One optimiser step on a collected batch: advantages, BC references, the losses (policy, BC and
+    the optional IL and trust-region anchors), the update, the weight average; returns the step's log values."""
+    config, planner = run.config, run.planner
+    data = batch.reshape(-1)
+    run.buffer.extend(data)
+    data = run.buffer[:]
+    run.buffer.empty()
+    set_advantages(data, config)
+    set_bc_references(
+        data, run.reference, run.actor.in_keys, config, step, run.speed_scale if config.speed_scale_lr > 0 else None
+    )
+    for group in run.state.optimizer.param_groups:
+        group["lr"] = lr_at(step, config) * group.get("lr_factor", 1.0)  # a checkpoint from before the factor: 1
+    if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
+        losses = run.loss_module(data, stream_generator(config.seed, "awr_noise", step))
+    else:
+        losses = run.loss_module(data)
+    if config.il_coeff > 0:  # the IL anchor's batch and diffusion noise are drawn from (seed, step): resumable
+        anchor = stream_generator(config.seed, "il_anchor", step)
+        rows = run.demos[torch.randint(0, len(run.demos), (config.il_batch,), generator=anchor)]
+        losses.set("loss_il", config.il_coeff * planner.il_loss(observation_of(rows), rows["target"], anchor))
+    if config.anchor_scenes > 0:
+        chosen = torch.randint(
+            0, len(run.demos), (config.anchor_scenes,), generator=stream_generator(config.seed, "plan_anchor", step)
+        )
+        rows = run.demos[chosen]
+        x0 = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
+        exploration = config.exploration  # the trust region is measured in the exploration's metric
+        factor = smooth_noise_factor(exploration.length) if exploration.length > 0 else None
+        distance = exploration_log_prob(x0, x0, exploration.std, factor) - exploration_log_prob(
+            rows["reference_x0"], x0, exploration.std, factor
+        )
+        losses.set("loss_anchor", config.anchor_coeff * distance.mean())
+    total = sum(value for key, value in losses.items() if key.startswith("loss_"))
+    run.state.optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    grad_norm = torch.nn.utils.clip_grad_norm_(run.trainable, config.grad_clip)
+    run.state.optimizer.step()
+    if run.state.average is not None:
+        run.state.average.update(planner)
+    rewards = data["next", "reward"]
+    return {
+        "reward": rewards.mean().item(),
+        "reward_std": rewards.std().item(),
+        **(
+            {"reward_deterministic": rewards.reshape(-1, config.group_size)[:, 0].mean().item()}
+            if config.baseline == "deterministic"
+            else {}
+        ),
+        "grad_norm": float(grad_norm),
+        "lr": lr_at(step, config),
+        **({"speed_scale": run.evaluated_speed_scale()} if run.speed_scale is not None else {}),
+        **{k: v.item() for k, v in losses.items()},
+        **{
+            f"train_{name}": data["next", name].mean().item()
+            for name in SCORE_NAMES
+            if ("next", name) in data.keys(True)
+        },
+    }
+
+
+def _evaluate(run: RLRun, step: int) -> dict:
+    """At `eval_every`: the evaluated weights on validation, exported as best when they beat the best.
+    Returns the validation values to log."""
+    config, state = run.config, run.state
+    if not (step % config.eval_every == 0 or step == config.steps):
+        return {}
+    evaluated = state.evaluated()
+    metrics = evaluate_planner(evaluated, run.val, config.version)
+    state.best.offer(metrics["PDMS" if config.version == "v1" else "EPDMS"], step, evaluated.save)
+    return {f"val_{k}": v for k, v in metrics.items()}
+
+
+def _checkpoint(run: RLRun, step: int) -> None:
+    """At `checkpoint_every` (after the step is logged): the checkpoint a killed run resumes from."""
+    if step % run.config.checkpoint_every == 0 or step == run.config.steps:
+        run.state.save()

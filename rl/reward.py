@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from navplan.envs.scoring.metric_table import aggregate
+
 
 @dataclass(frozen=True)
 class RewardWeights:
@@ -21,14 +23,18 @@ class RewardWeights:
     history_comfort: float = 2.0
     """v2's HC."""
 
+    def by_metric(self) -> dict[str, float]:
+        """The weights by metric name, as `envs.scoring.metric_table.aggregate` takes them."""
+        return {
+            "EP": self.progress,
+            "TTC": self.ttc,
+            "C": self.comfort,
+            "LK": self.lane_keeping,
+            "HC": self.history_comfort,
+        }
+
 
 def weighted_score(scores: dict[str, np.ndarray], version: str, weights: RewardWeights = RewardWeights()) -> np.ndarray:
     """PDMS / EPDMS (without EC) with `weights`; NAVSIM's own numbers at the default weights."""
-    if version == "v1":
-        multiplier = scores["NC"] * scores["DAC"]
-        terms = [(weights.progress, "EP"), (weights.ttc, "TTC"), (weights.comfort, "C")]
-    else:
-        multiplier = scores["NC"] * scores["DAC"] * scores["DDC"] * scores["TLC"]
-        terms = [(weights.progress, "EP"), (weights.ttc, "TTC"), (weights.lane_keeping, "LK"), (weights.history_comfort, "HC")]
-    total = sum(w for w, _ in terms)
-    return multiplier * sum(w * np.asarray(scores[name]) for w, name in terms) / total
+    values = {name: np.asarray(value) for name, value in scores.items() if name != "EC"}
+    return aggregate(values, version, weights.by_metric())

@@ -17,7 +17,9 @@ from navplan.envs.fingerprint import check_fingerprint, make_fingerprint, read_f
 RUN_FILES = ("checkpoint.pt", "summary.json", "log.csv", "config.json", "fingerprint.json")
 RUN_FOLDERS = ("best", "tensorboard")
 UNFINGERPRINTED = ("out", "progress")  # where a run writes and whether it shows a bar do not change what it computes
-EXECUTION = ("threads",)  # changes the floats' last bits, not what is computed: a finished run is reused at another count
+EXECUTION = (
+    "threads",
+)  # changes the floats' last bits, not what is computed: a finished run is reused at another count
 
 
 def run_fingerprint(config, **sources) -> dict:
@@ -25,7 +27,11 @@ def run_fingerprint(config, **sources) -> dict:
     its execution), plus the fingerprints of what it reads (`sources`: scene sources, feature files,
     `init`: the planner it starts from, by its weights, in place of its path)."""
     fields = dataclasses.asdict(config)
-    inputs = {k: v for k, v in fields.items() if k not in UNFINGERPRINTED + EXECUTION + (("init",) if "init" in sources else ())}
+    inputs = {
+        k: v
+        for k, v in fields.items()
+        if k not in UNFINGERPRINTED + EXECUTION + (("init",) if "init" in sources else ())
+    }
     return make_fingerprint(execution={k: fields[k] for k in EXECUTION if k in fields}, config=inputs, **sources)
 
 
@@ -41,7 +47,9 @@ def claim_run(folder: str | Path, fingerprint: dict, overwrite: bool = False) ->
             for name in RUN_FOLDERS:
                 shutil.rmtree(folder / name, ignore_errors=True)
         else:
-            check_fingerprint(read_fingerprint(folder), fingerprint, str(folder), finished=(folder / "summary.json").exists())
+            check_fingerprint(
+                read_fingerprint(folder), fingerprint, str(folder), finished=(folder / "summary.json").exists()
+            )
     folder.mkdir(parents=True, exist_ok=True)
     if read_fingerprint(folder) is None:
         write_fingerprint(folder, fingerprint)
@@ -68,7 +76,9 @@ class RunLog:
             try:
                 from torch.utils.tensorboard import SummaryWriter
 
-                self.writer = SummaryWriter(str(self.folder / "tensorboard"), purge_step=resume_step + 1 if resume_step else None)
+                self.writer = SummaryWriter(
+                    str(self.folder / "tensorboard"), purge_step=resume_step + 1 if resume_step else None
+                )
             except ImportError:
                 self.writer = None
 

@@ -43,9 +43,19 @@ def train_ppo(config: SB3Config) -> dict:
 
     env = make_flat_env(config)
     out = Path(config.out)
-    model = PPO("MlpPolicy", env, n_steps=config.n_steps, batch_size=config.batch_size, learning_rate=config.learning_rate,
-                seed=config.seed, device="cpu", verbose=0)
-    model.set_logger(configure(str(out), ["csv"]))  # progress.csv in the run's folder (SB3's default is a new folder under /tmp)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        learning_rate=config.learning_rate,
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
+    )
+    model.set_logger(
+        configure(str(out), ["csv"])
+    )  # progress.csv in the run's folder (SB3's default is a new folder under /tmp)
     model.learn(total_timesteps=config.total_timesteps)
     rewards = []
     obs, _ = env.reset(seed=config.seed + 10_000)
@@ -55,6 +65,11 @@ def train_ppo(config: SB3Config) -> dict:
         rewards.append(reward)
         obs, _ = env.reset()
     model.save(out / "ppo")
-    summary = {"env": config.env, "timesteps": config.total_timesteps, "eval_mean_reward": float(np.mean(rewards)), "config": asdict(config)}
+    summary = {
+        "env": config.env,
+        "timesteps": config.total_timesteps,
+        "eval_mean_reward": float(np.mean(rewards)),
+        "config": asdict(config),
+    }
     write_json(out / "summary.json", summary)
     return summary

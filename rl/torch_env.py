@@ -7,7 +7,6 @@ every episode. Every sub-score comes back under `("next", name)`.
 from __future__ import annotations
 
 import time
-from typing import Optional
 
 import numpy as np
 import torch
@@ -18,6 +17,7 @@ from torchrl.envs import EnvBase
 from navplan.envs.navsim_plan import INFO_SCORES
 from navplan.envs.navsim_vector import NavsimPlanVectorEnv
 from navplan.rl.reward import RewardWeights, weighted_score
+from navplan.rl.training import stream_seed
 
 
 def _batched_box(box, num_envs: int) -> Bounded:
@@ -27,12 +27,21 @@ def _batched_box(box, num_envs: int) -> Bounded:
 
 
 class PlanningEnv(EnvBase):
-    def __init__(self, num_envs: int, group_size: int = 1, config: Optional[dict] = None, weights: RewardWeights = RewardWeights(),
-                 seed: Optional[int] = None, resets: int = 0):
+    def __init__(
+        self,
+        num_envs: int,
+        group_size: int = 1,
+        config: dict | None = None,
+        weights: RewardWeights = RewardWeights(),
+        seed: int | None = None,
+        resets: int = 0,
+    ):
         """`seed`: reset k draws its scenes with seed + k, so a run resumed at reset k (`resets=k`)
         sees the scenes an uninterrupted run would."""
         super().__init__(batch_size=torch.Size([num_envs]))
-        self.vector = NavsimPlanVectorEnv(num_envs, config={**(config or {}), "action_mode": "poses"}, group_size=group_size)
+        self.vector = NavsimPlanVectorEnv(
+            num_envs, config={**(config or {}), "action_mode": "poses"}, group_size=group_size
+        )
         self.version = self.vector.config.version
         self.weights = weights
         self.score_names = INFO_SCORES[self.version]
@@ -46,13 +55,17 @@ class PlanningEnv(EnvBase):
         self.action_spec = _batched_box(action, num_envs)
         self.reward_spec = Unbounded(shape=(num_envs, 1), dtype=torch.float32)
         self.done_spec = Composite(
-            {key: Categorical(2, shape=(num_envs, 1), dtype=torch.bool) for key in ("done", "terminated", "truncated")}, shape=(num_envs,))
-        self.full_observation_spec.update({name: Unbounded(shape=(num_envs,), dtype=torch.float32) for name in self.score_names})
+            {key: Categorical(2, shape=(num_envs, 1), dtype=torch.bool) for key in ("done", "terminated", "truncated")},
+            shape=(num_envs,),
+        )
+        self.full_observation_spec.update(
+            {name: Unbounded(shape=(num_envs,), dtype=torch.float32) for name in self.score_names}
+        )
         self.seed, self.resets = seed, resets
         self.score_seconds = 0.0
 
     @staticmethod
-    def observation_keys(observation: Optional[dict] = None) -> tuple[str, ...]:
+    def observation_keys(observation: dict | None = None) -> tuple[str, ...]:
         from navplan.envs.observation import ObservationConfig, observation_space
 
         return tuple(observation_space(ObservationConfig(**(observation or {}))).spaces)
@@ -63,8 +76,10 @@ class PlanningEnv(EnvBase):
         data.update({name: torch.zeros(self.batch_size) for name in self.score_names})
         return TensorDict(data, batch_size=self.batch_size)
 
-    def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
-        obs, _ = self.vector.reset(seed=None if self.seed is None else self.seed * 1_000_003 + self.resets)
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        obs, _ = self.vector.reset(
+            seed=None if self.seed is None else stream_seed(self.seed, "train_noise", self.resets)
+        )
         self.resets += 1
         return self._obs_td(obs)
 
@@ -84,7 +99,7 @@ class PlanningEnv(EnvBase):
         data["scene_index"] = tensordict["scene_index"]
         return TensorDict(data, batch_size=self.batch_size)
 
-    def _set_seed(self, seed: Optional[int]) -> None:
+    def _set_seed(self, seed: int | None) -> None:
         self.seed, self.resets = seed, 0
 
     @property

@@ -5,7 +5,7 @@ and times each path (median over calls, after the first)."""
 from __future__ import annotations
 
 import time
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -17,7 +17,14 @@ from navplan.selection.scorer import TrajectoryScorer
 
 
 class DualDrive(Policy):
-    def __init__(self, fast: Policy, slow: Policy, scorer: TrajectoryScorer, gamma: float, alphas=ALPHAS, name: str = "dualdrive"):
+    """Plan with the fast branch; where the scorer's meta-score of that plan is below `gamma`, run
+    the slow branch too and drive HybridDrive's choice among both (the interpolations included). The
+    slow branch runs only on the scenes that need it (`last_used_slow`), which is the point: its
+    cost is paid where the fast plan looks unsafe. A `Policy` over any two base policies."""
+
+    def __init__(
+        self, fast: Policy, slow: Policy, scorer: TrajectoryScorer, gamma: float, alphas=ALPHAS, name: str = "dualdrive"
+    ):
         self.fast, self.slow, self.scorer, self.gamma, self.name = fast, slow, scorer, float(gamma), name
         self.hybrid = HybridDrive([fast, slow], scorer, alphas)
         self.requires_scene = scorer.requires_scene or fast.requires_scene or slow.requires_scene
@@ -30,7 +37,7 @@ class DualDrive(Policy):
     def fingerprint(self) -> dict:
         return {"class": "DualDrive", "hybrid": self.hybrid.fingerprint(), "gamma": self.gamma}
 
-    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+    def plan(self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None) -> np.ndarray:
         start = time.perf_counter()
         fast = np.asarray(self.fast.plan(obs_batch, scenes if self.fast.requires_scene else None), dtype=np.float64)
         meta = self.scorer.score(obs_batch, fast[:, None], scenes if self.scorer.requires_scene else None)["meta"][:, 0]
@@ -42,7 +49,9 @@ class DualDrive(Policy):
             sub = {k: v[fallback] for k, v in obs_batch.items()}
             sub_scenes = None if scenes is None else [scenes[i] for i in fallback]
             slow = np.asarray(self.slow.plan(sub, sub_scenes if self.slow.requires_scene else None), dtype=np.float64)
-            out[fallback] = self.hybrid.select(sub, hybrid_candidates([fast[fallback], slow], self.hybrid.alphas), sub_scenes)
+            out[fallback] = self.hybrid.select(
+                sub, hybrid_candidates([fast[fallback], slow], self.hybrid.alphas), sub_scenes
+            )
             self.slow_calls += len(fallback)
         end = time.perf_counter()
         per = (fast_done - start) / len(fast)
@@ -61,6 +70,8 @@ class DualDrive(Policy):
         fast = self.fast_seconds[1:] or self.fast_seconds
         slow = self.slow_seconds[1:] or self.slow_seconds
         every = self.fast_seconds + self.slow_seconds
-        return {"fast_ms": 1000 * float(np.median(fast)) if fast else float("nan"),
-                "slow_ms": 1000 * float(np.median(slow)) if slow else float("nan"),
-                "mean_ms": 1000 * float(np.mean(every)) if every else float("nan")}
+        return {
+            "fast_ms": 1000 * float(np.median(fast)) if fast else float("nan"),
+            "slow_ms": 1000 * float(np.median(slow)) if slow else float("nan"),
+            "mean_ms": 1000 * float(np.mean(every)) if every else float("nan"),
+        }

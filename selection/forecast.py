@@ -12,7 +12,7 @@ controller cannot follow are judged as driven.
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Sequence, Union
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -21,16 +21,18 @@ from navplan.envs.geometry import relative_to_absolute
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.comfort import is_comfortable_v1
+from navplan.envs.scoring.metric_table import metric_names
 from navplan.envs.scoring.metrics import plan_metrics
 from navplan.envs.scoring.pdm_observation import PlannerObservation, constant_velocity_forecast
 from navplan.envs.scoring.scorer import rollout_many
 
-FORECAST_FEATURES = ("NC", "DAC", "DDC", "TTC", "C", "progress")
+FORECAST_FEATURES = tuple(name for name in metric_names("v1") if name != "EP") + ("progress",)
+"""PDM-Closed's metrics of the plan against the forecast, and its raw progress (EP needs a batch)."""
 PROGRESS_SCALE = 50.0  # m: raw progress along the centreline is divided by this
 _CACHES: OrderedDict[int, ScoringCache] = OrderedDict()
 
 
-def scoring_cache(scene: Union[Scene, ScoringCache]) -> ScoringCache:
+def scoring_cache(scene: Scene | ScoringCache) -> ScoringCache:
     """The scene's map / route cache, reused while the same scene object comes back (DualDrive asks
     once for the fast plan and again for the candidates)."""
     if isinstance(scene, ScoringCache):
@@ -60,11 +62,13 @@ def observed_forecast(cache: ScoringCache, agents: np.ndarray, mask: np.ndarray)
     return constant_velocity_forecast(poses, velocities, rows[:, 6:8], is_agent, ids, ego, cache.red_lights_now)
 
 
-def forecast_features(obs_batch: dict, scenes: Sequence[Union[Scene, ScoringCache]], plans: np.ndarray) -> np.ndarray:
+def forecast_features(obs_batch: dict, scenes: Sequence[Scene | ScoringCache], plans: np.ndarray) -> np.ndarray:
     """plans [B, C, 8, 3] -> [B, C, 6]: FORECAST_FEATURES of each plan (v1 metrics) on its scene."""
     plans = np.asarray(plans, dtype=np.float64)
     if len(scenes) != len(plans):
-        raise ValueError(f"forecast features need one scene per observation: {len(scenes)} scenes for {len(plans)} plan sets")
+        raise ValueError(
+            f"forecast features need one scene per observation: {len(scenes)} scenes for {len(plans)} plan sets"
+        )
     out = np.zeros((*plans.shape[:2], len(FORECAST_FEATURES)))
     caches = [scoring_cache(scene) for scene in scenes]
     states, bounds = rollout_many(caches, list(plans))  # one rollout and one comfort pass for every plan

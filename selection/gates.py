@@ -14,7 +14,12 @@ TAUS = (0.5, 0.6, 0.7, 0.8, 0.9)
 def indicators(shared: np.ndarray, unique: np.ndarray) -> dict[str, np.ndarray]:
     """r_u, r_s, u and d of one branch from its energies E_s = |x_s|^2 and E_u = |x_u|^2 [N]."""
     total = shared + unique
-    return {"r_u": unique / (total + EPS), "r_s": shared / (total + EPS), "u": unique / (shared + EPS), "d": shared / (total + EPS)}
+    return {
+        "r_u": unique / (total + EPS),
+        "r_s": shared / (total + EPS),
+        "u": unique / (shared + EPS),
+        "d": shared / (total + EPS),
+    }
 
 
 def more_unique_wins(slow: dict, fast: dict) -> np.ndarray:
@@ -57,7 +62,10 @@ def learned_gate(kind: str, seed: int = 0):
     if kind == "gradient_boosting":
         return GradientBoostingClassifier(random_state=seed)
     if kind == "mlp":
-        return make_pipeline(StandardScaler(), MLPClassifier(hidden_layer_sizes=(128, 64), random_state=seed, max_iter=500, early_stopping=True))
+        return make_pipeline(
+            StandardScaler(),
+            MLPClassifier(hidden_layer_sizes=(128, 64), random_state=seed, max_iter=500, early_stopping=True),
+        )
     raise ValueError(f"unknown gate {kind!r}; known: random_forest, gradient_boosting, mlp")
 
 
@@ -79,10 +87,15 @@ class AttentionGate:
                 super().__init__()
                 s.tokens = nn.Linear(token_dim, self.width)
                 s.query = nn.Linear(feature_dim, self.width)
-                s.encoder = nn.TransformerEncoder(nn.TransformerEncoderLayer(self.width, self.heads, 2 * self.width, 0.0, batch_first=True),
-                                                  1, enable_nested_tensor=False)
+                s.encoder = nn.TransformerEncoder(
+                    nn.TransformerEncoderLayer(self.width, self.heads, 2 * self.width, 0.0, batch_first=True),
+                    1,
+                    enable_nested_tensor=False,
+                )
                 s.cross = nn.MultiheadAttention(self.width, self.heads, batch_first=True)
-                s.head = nn.Sequential(nn.LayerNorm(self.width), nn.Linear(self.width, self.width), nn.GELU(), nn.Linear(self.width, 1))
+                s.head = nn.Sequential(
+                    nn.LayerNorm(self.width), nn.Linear(self.width, self.width), nn.GELU(), nn.Linear(self.width, 1)
+                )
 
             def forward(s, tokens, feature):
                 keys = s.encoder(s.tokens(tokens))

@@ -3,12 +3,12 @@ the learned trajectory scorer pick. A `Policy`, composable over any base policie
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.envs.scene import Scene
 from navplan.envs.fingerprint import object_fingerprint
+from navplan.envs.scene import Scene
 from navplan.policies.base import ObsBatch, Policy, shared_observation_config
 from navplan.selection.candidates import ALPHAS, interpolate
 from navplan.selection.scorer import TrajectoryScorer
@@ -27,22 +27,32 @@ def hybrid_candidates(plans: list[np.ndarray], alphas=ALPHAS) -> np.ndarray:
 
 
 class HybridDrive(Policy):
+    """Run every branch, add the interpolations between the first two, and drive the candidate the
+    learned scorer's meta-score ranks best (`last_choice` keeps each scene's index). A `Policy` over
+    any base policies; it needs the scenes when the scorer or a branch does."""
+
     def __init__(self, branches: Sequence[Policy], scorer: TrajectoryScorer, alphas=ALPHAS, name: str = "hybriddrive"):
         if len(branches) < 1:
             raise ValueError("HybridDrive needs at least one branch")
         self.branches, self.scorer, self.alphas, self.name = list(branches), scorer, tuple(alphas), name
         self.requires_scene = scorer.requires_scene or any(b.requires_scene for b in self.branches)
         self.observation_config = shared_observation_config([*self.branches, scorer])
-        self.last_choice: Optional[np.ndarray] = None
+        self.last_choice: np.ndarray | None = None
 
     def fingerprint(self) -> dict:
-        return {"class": "HybridDrive", "branches": [b.fingerprint() for b in self.branches], "scorer": object_fingerprint(self.scorer),
-                "alphas": list(self.alphas)}
+        return {
+            "class": "HybridDrive",
+            "branches": [b.fingerprint() for b in self.branches],
+            "scorer": object_fingerprint(self.scorer),
+            "alphas": list(self.alphas),
+        }
 
-    def select(self, obs_batch: ObsBatch, candidates: np.ndarray, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+    def select(self, obs_batch: ObsBatch, candidates: np.ndarray, scenes: Sequence[Scene] | None = None) -> np.ndarray:
         meta = self.scorer.score(obs_batch, candidates, scenes if self.scorer.requires_scene else None)["meta"]
         self.last_choice = np.argmax(meta, axis=1)
         return candidates[np.arange(len(candidates)), self.last_choice]
 
-    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
-        return self.select(obs_batch, hybrid_candidates(branch_plans(self.branches, obs_batch, scenes), self.alphas), scenes)
+    def plan(self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None) -> np.ndarray:
+        return self.select(
+            obs_batch, hybrid_candidates(branch_plans(self.branches, obs_batch, scenes), self.alphas), scenes
+        )

@@ -58,12 +58,19 @@ def _agent_clearance(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[
         gap = torch.maximum((dx - shift).abs() - (EGO_HALF_LENGTH + ext_x), gap_y)
         return torch.where(valid & where, gap, far).amin(-1)
 
-    step = torch.diff(plans[..., :2], dim=2, prepend=torch.zeros_like(plans[..., :1, :2])).norm(dim=-1, keepdim=True)  # [B, C, T, 1]
+    step = torch.diff(plans[..., :2], dim=2, prepend=torch.zeros_like(plans[..., :1, :2])).norm(
+        dim=-1, keepdim=True
+    )  # [B, C, T, 1]
     speed = step / PLAN_INTERVAL_S
     ahead, behind = dx > 0, dx <= 0
     overlap = torch.maximum(dx.abs() - (EGO_HALF_LENGTH + ext_x), gap_y) < 0
-    return {"ahead": clearance(0.0, ahead), "behind": clearance(0.0, behind), "ttc_05": clearance(0.5 * speed, ahead),
-            "ttc_10": clearance(1.0 * speed, ahead), "overlaps": (overlap & valid).sum(-1).to(plans.dtype)}
+    return {
+        "ahead": clearance(0.0, ahead),
+        "behind": clearance(0.0, behind),
+        "ttc_05": clearance(0.5 * speed, ahead),
+        "ttc_10": clearance(1.0 * speed, ahead),
+        "overlaps": (overlap & valid).sum(-1).to(plans.dtype),
+    }
 
 
 def _map_terms(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -84,8 +91,11 @@ def _map_terms(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[str, t
     nearest = lane_distance.argmin(-1, keepdim=True)
     agreement = torch.cos(ph - torch.gather(heading.expand_as(distance), -1, nearest).squeeze(-1))
     has_lane = any_lane.any(-1)
-    return {"lane": lane_distance.amin(-1), "route": torch.where(route, distance, big).amin(-1),
-            "agreement": torch.where(has_lane, agreement, torch.ones_like(agreement))}
+    return {
+        "lane": lane_distance.amin(-1),
+        "route": torch.where(route, distance, big).amin(-1),
+        "agreement": torch.where(has_lane, agreement, torch.ones_like(agreement)),
+    }
 
 
 def _plan_terms(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> torch.Tensor:
@@ -106,8 +116,15 @@ def _plan_terms(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> torch.Tens
     index = (end[:, :, None, :] - route[:, None]).norm(dim=-1).argmin(-1).to(plans.dtype)  # [B, C]
     speed_now = obs["ego_status"][..., 4:6].norm(dim=-1)[:, None].expand_as(index)
     path = torch.diff(xy, dim=2).norm(dim=-1).sum(-1)
-    terms = [index * spacing[:, None] / 40.0, path / 40.0, acc.amax(-1) / 5, acc.amin(-1) / 5, lateral.abs().amax(-1) / 5,
-             jerk.abs().amax(-1) / 10, speed_now / 10]
+    terms = [
+        index * spacing[:, None] / 40.0,
+        path / 40.0,
+        acc.amax(-1) / 5,
+        acc.amin(-1) / 5,
+        lateral.abs().amax(-1) / 5,
+        jerk.abs().amax(-1) / 10,
+        speed_now / 10,
+    ]
     return torch.stack(terms, dim=-1).clamp(-10.0, 10.0)
 
 
@@ -116,8 +133,19 @@ def interaction_features(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> t
     plans = plans.to(torch.float32)
     agents = _agent_clearance(obs, plans)
     lanes = _map_terms(obs, plans)
-    per_pose = torch.stack([_scaled(agents["ahead"]), _scaled(agents["behind"]), _scaled(agents["ttc_05"]), _scaled(agents["ttc_10"]),
-                            agents["overlaps"].clamp(max=3.0), _scaled(lanes["lane"]), _scaled(lanes["route"]), lanes["agreement"]], dim=-1)
+    per_pose = torch.stack(
+        [
+            _scaled(agents["ahead"]),
+            _scaled(agents["behind"]),
+            _scaled(agents["ttc_05"]),
+            _scaled(agents["ttc_10"]),
+            agents["overlaps"].clamp(max=3.0),
+            _scaled(lanes["lane"]),
+            _scaled(lanes["route"]),
+            lanes["agreement"],
+        ],
+        dim=-1,
+    )
     return torch.cat([per_pose.flatten(2), _plan_terms(obs, plans)], dim=-1)
 
 

@@ -3,7 +3,7 @@ selector over the same candidates). Needs the true scenes."""
 
 from __future__ import annotations
 
-from typing import Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -13,9 +13,11 @@ from navplan.envs.scoring.scorer import score_many
 from navplan.policies.base import ObsBatch, Policy
 
 
-def oracle_select(scenes: Sequence[Scene | ScoringCache], candidates: np.ndarray, version: str = "v1") -> tuple[np.ndarray, np.ndarray]:
+def oracle_select(
+    scenes: Sequence[Scene | ScoringCache], candidates: np.ndarray, version: str = "v1"
+) -> tuple[np.ndarray, np.ndarray]:
     """(best plans [B, 8, 3], their true scores [B]) among candidates [B, C, 8, 3]."""
-    results = score_many(list(zip(scenes, candidates)), version)
+    results = score_many(list(zip(scenes, candidates, strict=False)), version)
     rewards = np.stack([r.reward for r in results])  # [B, C]
     best = np.argmax(rewards, axis=1)
     return candidates[np.arange(len(candidates)), best], rewards[np.arange(len(candidates)), best]
@@ -26,9 +28,11 @@ class BestOfN(Policy):
 
     requires_scene = True
 
-    def __init__(self, candidates: Callable[[ObsBatch, Sequence[Scene]], np.ndarray], version: str = "v1", name: str = "oracle"):
+    def __init__(
+        self, candidates: Callable[[ObsBatch, Sequence[Scene]], np.ndarray], version: str = "v1", name: str = "oracle"
+    ):
         self.candidates, self.version, self.name = candidates, version, name
 
-    def plan(self, obs_batch: ObsBatch, scenes: Optional[Sequence[Scene]] = None) -> np.ndarray:
+    def plan(self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None) -> np.ndarray:
         scenes = self._scenes(obs_batch, scenes)
         return oracle_select(scenes, np.asarray(self.candidates(obs_batch, scenes), dtype=np.float64), self.version)[0]

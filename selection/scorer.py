@@ -4,19 +4,20 @@ and composes them into a meta-score with PDMS's structure (`spec` section RQ3 of
 A scene encoder (any `policies` backbone) gives tokens; an MLP embeds the plan's waypoints, plus
 an MLP of the plan-scene interaction features (clearances to the extrapolated agents, distances
 to lanes, kinematics: `selection.interaction`) and of the PDM metrics of the plan against a
-constant-velocity forecast of the observed agents (`selection.forecast`), into a query; attention from the query to the scene tokens gives a plan-conditioned feature; one head
+constant-velocity forecast of the observed agents (`selection.forecast`), into a query; attention from the
+query to the scene tokens gives a plan-conditioned feature; one head
 per sub-score: BCE for the binary / ternary ones (NC, DAC, DDC, TTC, C; soft targets in
-{0, 0.5, 1}), regression for EP. Meta-score = NC x DAC x (5 EP + 5 TTC + 2 C) / 12 on the
-predicted probabilities.
+{0, 0.5, 1}), regression for EP. Meta-score: PDMS's own aggregation (`envs.scoring.metric_table.aggregate`,
+NC x DAC x (5 EP + 5 TTC + 2 C) / 12) of the predicted probabilities.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -24,13 +25,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from navplan.envs.atomic import atomic_path, write_json
+from navplan.envs.scoring.metric_table import aggregate, metric_names
 from navplan.policies.backbones import make_backbone
 from navplan.policies.diffusion import normalize_trajectory
 from navplan.selection.forecast import FORECAST_FEATURES, forecast_features
 from navplan.selection.interaction import FEATURES, interaction_features
 
-BINARY = ("NC", "DAC", "DDC", "TTC", "C")
 REGRESSION = ("EP",)
+BINARY = tuple(name for name in metric_names("v1") if name not in REGRESSION)
 HEADS = BINARY + REGRESSION
 
 
@@ -51,7 +53,7 @@ class ScorerConfig:
 
 def meta_score(parts: dict[str, torch.Tensor]) -> torch.Tensor:
     """PDMS's structure on predicted sub-scores: multipliers times the weighted mean."""
-    return parts["NC"] * parts["DAC"] * (5 * parts["EP"] + 5 * parts["TTC"] + 2 * parts["C"]) / 12
+    return aggregate(parts, "v1")
 
 
 class TrajectoryScorer(nn.Module):
@@ -74,7 +76,9 @@ class TrajectoryScorer(nn.Module):
     def requires_scene(self) -> bool:
         return self.config.forecast
 
-    def forward(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, forecast: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
+    def forward(
+        self, obs: dict[str, torch.Tensor], plans: torch.Tensor, forecast: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """obs [B, ...], plans [B, C, 8, 3] (metres), forecast [B, C, 6] (`forecast_features`, when
         the config uses them) -> logits / values [B, C] per sub-score."""
         tokens = self.project(self.encoder(obs))  # [B, L, w]
@@ -89,29 +93,43 @@ class TrajectoryScorer(nn.Module):
         feature = self.trunk(torch.cat([query, attended], dim=-1))
         return {name: head(feature).squeeze(-1) for name, head in self.heads.items()}
 
-    def predict(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, forecast: Optional[torch.Tensor] = None) -> dict[str, torch.Tensor]:
+    def predict(
+        self, obs: dict[str, torch.Tensor], plans: torch.Tensor, forecast: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """Predicted sub-scores in [0, 1] and the meta-score, [B, C] each."""
         raw = self(obs, plans, forecast)
         parts = {name: torch.sigmoid(raw[name]) for name in HEADS}
         parts["meta"] = meta_score(parts)
         return parts
 
-    def loss(self, obs: dict[str, torch.Tensor], plans: torch.Tensor, targets: dict[str, torch.Tensor],
-             forecast: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def loss(
+        self,
+        obs: dict[str, torch.Tensor],
+        plans: torch.Tensor,
+        targets: dict[str, torch.Tensor],
+        forecast: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         raw = self(obs, plans, forecast)
         bce = sum(F.binary_cross_entropy_with_logits(raw[n], targets[n]) for n in BINARY)
         mse = sum(F.mse_loss(torch.sigmoid(raw[n]), targets[n]) for n in REGRESSION)
         return bce + 5.0 * mse
 
     @torch.no_grad()
-    def score(self, obs_batch: dict[str, np.ndarray], plans: np.ndarray, scenes: Optional[Sequence] = None,
-              forecast: Optional[np.ndarray] = None) -> dict[str, np.ndarray]:
+    def score(
+        self,
+        obs_batch: dict[str, np.ndarray],
+        plans: np.ndarray,
+        scenes: Sequence | None = None,
+        forecast: np.ndarray | None = None,
+    ) -> dict[str, np.ndarray]:
         """numpy in, numpy out: plans [B, C, 8, 3] -> sub-scores and `meta` [B, C]. A scorer with
         forecast features needs each observation's scene (or `ScoringCache`), or the features."""
         self.eval()
         if self.config.forecast and forecast is None:
             if scenes is None:
-                raise ValueError("this scorer reads forecast features (ScorerConfig.forecast): pass the scenes of the observations")
+                raise ValueError(
+                    "this scorer reads forecast features (ScorerConfig.forecast): pass the scenes of the observations"
+                )
             forecast = forecast_features(obs_batch, scenes, plans)
         obs = {k: torch.as_tensor(np.asarray(v), dtype=torch.float32) for k, v in obs_batch.items()}
         extra = None if forecast is None or not self.config.forecast else torch.as_tensor(forecast, dtype=torch.float32)
@@ -129,7 +147,7 @@ class TrajectoryScorer(nn.Module):
         return folder
 
     @classmethod
-    def load(cls, folder: str | Path) -> "TrajectoryScorer":
+    def load(cls, folder: str | Path) -> TrajectoryScorer:
         from safetensors.torch import load_file
 
         folder = Path(folder)

@@ -5,9 +5,9 @@ in one batched call per scene, with their forecast features (`selection.forecast
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from navplan.envs.atomic import write_json
 from navplan.envs.scene_cache import SceneCache
+from navplan.envs.scoring.metric_table import aggregate
 from navplan.envs.scoring.scorer import score_many
 from navplan.policies.base import Policy, stack_observations
 from navplan.policies.checkpoint import save_checkpoint
@@ -41,14 +42,22 @@ def perturbed_pair(first: np.ndarray, last: np.ndarray, count: int, rng: np.rand
     return np.concatenate([perturb(first, count // 2, rng), perturb(last, count - count // 2, rng)], axis=1)
 
 
-def candidate_set(branches: Sequence[Policy], obs: dict, scenes, rng: np.random.Generator, perturbations: int) -> np.ndarray:
+def candidate_set(
+    branches: Sequence[Policy], obs: dict, scenes, rng: np.random.Generator, perturbations: int
+) -> np.ndarray:
     """HybridDrive's candidates of the branches plus perturbations: the scorer's training plans."""
     plans = branch_plans(branches, obs, scenes)
     return np.concatenate([hybrid_candidates(plans), perturbed_pair(plans[0], plans[-1], perturbations, rng)], axis=1)
 
 
-def build_dataset(branches: Sequence[Policy], cache: SceneCache, perturbations: int = 6, seed: int = 0, batch: int = 64,
-                  progress: bool = True) -> dict:
+def build_dataset(
+    branches: Sequence[Policy],
+    cache: SceneCache,
+    perturbations: int = 6,
+    seed: int = 0,
+    batch: int = 64,
+    progress: bool = True,
+) -> dict:
     """obs (numpy, [S, ...]), plans [S, C, 8, 3], labels {sub-score: [S, C]} from the true scorer,
     forecast [S, C, 6] (the scorer's forecast features)."""
     rng = np.random.default_rng(seed)
@@ -58,14 +67,18 @@ def build_dataset(branches: Sequence[Policy], cache: SceneCache, perturbations: 
         obs = stack_observations([e.observation for e in entries])
         scenes = [e.cache.scene for e in entries]
         candidates = candidate_set(branches, obs, scenes, rng, perturbations)
-        results = score_many([(e.cache, c) for e, c in zip(entries, candidates)], "v1")
+        results = score_many([(e.cache, c) for e, c in zip(entries, candidates, strict=False)], "v1")
         obs_rows.append(obs)
         plan_rows.append(candidates)
         forecast_rows.append(forecast_features(obs, [e.cache for e in entries], candidates))
         for name in HEADS:
             labels[name].append(np.stack([getattr(r, name) for r in results]))
-    return {"obs": {k: np.concatenate([o[k] for o in obs_rows]) for k in obs_rows[0]}, "plans": np.concatenate(plan_rows),
-            "forecast": np.concatenate(forecast_rows), "labels": {k: np.concatenate(v) for k, v in labels.items()}}
+    return {
+        "obs": {k: np.concatenate([o[k] for o in obs_rows]) for k in obs_rows[0]},
+        "plans": np.concatenate(plan_rows),
+        "forecast": np.concatenate(forecast_rows),
+        "labels": {k: np.concatenate(v) for k, v in labels.items()},
+    }
 
 
 @dataclass(frozen=True)
@@ -79,7 +92,11 @@ class ScorerTrainConfig:
     progress: bool = True
 
 
-def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), scorer_config: ScorerConfig = ScorerConfig()) -> TrajectoryScorer:
+def train_scorer(
+    data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), scorer_config: ScorerConfig = ScorerConfig()
+) -> TrajectoryScorer:
+    """Fit the scorer's heads to the true sub-scores of `data` (`build_dataset`), saving a checkpoint
+    each epoch and the scorer to `config.out`; data order and weights follow `config.seed`."""
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     scorer = TrajectoryScorer(scorer_config)
@@ -88,7 +105,9 @@ def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), sc
     plans = torch.as_tensor(data["plans"], dtype=torch.float32)
     labels = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data["labels"].items()}
     if scorer_config.forecast and "forecast" not in data:
-        raise ValueError("the scorer reads forecast features (ScorerConfig.forecast) but the data has no 'forecast' [S, C, 6]")
+        raise ValueError(
+            "the scorer reads forecast features (ScorerConfig.forecast) but the data has no 'forecast' [S, C, 6]"
+        )
     forecast = torch.as_tensor(data["forecast"], dtype=torch.float32) if scorer_config.forecast else None
     n = len(plans)
     steps = 0
@@ -96,9 +115,13 @@ def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), sc
         order = torch.as_tensor(np.random.default_rng([config.seed, epoch]).permutation(n))
         scorer.train()
         for i in range(0, n, config.batch_size):
-            idx = order[i:i + config.batch_size]
-            loss = scorer.loss({k: v[idx] for k, v in obs.items()}, plans[idx], {k: v[idx] for k, v in labels.items()},
-                               None if forecast is None else forecast[idx])
+            idx = order[i : i + config.batch_size]
+            loss = scorer.loss(
+                {k: v[idx] for k, v in obs.items()},
+                plans[idx],
+                {k: v[idx] for k, v in labels.items()},
+                None if forecast is None else forecast[idx],
+            )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(scorer.parameters(), 1.0)
@@ -106,7 +129,9 @@ def train_scorer(data: dict, config: ScorerTrainConfig = ScorerTrainConfig(), sc
             steps += 1
         save_checkpoint(Path(config.out) / "checkpoint.pt", {"model": scorer.state_dict(), "epoch": epoch + 1})
     scorer.save(config.out)
-    write_json(Path(config.out) / "train.json", {"config": dataclasses.asdict(config), "steps": steps, "samples": int(n)})
+    write_json(
+        Path(config.out) / "train.json", {"config": dataclasses.asdict(config), "steps": steps, "samples": int(n)}
+    )
     return scorer
 
 
@@ -125,6 +150,6 @@ def scorer_quality(scorer: TrajectoryScorer, data: dict) -> dict:
         elif len(np.unique(truth >= 0.75)) == 2:
             out[f"{name}_auc"] = float(roc_auc_score(truth >= 0.75, guess))
     labels = data["labels"]
-    pdms = labels["NC"] * labels["DAC"] * (5 * labels["EP"] + 5 * labels["TTC"] + 2 * labels["C"]) / 12
+    pdms = aggregate(labels, "v1")
     out["meta_spearman"] = float(spearmanr(pdms.ravel(), predicted["meta"].ravel()).statistic)
     return out

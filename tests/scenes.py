@@ -27,7 +27,16 @@ def straight_road(agents=(), speed=10.0, intersection=None, human=None, lights=(
             prv = (f"A{k + 1}",) if block == "B" else ()
             lanes.append(Lane(lane_id, block, _rect(x0, x1, y0, y1), line, 13.4, prv, nxt, False))
             ids.append(lane_id)
-        blocks.append(Roadblock(block, _rect(x0, x1, -1.75, 5.25), tuple(ids), ("A",) if block == "B" else (), ("B",) if block == "A" else (), False))
+        blocks.append(
+            Roadblock(
+                block,
+                _rect(x0, x1, -1.75, 5.25),
+                tuple(ids),
+                ("A",) if block == "B" else (),
+                ("B",) if block == "A" else (),
+                False,
+            )
+        )
     line = np.column_stack([np.arange(160, -60.5, -1.0), np.full(221, 7.75)])
     lanes.append(Lane("O1", "O", _rect(-60, 160, 5.25, 10.25), line, 13.4, (), (), False))
     blocks.append(Roadblock("O", _rect(-60, 160, 5.25, 10.25), ("O1",), (), (), False))

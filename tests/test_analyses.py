@@ -1,4 +1,4 @@
-"""Known-answer tests of the representation and behaviour analyses."""
+"""Known-answer tests of the representation and behavior analyses."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from scipy.stats import ortho_group
 
 from navplan.evaluation.behavior import (
     advantage,
-    behaviour_statistics,
+    behavior_statistics,
     decisive_wins,
     win_table,
 )
@@ -31,8 +31,12 @@ def test_cca_recovers_planted_canonical_correlations():
     a = z
     b = rho * z + np.sqrt(1 - rho**2) * rng.normal(size=(n, 3))
     # well-conditioned mixing, so that every planted direction survives the 99 %-variance PCA
-    x = np.concatenate([a, rng.normal(size=(n, 2))], axis=1) @ (np.diag([1.0, 2.0, 0.5, 1.5, 1.0]) @ ortho_group.rvs(5, random_state=3))
-    y = np.concatenate([b, rng.normal(size=(n, 3))], axis=1) @ (np.diag([2.0, 1.0, 1.0, 0.7, 1.2, 1.0]) @ ortho_group.rvs(6, random_state=4))
+    x = np.concatenate([a, rng.normal(size=(n, 2))], axis=1) @ (
+        np.diag([1.0, 2.0, 0.5, 1.5, 1.0]) @ ortho_group.rvs(5, random_state=3)
+    )
+    y = np.concatenate([b, rng.normal(size=(n, 3))], axis=1) @ (
+        np.diag([2.0, 1.0, 1.0, 0.7, 1.2, 1.0]) @ ortho_group.rvs(6, random_state=4)
+    )
     result = pca_whitened_cca(x, y)
     # a sampling tolerance, not a float one: the standard error of a correlation estimate at n = 20,000 is < 0.007
     np.testing.assert_allclose(result.correlations[:3], rho, atol=0.02)
@@ -45,14 +49,19 @@ def test_win_counting_on_a_hand_made_table():
     np.testing.assert_allclose(advantage(a, b), [0.775, 0.05, -0.75, 0.0], atol=1e-12)
     assert decisive_wins(a, b, 0.5) == {"a": 1, "b": 1}  # scene 3 flips between seeds: no decisive win
     assert decisive_wins(a, b, 0.9) == {"a": 0, "b": 0}
-    table = win_table(a, b, [("simple_lane_keep",), ("simple_lane_keep",), ("cyclist",), ("cyclist", "simple_lane_keep")], {"simple_lane_keep"})
+    table = win_table(
+        a,
+        b,
+        [("simple_lane_keep",), ("simple_lane_keep",), ("cyclist",), ("cyclist", "simple_lane_keep")],
+        {"simple_lane_keep"},
+    )
     assert table[0.5]["simple"] == {"a": 1, "b": 0} and table[0.5]["complex"] == {"a": 0, "b": 1}
 
 
-def test_behaviour_statistics_of_known_plans():
+def test_behavior_statistics_of_known_plans():
     plans = np.zeros((1, 8, 3))
     plans[0, :, 0] = np.cumsum([5.0] * 4 + [2.5] * 4)  # 10 m/s, then 5 m/s from t = 2.5 s
-    stats = behaviour_statistics(plans)
+    stats = behavior_statistics(plans)
     assert stats["path_length"] == pytest.approx(30.0) and stats["mean_speed"] == pytest.approx(7.5)
     assert stats["min_long_accel"] == pytest.approx(-10.0) and stats["hard_brake_segments"] == 1
     assert stats["cumulative_deceleration"] == pytest.approx(5.0)
@@ -86,7 +95,9 @@ def test_sae_separates_planted_shared_and_unique_factors():
         assert metrics[f"r2_cross_{side}"] >= 0.9 * metrics[f"r2_shared_{side}"]
         assert metrics[f"r2_full_{side}"] > 0.9
     with torch.no_grad():
-        _, zux, _, zuy = model.latents(torch.as_tensor(sx(x), dtype=torch.float32), torch.as_tensor(sy(y), dtype=torch.float32))
+        _, zux, _, zuy = model.latents(
+            torch.as_tensor(sx(x), dtype=torch.float32), torch.as_tensor(sy(y), dtype=torch.float32)
+        )
     assert linear_cka(zux.numpy(), ux) >= 0.9 and linear_cka(zuy.numpy(), uy) >= 0.9
     control = shuffled_control(x, y, config)
     assert control["cka_shared"] <= 0.5 * metrics["cka_shared"]
@@ -102,7 +113,9 @@ def test_plots_write_png_files(tmp_path):
     rng = np.random.default_rng(0)
     caches = [ScoringCache(generate_scene("synthetic-mini", i)) for i in range(2)]
     paths = [
-        plots.case_gallery([{"cache": c, "plans": {"fast": constant_velocity_plan(c.scene)}} for c in caches], tmp_path / "gallery.png"),
+        plots.case_gallery(
+            [{"cache": c, "plans": {"fast": constant_velocity_plan(c.scene)}} for c in caches], tmp_path / "gallery.png"
+        ),
         plots.dualdrive_tradeoff([0.5, 0.8, 1.0], [0.8, 0.79, 0.78], [90, 40, 10], tmp_path / "tradeoff.png"),
         plots.cka_bars({"backbone": 0.2, "decision": 0.5}, tmp_path / "cka.png"),
         plots.cca_spectra({"backbone": np.linspace(0.9, 0.1, 10)}, tmp_path / "cca.png"),
@@ -121,10 +134,20 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
 
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
-    run_analysis(str(tmp_path / "fast"), str(tmp_path / "slow"), "synthetic-mini", str(tmp_path / "analysis"), limit=24,
-                 sae=SAEConfig(epochs=5, hidden=32), threads=1, sae_sweep=True)
+    run_analysis(
+        str(tmp_path / "fast"),
+        str(tmp_path / "slow"),
+        "synthetic-mini",
+        str(tmp_path / "analysis"),
+        limit=24,
+        sae=SAEConfig(epochs=5, hidden=32),
+        threads=1,
+        sae_sweep=True,
+    )
     sweep = json.loads((tmp_path / "analysis" / "sae_sweep.json").read_text())
-    assert {(r["use_raw_mse"], r["cross_weight"]) for r in sweep} == {(raw, w) for raw in (False, True) for w in (0.0, 0.1, 0.2, 0.5, 1.0)}
+    assert {(r["use_raw_mse"], r["cross_weight"]) for r in sweep} == {
+        (raw, w) for raw in (False, True) for w in (0.0, 0.1, 0.2, 0.5, 1.0)
+    }
     result = json.loads((tmp_path / "analysis" / "analysis.json").read_text())
     assert 0 <= result["backbone"]["cka"] <= 1 and 0 <= result["decision"]["cka"] <= 1
     assert {"r2_full_x", "r2_cross_y", "shuffled_cka_shared"} <= set(result["sae_decision"])
@@ -135,7 +158,7 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
 def test_intervention_conditioning_keeps_only_the_chosen_latent_groups():
     import numpy as np
 
-    from navplan.evaluation.intervention import VARIANTS, conditioning
+    from experiments.rq2_intervention import VARIANTS, conditioning
 
     table = {"shared": np.ones((5, 3)), "fast_unique": 2 * np.ones((5, 4)), "slow_unique": 3 * np.ones((5, 4))}
     shapes = {conditioning(table, *flags).shape for flags in VARIANTS.values()}
@@ -146,8 +169,8 @@ def test_intervention_conditioning_keeps_only_the_chosen_latent_groups():
     assert np.all(slow[:, 3:7] == 0) and np.all(slow[:, 7:] == 3)
 
 
-def test_behaviour_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
-    from navplan.evaluation.behavior_study import run_behaviour
+def test_behavior_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
+    from experiments.rq2_behavior import run_behavior
     from navplan.rl.imitation import make_planner
 
     tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
@@ -159,18 +182,20 @@ def test_behaviour_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
             torch.manual_seed(seed)
             make_planner(name, "cpu", tiny, False).save(tmp_path / f"{name}{seed}")
         pairs.append((str(tmp_path / f"fast{seed}"), str(tmp_path / f"slow{seed}")))
-    result = run_behaviour(pairs, "synthetic-mini", str(tmp_path / "behaviour.json"), limit=12)
+    result = run_behavior(pairs, "synthetic-mini", str(tmp_path / "behavior.json"), limit=12)
     assert result["seeds"] == 2 and result["scenes"] == 12
-    for tau, wins in result["decisive_wins"].items():
+    for wins in result["decisive_wins"].values():
         assert wins["simple"]["slow"] + wins["complex"]["slow"] == wins["slow"]
         assert wins["slow"] + wins["fast"] <= 12
-    assert result["decisive_wins"]["0.2"]["slow"] >= result["decisive_wins"]["0.9"]["slow"]  # a larger margin never counts more
-    stats = result["behaviour"]["fast"]["all"]
+    assert (
+        result["decisive_wins"]["0.2"]["slow"] >= result["decisive_wins"]["0.9"]["slow"]
+    )  # a larger margin never counts more
+    stats = result["behavior"]["fast"]["all"]
     assert stats["path_length"] >= 0 and stats["hard_brake_segments"] >= 0 and "min_obstacle_distance" in stats
 
 
 def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
-    from navplan.evaluation.speed_scale import scaled_plans
+    from experiments.speed_scale import scaled_plans
 
     plans = np.random.default_rng(0).normal(size=(4, 8, 3))
     half = scaled_plans(plans, 0.5)
@@ -190,8 +215,8 @@ def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
 def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json_and_plot(tmp_path, capsys):
     import json
 
+    from experiments.speed_scale import main
     from navplan.envs.scene_cache import scene_cache
-    from navplan.evaluation.cli import main
     from navplan.policies.branches import OBSERVATION
     from navplan.policies.planner import DiffusionPlanner
     from navplan.rl.data import evaluate_planner
@@ -199,11 +224,32 @@ def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json
 
     make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "fast")
     out = tmp_path / "sweep.json"
-    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "synthetic-val", "--scales", "0.5,1.0,1.2",
-                 "--limit", "6", "--choose-on", "synthetic-mini", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                str(tmp_path / "fast"),
+                "--scenes",
+                "synthetic-mini",
+                "synthetic-val",
+                "--scales",
+                "0.5,1.0,1.2",
+                "--limit",
+                "6",
+                "--choose-on",
+                "synthetic-mini",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     result = json.loads(out.read_text())
     mini, val = result["sweeps"]
-    assert [row["scale"] for row in mini["rows"]] == [0.5, 1.0, 1.2] and mini["n"] == 6 and val["scenes"] == "synthetic-val"
+    assert (
+        [row["scale"] for row in mini["rows"]] == [0.5, 1.0, 1.2]
+        and mini["n"] == 6
+        and val["scenes"] == "synthetic-val"
+    )
     own = evaluate_planner(DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6))
     assert mini["rows"][1]["PDMS"] == pytest.approx(own["PDMS"]) and mini["rows"][1]["NC"] == pytest.approx(own["NC"])
     best = max(mini["rows"], key=lambda row: row["PDMS"])
@@ -216,27 +262,85 @@ def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "HC" not in mini["rows"][1]
     # --v2: what the slowdown costs in history comfort, the planner's own v2 score at scale 1
-    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--scales", "1.0", "--limit", "6", "--v2",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                str(tmp_path / "fast"),
+                "--scenes",
+                "synthetic-mini",
+                "--scales",
+                "1.0",
+                "--limit",
+                "6",
+                "--v2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     (row,) = json.loads(out.read_text())["sweeps"][0]["rows"]
-    own_v2 = evaluate_planner(DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6), "v2")
+    own_v2 = evaluate_planner(
+        DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6), "v2"
+    )
     assert row["HC"] == pytest.approx(own_v2["HC"]) and row["EPDMS"] == pytest.approx(own_v2["EPDMS"])
     assert row["PDMS"] == pytest.approx(own["PDMS"])  # the v1 columns stay v1
-    assert main(["speed-scale", str(tmp_path / "fast"), "--scales", "0.9,fast"]) == 2  # a usage error, named
+    assert main([str(tmp_path / "fast"), "--scales", "0.9,fast"]) == 2  # a usage error, named
     assert "--scales must be comma-separated numbers" in capsys.readouterr().err
-    assert main(["speed-scale", str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--choose-on", "synthetic-val", "--out", str(out)]) == 1
+    assert (
+        main([str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--choose-on", "synthetic-val", "--out", str(out)])
+        == 1
+    )
     assert "choose-on" in capsys.readouterr().err
 
 
 def test_the_intervention_study_runs_on_its_own_and_writes_its_table(tmp_path):
-    from navplan.evaluation.intervention import VARIANTS, run_intervention
+    from experiments.rq2_intervention import VARIANTS, run_intervention
     from navplan.evaluation.sae import SAEConfig
     from navplan.rl.imitation import make_planner
 
     tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
     for name in ("fast", "slow"):
         make_planner(name, "cpu", tiny, False).save(tmp_path / name)
-    result = run_intervention(str(tmp_path / "fast"), str(tmp_path / "slow"), str(tmp_path / "out"), train="synthetic-mini", val="synthetic-mini",
-                              test="synthetic-mini", limits=(24, 8, 12), il_steps=2, head_overrides=tiny, sae=SAEConfig(epochs=3, hidden=16), workers=1)
+    result = run_intervention(
+        str(tmp_path / "fast"),
+        str(tmp_path / "slow"),
+        str(tmp_path / "out"),
+        train="synthetic-mini",
+        val="synthetic-mini",
+        test="synthetic-mini",
+        limits=(24, 8, 12),
+        il_steps=2,
+        head_overrides=tiny,
+        sae=SAEConfig(epochs=3, hidden=16),
+        workers=1,
+    )
     assert {row["variant"] for row in result["rows"]} == set(VARIANTS) and result["test_scenes"] == 12
     assert all(0 <= row["PDMS"] <= 1 for row in result["rows"]) and (tmp_path / "out" / "intervention.json").exists()
+
+
+def test_the_rq1_study_aggregates_each_seeds_analysis(tmp_path):
+    import json
+
+    from experiments.rq1_representations import HEADLINES, run_representations
+    from navplan.evaluation.sae import SAEConfig
+    from navplan.rl.imitation import make_planner
+
+    for name in ("fast", "slow"):
+        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
+    pairs = [(str(tmp_path / "fast"), str(tmp_path / "slow")), (str(tmp_path / "slow"), str(tmp_path / "fast"))]
+    out = tmp_path / "rq1.json"
+    result = run_representations(
+        pairs, "synthetic-mini", str(out), limit=16, sae=SAEConfig(epochs=2, hidden=16), threads=1
+    )
+    assert result["seeds"] == 2 and set(result["rows"]) == set(HEADLINES)
+    for name, (section, key) in HEADLINES.items():
+        per_seed = [
+            json.loads((tmp_path / "rq1" / f"seed{i}" / "analysis.json").read_text())[section][key] for i in (0, 1)
+        ]
+        row = result["rows"][name]
+        assert row["per_seed"] == pytest.approx(per_seed) and row["mean"] == pytest.approx(np.mean(per_seed))
+        assert row["spread"] == pytest.approx(np.std(per_seed, ddof=1))
+    cka = result["rows"]["backbone_cka"]["per_seed"]
+    assert cka[0] == pytest.approx(cka[1], abs=1e-6)  # linear CKA is symmetric in the two branches
+    assert json.loads(out.read_text())["rows"] == json.loads(json.dumps(result["rows"]))

@@ -45,11 +45,13 @@ def test_window_equals_the_reference_scene(path, logs):
         np.testing.assert_array_equal(scene.agent_valid[i], reference.agent_valid[j])
         ok = reference.agent_valid[j]
         np.testing.assert_allclose(scene.agent_poses[i, ok, :2], reference.agent_poses[j, ok, :2], atol=2e-4)
-        np.testing.assert_allclose(np.cos(scene.agent_poses[i, ok, 2] - reference.agent_poses[j, ok, 2]), 1.0, atol=1e-9)
+        np.testing.assert_allclose(
+            np.cos(scene.agent_poses[i, ok, 2] - reference.agent_poses[j, ok, 2]), 1.0, atol=1e-9
+        )
         np.testing.assert_allclose(scene.agent_velocities[i, ok], reference.agent_velocities[j, ok], atol=2e-4)
         np.testing.assert_allclose(scene.agent_sizes[i], reference.agent_sizes[j], atol=1e-3)
     assert [lane.id for lane in scene.map.lanes] == [lane.id for lane in reference.map.lanes]
-    for a, b in zip(scene.map.lanes, reference.map.lanes):
+    for a, b in zip(scene.map.lanes, reference.map.lanes, strict=False):
         np.testing.assert_allclose(a.centerline, b.centerline, atol=1e-3)
         assert set(a.outgoing) == set(b.outgoing) and a.connector == b.connector
     assert len(scene.map.intersections) == len(reference.map.intersections)
@@ -66,7 +68,9 @@ def test_converted_window_scores_as_nasvims_official_code(path, logs):
     for i, candidate in enumerate(official["v1"]["candidates"]):
         for name in ("NC", "DAC", "DDC", "TTC", "C"):
             assert getattr(mine, name)[i] == candidate[name], (candidate["name"], name)
-        assert mine.PDMS[i] == pytest.approx(candidate["PDMS"], abs=5e-3)  # EP differs by the real vs rounded timestamps (README)
+        assert mine.PDMS[i] == pytest.approx(
+            candidate["PDMS"], abs=5e-3
+        )  # EP differs by the real vs rounded timestamps (README)
 
 
 def test_every_window_of_the_shared_logs_converts_and_the_human_drives_well():
@@ -94,8 +98,22 @@ def test_annotations_with_ego_rows_give_the_same_windows(tmp_path, logs):
     times = np.unique(table["timestamp_ns"].to_numpy())
     ego = {name: [] for name in table.column_names}
     for t in times:
-        row = {"timestamp_ns": int(t), "track_uuid": "ego", "category": "EGO_VEHICLE", "length_m": 4.877, "width_m": 2.0, "height_m": 1.473,
-               "qw": 1.0, "qx": 0.0, "qy": 0.0, "qz": 0.0, "tx_m": 0.0, "ty_m": 0.0, "tz_m": 0.0, "num_interior_pts": 0}
+        row = {
+            "timestamp_ns": int(t),
+            "track_uuid": "ego",
+            "category": "EGO_VEHICLE",
+            "length_m": 4.877,
+            "width_m": 2.0,
+            "height_m": 1.473,
+            "qw": 1.0,
+            "qx": 0.0,
+            "qy": 0.0,
+            "qz": 0.0,
+            "tx_m": 0.0,
+            "ty_m": 0.0,
+            "tz_m": 0.0,
+            "num_interior_pts": 0,
+        }
         for name in table.column_names:
             ego[name].append(row[name])
     with_ego = pa.concat_tables([table, pa.table(ego, schema=table.schema)])
@@ -144,7 +162,7 @@ def test_evaluate_command_prints_json_for_human_and_constant_velocity(capsys):
 
     results = {}
     for policy in ("human", "constant_velocity"):
-        assert main(["evaluate", "--source", "av2", "--path", str(AV2_ROOT), "--policy", policy, "--json"]) == 0
+        assert main(["evaluate", "--scenes", str(AV2_ROOT), "--policy", policy, "--json"]) == 0
         results[policy] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     for result in results.values():
         assert {"PDMS", "NC", "DAC", "DDC", "EP", "TTC", "C", "EPDMS", "TLC", "LK", "HC"} <= set(result)

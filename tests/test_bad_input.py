@@ -25,6 +25,7 @@ BASE = VECTORS / "p05_straight_lead.json"  # a lead vehicle, lanes, roadblocks, 
 
 def _set(path: str, value):
     """A mutation that sets `path` ("agents.0.states.1.t") in the scene's JSON."""
+
     def mutate(data):
         *parents, last = path.split(".")
         node = data
@@ -34,6 +35,7 @@ def _set(path: str, value):
             node[int(last)] = value
         else:
             node[last] = value
+
     return mutate
 
 
@@ -44,6 +46,7 @@ def _delete(path: str):
         for key in parents:
             node = node[int(key)] if isinstance(node, list) else node[key]
         del node[int(last) if isinstance(node, list) else last]
+
     return mutate
 
 
@@ -59,34 +62,94 @@ SCENE_FILES = [  # (id, mutation, what the message names)
     ("agent state off the keyframe grid", _set("agents.0.states.1.t", 0.25), "must lie on the 0.5 s keyframe grid"),
     ("agent states out of order", _states_out_of_order, "agents[0].states[1].t': must increase"),
     ("agent state x NaN", _set("agents.0.states.0.x", float("nan")), "agents[0].states[0].x': must be a finite number"),
-    ("agent state heading a string", _set("agents.0.states.0.heading", "north"), "agents[0].states[0].heading': has the wrong type str"),
+    (
+        "agent state heading a string",
+        _set("agents.0.states.0.heading", "north"),
+        "agents[0].states[0].heading': has the wrong type str",
+    ),
     ("agent with no states", _set("agents.0.states", []), "agents[0].states': needs at least one state"),
     ("agent of an unknown type", _set("agents.0.type", "spaceship"), "agents[0].type': unknown category 'spaceship'"),
     ("agent of negative length", _set("agents.0.length", -4.0), "agents[0].length': must be positive"),
     ("agent width infinite", _set("agents.0.width", float("inf")), "agents[0].width': must be a finite number"),
     ("agents not a list", _set("agents", {"a": 1}), "key 'agents': has the wrong type dict"),
     ("agent states a number", _set("agents.0.states", 5), "agents[0].states': has the wrong type int"),
-    ("lane successors a number", _set("map.lanes.0.outgoing", 7), "map.lanes[0].outgoing': must be a list of ids, got 7"),
-    ("candidate of 5 poses", _set("candidates.0.poses", [[1.0, 0.0, 0.0]] * 5), "candidates[0].poses': must hold exactly 8 poses"),
-    ("previous plan of 9 poses", _set("candidates.0.previous_frame_poses", [[1.0, 0.0, 0.0]] * 9), "previous_frame_poses': must hold exactly 8"),
-    ("candidate pose NaN", _set("candidates.0.poses.3", [float("nan"), 0.0, 0.0]), "candidates[0].poses': holds NaN or inf"),
-    ("candidate pose a string", _set("candidates.0.poses.3", "ahead"), "candidates[0].poses': must be a list of [x, y, heading]"),
+    (
+        "lane successors a number",
+        _set("map.lanes.0.outgoing", 7),
+        "map.lanes[0].outgoing': must be a list of ids, got 7",
+    ),
+    (
+        "candidate of 5 poses",
+        _set("candidates.0.poses", [[1.0, 0.0, 0.0]] * 5),
+        "candidates[0].poses': must hold exactly 8 poses",
+    ),
+    (
+        "previous plan of 9 poses",
+        _set("candidates.0.previous_frame_poses", [[1.0, 0.0, 0.0]] * 9),
+        "previous_frame_poses': must hold exactly 8",
+    ),
+    (
+        "candidate pose NaN",
+        _set("candidates.0.poses.3", [float("nan"), 0.0, 0.0]),
+        "candidates[0].poses': holds NaN or inf",
+    ),
+    (
+        "candidate pose a string",
+        _set("candidates.0.poses.3", "ahead"),
+        "candidates[0].poses': must be a list of [x, y, heading]",
+    ),
     ("candidate without a name", _delete("candidates.0.name"), "candidates[0].name': is missing"),
-    ("human trajectory of 3 poses", _set("human_trajectory", [[1.0, 0.0, 0.0]] * 3), "human_trajectory': must hold at least 8 poses"),
-    ("roadblock polygon NaN", _set("map.roadblocks.0.polygon.1", [float("nan"), 0.0]), "map.roadblocks[0].polygon': holds NaN or inf"),
-    ("roadblock polygon of 2 points", _set("map.roadblocks.0.polygon", [[0.0, 0.0], [1.0, 1.0]]), "map.roadblocks[0].polygon': must be [N>=3, 2]"),
+    (
+        "human trajectory of 3 poses",
+        _set("human_trajectory", [[1.0, 0.0, 0.0]] * 3),
+        "human_trajectory': must hold at least 8 poses",
+    ),
+    (
+        "roadblock polygon NaN",
+        _set("map.roadblocks.0.polygon.1", [float("nan"), 0.0]),
+        "map.roadblocks[0].polygon': holds NaN or inf",
+    ),
+    (
+        "roadblock polygon of 2 points",
+        _set("map.roadblocks.0.polygon", [[0.0, 0.0], [1.0, 1.0]]),
+        "map.roadblocks[0].polygon': must be [N>=3, 2]",
+    ),
     ("lane polygon inf", _set("map.lanes.0.polygon.0", [float("inf"), 0.0]), "map.lanes[0].polygon': holds NaN or inf"),
-    ("lane centreline of one point", _set("map.lanes.0.centerline", [[0.0, 0.0]]), "map.lanes[0].centerline': must be [N>=2, 2]"),
-    ("lane speed limit inf", _set("map.lanes.0.speed_limit_mps", float("inf")), "map.lanes[0].speed_limit_mps': must be a finite number"),
-    ("lane speed limit negative", _set("map.lanes.0.speed_limit_mps", -5.0), "map.lanes[0].speed_limit_mps': must be a finite number >= 0"),
-    ("lane speed limit a string", _set("map.lanes.0.speed_limit_mps", "fast"), "map.lanes[0].speed_limit_mps': must be a finite number"),
+    (
+        "lane centreline of one point",
+        _set("map.lanes.0.centerline", [[0.0, 0.0]]),
+        "map.lanes[0].centerline': must be [N>=2, 2]",
+    ),
+    (
+        "lane speed limit inf",
+        _set("map.lanes.0.speed_limit_mps", float("inf")),
+        "map.lanes[0].speed_limit_mps': must be a finite number",
+    ),
+    (
+        "lane speed limit negative",
+        _set("map.lanes.0.speed_limit_mps", -5.0),
+        "map.lanes[0].speed_limit_mps': must be a finite number >= 0",
+    ),
+    (
+        "lane speed limit a string",
+        _set("map.lanes.0.speed_limit_mps", "fast"),
+        "map.lanes[0].speed_limit_mps': must be a finite number",
+    ),
     ("map missing", _delete("map"), "key 'map': is missing"),
     ("ego missing", _delete("ego"), "key 'ego': is missing"),
     ("ego speed NaN", _set("ego.vx", float("nan")), "key 'ego': holds NaN or inf"),
     ("ego history out of order", _set("ego_history.0.t", -0.2), "Scene.ego_times: must be strictly increasing"),
-    ("route through an unknown roadblock", _set("route_roadblock_ids", ["no-such-block"]), "Scene.route_roadblock_ids: names unknown roadblock"),
+    (
+        "route through an unknown roadblock",
+        _set("route_roadblock_ids", ["no-such-block"]),
+        "Scene.route_roadblock_ids: names unknown roadblock",
+    ),
     ("another format", _set("format", "navsim_ref_scene/9"), "key 'format': must be 'navsim_ref_scene/1'"),
-    ("root not an object", lambda data: data.clear() or data.update({"format": "navsim_ref_scene/1"}), "key 'name': is missing"),
+    (
+        "root not an object",
+        lambda data: data.clear() or data.update({"format": "navsim_ref_scene/1"}),
+        "key 'name': is missing",
+    ),
 ]
 
 
@@ -107,8 +170,11 @@ def test_a_bad_scene_file_is_refused_naming_the_file_and_key(case, base_scene, t
     assert str(path) in str(raised.value) and message in str(raised.value)
 
 
-@pytest.mark.parametrize("text, message", [("", "not valid JSON"), ('{"format": ', "not valid JSON"), ("[1, 2]", "key '<root>': must be an object")],
-                         ids=["empty file", "truncated file", "a list"])
+@pytest.mark.parametrize(
+    "text, message",
+    [("", "not valid JSON"), ('{"format": ', "not valid JSON"), ("[1, 2]", "key '<root>': must be an object")],
+    ids=["empty file", "truncated file", "a list"],
+)
 def test_an_unreadable_scene_file_is_refused_by_name(text, message, tmp_path):
     path = tmp_path / "broken.json"
     path.write_text(text)
@@ -137,14 +203,16 @@ def test_navplan_evaluate_of_a_scene_with_speed_limit_zero_scores_it(base_scene,
         lane["speed_limit_mps"] = 0.0
     (tmp_path / "scenes").mkdir()
     (tmp_path / "scenes" / "zero.json").write_text(json.dumps({**data, "name": "zero"}))
-    run = _cli("evaluate", "--source", "json", "--path", str(tmp_path / "scenes"), "--policy", "constant_velocity", "--json")
+    run = _cli("evaluate", "--scenes", str(tmp_path / "scenes"), "--policy", "constant_velocity", "--json")
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout.strip().splitlines()[-1])
     assert (result["scenes"], result["invalid"]) == (1, 0) and 0 <= result["PDMS"] <= 1
 
 
 def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "navplan.evaluation.cli", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "navplan.evaluation.cli", *args], capture_output=True, text=True, cwd=cwd
+    )
 
 
 def test_navplan_score_reports_a_bad_file_and_scores_the_rest(base_scene, tmp_path):
@@ -160,11 +228,18 @@ def test_navplan_score_reports_a_bad_file_and_scores_the_rest(base_scene, tmp_pa
 
 STORE_CASES = [  # (id, how the file is made, what the message names)
     ("zero-byte store", lambda path: path.write_bytes(b""), "empty file"),
-    ("truncated store", lambda path: path.write_bytes(b"PK\x03\x04 not a zip at all"), "not a readable .npz scene store"),
+    (
+        "truncated store",
+        lambda path: path.write_bytes(b"PK\x03\x04 not a zip at all"),
+        "not a readable .npz scene store",
+    ),
     ("a folder named .npz", lambda path: path.mkdir(), "a folder"),
     ("an npz without a manifest", lambda path: np.savez(path, x=np.zeros(3)), "manifest missing or unreadable"),
-    ("a store of another format version", lambda path: np.savez(path, manifest=np.frombuffer(b'{"format": "navplan_store/1"}', np.uint8)),
-     "format 'navplan_store/1', this version reads 'navplan_store/2'"),
+    (
+        "a store of another format version",
+        lambda path: np.savez(path, manifest=np.frombuffer(b'{"format": "navplan_store/1"}', np.uint8)),
+        "format 'navplan_store/1', this version reads 'navplan_store/2'",
+    ),
 ]
 
 
@@ -188,7 +263,11 @@ ENV_CONFIGS = [  # (id, config, what the message names)
     ("bev 'yes'", {"observation": {"bev": "yes"}}, "observation.bev must be True or False"),
     ("unknown observation key", {"observation": {"lidar": True}}, "unknown config observation key(s) ['lidar']"),
     ("zero agents", {"observation": {"max_agents": 0}}, "observation.max_agents must be a positive integer"),
-    ("NaN radius", {"observation": {"agent_radius_m": math.nan}}, "observation.agent_radius_m must be a positive number"),
+    (
+        "NaN radius",
+        {"observation": {"agent_radius_m": math.nan}},
+        "observation.agent_radius_m must be a positive number",
+    ),
 ]
 
 
@@ -216,7 +295,11 @@ def test_a_missing_scene_path_is_named():
 EVALUATE_CALLS = [  # (id, keyword arguments over a good call, what the message names)
     ("unknown policy", {"policy": "nosuch"}, "unknown policy 'nosuch'"),
     ("unimportable policy spec", {"policy": "no_such_module:Planner"}, "cannot import module 'no_such_module'"),
-    ("kwargs for a built policy", {"policy": "constant_velocity", "policy_kwargs": {"speed": 1}}, "could not be built with kwargs"),
+    (
+        "kwargs for a built policy",
+        {"policy": "constant_velocity", "policy_kwargs": {"speed": 1}},
+        "could not be built with kwargs",
+    ),
     ("negative limit", {"limit": -3}, "limit must be a positive integer or None, got -3"),
     ("batch size 0", {"batch_size": 0}, "batch_size must be a positive integer, got 0"),
     ("zero workers", {"workers": 0}, "workers must be a positive integer, got 0"),
@@ -232,8 +315,17 @@ def test_a_bad_evaluate_call_is_refused_naming_the_argument(case, tmp_path, monk
     name, overrides, message = case
     monkeypatch.chdir(tmp_path)
     (tmp_path / "scenes.txt").write_text("not scenes")
-    arguments = {"policy": "constant_velocity", "scenes": "synthetic-mini", "out": tmp_path / "x.parquet", "limit": 2, "progress": False, **overrides}
-    with pytest.raises(ValueError) as raised:  # a missing path too (SceneSourceNotFound is a ValueError and a FileNotFoundError)
+    arguments = {
+        "policy": "constant_velocity",
+        "scenes": "synthetic-mini",
+        "out": tmp_path / "x.parquet",
+        "limit": 2,
+        "progress": False,
+        **overrides,
+    }
+    with pytest.raises(
+        ValueError
+    ) as raised:  # a missing path too (SceneSourceNotFound is a ValueError and a FileNotFoundError)
         evaluate(**arguments)
     assert message in str(raised.value) and not (tmp_path / "x.parquet").exists()
 
@@ -245,31 +337,130 @@ def _store(tmp_path: Path) -> Path:
 
 
 CLI_CASES = [  # (id, arguments, exit code, what stderr names)
-    ("benchmark --limit -3", ["benchmark", "--policy", "human", "--limit", "-3"], 2, "argument --limit: expected a positive integer, got '-3'"),
-    ("benchmark --batch-size abc", ["benchmark", "--policy", "human", "--batch-size", "abc"], 2, "argument --batch-size: expected a positive integer"),
-    ("benchmark --policy-kwargs not an object", ["benchmark", "--policy", "human", "--policy-kwargs", "[1]"], 2,
-     "argument --policy-kwargs: expected a JSON object"),
-    ("benchmark unknown policy", ["benchmark", "--policy", "nosuch", "--scenes", "synthetic-mini"], 2, "unknown policy 'nosuch'"),
-    ("benchmark missing scenes", ["benchmark", "--policy", "human", "--scenes", "/no/such"], 2, "'/no/such': no such file or folder"),
+    (
+        "benchmark --limit -3",
+        ["benchmark", "--policy", "human", "--limit", "-3"],
+        2,
+        "argument --limit: expected a positive integer, got '-3'",
+    ),
+    (
+        "benchmark --batch-size abc",
+        ["benchmark", "--policy", "human", "--batch-size", "abc"],
+        2,
+        "argument --batch-size: expected a positive integer",
+    ),
+    (
+        "benchmark --policy-kwargs not an object",
+        ["benchmark", "--policy", "human", "--policy-kwargs", "[1]"],
+        2,
+        "argument --policy-kwargs: expected a JSON object",
+    ),
+    (
+        "benchmark unknown policy",
+        ["benchmark", "--policy", "nosuch", "--scenes", "synthetic-mini"],
+        2,
+        "unknown policy 'nosuch'",
+    ),
+    (
+        "benchmark missing scenes",
+        ["benchmark", "--policy", "human", "--scenes", "/no/such"],
+        2,
+        "'/no/such': no such file or folder",
+    ),
     ("train-il --steps abc", ["train-il", "--steps", "abc"], 2, "argument --steps: expected an integer, got 'abc'"),
-    ("train-il --freeze-backbone maybe", ["train-il", "--freeze-backbone", "maybe"], 2, "argument --freeze-backbone: expected true or false"),
-    ("train-il --steps 0", ["train-il", "--steps", "0", "--out", "{tmp}/il"], 2, "ILConfig.steps must be a positive integer, got 0"),
-    ("train-il unknown branch", ["train-il", "--branch", "medium", "--out", "{tmp}/il"], 2, "ILConfig.branch must be one of"),
-    ("train-rl --weights bad JSON", ["train-rl", "--weights", "{bad"], 2, "argument --weights: expected a JSON object of RewardWeights fields"),
-    ("train-rl --weights unknown field", ["train-rl", "--weights", '{"speed": 1}'], 2, "unknown RewardWeights field(s) ['speed']"),
-    ("train-rl --objective misspelt", ["train-rl", "--objective", "grpo", "--out", "{tmp}/rl"], 2, "RLConfig.objective must be one of"),
-    ("evaluate --source against its --path", ["evaluate", "--source", "av2", "--path", "{store}"], 2, "holds store scenes"),
-    ("evaluate --source needs --path", ["evaluate", "--source", "json"], 2, "--source json needs --path"),
-    ("render unknown token", ["render", "--scenes", "synthetic-mini", "--token", "nope", "--out", "{tmp}/x.png"], 2, "unknown scene token 'nope'"),
-    ("render unknown plan", ["render", "--scenes", "synthetic-mini", "--plan", "fastest", "--out", "{tmp}/x.png"], 2, "unknown plan 'fastest'"),
-    ("build-store missing source", ["build-store", "/no/such", "--out", "{tmp}/s.npz"], 2, "'/no/such': no such file or folder"),
-    ("build-store --workers 0", ["build-store", "synthetic-mini", "--out", "{tmp}/s.npz", "--workers", "0"], 2, "argument --workers"),
-    ("check-data missing folder", ["check-data", "/no/such"], 2, "/no/such: no such file or folder"),
+    (
+        "train-il --freeze-backbone maybe",
+        ["train-il", "--freeze-backbone", "maybe"],
+        2,
+        "argument --freeze-backbone: expected true or false",
+    ),
+    (
+        "train-il --steps 0",
+        ["train-il", "--steps", "0", "--out", "{tmp}/il"],
+        2,
+        "ILConfig.steps must be a positive integer, got 0",
+    ),
+    (
+        "train-il unknown branch",
+        ["train-il", "--branch", "medium", "--out", "{tmp}/il"],
+        2,
+        "ILConfig.branch must be one of",
+    ),
+    (
+        "train-rl --weights bad JSON",
+        ["train-rl", "--weights", "{bad"],
+        2,
+        "argument --weights: expected a JSON object of RewardWeights fields",
+    ),
+    (
+        "train-rl --weights unknown field",
+        ["train-rl", "--weights", '{"speed": 1}'],
+        2,
+        "unknown RewardWeights field(s) ['speed']",
+    ),
+    (
+        "train-rl --objective misspelt",
+        ["train-rl", "--objective", "grpo", "--out", "{tmp}/rl"],
+        2,
+        "RLConfig.objective must be one of",
+    ),
+    (
+        "evaluate (benchmark's alias) missing scenes",
+        ["evaluate", "--policy", "human", "--scenes", "/no/such"],
+        2,
+        "'/no/such': no such file or folder",
+    ),
+    (
+        "evaluate without --policy",
+        ["evaluate", "--scenes", "{store}"],
+        2,
+        "the following arguments are required: --policy",
+    ),
+    ("analyze missing scenes", ["analyze", "a", "b", "--scenes", "/no/such"], 2, "'/no/such': no such file or folder"),
+    (
+        "render unknown token",
+        ["render", "--scenes", "synthetic-mini", "--token", "nope", "--out", "{tmp}/x.png"],
+        2,
+        "unknown scene token 'nope'",
+    ),
+    (
+        "render unknown plan",
+        ["render", "--scenes", "synthetic-mini", "--plan", "fastest", "--out", "{tmp}/x.png"],
+        2,
+        "unknown plan 'fastest'",
+    ),
+    (
+        "build-store missing source",
+        ["build-store", "/no/such", "--out", "{tmp}/s.npz"],
+        2,
+        "'/no/such': no such file or folder",
+    ),
+    (
+        "build-store --workers 0",
+        ["build-store", "synthetic-mini", "--out", "{tmp}/s.npz", "--workers", "0"],
+        2,
+        "argument --workers",
+    ),
+    ("check-data missing folder", ["check-data", "--scenes", "/no/such"], 2, "/no/such: no such file or folder"),
     ("score a missing file", ["score", "/no/such.json"], 1, "/no/such.json: no such file"),
-    ("generate --limit -1", ["generate", "synthetic-mini", "--out", "{tmp}/g", "--limit", "-1"], 2, "argument --limit"),
-    ("generate unknown split", ["generate", "synthetic-nosuch", "--out", "{tmp}/g"], 2, "unknown split 'synthetic-nosuch'"),
-    ("select an odd number of planners", ["select", "a"], 2, "select needs FAST SLOW pairs"),
-    ("controls without BACKBONE=FOLDER", ["controls", "resnet"], 2, "controls takes BACKBONE=FOLDER items"),
+    (
+        "generate --limit -1",
+        ["generate", "--scenes", "synthetic-mini", "--out", "{tmp}/g", "--limit", "-1"],
+        2,
+        "argument --limit",
+    ),
+    (
+        "generate unknown split",
+        ["generate", "--scenes", "synthetic-nosuch", "--out", "{tmp}/g"],
+        2,
+        "unknown split 'synthetic-nosuch'",
+    ),
+    (
+        "train-scorer one branch",
+        ["train-scorer", "human", "--scenes", "synthetic-mini", "--limit", "2"],
+        2,
+        "needs at least two branches",
+    ),
 ]
 
 
@@ -281,6 +472,24 @@ def test_the_cli_refuses_bad_input_with_its_exit_code_and_a_named_message(case, 
     run = _cli(*arguments, cwd=tmp_path)
     assert run.returncode == code, run.stderr
     assert message in run.stderr and "Traceback" not in run.stderr
+
+
+STUDY_CASES = [  # (study module, arguments, exit code, what stderr names)
+    ("rq3_selection", ["a"], 2, "rq3_selection needs FAST SLOW pairs"),
+    ("rq1_representations", ["a", "b", "c"], 2, "rq1_representations needs FAST SLOW pairs"),
+    ("backbone_controls", ["resnet"], 2, "backbone_controls takes BACKBONE=FOLDER items"),
+    ("rq3_gating", [], 2, "rq3_gating needs FAST SLOW planner folders"),
+    ("bench_rl", ["--seeds", "0,x"], 2, "argument --seeds: expected comma-separated integers"),
+]
+
+
+@pytest.mark.parametrize("case", STUDY_CASES, ids=[c[0] for c in STUDY_CASES])
+def test_a_study_refuses_bad_input_with_its_exit_code_and_a_named_message(case, capsys):
+    import importlib
+
+    module, arguments, code, message = case
+    assert importlib.import_module(f"experiments.{module}").main(arguments) == code
+    assert message in capsys.readouterr().err
 
 
 def _folder_with_a_bad_file(base_scene: dict, tmp_path: Path, break_it) -> Path:
@@ -296,7 +505,9 @@ def _folder_with_a_bad_file(base_scene: dict, tmp_path: Path, break_it) -> Path:
 
 def test_a_bad_file_in_a_scene_folder_fails_its_own_row_and_the_rest_are_scored(base_scene, tmp_path):
     folder = _folder_with_a_bad_file(base_scene, tmp_path, _set("agents.0.states.0.t", -1))
-    run = _cli("benchmark", "--policy", "constant_velocity", "--scenes", str(folder), "--out", str(tmp_path / "r.parquet"))
+    run = _cli(
+        "benchmark", "--policy", "constant_velocity", "--scenes", str(folder), "--out", str(tmp_path / "r.parquet")
+    )
     assert run.returncode == 1 and "Traceback" not in run.stderr
     assert f"invalid: b: JsonSceneError: {folder / 'b.json'}: key 'agents[0].states[0].t'" in run.stderr
     assert "3 scenes, 1 invalid" in run.stdout
@@ -306,7 +517,9 @@ def test_a_bad_file_in_a_scene_folder_is_left_out_of_its_store_by_name_and_the_r
     folder = _folder_with_a_bad_file(base_scene, tmp_path, _delete("agents.0.states.0.x"))
     run = _cli("build-store", str(folder), "--out", str(tmp_path / "s.npz"), "--workers", "1")
     assert run.returncode == 1 and "Traceback" not in run.stderr
-    assert f"scene 1 left out: JsonSceneError: {folder / 'b.json'}: key 'agents[0].states[0].x'" in run.stderr, run.stderr
+    assert f"scene 1 left out: JsonSceneError: {folder / 'b.json'}: key 'agents[0].states[0].x'" in run.stderr, (
+        run.stderr
+    )
     assert "wrote 2 scenes" in run.stdout and "1 could not be built" in run.stdout
     from navplan.envs.data.store import load_store
 
@@ -315,20 +528,38 @@ def test_a_bad_file_in_a_scene_folder_is_left_out_of_its_store_by_name_and_the_r
 
 def test_a_benchmark_whose_scenes_fail_exits_1_after_scoring_the_rest(tmp_path):
     module = tmp_path / "flaky.py"
-    module.write_text("import numpy as np\n"
-                      "def plan(obs):\n"
-                      "    if len(obs['ego_status']) == 1 and obs['ego_status'][0, 4] > 9:\n"
-                      "        raise ValueError('too fast for me')\n"
-                      "    if obs['ego_status'][:, 4].max() > 9:\n"
-                      "        raise ValueError('too fast for me')\n"
-                      "    return np.zeros((len(obs['ego_status']), 8, 3))\n")
-    run = subprocess.run([sys.executable, "-m", "navplan.evaluation.cli", "benchmark", "--policy", "flaky:plan", "--scenes", "synthetic-mini",
-                          "--limit", "12", "--out", str(tmp_path / "f.parquet")], capture_output=True, text=True, cwd=tmp_path,
-                         env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    module.write_text(
+        "import numpy as np\n"
+        "def plan(obs):\n"
+        "    if len(obs['ego_status']) == 1 and obs['ego_status'][0, 4] > 9:\n"
+        "        raise ValueError('too fast for me')\n"
+        "    if obs['ego_status'][:, 4].max() > 9:\n"
+        "        raise ValueError('too fast for me')\n"
+        "    return np.zeros((len(obs['ego_status']), 8, 3))\n"
+    )
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "navplan.evaluation.cli",
+            "benchmark",
+            "--policy",
+            "flaky:plan",
+            "--scenes",
+            "synthetic-mini",
+            "--limit",
+            "12",
+            "--out",
+            str(tmp_path / "f.parquet"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+    )
     assert run.returncode == 1 and "Traceback" not in run.stderr
     assert "invalid: synthetic-mini-" in run.stderr and "ValueError: too fast for me" in run.stderr
     assert "12 scenes," in run.stdout and " 0 invalid" not in run.stdout
-
 
 
 def test_a_planner_folder_with_broken_weights_or_config_is_named(tmp_path):
@@ -336,7 +567,17 @@ def test_a_planner_folder_with_broken_weights_or_config_is_named(tmp_path):
     folder.mkdir()
     (folder / "config.json").write_text("{}")
     (folder / "model.safetensors").write_bytes(b"not safetensors")
-    run = _cli("benchmark", "--policy", str(folder), "--scenes", "synthetic-mini", "--limit", "1", "--out", str(tmp_path / "r.parquet"))
+    run = _cli(
+        "benchmark",
+        "--policy",
+        str(folder),
+        "--scenes",
+        "synthetic-mini",
+        "--limit",
+        "1",
+        "--out",
+        str(tmp_path / "r.parquet"),
+    )
     assert run.returncode == 1 and "Traceback" not in run.stderr
     assert f"{folder / 'model.safetensors'}: cannot load the weights" in run.stderr, run.stderr
     from navplan.policies.planner import DiffusionPlanner, PlannerLoadError

@@ -55,11 +55,26 @@ def test_a_failing_scene_is_recorded_and_the_run_goes_on(tmp_path):
 
 
 def test_a_benchmark_killed_with_sigkill_resumes_to_an_identical_parquet(tmp_path):
-    args = [sys.executable, "-m", "navplan.evaluation.cli", "benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-val", "--limit", "128"]
+    args = [
+        sys.executable,
+        "-m",
+        "navplan.evaluation.cli",
+        "benchmark",
+        "--policy",
+        "constant_velocity",
+        "--scenes",
+        "synthetic-val",
+        "--limit",
+        "128",
+    ]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    subprocess.run(args + ["--out", str(tmp_path / "straight.parquet")], cwd=REPO, env=env, check=True, capture_output=True)
+    subprocess.run(
+        args + ["--out", str(tmp_path / "straight.parquet")], cwd=REPO, env=env, check=True, capture_output=True
+    )
     killed = tmp_path / "killed.parquet"
-    process = subprocess.Popen(args + ["--out", str(killed)], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        args + ["--out", str(killed)], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     parts = tmp_path / "killed.parquet.parts"
     deadline = time.time() + 300
     while time.time() < deadline and len(list(parts.glob("part-*[0-9].parquet"))) < 2:
@@ -68,7 +83,9 @@ def test_a_benchmark_killed_with_sigkill_resumes_to_an_identical_parquet(tmp_pat
     process.wait()
     assert not killed.exists() and 1 <= len(list(parts.glob("part-*[0-9].parquet"))) < 4
     subprocess.run(args + ["--out", str(killed)], cwd=REPO, env=env, check=True, capture_output=True)
-    assert killed.read_bytes() == (tmp_path / "straight.parquet").read_bytes()  # byte for byte (NaN != NaN in Table.equals)
+    assert (
+        killed.read_bytes() == (tmp_path / "straight.parquet").read_bytes()
+    )  # byte for byte (NaN != NaN in Table.equals)
 
 
 def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tmp_path, monkeypatch):
@@ -89,8 +106,20 @@ def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tm
         evaluate("constant_velocity", "synthetic-mini", out, limit=36, progress=False)
     assert computed == [0] and (tmp_path / "run.parquet.parts" / "part-00000.parquet").exists()
     computed.clear()
-    monkeypatch.setattr(benchmark, "write_part", lambda policy, cache, indices, part, key, batch_size:
-                        computed.append(indices[0]) or original(policy, cache, indices, part, key, batch_size))
+    monkeypatch.setattr(
+        benchmark,
+        "write_part",
+        lambda policy, cache, indices, part, key, batch_size: (
+            computed.append(indices[0]) or original(policy, cache, indices, part, key, batch_size)
+        ),
+    )
     table = evaluate("constant_velocity", "synthetic-mini", out, limit=36, progress=False)
     assert computed == [benchmark.CHUNK] and table.num_rows == 36  # the finished first chunk was kept
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.json", "run.latency.parquet", "run.md", "run.parquet", "run.parquet.lock"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "run.csv",
+        "run.json",
+        "run.latency.parquet",
+        "run.md",
+        "run.parquet",
+        "run.parquet.lock",
+    ]

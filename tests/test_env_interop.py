@@ -14,11 +14,14 @@ pytest.importorskip("torchrl", reason="torchrl is part of the test extras")
 HIGHWAY = {"scenes": "highway-24"}
 
 
-@pytest.mark.parametrize("name,config", [
-    ("NavsimPlan-v0", {"scene_limit": 8}),
-    ("NavsimPlan-v0", {"scene_limit": 8, "version": "v2", "observation": {"bev": True}}),
-    ("HighwayPlan-v0", {**HIGHWAY, "action_mode": "flat_normalized"}),
-])
+@pytest.mark.parametrize(
+    "name,config",
+    [
+        ("NavsimPlan-v0", {"scene_limit": 8}),
+        ("NavsimPlan-v0", {"scene_limit": 8, "version": "v2", "observation": {"bev": True}}),
+        ("HighwayPlan-v0", {**HIGHWAY, "action_mode": "flat_normalized"}),
+    ],
+)
 def test_torchrl_gymenv_wraps_the_env_and_specs_check(name, config):
     from torchrl.envs import GymEnv
     from torchrl.envs.utils import check_env_specs
@@ -45,7 +48,9 @@ def test_sb3_ppo_smoke_run_on_highway_plan():
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
 
-    env = gym.wrappers.FlattenObservation(gym.make("HighwayPlan-v0", config={**HIGHWAY, "action_mode": "flat_normalized"}))
+    env = gym.wrappers.FlattenObservation(
+        gym.make("HighwayPlan-v0", config={**HIGHWAY, "action_mode": "flat_normalized"})
+    )
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu", verbose=0)
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a folder under /tmp
     model.learn(total_timesteps=256)

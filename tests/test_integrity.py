@@ -46,7 +46,10 @@ def test_a_killed_benchmark_rerun_with_another_policy_is_refused_by_name(tmp_pat
     with pytest.raises(KeyboardInterrupt):
         evaluate("human", "synthetic-mini", out, progress=False)
     monkeypatch.setattr(benchmark, "write_part", original)
-    with pytest.raises(FingerprintMismatch, match=r"unfinished work of another run:\n.*inputs\.policy\.class: .*LogReplayPolicy.*ConstantVelocityPolicy"):
+    with pytest.raises(
+        FingerprintMismatch,
+        match=r"unfinished work of another run:\n.*inputs\.policy\.class: .*LogReplayPolicy.*ConstantVelocityPolicy",
+    ):
         evaluate("constant_velocity", "synthetic-mini", out, progress=False)
     with pytest.raises(FingerprintMismatch, match=r"inputs\.limit: null \(there\) != 12"):
         evaluate("human", "synthetic-mini", out, progress=False, limit=12)
@@ -72,22 +75,61 @@ def test_a_finished_benchmark_is_reused_for_its_own_arguments_and_refuses_others
 def test_two_benchmarks_cannot_write_one_output_at_once(tmp_path, capsys):
     out = tmp_path / "busy.parquet"
     with output_lock(out):  # another run holds it: an OS-level lock, released by the kernel if that run dies
-        code = subprocess.run([sys.executable, "-m", "navplan.evaluation.cli", "benchmark", "--policy", "constant_velocity", "--scenes",
-                               "synthetic-mini", "--limit", "2", "--out", str(out)], capture_output=True, text=True)
+        code = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "navplan.evaluation.cli",
+                "benchmark",
+                "--policy",
+                "constant_velocity",
+                "--scenes",
+                "synthetic-mini",
+                "--limit",
+                "2",
+                "--out",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+        )
     assert code.returncode == 1 and "another run is writing it" in code.stderr and "Traceback" not in code.stderr
     assert not out.exists()
-    assert main(["benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-mini", "--limit", "2", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "benchmark",
+                "--policy",
+                "constant_velocity",
+                "--scenes",
+                "synthetic-mini",
+                "--limit",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
 
 
 def test_a_killed_lock_holder_never_blocks_the_next_run(tmp_path):
     out = tmp_path / "held.parquet"
-    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            textwrap.dedent(f"""
         import time
         from navplan.envs.fingerprint import output_lock
         with output_lock({str(out)!r}):
             print("locked", flush=True)
             time.sleep(600)
-    """)], stdout=subprocess.PIPE, text=True)
+    """),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     assert holder.stdout.readline().strip() == "locked"
     with pytest.raises(Exception, match="another run is writing it"):
         with output_lock(out):
@@ -106,7 +148,9 @@ def test_a_store_killed_then_built_for_another_split_is_refused(tmp_path, monkey
     with pytest.raises(KeyboardInterrupt):
         build_store("synthetic-val", out, limit=120, workers=1, progress=False)
     monkeypatch.setattr(module, "_build_part", original)
-    with pytest.raises(FingerprintMismatch, match=r"inputs\.scenes\.split: \"synthetic-val\" \(there\) != \"synthetic-test\""):
+    with pytest.raises(
+        FingerprintMismatch, match=r"inputs\.scenes\.split: \"synthetic-val\" \(there\) != \"synthetic-test\""
+    ):
         build_store("synthetic-test", out, limit=120, workers=1, progress=False)
     build_store("synthetic-test", out, limit=120, workers=1, progress=False, overwrite=True)
     assert {s.token.rsplit("-", 1)[0] for s in load_store(out)} == {"synthetic-test"}
@@ -122,7 +166,9 @@ def test_an_edited_store_manifest_is_refused_not_loaded_with_a_stale_pdm_closed(
     with zipfile.ZipFile(out) as archive:
         members = {name: archive.read(name) for name in archive.namelist()}
     manifest = members["manifest.npy"]
-    edited = manifest.replace(b'"speed_limit_mps": 1', b'"speed_limit_mps": 2', 1)  # a speed limit edited in place, same length
+    edited = manifest.replace(
+        b'"speed_limit_mps": 1', b'"speed_limit_mps": 2', 1
+    )  # a speed limit edited in place, same length
     assert edited != manifest
     with zipfile.ZipFile(tmp_path / "edited.npz", "w") as archive:
         for name, data in members.items():
@@ -134,24 +180,76 @@ def test_an_edited_store_manifest_is_refused_not_loaded_with_a_stale_pdm_closed(
 def test_training_with_another_config_on_an_existing_run_is_refused(tmp_path, capsys):
     from navplan.rl.imitation import ILConfig, train_il
 
-    config = ILConfig(branch="fast", head_overrides={"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, train_limit=16, val_limit=4,
-                      steps=2, batch_size=4, eval_every=2, out=str(tmp_path / "il"), progress=False, threads=1)
+    config = ILConfig(
+        branch="fast",
+        head_overrides={"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32},
+        train_limit=16,
+        val_limit=4,
+        steps=2,
+        batch_size=4,
+        eval_every=2,
+        out=str(tmp_path / "il"),
+        progress=False,
+        threads=1,
+    )
     first = train_il(config)
     assert train_il(config) == first  # the same run: its summary, nothing retrained
-    args = ["train-il", "--branch", "fast", "--head-overrides", json.dumps(config.head_overrides), "--train-limit", "16", "--val-limit", "4",
-            "--steps", "2", "--batch-size", "4", "--eval-every", "2", "--threads", "1", "--progress", "false", "--out", str(tmp_path / "il")]
+    args = [
+        "train-il",
+        "--branch",
+        "fast",
+        "--head-overrides",
+        json.dumps(config.head_overrides),
+        "--train-limit",
+        "16",
+        "--val-limit",
+        "4",
+        "--steps",
+        "2",
+        "--batch-size",
+        "4",
+        "--eval-every",
+        "2",
+        "--threads",
+        "1",
+        "--progress",
+        "false",
+        "--out",
+        str(tmp_path / "il"),
+    ]
     assert main(args + ["--lr", "0.01"]) == 1
     assert re.search(r"inputs\.config\.lr: 0\.001 \(there\) != 0\.01 \(this run\)", capsys.readouterr().err)
     assert main(args + ["--lr", "0.01", "--overwrite"]) == 0
     assert json.loads((tmp_path / "il" / "fingerprint.json").read_text())["inputs"]["config"]["lr"] == 0.01
 
 
-@pytest.mark.parametrize("command", [["build-store", "synthetic-train", "--limit", "400", "--workers", "2", "--out", "train.npz"],
-                                     ["benchmark", "--policy", "pdm_closed", "--scenes", "synthetic-train", "--limit", "400", "--workers", "2",
-                                      "--out", "pdm.parquet"]], ids=["build-store", "benchmark"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["build-store", "synthetic-train", "--limit", "400", "--workers", "2", "--out", "train.npz"],
+        [
+            "benchmark",
+            "--policy",
+            "pdm_closed",
+            "--scenes",
+            "synthetic-train",
+            "--limit",
+            "400",
+            "--workers",
+            "2",
+            "--out",
+            "pdm.parquet",
+        ],
+    ],
+    ids=["build-store", "benchmark"],
+)
 def test_workers_die_with_their_killed_parent(tmp_path, command):
-    parent = subprocess.Popen([sys.executable, "-m", "navplan.evaluation.cli", *command], cwd=tmp_path, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "navplan.evaluation.cli", *command],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     workers: list[int] = []
     while time.time() < deadline and len(workers) < 2:
@@ -183,15 +281,26 @@ def test_a_functions_fingerprint_is_the_same_in_every_process_and_follows_its_co
         partial = functools.partial(lambda obs, k: k, k=2)
     """)
     module.write_text(source)
-    show = ("import sys; sys.path.insert(0, sys.argv[1]); import userplans; from navplan.envs.fingerprint import digest, object_fingerprint; "
-            "print(*(digest(object_fingerprint(getattr(userplans, n))) for n in ('slow', 'fast', 'partial')))")
-    first, second = (subprocess.run([sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True).stdout.split()
-                     for _ in range(2))
+    show = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import userplans; from navplan.envs.fingerprint import "
+        "digest, object_fingerprint; "
+        "print(*(digest(object_fingerprint(getattr(userplans, n))) for n in ('slow', 'fast', 'partial')))"
+    )
+    first, second = (
+        subprocess.run(
+            [sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True
+        ).stdout.split()
+        for _ in range(2)
+    )
     assert first == second  # the same in another process
     assert first[0] != first[1]  # the closure's scale tells the two planners apart
     module.write_text(source.replace("0.5 * (i + 1)", "0.5 * (i + 2)"))
-    edited = subprocess.run([sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True).stdout.split()
-    assert edited[0] != first[0] and edited[2] == first[2]  # an edited function is another planner; the rest is unchanged
+    edited = subprocess.run(
+        [sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert (
+        edited[0] != first[0] and edited[2] == first[2]
+    )  # an edited function is another planner; the rest is unchanged
 
 
 def test_a_policys_fingerprint_follows_its_class_attributes_kwargs_and_own_fingerprint(tmp_path, monkeypatch):
@@ -219,14 +328,38 @@ def test_a_policys_fingerprint_follows_its_class_attributes_kwargs_and_own_finge
             return {"model": self.version}
 
     wrapped = CallablePolicy(Remote("v7"))
-    assert wrapped.fingerprint() == {"callable": {"model": "v7"}} and wrapped.observation_config == ObservationConfig(bev=True)
-    (tmp_path / "userfactory.py").write_text("from navplan.policies.rule_based import ConstantVelocityPolicy\n"
-                                             "def make(**settings):  # settings it reads elsewhere: not in the policy's state\n"
-                                             "    return ConstantVelocityPolicy()\n")
+    assert wrapped.fingerprint() == {"callable": {"model": "v7"}} and wrapped.observation_config == ObservationConfig(
+        bev=True
+    )
+    (tmp_path / "userfactory.py").write_text(
+        "from navplan.policies.rule_based import ConstantVelocityPolicy\n"
+        "def make(**settings):  # settings it reads elsewhere: not in the policy's state\n"
+        "    return ConstantVelocityPolicy()\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
-    assert len(evaluate("userfactory:make", "synthetic-mini", tmp_path / "cv.parquet", limit=2, progress=False, policy_kwargs={"k": 1})) == 2
+    assert (
+        len(
+            evaluate(
+                "userfactory:make",
+                "synthetic-mini",
+                tmp_path / "cv.parquet",
+                limit=2,
+                progress=False,
+                policy_kwargs={"k": 1},
+            )
+        )
+        == 2
+    )
     with pytest.raises(FingerprintMismatch, match="policy_kwargs"):
-        evaluate("userfactory:make", "synthetic-mini", tmp_path / "cv.parquet", limit=2, progress=False, policy_kwargs={"k": 2})
+        evaluate(
+            "userfactory:make",
+            "synthetic-mini",
+            tmp_path / "cv.parquet",
+            limit=2,
+            progress=False,
+            policy_kwargs={"k": 2},
+        )
+
     class NoScenes:  # a user's source that found nothing: refused, not a run over 0 scenes with rc 0
         name = "no_scenes"
 
@@ -250,7 +383,8 @@ def test_a_user_source_without_a_fingerprint_is_known_by_its_code_and_tokens():
 
     def reader(condition: str):
         namespace = {}
-        exec(textwrap.dedent(f"""
+        exec(
+            textwrap.dedent(f"""
             class Mine:
                 name = "mine"
 
@@ -268,7 +402,10 @@ def test_a_user_source_without_a_fingerprint_is_known_by_its_code_and_tokens():
 
                 def index_of(self, token):
                     return self.base.index_of(token)
-        """), {"__name__": "userreader"}, namespace)
+        """),
+            {"__name__": "userreader"},
+            namespace,
+        )
         return namespace["Mine"](SyntheticScenes("synthetic-mini", limit=2))
 
     same, edited = source_fingerprint(reader("True")), source_fingerprint(reader("index >= 0"))
@@ -305,7 +442,8 @@ def _alive(pid: int) -> bool:
 
 def test_highway_plan_runs_from_a_plain_script_without_a_main_guard(tmp_path):
     script = tmp_path / "train.py"
-    script.write_text(textwrap.dedent("""
+    script.write_text(
+        textwrap.dedent("""
         import gymnasium as gym
         import navplan.envs
 
@@ -315,24 +453,43 @@ def test_highway_plan_runs_from_a_plain_script_without_a_main_guard(tmp_path):
             obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
             obs, info = env.reset()
         print("episodes ran", info["scene_token"])
-    """))
+    """)
+    )
     env = {**os.environ, "NAVPLAN_CACHE_DIR": str(tmp_path / "cache")}
-    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+    )
     assert run.returncode == 0, run.stderr
     assert run.stdout.startswith("episodes ran highway-")
     cached = sorted((tmp_path / "cache").rglob("*.npz"))
     assert len(cached) == 4  # one scene made per episode drawn, not the whole set up front
     cached[0].write_bytes(b"")  # a corrupt cache file is made again, not a crash
-    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+    )
     assert run.returncode == 0, run.stderr
 
 
 def test_summaries_are_strict_json_with_the_fingerprint(tmp_path):
     out = tmp_path / "cv.parquet"
-    assert main(["benchmark", "--policy", "constant_velocity", "--scenes", "synthetic-mini", "--limit", "3", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "benchmark",
+                "--policy",
+                "constant_velocity",
+                "--scenes",
+                "synthetic-mini",
+                "--limit",
+                "3",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = (tmp_path / "cv.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
     saved = json.loads(text)
     assert saved["all"]["EC_v2"] is None and saved["fingerprint"] == recorded_fingerprint(out)
     assert pq.read_metadata(tmp_path / "cv.latency.parquet").num_rows == 3
-

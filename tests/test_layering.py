@@ -1,5 +1,6 @@
 """The packages' dependencies point one way (envs <- policies <- selection; rl and evaluation on
-top), and every project import goes through the installed `navplan` namespace: a lower package that
+top; the studies in experiments/ above everything, imported by no library module), and every project import
+goes through the installed `navplan` namespace: a lower package that
 imports a higher one drags training code into every user of the env, and a bare `import envs` picks
 up whatever `envs/` folder the user's working directory holds."""
 
@@ -39,6 +40,8 @@ def project_imports(source: str, path: Path) -> tuple[set[str], set[str]]:
                 found.add(parts[1])
             elif parts[0] in PACKAGES:
                 bare.add(name)
+            elif parts[0] == "experiments":  # the studies: on top of the library, imported by nothing in it
+                found.add("experiments")
     return found, bare
 
 
@@ -59,14 +62,19 @@ def test_a_package_imports_only_the_packages_below_it_through_the_namespace(pack
     assert files and not violations(package, files)
 
 
-@pytest.mark.parametrize("planted", [
-    "from navplan.rl.refine import refine",
-    "import navplan.selection.hybrid",
-    "def f():\n    from navplan.evaluation import benchmark\n",
-    "from ...rl import refine",  # envs/data -> envs -> navplan, then rl
-    "from envs.scene import Scene",
-    "import policies",
-])
+@pytest.mark.parametrize(
+    "planted",
+    [
+        "from navplan.rl.refine import refine",
+        "import navplan.selection.hybrid",
+        "def f():\n    from navplan.evaluation import benchmark\n",
+        "from ...rl import refine",  # envs/data -> envs -> navplan, then rl
+        "from envs.scene import Scene",
+        "from experiments.demo import run_pipeline",
+        "def f():\n    import experiments.bench\n",
+        "import policies",
+    ],
+)
 def test_a_planted_upward_or_bare_import_is_caught(planted):
     path = ROOT / "envs" / "data" / "planted.py"
     assert list(violations("envs", {path: planted})) == ["envs/data/planted.py"], planted
@@ -74,4 +82,14 @@ def test_a_planted_upward_or_bare_import_is_caught(planted):
 
 def test_relative_imports_within_a_package_are_allowed():
     path = ROOT / "policies" / "backbones" / "planted.py"
-    assert not violations("policies", {path: "from ..base import Policy\nfrom . import image\nfrom ...envs.scene import Scene\n"})
+    assert not violations(
+        "policies", {path: "from ..base import Policy\nfrom . import image\nfrom ...envs.scene import Scene\n"}
+    )
+
+
+def test_the_studies_import_the_library_through_the_namespace():
+    studies = sorted((ROOT / "experiments").glob("*.py"))
+    assert len(studies) >= 10  # the studies, the benches and the demo live there
+    for path in studies:
+        found, bare = project_imports(path.read_text(), path)
+        assert not bare, (path.name, bare)

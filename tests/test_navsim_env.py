@@ -80,7 +80,11 @@ def test_same_seed_and_plan_give_identical_rewards_and_seeds_differ():
 def test_reset_by_scene_token_and_cycle_order():
     env = gym.make("NavsimPlan-v0", config={"scene_order": "cycle", "scene_limit": 3})
     assert [env.reset()[1]["scene_token"] for _ in range(4)] == [
-        "synthetic-train-00000", "synthetic-train-00001", "synthetic-train-00002", "synthetic-train-00000"]
+        "synthetic-train-00000",
+        "synthetic-train-00001",
+        "synthetic-train-00002",
+        "synthetic-train-00000",
+    ]
     _, info = env.reset(options={"scene_token": "synthetic-train-00002"})
     assert info["scene_token"] == "synthetic-train-00002"
 
@@ -100,14 +104,17 @@ def test_flat_normalized_maps_onto_the_pose_bounds():
     assert np.allclose(plans_to_action(np.broadcast_to(PLAN_HIGH, (8, 3)), "flat_normalized"), 1)
 
 
-@pytest.mark.parametrize("bad,message", [
-    (np.zeros((7, 3)), "shape"),
-    (np.zeros(24), "shape"),
-    (np.full((8, 3), np.nan), "NaN"),
-    (np.full((8, 3), np.inf), "non-finite"),
-    ("straight", "numbers"),
-    (np.full((8, 3), 400.0), "outside"),
-])
+@pytest.mark.parametrize(
+    "bad,message",
+    [
+        (np.zeros((7, 3)), "shape"),
+        (np.zeros(24), "shape"),
+        (np.full((8, 3), np.nan), "NaN"),
+        (np.full((8, 3), np.inf), "non-finite"),
+        ("straight", "numbers"),
+        (np.full((8, 3), 400.0), "outside"),
+    ],
+)
 def test_bad_actions_raise_and_the_env_stays_usable(bad, message):
     env = gym.make("NavsimPlan-v0").unwrapped
     env.reset(seed=0)
@@ -172,7 +179,9 @@ def test_observation_is_in_the_ego_frame_and_hides_occluded_agents():
     for seed in range(40):
         obs, _ = env.reset(seed=seed)
         scene = env.scene
-        assert np.allclose(obs["ego_history"][-1, :3], 0.0, atol=1e-5)  # the ego in its own frame: zero to float32 rounding of the transform
+        assert np.allclose(
+            obs["ego_history"][-1, :3], 0.0, atol=1e-5
+        )  # the ego in its own frame: zero to float32 rounding of the transform
         assert abs(obs["route"][0, 1]) < 4.0  # the route starts at the ego's lane
         visible = scene.agent_valid[:, 0] & ~(scene.agent_occluded if scene.agent_occluded is not None else False)
         assert obs["agents_mask"].sum() <= visible.sum()
@@ -212,7 +221,9 @@ def test_cached_features_come_by_scene_token(tmp_path):
     np.testing.assert_array_equal(obs["features"], features[2])
     assert env.observation_space["features"].shape == (4, 5)
     write_features(path.with_name("short.npz"), tokens[:1], features[:1])
-    short = gym.make("NavsimPlan-v0", config={"scene_limit": 3, "observation": {"features_path": str(path.with_name("short.npz"))}})
+    short = gym.make(
+        "NavsimPlan-v0", config={"scene_limit": 3, "observation": {"features_path": str(path.with_name("short.npz"))}}
+    )
     with pytest.raises(KeyError, match="synthetic-train-00002"):
         short.reset(options={"scene_token": tokens[2]})
 
@@ -223,7 +234,9 @@ def test_a_render_shows_a_legend_each_plans_score_and_a_collision_mark():
     from navplan.envs.scoring.scorer import score
     from tests.scenes import straight_plan, straight_road
 
-    cache = ScoringCache(straight_road(agents=[("vehicle", 25.0, 0.0, 0.0, 0.0, 0.0)]))  # a stopped car ahead in the ego lane
+    cache = ScoringCache(
+        straight_road(agents=[("vehicle", 25.0, 0.0, 0.0, 0.0, 0.0)])
+    )  # a stopped car ahead in the ego lane
     crash, stop = straight_plan(10.0), straight_plan(0.5)
     scores = score(cache, np.stack([crash, stop]), "v1")
     assert scores.NC[0] == 0 and scores.NC[1] == 1 and np.isfinite(scores.collision_step[0])
@@ -234,4 +247,6 @@ def test_a_render_shows_a_legend_each_plans_score_and_a_collision_mark():
     mark = np.all(marked == (255, 40, 40), axis=-1)
     assert mark.sum() > 20 and not np.all(unmarked == (255, 40, 40), axis=-1).any()
     plain = render_scene(cache, drawn, legend=False)
-    assert (marked[4:40, 4:120] == 0).all(axis=-1).mean() > 0.3 and not (plain[4:40, 4:120] == 0).all(axis=-1).any()  # the legend's black box
+    assert (marked[4:40, 4:120] == 0).all(axis=-1).mean() > 0.3 and not (plain[4:40, 4:120] == 0).all(
+        axis=-1
+    ).any()  # the legend's black box

@@ -36,7 +36,9 @@ EVERY_FRAME = SceneFilter(frame_interval=1)
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("navsim")
     maps = write_map_root(root / "maps", fixture_world())
-    log = write_log(root / "openscene" / "navsim_logs" / "test" / "2021.05.12.22.00.38_veh-35_01008_01518.pkl", fixture_frames())
+    log = write_log(
+        root / "openscene" / "navsim_logs" / "test" / "2021.05.12.22.00.38_veh-35_01008_01518.pkl", fixture_frames()
+    )
     return {"root": root, "maps": maps, "data": root / "openscene", "log": log}
 
 
@@ -83,10 +85,14 @@ def test_non_overlapping_windows_and_filters(data):
     assert load_navsim_scenes(data["data"], data["maps"]) == []  # the one window's frame has no route
     kept = load_navsim_scenes(data["data"], data["maps"], scene_filter=SceneFilter(frame_interval=1, has_route=False))
     assert [s.token for s in kept] == ["tok0003abcdef03", "tok0004abcdef04", "tok0005abcdef05"]
-    one = load_navsim_scenes(data["data"], data["maps"], scene_filter=SceneFilter(frame_interval=1, tokens=["tok0005abcdef05"]))
+    one = load_navsim_scenes(
+        data["data"], data["maps"], scene_filter=SceneFilter(frame_interval=1, tokens=["tok0005abcdef05"])
+    )
     assert [s.token for s in one] == ["tok0005abcdef05"]
     with pytest.raises(UnknownSceneError, match="no-such-token"):
-        load_navsim_scenes(data["data"], data["maps"], scene_filter=SceneFilter(frame_interval=1, tokens=["no-such-token"]))
+        load_navsim_scenes(
+            data["data"], data["maps"], scene_filter=SceneFilter(frame_interval=1, tokens=["no-such-token"])
+        )
 
 
 def test_boxes_rotate_with_the_ego_heading():

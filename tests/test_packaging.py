@@ -24,8 +24,10 @@ def _user_project(folder: Path) -> Path:
     return folder
 
 
-MAKE_ENV = ("import gymnasium as gym, navplan.envs; env = gym.make('NavsimPlan-v0', config={'scene_limit': 2}); "
-            "obs, info = env.reset(seed=0); print(navplan.envs.__file__); print(info['scene_token'])")
+MAKE_ENV = (
+    "import gymnasium as gym, navplan.envs; env = gym.make('NavsimPlan-v0', config={'scene_limit': 2}); "
+    "obs, info = env.reset(seed=0); print(navplan.envs.__file__); print(info['scene_token'])"
+)
 
 
 def test_the_wheel_holds_only_navplan_and_runs_from_another_folder(tmp_path):
@@ -36,8 +38,22 @@ def test_the_wheel_holds_only_navplan_and_runs_from_another_folder(tmp_path):
     for name in PACKAGES:
         shutil.copytree(REPO / name, source / name, ignore=shutil.ignore_patterns("__pycache__"))
     wheels = tmp_path / "wheels"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation", "--wheel-dir", str(wheels), str(source)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--wheel-dir",
+            str(wheels),
+            str(source),
+        ],
+        check=True,
+        capture_output=True,
+    )
     wheel = next(wheels.glob("navplan-*.whl"))
     tops = {name.split("/")[0] for name in zipfile.ZipFile(wheel).namelist()}
     assert tops == {"navplan", wheel.name.split("-py")[0] + ".dist-info"}, tops
@@ -45,11 +61,33 @@ def test_the_wheel_holds_only_navplan_and_runs_from_another_folder(tmp_path):
     venv = tmp_path / "venv"  # a new environment: navplan from the wheel, its dependencies from this one
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python = venv / "bin" / "python"
-    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                               check=True, capture_output=True, text=True).stdout.strip())
-    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")  # a path only: the editable finder there is not run
-    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--no-deps", "--no-index", str(wheel)],
-                   check=True, capture_output=True)
+    site = Path(
+        subprocess.run(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    )
+    (site / "dependencies.pth").write_text(
+        sysconfig.get_paths()["purelib"] + "\n"
+    )  # a path only: the editable finder there is not run
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-index",
+            str(wheel),
+        ],
+        check=True,
+        capture_output=True,
+    )
     project = _user_project(tmp_path / "project")
     run = subprocess.run([str(python), "-c", MAKE_ENV], cwd=project, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
@@ -62,7 +100,24 @@ def test_a_project_with_its_own_envs_and_rl_folders_gets_navplans(tmp_path):
     run = subprocess.run([sys.executable, "-c", MAKE_ENV], cwd=project, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     # -m puts the project folder first on sys.path, where a bare `import envs` or `import rl` would find the user's
-    run = subprocess.run([sys.executable, "-m", "navplan.evaluation.cli", "benchmark", "--policy", "constant_velocity", "--scenes",
-                          "synthetic-mini", "--limit", "2", "--out", "cv.parquet"], cwd=project, capture_output=True, text=True)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "navplan.evaluation.cli",
+            "benchmark",
+            "--policy",
+            "constant_velocity",
+            "--scenes",
+            "synthetic-mini",
+            "--limit",
+            "2",
+            "--out",
+            "cv.parquet",
+        ],
+        cwd=project,
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr
     assert (project / "cv.parquet").exists() and "2 scenes, 0 invalid" in run.stdout

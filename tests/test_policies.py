@@ -32,7 +32,9 @@ def batch(tmp_path_factory):
     path = tmp_path_factory.mktemp("features") / "vlm.npz"
     tokens = [f"synthetic-train-{i:05d}" for i in range(3)]
     write_features(path, tokens, np.random.default_rng(0).normal(size=(3, 6, FEATURES_DIM)).astype(np.float32))
-    env = gym.make("NavsimPlan-v0", config={"scene_limit": 3, "observation": {"bev": True, "features_path": str(path)}}).unwrapped
+    env = gym.make(
+        "NavsimPlan-v0", config={"scene_limit": 3, "observation": {"bev": True, "features_path": str(path)}}
+    ).unwrapped
     obs = [env.reset(options={"scene_index": i})[0] for i in range(3)]
     return stack_observations(obs)
 
@@ -45,7 +47,12 @@ BACKBONE_ARGS = {"resnet": {}, "vit": {}, "vector_small": {}, "vector_large": {}
 def test_every_backbone_and_preset_plans_with_the_right_shapes(backbone, preset, batch):
     planner = DiffusionPlanner(PlannerConfig(backbone=backbone, backbone_kwargs=BACKBONE_ARGS[backbone], head=preset))
     tokens = planner.backbone(planner.tensors(batch))
-    assert tokens.dim() == 3 and tokens.shape[0] == 3 and tokens.shape[2] == planner.backbone.dim and tokens.dtype == torch.float32
+    assert (
+        tokens.dim() == 3
+        and tokens.shape[0] == 3
+        and tokens.shape[2] == planner.backbone.dim
+        and tokens.dtype == torch.float32
+    )
     plans = planner.plan(batch)
     assert plans.shape == (3, 8, 3) and plans.dtype == np.float64 and np.all(np.isfinite(plans))
     features = planner.features(batch)
@@ -73,11 +80,11 @@ def test_a_frozen_backbone_gets_no_gradient_and_keeps_its_weights(batch):
     after = planner.backbone.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)  # BN running stats included: eval mode
     assert not planner.backbone.training
-    assert any(not torch.equal(a, b) for a, b in zip(head_before, planner.head.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(head_before, planner.head.parameters(), strict=False))
 
 
 def constant_velocity_plan_from(batch, i):
-    return ConstantVelocityPolicy().plan({k: v[i: i + 1] for k, v in batch.items()})[0]
+    return ConstantVelocityPolicy().plan({k: v[i : i + 1] for k, v in batch.items()})[0]
 
 
 def test_save_and_load_give_identical_plans(batch, tmp_path):
@@ -107,7 +114,9 @@ def test_a_learnt_speed_scale_starts_as_the_plan_and_scales_only_how_far_it_goes
     before, after = planner.plan(batch), scaled.plan(batch)
     # shrunk toward the ego, inside the clamp; float32 normalise-scale-denormalise of up to ~66 m: a few ulp (< 3e-5 m)
     np.testing.assert_allclose(after[..., :2], 0.8 * before[..., :2], rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(after[..., 2], before[..., 2], atol=1e-5)  # headings kept (float32 round trip of < 3.5 rad)
+    np.testing.assert_allclose(
+        after[..., 2], before[..., 2], atol=1e-5
+    )  # headings kept (float32 round trip of < 3.5 rad)
     scaled.save(tmp_path / "scaled")
     assert np.array_equal(DiffusionPlanner.load(tmp_path / "scaled").plan(batch), after)
 
@@ -136,7 +145,9 @@ def test_an_eased_speed_scale_keeps_the_path_and_changes_pace_within_its_limit()
     braking_pace, own = _arc_speeds(slow[1:2])[0], _arc_speeds(plans[1:2])[0]
     assert torch.all(braking_pace >= 0.8 * own - 1e-9) and braking_pace[0] == pytest.approx(own[0].item())
     path = shapely.LineString(np.vstack([[0.0, 0.0], curve[:, :2].numpy()]))
-    assert max(path.distance(shapely.Point(p)) for p in slow[2, :, :2].numpy()) < 1e-9  # the same path, less far along it
+    assert (
+        max(path.distance(shapely.Point(p)) for p in slow[2, :, :2].numpy()) < 1e-9
+    )  # the same path, less far along it
     assert torch.all(slow[2, :, 0] < curve[:, 0])
     fast = _arc_speeds(comfort_scaled_plans(plans[:1], 1.2, ego_speed[:1], 1.5))[0]
     assert fast[0] == pytest.approx(10.0 + 1.5 * 0.25) and fast[-1] == pytest.approx(12.0)  # speeding up is eased too
@@ -152,7 +163,9 @@ def test_an_eased_scale_of_one_keeps_a_plan_that_stands_still_and_turns():
     x = torch.tensor([2.0, 4.0, 6.0, 6.0, 6.0, 6.0, 8.0, 10.0], dtype=torch.float64)
     heading = torch.tensor([0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.3, 0.3], dtype=torch.float64)
     plan = torch.stack([x, torch.zeros(8, dtype=torch.float64), heading], dim=-1)[None]
-    torch.testing.assert_close(comfort_scaled_plans(plan, 1.0, torch.tensor([4.0], dtype=torch.float64), 1.5), plan, atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        comfort_scaled_plans(plan, 1.0, torch.tensor([4.0], dtype=torch.float64), 1.5), plan, atol=1e-12, rtol=0
+    )
 
 
 def test_an_eased_learnt_speed_scale_drives_the_plans_at_their_ego_speed(batch, tmp_path):
@@ -161,13 +174,16 @@ def test_an_eased_learnt_speed_scale_drives_the_plans_at_their_ego_speed(batch, 
     planner = make_branch("fast")
     eased = planner.with_speed_scale(decel_limit=1.5)
     assert eased.config.dit_config().speed_decel_limit == 1.5
-    # at scale 1 the eased path re-traces the plan: positions to float32 rounding of the arc lengths (a few ulp of ~60 m)
+    # at scale 1 the eased path re-traces the plan: positions to float32 rounding of the arc lengths (a few ulp
+    # of ~60 m)
     np.testing.assert_allclose(eased.plan(batch), planner.plan(batch), atol=1e-5)
     with torch.no_grad():
         eased.head.speed_log_scale.fill_(np.log(0.8))
     speeds = torch.as_tensor(np.hypot(batch["ego_status"][:, 4], batch["ego_status"][:, 5]), dtype=torch.float64)
     expected = comfort_scaled_plans(torch.as_tensor(planner.plan(batch)), 0.8, speeds, 1.5).numpy()
-    np.testing.assert_allclose(eased.plan(batch), expected, atol=1e-3)  # float32 in the head against float64 here: ~1e-5 m
+    np.testing.assert_allclose(
+        eased.plan(batch), expected, atol=1e-3
+    )  # float32 in the head against float64 here: ~1e-5 m
     eased.save(tmp_path / "eased")
     assert np.array_equal(DiffusionPlanner.load(tmp_path / "eased").plan(batch), eased.plan(batch))
 
@@ -183,7 +199,9 @@ def test_constant_velocity_equals_navsims_agent_on_the_reference_vectors():
         obs = build_observation(ScoringCache(item.scene), ObservationConfig())
         plan = policy.plan(stack_observations([obs]))[0]
         np.testing.assert_allclose(plan, reference[0].poses, atol=1e-4)  # the files round to 1e-4 m
-        np.testing.assert_allclose(constant_velocity_plan(item.scene), plan, atol=1e-5)  # float32 speed (6e-8 relative) x 4 s: < 5e-6 m
+        np.testing.assert_allclose(
+            constant_velocity_plan(item.scene), plan, atol=1e-5
+        )  # float32 speed (6e-8 relative) x 4 s: < 5e-6 m
         checked += 1
     assert checked >= 20
 
@@ -214,7 +232,9 @@ def analytic_dit_parameters(w=384, depth=16, head_dim=48, mlp=1024, decision=512
     encoders += linear(3, w) + linear(2 * w, w) + linear(w, w)  # ActionEncoder
     encoders += 8 * w + linear(3 * w, w)  # positional embedding, fusion
     encoders += linear(timestep, w) + linear(w, w)  # TimestepEmbedding
-    block = 2 * w + 4 * linear(w, w) + 2 * head_dim + 3 * linear(w, w) + linear(w, 6 * w)  # norms, attention, qk-norm, SwiGLU, AdaLN
+    block = (
+        2 * w + 4 * linear(w, w) + 2 * head_dim + 3 * linear(w, w) + linear(w, 6 * w)
+    )  # norms, attention, qk-norm, SwiGLU, AdaLN
     final = w + linear(w, 2 * w) + linear(w, decision)
     head = linear(decision, mlp) + 2 * mlp + linear(mlp, 3)
     return encoders + depth * block + final + head
@@ -239,7 +259,9 @@ def test_unknown_backbone_and_missing_raster_are_named(batch):
 
 
 def test_timm_backbones_when_timm_is_installed(batch):
-    pytest.importorskip("timm", reason="timm is an optional extra (it needs torchvision, which the CPU torch here cannot take)")
+    pytest.importorskip(
+        "timm", reason="timm is an optional extra (it needs torchvision, which the CPU torch here cannot take)"
+    )
     planner = DiffusionPlanner(PlannerConfig(backbone="timm", backbone_kwargs={"model_name": "resnet18"}))
     assert planner.plan(batch).shape == (3, 8, 3)
 

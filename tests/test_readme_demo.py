@@ -1,5 +1,6 @@
-"""The README's demo table is what the last full `make demo` wrote (`navplan demo --publish` copies
-its summary to docs/demo/ and rewrites the table), and the plots it shows exist."""
+"""The README's demo table is what the last full `make demo` wrote (`make demo ARGS=--publish` copies
+its summary to docs/demo/ and rewrites the table), and the plots it shows exist (the speed section's
+numbers are checked against their bench file by `test_docs_numbers.py`)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ import json
 import re
 from pathlib import Path
 
+from experiments.demo import README_END, README_START, TABLE_COLUMNS
 from navplan.envs.data.synthetic import SPLIT_VERSION, split_size
-from navplan.evaluation.pipeline import README_END, README_START, TABLE_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,8 +27,12 @@ def _readme_table() -> dict[str, list[float]]:
 def test_readme_table_matches_the_published_demo_summary():
     summary = json.loads((ROOT / "docs" / "demo" / "summary.json").read_text())
     assert not summary["quick"], "the README must show a full-size demo, not --quick"
-    assert summary["test_scenes"] == split_size("synthetic-test"), "synthetic-test changed size since the demo was published"
-    assert summary.get("split_version") == SPLIT_VERSION, "the demo was published for another version of the synthetic splits"
+    assert summary["test_scenes"] == split_size("synthetic-test"), (
+        "synthetic-test changed size since the demo was published"
+    )
+    assert summary.get("split_version") == SPLIT_VERSION, (
+        "the demo was published for another version of the synthetic splits"
+    )
     assert re.fullmatch(r"[0-9a-f]{40}(\+dirty\.[0-9a-f]{12})?", summary["code"]["commit"] or ""), summary["code"]
     table = _readme_table()
     assert list(table) == list(summary["systems"])
@@ -45,7 +50,7 @@ def test_readme_shows_two_demo_plots_that_exist():
 
 
 def test_publish_rewrites_only_the_table_block(tmp_path):
-    from navplan.evaluation.pipeline import markdown_table, publish
+    from experiments.demo import markdown_table, publish
 
     results = tmp_path / "results"
     results.mkdir()
@@ -69,20 +74,3 @@ def test_the_demo_times_the_readme_quotes_are_the_published_run():
     assert stages and int(stages.group(1)) == wall
     quoted = [int(s) for s in re.findall(r"(\d+) s\b", stages.group(2))]
     assert quoted == [round(v) for v in summary["stages"].values()], (quoted, summary["stages"])
-
-
-def test_the_later_bench_figures_the_readme_quotes_are_in_their_file():
-    rows = [json.loads(line) for line in (ROOT / "docs" / "results" / "bench_2026-12-17.jsonl").read_text().splitlines()]
-
-    def row(**match):
-        return next(r for r in rows if all(r.get(k) == v for k, v in match.items()))
-
-    text = " ".join((ROOT / "README.md").read_text().split())
-    highway = row(bench="env", env="HighwayPlan-v0")
-    quoted = [f"v1 at K = 64 {row(bench='score', version='v1', k=64)['plans_per_s']:,.0f} plans/s",
-              f"{highway['steps_per_s']:,.0f} steps/s warm over {highway['scenes']} scenes",
-              f"{highway['first_pass_steps_per_s']} steps/s on the first pass",
-              f"({row(bench='highway_cache')['build_s']:.0f} s for {highway['scenes']} scenes",
-              f"against {row(bench='env', env='highway-fast-v0')['steps_per_s']:.0f} for `highway-fast-v0`"]
-    for quote in quoted:
-        assert quote in text, quote

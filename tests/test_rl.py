@@ -19,6 +19,7 @@ import torch
 
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import OBSERVATION
+from navplan.policies.exploration import Exploration
 from navplan.rl.data import demonstrations
 from navplan.rl.imitation import ILConfig, make_planner, train_il
 from navplan.rl.refine import RLConfig, refine
@@ -28,8 +29,18 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def tiny_il_config(out) -> ILConfig:
-    return ILConfig(branch="fast", head_overrides=TINY_HEAD, train_limit=24, val_limit=8, steps=6, batch_size=8, eval_every=6,
-                    out=str(out), progress=False, threads=1)
+    return ILConfig(
+        branch="fast",
+        head_overrides=TINY_HEAD,
+        train_limit=24,
+        val_limit=8,
+        steps=6,
+        batch_size=8,
+        eval_every=6,
+        out=str(out),
+        progress=False,
+        threads=1,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -42,11 +53,26 @@ def il_planner(tmp_path_factory):
 def test_rerunning_a_finished_run_keeps_its_summary_and_log(il_planner, tmp_path):
     """A finished run started again (a bench that reuses its runs) returns what it measured then
     and rewrites nothing: its wall time and throughput are not replaced by the no-op's."""
-    rl = RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=2, scene_limit=4, val_limit=4, eval_every=2,
-                  out=str(tmp_path / "rl"), progress=False, threads=1)
-    for run, config, folder in ((train_il, tiny_il_config(il_planner.parent), il_planner.parent), (refine, rl, tmp_path / "rl")):
+    rl = RLConfig(
+        init=str(il_planner),
+        steps=2,
+        scenes_per_step=2,
+        group_size=2,
+        scene_limit=4,
+        val_limit=4,
+        eval_every=2,
+        out=str(tmp_path / "rl"),
+        progress=False,
+        threads=1,
+    )
+    for run, config, folder in (
+        (train_il, tiny_il_config(il_planner.parent), il_planner.parent),
+        (refine, rl, tmp_path / "rl"),
+    ):
         first = run(config) if run is refine else json.loads((folder / "summary.json").read_text())
-        written = {name: (folder / name).read_bytes() for name in ("summary.json", "config.json", "log.csv", "checkpoint.pt")}
+        written = {
+            name: (folder / name).read_bytes() for name in ("summary.json", "config.json", "log.csv", "checkpoint.pt")
+        }
         assert json.dumps(run(config)) == json.dumps(first)  # as JSON: NaN sub-scores (TLC on v1) compare equal
         assert {name: (folder / name).read_bytes() for name in written} == written
 
@@ -84,9 +110,18 @@ def test_smooth_exploration_log_prob_is_the_density_it_was_sampled_from():
     std, length = 0.03, 2.5
     with torch.no_grad():
         cond = _float64_conditioning(planner)
-        out = planner.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(3), noise_clip=1e9, explore_std=std,
-                             explore_length=length, explore_steps=2)
-        log_prob = planner.chain_log_prob(cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=2)
+        out = planner.sample(
+            cond,
+            eta=0.0,
+            generator=torch.Generator().manual_seed(3),
+            noise_clip=1e9,
+            explore_std=std,
+            explore_length=length,
+            explore_steps=2,
+        )
+        log_prob = planner.chain_log_prob(
+            cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=2
+        )
         clean = planner.sample(cond, eta=0.0)["chain"]
     steps = log_prob.shape[1]
     torch.testing.assert_close(out["chain"][:, : steps - 1], clean[:, : steps - 1])  # the noise-free part of the chain
@@ -109,8 +144,12 @@ def test_the_deterministic_baseline_leader_plays_the_evaluated_plan(il_planner):
     planner = DiffusionPlanner.load(il_planner).eval()
     env = PlanningEnv(num_envs=8, group_size=4, config={"scenes": "synthetic-mini", "observation": OBSERVATION})
     data = env.reset()
-    actor = DiffusionActor(planner, list(PlanningEnv.observation_keys(OBSERVATION)), eta=0.0, std_floor=0.05, explore_length=2.5,
-                           leader_every=4)
+    actor = DiffusionActor(
+        planner,
+        list(PlanningEnv.observation_keys(OBSERVATION)),
+        Exploration(eta=0.0, std=0.05, length=2.5),
+        leader_every=4,
+    )
     actions = actor(data.clone())["action"]
     obs = {k: data[k] for k in actor.in_keys}
     with torch.no_grad():
@@ -123,14 +162,34 @@ def test_an_rl_step_around_the_evaluated_plan_changes_the_head(il_planner, tmp_p
     from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
-    refine(RLConfig(init=str(il_planner), steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
-                    out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2, sample_eta=0.0, sample_std_floor=0.03,
-                    sample_smoothness=2.5, baseline="deterministic", positive_advantage=True, ema_decay=0.9))
+    refine(
+        RLConfig(
+            init=str(il_planner),
+            steps=1,
+            scenes_per_step=2,
+            group_size=4,
+            scene_limit=8,
+            val_limit=4,
+            eval_every=1,
+            out=str(tmp_path / "rl"),
+            progress=False,
+            threads=1,
+            lr=1e-2,
+            sample_eta=0.0,
+            sample_std_floor=0.03,
+            sample_smoothness=2.5,
+            baseline="deterministic",
+            positive_advantage=True,
+            ema_decay=0.9,
+        )
+    )
     state = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)
     after = state["model"]
     assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
     assert any(not torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("head."))
-    saved = DiffusionPlanner.load(tmp_path / "rl" / "best").state_dict()  # the average 0.9 x IL + 0.1 x the stepped head
+    saved = DiffusionPlanner.load(
+        tmp_path / "rl" / "best"
+    ).state_dict()  # the average 0.9 x IL + 0.1 x the stepped head
     key = next(k for k, v in before.state_dict().items() if k.startswith("head.") and not torch.equal(v, after[k]))
     torch.testing.assert_close(saved[key], 0.9 * before.state_dict()[key] + 0.1 * after[key])
     torch.testing.assert_close(state["ema"][key], saved[key])
@@ -145,12 +204,32 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
     from navplan.policies.planner import DiffusionPlanner
     from navplan.rl.refine import set_bc_references
 
-    summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
-                              out=str(tmp_path / "rl"), progress=False, threads=1, objective="plan", sample_eta=0.0, explore_steps=1,
-                              sample_std_floor=0.03, sample_speed_std=0.15, baseline="deterministic", speed_scale_lr=0.05))
+    summary = refine(
+        RLConfig(
+            init=str(il_planner),
+            steps=2,
+            scenes_per_step=2,
+            group_size=4,
+            scene_limit=8,
+            val_limit=4,
+            eval_every=1,
+            out=str(tmp_path / "rl"),
+            progress=False,
+            threads=1,
+            objective="plan",
+            sample_eta=0.0,
+            explore_steps=1,
+            sample_std_floor=0.03,
+            sample_speed_std=0.15,
+            baseline="deterministic",
+            speed_scale_lr=0.05,
+        )
+    )
     state = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)
     assert state["model"]["head.speed_log_scale"].item() != 0.0
-    logged = [float(r["speed_scale"]) for r in csv.DictReader((tmp_path / "rl" / "log.csv").open()) if r.get("speed_scale")]
+    logged = [
+        float(r["speed_scale"]) for r in csv.DictReader((tmp_path / "rl" / "log.csv").open()) if r.get("speed_scale")
+    ]
     assert len(logged) == 2 and logged[-1] == pytest.approx(math.exp(state["model"]["head.speed_log_scale"].item()))
     best = DiffusionPlanner.load(tmp_path / "rl" / "best")
     assert summary["speed_scale"] == pytest.approx(best.head.speed_log_scale.exp().item())
@@ -158,12 +237,16 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
     reference = DiffusionPlanner.load(il_planner).eval()
     obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 2), progress=False)
     keys = [k for k in obs.keys() if k not in ("target", "scene_index")]
-    data = TensorDict({**{k: obs[k] for k in keys}, "chain": torch.zeros(2, 6, 8, 3), "action": torch.zeros(2, 8, 3)}, batch_size=[2])
+    data = TensorDict(
+        {**{k: obs[k] for k in keys}, "chain": torch.zeros(2, 6, 8, 3), "action": torch.zeros(2, 8, 3)}, batch_size=[2]
+    )
     config = RLConfig(init=str(il_planner), group_size=1, bc_reference="deterministic")
     set_bc_references(data, reference, keys, config, step=0)
     plain = data["ref_action"].clone()
     set_bc_references(data, reference, keys, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
-    torch.testing.assert_close(data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4)  # float32 scaling of < 70 m
+    torch.testing.assert_close(
+        data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4
+    )  # float32 scaling of < 70 m
     torch.testing.assert_close(data["ref_action"][..., 2], plain[..., 2])
     with pytest.raises(ValueError, match="speed_scale_std"):
         RLConfig(init=str(il_planner), speed_scale_std=0.1)  # nothing to explore without a learnt scale
@@ -191,9 +274,15 @@ def test_the_evaluated_plan_objective_moves_the_noise_free_plan_toward_the_bette
     target = chain[:, -1] + 0.05
     samples = chain.repeat(group, 1, 1, 1)
     samples[1, -1] = target[0]  # the one sample that beat the evaluated plan
-    data = TensorDict({**{k: v.repeat(group, *[1] * (v.dim() - 1)) for k, v in inputs.items()}, "chain": samples,
-                       "advantage": torch.tensor([0.0, 1.0, 0.0, 0.0])}, batch_size=[group])
-    loss = EvaluatedPlanGRPOLoss(planner, std=0.03, group_size=group, explore_length=2.5, bc_coeff=0.0)
+    data = TensorDict(
+        {
+            **{k: v.repeat(group, *[1] * (v.dim() - 1)) for k, v in inputs.items()},
+            "chain": samples,
+            "advantage": torch.tensor([0.0, 1.0, 0.0, 0.0]),
+        },
+        batch_size=[group],
+    )
+    loss = EvaluatedPlanGRPOLoss(planner, Exploration(eta=0.0, std=0.03, length=2.5), group, bc_coeff=0.0)
     optimizer = torch.optim.SGD(planner.trainable_parameters(), lr=1e-3)
     loss(data)["loss_policy"].backward()
     optimizer.step()
@@ -208,9 +297,28 @@ def test_an_rl_run_explores_an_eased_speed_scale_and_logs_what_moves_it(il_plann
 
     from navplan.policies.planner import DiffusionPlanner
 
-    refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=2,
-                    out=str(tmp_path / "rl"), progress=False, threads=1, objective="plan", sample_eta=0.0, explore_steps=1,
-                    sample_std_floor=0.03, baseline="deterministic", speed_scale_lr=0.05, speed_decel_limit=2.0, speed_scale_std=0.1))
+    refine(
+        RLConfig(
+            init=str(il_planner),
+            steps=2,
+            scenes_per_step=2,
+            group_size=4,
+            scene_limit=8,
+            val_limit=4,
+            eval_every=2,
+            out=str(tmp_path / "rl"),
+            progress=False,
+            threads=1,
+            objective="plan",
+            sample_eta=0.0,
+            explore_steps=1,
+            sample_std_floor=0.03,
+            baseline="deterministic",
+            speed_scale_lr=0.05,
+            speed_decel_limit=2.0,
+            speed_scale_std=0.1,
+        )
+    )
     rows = list(csv.DictReader((tmp_path / "rl" / "log.csv").open()))
     assert all(r["loss_speed_scale"] != "" for r in rows[1:]) and float(rows[-1]["speed_scale"]) != 1.0
     state = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)
@@ -231,19 +339,32 @@ def test_the_learnt_speed_scale_moves_toward_the_scale_of_the_draw_that_scored_b
             p.mul_(0.1)
     obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 1), progress=False)
     group = 4
-    inputs = {k: obs[k].repeat(group, *[1] * (obs[k].dim() - 1)) for k in obs.keys() if k not in ("target", "scene_index")}
+    inputs = {
+        k: obs[k].repeat(group, *[1] * (obs[k].dim() - 1)) for k in obs.keys() if k not in ("target", "scene_index")
+    }
     noise = torch.tensor([0.0, 0.1, -0.1, 0.05])  # row 1 drove 10 % faster, row 2 10 % slower
     with torch.no_grad():
         chain = planner.sample(planner.encode(inputs), eta=0.0, speed_log_noise=noise)["chain"]
     advantage = torch.zeros(group)
     advantage[winner] = 1.0
-    data = TensorDict({**inputs, "chain": chain, "advantage": advantage, "speed_log_noise": noise, "ref_chain": chain * 0.9}, batch_size=[group])
-    losses = EvaluatedPlanGRPOLoss(planner, std=0.03, group_size=group, bc_coeff=0.1, speed_scale_std=0.1)(data)
+    data = TensorDict(
+        {**inputs, "chain": chain, "advantage": advantage, "speed_log_noise": noise, "ref_chain": chain * 0.9},
+        batch_size=[group],
+    )
+    losses = EvaluatedPlanGRPOLoss(planner, Exploration(eta=0.0, std=0.03), group, bc_coeff=0.1, speed_scale_std=0.1)(
+        data
+    )
     scale = planner.head.speed_log_scale
-    assert torch.autograd.grad(losses["loss_policy"], scale, retain_graph=True, allow_unused=True)[0] is None  # each row's mean at its drawn scale
-    assert torch.autograd.grad(losses["loss_bc"], scale, retain_graph=True, allow_unused=True)[0] is None  # BC pulls the plans, not s
+    assert (
+        torch.autograd.grad(losses["loss_policy"], scale, retain_graph=True, allow_unused=True)[0] is None
+    )  # each row's mean at its drawn scale
+    assert (
+        torch.autograd.grad(losses["loss_bc"], scale, retain_graph=True, allow_unused=True)[0] is None
+    )  # BC pulls the plans, not s
     (gradient,) = torch.autograd.grad(losses["loss_speed_scale"], scale)
-    assert (gradient < 0) == (noise[winner] > 0)  # descent raises s when the faster draw won, lowers it when the slower one did
+    assert (gradient < 0) == (
+        noise[winner] > 0
+    )  # descent raises s when the faster draw won, lowers it when the slower one did
 
 
 def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner, tmp_path):
@@ -253,16 +374,49 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
     from navplan.policies.planner import DiffusionPlanner
 
     out = tmp_path / "rl"
-    assert main(["train-rl", "--recipe", "evaluated-plan", "--init", str(il_planner), "--steps", "1", "--scenes-per-step", "2",
-                 "--group-size", "4", "--scene-limit", "8", "--val-limit", "4", "--eval-every", "1", "--threads", "1",
-                 "--progress", "false", "--sample-speed-std", "0.1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "train-rl",
+                "--recipe",
+                "evaluated-plan",
+                "--init",
+                str(il_planner),
+                "--steps",
+                "1",
+                "--scenes-per-step",
+                "2",
+                "--group-size",
+                "4",
+                "--scene-limit",
+                "8",
+                "--val-limit",
+                "4",
+                "--eval-every",
+                "1",
+                "--threads",
+                "1",
+                "--progress",
+                "false",
+                "--sample-speed-std",
+                "0.1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     config = json.loads((out / "config.json").read_text())
     assert config["objective"] == "plan" and config["baseline"] == "deterministic" and config["explore_steps"] == 1
     assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 150 and 16
-    assert config["sample_speed_std"] == 0.1  # over the recipe's 0.15; valid only with its eta 0: validated once, on the merged settings
+    assert (
+        config["sample_speed_std"] == 0.1
+    )  # over the recipe's 0.15; valid only with its eta 0: validated once, on the merged settings
     assert config["scenes"] == "synthetic-rl" and config["normalize_advantage"] is False  # the recipe's, not given
     assert config["speed_scale_lr"] == 0.02 and config["speed_decel_limit"] == 2.0 and config["speed_scale_std"] == 0.1
-    assert DiffusionPlanner.load(out / "best").head.speed_log_scale is not None  # the head RL trained: with its eased scale
+    assert (
+        DiffusionPlanner.load(out / "best").head.speed_log_scale is not None
+    )  # the head RL trained: with its eased scale
     assert (out / "best" / "model.safetensors").exists()
 
 
@@ -270,10 +424,30 @@ def test_rl_steps_with_the_il_and_plan_anchors_change_the_head_only(il_planner, 
     from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
-    summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
-                              out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2, sample_eta=0.0, sample_std_floor=0.03,
-                              explore_steps=1, objective="plan", baseline="deterministic", il_coeff=1.0, il_batch=4, anchor_scenes=4,
-                              ema_decay=0.9))
+    summary = refine(
+        RLConfig(
+            init=str(il_planner),
+            steps=2,
+            scenes_per_step=2,
+            group_size=4,
+            scene_limit=8,
+            val_limit=4,
+            eval_every=1,
+            out=str(tmp_path / "rl"),
+            progress=False,
+            threads=1,
+            lr=1e-2,
+            sample_eta=0.0,
+            sample_std_floor=0.03,
+            explore_steps=1,
+            objective="plan",
+            baseline="deterministic",
+            il_coeff=1.0,
+            il_batch=4,
+            anchor_scenes=4,
+            ema_decay=0.9,
+        )
+    )
     assert summary["best_step"] in (1, 2)  # the (averaged) planner was evaluated on val and saved after each step
     after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
     assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
@@ -286,8 +460,21 @@ def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
     from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
-    refine(RLConfig(init=str(il_planner), steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4, eval_every=1,
-                    out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2))
+    refine(
+        RLConfig(
+            init=str(il_planner),
+            steps=1,
+            scenes_per_step=2,
+            group_size=4,
+            scene_limit=8,
+            val_limit=4,
+            eval_every=1,
+            out=str(tmp_path / "rl"),
+            progress=False,
+            threads=1,
+            lr=1e-2,
+        )
+    )
     after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
     backbone = {k: v for k, v in before.state_dict().items() if k.startswith("backbone.")}
     assert backbone and all(torch.equal(v, after[k]) for k, v in backbone.items())
@@ -299,8 +486,22 @@ def test_a_dawr_step_changes_the_head_only(il_planner, tmp_path):
     from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
-    refine(RLConfig(init=str(il_planner), objective="dawr", steps=1, scenes_per_step=2, group_size=4, scene_limit=8, val_limit=4,
-                    eval_every=1, out=str(tmp_path / "rl"), progress=False, threads=1, lr=1e-2))
+    refine(
+        RLConfig(
+            init=str(il_planner),
+            objective="dawr",
+            steps=1,
+            scenes_per_step=2,
+            group_size=4,
+            scene_limit=8,
+            val_limit=4,
+            eval_every=1,
+            out=str(tmp_path / "rl"),
+            progress=False,
+            threads=1,
+            lr=1e-2,
+        )
+    )
     after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
     assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
     assert any(not torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("head."))
@@ -342,11 +543,51 @@ def _run_cli(args: list[str], kill_after_checkpoint: Path | None = None, step: i
 def test_a_run_killed_with_sigkill_resumes_to_the_same_weights(kind, il_planner, tmp_path):
     head = '{"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}'
     if kind == "il":
-        args = ["train-il", "--head-overrides", head, "--train-limit", "24", "--val-limit", "4", "--steps", "40", "--batch-size", "8",
-                "--eval-every", "20", "--checkpoint-every", "2", "--threads", "1", "--progress", "false"]
+        args = [
+            "train-il",
+            "--head-overrides",
+            head,
+            "--train-limit",
+            "24",
+            "--val-limit",
+            "4",
+            "--steps",
+            "40",
+            "--batch-size",
+            "8",
+            "--eval-every",
+            "20",
+            "--checkpoint-every",
+            "2",
+            "--threads",
+            "1",
+            "--progress",
+            "false",
+        ]
     else:
-        args = ["train-rl", "--init", str(il_planner), "--scene-limit", "8", "--val-limit", "4", "--steps", "16", "--scenes-per-step", "2",
-                "--group-size", "4", "--eval-every", "8", "--checkpoint-every", "1", "--threads", "1", "--progress", "false"]
+        args = [
+            "train-rl",
+            "--init",
+            str(il_planner),
+            "--scene-limit",
+            "8",
+            "--val-limit",
+            "4",
+            "--steps",
+            "16",
+            "--scenes-per-step",
+            "2",
+            "--group-size",
+            "4",
+            "--eval-every",
+            "8",
+            "--checkpoint-every",
+            "1",
+            "--threads",
+            "1",
+            "--progress",
+            "false",
+        ]
     _run_cli(args + ["--out", str(tmp_path / "straight")])
     killed = tmp_path / "killed"
     _run_cli(args + ["--out", str(killed)], kill_after_checkpoint=killed / "checkpoint.pt", step=4)
@@ -359,17 +600,56 @@ def test_a_run_killed_with_sigkill_resumes_to_the_same_weights(kind, il_planner,
 
 def test_the_ray_collector_path_runs(il_planner, tmp_path):
     pytest.importorskip("ray", reason="ray is part of the test extras")
-    summary = refine(RLConfig(init=str(il_planner), steps=2, scenes_per_step=2, group_size=2, scene_limit=8, val_limit=4, eval_every=2,
-                              collector="ray", out=str(tmp_path / "ray"), progress=False, threads=1))
+    summary = refine(
+        RLConfig(
+            init=str(il_planner),
+            steps=2,
+            scenes_per_step=2,
+            group_size=2,
+            scene_limit=8,
+            val_limit=4,
+            eval_every=2,
+            collector="ray",
+            out=str(tmp_path / "ray"),
+            progress=False,
+            threads=1,
+        )
+    )
     assert summary["steps"] == 2 and np.isfinite(summary["best_val"])
 
 
 def test_il_then_rl_end_to_end_on_highway_plan(tmp_path):
-    il = train_il(ILConfig(branch="fast", head_overrides=TINY_HEAD, scenes="highway-24", val_scenes="highway-24", val_limit=6, steps=8,
-                           batch_size=8, eval_every=4, out=str(tmp_path / "il"), progress=False, threads=1))
+    il = train_il(
+        ILConfig(
+            branch="fast",
+            head_overrides=TINY_HEAD,
+            scenes="highway-24",
+            val_scenes="highway-24",
+            val_limit=6,
+            steps=8,
+            batch_size=8,
+            eval_every=4,
+            out=str(tmp_path / "il"),
+            progress=False,
+            threads=1,
+        )
+    )
     assert 0.0 <= il["best_val_pdms"] <= 1.0
-    rl = refine(RLConfig(init=str(tmp_path / "il" / "best"), scenes="highway-24", val_scenes="highway-24", val_limit=6, steps=3,
-                         scenes_per_step=2, group_size=4, eval_every=3, out=str(tmp_path / "rl"), progress=False, threads=1))
+    rl = refine(
+        RLConfig(
+            init=str(tmp_path / "il" / "best"),
+            scenes="highway-24",
+            val_scenes="highway-24",
+            val_limit=6,
+            steps=3,
+            scenes_per_step=2,
+            group_size=4,
+            eval_every=3,
+            out=str(tmp_path / "rl"),
+            progress=False,
+            threads=1,
+        )
+    )
     log = (tmp_path / "rl" / "log.csv").read_text().splitlines()
     assert len(log) == 1 + 1 + 3 and "train_PDMS" in log[0] and "loss_bc" in log[0]
     assert 0.0 <= rl["best_val"] <= 1.0 and rl["plans_per_s"] > 0
@@ -379,10 +659,21 @@ def test_il_then_rl_end_to_end_on_highway_plan(tmp_path):
 def test_sb3_ppo_baselines_train_in_flat_mode(env_name, scenes, tmp_path):
     from navplan.rl.sb3_baselines import SB3Config, train_ppo
 
-    summary = train_ppo(SB3Config(env=env_name, scenes=scenes, total_timesteps=128, n_steps=64, batch_size=32, eval_episodes=5,
-                                  out=str(tmp_path / "ppo")))
+    summary = train_ppo(
+        SB3Config(
+            env=env_name,
+            scenes=scenes,
+            total_timesteps=128,
+            n_steps=64,
+            batch_size=32,
+            eval_episodes=5,
+            out=str(tmp_path / "ppo"),
+        )
+    )
     assert 0.0 <= summary["eval_mean_reward"] <= 1.0 and (tmp_path / "ppo" / "ppo.zip").exists()
-    assert "time/total_timesteps" in (tmp_path / "ppo" / "progress.csv").read_text().splitlines()[0]  # the training log, in the run
+    assert (
+        "time/total_timesteps" in (tmp_path / "ppo" / "progress.csv").read_text().splitlines()[0]
+    )  # the training log, in the run
 
 
 def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
@@ -423,24 +714,44 @@ def test_a_run_folder_is_reused_only_for_its_own_settings(tmp_path):
     with pytest.raises(FingerprintMismatch, match=r"inputs\.config\.lr: 0\.0001 \(there\) != 0\.0003"):
         claim_run(folder, run_fingerprint(dataclasses.replace(config, lr=3e-4)))
     claim_run(folder, run_fingerprint(dataclasses.replace(config, lr=3e-4)), overwrite=True)
-    assert not (folder / "summary.json").exists() and json.loads((folder / "fingerprint.json").read_text())["inputs"]["config"]["lr"] == 3e-4
+    assert (
+        not (folder / "summary.json").exists()
+        and json.loads((folder / "fingerprint.json").read_text())["inputs"]["config"]["lr"] == 3e-4
+    )
 
 
 def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
-    from navplan.rl.bench_rl import summarise
+    from experiments.bench_rl import summarise
 
     def row(seed, il, rl, lk_rl=100.0):
-        return {"seed": seed, "pdms_il": il, "pdms_rl": rl, "lk_il": 100.0, "lk_rl": lk_rl, "hc_il": 90.0, "hc_rl": 90.0}
+        return {
+            "seed": seed,
+            "pdms_il": il,
+            "pdms_rl": rl,
+            "lk_il": 100.0,
+            "lk_rl": lk_rl,
+            "hc_il": 90.0,
+            "hc_rl": 90.0,
+        }
 
     steady = summarise("fast", [row(0, 78.0, 79.5), row(1, 80.0, 81.4), row(2, 82.0, 83.6)])
     assert abs(steady["gain"] - 1.5) < 1e-9 and abs(steady["gain_spread"] - 0.1) < 1e-9
     assert steady["holds"] and not steady["holds_over_level_spread"]  # the IL levels differ by 2 points per seed
-    assert not summarise("fast", [row(0, 78.0, 79.5), row(1, 80.0, 81.4), row(2, 82.0, 83.6, lk_rl=96.0)])["holds"]  # LK fell 1.3 points on average
-    assert not summarise("fast", [row(0, 78.0, 81.0), row(1, 80.0, 80.2), row(2, 82.0, 83.6)])["holds"]  # gain 1.6 +- 1.4
+    assert not summarise("fast", [row(0, 78.0, 79.5), row(1, 80.0, 81.4), row(2, 82.0, 83.6, lk_rl=96.0)])[
+        "holds"
+    ]  # LK fell 1.3 points on average
+    assert not summarise("fast", [row(0, 78.0, 81.0), row(1, 80.0, 80.2), row(2, 82.0, 83.6)])[
+        "holds"
+    ]  # gain 1.6 +- 1.4
     assert "not measured" in steady["ec_drop"]
-    with_ec = [{**row(0, 78.0, 79.5), "ec_il": 20.0, "ec_rl": 18.0}, {**row(1, 80.0, 81.4), "ec_il": 20.0, "ec_rl": 20.0},
-               {**row(2, 82.0, 83.6), "ec_il": 20.0, "ec_rl": 18.5}]
-    assert abs(summarise("fast", with_ec)["ec_drop"] - 3.5 / 3) < 1e-9 and not summarise("fast", with_ec)["holds"]  # EC fell 1.17 points
+    with_ec = [
+        {**row(0, 78.0, 79.5), "ec_il": 20.0, "ec_rl": 18.0},
+        {**row(1, 80.0, 81.4), "ec_il": 20.0, "ec_rl": 20.0},
+        {**row(2, 82.0, 83.6), "ec_il": 20.0, "ec_rl": 18.5},
+    ]
+    assert (
+        abs(summarise("fast", with_ec)["ec_drop"] - 3.5 / 3) < 1e-9 and not summarise("fast", with_ec)["holds"]
+    )  # EC fell 1.17 points
     with_ec[0]["ec_rl"] = 19.5
     assert summarise("fast", with_ec)["holds"]
 
@@ -470,12 +781,17 @@ def test_rl_config_rejects_a_misspelt_choice_at_start():
 
 
 def test_bench_rl_plots_val_curves_of_both_baselines(tmp_path):
-    from navplan.rl.bench_rl import WINDOW, plot_val_curves
+    from experiments.bench_rl import WINDOW, plot_val_curves
 
-    for branch, extra in (("fast", "reward_deterministic"), ("slow", "reward")):  # the deterministic baseline logs the plan's reward
+    for branch, extra in (
+        ("fast", "reward_deterministic"),
+        ("slow", "reward"),
+    ):  # the deterministic baseline logs the plan's reward
         log = tmp_path / branch / "seed0" / "rl"
         log.mkdir(parents=True)
-        lines = [f"step,val_PDMS,{extra}"] + [f"{s},{0.8 if s % 25 == 0 else ''},{0.7 + s / 1000}" for s in range(0, WINDOW + 30)]
+        lines = [f"step,val_PDMS,{extra}"] + [
+            f"{s},{0.8 if s % 25 == 0 else ''},{0.7 + s / 1000}" for s in range(0, WINDOW + 30)
+        ]
         (log / "log.csv").write_text("\n".join(lines) + "\n")
     path = plot_val_curves(tmp_path)
     assert path == tmp_path / "val_curves.png" and path.read_bytes()[:4] == b"\x89PNG"
@@ -495,10 +811,19 @@ def test_speed_scaled_exploration_log_prob_is_the_density_it_was_sampled_from():
     std, length, speed = 0.03, 2.5, 0.1
     with torch.no_grad():
         cond = _float64_conditioning(planner)
-        out = planner.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(5), noise_clip=1e9, explore_std=std,
-                             explore_length=length, explore_steps=1, explore_speed_std=speed)
-        log_prob = planner.chain_log_prob(cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=1,
-                                          explore_speed_std=speed)[:, -1]
+        out = planner.sample(
+            cond,
+            eta=0.0,
+            generator=torch.Generator().manual_seed(5),
+            noise_clip=1e9,
+            explore_std=std,
+            explore_length=length,
+            explore_steps=1,
+            explore_speed_std=speed,
+        )
+        log_prob = planner.chain_log_prob(
+            cond, out["chain"], eta=0.0, std_floor=std, explore_length=length, explore_steps=1, explore_speed_std=speed
+        )[:, -1]
         clean = planner.sample(cond, eta=0.0)
     assert log_prob.dtype == torch.float64
     base = (std * smooth_noise_factor(length).double()) @ (std * smooth_noise_factor(length).double()).T
@@ -507,13 +832,25 @@ def test_speed_scaled_exploration_log_prob_is_the_density_it_was_sampled_from():
     # float64 (eps 2.2e-16) through factors of condition number < 1e3: both sides agree to ~1e-12; 1e-9 leaves room
     for i in range(4):
         covariances = [base + speed**2 * torch.outer(u[i], u[i]), base, base]
-        expected = sum(torch.distributions.MultivariateNormal(torch.zeros(8, dtype=torch.float64), c).log_prob(residual[i, :, ch])
-                       for ch, c in enumerate(covariances)) / 24
+        expected = (
+            sum(
+                torch.distributions.MultivariateNormal(torch.zeros(8, dtype=torch.float64), c).log_prob(
+                    residual[i, :, ch]
+                )
+                for ch, c in enumerate(covariances)
+            )
+            / 24
+        )
         torch.testing.assert_close(log_prob[i], expected, atol=1e-9, rtol=0)
     assert u.abs().min() > 0.02, "plans this close to the ego would not tell the speed term from the pose noise"
     z = torch.randn((4, 8, 3), generator=torch.Generator().manual_seed(5), dtype=torch.float64)  # the draw, replayed
     for i in range(4):  # sampled with that covariance: x from the widened factor, y and heading from std L (same bound)
-        torch.testing.assert_close(residual[i, :, 0], torch.linalg.cholesky(base + speed**2 * torch.outer(u[i], u[i])) @ z[i, :, 0], atol=1e-9, rtol=0)
+        torch.testing.assert_close(
+            residual[i, :, 0],
+            torch.linalg.cholesky(base + speed**2 * torch.outer(u[i], u[i])) @ z[i, :, 0],
+            atol=1e-9,
+            rtol=0,
+        )
         torch.testing.assert_close(residual[i, :, 1], torch.linalg.cholesky(base) @ z[i, :, 1], atol=1e-9, rtol=0)
 
 
@@ -526,6 +863,37 @@ def test_every_option_help_sits_under_its_field(config):
     import textwrap
 
     body = ast.parse(textwrap.dedent(inspect.getsource(config))).body[0].body
-    orphans = [following.value.value[:40] for node, following in zip(body, body[1:])
-               if isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant) and not isinstance(node, ast.AnnAssign)]
+    orphans = [
+        following.value.value[:40]
+        for node, following in zip(body, body[1:], strict=False)
+        if isinstance(following, ast.Expr)
+        and isinstance(following.value, ast.Constant)
+        and not isinstance(node, ast.AnnAssign)
+    ]
     assert not orphans, f"{config.__name__}: strings under no field: {orphans}"
+
+
+def test_a_loss_reads_the_tensordict_keys_it_declares(il_planner):
+    from tensordict import TensorDict
+
+    from navplan.policies.planner import DiffusionPlanner
+    from navplan.rl.losses import DiffusionAWRLoss
+
+    loss = DiffusionAWRLoss(DiffusionPlanner.load(il_planner), temperature=0.5)
+    loss.set_keys(advantage="group_advantage")
+    assert loss.tensor_keys.advantage == "group_advantage" and loss.tensor_keys.action == "action"
+    with pytest.raises(ValueError, match="not an accepted tensordict key"):
+        loss.set_keys(reward="r")
+    env_data = TensorDict({"group_advantage": torch.zeros(3)}, batch_size=[3])
+    assert torch.equal(loss.weights(env_data[loss.tensor_keys.advantage]), torch.zeros(3))
+
+
+def test_the_config_exploration_is_what_the_actor_and_the_bc_references_draw_with():
+    config = RLConfig(
+        sample_eta=0.0, sample_std_floor=0.03, sample_smoothness=2.5, explore_steps=1, sample_speed_std=0.1
+    )
+    exploration = config.exploration
+    assert exploration.sample_kwargs()["explore_std"] == 0.03 and exploration.log_prob_kwargs()["std_floor"] == 0.03
+    quiet = exploration.sample_kwargs(explore=False)
+    assert quiet["eta"] == 0.0 and quiet["explore_std"] == 0.0 and quiet["explore_speed_std"] == 0.0
+    assert RLConfig().exploration.log_prob_kwargs()["std_floor"] == RLConfig().logprob_std_floor  # eta 1: its own floor

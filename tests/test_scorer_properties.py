@@ -11,7 +11,13 @@ from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.scorer import score
 from tests.scenes import straight_road
 
-SCENE = straight_road([("vehicle", 30.0, 0.0, 0.0, 5.0, 0.0), ("vehicle", 10.0, 3.5, 0.0, 12.0, 0.0), ("traffic_cone", 60.0, -1.0, 0.0, 0.0, 0.0)])
+SCENE = straight_road(
+    [
+        ("vehicle", 30.0, 0.0, 0.0, 5.0, 0.0),
+        ("vehicle", 10.0, 3.5, 0.0, 12.0, 0.0),
+        ("traffic_cone", 60.0, -1.0, 0.0, 0.0, 0.0),
+    ]
+)
 CACHE = ScoringCache(SCENE)
 
 plans_strategy = st.lists(
@@ -37,7 +43,9 @@ def test_scoring_is_deterministic():
     plan = np.column_stack([np.arange(1, 9) * 5.0, np.linspace(0, 1, 8), np.zeros(8)])
     first = score(straight_road(), plan, "v2").row(0)
     second = score(straight_road(), plan, "v2").row(0)
-    assert first == second or all(a == b or (np.isnan(a) and np.isnan(b)) for a, b in zip(first.values(), second.values()))
+    assert first == second or all(
+        a == b or (np.isnan(a) and np.isnan(b)) for a, b in zip(first.values(), second.values(), strict=False)
+    )
 
 
 @pytest.mark.parametrize(

@@ -49,7 +49,9 @@ def setting(tmp_path_factory):
     obs = stack_observations([e.observation for e in entries])
     scenes = [e.cache.scene for e in entries]
     data = build_dataset([ConstantVelocityPolicy(), PDMClosedPolicy()], cache, perturbations=4, progress=False)
-    scorer = train_scorer(data, ScorerTrainConfig(epochs=3, out=str(tmp_path_factory.mktemp("scorer")), progress=False, threads=1))
+    scorer = train_scorer(
+        data, ScorerTrainConfig(epochs=3, out=str(tmp_path_factory.mktemp("scorer")), progress=False, threads=1)
+    )
     return {"obs": obs, "scenes": scenes, "scorer": scorer, "data": data}
 
 
@@ -59,7 +61,19 @@ def test_candidates_interpolate_with_both_endpoints_and_circular_headings():
     a[..., 0], b[..., 0] = 10.0, 20.0
     a[..., 2], b[..., 2] = np.pi - 0.1, -np.pi + 0.1  # across the +-pi seam
     c = interpolate(a, b)
-    assert c.shape == (2, 11, 8, 3) and list(candidate_alphas()) == [1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.0]
+    assert c.shape == (2, 11, 8, 3) and list(candidate_alphas()) == [
+        1.0,
+        0.9,
+        0.8,
+        0.7,
+        0.6,
+        0.5,
+        0.4,
+        0.3,
+        0.2,
+        0.1,
+        0.0,
+    ]
     np.testing.assert_allclose(c[:, 0], a)
     np.testing.assert_allclose(c[:, -1], b)
     np.testing.assert_allclose(c[0, 5, 0, 0], 15.0)
@@ -68,13 +82,17 @@ def test_candidates_interpolate_with_both_endpoints_and_circular_headings():
 
 def test_scorer_predicts_every_subscore_and_a_pdms_shaped_meta_score(setting):
     out = setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12], setting["scenes"])
-    given = setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12], forecast=setting["data"]["forecast"][:12])
+    given = setting["scorer"].score(
+        setting["obs"], setting["data"]["plans"][:12], forecast=setting["data"]["forecast"][:12]
+    )
     np.testing.assert_allclose(out["meta"], given["meta"], rtol=1e-6)  # features from the scenes = the dataset's
     with pytest.raises(ValueError, match="pass the scenes"):
         setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12])
     assert set(out) == {"NC", "DAC", "DDC", "TTC", "C", "EP", "meta"}
     assert all(v.shape == (12, setting["data"]["plans"].shape[1]) and np.all((v >= 0) & (v <= 1)) for v in out.values())
-    np.testing.assert_allclose(out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5)  # float32: 6 roundings
+    np.testing.assert_allclose(
+        out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5
+    )  # float32: 6 roundings
     quality = scorer_quality(setting["scorer"], setting["data"])
     assert "EP_mae" in quality and -1 <= quality["meta_spearman"] <= 1
 
@@ -102,8 +120,12 @@ def test_dualdrive_never_calls_slow_above_gamma_and_composes_over_hybrids(settin
     assert slow.calls == int(np.sum(meta < gamma)) == dual.slow_calls
     assert set(dual.last_fallback) == set(np.flatnonzero(meta < gamma))
     assert np.isfinite(dual.latency_ms()["mean_ms"])
-    nested = DualDrive(HybridDrive([ConstantVelocityPolicy(), LogReplayPolicy()], scorer), HybridDrive([PDMClosedPolicy(), LogReplayPolicy()], scorer),
-                       scorer, gamma=1.1)
+    nested = DualDrive(
+        HybridDrive([ConstantVelocityPolicy(), LogReplayPolicy()], scorer),
+        HybridDrive([PDMClosedPolicy(), LogReplayPolicy()], scorer),
+        scorer,
+        gamma=1.1,
+    )
     assert nested.plan(setting["obs"], setting["scenes"]).shape == (12, 8, 3) and nested.slow_share == 1.0
 
 
@@ -114,30 +136,37 @@ def test_forecast_features_judge_plans_against_the_observed_agents_only(setting)
     obs, scenes, plans = setting["obs"], setting["scenes"], setting["data"]["plans"][:12]
     features = forecast_features(obs, scenes, plans)
     assert features.shape == (*plans.shape[:2], len(FORECAST_FEATURES))
-    truth = score_many(list(zip(scenes, plans)))
-    np.testing.assert_array_equal(features[..., 1], np.stack([r.DAC for r in truth]))  # the map part is the scorer's own
+    truth = score_many(list(zip(scenes, plans, strict=False)))
+    np.testing.assert_array_equal(
+        features[..., 1], np.stack([r.DAC for r in truth])
+    )  # the map part is the scorer's own
     # an observed agent parked on the first pose of the plan is a collision in the forecast ...
     i = int(np.flatnonzero(obs["agents_mask"].sum(1) < obs["agents_mask"].shape[1])[0])
-    one = {k: v[i:i + 1].copy() for k, v in obs.items()}
+    one = {k: v[i : i + 1].copy() for k, v in obs.items()}
     slot = int(one["agents_mask"][0].sum())
     pose = plans[i, 0, 3]  # where the first candidate's plan is at 2 s
     one["agents"][0, slot, :8] = [pose[0], pose[1], np.cos(pose[2]), np.sin(pose[2]), 0.0, 0.0, 4.8, 2.0]
     one["agents"][0, slot, 8:] = np.eye(7)[0]
     one["agents_mask"][0, slot] = 1.0
-    assert forecast_features(one, scenes[i:i + 1], plans[i:i + 1, :1])[0, 0, 0] == 0.0
+    assert forecast_features(one, scenes[i : i + 1], plans[i : i + 1, :1])[0, 0, 0] == 0.0
     # ... and one the observation does not show changes nothing
     one["agents_mask"][0, slot] = 0.0
-    np.testing.assert_array_equal(forecast_features(one, scenes[i:i + 1], plans[i:i + 1]), features[i:i + 1])
+    np.testing.assert_array_equal(forecast_features(one, scenes[i : i + 1], plans[i : i + 1]), features[i : i + 1])
     with pytest.raises(ValueError, match="one scene per observation"):
         forecast_features(obs, scenes[:3], plans)
 
 
 def test_pdm_closeds_rule_picks_the_best_forecast_pdms():
-    from navplan.selection.experiment import forecast_rule_choice
+    from experiments.rq3_selection import forecast_rule_choice
 
     # NC, DAC, DDC, TTC, C, progress / 50 m for three candidates of one scene
-    features = np.array([[[1, 1, 1, 1, 1, 0.4], [0, 1, 1, 1, 1, 0.9], [1, 1, 1, 1, 1, 0.6]],
-                         [[1, 1, 1, 0, 1, 0.6], [1, 1, 1, 1, 1, 0.5], [1, 0, 1, 1, 1, 0.8]]], dtype=float)
+    features = np.array(
+        [
+            [[1, 1, 1, 1, 1, 0.4], [0, 1, 1, 1, 1, 0.9], [1, 1, 1, 1, 1, 0.6]],
+            [[1, 1, 1, 0, 1, 0.6], [1, 1, 1, 1, 1, 0.5], [1, 0, 1, 1, 1, 0.8]],
+        ],
+        dtype=float,
+    )
     # scene 0: the farthest plan collides, so the next farthest wins; scene 1: TTC outweighs 5 m of progress
     assert forecast_rule_choice(features).tolist() == [2, 1]
 
@@ -149,9 +178,11 @@ def test_the_oracle_bounds_every_selector_on_the_same_candidates(setting):
     candidates = hybrid_candidates([fast.plan(setting["obs"]), slow.plan(setting["obs"], setting["scenes"])])
     _, best = oracle_select(setting["scenes"], candidates)
     chosen = HybridDrive([fast, slow], setting["scorer"]).plan(setting["obs"], setting["scenes"])
-    hybrid_scores = np.array([r.PDMS[0] for r in score_many([(s, p[None]) for s, p in zip(setting["scenes"], chosen)])])
+    hybrid_scores = np.array(
+        [r.PDMS[0] for r in score_many([(s, p[None]) for s, p in zip(setting["scenes"], chosen, strict=False)])]
+    )
     assert np.all(best >= hybrid_scores - 1e-12)
-    every = np.stack([r.PDMS for r in score_many(list(zip(setting["scenes"], candidates)))])
+    every = np.stack([r.PDMS for r in score_many(list(zip(setting["scenes"], candidates, strict=False)))])
     assert np.all(best[:, None] >= every - 1e-12)
     oracle = BestOfN(lambda obs, scenes: candidates)
     assert oracle.requires_scene and oracle.plan(setting["obs"], setting["scenes"]).shape == (12, 8, 3)
@@ -194,23 +225,53 @@ def test_attention_gate_learns_a_token_rule():
 def test_selection_experiment_writes_the_table(tmp_path):
     import json
 
+    from experiments.rq3_selection import run_selection
     from navplan.rl.imitation import make_planner
-    from navplan.selection.experiment import run_selection
 
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
-    result = run_selection(str(tmp_path / "fast"), str(tmp_path / "slow"), out=str(tmp_path / "selection.json"), train_limit=16,
-                           eval_limit=16, scorer_epochs=1, threads=1)
+    result = run_selection(
+        str(tmp_path / "fast"),
+        str(tmp_path / "slow"),
+        out=str(tmp_path / "selection.json"),
+        train_limit=16,
+        eval_limit=16,
+        scorer_epochs=1,
+        threads=1,
+    )
     rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
     assert {"fast", "slow", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
     assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
-    selectors = ("fast", "slow", "trajectory_mean", "rule_based", "forecast_rule", "adaptive_alpha", "scorer_endpoints_only", "hybriddrive", "dualdrive")
-    assert rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12  # the oracle bounds every selector
+    selectors = (
+        "fast",
+        "slow",
+        "trajectory_mean",
+        "rule_based",
+        "forecast_rule",
+        "adaptive_alpha",
+        "scorer_endpoints_only",
+        "hybriddrive",
+        "dualdrive",
+    )
+    assert (
+        rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12
+    )  # the oracle bounds every selector
     for branch in ("fast", "slow"):
-        assert rows[branch]["PDMS"] <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12 <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
-    assert rows["dualdrive"]["val_slow_share"] <= 0.3 and 0 <= rows["dualdrive"]["slow_share"] <= 1 and result["scenes"] == 16  # gamma is fitted on val
+        assert (
+            rows[branch]["PDMS"]
+            <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12
+            <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
+        )
+    assert (
+        rows["dualdrive"]["val_slow_share"] <= 0.3
+        and 0 <= rows["dualdrive"]["slow_share"] <= 1
+        and result["scenes"] == 16
+    )  # gamma is fitted on val
     assert result["split_sizes"] == {"train": 16, "val": 16, "test": 16}
-    assert set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"} and result["latency_ms"]["hybrid"] > result["latency_ms"]["fast"]
+    assert (
+        set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"}
+        and result["latency_ms"]["hybrid"] > result["latency_ms"]["fast"]
+    )
     sweep = result["dualdrive_sweep"]
     assert sweep[0]["fast_share"] == 1.0 and sweep[-1]["fast_share"] == 0.0
 
@@ -221,14 +282,19 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
     import dataclasses
     import json
 
-    import navplan.selection.experiment as experiment
+    import experiments.rq3_selection as experiment
     from navplan.selection.scorer import ScorerConfig
 
     rerun = []
     monkeypatch.setattr(experiment, "run_selection", lambda *args, **kwargs: rerun.append(args[3]) or {"seed": args[3]})
     monkeypatch.setattr(experiment, "aggregate", lambda results: {"seeds": [r["seed"] for r in results]})
-    finished = {"seed": 0, "fast_dir": "F", "scorer_config": dataclasses.asdict(ScorerConfig()), "table_version": experiment.TABLE_VERSION,
-                "split_sizes": experiment.split_sizes(None, 8)}
+    finished = {
+        "seed": 0,
+        "fast_dir": "F",
+        "scorer_config": dataclasses.asdict(ScorerConfig()),
+        "table_version": experiment.TABLE_VERSION,
+        "split_sizes": experiment.split_sizes(None, 8),
+    }
     (tmp_path / "selection_seed0.json").write_text(json.dumps(finished))
     experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8)
     assert rerun == [] and experiment.split_sizes(None, 8)["test"] == 8
@@ -237,15 +303,33 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
 
 
 def test_study_aggregates_seeds_with_spread():
-    from navplan.selection.experiment import aggregate
+    from experiments.rq3_selection import aggregate
 
     def one(seed, fast, hybrid):
-        rows = [{"method": m, "PDMS": v} for m, v in (("fast", fast), ("slow", 0.5), ("fast_best_of_3", fast), ("fast_best_of_6", fast),
-                                                       ("slow_best_of_3", 0.5), ("slow_best_of_6", 0.5), ("oracle_best_of_2", 0.9),
-                                                       ("oracle_best_of_11", 0.95), ("hybriddrive", hybrid))]
+        rows = [
+            {"method": m, "PDMS": v}
+            for m, v in (
+                ("fast", fast),
+                ("slow", 0.5),
+                ("fast_best_of_3", fast),
+                ("fast_best_of_6", fast),
+                ("slow_best_of_3", 0.5),
+                ("slow_best_of_6", 0.5),
+                ("oracle_best_of_2", 0.9),
+                ("oracle_best_of_11", 0.95),
+                ("hybriddrive", hybrid),
+            )
+        ]
         rows.append({"method": "dualdrive", "PDMS": fast, "slow_share": 0.2, "mean_ms": 10.0, "gamma": 0.5})
-        return {"rows": rows, "seed": seed, "scenes": 4, "scorer_quality": {"NC_auc": 0.8}, "dualdrive_sweep": [{"fast_share": 1.0, "PDMS": fast, "mean_ms": 5.0}],
-                "tail_risk": {"hybriddrive": {"0.2": 1, "0.5": 0}}, "latency_ms": {"hybrid": 40.0}}
+        return {
+            "rows": rows,
+            "seed": seed,
+            "scenes": 4,
+            "scorer_quality": {"NC_auc": 0.8},
+            "dualdrive_sweep": [{"fast_share": 1.0, "PDMS": fast, "mean_ms": 5.0}],
+            "tail_risk": {"hybriddrive": {"0.2": 1, "0.5": 0}},
+            "latency_ms": {"hybrid": 40.0},
+        }
 
     summary = aggregate([one(0, 0.70, 0.80), one(1, 0.72, 0.80), one(2, 0.74, 0.83)])
     rows = {r["method"]: r for r in summary["rows"]}
@@ -253,7 +337,10 @@ def test_study_aggregates_seeds_with_spread():
     assert abs(summary["checks"]["hybrid_gain_over_better_branch"] - 0.09) < 1e-12
     assert summary["checks"]["hybrid_beats_better_branch_by_2_spreads"]  # 0.09 > 2 x max(0.0173, 0.02)
     assert summary["checks"]["hybrid_gain_exceeds_2_paired_spreads"]  # per-seed gains 0.10, 0.08, 0.09: 0.09 > 2 x 0.01
-    assert summary["checks"]["dual_latency_vs_hybrid"] == 4.0 and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
+    assert (
+        summary["checks"]["dual_latency_vs_hybrid"] == 4.0
+        and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
+    )
 
 
 def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_path):
@@ -261,17 +348,31 @@ def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_pa
 
     import pytest
 
-    from navplan.evaluation.gating_study import aggregate_gating
+    from experiments.rq3_gating import aggregate_gating
 
     def seed_file(seed, fast, tau, scenes=4):
         path = tmp_path / f"gating_seed{seed}_{scenes}.json"
-        path.write_text(json.dumps({"seed": seed, "scenes": scenes, "rows": [{"method": "fast", "PDMS": fast},
-                                                                              {"method": "rule_shared_dominant", "PDMS": 0.8, "tau": tau}]}))
+        path.write_text(
+            json.dumps(
+                {
+                    "seed": seed,
+                    "scenes": scenes,
+                    "rows": [
+                        {"method": "fast", "PDMS": fast},
+                        {"method": "rule_shared_dominant", "PDMS": 0.8, "tau": tau},
+                    ],
+                }
+            )
+        )
         return path
 
     summary = aggregate_gating([seed_file(0, 0.70, 0.9), seed_file(1, 0.74, 0.6)], tmp_path / "gating.json")
     fast, rule = summary["rows"]
-    assert abs(fast["PDMS"] - 0.72) < 1e-12 and abs(fast["spread"] - 0.04 / 2 ** 0.5) < 1e-12 and fast["per_seed"] == [0.70, 0.74]
+    assert (
+        abs(fast["PDMS"] - 0.72) < 1e-12
+        and abs(fast["spread"] - 0.04 / 2**0.5) < 1e-12
+        and fast["per_seed"] == [0.70, 0.74]
+    )
     assert rule["tau"] == [0.9, 0.6] and json.loads((tmp_path / "gating.json").read_text())["seeds"] == [0, 1]
     with pytest.raises(ValueError, match="different test sizes"):
         aggregate_gating([seed_file(0, 0.7, 0.9), seed_file(1, 0.7, 0.9, scenes=8)])
@@ -280,16 +381,28 @@ def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_pa
 def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
     import json
 
-    from navplan.evaluation.gating_study import run_gating
+    from experiments.rq3_gating import run_gating
     from navplan.evaluation.sae import SAEConfig
     from navplan.rl.imitation import make_planner
 
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
-    result = run_gating(str(tmp_path / "fast"), str(tmp_path / "slow"), str(tmp_path / "gating.json"), train_limit=40, eval_limit=16,
-                        sae=SAEConfig(epochs=3, hidden=16), threads=1)
+    result = run_gating(
+        str(tmp_path / "fast"),
+        str(tmp_path / "slow"),
+        str(tmp_path / "gating.json"),
+        train_limit=40,
+        eval_limit=16,
+        sae=SAEConfig(epochs=3, hidden=16),
+        threads=1,
+    )
     rows = {r["method"]: r["PDMS"] for r in json.loads((tmp_path / "gating.json").read_text())["rows"]}
-    rules = {"rule_more_unique_wins", "rule_shared_dominant", "rule_smoothed_shared_dominance", "rule_fast_prior_fallback"}
+    rules = {
+        "rule_more_unique_wins",
+        "rule_shared_dominant",
+        "rule_smoothed_shared_dominance",
+        "rule_fast_prior_fallback",
+    }
     assert rules <= set(rows) and result["scenes"] == 16
     for method, value in rows.items():  # a gate picks one of the two plans per scene: never above best-of-two
         assert 0.0 <= value <= rows["oracle_best_of_2"] + 1e-12, method
@@ -297,7 +410,7 @@ def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
 
 
 def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
-    from navplan.evaluation.backbone_controls import run_controls
+    from experiments.backbone_controls import run_controls
     from navplan.rl.imitation import make_planner
 
     tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}

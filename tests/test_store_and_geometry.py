@@ -66,7 +66,12 @@ def test_cli_build_store_and_render_write_their_files(tmp_path, capsys):
     store = tmp_path / "mini.npz"
     assert main(["build-store", "synthetic-mini", "--limit", "3", "--out", str(store)]) == 0
     png = tmp_path / "scene.png"
-    assert main(["render", "--scenes", str(store), "--token", "synthetic-mini-00002", "--plan", "human", "--out", str(png)]) == 0
+    assert (
+        main(
+            ["render", "--scenes", str(store), "--token", "synthetic-mini-00002", "--plan", "human", "--out", str(png)]
+        )
+        == 0
+    )
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["render", "--scenes", str(store), "--token", "missing", "--out", str(png)]) == 2
     assert "unknown scene token 'missing'" in capsys.readouterr().err
@@ -80,7 +85,12 @@ def test_stored_scoring_caches_skip_pdm_closed_planning(tmp_path, monkeypatch):
     from navplan.evaluation.build_store import build_store
 
     path = build_store("synthetic-mini", tmp_path / "mini.npz", limit=4, workers=1, progress=False)
-    fresh = [score(generate_scene("synthetic-mini", i), constant_velocity_plan(generate_scene("synthetic-mini", i))[None], "v2") for i in range(4)]
+    fresh = [
+        score(
+            generate_scene("synthetic-mini", i), constant_velocity_plan(generate_scene("synthetic-mini", i))[None], "v2"
+        )
+        for i in range(4)
+    ]
 
     def no_planning(*args, **kwargs):
         raise AssertionError("PDM-Closed planned although the store holds its poses")
@@ -119,5 +129,7 @@ def test_build_store_resumes_from_finished_parts(tmp_path, monkeypatch):
     assert [s.token for s in scenes] == [f"synthetic-val-{i:05d}" for i in range(80)]
     assert not parts.exists()
     time.sleep(2.1)  # past the zip format's 2 s clock: a member stamped with the time of writing would differ
-    uninterrupted = module.build_store("synthetic-val", tmp_path / "uninterrupted.npz", limit=80, workers=1, progress=False)
+    uninterrupted = module.build_store(
+        "synthetic-val", tmp_path / "uninterrupted.npz", limit=80, workers=1, progress=False
+    )
     assert out.read_bytes() == uninterrupted.read_bytes()

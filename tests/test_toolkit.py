@@ -88,8 +88,11 @@ def user_module(tmp_path, monkeypatch):
     folder = tmp_path / "user"
     folder.mkdir()
     speed = float(scene_cache("synthetic-mini", {}, 6).get(3).observation["ego_status"][4])
-    (folder / "userplanners.py").write_text(USER_MODULE + f"\nFAILING_SPEED = {speed!r}\n"
-                                            "from navplan.envs.observation import ObservationConfig\nBevReader.observation_config = ObservationConfig(bev=True)\n")
+    (folder / "userplanners.py").write_text(
+        USER_MODULE + f"\nFAILING_SPEED = {speed!r}\n"
+        "from navplan.envs.observation import ObservationConfig\nBevReader.observation_config = "
+        "ObservationConfig(bev=True)\n"
+    )
     monkeypatch.syspath_prepend(str(folder))
     monkeypatch.setenv("PYTHONPATH", str(folder))
     sys.modules.pop("userplanners", None)
@@ -111,23 +114,47 @@ def test_every_form_of_policy_gives_the_same_rows(tmp_path, user_module):
         "module policy": "userplanners:planner",
         "function spec": "userplanners:slow_plans",
     }
-    tables = {name: evaluate(form, "synthetic-mini", tmp_path / f"{i}.parquet", limit=6, progress=False)
-              for i, (name, form) in enumerate(forms.items())}
+    tables = {
+        name: evaluate(form, "synthetic-mini", tmp_path / f"{i}.parquet", limit=6, progress=False)
+        for i, (name, form) in enumerate(forms.items())
+    }
     reference = _scores(tables["object"])
     assert all(tables["object"].column("valid").to_pylist())
     for name, table in tables.items():
         np.testing.assert_array_equal(_scores(table), reference, err_msg=name)
-    faster = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "kw.parquet", limit=6, progress=False, policy_kwargs={"fraction": 1.0})
+    faster = evaluate(
+        "userplanners:SlowPlanner",
+        "synthetic-mini",
+        tmp_path / "kw.parquet",
+        limit=6,
+        progress=False,
+        policy_kwargs={"fraction": 1.0},
+    )
     constant = evaluate("constant_velocity", "synthetic-mini", tmp_path / "cv.parquet", limit=6, progress=False)
-    np.testing.assert_allclose(_scores(faster), _scores(constant), atol=1e-6)  # kwargs reach the class: fraction 1 is constant velocity
+    np.testing.assert_allclose(
+        _scores(faster), _scores(constant), atol=1e-6
+    )  # kwargs reach the class: fraction 1 is constant velocity
 
 
 def test_a_spec_is_rebuilt_in_each_worker_and_batches_do_not_change_rows(tmp_path, user_module):
-    one = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "a.parquet", limit=36, progress=False, batch_size=1)
-    two = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "b.parquet", limit=36, progress=False, workers=2, batch_size=7)
+    one = evaluate(
+        "userplanners:SlowPlanner", "synthetic-mini", tmp_path / "a.parquet", limit=36, progress=False, batch_size=1
+    )
+    two = evaluate(
+        "userplanners:SlowPlanner",
+        "synthetic-mini",
+        tmp_path / "b.parquet",
+        limit=36,
+        progress=False,
+        workers=2,
+        batch_size=7,
+    )
     np.testing.assert_array_equal(_scores(one), _scores(two))
     latency = pq.read_table(tmp_path / "b.latency.parquet")
-    assert set(latency.column("batch_size").to_pylist()) <= {7, 4} and np.isfinite(latency.column("latency_ms").to_numpy()).all()
+    assert (
+        set(latency.column("batch_size").to_pylist()) <= {7, 4}
+        and np.isfinite(latency.column("latency_ms").to_numpy()).all()
+    )
 
 
 def test_a_factory_is_built_once_per_worker_not_per_chunk(tmp_path, user_module, monkeypatch):
@@ -138,9 +165,19 @@ def test_a_factory_is_built_once_per_worker_not_per_chunk(tmp_path, user_module,
     builds = tmp_path / "builds.txt"
     monkeypatch.setenv("USERPLANNERS_BUILDS", str(builds))
     monkeypatch.setattr(benchmark, "CHUNK", 4)  # 6 chunks for 2 workers
-    table = evaluate("userplanners:counted_planner", "synthetic-mini", tmp_path / "c.parquet", limit=24, progress=False, workers=2, batch_size=4)
+    table = evaluate(
+        "userplanners:counted_planner",
+        "synthetic-mini",
+        tmp_path / "c.parquet",
+        limit=24,
+        progress=False,
+        workers=2,
+        batch_size=4,
+    )
     assert len(table) == 24 and all(table.column("valid").to_pylist())
-    in_workers = [pid for pid in builds.read_text().split() if pid != str(os.getpid())]  # the parent builds it once for its fingerprint
+    in_workers = [
+        pid for pid in builds.read_text().split() if pid != str(os.getpid())
+    ]  # the parent builds it once for its fingerprint
     assert len(in_workers) == 2 == len(set(in_workers)), in_workers
 
 
@@ -148,13 +185,28 @@ def test_the_policy_gets_the_observation_it_asks_for_and_a_failing_scene_is_isol
     table = evaluate("userplanners:BevReader", "synthetic-mini", tmp_path / "bev.parquet", limit=4, progress=False)
     assert all(table.column("valid").to_pylist()), table.column("error").to_pylist()
     assert resolve_policy("userplanners:BevReader").observation_config == ObservationConfig(bev=True)
-    table = evaluate("userplanners:FailsOnScene3", "synthetic-mini", tmp_path / "f.parquet", limit=6, progress=False, batch_size=6)
-    assert table.column("valid").to_pylist() == [True, True, True, False, True, True]  # the batch replanned scene by scene
+    table = evaluate(
+        "userplanners:FailsOnScene3", "synthetic-mini", tmp_path / "f.parquet", limit=6, progress=False, batch_size=6
+    )
+    assert table.column("valid").to_pylist() == [
+        True,
+        True,
+        True,
+        False,
+        True,
+        True,
+    ]  # the batch replanned scene by scene
     assert table.column("error").to_pylist()[3] == "RuntimeError: cannot plan this scene"
 
 
 def test_a_policy_with_the_wrong_shape_is_recorded_by_name(tmp_path):
-    table = evaluate(lambda obs: np.zeros((len(obs["ego_status"]), 5, 3)), "synthetic-mini", tmp_path / "x.parquet", limit=2, progress=False)
+    table = evaluate(
+        lambda obs: np.zeros((len(obs["ego_status"]), 5, 3)),
+        "synthetic-mini",
+        tmp_path / "x.parquet",
+        limit=2,
+        progress=False,
+    )
     assert not any(table.column("valid").to_pylist())
     assert "returned plans of shape (1, 5, 3), expected (1, 8, 3)" in table.column("error").to_pylist()[0]
 
@@ -165,8 +217,24 @@ def test_the_users_own_scene_source_by_spec_and_the_cli(tmp_path, user_module, c
     assert mine.column("token").to_pylist() == split.column("token").to_pylist()
     np.testing.assert_array_equal(_scores(mine), _scores(split))
     out = tmp_path / "cli.parquet"
-    assert main(["benchmark", "--policy", "userplanners:SlowPlanner", "--policy-kwargs", '{"fraction": 1.0}', "--scenes", "userplanners:mini_scenes",
-                 "--out", str(out), "--batch-size", "4"]) == 0
+    assert (
+        main(
+            [
+                "benchmark",
+                "--policy",
+                "userplanners:SlowPlanner",
+                "--policy-kwargs",
+                '{"fraction": 1.0}',
+                "--scenes",
+                "userplanners:mini_scenes",
+                "--out",
+                str(out),
+                "--batch-size",
+                "4",
+            ]
+        )
+        == 0
+    )
     np.testing.assert_allclose(_scores(pq.read_table(out)), _scores(split), atol=1e-6)
     saved = json.loads((tmp_path / "cli.json").read_text())
     assert saved["all"]["scenes"] == 6 and saved["fingerprint"]["inputs"]["batch_size"] == 4
@@ -177,18 +245,24 @@ def test_a_saved_planner_folder_and_a_policy_object_score_alike(tmp_path):
     from navplan.policies.planner import DiffusionPlanner
     from navplan.rl.imitation import make_planner
 
-    make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "planner")
+    make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(
+        tmp_path / "planner"
+    )
     folder = evaluate(str(tmp_path / "planner"), "synthetic-mini", tmp_path / "a.parquet", limit=4, progress=False)
-    loaded = evaluate(DiffusionPlanner.load(tmp_path / "planner"), "synthetic-mini", tmp_path / "b.parquet", limit=4, progress=False)
+    loaded = evaluate(
+        DiffusionPlanner.load(tmp_path / "planner"), "synthetic-mini", tmp_path / "b.parquet", limit=4, progress=False
+    )
     np.testing.assert_array_equal(_scores(folder), _scores(loaded))
 
 
 def test_check_data_reports_what_a_folder_holds_and_names_the_first_failure(tmp_path, capsys):
-    assert main(["check-data", str(AV2_ROOT), "--json"]) == 0
+    assert main(["check-data", "--scenes", str(AV2_ROOT), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["kind"] == "av2" and report["scenes"] == 47 and report["failed"] == 0
     assert {item["kind"] for item in report["items"]} == {"sensor_log", "scenario"}
-    assert all(item["map"] for item in report["items"]) and all(item["windows"] == item["scenes"] for item in report["items"])
+    assert all(item["map"] for item in report["items"]) and all(
+        item["windows"] == item["scenes"] for item in report["items"]
+    )
     broken = tmp_path / "broken"
     for log in (AV2_ROOT / "sensor_logs").iterdir():  # one log without its map
         target = broken / "sensor_logs" / log.name
@@ -197,12 +271,12 @@ def test_check_data_reports_what_a_folder_holds_and_names_the_first_failure(tmp_
             (target / name).symlink_to(log / name)
         if log.name.startswith("adcf"):
             (target / "map").symlink_to(log / "map")
-    assert main(["check-data", str(broken)]) == 1
+    assert main(["check-data", "--scenes", str(broken)]) == 1
     text = capsys.readouterr().out
     assert "19 scenes would load; 1 of 2 items failed" in text
     assert re.search(r"first failure: 7fab2350-\S+: Av2Error: .*no map/log_map_archive_\*\.json", text)
     (tmp_path / "empty").mkdir()
-    assert main(["check-data", str(tmp_path / "empty")]) == 1
+    assert main(["check-data", "--scenes", str(tmp_path / "empty")]) == 1
     assert f"first failure: {tmp_path / 'empty'}: no json scene files found in it" in capsys.readouterr().out
 
 
@@ -216,18 +290,27 @@ def test_check_data_of_navsim_logs_counts_scenes_and_names_missing_maps(tmp_path
     write_log(logs / "2021.05.12.22.00.38_veh-35_01008_01518.pkl", frames)
     maps = write_map_root(tmp_path / "maps", fixture_world())
     monkeypatch.delenv("NUPLAN_MAPS_ROOT", raising=False)
-    assert main(["check-data", str(logs), "--json"]) == 1
+    assert main(["check-data", "--scenes", str(logs), "--json"]) == 1
     report = json.loads(capsys.readouterr().out)
-    assert report["kind"] == "navsim" and [item["frames"] for item in report["items"]] == [16, 16] and report["scenes"] == 0
+    assert (
+        report["kind"] == "navsim"
+        and [item["frames"] for item in report["items"]] == [16, 16]
+        and report["scenes"] == 0
+    )
     assert report["maps"]["missing"] and "NUPLAN_MAPS_ROOT" in report["first_failure"]
-    assert main(["check-data", str(logs), "--maps", str(maps), "--json"]) == 0
+    assert main(["check-data", "--scenes", str(logs), "--maps", str(maps), "--json"]) == 0
     routed, unrouted = json.loads(capsys.readouterr().out)["items"]
-    assert (routed["scenes"], routed["windows_without_route"]) == (1, 0) and (unrouted["scenes"], unrouted["windows_without_route"]) == (0, 1)
+    assert (routed["scenes"], routed["windows_without_route"]) == (1, 0) and (
+        unrouted["scenes"],
+        unrouted["windows_without_route"],
+    ) == (0, 1)
 
 
 def test_version_names_the_package_and_the_commit(capsys):
     assert main(["--version"]) == 0
-    assert re.fullmatch(r"navplan \d+\.\d+\.\d+ \(commit ([0-9a-f]{40}(\+dirty\.[0-9a-f]{12})?|unknown)\)\n", capsys.readouterr().out)
+    assert re.fullmatch(
+        r"navplan \d+\.\d+\.\d+ \(commit ([0-9a-f]{40}(\+dirty\.[0-9a-f]{12})?|unknown)\)\n", capsys.readouterr().out
+    )
 
 
 def test_the_readme_score_your_planner_example_runs_verbatim(tmp_path):
@@ -258,7 +341,8 @@ def test_policy_specs_are_refused_by_name(tmp_path, monkeypatch):
     with pytest.raises(SpecError, match="could not be built with kwargs"):
         resolve_policy("navplan.policies.rule_based:ConstantVelocityPolicy", {"speed": 1})
     assert isinstance(resolve_policy(Fine), Fine)
-    (tmp_path / "userspecs.py").write_text(textwrap.dedent("""
+    (tmp_path / "userspecs.py").write_text(
+        textwrap.dedent("""
         import numpy as np
 
         def plans_of(*batches):  # takes the batch: a plan function, not a factory
@@ -266,7 +350,8 @@ def test_policy_specs_are_refused_by_name(tmp_path, monkeypatch):
 
         def broken_factory():
             raise TypeError("a bug inside the user's factory")
-    """))
+    """)
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     assert resolve_policy("userspecs:plans_of").plan({"ego_status": np.zeros((2, 8))}).shape == (2, 8, 3)
     with pytest.raises(TypeError, match="a bug inside"):  # the user's own error, not blamed on the kwargs
@@ -277,7 +362,38 @@ def test_the_benchmark_runs_its_chunks_as_ray_tasks(tmp_path, user_module):
     ray = pytest.importorskip("ray", reason="ray is part of the test extras")
     local = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "local.parquet", limit=36, progress=False)
     try:
-        remote = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "ray.parquet", limit=36, progress=False, ray_address="local")
+        remote = evaluate(
+            "userplanners:SlowPlanner",
+            "synthetic-mini",
+            tmp_path / "ray.parquet",
+            limit=36,
+            progress=False,
+            ray_address="local",
+        )
     finally:
         ray.shutdown()
     np.testing.assert_array_equal(_scores(remote), _scores(local))
+
+
+def test_the_command_line_loads_torch_only_for_the_commands_that_need_it():
+    """`navplan score`, `benchmark` of a rule-based policy, `check-data` work on an install without
+    the torch extra: the parser builds only the chosen command's options."""
+    code = (
+        "import sys; from navplan.evaluation.cli import main; "
+        "assert main(['score', '--help']) == 0 and main(['--help']) == 0; "
+        "assert 'torch' not in sys.modules, 'torch was imported'"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+
+
+def test_train_scorer_learns_from_the_plans_of_any_two_policies_and_saves_a_loadable_scorer(tmp_path, capsys):
+    from navplan.selection.scorer import TrajectoryScorer
+
+    out = tmp_path / "scorer"
+    arguments = ["train-scorer", "constant_velocity", "human", "--scenes", "synthetic-mini", "--eval-scenes"]
+    arguments += ["synthetic-mini", "--limit", "6", "--epochs", "1", "--out", str(out)]
+    assert main(arguments) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["train_scenes"] == 6 and report["out"] == str(out) and "meta_spearman" in report
+    assert TrajectoryScorer.load(out).requires_scene  # with the forecast features, it reads the scenes

@@ -14,7 +14,9 @@ from navplan.envs.scoring.scorer import score, score_many
 
 
 def _plans_for(tokens):
-    return np.stack([constant_velocity_plan(generate_scene("synthetic-train", int(t.rsplit("-", 1)[1]))) for t in tokens]).astype(np.float32)
+    return np.stack(
+        [constant_velocity_plan(generate_scene("synthetic-train", int(t.rsplit("-", 1)[1]))) for t in tokens]
+    ).astype(np.float32)
 
 
 def test_native_vector_env_matches_the_single_env_scene_by_scene():
@@ -26,7 +28,7 @@ def test_native_vector_env_matches_the_single_env_scene_by_scene():
     assert terminated.all() and not truncated.any()
     assert list(info["final_info"]["scene_token"]) == tokens
     single = gym.make("NavsimPlan-v0", config={"version": "v2"}).unwrapped
-    for token, plan, reward in zip(tokens, plans, rewards):
+    for token, plan, reward in zip(tokens, plans, rewards, strict=False):
         single.reset(options={"scene_token": token})
         assert single.step(plan)[1] == reward
     assert info["final_obs"][0]["ego_status"].shape == (8,)
@@ -80,8 +82,10 @@ def test_gymnasium_vector_envs_with_same_step_autoreset(vector_class):
 def test_score_many_equals_score_scene_by_scene(version):
     scenes = [generate_scene("synthetic-val", i) for i in range(5)]
     rng = np.random.default_rng(0)
-    groups = [(s, constant_velocity_plan(s)[None] + rng.normal(0, 0.5, (1 + i % 3, 8, 3))) for i, s in enumerate(scenes)]
-    for (scene, plans), many in zip(groups, score_many(groups, version)):
+    groups = [
+        (s, constant_velocity_plan(s)[None] + rng.normal(0, 0.5, (1 + i % 3, 8, 3))) for i, s in enumerate(scenes)
+    ]
+    for (scene, plans), many in zip(groups, score_many(groups, version), strict=False):
         one = score(scene, plans, version)
         for name in ("NC", "DAC", "DDC", "EP", "TTC", "C", "TLC", "LK", "HC", "PDMS", "EPDMS"):
             np.testing.assert_array_equal(getattr(many, name), getattr(one, name))

@@ -13,7 +13,6 @@ rows are dropped; the route is map-matched (`envs.data.av2_route`).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import pyarrow.feather as feather
@@ -25,14 +24,30 @@ from navplan.envs.geometry import absolute_to_relative
 from navplan.envs.scene import Scene, SceneError
 
 AV2_TYPES = {
-    "vehicle": ("REGULAR_VEHICLE", "LARGE_VEHICLE", "BUS", "SCHOOL_BUS", "ARTICULATED_BUS", "BOX_TRUCK", "TRUCK", "TRUCK_CAB",
-                "VEHICULAR_TRAILER", "RAILED_VEHICLE"),
+    "vehicle": (
+        "REGULAR_VEHICLE",
+        "LARGE_VEHICLE",
+        "BUS",
+        "SCHOOL_BUS",
+        "ARTICULATED_BUS",
+        "BOX_TRUCK",
+        "TRUCK",
+        "TRUCK_CAB",
+        "VEHICULAR_TRAILER",
+        "RAILED_VEHICLE",
+    ),
     "pedestrian": ("PEDESTRIAN", "STROLLER", "WHEELCHAIR", "OFFICIAL_SIGNALER"),
     "bicycle": ("BICYCLE", "BICYCLIST", "MOTORCYCLE", "MOTORCYCLIST", "WHEELED_DEVICE", "WHEELED_RIDER"),
     "traffic_cone": ("CONSTRUCTION_CONE", "CONSTRUCTION_BARREL"),
     "barrier": ("BOLLARD",),
-    "czone_sign": ("SIGN", "STOP_SIGN", "MOBILE_PEDESTRIAN_SIGN", "MOBILE_PEDESTRIAN_CROSSING_SIGN", "MESSAGE_BOARD_TRAILER",
-                   "TRAFFIC_LIGHT_TRAILER"),
+    "czone_sign": (
+        "SIGN",
+        "STOP_SIGN",
+        "MOBILE_PEDESTRIAN_SIGN",
+        "MOBILE_PEDESTRIAN_CROSSING_SIGN",
+        "MESSAGE_BOARD_TRAILER",
+        "TRAFFIC_LIGHT_TRAILER",
+    ),
 }
 CATEGORY_OF = {name: CATEGORIES.index(kind) for kind, names in AV2_TYPES.items() for name in names}
 GENERIC = CATEGORIES.index("generic_object")
@@ -57,18 +72,28 @@ def _yaw(qw, qx, qy, qz):
 
 def _rotation(qw, qx, qy, qz) -> np.ndarray:
     """Rotation matrices [..., 3, 3] of scalar-first unit quaternions."""
-    return np.stack([
-        np.stack([1 - 2 * (qy**2 + qz**2), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)], -1),
-        np.stack([2 * (qx * qy + qw * qz), 1 - 2 * (qx**2 + qz**2), 2 * (qy * qz - qw * qx)], -1),
-        np.stack([2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx**2 + qy**2)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (qy**2 + qz**2), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)], -1),
+            np.stack([2 * (qx * qy + qw * qz), 1 - 2 * (qx**2 + qz**2), 2 * (qy * qz - qw * qx)], -1),
+            np.stack([2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx**2 + qy**2)], -1),
+        ],
+        -2,
+    )
 
 
 def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
     w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
-    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)
+    return np.stack(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ],
+        -1,
+    )
 
 
 class EgoTrack:
@@ -147,7 +172,21 @@ class SensorLog:
             raise Av2Error(f"{self.dir}: no such AV2 log folder")
         self.log_id = self.dir.name
         table = _read_feather(_annotations_path(self.dir))
-        required = {"timestamp_ns", "track_uuid", "category", "length_m", "width_m", "height_m", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m"}
+        required = {
+            "timestamp_ns",
+            "track_uuid",
+            "category",
+            "length_m",
+            "width_m",
+            "height_m",
+            "qw",
+            "qx",
+            "qy",
+            "qz",
+            "tx_m",
+            "ty_m",
+            "tz_m",
+        }
         missing = required - set(table.column_names)
         if missing:
             raise Av2Error(f"{_annotations_path(self.dir)}: missing columns {sorted(missing)}")
@@ -169,7 +208,7 @@ class SensorLog:
         q = _quaternion_product(self.ego.q[rows], np.stack([a["qw"], a["qx"], a["qy"], a["qz"]], -1))
         return {"xy": xyz[:, :2], "heading": _yaw(*q.T)}
 
-    def window_centres(self, frame_interval: Optional[int] = 1) -> list[int]:
+    def window_centres(self, frame_interval: int | None = 1) -> list[int]:
         """Current-frame indices j of the windows (NAVSIM SceneFilter: None = non-overlapping)."""
         length = HISTORY_FRAMES + FUTURE_FRAMES
         step = length if frame_interval is None else frame_interval
@@ -181,26 +220,37 @@ class SensorLog:
     def scene(self, j: int) -> Scene:
         if not HISTORY_FRAMES - 1 <= j < len(self.frames) - FUTURE_FRAMES:
             raise IndexError(f"{self.log_id}: frame {j} has no full window ({len(self.frames)} frames)")
-        frames = self.frames[j - HISTORY_FRAMES + 1: j + FUTURE_FRAMES + 1]
+        frames = self.frames[j - HISTORY_FRAMES + 1 : j + FUTURE_FRAMES + 1]
         now_ns = int(self.frames[j])
         ego_states = np.stack([self.ego.state(int(t)) for t in frames[:HISTORY_FRAMES]])
         future = np.stack([self.ego.state(int(t))[:3] for t in frames[HISTORY_FRAMES:]])
         human = absolute_to_relative(ego_states[-1, :3], future)
-        agents = self._agents(frames[HISTORY_FRAMES - 1:])
-        route_poses = self.ego.poses_between(now_ns - int(ROUTE_BEHIND_S * 1e9), now_ns + int(ROUTE_AHEAD_S * 1e9), ROUTE_STEP_S)
+        agents = self._agents(frames[HISTORY_FRAMES - 1 :])
+        route_poses = self.ego.poses_between(
+            now_ns - int(ROUTE_BEHIND_S * 1e9), now_ns + int(ROUTE_AHEAD_S * 1e9), ROUTE_STEP_S
+        )
         lanes = match_route(route_poses, self.map)
         blocks = {lane.id: lane.roadblock_id for lane in self.map.data.lanes}
         route = tuple(dict.fromkeys(blocks[lane] for lane in lanes))
         return Scene(
-            token=self.token(j), log_name=self.log_id, map_name=self.map_file.stem, source="av2",
+            token=self.token(j),
+            log_name=self.log_id,
+            map_name=self.map_file.stem,
+            source="av2",
             timestamp_us=now_ns // 1000,
-            ego_times=np.arange(-HISTORY_FRAMES + 1, 1) * 0.5, ego_states=ego_states,
-            **agents, map=self.map.data, route_roadblock_ids=route,
-            human_future=human, previous_ego=ego_states[-2].copy(), previous_token=self.token(j - 1),
-            driving_command=3, tags=("real", "argoverse2", self.log_id),
+            ego_times=np.arange(-HISTORY_FRAMES + 1, 1) * 0.5,
+            ego_states=ego_states,
+            **agents,
+            map=self.map.data,
+            route_roadblock_ids=route,
+            human_future=human,
+            previous_ego=ego_states[-2].copy(),
+            previous_token=self.token(j - 1),
+            driving_command=3,
+            tags=("real", "argoverse2", self.log_id),
         ).validate()
 
-    def scenes(self, frame_interval: Optional[int] = 1) -> list[Scene]:
+    def scenes(self, frame_interval: int | None = 1) -> list[Scene]:
         return [self.scene(j) for j in self.window_centres(frame_interval)]
 
     def _agents(self, frames: np.ndarray) -> dict:
@@ -236,16 +286,27 @@ class SensorLog:
                     if len(near) > 1:
                         t = (a["timestamp_ns"][near] - frame) * 1e-9
                         velocities[i, k] = np.polynomial.polynomial.polyfit(t, city["xy"][near], 1)[1]
-        return dict(agent_ids=tuple(tracks), agent_categories=categories, agent_sizes=sizes,
-                    agent_times=np.arange(steps) * 0.5, agent_poses=poses, agent_velocities=velocities, agent_valid=valid)
+        return dict(
+            agent_ids=tuple(tracks),
+            agent_categories=categories,
+            agent_sizes=sizes,
+            agent_times=np.arange(steps) * 0.5,
+            agent_poses=poses,
+            agent_velocities=velocities,
+            agent_valid=valid,
+        )
 
 
-def load_av2_logs(root: str | Path, frame_interval: Optional[int] = 1) -> list[Scene]:
+def load_av2_logs(root: str | Path, frame_interval: int | None = 1) -> list[Scene]:
     """Every window of every sensor log under `root` (a log folder or a folder of them)."""
     root = Path(root)
     if not root.exists():
         raise Av2Error(f"{root}: no such folder")
-    dirs = [root] if (root / "city_SE3_egovehicle.feather").exists() else sorted(p.parent for p in root.rglob("city_SE3_egovehicle.feather"))
+    dirs = (
+        [root]
+        if (root / "city_SE3_egovehicle.feather").exists()
+        else sorted(p.parent for p in root.rglob("city_SE3_egovehicle.feather"))
+    )
     scenes = [scene for d in dirs for scene in SensorLog(d).scenes(frame_interval)]
     scenario_files = sorted(root.rglob("scenario_*.parquet"))
     from navplan.envs.data.av2_scenario import load_scenario

@@ -101,13 +101,27 @@ def build_av2_map(raw: dict) -> Av2Map:
         outgoing = tuple(ids[s] for s in seg.get("successors") or [] if s in ids)
         incoming = tuple(ids[s] for s in seg.get("predecessors") or [] if s in ids)
         lanes.append(Lane(lane_id, block_id, ring, centerline, SPEED_LIMIT_MPS, incoming, outgoing, connector))
-        blocks.append(Roadblock(
-            block_id, ring, (lane_id,),
-            tuple(("RC" if segments[s]["is_intersection"] else "RB") + str(s) for s in seg.get("predecessors") or [] if s in ids),
-            tuple(("RC" if segments[s]["is_intersection"] else "RB") + str(s) for s in seg.get("successors") or [] if s in ids),
-            connector,
-        ))
-        neighbours[lane_id] = tuple(ids[n] for n in (seg.get("left_neighbor_id"), seg.get("right_neighbor_id")) if n in ids)
+        blocks.append(
+            Roadblock(
+                block_id,
+                ring,
+                (lane_id,),
+                tuple(
+                    ("RC" if segments[s]["is_intersection"] else "RB") + str(s)
+                    for s in seg.get("predecessors") or []
+                    if s in ids
+                ),
+                tuple(
+                    ("RC" if segments[s]["is_intersection"] else "RB") + str(s)
+                    for s in seg.get("successors") or []
+                    if s in ids
+                ),
+                connector,
+            )
+        )
+        neighbours[lane_id] = tuple(
+            ids[n] for n in (seg.get("left_neighbor_id"), seg.get("right_neighbor_id")) if n in ids
+        )
     connectors = [shapely.Polygon(lane.polygon) for lane in lanes if lane.connector]
     intersections = ()
     if connectors:
@@ -118,4 +132,6 @@ def build_av2_map(raw: dict) -> Av2Map:
         Area(f"DA{key}", np.concatenate([_xy(area["area_boundary"]), _xy(area["area_boundary"][:1])]))
         for key, area in raw.get("drivable_areas", {}).items()
     )
-    return Av2Map(MapData(tuple(lanes), tuple(blocks), intersections, carparks), {sid: ids[sid] for sid in ids}, neighbours)
+    return Av2Map(
+        MapData(tuple(lanes), tuple(blocks), intersections, carparks), {sid: ids[sid] for sid in ids}, neighbours
+    )

@@ -72,7 +72,7 @@ def match_route(poses: np.ndarray, av2_map: Av2Map) -> list[str]:
 
     total = steps[0][1].copy()
     back: list[np.ndarray] = []
-    for (prev, _), (cand, cost) in zip(steps[:-1], steps[1:]):
+    for (prev, _), (cand, cost) in zip(steps[:-1], steps[1:], strict=False):
         matrix = np.array([[total[i] + transition(a, b) for i, a in enumerate(prev)] for b in cand])  # [new, old]
         back.append(np.argmin(matrix, axis=1))
         total = matrix.min(axis=1) + cost
@@ -81,7 +81,7 @@ def match_route(poses: np.ndarray, av2_map: Av2Map) -> list[str]:
         path.append(int(pointers[path[-1]]))
     path.reverse()
     sequence: list[int] = []
-    for (cand, _), choice in zip(steps, path):
+    for (cand, _), choice in zip(steps, path, strict=False):
         lane = cand[choice]
         if not sequence or sequence[-1] != lane:
             sequence.append(lane)
@@ -102,7 +102,10 @@ def _extend(sequence: list[int], lanes, successors) -> list[int]:
         options = [s for s in sorted(successors[current]) if s not in seen]
         if not options:
             break
-        current = min(options, key=lambda s: abs(float(wrap_angle(np.array(_direction(lanes[s].centerline, end=False) - heading)))))
+        current = min(
+            options,
+            key=lambda s: abs(float(wrap_angle(np.array(_direction(lanes[s].centerline, end=False) - heading)))),
+        )
         sequence.append(current)
         seen.add(current)
         added += float(np.linalg.norm(np.diff(lanes[current].centerline, axis=0), axis=1).sum())

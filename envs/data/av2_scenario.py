@@ -10,7 +10,6 @@ origin); its acceleration is the central difference of its velocity over +-0.5 s
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import pyarrow.parquet as parquet
@@ -46,7 +45,7 @@ TYPE_SIZES = {
 STATIC_TYPES = {"construction", "static", "background", "unknown"}
 
 
-def load_scenario(path: str | Path, frame_interval: Optional[int] = 1) -> list[Scene]:
+def load_scenario(path: str | Path, frame_interval: int | None = 1) -> list[Scene]:
     path = Path(path)
     try:
         table = parquet.read_table(path)
@@ -72,9 +71,10 @@ def load_scenario(path: str | Path, frame_interval: Optional[int] = 1) -> list[S
     index = {t: i for i, t in enumerate(tracks)}
     rows = np.array([index[t] for t in columns["track_id"]])
     state[rows, columns["timestep"].astype(int)] = np.column_stack(
-        [columns[k] for k in ("position_x", "position_y", "heading", "velocity_x", "velocity_y")])
+        [columns[k] for k in ("position_x", "position_y", "heading", "velocity_x", "velocity_y")]
+    )
     kinds = {}
-    for track, kind in zip(columns["track_id"], columns["object_type"]):
+    for track, kind in zip(columns["track_id"], columns["object_type"], strict=False):
         kinds.setdefault(track, str(kind))
     ego_i = index["AV"]
     others = [i for i, t in enumerate(tracks) if t != "AV"]
@@ -84,7 +84,7 @@ def load_scenario(path: str | Path, frame_interval: Optional[int] = 1) -> list[S
     scenes = []
     for start in range(0, len(frame_steps) - length + 1, step):
         j = start + HISTORY_FRAMES - 1
-        window = frame_steps[start: start + length]
+        window = frame_steps[start : start + length]
         scenes.append(_scene(scenario_id, j, window, state, ego_i, others, tracks, kinds, av2_map, maps[0].stem))
     return scenes
 
@@ -94,35 +94,50 @@ def _ego_state(state: np.ndarray, ego_i: int, step: int) -> np.ndarray:
     lo, hi = max(step - 5, 0), min(step + 5, state.shape[1] - 1)
     accel = (state[ego_i, hi, 3:5] - state[ego_i, lo, 3:5]) / ((hi - lo) * STEP_S)
     c, s = np.cos(h), np.sin(h)
-    return np.array([x, y, h, c * vx + s * vy, -s * vx + c * vy, c * accel[0] + s * accel[1], -s * accel[0] + c * accel[1]])
+    return np.array(
+        [x, y, h, c * vx + s * vy, -s * vx + c * vy, c * accel[0] + s * accel[1], -s * accel[0] + c * accel[1]]
+    )
 
 
 def _scene(scenario_id, j, window, state, ego_i, others, tracks, kinds, av2_map, map_name) -> Scene:
     history, future = window[:HISTORY_FRAMES], window[HISTORY_FRAMES:]
     ego_states = np.stack([_ego_state(state, ego_i, s) for s in history])
     human = absolute_to_relative(ego_states[-1, :3], state[ego_i, future, :3])
-    keys = window[HISTORY_FRAMES - 1:]
+    keys = window[HISTORY_FRAMES - 1 :]
     block = state[others][:, keys]  # [A, 11, 5]
     valid = ~np.isnan(block[..., 0])
     present = valid.any(axis=1)
     block, valid = block[present], valid[present]
-    ids = [tracks[i] for i, p in zip(others, present) if p]
+    ids = [tracks[i] for i, p in zip(others, present, strict=False) if p]
     info = [TYPE_SIZES.get(kinds[t], TYPE_SIZES["unknown"]) for t in ids]
     velocities = np.nan_to_num(block[..., 3:5])
     velocities[[kinds[t] in STATIC_TYPES for t in ids]] = 0.0
     now = window[HISTORY_FRAMES - 1]
     lo, hi = max(int(now - ROUTE_BEHIND_S / STEP_S), 0), min(int(now + ROUTE_AHEAD_S / STEP_S), state.shape[1] - 1)
-    path = state[ego_i, lo: hi + 1, :3]
+    path = state[ego_i, lo : hi + 1, :3]
     lanes = match_route(path[~np.isnan(path[:, 0])], av2_map)
     blocks = {lane.id: lane.roadblock_id for lane in av2_map.data.lanes}
     token = f"av2mf_{scenario_id[:8]}_j{j:02d}"
     return Scene(
-        token=token, log_name=scenario_id, map_name=map_name, source="av2",
-        timestamp_us=int(now) * 100_000, ego_times=np.arange(-HISTORY_FRAMES + 1, 1) * 0.5, ego_states=ego_states,
-        agent_ids=tuple(ids), agent_categories=np.array([CATEGORIES.index(i[0]) for i in info], np.int64).reshape(-1),
-        agent_sizes=np.array([i[1:] for i in info], float).reshape(-1, 3), agent_times=np.arange(len(keys)) * 0.5,
-        agent_poses=np.nan_to_num(block[..., :3]), agent_velocities=velocities, agent_valid=valid,
-        map=av2_map.data, route_roadblock_ids=tuple(dict.fromkeys(blocks[lane] for lane in lanes)),
-        human_future=human, previous_ego=ego_states[-2].copy(), previous_token=f"av2mf_{scenario_id[:8]}_j{j - 1:02d}",
-        driving_command=3, tags=("real", "argoverse2", "motion_forecasting"),
+        token=token,
+        log_name=scenario_id,
+        map_name=map_name,
+        source="av2",
+        timestamp_us=int(now) * 100_000,
+        ego_times=np.arange(-HISTORY_FRAMES + 1, 1) * 0.5,
+        ego_states=ego_states,
+        agent_ids=tuple(ids),
+        agent_categories=np.array([CATEGORIES.index(i[0]) for i in info], np.int64).reshape(-1),
+        agent_sizes=np.array([i[1:] for i in info], float).reshape(-1, 3),
+        agent_times=np.arange(len(keys)) * 0.5,
+        agent_poses=np.nan_to_num(block[..., :3]),
+        agent_velocities=velocities,
+        agent_valid=valid,
+        map=av2_map.data,
+        route_roadblock_ids=tuple(dict.fromkeys(blocks[lane] for lane in lanes)),
+        human_future=human,
+        previous_ego=ego_states[-2].copy(),
+        previous_token=f"av2mf_{scenario_id[:8]}_j{j - 1:02d}",
+        driving_command=3,
+        tags=("real", "argoverse2", "motion_forecasting"),
     ).validate()

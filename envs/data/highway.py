@@ -57,9 +57,16 @@ class HighwayScenes:
         return f"highway-{self.seed + self._check(index):06d}"
 
     def index_of(self, token: str) -> int:
-        if isinstance(token, str) and token.startswith("highway-") and token[8:].isdigit() and 0 <= int(token[8:]) - self.seed < self._size:
+        if (
+            isinstance(token, str)
+            and token.startswith("highway-")
+            and token[8:].isdigit()
+            and 0 <= int(token[8:]) - self.seed < self._size
+        ):
             return int(token[8:]) - self.seed
-        raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({self._size} scenes, tokens {self.token(0)} ...)")
+        raise UnknownSceneError(
+            f"unknown scene token {token!r} for source {self.name!r} ({self._size} scenes, tokens {self.token(0)} ...)"
+        )
 
     def scene(self, index: int) -> Scene:
         episode = self.seed + self._check(index)
@@ -68,7 +75,7 @@ class HighwayScenes:
             try:
                 return load_store(path)[0]
             except StoreError as error:  # a corrupt cache file is made again, not trusted
-                warnings.warn(f"remaking highway scene {episode}: {error}")
+                warnings.warn(f"remaking highway scene {episode}: {error}", stacklevel=2)
         if self._env is None:
             self._env = _make_env(self.lanes, self.vehicles)
         scene = generate_highway_scene(episode, self.lanes, self.vehicles, self._env)
@@ -76,8 +83,14 @@ class HighwayScenes:
         return scene
 
     def fingerprint(self) -> dict:
-        return {"kind": "highway", "generator": GENERATOR_VERSION, "scenes": self._size, "lanes": self.lanes, "vehicles": self.vehicles,
-                "seed": self.seed}
+        return {
+            "kind": "highway",
+            "generator": GENERATOR_VERSION,
+            "scenes": self._size,
+            "lanes": self.lanes,
+            "vehicles": self.vehicles,
+            "seed": self.seed,
+        }
 
     def _check(self, index: int) -> int:
         if not 0 <= index < self._size:
@@ -124,12 +137,12 @@ def _scene_from_track(track: np.ndarray, seed: int, lanes: int) -> Scene:
     accel = np.gradient(speed, DT)
     yaw_rate = np.gradient(np.unwrap(heading), DT)
     ego_full = np.column_stack([rear, heading, speed, np.zeros_like(speed), accel, speed * yaw_rate])
-    history = ego_full[now - HISTORY_STEPS: now + 1: 5]
+    history = ego_full[now - HISTORY_STEPS : now + 1 : 5]
     ego_pose = ego_full[now, :3]
-    future = np.column_stack([rear, heading])[now + 5: now + FUTURE_STEPS + 1: 5]
+    future = np.column_stack([rear, heading])[now + 5 : now + FUTURE_STEPS + 1 : 5]
     human = absolute_to_relative(ego_pose, future)
 
-    keyframes = track[now: now + FUTURE_STEPS + 1: 5, 1:]  # [11, V, 4]
+    keyframes = track[now : now + FUTURE_STEPS + 1 : 5, 1:]  # [11, V, 4]
     x0 = float(np.floor((ego_pose[0] - MAP_BEHIND) / BLOCK_LENGTH) * BLOCK_LENGTH)
     x1 = x0 + MAP_BEHIND + MAP_AHEAD
     inside = (keyframes[0, :, 0] >= x0) & (keyframes[0, :, 0] <= x1)
@@ -171,15 +184,28 @@ def _straight_map(x0: float, x1: float, lanes: int, width: float = 4.0) -> MapDa
             y = i * width
             lane_id = f"block-{k}-lane-{i}"
             ids.append(lane_id)
-            lane_list.append(Lane(
-                lane_id, f"block-{k}", _rectangle(a, b, y - width / 2, y + width / 2),
-                np.array([[a + t, y] for t in np.linspace(0.0, BLOCK_LENGTH, 11)]), 30.0,
-                (f"block-{k - 1}-lane-{i}",) if k > 0 else (), (f"block-{k + 1}-lane-{i}",) if k + 1 < n_blocks else (), False,
-            ))
-        blocks.append(Roadblock(
-            f"block-{k}", _rectangle(a, b, -width / 2, (lanes - 0.5) * width), tuple(ids),
-            (f"block-{k - 1}",) if k > 0 else (), (f"block-{k + 1}",) if k + 1 < n_blocks else (), False,
-        ))
+            lane_list.append(
+                Lane(
+                    lane_id,
+                    f"block-{k}",
+                    _rectangle(a, b, y - width / 2, y + width / 2),
+                    np.array([[a + t, y] for t in np.linspace(0.0, BLOCK_LENGTH, 11)]),
+                    30.0,
+                    (f"block-{k - 1}-lane-{i}",) if k > 0 else (),
+                    (f"block-{k + 1}-lane-{i}",) if k + 1 < n_blocks else (),
+                    False,
+                )
+            )
+        blocks.append(
+            Roadblock(
+                f"block-{k}",
+                _rectangle(a, b, -width / 2, (lanes - 0.5) * width),
+                tuple(ids),
+                (f"block-{k - 1}",) if k > 0 else (),
+                (f"block-{k + 1}",) if k + 1 < n_blocks else (),
+                False,
+            )
+        )
     return MapData(tuple(lane_list), tuple(blocks))
 
 

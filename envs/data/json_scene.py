@@ -10,7 +10,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +29,7 @@ class Candidate:
 
     name: str
     poses: np.ndarray  # [8, 3]
-    previous_poses: Optional[np.ndarray] = None  # [8, 3] in the previous frame's ego frame
+    previous_poses: np.ndarray | None = None  # [8, 3] in the previous frame's ego frame
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ class JsonSceneError(SceneError):
 def load_json_scene(path: str | os.PathLike) -> JsonScene:
     path = Path(path)
     try:
-        with open(path, "r", encoding="utf-8") as handle:
+        with open(path, encoding="utf-8") as handle:
             data = json.load(handle)
     except FileNotFoundError:
         raise JsonSceneError(f"{path}: no such file") from None
@@ -95,9 +95,17 @@ def parse_json_scene(data: dict) -> JsonScene:
         _require(kind in CATEGORIES, f"{where}.type", f"unknown category {kind!r} (known: {CATEGORIES})")
         categories[i] = CATEGORIES.index(kind)
         for key in ("length", "width"):
-            _require(_finite_number(_get(agent, key, (int, float), where), f"{where}.{key}") > 0, f"{where}.{key}", "must be positive")
+            _require(
+                _finite_number(_get(agent, key, (int, float), where), f"{where}.{key}") > 0,
+                f"{where}.{key}",
+                "must be positive",
+            )
         height = agent.get("height")
-        _require(height is None or (isinstance(height, (int, float)) and not isinstance(height, bool)), f"{where}.height", "must be a number")
+        _require(
+            height is None or (isinstance(height, (int, float)) and not isinstance(height, bool)),
+            f"{where}.height",
+            "must be a number",
+        )
         sizes[i] = [agent["length"], agent["width"], float("nan") if height is None else height]
         previous = -1
         for j, state in enumerate(_get(agent, "states", list, where)):
@@ -105,16 +113,24 @@ def parse_json_scene(data: dict) -> JsonScene:
             k = _keyframe(_get(state, "t", (int, float), at), f"{at}.t")
             _require(k > previous, f"{at}.t", "must increase from state to state")
             previous = k
-            poses[i, k] = [_finite_number(_get(state, key, (int, float), at), f"{at}.{key}") for key in ("x", "y", "heading")]
-            velocities[i, k] = [_finite_number(_get(state, key, (int, float), at, default=0.0), f"{at}.{key}") for key in ("vx", "vy")]
+            poses[i, k] = [
+                _finite_number(_get(state, key, (int, float), at), f"{at}.{key}") for key in ("x", "y", "heading")
+            ]
+            velocities[i, k] = [
+                _finite_number(_get(state, key, (int, float), at, default=0.0), f"{at}.{key}") for key in ("vx", "vy")
+            ]
             valid[i, k] = True
         _require(valid[i].any(), f"{where}.states", "needs at least one state")
         agent_extra.append({key: value for key, value in agent.items() if key not in _AGENT_KEYS})
     sizes[np.isnan(sizes)] = 0.0
 
     lights = _get(data, "traffic_lights", list, default=[])
-    light_ids = tuple(str(_get(light, "lane_connector_id", (str, int), f"traffic_lights[{i}]")) for i, light in enumerate(lights))
-    light_red = np.array([[bool(light.get("red", False))] * num_times for light in lights], bool).reshape(len(lights), num_times)
+    light_ids = tuple(
+        str(_get(light, "lane_connector_id", (str, int), f"traffic_lights[{i}]")) for i, light in enumerate(lights)
+    )
+    light_red = np.array([[bool(light.get("red", False))] * num_times for light in lights], bool).reshape(
+        len(lights), num_times
+    )
 
     human = data.get("human_trajectory")
     candidates = tuple(
@@ -151,9 +167,22 @@ def parse_json_scene(data: dict) -> JsonScene:
         tags=tuple(str(t) for t in data.get("tags", [])),
     ).validate()
     known = {
-        "format", "name", "description", "tags", "timestamp_us", "velocity_frame", "vehicle", "ego",
-        "ego_history", "previous_frame_ego", "candidates", "human_trajectory", "agents", "map",
-        "route_roadblock_ids", "traffic_lights",
+        "format",
+        "name",
+        "description",
+        "tags",
+        "timestamp_us",
+        "velocity_frame",
+        "vehicle",
+        "ego",
+        "ego_history",
+        "previous_frame_ego",
+        "candidates",
+        "human_trajectory",
+        "agents",
+        "map",
+        "route_roadblock_ids",
+        "traffic_lights",
     }
     extra = {key: value for key, value in data.items() if key not in known}
     for key in ("velocity_frame", "vehicle"):
@@ -162,26 +191,35 @@ def parse_json_scene(data: dict) -> JsonScene:
     history_keys = tuple(history[0].keys()) if history else ()
     flags = any("connector" in lane for lane in data["map"]["lanes"] + data["map"]["roadblocks"])
     absent = tuple(key for key in ("description", "tags") if key not in data)
-    return JsonScene(scene, candidates, str(data.get("description", "")), extra, tuple(agent_extra), history_keys, flags, absent)
+    return JsonScene(
+        scene, candidates, str(data.get("description", "")), extra, tuple(agent_extra), history_keys, flags, absent
+    )
 
 
 def json_scene_to_dict(item: JsonScene) -> dict:
     """The inverse of `parse_json_scene`."""
     scene = item.scene
-    out: dict[str, Any] = {"format": FORMAT, "name": scene.token, "description": item.description, "tags": list(scene.tags)}
+    out: dict[str, Any] = {
+        "format": FORMAT,
+        "name": scene.token,
+        "description": item.description,
+        "tags": list(scene.tags),
+    }
     out["timestamp_us"] = scene.timestamp_us
     for key in ("velocity_frame", "vehicle"):
         if key in item.extra:
             out[key] = item.extra[key]
     out["ego"] = _ego_dict(scene.ego_states[-1])
-    out["ego_history"] = [{"t": float(t), **_ego_dict(s)} for t, s in zip(scene.ego_times[:-1], scene.ego_states[:-1])]
+    out["ego_history"] = [
+        {"t": float(t), **_ego_dict(s)} for t, s in zip(scene.ego_times[:-1], scene.ego_states[:-1], strict=False)
+    ]
     if scene.previous_ego is not None:
         out["previous_frame_ego"] = {"t": -0.5, **_ego_dict(scene.previous_ego)}
     out["map"] = _map_dict(scene.map, item.map_connector_flags)
     out["route_roadblock_ids"] = list(scene.route_roadblock_ids)
     out["traffic_lights"] = [
         {"lane_connector_id": lid, "red": bool(red[0]) if red.size else False}
-        for lid, red in zip(scene.traffic_light_ids, scene.traffic_light_red)
+        for lid, red in zip(scene.traffic_light_ids, scene.traffic_light_red, strict=False)
     ]
     agents = []
     for i, track in enumerate(scene.agent_ids):
@@ -243,18 +281,23 @@ def _get(obj: dict, key: str, kind, where: str = "", default: Any = _MISSING) ->
         _require(default is not _MISSING, name, "is missing")
         return default
     value = obj[key]
-    _require(isinstance(value, kind) and not isinstance(value, bool), name, f"has the wrong type {type(value).__name__}")
+    _require(
+        isinstance(value, kind) and not isinstance(value, bool), name, f"has the wrong type {type(value).__name__}"
+    )
     return value
 
 
 def _ego_state(obj: dict, where: str) -> list[float]:
-    values = [float(_get(obj, key, (int, float), where, default=0.0 if key in ("vy", "ax", "ay") else _MISSING)) for key in EGO_FIELDS]
+    values = [
+        float(_get(obj, key, (int, float), where, default=0.0 if key in ("vy", "ax", "ay") else _MISSING))
+        for key in EGO_FIELDS
+    ]
     _require(all(np.isfinite(values)), where, "holds NaN or inf")
     return values
 
 
 def _ego_dict(state: np.ndarray) -> dict:
-    return {key: float(value) for key, value in zip(EGO_FIELDS, state)}
+    return {key: float(value) for key, value in zip(EGO_FIELDS, state, strict=False)}
 
 
 def _poses(value: list, where: str, exactly: int | None = None, at_least: int = 1) -> np.ndarray:
@@ -265,20 +308,28 @@ def _poses(value: list, where: str, exactly: int | None = None, at_least: int = 
         raise JsonSceneError(f"key {where!r}: must be a list of [x, y, heading]") from None
     _require(poses.ndim == 2 and poses.shape[1] == 3, where, f"must be [N, 3], got shape {poses.shape}")
     if exactly is not None:
-        _require(len(poses) == exactly, where, f"must hold exactly {exactly} poses (0.5 s apart over 4 s), got {len(poses)}")
+        _require(
+            len(poses) == exactly, where, f"must hold exactly {exactly} poses (0.5 s apart over 4 s), got {len(poses)}"
+        )
     _require(len(poses) >= at_least, where, f"must hold at least {at_least} poses, got {len(poses)}")
     _require(bool(np.all(np.isfinite(poses))), where, "holds NaN or inf")
     return poses
 
 
 def _finite_number(value, where: str = "") -> float:
-    _require(isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value), where or "value", f"must be a finite number, got {value!r}")
+    _require(
+        isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value),
+        where or "value",
+        f"must be a finite number, got {value!r}",
+    )
     return float(value)
 
 
 def _keyframe(t: float, where: str) -> int:
     """The index of an agent state's time on the 0.5 s keyframe grid (0 ... MAX_AGENT_TIME_S)."""
-    _require(np.isfinite(t) and 0.0 <= t <= MAX_AGENT_TIME_S, where, f"must lie in [0, {MAX_AGENT_TIME_S}] s, got {t!r}")
+    _require(
+        np.isfinite(t) and 0.0 <= t <= MAX_AGENT_TIME_S, where, f"must lie in [0, {MAX_AGENT_TIME_S}] s, got {t!r}"
+    )
     k = int(round(t / KEYFRAME_DT))
     _require(abs(k * KEYFRAME_DT - t) < 1e-6, where, f"must lie on the {KEYFRAME_DT} s keyframe grid, got {t!r}")
     return k
@@ -298,8 +349,11 @@ def _agent_times(agents: list) -> np.ndarray:
 
 def _ids(value, where: str) -> tuple[str, ...]:
     """Connected lane / roadblock ids: a list of ids (numbers are read as their text)."""
-    _require(isinstance(value, list) and all(isinstance(x, (str, int)) and not isinstance(x, bool) for x in value), where,
-             f"must be a list of ids, got {value!r}")
+    _require(
+        isinstance(value, list) and all(isinstance(x, (str, int)) and not isinstance(x, bool) for x in value),
+        where,
+        f"must be a list of ids, got {value!r}",
+    )
     return tuple(str(x) for x in value)
 
 
@@ -309,7 +363,11 @@ def _points(value: list, where: str, at_least: int) -> np.ndarray:
         points = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise JsonSceneError(f"key {where!r}: must be a list of [x, y]") from None
-    _require(points.ndim == 2 and points.shape[1] == 2 and len(points) >= at_least, where, f"must be [N>={at_least}, 2], got {points.shape}")
+    _require(
+        points.ndim == 2 and points.shape[1] == 2 and len(points) >= at_least,
+        where,
+        f"must be [N>={at_least}, 2], got {points.shape}",
+    )
     _require(bool(np.all(np.isfinite(points))), where, "holds NaN or inf")
     return points
 
@@ -334,7 +392,9 @@ def _map(obj: dict) -> MapData:
             roadblock_id=str(_get(lane, "roadblock_id", (str, int), f"map.lanes[{i}]")),
             polygon=_ring(_get(lane, "polygon", list, f"map.lanes[{i}]"), f"map.lanes[{i}].polygon"),
             centerline=_centerline(_get(lane, "centerline", list, f"map.lanes[{i}]"), f"map.lanes[{i}].centerline"),
-            speed_limit_mps=None if lane.get("speed_limit_mps") is None else _speed_limit(lane["speed_limit_mps"], f"map.lanes[{i}].speed_limit_mps"),
+            speed_limit_mps=None
+            if lane.get("speed_limit_mps") is None
+            else _speed_limit(lane["speed_limit_mps"], f"map.lanes[{i}].speed_limit_mps"),
             incoming=_ids(lane.get("incoming", []), f"map.lanes[{i}].incoming"),
             outgoing=_ids(lane.get("outgoing", []), f"map.lanes[{i}].outgoing"),
             connector=bool(lane.get("connector", False)),
@@ -354,7 +414,10 @@ def _map(obj: dict) -> MapData:
     )
     areas = {
         key: tuple(
-            Area(str(_get(a, "id", (str, int), f"map.{key}[{i}]")), _ring(_get(a, "polygon", list, f"map.{key}[{i}]"), f"map.{key}[{i}].polygon"))
+            Area(
+                str(_get(a, "id", (str, int), f"map.{key}[{i}]")),
+                _ring(_get(a, "polygon", list, f"map.{key}[{i}]"), f"map.{key}[{i}].polygon"),
+            )
             for i, a in enumerate(_get(obj, key, list, "map", default=[]))
         )
         for key in ("intersections", "carpark_areas")

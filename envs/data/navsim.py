@@ -12,9 +12,9 @@ from __future__ import annotations
 import io
 import os
 import pickle
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -31,13 +31,33 @@ from navplan.envs.geometry import absolute_to_relative, wrap_angle
 from navplan.envs.scene import Scene, SceneError
 
 ALLOWED_GLOBALS = {
-    ("builtins", name) for name in ("dict", "list", "tuple", "set", "frozenset", "str", "bytes", "bytearray", "int", "float", "bool", "complex", "slice", "range")
+    ("builtins", name)
+    for name in (
+        "dict",
+        "list",
+        "tuple",
+        "set",
+        "frozenset",
+        "str",
+        "bytes",
+        "bytearray",
+        "int",
+        "float",
+        "bool",
+        "complex",
+        "slice",
+        "range",
+    )
 } | {
     ("collections", "OrderedDict"),
-    ("numpy", "ndarray"), ("numpy", "dtype"),
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "scalar"),
-    ("numpy._core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "scalar"),
-    ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
+    ("numpy", "ndarray"),
+    ("numpy", "dtype"),
+    ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"),
+    ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.numeric", "_frombuffer"),
 }
 STATIC = {CATEGORIES.index(k) for k in ("traffic_cone", "barrier", "czone_sign", "generic_object")}
 
@@ -77,11 +97,11 @@ class SceneFilter:
 
     num_history_frames: int = 4
     num_future_frames: int = 10
-    frame_interval: Optional[int] = None  # None: non-overlapping windows; navtest / navtrain use 1
+    frame_interval: int | None = None  # None: non-overlapping windows; navtest / navtrain use 1
     has_route: bool = True
-    max_scenes: Optional[int] = None
-    log_names: Optional[Sequence[str]] = None
-    tokens: Optional[Sequence[str]] = None
+    max_scenes: int | None = None
+    log_names: Sequence[str] | None = None
+    tokens: Sequence[str] | None = None
 
 
 def _yaw(q) -> float:
@@ -133,7 +153,7 @@ class NavsimLog:
 
     def scene(self, start: int, scene_filter: SceneFilter = SceneFilter()) -> Scene:
         h, f = scene_filter.num_history_frames, scene_filter.num_future_frames
-        frames = self.frames[start: start + h + f]
+        frames = self.frames[start : start + h + f]
         where = str(self.path)
         j = h - 1
         current = frames[j]
@@ -152,17 +172,28 @@ class NavsimLog:
         command = np.asarray(current.get("driving_command", [0, 0, 0, 1]))
         cams = current.get("cams") or {}
         return Scene(
-            token=str(current["token"]), log_name=str(current.get("log_name", self.path.stem)),
-            map_name=gpkg_path(self.map_root, location, self.map_version).parent.parent.name, source="navsim",
-            timestamp_us=int(current["timestamp"]), ego_times=np.arange(-h + 1, 1) * 0.5, ego_states=ego_states,
-            **agents, map=nuplan_map.scene_map(ego[:2], route), route_roadblock_ids=tuple(route),
-            traffic_light_ids=lights[0], traffic_light_red=lights[1],
+            token=str(current["token"]),
+            log_name=str(current.get("log_name", self.path.stem)),
+            map_name=gpkg_path(self.map_root, location, self.map_version).parent.parent.name,
+            source="navsim",
+            timestamp_us=int(current["timestamp"]),
+            ego_times=np.arange(-h + 1, 1) * 0.5,
+            ego_states=ego_states,
+            **agents,
+            map=nuplan_map.scene_map(ego[:2], route),
+            route_roadblock_ids=tuple(route),
+            traffic_light_ids=lights[0],
+            traffic_light_red=lights[1],
             human_future=absolute_to_relative(ego[:3], future) if f else None,
-            previous_ego=ego_states[-2].copy() if h > 1 else (None if previous is None else _ego_state(previous, where)),
+            previous_ego=ego_states[-2].copy()
+            if h > 1
+            else (None if previous is None else _ego_state(previous, where)),
             previous_token=None if previous is None else str(previous["token"]),
             driving_command=int(np.argmax(command)) if command.size == 4 and command.any() else 3,
             tags=tuple(str(t) for t in current.get("tags", ()) or ()),
-            camera_paths=tuple(str(c.get("data_path")) for c in cams.values() if isinstance(c, dict) and c.get("data_path")),
+            camera_paths=tuple(
+                str(c.get("data_path")) for c in cams.values() if isinstance(c, dict) and c.get("data_path")
+            ),
             lidar_path=None if current.get("lidar_path") is None else str(current["lidar_path"]),
         ).validate()
 
@@ -177,19 +208,36 @@ def _agents(frames: list[dict], where: str) -> dict:
         try:
             boxes = np.asarray(anns.get("gt_boxes", np.zeros((0, 7))), dtype=np.float64).reshape(-1, 7)
             names = [str(n) for n in anns.get("gt_names", [])]
-            velocity = np.asarray(anns.get("gt_velocity_3d", np.zeros((len(boxes), 3))), dtype=np.float64).reshape(-1, 3)
+            velocity = np.asarray(anns.get("gt_velocity_3d", np.zeros((len(boxes), 3))), dtype=np.float64).reshape(
+                -1, 3
+            )
             tracks = [str(t) for t in anns.get("track_tokens", [])]
         except (TypeError, ValueError) as error:
             raise NavsimLogError(f"{where}: frame {frame.get('token')!r} has malformed annotations ({error})") from None
         if not (len(boxes) == len(names) == len(velocity) == len(tracks)):
-            raise NavsimLogError(f"{where}: frame {frame.get('token')!r}: gt_boxes, gt_names, gt_velocity_3d, track_tokens differ in length")
+            raise NavsimLogError(
+                f"{where}: frame {frame.get('token')!r}: gt_boxes, gt_names, gt_velocity_3d, track_tokens "
+                f"differ in length"
+            )
         c, s = np.cos(ego[2]), np.sin(ego[2])
-        for box, name, v, track in zip(boxes, names, velocity, tracks):
+        for box, name, v, track in zip(boxes, names, velocity, tracks, strict=False):
             if name not in CATEGORIES:
                 continue  # 'ego' and unknown names are not agents
-            record = records.setdefault(track, {"category": CATEGORIES.index(name), "size": box[3:6].copy(),
-                                                "poses": np.zeros((steps, 3)), "velocity": np.zeros((steps, 2)), "valid": np.zeros(steps, bool)})
-            record["poses"][k] = (ego[0] + c * box[0] - s * box[1], ego[1] + s * box[0] + c * box[1], wrap_angle(np.array(box[6] + ego[2])))
+            record = records.setdefault(
+                track,
+                {
+                    "category": CATEGORIES.index(name),
+                    "size": box[3:6].copy(),
+                    "poses": np.zeros((steps, 3)),
+                    "velocity": np.zeros((steps, 2)),
+                    "valid": np.zeros(steps, bool),
+                },
+            )
+            record["poses"][k] = (
+                ego[0] + c * box[0] - s * box[1],
+                ego[1] + s * box[0] + c * box[1],
+                wrap_angle(np.array(box[6] + ego[2])),
+            )
             record["velocity"][k] = (c * v[0] - s * v[1], s * v[0] + c * v[1])
             record["valid"][k] = True
     ids = tuple(records)
@@ -236,8 +284,12 @@ def log_paths(data_root: str | Path | None = None, split: str = "test") -> list[
     return paths
 
 
-def load_navsim_scenes(data_root: str | Path | None = None, map_root: str | Path | None = None, split: str = "test",
-                       scene_filter: SceneFilter = SceneFilter()) -> list[Scene]:
+def load_navsim_scenes(
+    data_root: str | Path | None = None,
+    map_root: str | Path | None = None,
+    split: str = "test",
+    scene_filter: SceneFilter = SceneFilter(),
+) -> list[Scene]:
     """Every scene of every log the filter admits; unknown filter tokens raise naming them."""
     scenes = []
     for path in log_paths(data_root, split):

@@ -24,8 +24,16 @@ from navplan.envs.scene import Area, Lane, MapData, Roadblock, SceneError
 MAP_VERSION = "nuplan-maps-v1.0"
 LOCATION_ALIASES = {"las_vegas": "us-nv-las-vegas-strip"}
 SCENE_MAP_RADIUS = 200.0  # m: objects kept per scene (NAVSIM's drivable map needs 100 m; the route graph more)
-LAYERS = ("lanes_polygons", "lane_groups_polygons", "lane_connectors", "gen_lane_connectors_scaled_width_polygons",
-          "lane_group_connectors", "baseline_paths", "intersections", "carpark_areas")
+LAYERS = (
+    "lanes_polygons",
+    "lane_groups_polygons",
+    "lane_connectors",
+    "gen_lane_connectors_scaled_width_polygons",
+    "lane_group_connectors",
+    "baseline_paths",
+    "intersections",
+    "carpark_areas",
+)
 
 
 class NuPlanMapError(SceneError):
@@ -80,7 +88,7 @@ class NuPlanMap:
             raise NuPlanMapError(f"{self.path}: not a readable nuPlan GeoPackage ({error})") from None
         keys = meta.column("key").to_pylist()
         values = meta.column("value").to_pylist()
-        self.crs = dict(zip(keys, values)).get("projectedCoordSystem")
+        self.crs = dict(zip(keys, values, strict=False)).get("projectedCoordSystem")
         missing = [name for name in LAYERS if name not in available]
         if missing:
             raise NuPlanMapError(f"{self.path}: missing layers {missing}")
@@ -98,7 +106,11 @@ class NuPlanMap:
             geometry = _reproject(geometry, crs, self.crs)
         fid_name = next(c for c in table.column_names if c.upper() in ("OGC_FID", "FID"))
         fids = [str(int(f)) for f in table.column(fid_name).to_pylist()]
-        columns = {c: np.asarray(table.column(c).to_pylist(), dtype=object) for c in table.column_names if c not in (geometry_name, fid_name)}
+        columns = {
+            c: np.asarray(table.column(c).to_pylist(), dtype=object)
+            for c in table.column_names
+            if c not in (geometry_name, fid_name)
+        }
         return Layer(fids, geometry, columns)
 
     def scene_map(self, center_xy: np.ndarray, route_ids: list[str], radius: float = SCENE_MAP_RADIUS) -> MapData:
@@ -116,42 +128,99 @@ class NuPlanMap:
         block_connectors = {L["lane_group_connectors"].fids[i] for i in connector_rows}
         lanes_layer, conn_layer = L["lanes_polygons"], L["lane_connectors"]
         lane_rows = [i for i, g in enumerate(lanes_layer.column("lane_group_fid")) if _id(g) in blocks]
-        conn_rows = [i for i, g in enumerate(conn_layer.column("lane_group_connector_fid")) if _id(g) in block_connectors]
+        conn_rows = [
+            i for i, g in enumerate(conn_layer.column("lane_group_connector_fid")) if _id(g) in block_connectors
+        ]
         lane_ids = {lanes_layer.fids[i] for i in lane_rows} | {conn_layer.fids[i] for i in conn_rows}
         baselines = self._baselines()
-        conn_polygons = {_id(f): g for f, g in zip(L["gen_lane_connectors_scaled_width_polygons"].column("lane_connector_fid"),
-                                                   L["gen_lane_connectors_scaled_width_polygons"].geometry)}
+        conn_polygons = {
+            _id(f): g
+            for f, g in zip(
+                L["gen_lane_connectors_scaled_width_polygons"].column("lane_connector_fid"),
+                L["gen_lane_connectors_scaled_width_polygons"].geometry,
+                strict=False,
+            )
+        }
         exits, entries = conn_layer.column("exit_lane_fid"), conn_layer.column("entry_lane_fid")
         lanes = []
         for i in lane_rows:
             fid = lanes_layer.fids[i]
-            incoming = tuple(conn_layer.fids[k] for k in range(len(conn_layer.fids)) if _id(entries[k]) == fid and conn_layer.fids[k] in lane_ids)
-            outgoing = tuple(conn_layer.fids[k] for k in range(len(conn_layer.fids)) if _id(exits[k]) == fid and conn_layer.fids[k] in lane_ids)
-            lanes.append(Lane(fid, _id(lanes_layer.column("lane_group_fid")[i]), _ring(lanes_layer.geometry[i]), self._baseline(baselines, "lane", fid),
-                              _speed(lanes_layer.column("speed_limit_mps")[i]), incoming, outgoing, False))
+            incoming = tuple(
+                conn_layer.fids[k]
+                for k in range(len(conn_layer.fids))
+                if _id(entries[k]) == fid and conn_layer.fids[k] in lane_ids
+            )
+            outgoing = tuple(
+                conn_layer.fids[k]
+                for k in range(len(conn_layer.fids))
+                if _id(exits[k]) == fid and conn_layer.fids[k] in lane_ids
+            )
+            lanes.append(
+                Lane(
+                    fid,
+                    _id(lanes_layer.column("lane_group_fid")[i]),
+                    _ring(lanes_layer.geometry[i]),
+                    self._baseline(baselines, "lane", fid),
+                    _speed(lanes_layer.column("speed_limit_mps")[i]),
+                    incoming,
+                    outgoing,
+                    False,
+                )
+            )
         for i in conn_rows:
             fid = conn_layer.fids[i]
             if fid not in conn_polygons:
-                raise NuPlanMapError(f"{self.path}: lane connector {fid} has no row in gen_lane_connectors_scaled_width_polygons")
-            lanes.append(Lane(fid, _id(conn_layer.column("lane_group_connector_fid")[i]), _ring(conn_polygons[fid]),
-                              self._baseline(baselines, "connector", fid), _speed(conn_layer.column("speed_limit_mps")[i]),
-                              tuple(x for x in (_id(exits[i]),) if x in lane_ids), tuple(x for x in (_id(entries[i]),) if x in lane_ids), True))
+                raise NuPlanMapError(
+                    f"{self.path}: lane connector {fid} has no row in gen_lane_connectors_scaled_width_polygons"
+                )
+            lanes.append(
+                Lane(
+                    fid,
+                    _id(conn_layer.column("lane_group_connector_fid")[i]),
+                    _ring(conn_polygons[fid]),
+                    self._baseline(baselines, "connector", fid),
+                    _speed(conn_layer.column("speed_limit_mps")[i]),
+                    tuple(x for x in (_id(exits[i]),) if x in lane_ids),
+                    tuple(x for x in (_id(entries[i]),) if x in lane_ids),
+                    True,
+                )
+            )
         lanes_by_block: dict[str, list[str]] = {}
         for lane in lanes:
             lanes_by_block.setdefault(lane.roadblock_id, []).append(lane.id)
         gc = L["lane_group_connectors"]
-        froms, tos = [_id(v) for v in gc.column("from_lane_group_fid")], [_id(v) for v in gc.column("to_lane_group_fid")]
+        froms, tos = (
+            [_id(v) for v in gc.column("from_lane_group_fid")],
+            [_id(v) for v in gc.column("to_lane_group_fid")],
+        )
         known = blocks | block_connectors
         roadblocks = []
         for i in block_rows:
             fid = L["lane_groups_polygons"].fids[i]
             incoming = tuple(gc.fids[k] for k in range(len(gc.fids)) if tos[k] == fid and gc.fids[k] in known)
             outgoing = tuple(gc.fids[k] for k in range(len(gc.fids)) if froms[k] == fid and gc.fids[k] in known)
-            roadblocks.append(Roadblock(fid, _ring(L["lane_groups_polygons"].geometry[i]), tuple(lanes_by_block.get(fid, ())), incoming, outgoing, False))
+            roadblocks.append(
+                Roadblock(
+                    fid,
+                    _ring(L["lane_groups_polygons"].geometry[i]),
+                    tuple(lanes_by_block.get(fid, ())),
+                    incoming,
+                    outgoing,
+                    False,
+                )
+            )
         for i in connector_rows:
             fid = gc.fids[i]
-            roadblocks.append(Roadblock(fid, _ring(gc.geometry[i]), tuple(lanes_by_block.get(fid, ())),
-                                        tuple(x for x in (froms[i],) if x in known), tuple(x for x in (tos[i],) if x in known), True))
+            roadblocks.append(
+                Roadblock(
+                    fid,
+                    _ring(gc.geometry[i]),
+                    tuple(lanes_by_block.get(fid, ())),
+                    tuple(x for x in (froms[i],) if x in known),
+                    tuple(x for x in (tos[i],) if x in known),
+                    True,
+                )
+            )
         areas = {}
         for name in ("intersections", "carpark_areas"):
             layer = L[name]
@@ -163,7 +232,9 @@ class NuPlanMap:
         if cache is None:
             layer = self.layers["baseline_paths"]
             cache = {}
-            for lane, conn, geometry in zip(layer.column("lane_fid"), layer.column("lane_connector_fid"), layer.geometry):
+            for lane, conn, geometry in zip(
+                layer.column("lane_fid"), layer.column("lane_connector_fid"), layer.geometry, strict=False
+            ):
                 key = ("lane", _id(lane)) if _id(lane) is not None else ("connector", _id(conn))
                 if key in cache:
                     raise NuPlanMapError(f"{self.path}: more than one baseline path for {key[0]} {key[1]}")
@@ -209,6 +280,8 @@ def _reproject(geometry: np.ndarray, source: str, target: str) -> np.ndarray:
     try:
         from pyproj import Transformer
     except ImportError:
-        raise NuPlanMapError(f"map layers are stored in {source} but the map is in {target}: install pyproj to reproject") from None
+        raise NuPlanMapError(
+            f"map layers are stored in {source} but the map is in {target}: install pyproj to reproject"
+        ) from None
     transform = Transformer.from_crs(source, target, always_xy=True).transform
     return shapely.transform(geometry, lambda xy: np.column_stack(transform(xy[:, 0], xy[:, 1])))

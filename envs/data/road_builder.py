@@ -45,10 +45,31 @@ class MapBuilder:
     intersections: list = field(default_factory=list)
 
     def add_block(self, block_id: str, polygon: np.ndarray, lane_ids: list[str], connector: bool = False) -> None:
-        self.blocks.append(dict(id=block_id, polygon=polygon, lanes=lane_ids, incoming=[], outgoing=[], connector=connector))
+        self.blocks.append(
+            dict(id=block_id, polygon=polygon, lanes=lane_ids, incoming=[], outgoing=[], connector=connector)
+        )
 
-    def add_lane(self, lane_id: str, block_id: str, polygon: np.ndarray, centerline: np.ndarray, speed: float, connector: bool = False) -> None:
-        self.lanes.append(dict(id=lane_id, roadblock_id=block_id, polygon=polygon, centerline=centerline, speed=speed, incoming=[], outgoing=[], connector=connector))
+    def add_lane(
+        self,
+        lane_id: str,
+        block_id: str,
+        polygon: np.ndarray,
+        centerline: np.ndarray,
+        speed: float,
+        connector: bool = False,
+    ) -> None:
+        self.lanes.append(
+            dict(
+                id=lane_id,
+                roadblock_id=block_id,
+                polygon=polygon,
+                centerline=centerline,
+                speed=speed,
+                incoming=[],
+                outgoing=[],
+                connector=connector,
+            )
+        )
 
     def link(self, a: str, b: str) -> None:
         """Lane a -> lane b, and their roadblocks."""
@@ -84,7 +105,7 @@ class MapBuilder:
         cuts = list(range(0, n - 1, int(block_length))) + [n - 1]
         forward_ids, backward_ids = [], []
         edge_noise = np.zeros(n) if wiggle is None else wiggle
-        for b, (i0, i1) in enumerate(zip(cuts[:-1], cuts[1:])):
+        for b, (i0, i1) in enumerate(zip(cuts[:-1], cuts[1:], strict=False)):
             seg = axis[i0 : i1 + 1]
             fwd = []
             for lane in range(n_forward):
@@ -101,7 +122,9 @@ class MapBuilder:
                 a0, a1 = max(int(s0), i0), min(int(s1), i1)
                 if a1 > a0:
                     part = axis[a0 : a1 + 1]
-                    cut = shapely.Polygon(ring(offset(part, -lane * lane_width + 0.01), offset(part, -(lane + 1) * lane_width)))
+                    cut = shapely.Polygon(
+                        ring(offset(part, -lane * lane_width + 0.01), offset(part, -(lane + 1) * lane_width))
+                    )
                     polygon = polygon.difference(cut)
                     if polygon.geom_type != "Polygon":
                         polygon = max(polygon.geoms, key=lambda g: g.area)
@@ -115,7 +138,9 @@ class MapBuilder:
                     lane_id = f"{prefix}B{b}_{lane}"
                     left = offset(rev, -lane * lane_width)
                     right = offset(rev, -(lane + 1) * lane_width)
-                    self.add_lane(lane_id, f"{prefix}B{b}", ring(left, right), offset(rev, -(lane + 0.5) * lane_width), speed)
+                    self.add_lane(
+                        lane_id, f"{prefix}B{b}", ring(left, right), offset(rev, -(lane + 0.5) * lane_width), speed
+                    )
                     bwd.append(lane_id)
                 self.add_block(f"{prefix}B{b}", ring(offset(rev, 0.0), offset(rev, -n_backward * lane_width)), bwd)
                 backward_ids.append(bwd)
@@ -126,7 +151,9 @@ class MapBuilder:
                 self.link(backward_ids[b + 1][lane], backward_ids[b][lane])
         return forward_ids, backward_ids
 
-    def connector(self, lane_id: str, block_id: str, start: np.ndarray, end: np.ndarray, width: float, speed: float) -> None:
+    def connector(
+        self, lane_id: str, block_id: str, start: np.ndarray, end: np.ndarray, width: float, speed: float
+    ) -> None:
         """A lane connector from pose `start` to pose `end` (quadratic Bezier through the tangents)."""
         p0, p2 = start[:2], end[:2]
         d0 = np.array([np.cos(start[2]), np.sin(start[2])])
@@ -154,11 +181,28 @@ class MapBuilder:
 
     def build(self) -> MapData:
         lanes = tuple(
-            Lane(l["id"], l["roadblock_id"], np.asarray(l["polygon"]), np.asarray(l["centerline"]), float(l["speed"]), tuple(l["incoming"]), tuple(l["outgoing"]), l["connector"])
-            for l in self.lanes
+            Lane(
+                lane["id"],
+                lane["roadblock_id"],
+                np.asarray(lane["polygon"]),
+                np.asarray(lane["centerline"]),
+                float(lane["speed"]),
+                tuple(lane["incoming"]),
+                tuple(lane["outgoing"]),
+                lane["connector"],
+            )
+            for lane in self.lanes
         )
         blocks = tuple(
-            Roadblock(b["id"], np.asarray(b["polygon"]), tuple(b["lanes"]), tuple(b["incoming"]), tuple(b["outgoing"]), b["connector"]) for b in self.blocks
+            Roadblock(
+                b["id"],
+                np.asarray(b["polygon"]),
+                tuple(b["lanes"]),
+                tuple(b["incoming"]),
+                tuple(b["outgoing"]),
+                b["connector"],
+            )
+            for b in self.blocks
         )
         areas = tuple(Area(f"I{i}", np.asarray(p)) for i, p in enumerate(self.intersections))
         return MapData(lanes, blocks, areas, ())

@@ -7,8 +7,9 @@ nothing until a scene is drawn.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol, Sequence, Union, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, generate_scene, split_size
 from navplan.envs.fingerprint import class_code_digest, digest, file_digest
@@ -42,9 +43,16 @@ def source_fingerprint(source: SceneSource) -> dict:
     `fingerprint()` if it has one, else its class, name, size and the digest of its tokens."""
     if callable(getattr(source, "fingerprint", None)):
         return source.fingerprint()
-    kind = type(source)  # its code too (an edited reader is another source), not its state: a cache it fills would differ by run
-    return {"kind": f"{kind.__module__}.{kind.__qualname__}", "code_sha256": class_code_digest(kind), "name": getattr(source, "name", None),
-            "scenes": len(source), "tokens_sha256": digest([source.token(i) for i in range(len(source))])}
+    kind = type(
+        source
+    )  # its code too (an edited reader is another source), not its state: a cache it fills would differ by run
+    return {
+        "kind": f"{kind.__module__}.{kind.__qualname__}",
+        "code_sha256": class_code_digest(kind),
+        "name": getattr(source, "name", None),
+        "scenes": len(source),
+        "tokens_sha256": digest([source.token(i) for i in range(len(source))]),
+    }
 
 
 class SyntheticScenes:
@@ -68,11 +76,14 @@ class SyntheticScenes:
 
     def index_of(self, token: str) -> int:
         prefix = f"{self.name}-"
-        if isinstance(token, str) and token.startswith(prefix) and token[len(prefix):].isdigit():
-            index = int(token[len(prefix):])
+        if isinstance(token, str) and token.startswith(prefix) and token[len(prefix) :].isdigit():
+            index = int(token[len(prefix) :])
             if index < self._size:
                 return index
-        raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({self._size} scenes, tokens {self.name}-00000 ...)")
+        raise UnknownSceneError(
+            f"unknown scene token {token!r} for source {self.name!r} ({self._size} scenes, tokens "
+            f"{self.name}-00000 ...)"
+        )
 
     def _check(self, index: int) -> int:
         if not 0 <= index < self._size:
@@ -83,7 +94,13 @@ class SyntheticScenes:
 class SceneList:
     """Scenes already in memory (a reader's output, a store, hand-built tests)."""
 
-    def __init__(self, scenes: Sequence[Scene], name: str = "scenes", caches: Sequence[dict] | None = None, content_sha256: str | None = None):
+    def __init__(
+        self,
+        scenes: Sequence[Scene],
+        name: str = "scenes",
+        caches: Sequence[dict] | None = None,
+        content_sha256: str | None = None,
+    ):
         if len(scenes) == 0:
             raise ValueError(f"scene source {name!r} is empty")
         self.name = name
@@ -117,38 +134,49 @@ class SceneList:
         try:
             return self._index[token]
         except (KeyError, TypeError):
-            raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)") from None
+            raise UnknownSceneError(
+                f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)"
+            ) from None
 
 
 SOURCE_KINDS = ("synthetic", "highway", "object", "store", "av2", "navsim", "json")
 
 
-def source_kind(spec: Union[str, Path]) -> str:
+def source_kind(spec: str | Path) -> str:
     """Which reader a scene spec goes to (one of `SOURCE_KINDS`); a usage error for one that names
     nothing readable."""
     text = str(spec)
     if not text.strip():
-        raise SpecError("scenes is empty: give a split name (e.g. synthetic-test), highway-N, a path or package.module:Name")
+        raise SpecError(
+            "scenes is empty: give a split name (e.g. synthetic-test), highway-N, a path or package.module:Name"
+        )
     if text in SPLITS:
         return "synthetic"
-    if text.startswith("highway-") and text[len("highway-"):].isdigit():
+    if text.startswith("highway-") and text[len("highway-") :].isdigit():
         return "highway"
     path = Path(text)
     if is_object_spec(text) and not path.exists():
         return "object"
     if not path.exists():
-        raise SceneSourceNotFound(f"scene source {text!r}: no such file or folder (known names: {sorted(SPLITS)}, highway-N, "
-                                "or package.module:Name)")
+        raise SceneSourceNotFound(
+            f"scene source {text!r}: no such file or folder (known names: {sorted(SPLITS)}, highway-N, "
+            "or package.module:Name)"
+        )
     if path.suffix == ".npz":
         return "store"
-    if path.is_dir() and (next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)):
+    if path.is_dir() and (
+        next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)
+    ):
         return "av2"
     if path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
         return "navsim"
     if path.is_dir() or path.suffix == ".json":
         return "json"
-    raise SpecError(f"unknown scene source {text!r}: expected one of {sorted(SPLITS)}, highway-N, a .json file or folder, a .npz store, "
-                    "a folder of AV2 logs or NAVSIM pickles, or package.module:Name")
+    raise SpecError(
+        f"unknown scene source {text!r}: expected one of {sorted(SPLITS)}, highway-N, a .json file or folder, a "
+        f".npz store, "
+        "a folder of AV2 logs or NAVSIM pickles, or package.module:Name"
+    )
 
 
 class JsonSceneFiles:
@@ -179,13 +207,20 @@ class JsonSceneFiles:
         try:
             return self._index[token]
         except (KeyError, TypeError):
-            raise UnknownSceneError(f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)") from None
+            raise UnknownSceneError(
+                f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)"
+            ) from None
 
     def fingerprint(self) -> dict:
-        return {"kind": "json", "name": self.name, "scenes": len(self), "content_sha256": digest([(f.name, file_digest(f)) for f in self.files])}
+        return {
+            "kind": "json",
+            "name": self.name,
+            "scenes": len(self),
+            "content_sha256": digest([(f.name, file_digest(f)) for f in self.files]),
+        }
 
 
-def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -> SceneSource:
+def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> SceneSource:
     """A split name (`synthetic-train`, ...), `highway-N` (N highway-env scenes, cached), a folder
     of Argoverse 2 logs, OpenScene log pickles (maps from `NUPLAN_MAPS_ROOT`), a
     `navsim_ref_scene/1` JSON file or folder, a scene store (`.npz`), a `package.module:Name` of the
@@ -204,7 +239,7 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
     if kind == "highway":
         from navplan.envs.data.highway import HighwayScenes
 
-        return HighwayScenes(int(text[len("highway-"):]), limit=limit)
+        return HighwayScenes(int(text[len("highway-") :]), limit=limit)
     if kind == "object":
         return _limited(_user_source(text), limit)
     if kind == "store":
@@ -223,7 +258,9 @@ def open_source(spec: Union[str, Path, SceneSource], limit: int | None = None) -
     if path.is_dir():
         files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
         if not files:
-            raise SceneSourceNotFound(f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it")
+            raise SceneSourceNotFound(
+                f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it"
+            )
         return _limited(JsonSceneFiles(files, path.name), limit)
     from navplan.envs.data.json_scene import load_json_scene
 
@@ -240,8 +277,10 @@ def _user_source(spec: str) -> SceneSource:
         return value
     if isinstance(value, (list, tuple)) and all(isinstance(s, Scene) for s in value):
         return SceneList(value, spec)
-    raise SpecError(f"scenes {spec!r}: expected a SceneSource (len, token, scene, index_of), a sequence of Scene, or a "
-                    f"class or factory of one; got {type(value).__name__}")
+    raise SpecError(
+        f"scenes {spec!r}: expected a SceneSource (len, token, scene, index_of), a sequence of Scene, or a "
+        f"class or factory of one; got {type(value).__name__}"
+    )
 
 
 def _limited(source: SceneSource, limit: int | None) -> SceneSource:
@@ -250,7 +289,9 @@ def _limited(source: SceneSource, limit: int | None) -> SceneSource:
     if limit is None or limit >= len(source):
         return source
     if isinstance(source, SceneList):
-        return SceneList([source.scene(i) for i in range(limit)], source.name, [source.stored_cache(i) for i in range(limit)])
+        return SceneList(
+            [source.scene(i) for i in range(limit)], source.name, [source.stored_cache(i) for i in range(limit)]
+        )
     return LimitedSource(source, limit)
 
 

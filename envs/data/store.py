@@ -13,8 +13,8 @@ import hashlib
 import json
 import os
 import zipfile
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -25,12 +25,35 @@ from navplan.envs.scoring.scorer import SCORER_VERSION
 STORE_FORMAT = "navplan_store/2"  # 2: the manifest is checksummed too
 CACHE_FIELDS = ("pdm_closed_v1", "pdm_closed_v2")  # PDM-Closed's poses [51, 3], the costly part of a scoring cache
 ARRAY_FIELDS = {
-    "ego_times": np.float64, "ego_states": np.float64, "agent_categories": np.int64, "agent_sizes": np.float64,
-    "agent_times": np.float64, "agent_poses": np.float64, "agent_velocities": np.float64, "agent_valid": np.bool_,
-    "traffic_light_red": np.bool_, "agent_occluded": np.bool_, "human_future": np.float64, "previous_ego": np.float64,
+    "ego_times": np.float64,
+    "ego_states": np.float64,
+    "agent_categories": np.int64,
+    "agent_sizes": np.float64,
+    "agent_times": np.float64,
+    "agent_poses": np.float64,
+    "agent_velocities": np.float64,
+    "agent_valid": np.bool_,
+    "traffic_light_red": np.bool_,
+    "agent_occluded": np.bool_,
+    "human_future": np.float64,
+    "previous_ego": np.float64,
 }
-TEXT_FIELDS = ("token", "log_name", "map_name", "source", "timestamp_us", "previous_token", "driving_command", "tags",
-               "camera_paths", "lidar_path", "feature_key", "agent_ids", "route_roadblock_ids", "traffic_light_ids")
+TEXT_FIELDS = (
+    "token",
+    "log_name",
+    "map_name",
+    "source",
+    "timestamp_us",
+    "previous_token",
+    "driving_command",
+    "tags",
+    "camera_paths",
+    "lidar_path",
+    "feature_key",
+    "agent_ids",
+    "route_roadblock_ids",
+    "traffic_light_ids",
+)
 MAP_ARRAYS = ("lane_polygon", "lane_centerline", "block_polygon", "intersection_polygon", "carpark_polygon")
 
 
@@ -58,8 +81,12 @@ class _Packer:
         return {name: np.concatenate(parts) for name, parts in self.parts.items()}
 
 
-def write_store(scenes: Iterable[Scene], path: str | os.PathLike, metadata: dict | None = None,
-                caches: Sequence[dict[str, np.ndarray]] | None = None) -> Path:
+def write_store(
+    scenes: Iterable[Scene],
+    path: str | os.PathLike,
+    metadata: dict | None = None,
+    caches: Sequence[dict[str, np.ndarray]] | None = None,
+) -> Path:
     """Write scenes atomically; returns the path. `metadata` (JSON-able) is kept in the manifest;
     `caches` (one dict per scene, keys of CACHE_FIELDS) are the scenes' stored scoring caches."""
     path = Path(path)
@@ -71,17 +98,29 @@ def write_store(scenes: Iterable[Scene], path: str | os.PathLike, metadata: dict
     for i, scene in enumerate(scenes):
         record = _scene_record(scene, packer)
         if caches is not None:
-            record["cache"] = {name: packer.add(f"cache_{name}", caches[i][name], np.float64) for name in CACHE_FIELDS if name in caches[i]}
+            record["cache"] = {
+                name: packer.add(f"cache_{name}", caches[i][name], np.float64)
+                for name in CACHE_FIELDS
+                if name in caches[i]
+            }
         records.append(record)
     arrays = packer.arrays()
     manifest = {
-        "format": STORE_FORMAT, "scorer": SCORER_VERSION, "scenes": records, "metadata": metadata or {},
+        "format": STORE_FORMAT,
+        "scorer": SCORER_VERSION,
+        "scenes": records,
+        "metadata": metadata or {},
         "dtypes": {name: str(array.dtype) for name, array in arrays.items()},
-        "sha256": {name: hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() for name, array in arrays.items()},
+        "sha256": {
+            name: hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() for name, array in arrays.items()
+        },
     }
     text = json.dumps(manifest).encode()
-    members = {"manifest": np.frombuffer(text, np.uint8), "manifest_sha256": np.frombuffer(hashlib.sha256(text).hexdigest().encode(), np.uint8),
-               **arrays}
+    members = {
+        "manifest": np.frombuffer(text, np.uint8),
+        "manifest_sha256": np.frombuffer(hashlib.sha256(text).hexdigest().encode(), np.uint8),
+        **arrays,
+    }
     with atomic_path(path) as tmp:
         _write_npz(tmp, members)
     return path
@@ -137,7 +176,7 @@ def load_store_entries(path: str | os.PathLike) -> tuple[list[Scene], list[dict[
         size = int(np.prod(shape))
         start = cursors[member]
         cursors[member] = start + size
-        return arrays[member][start:start + size].reshape(shape)
+        return arrays[member][start : start + size].reshape(shape)
 
     valid_caches = manifest.get("scorer") == SCORER_VERSION
     try:
@@ -172,7 +211,9 @@ def _manifest(archive, path: Path) -> dict:
         raise StoreError(f"{path}: manifest missing or unreadable ({error})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != STORE_FORMAT:
         found = manifest.get("format") if isinstance(manifest, dict) else None
-        raise StoreError(f"{path}: format {found!r}, this version reads {STORE_FORMAT!r} (rebuild it with navplan build-store)")
+        raise StoreError(
+            f"{path}: format {found!r}, this version reads {STORE_FORMAT!r} (rebuild it with navplan build-store)"
+        )
     try:
         recorded = archive["manifest_sha256"].tobytes().decode()
     except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
@@ -191,19 +232,37 @@ def _scene_record(scene: Scene, packer: _Packer) -> dict:
     record["shapes"] = {name: packer.add(name, getattr(scene, name), dtype) for name, dtype in ARRAY_FIELDS.items()}
     record["map"] = {
         "lanes": [
-            {"id": lane.id, "roadblock_id": lane.roadblock_id, "speed_limit_mps": lane.speed_limit_mps,
-             "incoming": list(lane.incoming), "outgoing": list(lane.outgoing), "connector": lane.connector,
-             "polygon": packer.add("lane_polygon", lane.polygon, np.float64),
-             "centerline": packer.add("lane_centerline", lane.centerline, np.float64)}
+            {
+                "id": lane.id,
+                "roadblock_id": lane.roadblock_id,
+                "speed_limit_mps": lane.speed_limit_mps,
+                "incoming": list(lane.incoming),
+                "outgoing": list(lane.outgoing),
+                "connector": lane.connector,
+                "polygon": packer.add("lane_polygon", lane.polygon, np.float64),
+                "centerline": packer.add("lane_centerline", lane.centerline, np.float64),
+            }
             for lane in scene.map.lanes
         ],
         "roadblocks": [
-            {"id": block.id, "lanes": list(block.lanes), "incoming": list(block.incoming), "outgoing": list(block.outgoing),
-             "connector": block.connector, "polygon": packer.add("block_polygon", block.polygon, np.float64)}
+            {
+                "id": block.id,
+                "lanes": list(block.lanes),
+                "incoming": list(block.incoming),
+                "outgoing": list(block.outgoing),
+                "connector": block.connector,
+                "polygon": packer.add("block_polygon", block.polygon, np.float64),
+            }
             for block in scene.map.roadblocks
         ],
-        "intersections": [{"id": a.id, "polygon": packer.add("intersection_polygon", a.polygon, np.float64)} for a in scene.map.intersections],
-        "carpark_areas": [{"id": a.id, "polygon": packer.add("carpark_polygon", a.polygon, np.float64)} for a in scene.map.carpark_areas],
+        "intersections": [
+            {"id": a.id, "polygon": packer.add("intersection_polygon", a.polygon, np.float64)}
+            for a in scene.map.intersections
+        ],
+        "carpark_areas": [
+            {"id": a.id, "polygon": packer.add("carpark_polygon", a.polygon, np.float64)}
+            for a in scene.map.carpark_areas
+        ],
     }
     return record
 
@@ -211,12 +270,27 @@ def _scene_record(scene: Scene, packer: _Packer) -> dict:
 def _scene_from_record(record: dict, take) -> Scene:
     m = record["map"]
     lanes = tuple(
-        Lane(lane["id"], lane["roadblock_id"], take("lane_polygon", lane["polygon"]), take("lane_centerline", lane["centerline"]),
-             lane["speed_limit_mps"], tuple(lane["incoming"]), tuple(lane["outgoing"]), bool(lane["connector"]))
+        Lane(
+            lane["id"],
+            lane["roadblock_id"],
+            take("lane_polygon", lane["polygon"]),
+            take("lane_centerline", lane["centerline"]),
+            lane["speed_limit_mps"],
+            tuple(lane["incoming"]),
+            tuple(lane["outgoing"]),
+            bool(lane["connector"]),
+        )
         for lane in m["lanes"]
     )
     blocks = tuple(
-        Roadblock(b["id"], take("block_polygon", b["polygon"]), tuple(b["lanes"]), tuple(b["incoming"]), tuple(b["outgoing"]), bool(b["connector"]))
+        Roadblock(
+            b["id"],
+            take("block_polygon", b["polygon"]),
+            tuple(b["lanes"]),
+            tuple(b["incoming"]),
+            tuple(b["outgoing"]),
+            bool(b["connector"]),
+        )
         for b in m["roadblocks"]
     )
     intersections = tuple(Area(a["id"], take("intersection_polygon", a["polygon"])) for a in m["intersections"])
@@ -234,14 +308,16 @@ def scenes_equal(a: Sequence[Scene], b: Sequence[Scene]) -> bool:
     """Field-by-field equality of two scene lists (arrays compared exactly)."""
     if len(a) != len(b):
         return False
-    return all(_equal(x, y) for x, y in zip(a, b))
+    return all(_equal(x, y) for x, y in zip(a, b, strict=False))
 
 
 def _equal(x, y) -> bool:
     if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
         return x is not None and y is not None and np.asarray(x).shape == np.asarray(y).shape and np.array_equal(x, y)
     if isinstance(x, (tuple, list)):
-        return isinstance(y, (tuple, list)) and len(x) == len(y) and all(_equal(i, j) for i, j in zip(x, y))
+        return (
+            isinstance(y, (tuple, list)) and len(x) == len(y) and all(_equal(i, j) for i, j in zip(x, y, strict=False))
+        )
     if hasattr(x, "__dataclass_fields__"):
         return type(x) is type(y) and all(_equal(getattr(x, f), getattr(y, f)) for f in x.__dataclass_fields__)
     return x == y

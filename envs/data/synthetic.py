@@ -19,8 +19,8 @@ import shapely
 from navplan.envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH
 from navplan.envs.data.road_builder import MapBuilder, arc_path, offset
 from navplan.envs.geometry import absolute_to_relative, box_corners, ego_corners, wrap_angle
-from navplan.envs.scene import MapData, Scene
 from navplan.envs.object_spec import UnknownNameError
+from navplan.envs.scene import MapData, Scene
 
 TAGS = (
     "simple_lane_keep",
@@ -33,6 +33,8 @@ TAGS = (
 SPLIT_VERSION = 1
 """What the generator makes of a split: bumped whenever a split's scenes change, so stores, runs and
 benchmarks of the old scenes are told apart from the new (their fingerprints carry it)."""
+
+
 class UnknownSplitError(UnknownNameError):
     """A split name the generator does not know."""
 
@@ -47,7 +49,13 @@ SPLITS = {  # name: (seed, number of scenes)
 DT = 0.1
 STEPS = 50  # 5 s at 10 Hz
 KEY_TIMES = np.arange(11) * 0.5
-SIZES = {"vehicle": (4.8, 2.0, 1.6), "pedestrian": (0.6, 0.6, 1.7), "bicycle": (1.8, 0.7, 1.5), "traffic_cone": (0.4, 0.4, 0.7), "barrier": (1.5, 0.5, 1.0)}
+SIZES = {
+    "vehicle": (4.8, 2.0, 1.6),
+    "pedestrian": (0.6, 0.6, 1.7),
+    "bicycle": (1.8, 0.7, 1.5),
+    "traffic_cone": (0.4, 0.4, 0.7),
+    "barrier": (1.5, 0.5, 1.0),
+}
 
 
 @dataclass
@@ -84,7 +92,11 @@ def _simulate_actors(actors: list[Actor]) -> np.ndarray:
         for i, a in enumerate(actors):
             if a.velocity_xy is not None:
                 moving = max(0.0, time - a.start_time)
-                poses[i, t] = [a.path[0, 0] + a.velocity_xy[0] * moving, a.path[0, 1] + a.velocity_xy[1] * moving, a.path[0, 2]]
+                poses[i, t] = [
+                    a.path[0, 0] + a.velocity_xy[0] * moving,
+                    a.path[0, 1] + a.velocity_xy[1] * moving,
+                    a.path[0, 2],
+                ]
             elif len(a.path) == 1:
                 poses[i, t] = a.path[0]
             else:
@@ -110,13 +122,30 @@ def _simulate_actors(actors: list[Actor]) -> np.ndarray:
     return poses
 
 
-def _idm(v: float, v0: float, gap: float, dv: float, a_max: float = 1.5, b: float = 2.0, s0: float = 2.0, headway: float = 1.5) -> float:
+def _idm(
+    v: float,
+    v0: float,
+    gap: float,
+    dv: float,
+    a_max: float = 1.5,
+    b: float = 2.0,
+    s0: float = 2.0,
+    headway: float = 1.5,
+) -> float:
     s_star = s0 + max(0.0, v * headway + v * dv / (2 * np.sqrt(a_max * b)))
     free = 1 - (v / max(v0, 0.1)) ** 4
     return float(np.clip(a_max * (free - (s_star / max(gap, 0.1)) ** 2), -8.0, a_max))
 
 
-def _drive_human(path: np.ndarray, v0: float, desired: float, obstacles: np.ndarray, half_widths: np.ndarray, half_lengths: np.ndarray, stop_at: float | None) -> np.ndarray:
+def _drive_human(
+    path: np.ndarray,
+    v0: float,
+    desired: float,
+    obstacles: np.ndarray,
+    half_widths: np.ndarray,
+    half_lengths: np.ndarray,
+    stop_at: float | None,
+) -> np.ndarray:
     """The logged ego: IDM along `path`, yielding to obstacles [A, 51, 2] that will be in its way."""
     line = shapely.LineString(path[:, :2])
     s, v = 0.0, v0
@@ -220,7 +249,13 @@ def _road_scene(rng: np.random.Generator, tag: str):
             gap = float(rng.uniform(14, 40 if stopped_gap is None else stopped_gap - 15))
             v_lead = float(rng.uniform(0.4, 1.0) * v_ego)
             if rng.random() < 0.4:
-                vehicle(lane_paths[ego_lane], ego_s0 + gap, v_lead, brake_at=float(rng.uniform(0.5, 2.0)), brake_decel=float(rng.uniform(2.0, 5.0)))
+                vehicle(
+                    lane_paths[ego_lane],
+                    ego_s0 + gap,
+                    v_lead,
+                    brake_at=float(rng.uniform(0.5, 2.0)),
+                    brake_decel=float(rng.uniform(2.0, 5.0)),
+                )
                 tags.append("lead_braking")
             else:
                 vehicle(lane_paths[ego_lane], ego_s0 + gap, v_lead)
@@ -244,7 +279,10 @@ def _road_scene(rng: np.random.Generator, tag: str):
             blend = np.clip((np.arange(len(ego_path)) - s_m) / 20.0, 0, 1)
             blend = blend * blend * (3 - 2 * blend)
             n_pts = min(len(lane_paths[other]), len(lane_paths[ego_lane]))
-            pts = lane_paths[other][:n_pts, :2] * (1 - blend[:n_pts, None]) + lane_paths[ego_lane][:n_pts, :2] * blend[:n_pts, None]
+            pts = (
+                lane_paths[other][:n_pts, :2] * (1 - blend[:n_pts, None])
+                + lane_paths[ego_lane][:n_pts, :2] * blend[:n_pts, None]
+            )
             heading = np.arctan2(np.gradient(pts[:, 1]), np.gradient(pts[:, 0]))
             vehicle(np.column_stack([pts, heading]), s_m - 5, float(rng.uniform(0.6, 0.9) * v_ego))
             tags.append("merging_vehicle")
@@ -269,7 +307,14 @@ def _road_scene(rng: np.random.Generator, tag: str):
         start = offset(ego_path[i : i + 1], -(n_forward - ego_lane - 0.5) * lane_width - 1.2)[0]
         direction = ego_path[i, 2] + np.pi / 2
         v_ped = float(rng.uniform(1.0, 1.6))
-        actors.append(Actor("pedestrian", np.array([[start[0], start[1], direction]]), velocity_xy=(v_ped * np.cos(direction), v_ped * np.sin(direction)), start_time=float(rng.uniform(0.0, 1.5))))
+        actors.append(
+            Actor(
+                "pedestrian",
+                np.array([[start[0], start[1], direction]]),
+                velocity_xy=(v_ped * np.cos(direction), v_ped * np.sin(direction)),
+                start_time=float(rng.uniform(0.0, 1.5)),
+            )
+        )
         if rng.random() < 0.6:
             vehicle(lane_paths[ego_lane], ego_s0 + float(rng.uniform(20, 45)), float(rng.uniform(0.5, 0.9) * v_ego))
         tags += ["parked_vehicles", "pedestrian_crossing"]
@@ -279,7 +324,13 @@ def _road_scene(rng: np.random.Generator, tag: str):
         direction = ego_path[i, 2] + np.pi / 2
         start = offset(ego_path[i : i + 1], -(n_forward - ego_lane) * lane_width - 1.0)[0]
         v_ped = float(rng.uniform(1.0, 1.6))
-        actors.append(Actor("pedestrian", np.array([[start[0], start[1], direction]]), velocity_xy=(v_ped * np.cos(direction), v_ped * np.sin(direction))))
+        actors.append(
+            Actor(
+                "pedestrian",
+                np.array([[start[0], start[1], direction]]),
+                velocity_xy=(v_ped * np.cos(direction), v_ped * np.sin(direction)),
+            )
+        )
         tags.append("pedestrian_crossing")
     route = [block[0].rsplit("_", 1)[0] for block in fwd]
     return builder, ego_path, ego_s0, v_ego, speed_limit, actors, route, 1, [], None, tags
@@ -331,11 +382,13 @@ def _intersection_scene(rng: np.random.Generator):
     conn = f"C{movement}_{ego_lane}"
     dst_lane = ego_lane if movement == 1 else (0 if movement == 0 else n - 1)
     exit_ids = exits[movement]
-    points = np.concatenate([
-        np.concatenate([lanes[b[ego_lane]]["centerline"] for b in fa]),
-        lanes[conn]["centerline"],
-        np.concatenate([lanes[b[dst_lane]]["centerline"] for b in exit_ids]),
-    ])
+    points = np.concatenate(
+        [
+            np.concatenate([lanes[b[ego_lane]]["centerline"] for b in fa]),
+            lanes[conn]["centerline"],
+            np.concatenate([lanes[b[dst_lane]]["centerline"] for b in exit_ids]),
+        ]
+    )
     keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6])
     points = points[keep]
     ego_path = np.column_stack([points, np.arctan2(np.gradient(points[:, 1]), np.gradient(points[:, 0]))])
@@ -347,7 +400,9 @@ def _intersection_scene(rng: np.random.Generator):
     cross = arc_path(np.array([-w / 2 - (n - 1) * w, 120.0]), -np.pi / 2, 240.0, 0.0)
     if red:
         for k in range(int(rng.integers(1, 3))):
-            actors.append(Actor("vehicle", cross, float(rng.uniform(90, 125)) - 20 * k, float(rng.uniform(6, 10)), speed_limit))
+            actors.append(
+                Actor("vehicle", cross, float(rng.uniform(90, 125)) - 20 * k, float(rng.uniform(6, 10)), speed_limit)
+            )
         tags.append("cross_traffic")
     if rng.random() < 0.5:
         path = _lane_path(ba, 0, lanes)
@@ -395,12 +450,16 @@ def generate_scene(split: str, index: int) -> Scene:
     ahead = arc >= s0 - 1e-9
     drive_path = np.concatenate([_interp_path(path, np.array([s0])), path[ahead][1:]])
     half_l = sizes[:, 0] / 2 if len(kinds) else np.zeros(0)
-    human = _drive_human(drive_path, v0, limit, poses[:, :, :2], half_w, half_l, None if stop_at is None else stop_at - s0)
+    human = _drive_human(
+        drive_path, v0, limit, poses[:, :, :2], half_w, half_l, None if stop_at is None else stop_at - s0
+    )
     history_s = s0 - v0 * np.array([1.5, 1.0, 0.5])
     history = _interp_path(path, history_s)
     keys = np.arange(0, STEPS + 1, 5)
     velocity = np.gradient(poses[:, :, :2], DT, axis=1) if len(kinds) else np.zeros((0, STEPS + 1, 2))
-    static = np.isin(kinds, ["traffic_cone", "barrier"]) | np.array([len(a.path) == 1 and a.velocity_xy is None for a in actors], bool)
+    static = np.isin(kinds, ["traffic_cone", "barrier"]) | np.array(
+        [len(a.path) == 1 and a.velocity_xy is None for a in actors], bool
+    )
     velocity[static] = 0.0
 
     theta = float(rng.uniform(-np.pi, np.pi))
@@ -408,7 +467,9 @@ def generate_scene(split: str, index: int) -> Scene:
 
     def tf_xy(xy):
         c, s = np.cos(theta), np.sin(theta)
-        return np.stack([c * xy[..., 0] - s * xy[..., 1] + shift[0], s * xy[..., 0] + c * xy[..., 1] + shift[1]], axis=-1)
+        return np.stack(
+            [c * xy[..., 0] - s * xy[..., 1] + shift[0], s * xy[..., 0] + c * xy[..., 1] + shift[1]], axis=-1
+        )
 
     def tf_pose(p):
         out = p.copy()
@@ -426,9 +487,24 @@ def generate_scene(split: str, index: int) -> Scene:
     agent_poses = tf_pose(poses[:, keys]) if len(kinds) else np.zeros((0, 11, 3))
     c, s = np.cos(theta), np.sin(theta)
     vel = velocity[:, keys]
-    agent_vel = np.stack([c * vel[..., 0] - s * vel[..., 1], s * vel[..., 0] + c * vel[..., 1]], axis=-1) if len(kinds) else np.zeros((0, 11, 2))
+    agent_vel = (
+        np.stack([c * vel[..., 0] - s * vel[..., 1], s * vel[..., 0] + c * vel[..., 1]], axis=-1)
+        if len(kinds)
+        else np.zeros((0, 11, 2))
+    )
     map_data = _transform_map(builder.build(), tf_xy)
-    corners0 = box_corners(agent_poses[:, 0, 0], agent_poses[:, 0, 1], np.cos(agent_poses[:, 0, 2]), np.sin(agent_poses[:, 0, 2]), sizes[:, 0] / 2, sizes[:, 1] / 2)[:, :4] if len(kinds) else np.zeros((0, 4, 2))
+    corners0 = (
+        box_corners(
+            agent_poses[:, 0, 0],
+            agent_poses[:, 0, 1],
+            np.cos(agent_poses[:, 0, 2]),
+            np.sin(agent_poses[:, 0, 2]),
+            sizes[:, 0] / 2,
+            sizes[:, 1] / 2,
+        )[:, :4]
+        if len(kinds)
+        else np.zeros((0, 4, 2))
+    )
     ego_center = ego_corners(np.array(ego_now[0]), np.array(ego_now[1]), np.array(ego_now[2]))[4]
     occluded = _occlusion(agent_poses[:, 0, :2], corners0, ego_center) if len(kinds) else np.zeros(0, bool)
     if occluded.any():

@@ -8,11 +8,12 @@ from navplan.envs.constants import PLAN_INTERVAL_S, PLAN_POSES
 from navplan.envs.geometry import absolute_to_relative
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.simulation.state_index import StateIndex as S
 
 
 def constant_velocity_plan(scene: Scene) -> np.ndarray:
     """NAVSIM's ConstantVelocityAgent: straight ahead at |v| of the current frame, heading 0."""
-    speed = float(np.hypot(scene.ego[3], scene.ego[4]))
+    speed = float(np.hypot(scene.ego[S.VELOCITY_X], scene.ego[S.VELOCITY_Y]))
     plan = np.zeros((PLAN_POSES, 3))
     plan[:, 0] = (np.arange(PLAN_POSES) + 1) * PLAN_INTERVAL_S * speed
     return plan

@@ -46,7 +46,13 @@ def make_proposals(centerline: Centerline, speed_limit: float | None) -> Proposa
 class ProposalUnroller:
     """`PDMGenerator`: IDM along each path with the leading object from a driving corridor."""
 
-    def __init__(self, proposals: ProposalSet, observation: PlannerObservation, ego: np.ndarray, total_steps: int = PDM_TRAJECTORY_POSES):
+    def __init__(
+        self,
+        proposals: ProposalSet,
+        observation: PlannerObservation,
+        ego: np.ndarray,
+        total_steps: int = PDM_TRAJECTORY_POSES,
+    ):
         self.proposals = proposals
         self.obs = observation
         n = len(proposals.lateral)
@@ -68,8 +74,13 @@ class ProposalUnroller:
         for t in range(first, last + 1):
             self._update_leading(rows, t)
             nxt = idm_step(
-                self.progress[rows, t - 1], self.velocity[rows, t - 1], self.lead[rows, t, 0], self.lead[rows, t, 1],
-                self.lead[rows, t, 2], self.proposals.target_velocity[rows], SIM_DT,
+                self.progress[rows, t - 1],
+                self.velocity[rows, t - 1],
+                self.lead[rows, t, 0],
+                self.lead[rows, t, 1],
+                self.lead[rows, t, 2],
+                self.proposals.target_velocity[rows],
+                SIM_DT,
             )
             self.progress[rows, t], self.velocity[rows, t] = nxt
             path = self.proposals.paths[self.proposals.lateral[rows[0]]]

@@ -14,7 +14,9 @@ import numpy as np
 from navplan.envs.constants import TWO_STAGE_SIGMA_SQ
 
 
-def follow_up_weights(planned_end_xy: np.ndarray, follow_up_starts_xy: np.ndarray, sigma_sq: float = TWO_STAGE_SIGMA_SQ) -> np.ndarray:
+def follow_up_weights(
+    planned_end_xy: np.ndarray, follow_up_starts_xy: np.ndarray, sigma_sq: float = TWO_STAGE_SIGMA_SQ
+) -> np.ndarray:
     """Gaussian weights [n] of follow-ups starting at [n, 2] against the planned end [2]."""
     d2 = np.sum((np.asarray(follow_up_starts_xy, float) - np.asarray(planned_end_xy, float)[None]) ** 2, axis=1)
     weights = np.exp(-d2 / (2.0 * sigma_sq))

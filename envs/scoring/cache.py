@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Optional
 
 import numpy as np
 import shapely
@@ -17,11 +16,6 @@ from navplan.envs.constants import (
     SIM_STATES,
     SIM_STEPS,
     V2_TTC_LAST_STEP,
-    WEIGHT_COMFORT,
-    WEIGHT_HISTORY_COMFORT,
-    WEIGHT_LANE_KEEPING,
-    WEIGHT_PROGRESS,
-    WEIGHT_TTC,
 )
 from navplan.envs.geometry import ego_corners, principal_value
 from navplan.envs.planning.pdm_closed import (
@@ -32,10 +26,11 @@ from navplan.envs.planning.pdm_closed import (
 )
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.drivable_map import DrivableMap, build_drivable_map
+from navplan.envs.scoring.metric_table import aggregate, multiplier_of
 from navplan.envs.scoring.metrics import MetricContext, plan_metrics
 from navplan.envs.scoring.observation import Observation, build_observation
 from navplan.envs.scoring.pdm_observation import PlannerObservation, planner_observation
-from navplan.envs.scoring.progress import ego_progress_v1, ego_progress_v2
+from navplan.envs.scoring.progress import ego_progress
 from navplan.envs.scoring.route import Centerline, RouteGraph
 from navplan.envs.scoring.traffic_lights import red_light_polygons
 from navplan.envs.simulation.reference import (
@@ -44,6 +39,8 @@ from navplan.envs.simulation.reference import (
     query_times_us,
 )
 from navplan.envs.simulation.rollout import simulate_plans, simulate_references
+from navplan.envs.simulation.state_index import LOGGED_STATE_SIZE, STATE_SIZE
+from navplan.envs.simulation.state_index import StateIndex as S
 
 
 @dataclass(frozen=True)
@@ -58,7 +55,7 @@ class Reference:
 class ScoringCache:
     """Everything `score` needs about a scene, computed lazily and kept."""
 
-    def __init__(self, scene: Scene, pdm_closed: Optional[dict[str, np.ndarray]] = None):
+    def __init__(self, scene: Scene, pdm_closed: dict[str, np.ndarray] | None = None):
         """`pdm_closed`: PDM-Closed's 5 s poses [51, 3] per version ("v1", "v2") from a scene store,
         which skips its planning (the cache's one expensive part)."""
         self.scene = scene
@@ -80,7 +77,7 @@ class ScoringCache:
         return build_drivable_map(self.scene.map, center)
 
     @cached_property
-    def starting_lane(self) -> Optional[str]:
+    def starting_lane(self) -> str | None:
         return self.graph.starting_lane(self.ego[:3], list(self.route_lane_ids), self.drivable)
 
     @cached_property
@@ -102,7 +99,11 @@ class ScoringCache:
         """v2 one-stage log replay drops tracks whose box meets the ego box at t = 0."""
         full = build_observation(self.scene, horizon_s=4.0)
         ego_box = shapely.Polygon(ego_corners(np.array(self.ego[0]), np.array(self.ego[1]), np.array(self.ego[2]))[:4])
-        drop = full.valid[:, 0] & shapely.intersects(shapely.polygons(full.corners[:, 0]), ego_box) if self.scene.num_agents else None
+        drop = (
+            full.valid[:, 0] & shapely.intersects(shapely.polygons(full.corners[:, 0]), ego_box)
+            if self.scene.num_agents
+            else None
+        )
         return build_observation(self.scene, horizon_s=4.0, drop=drop)
 
     @cached_property
@@ -114,13 +115,13 @@ class ScoringCache:
         """v2 HC padding: logged ego states interpolated at 0.1 s over [-1.5 s, 0), last one dropped."""
         times_us = np.round(self.scene.ego_times * 1e6).astype(np.int64) + self.scene.timestamp_us
         if len(times_us) < 2:
-            return np.zeros((0, 11))
-        values = np.zeros((1, len(times_us), 11))
-        values[0, :, :7] = self.scene.ego_states
-        values[0, :, 2] = np.unwrap(self.scene.ego_states[:, 2])
+            return np.zeros((0, STATE_SIZE))
+        values = np.zeros((1, len(times_us), STATE_SIZE))
+        values[0, :, :LOGGED_STATE_SIZE] = self.scene.ego_states
+        values[0, :, S.HEADING] = np.unwrap(self.scene.ego_states[:, S.HEADING])
         sample = np.arange(times_us[0], times_us[-1], 100000)[:-1]
         states = interpolate_linear(times_us, values, sample)[0]
-        states[:, 2] = principal_value(states[:, 2])
+        states[:, S.HEADING] = principal_value(states[:, S.HEADING])
         return states
 
     def context(self, version: str, with_history: bool = True) -> MetricContext:
@@ -167,7 +168,9 @@ class ScoringCache:
         if version in self._stored_pdm_closed:
             return np.asarray(self._stored_pdm_closed[version], dtype=np.float64)
         observation, unroller, states = self._pdm_proposals
-        if ("_pdm_v2" if version == "v1" else "_pdm_v1") in self.__dict__:  # the other version is planned: nothing else needs them
+        if (
+            "_pdm_v2" if version == "v1" else "_pdm_v1"
+        ) in self.__dict__:  # the other version is planned: nothing else needs them
             del self.__dict__["_pdm_proposals"]
         ctx = self.forecast_context(observation, version)
         metrics = plan_metrics(states, ctx, version)
@@ -189,7 +192,7 @@ class ScoringCache:
         lanes, route = self.graph.lanes, set(self.route_lane_ids)
         return [
             (f"red_light_{lid}", self.graph.lane_polygon(lid))
-            for lid, red in zip(self.scene.traffic_light_ids, self.scene.traffic_light_red)
+            for lid, red in zip(self.scene.traffic_light_ids, self.scene.traffic_light_red, strict=False)
             if red.size and red[0] and lid in route and lid in lanes
         ]
 
@@ -208,7 +211,7 @@ class ScoringCache:
         )
 
     @cached_property
-    def human(self) -> Optional[Reference]:
+    def human(self) -> Reference | None:
         """The logged human future scored alone (v2 human filter); None for synthetic frames."""
         if self.scene.human_future is None:
             return None
@@ -219,13 +222,5 @@ class ScoringCache:
 
 def proposal_scores(metrics: dict, version: str) -> np.ndarray:
     """PDM-Closed's own aggregation over its proposals (EP normalised within the batch)."""
-    if version == "v1":
-        multiplier = metrics["NC"] * metrics["DAC"]
-        ep = ego_progress_v1(metrics["raw_progress"], multiplier)
-        weighted = (WEIGHT_PROGRESS * ep + WEIGHT_TTC * metrics["TTC"] + WEIGHT_COMFORT * metrics["C"]) / (WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_COMFORT)
-        return multiplier * weighted
-    multiplier = metrics["NC"] * metrics["DAC"] * metrics["DDC"] * metrics["TLC"]
-    ep = ego_progress_v2(metrics["raw_progress"], multiplier)
-    total = WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_LANE_KEEPING + WEIGHT_HISTORY_COMFORT
-    weighted = (WEIGHT_PROGRESS * ep + WEIGHT_TTC * metrics["TTC"] + WEIGHT_LANE_KEEPING * metrics["LK"] + WEIGHT_HISTORY_COMFORT * metrics["HC"]) / total
-    return multiplier * weighted
+    ep = ego_progress(metrics["raw_progress"], multiplier_of(metrics, version), version)
+    return aggregate({**metrics, "EP": ep}, version)

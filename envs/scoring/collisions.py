@@ -16,12 +16,36 @@ from navplan.envs.scoring.box_intersection import box_circles, convex_intersects
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 
 
-def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, agent_corners, agent_centers, agent_valid, is_agent, is_stopped):
-    return _nc(ego_corners, box_circles(ego_corners), ego_states, lateral_at_fault, agent_corners, box_circles(np.ascontiguousarray(agent_corners)), agent_centers, agent_valid, is_agent, is_stopped)
+def no_at_fault_collisions(
+    ego_corners, ego_states, lateral_at_fault, agent_corners, agent_centers, agent_valid, is_agent, is_stopped
+):
+    return _nc(
+        ego_corners,
+        box_circles(ego_corners),
+        ego_states,
+        lateral_at_fault,
+        agent_corners,
+        box_circles(np.ascontiguousarray(agent_corners)),
+        agent_centers,
+        agent_valid,
+        is_agent,
+        is_stopped,
+    )
 
 
 @numba.njit(cache=True)
-def _nc(ego_corners, ego_circles, ego_states, lateral_at_fault, agent_corners, agent_circles, agent_centers, agent_valid, is_agent, is_stopped):
+def _nc(
+    ego_corners,
+    ego_circles,
+    ego_states,
+    lateral_at_fault,
+    agent_corners,
+    agent_circles,
+    agent_centers,
+    agent_valid,
+    is_agent,
+    is_stopped,
+):
     """ego_corners [K, S, 4, 2]; ego_states [K, S, 11]; lateral_at_fault [K, S] (multiple lanes or
     off-road); agents [A, >=S, ...]. Returns (score [K], first at-fault step [K], inf if none)."""
     k_plans, steps = ego_corners.shape[0], ego_corners.shape[1]
@@ -37,7 +61,9 @@ def _nc(ego_corners, ego_circles, ego_states, lateral_at_fault, agent_corners, a
                 if ignored[a] or not agent_valid[a, k]:
                     continue
                 reach = ego_circles[p, k, 2] + agent_circles[a, k, 2]
-                if (ego_circles[p, k, 0] - agent_circles[a, k, 0]) ** 2 + (ego_circles[p, k, 1] - agent_circles[a, k, 1]) ** 2 > reach * reach:
+                if (ego_circles[p, k, 0] - agent_circles[a, k, 0]) ** 2 + (
+                    ego_circles[p, k, 1] - agent_circles[a, k, 1]
+                ) ** 2 > reach * reach:
                     continue
                 box = agent_corners[a, k]
                 if not convex_intersects(ego, box):
@@ -47,7 +73,16 @@ def _nc(ego_corners, ego_circles, ego_states, lateral_at_fault, agent_corners, a
                     at_fault = False
                 elif is_stopped[a]:
                     at_fault = True
-                elif relative_angle(ego_states[p, k, 0], ego_states[p, k, 1], ego_states[p, k, 2], agent_centers[a, k, 0], agent_centers[a, k, 1]) > _BEHIND:
+                elif (
+                    relative_angle(
+                        ego_states[p, k, 0],
+                        ego_states[p, k, 1],
+                        ego_states[p, k, 2],
+                        agent_centers[a, k, 0],
+                        agent_centers[a, k, 1],
+                    )
+                    > _BEHIND
+                ):
                     at_fault = False
                 else:
                     segment[0] = ego[0]

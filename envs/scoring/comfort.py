@@ -23,8 +23,10 @@ from navplan.envs.constants import (
     REAR_AXLE_TO_CENTER,
     SIM_DT,
 )
+from navplan.envs.simulation.state_index import StateIndex
 
-X, Y, HEADING, VX, VY, AX, AY, STEER, STEER_RATE, YAW_RATE, YAW_ACCEL = range(11)
+HEADING, AX, AY = StateIndex.HEADING, StateIndex.ACCELERATION_X, StateIndex.ACCELERATION_Y
+YAW_RATE, YAW_ACCEL = StateIndex.ANGULAR_VELOCITY, StateIndex.ANGULAR_ACCELERATION
 
 
 @lru_cache(maxsize=64)
@@ -86,7 +88,11 @@ def is_comfortable_v1(states: np.ndarray) -> np.ndarray:
 
 def center_acceleration(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """nuPlan's rear-axle -> centre shift, both terms added to the x component only."""
-    ax = states[..., AX] + REAR_AXLE_TO_CENTER * states[..., YAW_RATE] ** 2 + REAR_AXLE_TO_CENTER * states[..., YAW_ACCEL]
+    ax = (
+        states[..., AX]
+        + REAR_AXLE_TO_CENTER * states[..., YAW_RATE] ** 2
+        + REAR_AXLE_TO_CENTER * states[..., YAW_ACCEL]
+    )
     return ax, states[..., AY]
 
 

@@ -91,7 +91,9 @@ def build_drivable_map(map_data: MapData, center_xy: np.ndarray, radius: float =
     rings = [shapely.get_coordinates(shape.exterior) for shape in shapes]
     vertices = np.ascontiguousarray(np.concatenate(rings) if rings else np.zeros((0, 2)), dtype=np.float64)
     offsets = np.cumsum([0] + [len(ring) for ring in rings]).astype(np.int64)
-    return DrivableMap(tuple(tokens), np.array(layers, dtype=np.int64), geometries, np.ascontiguousarray(bounds), vertices, offsets)
+    return DrivableMap(
+        tuple(tokens), np.array(layers, dtype=np.int64), geometries, np.ascontiguousarray(bounds), vertices, offsets
+    )
 
 
 OUTSIDE, INSIDE, UNSURE = 0, 1, 2
@@ -132,7 +134,11 @@ def _crossing_test(x, y, vertices, offsets, bounds, indices):
                     continue
                 py = ys[q]
                 cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
-                if abs(cross) <= tol and min(ax, bx) - tol <= px <= max(ax, bx) + tol and min(ay, by) - tol <= py <= max(ay, by) + tol:
+                if (
+                    abs(cross) <= tol
+                    and min(ax, bx) - tol <= px <= max(ax, bx) + tol
+                    and min(ay, by) - tol <= py <= max(ay, by) + tol
+                ):
                     out[row, j] = UNSURE
                 elif (ay <= py < by and cross > 0.0) or (by <= py < ay and cross < 0.0):
                     out[row, j] = INSIDE - out[row, j]  # toggle OUTSIDE <-> INSIDE

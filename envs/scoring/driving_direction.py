@@ -25,4 +25,6 @@ def driving_direction_compliance(centers: np.ndarray, oncoming: np.ndarray) -> n
     idx = np.arange(step.shape[1])
     window = cumulative[:, idx + 1] - cumulative[:, np.maximum(0, idx - horizon)]
     worst = window.max(axis=-1)
-    return np.where(worst < DRIVING_DIRECTION_COMPLIANCE_M, 1.0, np.where(worst < DRIVING_DIRECTION_VIOLATION_M, 0.5, 0.0))
+    return np.where(
+        worst < DRIVING_DIRECTION_COMPLIANCE_M, 1.0, np.where(worst < DRIVING_DIRECTION_VIOLATION_M, 0.5, 0.0)
+    )

@@ -20,7 +20,12 @@ from navplan.envs.scoring.comfort import (
 def _features(states: np.ndarray) -> tuple[np.ndarray, ...]:
     dt = _mean_dt(states.shape[1])
     magnitude = np.hypot(states[..., AX], states[..., AY])
-    return _acceleration(magnitude), _jerk(magnitude, 15, dt), yaw_rate(states, dt), yaw_acceleration(states, dt, poly=2)
+    return (
+        _acceleration(magnitude),
+        _jerk(magnitude, 15, dt),
+        yaw_rate(states, dt),
+        yaw_acceleration(states, dt, poly=2),
+    )
 
 
 def extended_comfort(current: np.ndarray, previous: np.ndarray, frame_gap_s: float = 0.5) -> np.ndarray:
@@ -30,6 +35,6 @@ def extended_comfort(current: np.ndarray, previous: np.ndarray, frame_gap_s: flo
     prev = previous[:, offset:]
     bounds = (EC_ACCELERATION, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL)
     ok = np.ones(current.shape[0], bool)
-    for a, b, bound in zip(_features(cur), _features(prev), bounds):
+    for a, b, bound in zip(_features(cur), _features(prev), bounds, strict=False):
         ok &= np.sqrt(np.mean((a - b) ** 2, axis=1)) <= bound
     return ok.astype(np.float64)

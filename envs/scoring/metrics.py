@@ -7,7 +7,6 @@ normalisation of EP and the aggregation into PDMS / EPDMS live in `envs.scoring.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -24,6 +23,7 @@ from navplan.envs.scoring.progress import raw_progress
 from navplan.envs.scoring.route import Centerline
 from navplan.envs.scoring.traffic_lights import traffic_light_compliance
 from navplan.envs.scoring.ttc import time_to_collision
+from navplan.envs.simulation.state_index import StateIndex as S
 
 
 @dataclass(frozen=True)
@@ -36,20 +36,28 @@ class MetricContext:
     observation: Observation
     ttc_last_step: int  # 40 (v1) or 31 (v2)
     red_lights: tuple = ()  # ((polygon, red [S]), ...), v2 only
-    history: Optional[np.ndarray] = None  # [H, 11] past states for v2 HC; None -> HC = 1
+    history: np.ndarray | None = None  # [H, 11] past states for v2 HC; None -> HC = 1
 
 
-def plan_metrics(states: np.ndarray, ctx: MetricContext, version: str, comfort: Optional[np.ndarray] = None) -> dict[str, np.ndarray]:
+def plan_metrics(
+    states: np.ndarray, ctx: MetricContext, version: str, comfort: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`).
 
     `comfort`: v1's C when the caller computed it for a larger batch (it needs no scene)."""
-    coords = ego_corners(states[..., 0], states[..., 1], states[..., 2])
-    area = ego_area(coords, states[..., :2], ctx.drivable, ctx.route_lane_ids)
+    coords = ego_corners(states[..., S.X], states[..., S.Y], states[..., S.HEADING])
+    area = ego_area(coords, states[..., S.X : S.Y + 1], ctx.drivable, ctx.route_lane_ids)
     obs = ctx.observation
     steps = states.shape[1]
     nc, nc_time = no_at_fault_collisions(
-        np.ascontiguousarray(coords[:, :, :4]), states, area.multiple_lanes | area.non_drivable,
-        obs.corners, obs.centers, obs.valid, obs.is_agent, obs.is_stopped,
+        np.ascontiguousarray(coords[:, :, :4]),
+        states,
+        area.multiple_lanes | area.non_drivable,
+        obs.corners,
+        obs.centers,
+        obs.valid,
+        obs.is_agent,
+        obs.is_stopped,
     )
     risky = area.multiple_lanes | area.non_drivable | area.rear_axle_in_intersection
     last = min(ctx.ttc_last_step, obs.steps - 1 - 9, steps - 1)

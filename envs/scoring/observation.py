@@ -79,4 +79,6 @@ def build_observation(scene: Scene, horizon_s: float, drop: np.ndarray | None = 
     first = np.argmax(valid, axis=1) if scene.num_agents else np.zeros(0, int)
     first_speed = np.hypot(*velocities[np.arange(scene.num_agents), first].T) if scene.num_agents else np.zeros(0)
     is_stopped = ~is_agent | (first_speed <= COLLISION_STOPPED_SPEED)
-    return Observation(corners, poses[..., :2].copy(), poses[..., 2].copy(), velocities, valid, is_agent, is_stopped, scene.agent_ids)
+    return Observation(
+        corners, poses[..., :2].copy(), poses[..., 2].copy(), velocities, valid, is_agent, is_stopped, scene.agent_ids
+    )

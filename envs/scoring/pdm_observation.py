@@ -50,12 +50,28 @@ def planner_observation(scene: Scene, ego: np.ndarray, red_lights: list, steps: 
     static = candidates[~is_agent[candidates]]
     static_chosen = list(static[np.argsort(dist[static], kind="stable")][:MAX_STATIC_OBJECTS])
     rows = np.array(static_chosen + chosen, dtype=np.int64)
-    return constant_velocity_forecast(poses[rows], velocities[rows], scene.agent_sizes[rows, :2], is_agent[rows],
-                                      tuple(scene.agent_ids[i] for i in rows), ego, red_lights, steps)
+    return constant_velocity_forecast(
+        poses[rows],
+        velocities[rows],
+        scene.agent_sizes[rows, :2],
+        is_agent[rows],
+        tuple(scene.agent_ids[i] for i in rows),
+        ego,
+        red_lights,
+        steps,
+    )
 
 
-def constant_velocity_forecast(poses: np.ndarray, velocities: np.ndarray, sizes: np.ndarray, is_agent: np.ndarray,
-                               track_ids: tuple[str, ...], ego: np.ndarray, red_lights: list, steps: int = 52) -> PlannerObservation:
+def constant_velocity_forecast(
+    poses: np.ndarray,
+    velocities: np.ndarray,
+    sizes: np.ndarray,
+    is_agent: np.ndarray,
+    track_ids: tuple[str, ...],
+    ego: np.ndarray,
+    red_lights: list,
+    steps: int = 52,
+) -> PlannerObservation:
     """`PDMObjectManager`'s forecast of boxes seen now (global poses [A, 3], velocities [A, 2],
     length / width [A, 2]): agents move along their heading at their current speed, static objects
     stay; boxes the ego overlaps now and red lights it already stands in are dropped."""
@@ -77,11 +93,19 @@ def constant_velocity_forecast(poses: np.ndarray, velocities: np.ndarray, sizes:
     ego_box = shapely.Polygon(ego_corners(np.array(ego[0]), np.array(ego[1]), np.array(ego[2]))[:4])
     overlapping = shapely.intersects(shapely.polygons(base), ego_box) if len(poses) else np.zeros(0, bool)
     valid[overlapping] = False
-    kept_lights = [(token, shape) for token, shape in red_lights if not (ego_box.intersects(shape) and ego_box.within(shape))]
+    kept_lights = [
+        (token, shape) for token, shape in red_lights if not (ego_box.intersects(shape) and ego_box.within(shape))
+    ]
 
     stopped = ~is_agent | (speed <= 5e-2)
     objects = Observation(
-        corners, centers, np.broadcast_to(heading[:, None], (len(poses), steps)).copy(),
-        np.broadcast_to(dxy[:, None], (len(poses), steps, 2)).copy(), valid, is_agent, stopped, tuple(track_ids),
+        corners,
+        centers,
+        np.broadcast_to(heading[:, None], (len(poses), steps)).copy(),
+        np.broadcast_to(dxy[:, None], (len(poses), steps, 2)).copy(),
+        valid,
+        is_agent,
+        stopped,
+        tuple(track_ids),
     )
     return PlannerObservation(objects, speed, heading, kept_lights)

@@ -17,18 +17,18 @@ def raw_progress(centerline: Centerline, centers: np.ndarray) -> np.ndarray:
     return np.clip(end - start, 0.0, None)
 
 
-def ego_progress_v1(raw: np.ndarray, multiplier: np.ndarray) -> np.ndarray:
-    """raw, multiplier [P] over the batch {reference, plans}; NC * DAC masks both sides."""
+def ego_progress(
+    raw: np.ndarray, multiplier: np.ndarray, version: str, best: np.ndarray | float | None = None
+) -> np.ndarray:
+    """EP of plans [P] from their raw progress and multipliers, normalised by `best`: the masked
+    progress of the best plan in the batch by default (PDM-Closed over its proposals), or one
+    normaliser per plan (a plan scored in a pair with the PDM-Closed reference).
+
+    v1 masks numerator and normaliser by NC * DAC; v2 masks only the normaliser (by NC * DAC * DDC *
+    TLC) and clips to [0, 1]. Below 5 m of best progress EP is 1 (v1: 0 where the plan is masked)."""
     masked = raw * multiplier
-    best = np.max(masked)
-    if best > PROGRESS_DISTANCE_THRESHOLD:
-        return masked / best
-    return np.where(multiplier == 0.0, 0.0, 1.0)
-
-
-def ego_progress_v2(raw: np.ndarray, multiplier: np.ndarray) -> np.ndarray:
-    """v2: normaliser masked by NC * DAC * DDC * TLC, numerator unmasked, clipped to [0, 1]."""
-    best = np.max(raw * multiplier)
-    if best > PROGRESS_DISTANCE_THRESHOLD:
-        return np.clip(raw / best, 0.0, 1.0)
-    return np.ones(len(raw))
+    best = np.broadcast_to(np.max(masked) if best is None else best, np.shape(raw))
+    safe = np.where(best > 0, best, 1.0)
+    if version == "v1":
+        return np.where(best > PROGRESS_DISTANCE_THRESHOLD, masked / safe, np.where(multiplier == 0.0, 0.0, 1.0))
+    return np.where(best > PROGRESS_DISTANCE_THRESHOLD, np.clip(raw / safe, 0.0, 1.0), 1.0)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 import shapely
@@ -37,7 +36,7 @@ class Centerline:
     linestring: shapely.LineString
 
     @classmethod
-    def from_states(cls, states: np.ndarray) -> "Centerline":
+    def from_states(cls, states: np.ndarray) -> Centerline:
         states = states.copy()
         states[:, 2] = np.unwrap(states[:, 2], axis=0)
         progress = np.cumsum(np.append(0.0, np.linalg.norm(np.diff(states[:, :2], axis=0), axis=1)))
@@ -94,7 +93,9 @@ class RouteGraph:
         self.lanes: dict[str, Lane] = map_data.lane_by_id()
         self._block_polygons = {b.id: shapely.Polygon(b.polygon) for b in map_data.roadblocks}
         self._lane_polygons = {lane.id: shapely.Polygon(lane.polygon) for lane in map_data.lanes}
-        self._baselines = {lane.id: np.column_stack([lane.centerline, baseline_headings(lane.centerline)]) for lane in map_data.lanes}
+        self._baselines = {
+            lane.id: np.column_stack([lane.centerline, baseline_headings(lane.centerline)]) for lane in map_data.lanes
+        }
         self._lengths = {lane.id: baseline_length(lane.centerline) for lane in map_data.lanes}
 
     def baseline(self, lane_id: str) -> np.ndarray:
@@ -154,7 +155,7 @@ class RouteGraph:
     def _bfs(self, start: str, targets: list[str], max_depth: int, forward: bool) -> tuple[list[str], bool]:
         """`BreadthFirstSearchRoadBlock.search`, with its depth markers and parent keys."""
         queue: deque = deque([start, None])
-        parent: dict[str, Optional[str]] = {f"{start}_1": None}
+        parent: dict[str, str | None] = {f"{start}_1": None}
         found, end, end_depth, depth = False, start, 1, 1
         while queue:
             current = queue.popleft()
@@ -228,7 +229,7 @@ class RouteGraph:
         return route
 
     # --- starting lane and centreline ------------------------------------------------------
-    def starting_lane(self, ego_pose: np.ndarray, route_lanes: list[str], drivable: DrivableMap) -> Optional[str]:
+    def starting_lane(self, ego_pose: np.ndarray, route_lanes: list[str], drivable: DrivableMap) -> str | None:
         """`_get_starting_lane`: the on-route lane under the rear axle with the least heading error."""
         point = shapely.Point(ego_pose[0], ego_pose[1])
         route_set = set(route_lanes)
@@ -262,7 +263,7 @@ class RouteGraph:
         target = route[start_idx : start_idx + depth][-1]
         candidates = set(route_lanes)
         queue, frontier, dist, depths = [start_lane], [start_lane], [1.0], [1]
-        parent: dict[str, Optional[str]] = {start_lane: None}
+        parent: dict[str, str | None] = {start_lane: None}
         expanded, expanded_dist, expanded_depth = [], [], []
         end, found = start_lane, False
         while queue:

@@ -6,35 +6,36 @@ sets EP's normaliser), so a plan's score does not depend on the other plans it i
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from navplan.envs.constants import (
-    PLAN_POSES,
-    PROGRESS_DISTANCE_THRESHOLD,
-    WEIGHT_COMFORT,
-    WEIGHT_EXTENDED_COMFORT,
-    WEIGHT_HISTORY_COMFORT,
-    WEIGHT_LANE_KEEPING,
-    WEIGHT_PROGRESS,
-    WEIGHT_TTC,
-)
+from navplan.envs.constants import PLAN_POSES
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.comfort import is_comfortable_v1
 from navplan.envs.scoring.extended_comfort import extended_comfort
+from navplan.envs.scoring.metric_table import (
+    ALL_SCORES,
+    aggregate,
+    check_version,
+    metric_names,
+    multiplier_of,
+    score_names,
+)
 from navplan.envs.scoring.metrics import plan_metrics
+from navplan.envs.scoring.progress import ego_progress
 from navplan.envs.simulation.reference import plans_to_reference, plans_to_reference_many
 from navplan.envs.simulation.rollout import simulate_plans, simulate_references
 
 SCORER_VERSION = "navsim-v1.1+v2.2/navplan-1"
 """Bumped whenever a score changes: stored scoring caches and fingerprints of scored outputs carry it."""
-SUBSCORES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "C", "LK", "HC", "EC", "PDMS", "EPDMS")
-V1_NAMES = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS")
-V2_NAMES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
-FILTERED = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC")
+SUBSCORES = ALL_SCORES
+V1_NAMES = score_names("v1")
+V2_NAMES = score_names("v2")
+FILTERED = metric_names("v2", optional=False)
+"""The v2 sub-scores the human filter sets to 1 where the logged human fails them too."""
 
 
 def _nan(k: int) -> np.ndarray:
@@ -61,7 +62,9 @@ class Scores:
     EPDMS: np.ndarray
     raw_progress: np.ndarray = field(repr=False)
     states: np.ndarray = field(repr=False)  # [K, 41, 11] simulated rollouts
-    collision_step: Optional[np.ndarray] = field(default=None, repr=False)  # [K] first at-fault collision (10 Hz step), inf if none
+    collision_step: np.ndarray | None = field(
+        default=None, repr=False
+    )  # [K] first at-fault collision (10 Hz step), inf if none
 
     @property
     def reward(self) -> np.ndarray:
@@ -75,7 +78,7 @@ class Scores:
         return len(self.NC)
 
 
-Plans = Union[np.ndarray, list]
+Plans = np.ndarray | list
 
 
 def check_plans(plans: Plans, name: str = "plans") -> np.ndarray:
@@ -95,10 +98,10 @@ def check_plans(plans: Plans, name: str = "plans") -> np.ndarray:
 
 
 def score(
-    scene: Union[Scene, ScoringCache],
+    scene: Scene | ScoringCache,
     plans: Plans,
     version: str = "v1",
-    previous_plans: Optional[Plans] = None,
+    previous_plans: Plans | None = None,
     human_filter: bool = True,
 ) -> Scores:
     """Score plans [K, N, 3] (ego frame, 0.5 s apart) on one scene.
@@ -106,50 +109,57 @@ def score(
     `previous_plans` [K, N, 3] are the plans made at the previous frame, in that frame's ego frame;
     with them v2 computes EC and weighs EPDMS over 16, else EC is NaN and EPDMS is over 14.
     """
-    _check_version(version)
+    check_version(version)
     cache = scene if isinstance(scene, ScoringCache) else ScoringCache(scene)
     plans = check_plans(plans)
     states = simulate_plans(plans, cache.ego, cache.scene.timestamp_us)
     return _score_states(cache, states, version, previous_plans, human_filter)
 
 
-def score_many(groups: Sequence[tuple[Union[Scene, ScoringCache], Plans]], version: str = "v1", human_filter: bool = True) -> list[Scores]:
+def score_many(
+    groups: Sequence[tuple[Scene | ScoringCache, Plans]], version: str = "v1", human_filter: bool = True
+) -> list[Scores]:
     """Score plans on several scenes: [(scene, plans [K_i, N, 3]), ...] -> one `Scores` per scene,
     equal to `score(scene, plans)` for each, with one rollout and one comfort pass for all plans
     (what a vector env over distinct scenes needs)."""
-    _check_version(version)
+    check_version(version)
     caches = [scene if isinstance(scene, ScoringCache) else ScoringCache(scene) for scene, _ in groups]
-    plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups)]
+    plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups, strict=False)]
     if not plans:
         return []
     states, bounds = rollout_many(caches, plans)
     comfort = is_comfortable_v1(states) if version == "v1" else None
     return [
         _score_states(c, states[a:b], version, None, human_filter, None if comfort is None else comfort[a:b])
-        for c, a, b in zip(caches, bounds[:-1], bounds[1:])
+        for c, a, b in zip(caches, bounds[:-1], bounds[1:], strict=False)
     ]
 
 
 def rollout_many(caches: Sequence[ScoringCache], plans: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """One LQR rollout for the checked plans [K_i, N, 3] of several scenes: states [sum K_i, 41, 11]
     and the bounds [S + 1] of each scene's rows, equal to `simulate_plans` scene by scene."""
-    egos = np.concatenate([np.broadcast_to(c.ego, (len(p), len(c.ego))) for c, p in zip(caches, plans)])
-    t0 = np.concatenate([np.full(len(p), c.scene.timestamp_us, dtype=np.int64) for c, p in zip(caches, plans)])
+    egos = np.concatenate([np.broadcast_to(c.ego, (len(p), len(c.ego))) for c, p in zip(caches, plans, strict=False)])
+    t0 = np.concatenate(
+        [np.full(len(p), c.scene.timestamp_us, dtype=np.int64) for c, p in zip(caches, plans, strict=False)]
+    )
     horizon = max(p.shape[1] for p in plans)
     if all(p.shape[1] == horizon for p in plans):
         references = plans_to_reference_many(np.concatenate(plans), egos, t0)
     else:  # plans of different lengths: interpolate scene by scene
-        references = np.concatenate([plans_to_reference(p, c.ego, c.scene.timestamp_us) for c, p in zip(caches, plans)])
+        references = np.concatenate(
+            [plans_to_reference(p, c.ego, c.scene.timestamp_us) for c, p in zip(caches, plans, strict=False)]
+        )
     return simulate_references(references, egos), np.cumsum([0] + [len(p) for p in plans])
 
 
-def _check_version(version: str) -> None:
-    if version not in ("v1", "v2"):
-        raise ValueError(f"version must be 'v1' or 'v2', got {version!r}")
-
-
-def _score_states(cache: ScoringCache, states: np.ndarray, version: str, previous_plans: Optional[Plans], human_filter: bool,
-                  comfort: Optional[np.ndarray] = None) -> Scores:
+def _score_states(
+    cache: ScoringCache,
+    states: np.ndarray,
+    version: str,
+    previous_plans: Plans | None,
+    human_filter: bool,
+    comfort: np.ndarray | None = None,
+) -> Scores:
     metrics = plan_metrics(states, cache.context(version), version, comfort)
     reference = cache.pdm_closed(version).metrics
     k = len(states)
@@ -168,44 +178,68 @@ def _score_states(cache: ScoringCache, states: np.ndarray, version: str, previou
     return _aggregate_v2(metrics, reference, states, ec, human)
 
 
+def _reference_best(reference: dict, version: str) -> float:
+    """The PDM-Closed reference's masked progress: one side of each plan's EP normaliser."""
+    return float(reference["raw_progress"][0] * multiplier_of({k: v[0] for k, v in reference.items()}, version))
+
+
 def _aggregate_v1(m: dict, ref: dict, states: np.ndarray, k: int) -> Scores:
-    multiplier = m["NC"] * m["DAC"]
-    masked = m["raw_progress"] * multiplier
-    ref_masked = ref["raw_progress"][0] * ref["NC"][0] * ref["DAC"][0]
-    best = np.maximum(masked, ref_masked)
-    ep = np.where(best > PROGRESS_DISTANCE_THRESHOLD, masked / np.where(best > 0, best, 1.0), np.where(multiplier == 0, 0.0, 1.0))
-    pdms = multiplier * (WEIGHT_PROGRESS * ep + WEIGHT_TTC * m["TTC"] + WEIGHT_COMFORT * m["C"]) / (WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_COMFORT)
-    return Scores("v1", m["NC"], m["DAC"], m["DDC"], _nan(k), ep, m["TTC"], m["C"], _nan(k), _nan(k), _nan(k), pdms, _nan(k), m["raw_progress"], states,
-                  collision_step=m["collision_step"])
+    multiplier = multiplier_of(m, "v1")
+    ep = ego_progress(
+        m["raw_progress"], multiplier, "v1", np.maximum(m["raw_progress"] * multiplier, _reference_best(ref, "v1"))
+    )
+    pdms = aggregate({**m, "EP": ep}, "v1")
+    nan = _nan(k)
+    return Scores(
+        version="v1",
+        NC=m["NC"],
+        DAC=m["DAC"],
+        DDC=m["DDC"],
+        TLC=nan,
+        EP=ep,
+        TTC=m["TTC"],
+        C=m["C"],
+        LK=nan,
+        HC=nan,
+        EC=nan,
+        PDMS=pdms,
+        EPDMS=nan,
+        raw_progress=m["raw_progress"],
+        states=states,
+        collision_step=m["collision_step"],
+    )
 
 
-def _aggregate_v2(m: dict, ref: dict, states: np.ndarray, ec: np.ndarray, human: Optional[dict]) -> Scores:
+def _aggregate_v2(m: dict, ref: dict, states: np.ndarray, ec: np.ndarray, human: dict | None) -> Scores:
     k = len(states)
-    multiplier = m["NC"] * m["DAC"] * m["DDC"] * m["TLC"]
-    ref_masked = ref["raw_progress"][0] * ref["NC"][0] * ref["DAC"][0] * ref["DDC"][0] * ref["TLC"][0]
-    best = np.maximum(m["raw_progress"] * multiplier, ref_masked)
-    ep = np.where(best > PROGRESS_DISTANCE_THRESHOLD, np.clip(m["raw_progress"] / np.where(best > 0, best, 1.0), 0.0, 1.0), 1.0)
-    values = {name: m[name].copy() for name in ("NC", "DAC", "DDC", "TLC", "TTC", "LK", "HC")}
-    values["EP"] = ep
+    multiplier = multiplier_of(m, "v2")
+    values = {name: m[name].copy() for name in FILTERED if name != "EP"}
+    values["EP"] = ego_progress(
+        m["raw_progress"], multiplier, "v2", np.maximum(m["raw_progress"] * multiplier, _reference_best(ref, "v2"))
+    )
     if human is not None:
         human_values = dict(human)
         human_values["EP"] = np.ones(1)  # scored alone, a plan is its own progress normaliser
         for name in FILTERED:
             if human_values[name][0] == 0.0:
                 values[name] = np.ones(k)
-    epdms = episode_epdms(values, ec)
+    epdms = aggregate({**values, "EC": ec}, "v2")  # over 16, or over 14 where EC is NaN
+    nan = _nan(k)
     return Scores(
-        "v2", values["NC"], values["DAC"], values["DDC"], values["TLC"], values["EP"], values["TTC"], _nan(k),
-        values["LK"], values["HC"], ec, _nan(k), epdms, m["raw_progress"], states, collision_step=m["collision_step"],
+        version="v2",
+        NC=values["NC"],
+        DAC=values["DAC"],
+        DDC=values["DDC"],
+        TLC=values["TLC"],
+        EP=values["EP"],
+        TTC=values["TTC"],
+        C=nan,
+        LK=values["LK"],
+        HC=values["HC"],
+        EC=ec,
+        PDMS=nan,
+        EPDMS=epdms,
+        raw_progress=m["raw_progress"],
+        states=states,
+        collision_step=m["collision_step"],
     )
-
-
-def episode_epdms(values: dict, ec: np.ndarray) -> np.ndarray:
-    """Per-frame EPDMS: product of multipliers x weighted mean over 16, or over 14 where EC is NaN."""
-    multiplier = values["NC"] * values["DAC"] * values["DDC"] * values["TLC"]
-    weighted = WEIGHT_PROGRESS * values["EP"] + WEIGHT_TTC * values["TTC"] + WEIGHT_LANE_KEEPING * values["LK"] + WEIGHT_HISTORY_COMFORT * values["HC"]
-    total = WEIGHT_PROGRESS + WEIGHT_TTC + WEIGHT_LANE_KEEPING + WEIGHT_HISTORY_COMFORT
-    has_ec = ~np.isnan(ec)
-    weighted = weighted + np.where(has_ec, WEIGHT_EXTENDED_COMFORT * np.nan_to_num(ec), 0.0)
-    return multiplier * weighted / (total + np.where(has_ec, WEIGHT_EXTENDED_COMFORT, 0.0))
-

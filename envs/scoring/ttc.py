@@ -28,11 +28,33 @@ _OFFSETS = np.array(TTC_FUTURE_STEPS, dtype=np.int64)
 def time_to_collision(ego_corners, ego_states, risky_area, observation, last_step: int):
     circles = box_circles(np.ascontiguousarray(observation.corners))
     ego_circles = box_circles(ego_corners)
-    return _ttc(ego_corners, ego_circles, ego_states, risky_area, observation.corners, circles, observation.centers, observation.valid, _OFFSETS, last_step)
+    return _ttc(
+        ego_corners,
+        ego_circles,
+        ego_states,
+        risky_area,
+        observation.corners,
+        circles,
+        observation.centers,
+        observation.valid,
+        _OFFSETS,
+        last_step,
+    )
 
 
 @numba.njit(cache=True)
-def _ttc(ego_corners, ego_circles, ego_states, risky_area, agent_corners, agent_circles, agent_centers, agent_valid, offsets, last_step):
+def _ttc(
+    ego_corners,
+    ego_circles,
+    ego_states,
+    risky_area,
+    agent_corners,
+    agent_circles,
+    agent_centers,
+    agent_valid,
+    offsets,
+    last_step,
+):
     """risky_area [K, S]: multiple lanes, off-road, or rear axle in an intersection."""
     k_plans = ego_corners.shape[0]
     n_agents = agent_corners.shape[0]
@@ -64,7 +86,13 @@ def _ttc(ego_corners, ego_circles, ego_states, risky_area, agent_corners, agent_
                     box = agent_corners[a, kk]
                     if not convex_intersects(moved, box):
                         continue
-                    angle = relative_angle(ego_states[p, k, 0], ego_states[p, k, 1], heading, agent_centers[a, kk, 0], agent_centers[a, kk, 1])
+                    angle = relative_angle(
+                        ego_states[p, k, 0],
+                        ego_states[p, k, 1],
+                        heading,
+                        agent_centers[a, kk, 0],
+                        agent_centers[a, kk, 1],
+                    )
                     if angle < _AHEAD or (risky_area[p, k] and not angle > _BEHIND):
                         scores[p] = 0.0
                         times[p] = min(times[p], k)

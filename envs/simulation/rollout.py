@@ -29,8 +29,7 @@ from navplan.envs.constants import (
 )
 from navplan.envs.simulation.profile_fit import fit_profiles
 from navplan.envs.simulation.reference import plans_to_reference
-
-STATE_SIZE = 11
+from navplan.envs.simulation.state_index import STATE_SIZE
 
 
 def simulate_references(reference: np.ndarray, ego: np.ndarray) -> np.ndarray:
@@ -86,8 +85,12 @@ def _rollout(reference, velocity_profile, curvature_profile, state0):
                 steer_rate_cmd = 0.0
             else:
                 b_lon = horizon * dt
-                accel_cmd = -1.0 / (b_lon * LQR_Q_LONGITUDINAL * b_lon + LQR_R_LONGITUDINAL) * b_lon * LQR_Q_LONGITUDINAL * (
-                    v0 - v_ref
+                accel_cmd = (
+                    -1.0
+                    / (b_lon * LQR_Q_LONGITUDINAL * b_lon + LQR_R_LONGITUDINAL)
+                    * b_lon
+                    * LQR_Q_LONGITUDINAL
+                    * (v0 - v_ref)
                 )
                 # compose the 10-step lateral affine dynamics x_N = A x_0 + B u + g
                 a00, a01, a02 = 1.0, 0.0, 0.0

@@ -18,7 +18,7 @@ class Backbone(nn.Module):
         super().__init__()
         self.frozen = False
 
-    def freeze(self, frozen: bool = True) -> "Backbone":
+    def freeze(self, frozen: bool = True) -> Backbone:
         """A frozen backbone gets no gradients and stays in eval mode (no dropout / BN updates)."""
         self.frozen = frozen
         for parameter in self.parameters():
@@ -27,10 +27,10 @@ class Backbone(nn.Module):
             super().train(False)
         return self
 
-    def train(self, mode: bool = True) -> "Backbone":
+    def train(self, mode: bool = True) -> Backbone:
         return super().train(mode and not self.frozen)
 
-    def load_weights(self, path: str | Path) -> "Backbone":
+    def load_weights(self, path: str | Path) -> Backbone:
         """Weights from a local safetensors or torch file (nothing is downloaded)."""
         path = Path(path)
         if not path.exists():
@@ -43,7 +43,9 @@ class Backbone(nn.Module):
             state = torch.load(path, map_location="cpu", weights_only=True)
         missing, unexpected = self.load_state_dict(state, strict=False)
         if missing or unexpected:
-            raise ValueError(f"{path}: weights do not fit {type(self).__name__} (missing {missing[:3]}, unexpected {unexpected[:3]})")
+            raise ValueError(
+                f"{path}: weights do not fit {type(self).__name__} (missing {missing[:3]}, unexpected {unexpected[:3]})"
+            )
         return self
 
     def _require(self, obs: dict[str, torch.Tensor], key: str) -> torch.Tensor:

@@ -15,11 +15,17 @@ class BasicBlock(nn.Module):
     def __init__(self, c_in: int, c_out: int, stride: int):
         super().__init__()
         self.body = nn.Sequential(
-            nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
-            nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False), nn.BatchNorm2d(c_out),
+            nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False),
+            nn.BatchNorm2d(c_out),
         )
-        self.shortcut = nn.Identity() if stride == 1 and c_in == c_out else nn.Sequential(
-            nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+        self.shortcut = (
+            nn.Identity()
+            if stride == 1 and c_in == c_out
+            else nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+        )
 
     def forward(self, x):
         return torch.relu(self.body(x) + self.shortcut(x))
@@ -28,10 +34,16 @@ class BasicBlock(nn.Module):
 class ResNetBackbone(Backbone):
     """Stem + stages of basic blocks, each halving the resolution; tokens = the last feature map."""
 
-    def __init__(self, in_channels: int = 7, widths: tuple[int, ...] = (32, 64, 128), blocks: int = 1, input_key: str = "bev"):
+    def __init__(
+        self, in_channels: int = 7, widths: tuple[int, ...] = (32, 64, 128), blocks: int = 1, input_key: str = "bev"
+    ):
         super().__init__()
         self.dim, self.input_keys = widths[-1], (input_key,)
-        layers: list[nn.Module] = [nn.Conv2d(in_channels, widths[0], 3, 2, 1, bias=False), nn.BatchNorm2d(widths[0]), nn.ReLU(inplace=True)]
+        layers: list[nn.Module] = [
+            nn.Conv2d(in_channels, widths[0], 3, 2, 1, bias=False),
+            nn.BatchNorm2d(widths[0]),
+            nn.ReLU(inplace=True),
+        ]
         c = widths[0]
         for i, w in enumerate(widths):
             for j in range(blocks):
@@ -47,15 +59,25 @@ class ResNetBackbone(Backbone):
 class ViTBackbone(Backbone):
     """Patch embedding + a pre-norm transformer encoder; tokens = the patches."""
 
-    def __init__(self, in_channels: int = 7, image_size: int = 64, patch: int = 8, dim: int = 128, depth: int = 4, heads: int = 4,
-                 input_key: str = "bev"):
+    def __init__(
+        self,
+        in_channels: int = 7,
+        image_size: int = 64,
+        patch: int = 8,
+        dim: int = 128,
+        depth: int = 4,
+        heads: int = 4,
+        input_key: str = "bev",
+    ):
         super().__init__()
         if image_size % patch:
             raise ValueError(f"image_size {image_size} is not a multiple of patch {patch}")
         self.dim, self.input_keys = dim, (input_key,)
         self.embed = nn.Conv2d(in_channels, dim, patch, patch)
         self.position = nn.Parameter(torch.randn((image_size // patch) ** 2, dim) * 0.02)
-        layer = nn.TransformerEncoderLayer(dim, heads, 4 * dim, dropout=0.0, batch_first=True, norm_first=True, activation="gelu")
+        layer = nn.TransformerEncoderLayer(
+            dim, heads, 4 * dim, dropout=0.0, batch_first=True, norm_first=True, activation="gelu"
+        )
         self.encoder = nn.TransformerEncoder(layer, depth, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(dim)
 

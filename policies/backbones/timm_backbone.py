@@ -12,8 +12,12 @@ class TimmBackbone(Backbone):
         try:
             import timm
         except ImportError:
-            raise ImportError("TimmBackbone needs timm (pip install timm); the plain-torch backbones need nothing") from None
-        self.model = timm.create_model(model_name, pretrained=False, in_chans=in_channels, num_classes=0, global_pool="")
+            raise ImportError(
+                "TimmBackbone needs timm (pip install timm); the plain-torch backbones need nothing"
+            ) from None
+        self.model = timm.create_model(
+            model_name, pretrained=False, in_chans=in_channels, num_classes=0, global_pool=""
+        )
         self.dim, self.input_keys = self.model.num_features, (input_key,)
         if weights_path is not None:
             self.load_weights(weights_path)

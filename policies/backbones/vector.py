@@ -17,10 +17,27 @@ def _mlp(d_in: int, d_out: int) -> nn.Sequential:
 
 
 class SceneVectorBackbone(Backbone):
-    input_keys = ("agents", "agents_mask", "map_polylines", "map_attributes", "map_mask", "ego_status", "ego_history", "route")
+    input_keys = (
+        "agents",
+        "agents_mask",
+        "map_polylines",
+        "map_attributes",
+        "map_mask",
+        "ego_status",
+        "ego_history",
+        "route",
+    )
 
-    def __init__(self, size: str = "small", agent_features: int = 15, polyline_points: int = 20, route_points: int = 20,
-                 dim: int | None = None, depth: int | None = None, heads: int | None = None):
+    def __init__(
+        self,
+        size: str = "small",
+        agent_features: int = 15,
+        polyline_points: int = 20,
+        route_points: int = 20,
+        dim: int | None = None,
+        depth: int | None = None,
+        heads: int | None = None,
+    ):
         super().__init__()
         if size not in SIZES:
             raise ValueError(f"size must be one of {sorted(SIZES)}, got {size!r}")
@@ -31,8 +48,15 @@ class SceneVectorBackbone(Backbone):
         self.ego = _mlp(8 + 4 * 5, self.dim)
         self.route = _mlp(route_points * 3, self.dim)
         self.kind = nn.Parameter(torch.randn(4, self.dim) * 0.02)  # ego, route, agent, polyline
-        layer = nn.TransformerEncoderLayer(self.dim, heads or spec["heads"], 4 * self.dim, dropout=0.0, batch_first=True, norm_first=True,
-                                           activation="gelu")
+        layer = nn.TransformerEncoderLayer(
+            self.dim,
+            heads or spec["heads"],
+            4 * self.dim,
+            dropout=0.0,
+            batch_first=True,
+            norm_first=True,
+            activation="gelu",
+        )
         self.encoder = nn.TransformerEncoder(layer, depth or spec["depth"], enable_nested_tensor=False)
         self.norm = nn.LayerNorm(self.dim)
 
@@ -41,8 +65,13 @@ class SceneVectorBackbone(Backbone):
         ego = self.ego(torch.cat([obs["ego_status"], obs["ego_history"].flatten(1)], dim=-1))[:, None] + self.kind[0]
         route = self.route(obs["route"].flatten(1))[:, None] + self.kind[1]
         agents = self.agent(obs["agents"]) + self.kind[2]
-        polylines = self.polyline(torch.cat([obs["map_polylines"].flatten(2), obs["map_attributes"]], dim=-1)) + self.kind[3]
+        polylines = (
+            self.polyline(torch.cat([obs["map_polylines"].flatten(2), obs["map_attributes"]], dim=-1)) + self.kind[3]
+        )
         tokens = torch.cat([ego, route, agents, polylines], dim=1)
-        keep = torch.cat([torch.ones(b, 2, dtype=torch.bool, device=tokens.device), obs["agents_mask"] > 0.5, obs["map_mask"] > 0.5], dim=1)
+        keep = torch.cat(
+            [torch.ones(b, 2, dtype=torch.bool, device=tokens.device), obs["agents_mask"] > 0.5, obs["map_mask"] > 0.5],
+            dim=1,
+        )
         out = self.encoder(tokens, src_key_padding_mask=~keep)
         return self.norm(out) * keep[..., None]  # padded tokens carry zeros

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -32,9 +33,11 @@ from navplan.envs.data.synthetic import split_size
 from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.cache import proposal_scores
 from navplan.envs.scoring.scorer import score_many
+from navplan.evaluation.commands import Command, pairs, positive_int, print_json, run_command
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.training import stream_seed
 from navplan.selection.candidates import candidate_alphas, interpolate
 from navplan.selection.forecast import FORECAST_FEATURES, PROGRESS_SCALE, forecast_features
 from navplan.selection.interaction import interaction_features_numpy
@@ -57,8 +60,12 @@ def _plans(planner: DiffusionPlanner, obs: dict, seed: int, batch: int = 64) -> 
     """[N, 1 + SAMPLES, 8, 3]: the deterministic plan, then seeded eta = 1 samples."""
     out = []
     for i in range(0, len(obs["ego_status"]), batch):
-        chunk = {k: v[i:i + batch] for k, v in obs.items()}
-        out.append(planner.plan_samples(chunk, [None] + [seed * 1_000_003 + 7919 * k + i for k in range(1, SAMPLES + 1)]))
+        chunk = {k: v[i : i + batch] for k, v in obs.items()}
+        out.append(
+            planner.plan_samples(
+                chunk, [None] + [stream_seed(seed, "train_noise", 7919 * k + i) for k in range(1, SAMPLES + 1)]
+            )
+        )
     return np.concatenate(out)
 
 
@@ -69,13 +76,19 @@ def _split(cache, fast: DiffusionPlanner, slow: DiffusionPlanner, seed: int, sam
     obs = stack_observations([e.observation for e in entries])
     if samples:
         drawn = {name: _plans(planner, obs, seed) for name, planner in (("fast", fast), ("slow", slow))}
-        return {"entries": entries, "obs": obs, "fast": drawn["fast"][:, 0], "slow": drawn["slow"][:, 0], "samples": drawn}
+        return {
+            "entries": entries,
+            "obs": obs,
+            "fast": drawn["fast"][:, 0],
+            "slow": drawn["slow"][:, 0],
+            "samples": drawn,
+        }
     plans = {name: planner.plan_in_batches(obs) for name, planner in (("fast", fast), ("slow", slow))}
     return {"entries": entries, "obs": obs, **plans}
 
 
 def _true(entries, candidates: np.ndarray) -> dict[str, np.ndarray]:
-    results = score_many([(e.cache, c) for e, c in zip(entries, candidates)], "v1")
+    results = score_many([(e.cache, c) for e, c in zip(entries, candidates, strict=False)], "v1")
     return {name: np.stack([getattr(r, name) for r in results]) for name in (*HEADS, "PDMS")}
 
 
@@ -101,9 +114,11 @@ def forecast_rule_choice(forecast: np.ndarray) -> np.ndarray:
     """Candidate index per scene by PDM-Closed's own rule: the best PDMS against the
     constant-velocity forecast (`selection.forecast` features [N, C, 6]), progress normalised
     within the scene's candidates; nothing learned."""
-    names = dict(zip(FORECAST_FEATURES, np.moveaxis(forecast, -1, 0)))
+    names = dict(zip(FORECAST_FEATURES, np.moveaxis(forecast, -1, 0), strict=False))
     names["raw_progress"] = names.pop("progress") * PROGRESS_SCALE
-    return np.array([int(np.argmax(proposal_scores({k: v[i] for k, v in names.items()}, "v1"))) for i in range(len(forecast))])
+    return np.array(
+        [int(np.argmax(proposal_scores({k: v[i] for k, v in names.items()}, "v1"))) for i in range(len(forecast))]
+    )
 
 
 def _adaptive_alpha(train: dict, test: dict, seed: int) -> np.ndarray:
@@ -134,17 +149,26 @@ def _median_ms(fn, scenes: int) -> float:
     return float(np.median(times))
 
 
-def measure_latency(fast: DiffusionPlanner, slow: DiffusionPlanner, scorer: TrajectoryScorer, split: dict, scenes: int = LATENCY_SCENES) -> dict:
+def measure_latency(
+    fast: DiffusionPlanner, slow: DiffusionPlanner, scorer: TrajectoryScorer, split: dict, scenes: int = LATENCY_SCENES
+) -> dict:
     """Per-scene latencies (ms, batch 1, one thread, medians) of each path's parts."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     n = min(scenes, len(split["entries"]))
-    one = [{k: v[i:i + 1] for k, v in split["obs"].items()} for i in range(n)]
+    one = [{k: v[i : i + 1] for k, v in split["obs"].items()} for i in range(n)]
     scenes = [e.cache for e in split["entries"][:n]]  # the scorer's forecast features read each scene's map and route
     try:
-        parts = {"fast": _median_ms(lambda i: fast.plan(one[i]), n), "slow": _median_ms(lambda i: slow.plan(one[i]), n),
-                 "scorer_1": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1, :1], scenes[i:i + 1]), n),
-                 "scorer_11": _median_ms(lambda i: scorer.score(one[i], split["candidates"][i:i + 1], scenes[i:i + 1]), n)}
+        parts = {
+            "fast": _median_ms(lambda i: fast.plan(one[i]), n),
+            "slow": _median_ms(lambda i: slow.plan(one[i]), n),
+            "scorer_1": _median_ms(
+                lambda i: scorer.score(one[i], split["candidates"][i : i + 1, :1], scenes[i : i + 1]), n
+            ),
+            "scorer_11": _median_ms(
+                lambda i: scorer.score(one[i], split["candidates"][i : i + 1], scenes[i : i + 1]), n
+            ),
+        }
     finally:
         torch.set_num_threads(threads)
     parts["hybrid"] = parts["fast"] + parts["slow"] + parts["scorer_11"]
@@ -154,20 +178,39 @@ def measure_latency(fast: DiffusionPlanner, slow: DiffusionPlanner, scorer: Traj
 def split_sizes(train_limit: int | None, eval_limit: int | None) -> dict[str, int]:
     """Scenes of train / val / test a run with these limits uses: a finished seed is reused only at
     the same sizes (a split that grows, or another limit, makes its table another measurement)."""
-    return {name: min(limit, split_size(f"synthetic-{name}")) if limit else split_size(f"synthetic-{name}")
-            for name, limit in (("train", train_limit), ("val", eval_limit), ("test", eval_limit))}
+    return {
+        name: min(limit, split_size(f"synthetic-{name}")) if limit else split_size(f"synthetic-{name}")
+        for name, limit in (("train", train_limit), ("val", eval_limit), ("test", eval_limit))
+    }
 
 
-def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.json", seed: int = 0, train_limit: int | None = None,
-                  scorer_epochs: int = 30, threads: int = 2, eval_limit: int | None = None, scorer_out: str | None = None,
-                  sources: dict[str, str] | None = None) -> dict:
+def run_selection(
+    fast_dir: str,
+    slow_dir: str,
+    out: str = "results/selection.json",
+    seed: int = 0,
+    train_limit: int | None = None,
+    scorer_epochs: int = 30,
+    threads: int = 2,
+    eval_limit: int | None = None,
+    scorer_out: str | None = None,
+    sources: dict[str, str] | None = None,
+) -> dict:
     """`sources` may give each split's scenes another way (e.g. a scene store of it, with its
     stored PDM-Closed): {"train": ..., "val": ..., "test": ...}; by default the generated splits."""
     torch.set_num_threads(threads)
     fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
     specs = {name: f"synthetic-{name}" for name in ("train", "val", "test")} | dict(sources or {})
-    splits = {name: _split(scene_cache(specs[name], OBSERVATION, train_limit if name == "train" else eval_limit), fast, slow, seed,
-                           samples=name == "test") for name in ("train", "val", "test")}
+    splits = {
+        name: _split(
+            scene_cache(specs[name], OBSERVATION, train_limit if name == "train" else eval_limit),
+            fast,
+            slow,
+            seed,
+            samples=name == "test",
+        )
+        for name in ("train", "val", "test")
+    }
     rng = np.random.default_rng(seed)
     for split in splits.values():
         split["candidates"] = interpolate(split["fast"], split["slow"])  # [N, 11, 8, 3]: fast first, slow last
@@ -177,15 +220,36 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     extra = perturbed_pair(train["fast"], train["slow"], 6, rng)
     plans = np.concatenate([train["candidates"], extra], axis=1)
     extra_truth = _true(train["entries"], extra)
-    data = {"obs": train["obs"], "plans": plans, "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS},
-            "forecast": np.concatenate([train["forecast"], forecast_features(train["obs"], [e.cache for e in train["entries"]], extra)], axis=1)}
-    scorer = train_scorer(data, ScorerTrainConfig(epochs=scorer_epochs, seed=seed, out=scorer_out or str(Path(out).parent / "scorer"),
-                                                  progress=False, threads=threads))
+    data = {
+        "obs": train["obs"],
+        "plans": plans,
+        "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS},
+        "forecast": np.concatenate(
+            [train["forecast"], forecast_features(train["obs"], [e.cache for e in train["entries"]], extra)], axis=1
+        ),
+    }
+    scorer = train_scorer(
+        data,
+        ScorerTrainConfig(
+            epochs=scorer_epochs,
+            seed=seed,
+            out=scorer_out or str(Path(out).parent / "scorer"),
+            progress=False,
+            threads=threads,
+        ),
+    )
     for split in splits.values():
         split["meta"] = scorer.score(split["obs"], split["candidates"], forecast=split["forecast"])["meta"]
     val, test = splits["val"], splits["test"]
-    quality = scorer_quality(scorer, {"obs": test["obs"], "plans": test["candidates"], "forecast": test["forecast"],
-                                      "labels": {n: test["truth"][n] for n in HEADS}})
+    quality = scorer_quality(
+        scorer,
+        {
+            "obs": test["obs"],
+            "plans": test["candidates"],
+            "forecast": test["forecast"],
+            "labels": {n: test["truth"][n] for n in HEADS},
+        },
+    )
     latency = measure_latency(fast, slow, scorer, test)
 
     def pdms_of(split, choice):
@@ -199,7 +263,9 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
         return latency["fast"] + latency["scorer_1"] + slow_share * (latency["slow"] + latency["scorer_11"])
 
     gammas = np.quantile(val["meta"][:, 0], np.linspace(0.0, 0.5, 26))
-    feasible = [(pdms_of(val, dual_choice(val, g)[0]), -g, g) for g in gammas if dual_choice(val, g)[1].mean() <= MAX_SLOW_SHARE]
+    feasible = [
+        (pdms_of(val, dual_choice(val, g)[0]), -g, g) for g in gammas if dual_choice(val, g)[1].mean() <= MAX_SLOW_SHARE
+    ]
     gamma = max(feasible)[2]
     n = len(test["entries"])
     truth = test["truth"]["PDMS"]
@@ -211,9 +277,16 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
     rows = [
         {"method": "fast", "PDMS": pdms_of(test, np.zeros(n, int))},
         {"method": "slow", "PDMS": pdms_of(test, np.full(n, 10))},
-        *({"method": f"{name}_best_of_{k}", "PDMS": float(sampled[name][:, :k].max(1).mean())} for name in ("fast", "slow") for k in (3, 6)),
+        *(
+            {"method": f"{name}_best_of_{k}", "PDMS": float(sampled[name][:, :k].max(1).mean())}
+            for name in ("fast", "slow")
+            for k in (3, 6)
+        ),
         {"method": "oracle_best_of_2", "PDMS": float(np.maximum(truth[:, 0], truth[:, 10]).mean())},
-        {"method": "oracle_best_of_6", "PDMS": float(np.concatenate([sampled["fast"][:, :3], sampled["slow"][:, :3]], 1).max(1).mean())},
+        {
+            "method": "oracle_best_of_6",
+            "PDMS": float(np.concatenate([sampled["fast"][:, :3], sampled["slow"][:, :3]], 1).max(1).mean()),
+        },
         {"method": "oracle_best_of_11", "PDMS": float(truth.max(axis=1).mean())},
         {"method": "trajectory_mean", "PDMS": pdms_of(test, np.full(n, 5))},
         {"method": "rule_based", "PDMS": pdms_of(test, rule)},
@@ -221,23 +294,49 @@ def run_selection(fast_dir: str, slow_dir: str, out: str = "results/selection.js
         {"method": "adaptive_alpha", "PDMS": pdms_of(test, _adaptive_alpha(train, test, seed))},
         {"method": "scorer_endpoints_only", "PDMS": pdms_of(test, endpoints)},
         {"method": "hybriddrive", "PDMS": pdms_of(test, hybrid)},
-        {"method": "dualdrive", "PDMS": pdms_of(test, dual), "gamma": float(gamma), "slow_share": float(slow_calls.mean()),
-         "val_slow_share": float(dual_choice(val, gamma)[1].mean()), "mean_ms": dual_ms(float(slow_calls.mean()))},
+        {
+            "method": "dualdrive",
+            "PDMS": pdms_of(test, dual),
+            "gamma": float(gamma),
+            "slow_share": float(slow_calls.mean()),
+            "val_slow_share": float(dual_choice(val, gamma)[1].mean()),
+            "mean_ms": dual_ms(float(slow_calls.mean())),
+        },
     ]
     sweep = []  # DualDrive's trade-off on test over val-quantile gammas (share of fast plans kept from 1 to ~0)
     for g in [-np.inf, *np.quantile(val["meta"][:, 0], np.linspace(0.05, 1.0, 20)), np.inf]:
         choice, calls = dual_choice(test, g)
-        sweep.append({"gamma": float(g), "fast_share": float(1 - calls.mean()), "PDMS": pdms_of(test, choice), "mean_ms": dual_ms(float(calls.mean()))})
+        sweep.append(
+            {
+                "gamma": float(g),
+                "fast_share": float(1 - calls.mean()),
+                "PDMS": pdms_of(test, choice),
+                "mean_ms": dual_ms(float(calls.mean())),
+            }
+        )
     best = truth.max(axis=1)
-    tail = {name: {str(g): int(np.sum(best - truth[np.arange(n), choice] > g)) for g in TAIL_GAPS}
-            for name, choice in (("hybriddrive", hybrid), ("dualdrive", dual), ("scorer_endpoints_only", endpoints))}
+    tail = {
+        name: {str(g): int(np.sum(best - truth[np.arange(n), choice] > g)) for g in TAIL_GAPS}
+        for name, choice in (("hybriddrive", hybrid), ("dualdrive", dual), ("scorer_endpoints_only", endpoints))
+    }
     by = {r["method"]: r["PDMS"] for r in rows}
     better = max(by["fast"], by["slow"])
     gap = by["oracle_best_of_11"] - better
-    result = {"rows": rows, "seed": seed, "scenes": n, "scorer_quality": quality, "dualdrive_sweep": sweep, "tail_risk": tail,
-              "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"), "latency_ms": latency,
-              "fast_dir": fast_dir, "slow_dir": slow_dir, "scorer_config": dataclasses.asdict(scorer.config), "table_version": TABLE_VERSION,
-              "split_sizes": {name: len(split["entries"]) for name, split in splits.items()}}
+    result = {
+        "rows": rows,
+        "seed": seed,
+        "scenes": n,
+        "scorer_quality": quality,
+        "dualdrive_sweep": sweep,
+        "tail_risk": tail,
+        "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"),
+        "latency_ms": latency,
+        "fast_dir": fast_dir,
+        "slow_dir": slow_dir,
+        "scorer_config": dataclasses.asdict(scorer.config),
+        "table_version": TABLE_VERSION,
+        "split_sizes": {name: len(split["entries"]) for name, split in splits.items()},
+    }
     write_json(out, result)
     return result
 
@@ -248,8 +347,12 @@ def aggregate(results: Sequence[dict]) -> dict:
     rows = []
     for method in methods:
         values = np.array([next(x["PDMS"] for x in r["rows"] if x["method"] == method) for r in results])
-        row = {"method": method, "PDMS": float(values.mean()), "spread": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
-               "per_seed": values.tolist()}
+        row = {
+            "method": method,
+            "PDMS": float(values.mean()),
+            "spread": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+            "per_seed": values.tolist(),
+        }
         if method == "dualdrive":
             for key in ("slow_share", "mean_ms", "gamma"):
                 row[key] = float(np.mean([next(x[key] for x in r["rows"] if x["method"] == method) for r in results]))
@@ -258,33 +361,56 @@ def aggregate(results: Sequence[dict]) -> dict:
     per_seed_better = np.maximum(by["fast"]["per_seed"], by["slow"]["per_seed"])
     gain = np.array(by["hybriddrive"]["per_seed"]) - per_seed_better
     gap = np.array(by["oracle_best_of_11"]["per_seed"]) - per_seed_better
-    sweep = [{k: float(np.mean([r["dualdrive_sweep"][i][k] for r in results])) for k in ("fast_share", "PDMS", "mean_ms")}
-             for i in range(len(results[0]["dualdrive_sweep"]))]
+    sweep = [
+        {k: float(np.mean([r["dualdrive_sweep"][i][k] for r in results])) for k in ("fast_share", "PDMS", "mean_ms")}
+        for i in range(len(results[0]["dualdrive_sweep"]))
+    ]
     better_branch = "fast" if by["fast"]["PDMS"] >= by["slow"]["PDMS"] else "slow"
     hybrid_ms = float(np.mean([r["latency_ms"]["hybrid"] for r in results]))
     checks = {
         "hybrid_gain_over_better_branch": float(gain.mean()),
         "hybrid_gain_spread": float(gain.std(ddof=1)) if len(gain) > 1 else 0.0,
-        "hybrid_beats_better_branch_by_2_spreads": bool(by["hybriddrive"]["PDMS"] - by[better_branch]["PDMS"]
-                                                         > 2 * max(by["hybriddrive"]["spread"], by[better_branch]["spread"])),
+        "hybrid_beats_better_branch_by_2_spreads": bool(
+            by["hybriddrive"]["PDMS"] - by[better_branch]["PDMS"]
+            > 2 * max(by["hybriddrive"]["spread"], by[better_branch]["spread"])
+        ),
         "hybrid_gain_exceeds_2_paired_spreads": bool(len(gain) > 1 and gain.mean() > 2 * gain.std(ddof=1)),
         "hybrid_recovers_oracle_gap": float(np.mean(gain / np.where(gap > 0, gap, np.nan))),
-        "within_best_of_6_below_cross_best_of_2": bool(max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]),
+        "within_best_of_6_below_cross_best_of_2": bool(
+            max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]
+        ),
         "dual_within_0.3_of_better_branch": bool(by["dualdrive"]["PDMS"] >= by[better_branch]["PDMS"] - 0.003),
         "dual_slow_share_at_most_0.3": bool(by["dualdrive"]["slow_share"] <= MAX_SLOW_SHARE),
         "dual_latency_vs_hybrid": hybrid_ms / by["dualdrive"]["mean_ms"],
     }
-    return {"rows": rows, "seeds": [r["seed"] for r in results], "checks": checks, "dualdrive_sweep": sweep,
-            "tail_risk": {name: {g: float(np.mean([r["tail_risk"][name][g] for r in results])) for g in results[0]["tail_risk"][name]}
-                          for name in results[0]["tail_risk"]},
-            "scorer_quality": {k: float(np.mean([r["scorer_quality"][k] for r in results if k in r["scorer_quality"]]))  # an AUC needs both classes
-                               for k in dict.fromkeys(k for r in results for k in r["scorer_quality"])},
-            "latency_ms": {k: float(np.mean([r["latency_ms"][k] for r in results])) for k in results[0]["latency_ms"]},
-            "scenes": results[0]["scenes"]}
+    return {
+        "rows": rows,
+        "seeds": [r["seed"] for r in results],
+        "checks": checks,
+        "dualdrive_sweep": sweep,
+        "tail_risk": {
+            name: {g: float(np.mean([r["tail_risk"][name][g] for r in results])) for g in results[0]["tail_risk"][name]}
+            for name in results[0]["tail_risk"]
+        },
+        "scorer_quality": {
+            k: float(
+                np.mean([r["scorer_quality"][k] for r in results if k in r["scorer_quality"]])
+            )  # an AUC needs both classes
+            for k in dict.fromkeys(k for r in results for k in r["scorer_quality"])
+        },
+        "latency_ms": {k: float(np.mean([r["latency_ms"][k] for r in results])) for k in results[0]["latency_ms"]},
+        "scenes": results[0]["scenes"],
+    }
 
 
-def run_study(pairs: Sequence[tuple[str, str]], out: str = "results/selection.json", scorer_epochs: int = 30, threads: int = 2,
-              train_limit: int | None = None, eval_limit: int | None = None) -> dict:
+def run_study(
+    pairs: Sequence[tuple[str, str]],
+    out: str = "results/selection.json",
+    scorer_epochs: int = 30,
+    threads: int = 2,
+    train_limit: int | None = None,
+    eval_limit: int | None = None,
+) -> dict:
     """The table over seeds: one (fast, slow) pair of saved branches per seed (seed = position)."""
     folder = Path(out).parent
     results = []
@@ -292,11 +418,69 @@ def run_study(pairs: Sequence[tuple[str, str]], out: str = "results/selection.js
         path = folder / f"selection_seed{seed}.json"
         done = json.loads(path.read_text()) if path.exists() else {}
         same = (fast_dir, dataclasses.asdict(ScorerConfig()), TABLE_VERSION, split_sizes(train_limit, eval_limit))
-        if (done.get("fast_dir"), done.get("scorer_config"), done.get("table_version"), done.get("split_sizes")) == same:
+        if (
+            done.get("fast_dir"),
+            done.get("scorer_config"),
+            done.get("table_version"),
+            done.get("split_sizes"),
+        ) == same:
             results.append(done)  # a finished seed (same branches, scorer design, rows and scenes) is not rerun
             continue
-        results.append(run_selection(fast_dir, slow_dir, str(path), seed, train_limit, scorer_epochs, threads, eval_limit,
-                                     scorer_out=str(folder / f"scorer_seed{seed}")))
+        results.append(
+            run_selection(
+                fast_dir,
+                slow_dir,
+                str(path),
+                seed,
+                train_limit,
+                scorer_epochs,
+                threads,
+                eval_limit,
+                scorer_out=str(folder / f"scorer_seed{seed}"),
+            )
+        )
     summary = aggregate(results)
     write_json(out, summary)
     return summary
+
+
+def _arguments(parser) -> None:
+    parser.add_argument(
+        "planners", nargs="+", help="FAST SLOW [FAST SLOW ...]: one pair of saved branch folders per seed"
+    )
+    parser.add_argument("--out", default="results/selection.json", help="the aggregate; per-seed tables beside it")
+    parser.add_argument("--scorer-epochs", type=positive_int, default=30)
+    parser.add_argument(
+        "--train-limit",
+        type=positive_int,
+        default=None,
+        help="scorer training scenes (default: all of synthetic-train)",
+    )
+    parser.add_argument("--eval-limit", type=positive_int, default=None, help="val / test scenes (default: all)")
+
+
+def _run(args) -> int:
+    result = run_study(
+        pairs(args.planners, "rq3_selection"),
+        args.out,
+        args.scorer_epochs,
+        train_limit=args.train_limit,
+        eval_limit=args.eval_limit,
+    )
+    for row in result["rows"]:
+        print(f"{row['method']:>24}  PDMS {100 * row['PDMS']:.1f} +- {100 * row['spread']:.1f}")
+    print_json(result["checks"])
+    return 0
+
+
+COMMAND = Command(
+    "the RQ3 selection table (branches, Best-of-n, oracles, HybridDrive, DualDrive) over seeds", _arguments, _run
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(COMMAND, argv, prog="python -m experiments.rq3_selection")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -8,8 +8,9 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Callable, Iterator, Optional, TextIO
+from typing import TextIO
 
 
 def _clock(seconds: float) -> str:
@@ -18,7 +19,7 @@ def _clock(seconds: float) -> str:
 
 
 class StageProgress:
-    def __init__(self, name: str, expected_s: dict[str, float], stream: Optional[TextIO] = None, every: float = 30.0):
+    def __init__(self, name: str, expected_s: dict[str, float], stream: TextIO | None = None, every: float = 30.0):
         self.name, self.expected, self.every = name, dict(expected_s), every
         self.stream = stream or sys.stderr
         self.done: dict[str, float] = {}
@@ -34,7 +35,8 @@ class StageProgress:
     def line(self, stage: str, elapsed: float, detail: str = "") -> str:
         order = list(self.expected)
         k = order.index(stage) + 1 if stage in order else len(self.done) + 1
-        text = f"[{self.name} {_clock(time.time() - self.started)}] stage {k}/{len(order)} {stage}: {_clock(elapsed)} elapsed"
+        clock = _clock(time.time() - self.started)
+        text = f"[{self.name} {clock}] stage {k}/{len(order)} {stage}: {_clock(elapsed)} elapsed"
         return text + (f"; {detail}" if detail else "") + f"; ETA {_clock(self.eta(stage, elapsed))}"
 
     @contextmanager
@@ -56,7 +58,9 @@ class StageProgress:
             stop.set()
             thread.join()
             self.done[stage] = time.time() - began
-            self._print(f"[{self.name} {_clock(time.time() - self.started)}] stage {stage} done in {_clock(self.done[stage])}")
+            self._print(
+                f"[{self.name} {_clock(time.time() - self.started)}] stage {stage} done in {_clock(self.done[stage])}"
+            )
 
     def _print(self, text: str) -> None:
         print(text, file=self.stream, flush=True)

@@ -11,30 +11,30 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import hashlib
-import json
-import sys
-import time
-import tracemalloc
-from dataclasses import replace
-from pathlib import Path
+import hashlib  # noqa: E402 (after the thread limits)
+import json  # noqa: E402 (after the thread limits)
+import sys  # noqa: E402 (after the thread limits)
+import time  # noqa: E402 (after the thread limits)
+import tracemalloc  # noqa: E402 (after the thread limits)
+from dataclasses import replace  # noqa: E402 (after the thread limits)
+from pathlib import Path  # noqa: E402 (after the thread limits)
 
-import numpy as np
+import numpy as np  # noqa: E402 (after the thread limits)
 
-from navplan.envs.atomic import strict_json
-from navplan.envs.constants import CATEGORIES
-from navplan.envs.data.json_scene import JsonScene, json_scene_to_dict, write_json_scene
-from navplan.envs.data.synthetic import generate_scene
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.scorer import score
-from navplan.evaluation.env_bench import (
+from experiments.bench_env import (  # noqa: E402 (after the thread limits)
     highway_rows,
     single_env_rows,
     store_load_rows,
     vector_env_rows,
 )
-from navplan.evaluation.policy_bench import plan_latency_rows
+from experiments.bench_policy import plan_latency_rows  # noqa: E402 (after the thread limits)
+from navplan.envs.atomic import strict_json  # noqa: E402 (after the thread limits)
+from navplan.envs.constants import CATEGORIES  # noqa: E402 (after the thread limits)
+from navplan.envs.data.json_scene import JsonScene, json_scene_to_dict, write_json_scene  # noqa: E402 (after the thread limits)
+from navplan.envs.data.synthetic import generate_scene  # noqa: E402 (after the thread limits)
+from navplan.envs.scene import Scene  # noqa: E402 (after the thread limits)
+from navplan.envs.scoring.cache import ScoringCache  # noqa: E402 (after the thread limits)
+from navplan.envs.scoring.scorer import score  # noqa: E402 (after the thread limits)
 
 BENCH_FILE = Path("results") / "bench_scene.json"
 
@@ -107,12 +107,21 @@ def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
     for k in ks:
         plans = bench_plans(scene, k)
         previous = plans if version == "v2" else None
-        seconds = _time(lambda: score(cache, plans, version, previous_plans=previous))
+        seconds = _time(lambda plans=plans, previous=previous: score(cache, plans, version, previous_plans=previous))
         tracemalloc.start()
         score(cache, plans, version, previous_plans=previous)
         peak = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
-        rows.append({"bench": "score", "version": version, "k": k, "agents": scene.num_agents, "plans_per_s": round(k / seconds, 1), "peak_mb": round(peak, 2)})
+        rows.append(
+            {
+                "bench": "score",
+                "version": version,
+                "k": k,
+                "agents": scene.num_agents,
+                "plans_per_s": round(k / seconds, 1),
+                "peak_mb": round(peak, 2),
+            }
+        )
     return rows
 
 

@@ -38,18 +38,32 @@ def single_env_rows(scenes: int = 64) -> list[dict]:
 
 
 def vector_env_rows(num_envs: int = 64) -> list[dict]:
-    vec = gym.make_vec("NavsimPlan-v0", num_envs=num_envs, vectorization_mode="vector_entry_point",
-                       config={"scene_limit": num_envs, "scene_order": "cycle"})
+    vec = gym.make_vec(
+        "NavsimPlan-v0",
+        num_envs=num_envs,
+        vectorization_mode="vector_entry_point",
+        config={"scene_limit": num_envs, "scene_order": "cycle"},
+    )
     _, info = vec.reset(seed=None)
-    actions = np.stack([constant_velocity_plan(vec.scenes.get(vec.scenes.source.index_of(t)).cache.scene) for t in info["scene_token"]]).astype(np.float32)
+    actions = np.stack(
+        [constant_velocity_plan(vec.scenes.get(vec.scenes.source.index_of(t)).cache.scene) for t in info["scene_token"]]
+    ).astype(np.float32)
     vec.step(actions)  # every scene now cached; the cycle returns the same 64 scenes
 
     def batch() -> int:
         vec.step(actions)
         return num_envs
 
-    return [{"bench": "env", "env": f"NavsimPlan-v0-vector{num_envs}", "num_envs": num_envs, "distinct_scenes": num_envs,
-             "steps_per_s": round(_steps_per_s(batch), 1), "unit": "scored plans per second"}]
+    return [
+        {
+            "bench": "env",
+            "env": f"NavsimPlan-v0-vector{num_envs}",
+            "num_envs": num_envs,
+            "distinct_scenes": num_envs,
+            "steps_per_s": round(_steps_per_s(batch), 1),
+            "unit": "scored plans per second",
+        }
+    ]
 
 
 def highway_rows(count: int = 200) -> list[dict]:
@@ -79,10 +93,25 @@ def highway_rows(count: int = 200) -> list[dict]:
         env.step(plans[env.scene.token])
         return 1
 
-    # the cache is no longer built ahead: build_s is the first pass that makes it (generation, reset and step of each scene)
-    return [{"bench": "highway_cache", "scenes": count, "build_s": round(first_seconds, 1), "workers": 1, "made": "on demand, first pass"},
-            {"bench": "env", "env": "HighwayPlan-v0", "scenes": count, "steps_per_s": round(_steps_per_s(episode), 1),
-             "first_pass_steps_per_s": round(first_pass, 1)}, highway_env_row()]
+    # the cache is no longer built ahead: build_s is the first pass that makes it (generation, reset and step
+    # of each scene)
+    return [
+        {
+            "bench": "highway_cache",
+            "scenes": count,
+            "build_s": round(first_seconds, 1),
+            "workers": 1,
+            "made": "on demand, first pass",
+        },
+        {
+            "bench": "env",
+            "env": "HighwayPlan-v0",
+            "scenes": count,
+            "steps_per_s": round(_steps_per_s(episode), 1),
+            "first_pass_steps_per_s": round(first_pass, 1),
+        },
+        highway_env_row(),
+    ]
 
 
 def highway_env_row() -> dict:
@@ -101,10 +130,6 @@ def highway_env_row() -> dict:
     return {"bench": "env", "env": "highway-fast-v0", "steps_per_s": round(_steps_per_s(step), 1), "actions": "random"}
 
 
-
-
-
-
 def store_load_rows(split: str = "synthetic-val") -> list[dict]:
     """Load speed and size of a scene store holding every scene of a split and its scoring cache."""
     from navplan.envs.data.store import load_store_entries
@@ -117,5 +142,13 @@ def store_load_rows(split: str = "synthetic-val") -> list[dict]:
         scenes, _ = load_store_entries(path)
         seconds = time.perf_counter() - start
         size = os.path.getsize(path)
-    return [{"bench": "store_load", "split": split, "scenes": len(scenes), "scenes_per_s": round(len(scenes) / seconds, 1),
-             "bytes_per_scene": int(size / len(scenes)), "with_scoring_caches": True}]
+    return [
+        {
+            "bench": "store_load",
+            "split": split,
+            "scenes": len(scenes),
+            "scenes_per_s": round(len(scenes) / seconds, 1),
+            "bytes_per_scene": int(size / len(scenes)),
+            "with_scoring_caches": True,
+        }
+    ]

@@ -13,15 +13,18 @@ LQR turns into decelerations past nuPlan's comfort bound (v2 HC, `--v2`), where 
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
 
 from navplan.envs.atomic import atomic_path, write_json
+from navplan.envs.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
+from navplan.evaluation.commands import Command, add_scenes_argument, positive_int, print_json, run_command
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.diffusion import comfort_scaled_plans
@@ -33,7 +36,9 @@ V2_SCORES = ("HC", "EPDMS")
 """With `v2`: what a slowdown costs outside PDMS (history comfort: the logged past joined to the rollout)."""
 
 
-def scaled_plans(plans: np.ndarray, scale: float, ego_speed: np.ndarray | None = None, decel_limit: float = 0.0) -> np.ndarray:
+def scaled_plans(
+    plans: np.ndarray, scale: float, ego_speed: np.ndarray | None = None, decel_limit: float = 0.0
+) -> np.ndarray:
     """[N, 8, 3] plans with x, y multiplied by `scale` (the ego sits at the origin), headings kept; or,
     with `decel_limit` > 0, driven along their path at `scale` times their pace, the change eased in
     within `decel_limit` m/s² of the ego's speed [N] (`policies.diffusion.comfort_scaled_plans`, the
@@ -43,8 +48,12 @@ def scaled_plans(plans: np.ndarray, scale: float, ego_speed: np.ndarray | None =
     if decel_limit > 0:
         if ego_speed is None:
             raise ValueError("an eased speed scale starts from the ego's speed: give ego_speed")
-        eased = comfort_scaled_plans(torch.as_tensor(np.asarray(plans, dtype=np.float64)), scale, torch.as_tensor(ego_speed, dtype=torch.float64),
-                                     decel_limit)
+        eased = comfort_scaled_plans(
+            torch.as_tensor(np.asarray(plans, dtype=np.float64)),
+            scale,
+            torch.as_tensor(ego_speed, dtype=torch.float64),
+            decel_limit,
+        )
         return eased.numpy()
     out = np.array(plans, dtype=np.float64, copy=True)
     out[..., :2] *= scale
@@ -58,20 +67,37 @@ def _source(scenes: str, limit: int | None) -> tuple[list, dict]:
     return entries, stack_observations([e.observation for e in entries])
 
 
-def _sweep(planner: str, scenes: str, source: tuple[list, dict], scales: Sequence[float], v2: bool = False,
-           decel_limit: float = 0.0) -> dict:
+def _sweep(
+    planner: str,
+    scenes: str,
+    source: tuple[list, dict],
+    scales: Sequence[float],
+    v2: bool = False,
+    decel_limit: float = 0.0,
+) -> dict:
     entries, obs = source
     plans = DiffusionPlanner.load(planner).plan_in_batches(obs)
     speeds = np.hypot(obs["ego_status"][:, 4], obs["ego_status"][:, 5])
     rows = []
     for scale in scales:
-        groups = [(e.cache, p[None]) for e, p in zip(entries, scaled_plans(plans, float(scale), speeds, decel_limit))]
+        groups = [
+            (e.cache, p[None])
+            for e, p in zip(entries, scaled_plans(plans, float(scale), speeds, decel_limit), strict=False)
+        ]
         row = {"scale": float(scale), **_means(score_many(groups, "v1"), SCORES)}
         rows.append({**row, **_means(score_many(groups, "v2"), V2_SCORES)} if v2 else row)
     best = max(rows, key=lambda row: row["PDMS"])
     unscaled = next((row for row in rows if row["scale"] == 1.0), None)
-    return {"planner": planner, "scenes": scenes, "n": len(entries), "version": "v1", "decel_limit": decel_limit, "rows": rows, "best_scale": best["scale"],
-            "gain_at_best": best["PDMS"] - unscaled["PDMS"] if unscaled else None}
+    return {
+        "planner": planner,
+        "scenes": scenes,
+        "n": len(entries),
+        "version": "v1",
+        "decel_limit": decel_limit,
+        "rows": rows,
+        "best_scale": best["scale"],
+        "gain_at_best": best["PDMS"] - unscaled["PDMS"] if unscaled else None,
+    }
 
 
 def _means(results: Sequence, names: Sequence[str]) -> dict[str, float]:
@@ -90,8 +116,16 @@ def calibrated(sweeps: Sequence[dict], choose_on: str) -> list[dict]:
         if 1.0 not in rows:
             raise ValueError("a calibration is measured against the unscaled plans: include the scale 1.0")
         scale = chosen[sweep["planner"]]
-        out.append({"planner": sweep["planner"], "scenes": sweep["scenes"], "scale": scale, "PDMS": rows[scale]["PDMS"],
-                    "gain": rows[scale]["PDMS"] - rows[1.0]["PDMS"], "NC_gain": rows[scale]["NC"] - rows[1.0]["NC"]})
+        out.append(
+            {
+                "planner": sweep["planner"],
+                "scenes": sweep["scenes"],
+                "scale": scale,
+                "PDMS": rows[scale]["PDMS"],
+                "gain": rows[scale]["PDMS"] - rows[1.0]["PDMS"],
+                "NC_gain": rows[scale]["NC"] - rows[1.0]["NC"],
+            }
+        )
     return out
 
 
@@ -111,10 +145,17 @@ def plot_sweep(results: Sequence[dict], path: str | Path) -> Path:
         colour = colours[planners.index(result["planner"]) % len(colours)]
         style = styles[sources.index(result["scenes"]) % len(styles)]
         scales = [row["scale"] for row in result["rows"]]
-        for axis, name in zip(axes, ("PDMS", "NC", "EP")):
-            axis.plot(scales, [100 * row[name] for row in result["rows"]], marker="o", ms=3, ls=style, color=colour,
-                      label=f"{'/'.join(Path(result['planner']).parts[-3:-1])} on {result['scenes']}")
-    for axis, name in zip(axes, ("PDMS", "NC", "EP")):
+        for axis, name in zip(axes, ("PDMS", "NC", "EP"), strict=False):
+            axis.plot(
+                scales,
+                [100 * row[name] for row in result["rows"]],
+                marker="o",
+                ms=3,
+                ls=style,
+                color=colour,
+                label=f"{'/'.join(Path(result['planner']).parts[-3:-1])} on {result['scenes']}",
+            )
+    for axis, name in zip(axes, ("PDMS", "NC", "EP"), strict=False):
         axis.axvline(1.0, color="grey", lw=0.8, ls=":")
         axis.set(xlabel="speed scale of the plan", ylabel=f"{name} %", title=name)
         axis.grid(alpha=0.3)
@@ -127,8 +168,16 @@ def plot_sweep(results: Sequence[dict], path: str | Path) -> Path:
     return path
 
 
-def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequence[float] = SCALES, out: str = "results/speed_scale.json",
-                    limit: int | None = None, choose_on: str | None = None, v2: bool = False, decel_limit: float = 0.0) -> dict:
+def run_speed_scale(
+    planners: Sequence[str],
+    scenes: Sequence[str],
+    scales: Sequence[float] = SCALES,
+    out: str = "results/speed_scale.json",
+    limit: int | None = None,
+    choose_on: str | None = None,
+    v2: bool = False,
+    decel_limit: float = 0.0,
+) -> dict:
     """Every planner on every scene source; with `choose_on` (one of `scenes`) also the calibration
     chosen there and measured on the others; with `v2` each row also holds v2's HC and EPDMS; with
     `decel_limit` the scale is eased in (`scaled_plans`);
@@ -141,7 +190,63 @@ def run_speed_scale(planners: Sequence[str], scenes: Sequence[str], scales: Sequ
     for source_name in scenes:
         source = _source(source_name, limit)
         sweeps += [_sweep(planner, source_name, source, scales, v2, decel_limit) for planner in planners]
-    summary = {"sweeps": sweeps, **({"calibrated": calibrated(sweeps, choose_on), "choose_on": choose_on} if choose_on else {})}
+    summary = {
+        "sweeps": sweeps,
+        **({"calibrated": calibrated(sweeps, choose_on), "choose_on": choose_on} if choose_on else {}),
+    }
     write_json(Path(out), summary)
     plot_sweep(sweeps, Path(out).with_suffix(".png"))
     return summary
+
+
+def _arguments(parser) -> None:
+    parser.add_argument("planners", nargs="+", help="saved planner folders")
+    add_scenes_argument(parser, default=["synthetic-val"], nargs="+")
+    parser.add_argument("--scales", default=None, help="comma-separated speed scales (default 0.7 to 1.1)")
+    parser.add_argument(
+        "--choose-on",
+        default=None,
+        metavar="SOURCE",
+        help="also: the scale best on this source, measured on the others",
+    )
+    parser.add_argument("--limit", type=positive_int, default=None, help="only the first N scenes of each source")
+    parser.add_argument(
+        "--v2", action="store_true", help="also score v2: each row gains HC (history comfort) and EPDMS"
+    )
+    parser.add_argument(
+        "--decel-limit",
+        type=float,
+        default=0.0,
+        metavar="M_S2",
+        help="ease the change of pace in within this many m/s² (the plan never brakes harder than it did); 0: "
+        "positions x s",
+    )
+    parser.add_argument(
+        "--out", default="results/speed_scale.json", help="JSON (the plot is written beside it as .png)"
+    )
+
+
+def _run(args) -> int:
+    try:
+        scales = SCALES if args.scales is None else [float(v) for v in args.scales.split(",")]
+    except ValueError:
+        raise SpecError(f"--scales must be comma-separated numbers, got {args.scales!r}") from None
+    result = run_speed_scale(
+        args.planners, args.scenes, scales, args.out, args.limit, args.choose_on, args.v2, args.decel_limit
+    )
+    for sweep in result["sweeps"]:
+        print_json({k: sweep[k] for k in ("planner", "scenes", "n", "best_scale", "gain_at_best")})
+    for row in result.get("calibrated", []):
+        print_json({"calibrated_on": args.choose_on, **row})
+    return 0
+
+
+COMMAND = Command("PDMS of saved planners' plans driven slower or faster: how much caution buys", _arguments, _run)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(COMMAND, argv, prog="python -m experiments.speed_scale")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,6 +17,7 @@ Choices the paper leaves open, exposed as arguments:
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.analyze import extract
+from navplan.evaluation.commands import Command, positive_int, print_json, run_command
 from navplan.evaluation.sae import SAEConfig, train_sae
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
@@ -50,21 +52,38 @@ def _observations(cache) -> tuple[list, dict[str, np.ndarray]]:
     return entries, stack_observations([e.observation for e in entries])
 
 
-def latent_tables(fast_dir: str, slow_dir: str, splits: tuple[tuple[str, int | None], ...], sae: SAEConfig) -> list[dict]:
+def latent_tables(
+    fast_dir: str, slow_dir: str, splits: tuple[tuple[str, int | None], ...], sae: SAEConfig
+) -> list[dict]:
     """Per (split, limit), the first being the training one: scene tokens and the z-scored latents
     (shared, fast-unique, slow-unique) of an SAE fitted on the first."""
     fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
     tables = []
     for split, limit in splits:
         entries, obs = _observations(scene_cache(split, OBSERVATION, limit))
-        tables.append({"tokens": [e.token for e in entries], "fast": extract(fast, obs)["decision"], "slow": extract(slow, obs)["decision"]})
+        tables.append(
+            {
+                "tokens": [e.token for e in entries],
+                "fast": extract(fast, obs)["decision"],
+                "slow": extract(slow, obs)["decision"],
+            }
+        )
     train = tables[0]
     dim = train["fast"].shape[1]
-    model, sx, sy = train_sae(train["slow"], train["fast"], replace(sae, shared_dim=min(sae.shared_dim, dim), unique_dim=min(sae.unique_dim, dim)))
+    model, sx, sy = train_sae(
+        train["slow"],
+        train["fast"],
+        replace(sae, shared_dim=min(sae.shared_dim, dim), unique_dim=min(sae.unique_dim, dim)),
+    )
     with torch.no_grad():
         for table in tables:
-            zsx, zux, zsy, zuy = (z.numpy() for z in model.latents(torch.as_tensor(sx(table["slow"]), dtype=torch.float32),
-                                                                    torch.as_tensor(sy(table["fast"]), dtype=torch.float32)))
+            zsx, zux, zsy, zuy = (
+                z.numpy()
+                for z in model.latents(
+                    torch.as_tensor(sx(table["slow"]), dtype=torch.float32),
+                    torch.as_tensor(sy(table["fast"]), dtype=torch.float32),
+                )
+            )
             table.update({"shared": (zsx + zsy) / 2, "fast_unique": zuy, "slow_unique": zux})
     for key in ("shared", "fast_unique", "slow_unique"):  # z-score with the training split's statistics
         mean, std = train[key].mean(0), train[key].std(0) + 1e-6
@@ -84,24 +103,60 @@ def _train_and_score(args: tuple) -> dict:
     (train, train_limit), (val, val_limit), (test, test_limit) = splits
     observation = {"features_path": features_path}
     folder = Path(out) / name
-    summary = start_over_if_foreign(train_il, ILConfig(branch="slow", backbone="cached", backbone_kwargs={"dim": dim}, observation=observation,
-                                head_overrides=head_overrides, freeze_backbone=True, scenes=train, train_limit=train_limit, val_scenes=val,
-                                val_limit=val_limit, steps=il_steps, eval_every=max(1, il_steps // 2), seed=seed, threads=1, out=str(folder),
-                                progress=False))
+    summary = start_over_if_foreign(
+        train_il,
+        ILConfig(
+            branch="slow",
+            backbone="cached",
+            backbone_kwargs={"dim": dim},
+            observation=observation,
+            head_overrides=head_overrides,
+            freeze_backbone=True,
+            scenes=train,
+            train_limit=train_limit,
+            val_scenes=val,
+            val_limit=val_limit,
+            steps=il_steps,
+            eval_every=max(1, il_steps // 2),
+            seed=seed,
+            threads=1,
+            out=str(folder),
+            progress=False,
+        ),
+    )
     planner = DiffusionPlanner.load(folder / "best")
     entries, obs = _observations(scene_cache(test, observation, test_limit))
     plans = planner.plan_in_batches(obs)
-    pdms = np.array([r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, plans)], "v1")])
+    pdms = np.array(
+        [r.PDMS[0] for r in score_many([(e.cache, p[None]) for e, p in zip(entries, plans, strict=False)], "v1")]
+    )
     complex_ = np.array([e.cache.scene.tags[0] not in SIMPLE_TAGS for e in entries])  # the first tag is the family
-    return {"variant": name, "PDMS": float(pdms.mean()), "PDMS_complex": float(pdms[complex_].mean()) if complex_.any() else float("nan"),
-            "high_score_complex": int(np.sum(pdms[complex_] >= high_score)), "complex_scenes": int(complex_.sum()),
-            "val_PDMS": summary["best_val_pdms"], "train_wall_s": round(summary["wall_s"], 1)}
+    return {
+        "variant": name,
+        "PDMS": float(pdms.mean()),
+        "PDMS_complex": float(pdms[complex_].mean()) if complex_.any() else float("nan"),
+        "high_score_complex": int(np.sum(pdms[complex_] >= high_score)),
+        "complex_scenes": int(complex_.sum()),
+        "val_PDMS": summary["best_val_pdms"],
+        "train_wall_s": round(summary["wall_s"], 1),
+    }
 
 
-def run_intervention(fast_dir: str, slow_dir: str, out: str = "results/intervention", train: str = "synthetic-train",
-                     val: str = "synthetic-val", test: str = "synthetic-test", limits: tuple = (None, None, None), il_steps: int = 600,
-                     head_overrides: dict | None = None, sae: SAEConfig = SAEConfig(), seed: int = 0, workers: int = 2,
-                     high_score: float = 0.9) -> dict:
+def run_intervention(
+    fast_dir: str,
+    slow_dir: str,
+    out: str = "results/intervention",
+    train: str = "synthetic-train",
+    val: str = "synthetic-val",
+    test: str = "synthetic-test",
+    limits: tuple = (None, None, None),
+    il_steps: int = 600,
+    head_overrides: dict | None = None,
+    sae: SAEConfig = SAEConfig(),
+    seed: int = 0,
+    workers: int = 2,
+    high_score: float = 0.9,
+) -> dict:
     """Train the four heads (in `workers` processes) and write `intervention.json` in `out`."""
     splits = ((train, limits[0]), (val, limits[1]), (test, limits[2]))
     tables = latent_tables(fast_dir, slow_dir, splits, sae)
@@ -111,16 +166,60 @@ def run_intervention(fast_dir: str, slow_dir: str, out: str = "results/intervent
     for name, (use_fast, use_slow) in VARIANTS.items():
         rows = {}  # token -> its conditioning (a split given twice is written once)
         for table in tables:
-            rows.update(zip(table["tokens"], conditioning(table, use_fast, use_slow)))
+            rows.update(zip(table["tokens"], conditioning(table, use_fast, use_slow), strict=False))
         features = np.stack(list(rows.values()))
         write_features(folder / f"{name}.npz", list(rows), features)
-        jobs.append((name, str(folder / f"{name}.npz"), features.shape[-1], splits, il_steps, dict(head_overrides or {}), seed, out, high_score))
+        jobs.append(
+            (
+                name,
+                str(folder / f"{name}.npz"),
+                features.shape[-1],
+                splits,
+                il_steps,
+                dict(head_overrides or {}),
+                seed,
+                out,
+                high_score,
+            )
+        )
     if workers > 1:
         with process_pool(workers) as pool:
             rows = list(pool.map(_train_and_score, jobs))
     else:
         rows = [_train_and_score(job) for job in jobs]
-    result = {"rows": rows, "high_score": high_score, "sae": {"shared_dim": sae.shared_dim, "unique_dim": sae.unique_dim, "epochs": sae.epochs},
-              "il_steps": il_steps, "test_scenes": len(tables[2]["tokens"])}
+    result = {
+        "rows": rows,
+        "high_score": high_score,
+        "sae": {"shared_dim": sae.shared_dim, "unique_dim": sae.unique_dim, "epochs": sae.epochs},
+        "il_steps": il_steps,
+        "test_scenes": len(tables[2]["tokens"]),
+    }
     write_json(folder / "intervention.json", result)
     return result
+
+
+def _arguments(parser) -> None:
+    parser.add_argument("fast", help="saved fast planner folder")
+    parser.add_argument("slow", help="saved slow planner folder")
+    parser.add_argument("--out", default="results/intervention")
+    parser.add_argument("--il-steps", type=positive_int, default=200, help="IL steps of each of the four heads")
+    parser.add_argument("--workers", type=positive_int, default=2)
+
+
+def _run(args) -> int:
+    for row in run_intervention(args.fast, args.slow, args.out, il_steps=args.il_steps, workers=args.workers)["rows"]:
+        print_json(row)
+    return 0
+
+
+COMMAND = Command(
+    "the intervention study: IL heads on SAE latents of both branches (shared / + unique)", _arguments, _run
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(COMMAND, argv, prog="python -m experiments.rq2_intervention")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

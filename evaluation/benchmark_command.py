@@ -1,0 +1,107 @@
+"""`navplan benchmark` (alias `evaluate`): any policy on any scenes, the means as NAVSIM's v1 and v2
+tables (or one JSON object), and with `--out` the per-scene rows kept as resumable parquet with the
+summary tables beside it (`evaluation.benchmark.evaluate`)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from navplan.envs.atomic import strict_json
+from navplan.envs.data.sources import source_kind
+from navplan.envs.scoring.metric_table import metric_names
+from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, evaluate, failures, markdown_summary, summary
+from navplan.evaluation.commands import Command, add_scenes_argument, json_object, positive_int
+from navplan.evaluation.policy_spec import policy_label
+
+V2_ONLY = tuple(name for name in metric_names("v2") + ("EPDMS",) if name not in NAVSIM_V1_TABLE)
+
+
+def _arguments(parser) -> None:
+    parser.add_argument(
+        "--policy",
+        required=True,
+        help="constant_velocity | human | pdm_closed | a saved planner folder | package.module:Name | a JSON "
+        "composition",
+    )
+    parser.add_argument(
+        "--policy-kwargs", type=json_object, default=None, metavar="JSON", help="constructor arguments of the policy"
+    )
+    add_scenes_argument(parser)
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="FILE.parquet",
+        help="keep the per-scene rows here (resumable; .md / .csv / .json tables beside it); default: only "
+        "print the means",
+    )
+    parser.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
+    parser.add_argument(
+        "--ray", default=None, metavar="ADDRESS", help="run the chunks on a Ray cluster (e.g. auto or ray://host:10001)"
+    )
+    parser.add_argument("--limit", type=positive_int, default=None, help="only the first N scenes")
+    parser.add_argument("--batch-size", type=positive_int, default=32, help="scenes per policy call")
+    parser.add_argument("--overwrite", action="store_true", help="start over where --out holds another run's results")
+    parser.add_argument("--json", action="store_true", help="print one JSON object of the means instead of the tables")
+
+
+def _run(args) -> int:
+    def run(out):
+        return evaluate(
+            args.policy,
+            args.scenes,
+            out,
+            args.workers,
+            args.ray,
+            args.limit,
+            progress=not args.json,
+            batch_size=args.batch_size,
+            policy_kwargs=args.policy_kwargs,
+            overwrite=args.overwrite,
+        )
+
+    if args.out is None:
+        with tempfile.TemporaryDirectory() as folder:
+            table = run(Path(folder) / "rows.parquet")
+    else:
+        table = run(args.out)
+    result = summary(table)
+    if args.json:
+        means = {name: result["all"][f"{name}_v1"] for name in NAVSIM_V1_TABLE}
+        means.update({name: result["all"][f"{name}_v2"] for name in V2_ONLY})
+        source = source_kind(args.scenes) if isinstance(args.scenes, str) else "custom"
+        print(
+            json.dumps(
+                strict_json(
+                    {
+                        "source": source,
+                        "policy": policy_label(args.policy),
+                        "scenes": result["all"]["scenes"],
+                        "invalid": result["invalid"],
+                        **means,
+                    }
+                ),
+                allow_nan=False,
+            )
+        )
+    else:
+        print(f"{policy_label(args.policy)} on {result['all']['scenes']} scenes of {args.scenes} (%)")
+        print(markdown_summary(result, "v1"))
+        print()
+        print(markdown_summary(result, "v2"))
+        where = f"; tables in {Path(args.out).with_suffix('')}.md, .csv and .json" if args.out else ""
+        print(f"{table.num_rows} scenes, {result['invalid']} invalid{where}")
+    failed = failures(table)
+    for line in failed:
+        print(f"invalid: {line}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+COMMAND = Command(
+    "any policy on any scenes: NAVSIM's v1 / v2 tables (--out keeps the rows as resumable parquet)",
+    _arguments,
+    _run,
+    aliases=("evaluate",),
+)

@@ -1,0 +1,82 @@
+"""Every number docs/experiments.md (and the README's speed section) quotes comes from a committed
+result file: each is followed by a marker naming the file and the key, `81.2<!-- docs/demo/summary.json:
+systems.dualdrive.PDMS * 100 -->`, which this test reads back and rounds as quoted. A decimal number
+or a percentage without a marker fails, so a finding cannot quote what no file holds (findings whose
+files are gone live under "History (not reproduced)", in words)."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MARKED = re.compile(
+    r"(?P<num>-?\d[\d,]*(?:\.\d+)?)<!-- (?P<file>[^:>]+): (?P<key>[^ >]+)(?: \* (?P<scale>[\d.]+))? -->"
+)
+UNMARKED = re.compile(r"(?<![\w.\-/])(\d+\.\d+|\d+(?:\.\d+)? ?%)(?![\w.])")
+
+
+def lookup(file: str, key: str):
+    """The value at `key` of a JSON file (dotted path) or of a JSON-lines file (`[k=v,...].field`:
+    the first line whose fields match)."""
+    path = ROOT / file
+    assert path.is_file(), f"{file}: the quoted file is not in the repository"
+    if file.endswith(".jsonl"):
+        selector, _, rest = key.partition("].")
+        match = dict(item.split("=", 1) for item in selector.lstrip("[").split(","))
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        found = [r for r in rows if all(str(r.get(k)) == v for k, v in match.items())]
+        assert found, f"{file}: no line with {match}"
+        value, parts = found[0], rest.split(".")
+    else:
+        value, parts = json.loads(path.read_text()), key.split(".")
+    for part in parts:
+        value = value[int(part)] if isinstance(value, list) else value[part]
+    return value
+
+
+def quoted_numbers(text: str) -> list[re.Match]:
+    return list(MARKED.finditer(text))
+
+
+def unmarked_numbers(text: str) -> list[str]:
+    text = re.sub(r"```.*?```", " ", text, flags=re.S)  # code blocks: commands and their options
+    text = MARKED.sub(" ", text)
+    text = re.sub(r"`[^`]*`", " ", text)  # inline code: names, flags, formulas
+    text = re.sub(r"\]\([^)]*\)", "]", text)  # link targets
+    return UNMARKED.findall(text)
+
+
+def _documents() -> dict[str, str]:
+    readme = (ROOT / "README.md").read_text()
+    speed = readme.split("## Speed", 1)[1].split("\n## ", 1)[0]
+    return {"docs/experiments.md": (ROOT / "docs" / "experiments.md").read_text(), "README.md#Speed": speed}
+
+
+@pytest.mark.parametrize("name", list(_documents()))
+def test_every_quoted_number_is_what_its_file_holds(name):
+    text = _documents()[name]
+    quotes = quoted_numbers(text)
+    assert quotes, f"{name} quotes no marked number"
+    for quote in quotes:
+        value = float(lookup(quote["file"], quote["key"])) * float(quote["scale"] or 1)
+        shown = quote["num"].replace(",", "")
+        decimals = len(shown.split(".")[1]) if "." in shown else 0
+        assert round(value, decimals) == pytest.approx(float(shown), abs=10**-decimals / 2 + 1e-9), quote.group(0)
+
+
+@pytest.mark.parametrize("name", list(_documents()))
+def test_no_decimal_number_or_percentage_goes_unmarked(name):
+    assert unmarked_numbers(_documents()[name]) == [], name
+
+
+def test_the_marker_check_catches_a_wrong_or_unmarked_quote():
+    assert unmarked_numbers("PDMS rose by 1.3 points, 40 % of scenes") == ["1.3", "40 %"]
+    assert unmarked_numbers("v1.1 and `0.5 s`, 3 seeds, 2026-12-17") == []
+    quote = quoted_numbers("81.2<!-- docs/demo/summary.json: systems.dualdrive.PDMS * 100 -->")[0]
+    assert round(100 * lookup(quote["file"], quote["key"]), 1) == 81.2
+    wrong = quoted_numbers("80.0<!-- docs/demo/summary.json: systems.dualdrive.PDMS * 100 -->")[0]
+    assert round(100 * lookup(wrong["file"], wrong["key"]), 1) != float(wrong["num"])
