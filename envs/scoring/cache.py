@@ -222,5 +222,6 @@ class ScoringCache:
 
 def proposal_scores(metrics: dict, version: str) -> np.ndarray:
     """PDM-Closed's own aggregation over its proposals (EP normalised within the batch)."""
-    ep = ego_progress(metrics["raw_progress"], multiplier_of(metrics, version), version)
-    return aggregate({**metrics, "EP": ep}, version)
+    multiplier = multiplier_of(metrics, version)
+    ep = ego_progress(metrics["raw_progress"], multiplier, version)
+    return aggregate({**metrics, "EP": ep}, version, multiplier=multiplier)

@@ -60,10 +60,14 @@ METRICS: tuple[Metric, ...] = (
 AGGREGATE = {"v1": "PDMS", "v2": "EPDMS"}
 """The headline score of each version."""
 
-BY_NAME = {metric.name: metric for metric in METRICS}
 METRIC_NAMES = tuple(metric.name for metric in METRICS)
 ALL_SCORES = METRIC_NAMES + tuple(AGGREGATE.values())
 """Every sub-score and both aggregates, the fields of `Scores`."""
+
+
+_MULTIPLIERS = {v: tuple(m.name for m in METRICS if m.roles.get(v) == MULTIPLIER) for v in VERSIONS}
+_TERMS = {v: tuple((m.name, m.weights[v], m.optional) for m in METRICS if m.roles.get(v) == WEIGHTED) for v in VERSIONS}
+"""Per version, built once: every score call aggregates (the scorer is the hot path)."""
 
 
 def check_version(version: str) -> None:
@@ -82,41 +86,42 @@ def score_names(version: str) -> tuple[str, ...]:
 
 
 def multipliers(version: str) -> tuple[str, ...]:
-    return tuple(m.name for m in METRICS if m.roles.get(version) == MULTIPLIER)
+    return _MULTIPLIERS[version]
 
 
 def weighted_terms(version: str) -> dict[str, float]:
     """name -> weight of the weighted mean's terms, NAVSIM's weights."""
-    return {m.name: m.weights[version] for m in METRICS if m.roles.get(version) == WEIGHTED}
+    return {name: weight for name, weight, _ in _TERMS[version]}
 
 
 def multiplier_of(values: Mapping, version: str):
     """The product of the version's multiplicative metrics."""
     product = 1.0
-    for name in multipliers(version):
+    for name in _MULTIPLIERS[version]:
         product = product * values[name]
     return product
 
 
-def aggregate(values: Mapping, version: str, weights: Mapping[str, float] | None = None):
+def aggregate(values: Mapping, version: str, weights: Mapping[str, float] | None = None, multiplier=None):
     """PDMS / EPDMS: the product of the multipliers times the weighted mean of the weighted terms.
 
     `values` maps names to arrays (numpy or torch) of one shape; `weights` overrides NAVSIM's (an RL
-    reward with progress weight 10). An optional term absent from `values` is left out; where it is
-    NaN it leaves the mean with its weight."""
+    reward with progress weight 10); `multiplier`: `multiplier_of(values, version)` where the caller
+    has it already. An optional term absent from `values` is left out; where it is NaN it leaves the
+    mean with its weight."""
     check_version(version)
-    terms = {name: (weights or {}).get(name, weight) for name, weight in weighted_terms(version).items()}
     numerator, denominator = 0.0, 0.0
-    for name, weight in terms.items():
-        metric = BY_NAME[name]
-        if metric.optional:
+    for name, weight, optional in _TERMS[version]:
+        if weights is not None:
+            weight = weights.get(name, weight)
+        if optional:
             if name not in values:
                 continue
             value = np.asarray(values[name])
             defined = ~np.isnan(value)
-            numerator = numerator + np.where(defined, weight * np.nan_to_num(value), 0.0)
+            numerator = numerator + weight * np.where(defined, value, 0.0)
             denominator = denominator + np.where(defined, weight, 0.0)
         else:
             numerator = numerator + weight * values[name]
             denominator = denominator + weight
-    return multiplier_of(values, version) * numerator / denominator
+    return (multiplier_of(values, version) if multiplier is None else multiplier) * numerator / denominator

@@ -180,7 +180,7 @@ def _score_states(
 
 def _reference_best(reference: dict, version: str) -> float:
     """The PDM-Closed reference's masked progress: one side of each plan's EP normaliser."""
-    return float(reference["raw_progress"][0] * multiplier_of({k: v[0] for k, v in reference.items()}, version))
+    return float(reference["raw_progress"][0] * multiplier_of(reference, version)[0])
 
 
 def _aggregate_v1(m: dict, ref: dict, states: np.ndarray, k: int) -> Scores:
@@ -188,7 +188,7 @@ def _aggregate_v1(m: dict, ref: dict, states: np.ndarray, k: int) -> Scores:
     ep = ego_progress(
         m["raw_progress"], multiplier, "v1", np.maximum(m["raw_progress"] * multiplier, _reference_best(ref, "v1"))
     )
-    pdms = aggregate({**m, "EP": ep}, "v1")
+    pdms = aggregate({**m, "EP": ep}, "v1", multiplier=multiplier)
     nan = _nan(k)
     return Scores(
         version="v1",
