@@ -135,7 +135,8 @@ def run_gating(
             pca["slow"].transform(data["slow"]["decision"]), pca["fast"].transform(data["fast"]["decision"])
         )
 
-    if len(np.unique(label[decided])) == 2:
+    if np.bincount(label[decided].astype(int), minlength=2).min() >= 2:  # each class twice: the MLP's
+        # early stopping holds out a stratified tenth, which needs two members of a class
         for kind in ("random_forest", "gradient_boosting", "mlp"):
             gate = gates.learned_gate(kind, seed).fit(pair(train)[decided], label[decided])
             rows.append({"method": f"gate_{kind}", "PDMS": pdms(test, gate.predict(pair(test)).astype(bool))})

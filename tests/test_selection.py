@@ -381,10 +381,13 @@ def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_pa
 def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
     import json
 
+    import torch
+
     from experiments.rq3_gating import run_gating
     from navplan.evaluation.sae import SAEConfig
     from navplan.rl.imitation import make_planner
 
+    torch.manual_seed(0)  # the planners' initial weights: the same table every run
     for name in ("fast", "slow"):
         make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
     result = run_gating(
