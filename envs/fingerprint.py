@@ -139,7 +139,7 @@ def object_fingerprint(value: Any, depth: int = 0) -> Any:
         return {"array_sha256": array_digest(value)}
     if callable(getattr(value, "state_dict", None)):  # a torch module (or anything with a state dict)
         return {
-            "class": _name(type(value)),
+            "class": qualified_name(type(value)),
             "config": object_fingerprint(getattr(value, "config", None), depth + 1),
             "weights_sha256": weights_digest(value.state_dict()),
         }
@@ -153,7 +153,7 @@ def object_fingerprint(value: Any, depth: int = 0) -> Any:
         return sorted(json.dumps(canonical(object_fingerprint(v, depth + 1))) for v in value)
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {
-            "class": _name(type(value)),
+            "class": qualified_name(type(value)),
             **{f.name: object_fingerprint(getattr(value, f.name), depth + 1) for f in dataclasses.fields(value)},
         }
     if isinstance(value, functools.partial):
@@ -177,13 +177,17 @@ def object_fingerprint(value: Any, depth: int = 0) -> Any:
             "closure": object_fingerprint(closure, depth + 1),
         }
     if isinstance(value, type):
-        return {"class": _name(value), **({"code_sha256": class_code_digest(value)} if _is_users(value) else {})}
+        return {
+            "class": qualified_name(value),
+            **({"code_sha256": class_code_digest(value)} if _is_users(value) else {}),
+        }
     if depth < 4 and hasattr(value, "__dict__"):
         return {**object_fingerprint(type(value), depth + 1), "state": object_fingerprint(vars(value), depth + 1)}
-    return _name(type(value))
+    return qualified_name(type(value))
 
 
-def _name(kind: type) -> str:
+def qualified_name(kind: type) -> str:
+    """`package.module.Class`: how a fingerprint names a class."""
     return f"{kind.__module__}.{kind.__qualname__}"
 
 

@@ -11,12 +11,12 @@ from pathlib import Path
 
 from navplan.envs.atomic import strict_json
 from navplan.envs.data.sources import source_kind
-from navplan.envs.scoring.metric_table import metric_names
+from navplan.envs.scoring.metric_table import score_names
 from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, evaluate, failures, markdown_summary, summary
 from navplan.evaluation.commands import Command, add_scenes_argument, json_object, positive_int
 from navplan.evaluation.policy_spec import policy_label
 
-V2_ONLY = tuple(name for name in metric_names("v2") + ("EPDMS",) if name not in NAVSIM_V1_TABLE)
+V2_ONLY = tuple(name for name in score_names("v2") if name not in NAVSIM_V1_TABLE)
 
 
 def _arguments(parser) -> None:

@@ -109,10 +109,6 @@ def shared_observation_config(parts: Sequence[Any]) -> ObservationConfig | None:
     return next(iter(named.values()))[1] if named else None
 
 
-def qualified_name(kind: type) -> str:
-    return f"{kind.__module__}.{kind.__qualname__}"
-
-
 def batch_size(obs_batch: ObsBatch) -> int:
     try:
         return int(len(obs_batch["ego_status"]))

@@ -21,11 +21,11 @@ import torch
 from torch import nn
 
 from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.fingerprint import weights_digest
+from navplan.envs.fingerprint import qualified_name, weights_digest
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.scene import Scene
 from navplan.policies.backbones import make_backbone
-from navplan.policies.base import ObsBatch, Policy, batch_size, qualified_name
+from navplan.policies.base import ObsBatch, Policy, batch_size
 from navplan.policies.diffusion import (
     DDIMSchedule,
     correlated,

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, generate_scene, split_size
-from navplan.envs.fingerprint import class_code_digest, digest, file_digest
+from navplan.envs.fingerprint import class_code_digest, digest, file_digest, qualified_name
 from navplan.envs.object_spec import SpecError, UnknownNameError, import_object, is_object_spec
 from navplan.envs.scene import Scene, scene_digest
 
@@ -38,16 +38,23 @@ class SceneSource(Protocol):
     def index_of(self, token: str) -> int: ...
 
 
+def indexed(index: dict[str, int], token: str, name: str) -> int:
+    """`index[token]` of a source's token -> index map, or `UnknownSceneError` naming the source."""
+    try:
+        return index[token]
+    except (KeyError, TypeError):
+        raise UnknownSceneError(f"unknown scene token {token!r} for source {name!r} ({len(index)} scenes)") from None
+
+
 def source_fingerprint(source: SceneSource) -> dict:
     """What a source holds, for the fingerprint of an output made from it: the source's own
     `fingerprint()` if it has one, else its class, name, size and the digest of its tokens."""
     if callable(getattr(source, "fingerprint", None)):
         return source.fingerprint()
-    kind = type(
-        source
-    )  # its code too (an edited reader is another source), not its state: a cache it fills would differ by run
+    # its code too (an edited reader is another source), not its state: a cache it fills differs by run
+    kind = type(source)
     return {
-        "kind": f"{kind.__module__}.{kind.__qualname__}",
+        "kind": qualified_name(kind),
         "code_sha256": class_code_digest(kind),
         "name": getattr(source, "name", None),
         "scenes": len(source),
@@ -131,12 +138,7 @@ class SceneList:
         return self._caches[index]
 
     def index_of(self, token: str) -> int:
-        try:
-            return self._index[token]
-        except (KeyError, TypeError):
-            raise UnknownSceneError(
-                f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)"
-            ) from None
+        return indexed(self._index, token, self.name)
 
 
 SOURCE_KINDS = ("synthetic", "highway", "object", "store", "av2", "navsim", "json")
@@ -204,12 +206,7 @@ class JsonSceneFiles:
         return scene
 
     def index_of(self, token: str) -> int:
-        try:
-            return self._index[token]
-        except (KeyError, TypeError):
-            raise UnknownSceneError(
-                f"unknown scene token {token!r} for source {self.name!r} ({len(self)} scenes)"
-            ) from None
+        return indexed(self._index, token, self.name)
 
     def fingerprint(self) -> dict:
         return {
