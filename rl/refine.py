@@ -171,6 +171,11 @@ class RLConfig:
     """Show a progress bar."""
 
     @property
+    def frames_per_step(self) -> int:
+        """Plans collected and scored per optimiser step: B scenes x G plans."""
+        return self.scenes_per_step * self.group_size
+
+    @property
     def exploration(self) -> Exploration:
         """How the actor samples, the losses take log-probs and BC draws its references: one object for all three."""
         return Exploration(
@@ -260,7 +265,7 @@ def reference_plans(reference: DiffusionPlanner, demos, batch_size: int = 64) ->
 
 def make_collector(config: RLConfig, actor: DiffusionActor, env_kwargs: dict, start: int):
     """(collector, the local env or None)."""
-    frames = config.scenes_per_step * config.group_size
+    frames = config.frames_per_step
     if config.collector == "ray":
         from torchrl.collectors.distributed import RayCollector
 
@@ -304,7 +309,6 @@ def set_advantages(data: TensorDictBase, config: RLConfig) -> None:
 def set_bc_references(
     data: TensorDictBase,
     reference: DiffusionPlanner,
-    keys: list[str],
     config: RLConfig,
     step: int,
     speed_scale: torch.Tensor | None = None,
@@ -317,9 +321,8 @@ def set_bc_references(
     leaders = torch.zeros(len(data), dtype=torch.bool)
     leaders[:: config.group_size] = True
     sampled = config.bc_reference == "sample"
-    cond = reference.encode(
-        {k: data[k][leaders] for k in [*keys, "backbone_tokens"] if k in data.keys()}
-    )  # the frozen backbone's tokens, shared
+    # the leaders' observation and the frozen backbone's tokens, shared with the actor's pass
+    cond = reference.encode({k: v[leaders] for k, v in observation_of(data).items()})
     generator = stream_generator(config.seed, "bc_reference", step)
     ref = reference.sample(cond, generator=generator, **config.exploration.sample_kwargs(explore=sampled))
     chain, plans = ref["chain"], ref["plans"]
@@ -369,10 +372,8 @@ class RLRun:
     val: object
     demos: TensorDictBase | None
     env_kwargs: dict
-
-    @property
-    def frames(self) -> int:
-        return self.config.scenes_per_step * self.config.group_size
+    anchor_factor: torch.Tensor | None = None
+    """The trust region's correlation of the exploration noise along the poses (None: white)."""
 
     def evaluated_speed_scale(self) -> float:
         """The learnt speed scale of the weights that are evaluated (the average where there is one)."""
@@ -421,7 +422,7 @@ def _refine(config: RLConfig, overwrite: bool) -> dict:
             "best_step": state.best.step,
             "steps": config.steps,
             "wall_s": wall,
-            "plans_per_s": (state.step - start) * run.frames / wall if wall > 0 else float("nan"),
+            "plans_per_s": (state.step - start) * config.frames_per_step / wall if wall > 0 else float("nan"),
             "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan"),
         }
     )
@@ -476,7 +477,7 @@ def _build(config: RLConfig, overwrite: bool) -> RLRun | dict:
     if (finished := finished_summary(out, state.step, config.steps)) is not None:
         return finished
     env_kwargs = dict(
-        num_envs=config.scenes_per_step * config.group_size,
+        num_envs=config.frames_per_step,
         group_size=config.group_size,
         config={
             "scenes": config.scenes,
@@ -511,7 +512,7 @@ def _build(config: RLConfig, overwrite: bool) -> RLRun | dict:
         )
     else:
         loss_module = DiffusionAWRLoss(planner, temperature=config.awr_temperature, bc_coeff=config.bc_coeff)
-    buffer = ReplayBuffer(storage=LazyTensorStorage(config.scenes_per_step * config.group_size))
+    buffer = ReplayBuffer(storage=LazyTensorStorage(config.frames_per_step))
     buffer.append_transform(
         MCAdvantage(
             grpo_size=config.group_size,
@@ -541,6 +542,7 @@ def _build(config: RLConfig, overwrite: bool) -> RLRun | dict:
         val,
         demos,
         env_kwargs,
+        smooth_noise_factor(exploration.length) if exploration.length > 0 else None,
     )
 
 
@@ -553,9 +555,7 @@ def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
     data = run.buffer[:]
     run.buffer.empty()
     set_advantages(data, config)
-    set_bc_references(
-        data, run.reference, run.actor.in_keys, config, step, run.speed_scale if config.speed_scale_lr > 0 else None
-    )
+    set_bc_references(data, run.reference, config, step, run.speed_scale if config.speed_scale_lr > 0 else None)
     for group in run.state.optimizer.param_groups:
         group["lr"] = lr_at(step, config) * group.get("lr_factor", 1.0)  # a checkpoint from before the factor: 1
     if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
@@ -572,10 +572,9 @@ def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
         )
         rows = run.demos[chosen]
         x0 = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
-        exploration = config.exploration  # the trust region is measured in the exploration's metric
-        factor = smooth_noise_factor(exploration.length) if exploration.length > 0 else None
-        distance = exploration_log_prob(x0, x0, exploration.std, factor) - exploration_log_prob(
-            rows["reference_x0"], x0, exploration.std, factor
+        std = run.actor.exploration.std  # the trust region is measured in the exploration's metric
+        distance = exploration_log_prob(x0, x0, std, run.anchor_factor) - exploration_log_prob(
+            rows["reference_x0"], x0, std, run.anchor_factor
         )
         losses.set("loss_anchor", config.anchor_coeff * distance.mean())
     total = sum(value for key, value in losses.items() if key.startswith("loss_"))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -101,7 +101,6 @@ class TrainingState:
     average: WeightAverage | None
     best: BestCheckpoint
     step: int = 0
-    extra: dict = field(default_factory=dict)
 
     def resume(self) -> TrainingState:
         state = load_checkpoint(self.path)

@@ -241,9 +241,9 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
         {**{k: obs[k] for k in keys}, "chain": torch.zeros(2, 6, 8, 3), "action": torch.zeros(2, 8, 3)}, batch_size=[2]
     )
     config = RLConfig(init=str(il_planner), group_size=1, bc_reference="deterministic")
-    set_bc_references(data, reference, keys, config, step=0)
+    set_bc_references(data, reference, config, step=0)
     plain = data["ref_action"].clone()
-    set_bc_references(data, reference, keys, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
+    set_bc_references(data, reference, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
     torch.testing.assert_close(
         data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4
     )  # float32 scaling of < 70 m
@@ -251,7 +251,7 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
     with pytest.raises(ValueError, match="speed_scale_std"):
         RLConfig(init=str(il_planner), speed_scale_std=0.1)  # nothing to explore without a learnt scale
     eased = reference.with_speed_scale(decel_limit=1.5)  # BC eases the scale as the head it trains does
-    set_bc_references(data, eased, keys, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
+    set_bc_references(data, eased, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
     speeds = torch.linalg.vector_norm(data["ego_status"][:, 4:6], dim=-1)
     torch.testing.assert_close(data["ref_action"], comfort_scaled_plans(plain, 0.9, speeds, 1.5), rtol=1e-4, atol=1e-3)
 
@@ -884,8 +884,18 @@ def test_a_loss_reads_the_tensordict_keys_it_declares(il_planner):
     assert loss.tensor_keys.advantage == "group_advantage" and loss.tensor_keys.action == "action"
     with pytest.raises(ValueError, match="not an accepted tensordict key"):
         loss.set_keys(reward="r")
-    env_data = TensorDict({"group_advantage": torch.zeros(3)}, batch_size=[3])
-    assert torch.equal(loss.weights(env_data[loss.tensor_keys.advantage]), torch.zeros(3))
+    obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 3), progress=False)
+    advantage = torch.tensor([1.0, -0.5, 0.0])
+    data = TensorDict(
+        {
+            **{k: obs[k] for k in obs.keys() if k != "scene_index"},
+            "action": obs["target"],
+            "group_advantage": advantage,
+        },
+        batch_size=[3],
+    )  # no "advantage" key: the loss must read the one it was told to
+    out = loss(data, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(out["mean_weight"], loss.weights(advantage).mean())
 
 
 def test_the_config_exploration_is_what_the_actor_and_the_bc_references_draw_with():
