@@ -107,7 +107,7 @@ FULL = DemoSize(
 )
 RL_STEPS = RECIPES["evaluated-plan"][
     "steps"
-]  # `make demo ARGS=--rl`: RL at the size `make bench-rl` measures (150 steps, ~12 more minutes)
+]  # `make demo ARGS=--rl`: RL at the size `make bench-rl` measures (the recipe's 150 steps)
 RL_EXPECTED_S = 760
 
 
@@ -458,7 +458,7 @@ def _arguments(parser) -> None:
     parser.add_argument(
         "--rl",
         action="store_true",
-        help="also RL-refine both branches at the size make bench-rl measures (~12 more minutes)",
+        help="also RL-refine both branches at the size make bench-rl measures (150 steps)",
     )
     parser.add_argument(
         "--publish",

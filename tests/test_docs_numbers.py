@@ -80,3 +80,33 @@ def test_the_marker_check_catches_a_wrong_or_unmarked_quote():
     assert round(100 * lookup(quote["file"], quote["key"]), 1) == 81.2
     wrong = quoted_numbers("80.0<!-- docs/demo/summary.json: systems.dualdrive.PDMS * 100 -->")[0]
     assert round(100 * lookup(wrong["file"], wrong["key"]), 1) != float(wrong["num"])
+
+
+def test_the_readme_quotes_navsims_own_scoring_speed_from_the_reference_vectors():
+    """Plans/s of NAVSIM's own scorer: one over each reference scene's median time per candidate."""
+    import numpy as np
+
+    files = sorted((ROOT / "tests" / "data" / "vectors").rglob("*.official.json"))
+    assert len(files) == 40
+    text = " ".join((ROOT / "README.md").read_text().split())
+    rates = {}
+    for version in ("v1", "v2"):
+        seconds = np.array([np.median(json.loads(f.read_text())[version]["timing_s"]["per_candidate"]) for f in files])
+        rates[version] = [round(1 / np.median(seconds)), *(round(1 / s) for s in np.percentile(seconds, [90, 10]))]
+    (v1, v1_low, v1_high), (v2, v2_low, v2_high) = rates["v1"], rates["v2"]
+    quote = (
+        f"a median of {v1} (v1) and {v2} (v2) plans/s over the 40 reference scenes "
+        f"({v1_low}–{v1_high} and {v2_low}–{v2_high}"
+    )
+    assert quote in text, (quote, rates)
+    plans = sum(len(json.loads(f.read_text())["v1"]["candidates"]) for f in files)
+    assert f"20 real Argoverse 2 windows, {plans} plans" in text
+
+
+def test_the_readme_quotes_the_paper_heads_exact_parameter_count():
+    from navplan.policies.dit import PRESETS, DiTHead
+
+    counted = sum(p.numel() for p in DiTHead(PRESETS["paper"], backbone_dim=1536).parameters())
+    assert f"{counted:,} parameters with a 1536-wide VLM projector" in " ".join(
+        (ROOT / "README.md").read_text().split()
+    )

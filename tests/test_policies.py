@@ -245,6 +245,7 @@ def test_paper_preset_parameter_count_matches_the_spec():
     counted = sum(p.numel() for p in head.parameters())
     analytic = analytic_dit_parameters()
     assert abs(counted - analytic) / analytic < 0.01, (counted, analytic)
+    assert counted == analytic  # exactly the count derived from the spec, as the README says
     assert 30e6 < counted < 45e6  # ReCogDrive's small DiT head
 
 
