@@ -138,9 +138,8 @@ class NavsimPlanVectorEnv(VectorEnv):
         score_name = "PDMS" if self.config.version == "v1" else "EPDMS"
         if self._last_drawn is None:  # nothing scored yet: the scenes the envs are on
             return tuple(render_scene(e.cache, score_name=score_name) for e in self._entries)
-        return tuple(
-            render_scene(e.cache, (drawn,), score_name=score_name) for e, drawn in self._last_drawn
-        )  # the scored scenes
+        # the scored scenes
+        return tuple(render_scene(e.cache, (drawn,), score_name=score_name) for e, drawn in self._last_drawn)
 
     # --- internals ----------------------------------------------------------------------------
     def _score_batch(self, entries: list[SceneEntry], plans: np.ndarray):

@@ -104,14 +104,13 @@ def install_job(job: Job) -> None:
     _WORKER["key"] = job.key
 
 
-def run_chunk(indices: list[int], part: str, fingerprint_digest: str, job: Job | None = None) -> int:
+def run_chunk(indices: list[int], part: str, job: Job | None = None) -> int:
     """Score one chunk of scenes into a parquet part (and its latency sidecar), atomically, with
-    the worker's installed job (`job` installs it first where no initializer ran: a Ray task)."""
+    the worker's installed job (`job` installs it first where no initializer ran: a Ray task); the
+    part carries the job's fingerprint digest."""
     if job is not None and _WORKER.get("key") != job.key:
         install_job(job)
-    return write_part(
-        _WORKER["policy"], _WORKER["scenes"], indices, Path(part), fingerprint_digest, _WORKER["batch_size"]
-    )
+    return write_part(_WORKER["policy"], _WORKER["scenes"], indices, Path(part), _WORKER["key"], _WORKER["batch_size"])
 
 
 def write_part(
@@ -179,9 +178,8 @@ def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tu
             failed = [None] * len(batch)
             size = len(batch)
             took = [(time.perf_counter() - began) * 1000 / len(batch)] * len(batch)
-        except (
-            Exception
-        ):  # one bad scene must not sink the batch: plan them one by one (timed alone, not with the failed try)
+        # one bad scene must not sink the batch: plan them one by one (timed alone, not with the failed try)
+        except Exception:
             out, failed, took, size = [], [], [], 1
             for entry in batch:
                 began = time.perf_counter()
@@ -315,9 +313,8 @@ def evaluate(
         )
         if out.exists() and not overwrite:
             check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True, same_code=True)
-            shutil.rmtree(
-                out.with_name(out.name + ".parts"), ignore_errors=True
-            )  # left by a run killed after writing `out`
+            # left by a run killed after writing `out`
+            shutil.rmtree(out.with_name(out.name + ".parts"), ignore_errors=True)
             table = _with_latency(pq.read_table(out), out)
             write_tables(table, out)
             return table
@@ -349,13 +346,11 @@ def evaluate(
                     key,
                 )
                 if ray_address is not None:
-                    for done in _on_ray(ray_address, job, [(chunks[k], str(parts[k]), key) for k in todo]):
+                    for done in _on_ray(ray_address, job, [(chunks[k], str(parts[k])) for k in todo]):
                         bar.update(done)
                 else:
                     with process_pool(min(workers, len(todo)), install_job, (job,)) as pool:
-                        for done in pool.map(
-                            run_chunk, [chunks[k] for k in todo], [str(parts[k]) for k in todo], [key] * len(todo)
-                        ):
+                        for done in pool.map(run_chunk, [chunks[k] for k in todo], [str(parts[k]) for k in todo]):
                             bar.update(done)
         metadata = {FINGERPRINT_KEY: json.dumps(fingerprint).encode()}
         results = (

@@ -139,9 +139,8 @@ def _navsim(root: Path, map_root: str | None) -> tuple[list[dict], dict]:
             frames = read_log(path)
             locations = sorted({str(f.get("map_location", "")) for f in frames})
             starts, history = _window_starts(len(frames), SceneFilter()), SceneFilter().num_history_frames
-            no_route = sum(
-                not frames[start + history - 1].get("roadblock_ids") for start in starts
-            )  # NAVSIM's filter drops them
+            # NAVSIM's filter drops them
+            no_route = sum(not frames[start + history - 1].get("roadblock_ids") for start in starts)
             item.update(frames=len(frames), windows=len(starts), windows_without_route=no_route, maps=locations)
             for location in locations:
                 if map_root is None:

@@ -66,9 +66,8 @@ def run(paths: list[str], version: str, as_json: bool) -> int:
             failed += 1
             print(f"error: {error}", file=sys.stderr)
             continue
-        except (
-            Exception
-        ) as error:  # an unreadable path or geometry the checks let through: this file fails, the rest are scored
+        # an unreadable path or geometry the checks let through: this file fails, the rest are scored
+        except Exception as error:
             failed += 1
             print(f"error: {path}: {type(error).__name__}: {error}", file=sys.stderr)
             continue

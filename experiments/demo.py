@@ -36,6 +36,7 @@ from navplan.envs.data.synthetic import SPLIT_VERSION, split_size
 from navplan.envs.fingerprint import code_identity, start_over_if_foreign
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.metric_table import score_names
 from navplan.evaluation import plots
 from navplan.evaluation.analyze import run_analysis
 from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
@@ -49,7 +50,7 @@ from navplan.rl.imitation import ILConfig, train_il
 from navplan.rl.refine import RECIPES, RLConfig, refine
 
 TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}
-TABLE_COLUMNS = ("NC", "DAC", "DDC", "EP", "TTC", "C", "PDMS", "EPDMS")
+TABLE_COLUMNS = score_names("v1") + ("EPDMS",)
 
 
 @dataclass(frozen=True)
@@ -283,9 +284,8 @@ def run_pipeline(out: str = "results", quick: bool = True, rl: bool = False) -> 
     branches = {}
     for name, (il_summary, rl_summary) in zip(names, trained, strict=False):
         training[name] = {"il_val_pdms": il_summary["best_val_pdms"], "il_wall_s": round(il_summary["wall_s"], 1)}
-        improved = (
-            rl_summary is not None and rl_summary["best_val"] > il_summary["best_val_pdms"]
-        )  # the same val scenes, the IL best as the start
+        # the same val scenes, the IL best as the start
+        improved = rl_summary is not None and rl_summary["best_val"] > il_summary["best_val_pdms"]
         branches[name] = str(work / name / ("rl" if improved else "il") / "best")
         if rl_summary is not None:
             training[name].update(
@@ -329,9 +329,8 @@ def run_pipeline(out: str = "results", quick: bool = True, rl: bool = False) -> 
             size.workers,
         ),
     )
-    write_json(
-        root / "selection.json", aggregate([selection])
-    )  # the RQ3 table in the study's layout (one seed here: spread 0)
+    # the RQ3 table in the study's layout (one seed here: spread 0)
+    write_json(root / "selection.json", aggregate([selection]))
     scorer = str(root / "scorer")
     gamma = next(r["gamma"] for r in selection["rows"] if r["method"] == "dualdrive")
     composed = {

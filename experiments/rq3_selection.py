@@ -383,6 +383,7 @@ def aggregate(results: Sequence[dict]) -> dict:
         "dual_slow_share_at_most_0.3": bool(by["dualdrive"]["slow_share"] <= MAX_SLOW_SHARE),
         "dual_latency_vs_hybrid": hybrid_ms / by["dualdrive"]["mean_ms"],
     }
+    # an AUC needs both classes
     return {
         "rows": rows,
         "seeds": [r["seed"] for r in results],
@@ -393,9 +394,7 @@ def aggregate(results: Sequence[dict]) -> dict:
             for name in results[0]["tail_risk"]
         },
         "scorer_quality": {
-            k: float(
-                np.mean([r["scorer_quality"][k] for r in results if k in r["scorer_quality"]])
-            )  # an AUC needs both classes
+            k: float(np.mean([r["scorer_quality"][k] for r in results if k in r["scorer_quality"]]))
             for k in dict.fromkeys(k for r in results for k in r["scorer_quality"])
         },
         "latency_ms": {k: float(np.mean([r["latency_ms"][k] for r in results])) for k in results[0]["latency_ms"]},

@@ -81,9 +81,8 @@ class CallablePolicy(Policy):
             )
         self.function = function
         self.name = name or getattr(function, "__name__", type(function).__name__)
-        self.observation_config = getattr(
-            function, "observation_config", None
-        )  # a callable object may ask for its observation
+        # a callable object may ask for its observation
+        self.observation_config = getattr(function, "observation_config", None)
 
     def plan(self, obs_batch: ObsBatch, scenes: Sequence[Scene] | None = None) -> np.ndarray:
         return check_plans_shape(self.function(obs_batch), batch_size(obs_batch), self.name)

@@ -61,9 +61,8 @@ def comfort_scaled_plans(
         paced.append(previous)
     distance = torch.cumsum(torch.stack(paced, dim=1) * PLAN_DT, dim=1)  # [N, 8] arc length of each new pose
     along = torch.cumsum(segment, dim=1)  # arc length of each old pose
-    first = torch.searchsorted(
-        along.detach().contiguous(), distance.detach().contiguous()
-    )  # the segment each new pose falls in
+    # the segment each new pose falls in
+    first = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous())
     last = torch.searchsorted(along.detach().contiguous(), distance.detach().contiguous(), right=True)
     # a new pose exactly at several old ones (a standstill: zero-length segments) takes the one of its own
     # index among them

@@ -69,9 +69,8 @@ def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -
     half = dim // 2
     freqs = torch.exp(-math.log(max_period) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
     args = t.float()[:, None] * freqs[None]
-    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1).to(
-        t.dtype
-    )  # computed in float32 whatever the head's dtype
+    # computed in float32 whatever the head's dtype
+    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1).to(t.dtype)
 
 
 class Mlp(nn.Module):

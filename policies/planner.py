@@ -124,9 +124,8 @@ class DiffusionPlanner(nn.Module, Policy):
         cond = self.head.condition(tokens, obs["ego_status"], history)
         cond["backbone_tokens"] = tokens  # a frozen backbone's: reused by whoever conditions on the same scenes again
         cond["backbone_pooled"] = tokens.mean(dim=1)
-        cond["ego_speed"] = torch.linalg.vector_norm(
-            obs["ego_status"][:, 4:6], dim=-1
-        )  # vx, vy: what an eased speed scale starts from
+        # vx, vy: what an eased speed scale starts from
+        cond["ego_speed"] = torch.linalg.vector_norm(obs["ego_status"][:, 4:6], dim=-1)
         return cond
 
     # --- diffusion --------------------------------------------------------------------------------
@@ -181,10 +180,8 @@ class DiffusionPlanner(nn.Module, Policy):
         1 + N(0, explore_speed_std^2) (`speed_scaled_factor`: braking and faster plans);
         `speed_log_noise` [B] offsets each chain's learnt log speed scale (RL exploring the scale)."""
         b = cond["status"].shape[0]
-        device, dtype = (
-            cond["status"].device,
-            cond["status"].dtype,
-        )  # float32 as trained; float64 where a test needs the exact density
+        # float32 as trained; float64 where a test needs the exact density
+        device, dtype = cond["status"].device, cond["status"].dtype
         shape = (b, 8, 3)
         x = (
             torch.zeros(shape, device=device, dtype=dtype)

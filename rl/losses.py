@@ -104,9 +104,8 @@ class DiffGRPOLoss(LossModule):
         keys = self.tensor_keys
         groups = tensordict[keys.groups] if keys.groups in tensordict.keys() else None
         cond = self.planner.encode(observation_of(tensordict), groups)
-        log_prob = self.planner.chain_log_prob(
-            cond, tensordict[keys.chain], **self.exploration.log_prob_kwargs()
-        )  # [N, K]
+        # [N, K]
+        log_prob = self.planner.chain_log_prob(cond, tensordict[keys.chain], **self.exploration.log_prob_kwargs())
         advantage = tensordict[keys.advantage].reshape(-1, 1).to(log_prob)
         weight = self.discount(log_prob.shape[1], log_prob.device)[None]
         out = {}
@@ -195,9 +194,8 @@ class EvaluatedPlanGRPOLoss(LossModule):
             row_factor = speed_scaled_factor(self.factor, mean, self.speed_std / self.std)
             bc_plan = drive_at(out["unscaled"], log_scale.detach().exp(), cond["ego_speed"], limit)
             scale_log_prob = -0.5 * ((drawn - log_scale) / self.speed_scale_std) ** 2  # up to a constant, per row
-            losses["loss_speed_scale"] = (
-                -(scale_log_prob * advantage).mean() / evaluated[0].numel()
-            )  # one element of 8 x 3 + 1
+            # one element of 8 x 3 + 1
+            losses["loss_speed_scale"] = -(scale_log_prob * advantage).mean() / evaluated[0].numel()
         else:
             mean, bc_plan = evaluated.repeat_interleave(self.group_size, dim=0), evaluated
             row_factor = (

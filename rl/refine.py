@@ -326,9 +326,8 @@ def set_bc_references(
     generator = stream_generator(config.seed, "bc_reference", step)
     ref = reference.sample(cond, generator=generator, **config.exploration.sample_kwargs(explore=sampled))
     chain, plans = ref["chain"], ref["plans"]
-    if (
-        speed_scale is not None
-    ):  # relative to the scale the frozen IL policy drives at (none: 1), eased as the head eases
+    # relative to the scale the frozen IL policy drives at (none: 1), eased as the head eases
+    if speed_scale is not None:
         own = reference.head.speed_log_scale
         chain[:, -1] = drive_at(
             chain[:, -1],

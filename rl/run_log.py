@@ -17,9 +17,8 @@ from navplan.envs.fingerprint import check_fingerprint, make_fingerprint, read_f
 RUN_FILES = ("checkpoint.pt", "summary.json", "log.csv", "config.json", "fingerprint.json")
 RUN_FOLDERS = ("best", "tensorboard")
 UNFINGERPRINTED = ("out", "progress")  # where a run writes and whether it shows a bar do not change what it computes
-EXECUTION = (
-    "threads",
-)  # changes the floats' last bits, not what is computed: a finished run is reused at another count
+# changes the floats' last bits, not what is computed: a finished run is reused at another count
+EXECUTION = ("threads",)
 
 
 def run_fingerprint(config, **sources) -> dict:

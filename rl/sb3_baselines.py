@@ -53,9 +53,8 @@ def train_ppo(config: SB3Config) -> dict:
         device="cpu",
         verbose=0,
     )
-    model.set_logger(
-        configure(str(out), ["csv"])
-    )  # progress.csv in the run's folder (SB3's default is a new folder under /tmp)
+    # progress.csv in the run's folder (SB3's default is a new folder under /tmp)
+    model.set_logger(configure(str(out), ["csv"]))
     model.learn(total_timesteps=config.total_timesteps)
     rewards = []
     obs, _ = env.reset(seed=config.seed + 10_000)

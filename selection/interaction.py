@@ -58,9 +58,8 @@ def _agent_clearance(obs: dict[str, torch.Tensor], plans: torch.Tensor) -> dict[
         gap = torch.maximum((dx - shift).abs() - (EGO_HALF_LENGTH + ext_x), gap_y)
         return torch.where(valid & where, gap, far).amin(-1)
 
-    step = torch.diff(plans[..., :2], dim=2, prepend=torch.zeros_like(plans[..., :1, :2])).norm(
-        dim=-1, keepdim=True
-    )  # [B, C, T, 1]
+    # [B, C, T, 1]
+    step = torch.diff(plans[..., :2], dim=2, prepend=torch.zeros_like(plans[..., :1, :2])).norm(dim=-1, keepdim=True)
     speed = step / PLAN_INTERVAL_S
     ahead, behind = dx > 0, dx <= 0
     overlap = torch.maximum(dx.abs() - (EGO_HALF_LENGTH + ext_x), gap_y) < 0

@@ -187,9 +187,8 @@ def test_behavior_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
     for wins in result["decisive_wins"].values():
         assert wins["simple"]["slow"] + wins["complex"]["slow"] == wins["slow"]
         assert wins["slow"] + wins["fast"] <= 12
-    assert (
-        result["decisive_wins"]["0.2"]["slow"] >= result["decisive_wins"]["0.9"]["slow"]
-    )  # a larger margin never counts more
+    # a larger margin never counts more
+    assert result["decisive_wins"]["0.2"]["slow"] >= result["decisive_wins"]["0.9"]["slow"]
     stats = result["behavior"]["fast"]["all"]
     assert stats["path_length"] >= 0 and stats["hard_brake_segments"] >= 0 and "min_obstacle_distance" in stats
 

@@ -68,9 +68,8 @@ def test_converted_window_scores_as_nasvims_official_code(path, logs):
     for i, candidate in enumerate(official["v1"]["candidates"]):
         for name in ("NC", "DAC", "DDC", "TTC", "C"):
             assert getattr(mine, name)[i] == candidate[name], (candidate["name"], name)
-        assert mine.PDMS[i] == pytest.approx(
-            candidate["PDMS"], abs=5e-3
-        )  # EP differs by the real vs rounded timestamps (README)
+        # EP differs by the real vs rounded timestamps (README)
+        assert mine.PDMS[i] == pytest.approx(candidate["PDMS"], abs=5e-3)
 
 
 def test_every_window_of_the_shared_logs_converts_and_the_human_drives_well():

@@ -323,9 +323,8 @@ def test_a_bad_evaluate_call_is_refused_naming_the_argument(case, tmp_path, monk
         "progress": False,
         **overrides,
     }
-    with pytest.raises(
-        ValueError
-    ) as raised:  # a missing path too (SceneSourceNotFound is a ValueError and a FileNotFoundError)
+    # a missing path too (SceneSourceNotFound is a ValueError and a FileNotFoundError)
+    with pytest.raises(ValueError) as raised:
         evaluate(**arguments)
     assert message in str(raised.value) and not (tmp_path / "x.parquet").exists()
 

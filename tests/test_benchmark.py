@@ -83,9 +83,8 @@ def test_a_benchmark_killed_with_sigkill_resumes_to_an_identical_parquet(tmp_pat
     process.wait()
     assert not killed.exists() and 1 <= len(list(parts.glob("part-*[0-9].parquet"))) < 4
     subprocess.run(args + ["--out", str(killed)], cwd=REPO, env=env, check=True, capture_output=True)
-    assert (
-        killed.read_bytes() == (tmp_path / "straight.parquet").read_bytes()
-    )  # byte for byte (NaN != NaN in Table.equals)
+    # byte for byte (NaN != NaN in Table.equals)
+    assert killed.read_bytes() == (tmp_path / "straight.parquet").read_bytes()
 
 
 def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tmp_path, monkeypatch):

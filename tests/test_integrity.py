@@ -166,9 +166,8 @@ def test_an_edited_store_manifest_is_refused_not_loaded_with_a_stale_pdm_closed(
     with zipfile.ZipFile(out) as archive:
         members = {name: archive.read(name) for name in archive.namelist()}
     manifest = members["manifest.npy"]
-    edited = manifest.replace(
-        b'"speed_limit_mps": 1', b'"speed_limit_mps": 2', 1
-    )  # a speed limit edited in place, same length
+    # a speed limit edited in place, same length
+    edited = manifest.replace(b'"speed_limit_mps": 1', b'"speed_limit_mps": 2', 1)
     assert edited != manifest
     with zipfile.ZipFile(tmp_path / "edited.npz", "w") as archive:
         for name, data in members.items():
@@ -298,9 +297,8 @@ def test_a_functions_fingerprint_is_the_same_in_every_process_and_follows_its_co
     edited = subprocess.run(
         [sys.executable, "-c", show, str(tmp_path)], capture_output=True, text=True, check=True
     ).stdout.split()
-    assert (
-        edited[0] != first[0] and edited[2] == first[2]
-    )  # an edited function is another planner; the rest is unchanged
+    # an edited function is another planner; the rest is unchanged
+    assert edited[0] != first[0] and edited[2] == first[2]
 
 
 def test_a_policys_fingerprint_follows_its_class_attributes_kwargs_and_own_fingerprint(tmp_path, monkeypatch):

@@ -179,9 +179,8 @@ def test_observation_is_in_the_ego_frame_and_hides_occluded_agents():
     for seed in range(40):
         obs, _ = env.reset(seed=seed)
         scene = env.scene
-        assert np.allclose(
-            obs["ego_history"][-1, :3], 0.0, atol=1e-5
-        )  # the ego in its own frame: zero to float32 rounding of the transform
+        # the ego in its own frame: zero to float32 rounding of the transform
+        assert np.allclose(obs["ego_history"][-1, :3], 0.0, atol=1e-5)
         assert abs(obs["route"][0, 1]) < 4.0  # the route starts at the ego's lane
         visible = scene.agent_valid[:, 0] & ~(scene.agent_occluded if scene.agent_occluded is not None else False)
         assert obs["agents_mask"].sum() <= visible.sum()
@@ -234,9 +233,8 @@ def test_a_render_shows_a_legend_each_plans_score_and_a_collision_mark():
     from navplan.envs.scoring.scorer import score
     from tests.scenes import straight_plan, straight_road
 
-    cache = ScoringCache(
-        straight_road(agents=[("vehicle", 25.0, 0.0, 0.0, 0.0, 0.0)])
-    )  # a stopped car ahead in the ego lane
+    # a stopped car ahead in the ego lane
+    cache = ScoringCache(straight_road(agents=[("vehicle", 25.0, 0.0, 0.0, 0.0, 0.0)]))
     crash, stop = straight_plan(10.0), straight_plan(0.5)
     scores = score(cache, np.stack([crash, stop]), "v1")
     assert scores.NC[0] == 0 and scores.NC[1] == 1 and np.isfinite(scores.collision_step[0])
@@ -247,6 +245,5 @@ def test_a_render_shows_a_legend_each_plans_score_and_a_collision_mark():
     mark = np.all(marked == (255, 40, 40), axis=-1)
     assert mark.sum() > 20 and not np.all(unmarked == (255, 40, 40), axis=-1).any()
     plain = render_scene(cache, drawn, legend=False)
-    assert (marked[4:40, 4:120] == 0).all(axis=-1).mean() > 0.3 and not (plain[4:40, 4:120] == 0).all(
-        axis=-1
-    ).any()  # the legend's black box
+    # the legend's black box
+    assert (marked[4:40, 4:120] == 0).all(axis=-1).mean() > 0.3 and not (plain[4:40, 4:120] == 0).all(axis=-1).any()

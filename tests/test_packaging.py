@@ -69,9 +69,8 @@ def test_the_wheel_holds_only_navplan_and_runs_from_another_folder(tmp_path):
             text=True,
         ).stdout.strip()
     )
-    (site / "dependencies.pth").write_text(
-        sysconfig.get_paths()["purelib"] + "\n"
-    )  # a path only: the editable finder there is not run
+    # a path only: the editable finder there is not run
+    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     subprocess.run(
         [
             sys.executable,

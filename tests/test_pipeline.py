@@ -33,7 +33,6 @@ def test_quick_demo_writes_the_summary_report_and_plots(tmp_path, capsys):
     report = (tmp_path / "report.md").read_text()
     shown = capsys.readouterr()
     assert "| hybriddrive |" in report and "| hybriddrive |" in shown.out
-    assert re.search(
-        r"\[demo quick \d+:\d\d\] stage 2/5 train: .*ETA \d+:\d\d", shown.err
-    )  # the progress line: stage, time, ETA
+    # the progress line: stage, time, ETA
+    assert re.search(r"\[demo quick \d+:\d\d\] stage 2/5 train: .*ETA \d+:\d\d", shown.err)
     assert "stage plots done in" in shown.err and summary["split_version"] >= 1 and summary["code"] == code_identity()

@@ -114,9 +114,8 @@ def test_a_learnt_speed_scale_starts_as_the_plan_and_scales_only_how_far_it_goes
     before, after = planner.plan(batch), scaled.plan(batch)
     # shrunk toward the ego, inside the clamp; float32 normalise-scale-denormalise of up to ~66 m: a few ulp (< 3e-5 m)
     np.testing.assert_allclose(after[..., :2], 0.8 * before[..., :2], rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(
-        after[..., 2], before[..., 2], atol=1e-5
-    )  # headings kept (float32 round trip of < 3.5 rad)
+    # headings kept (float32 round trip of < 3.5 rad)
+    np.testing.assert_allclose(after[..., 2], before[..., 2], atol=1e-5)
     scaled.save(tmp_path / "scaled")
     assert np.array_equal(DiffusionPlanner.load(tmp_path / "scaled").plan(batch), after)
 
@@ -145,9 +144,8 @@ def test_an_eased_speed_scale_keeps_the_path_and_changes_pace_within_its_limit()
     braking_pace, own = _arc_speeds(slow[1:2])[0], _arc_speeds(plans[1:2])[0]
     assert torch.all(braking_pace >= 0.8 * own - 1e-9) and braking_pace[0] == pytest.approx(own[0].item())
     path = shapely.LineString(np.vstack([[0.0, 0.0], curve[:, :2].numpy()]))
-    assert (
-        max(path.distance(shapely.Point(p)) for p in slow[2, :, :2].numpy()) < 1e-9
-    )  # the same path, less far along it
+    # the same path, less far along it
+    assert max(path.distance(shapely.Point(p)) for p in slow[2, :, :2].numpy()) < 1e-9
     assert torch.all(slow[2, :, 0] < curve[:, 0])
     fast = _arc_speeds(comfort_scaled_plans(plans[:1], 1.2, ego_speed[:1], 1.5))[0]
     assert fast[0] == pytest.approx(10.0 + 1.5 * 0.25) and fast[-1] == pytest.approx(12.0)  # speeding up is eased too
@@ -181,9 +179,8 @@ def test_an_eased_learnt_speed_scale_drives_the_plans_at_their_ego_speed(batch, 
         eased.head.speed_log_scale.fill_(np.log(0.8))
     speeds = torch.as_tensor(np.hypot(batch["ego_status"][:, 4], batch["ego_status"][:, 5]), dtype=torch.float64)
     expected = comfort_scaled_plans(torch.as_tensor(planner.plan(batch)), 0.8, speeds, 1.5).numpy()
-    np.testing.assert_allclose(
-        eased.plan(batch), expected, atol=1e-3
-    )  # float32 in the head against float64 here: ~1e-5 m
+    # float32 in the head against float64 here: ~1e-5 m
+    np.testing.assert_allclose(eased.plan(batch), expected, atol=1e-3)
     eased.save(tmp_path / "eased")
     assert np.array_equal(DiffusionPlanner.load(tmp_path / "eased").plan(batch), eased.plan(batch))
 
@@ -199,9 +196,8 @@ def test_constant_velocity_equals_navsims_agent_on_the_reference_vectors():
         obs = build_observation(ScoringCache(item.scene), ObservationConfig())
         plan = policy.plan(stack_observations([obs]))[0]
         np.testing.assert_allclose(plan, reference[0].poses, atol=1e-4)  # the files round to 1e-4 m
-        np.testing.assert_allclose(
-            constant_velocity_plan(item.scene), plan, atol=1e-5
-        )  # float32 speed (6e-8 relative) x 4 s: < 5e-6 m
+        # float32 speed (6e-8 relative) x 4 s: < 5e-6 m
+        np.testing.assert_allclose(constant_velocity_plan(item.scene), plan, atol=1e-5)
         checked += 1
     assert checked >= 20
 
@@ -232,9 +228,8 @@ def analytic_dit_parameters(w=384, depth=16, head_dim=48, mlp=1024, decision=512
     encoders += linear(3, w) + linear(2 * w, w) + linear(w, w)  # ActionEncoder
     encoders += 8 * w + linear(3 * w, w)  # positional embedding, fusion
     encoders += linear(timestep, w) + linear(w, w)  # TimestepEmbedding
-    block = (
-        2 * w + 4 * linear(w, w) + 2 * head_dim + 3 * linear(w, w) + linear(w, 6 * w)
-    )  # norms, attention, qk-norm, SwiGLU, AdaLN
+    # norms, attention, qk-norm, SwiGLU, AdaLN
+    block = 2 * w + 4 * linear(w, w) + 2 * head_dim + 3 * linear(w, w) + linear(w, 6 * w)
     final = w + linear(w, 2 * w) + linear(w, decision)
     head = linear(decision, mlp) + 2 * mlp + linear(mlp, 3)
     return encoders + depth * block + final + head

@@ -187,9 +187,8 @@ def test_an_rl_step_around_the_evaluated_plan_changes_the_head(il_planner, tmp_p
     after = state["model"]
     assert all(torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("backbone."))
     assert any(not torch.equal(v, after[k]) for k, v in before.state_dict().items() if k.startswith("head."))
-    saved = DiffusionPlanner.load(
-        tmp_path / "rl" / "best"
-    ).state_dict()  # the average 0.9 x IL + 0.1 x the stepped head
+    # the average 0.9 x IL + 0.1 x the stepped head
+    saved = DiffusionPlanner.load(tmp_path / "rl" / "best").state_dict()
     key = next(k for k, v in before.state_dict().items() if k.startswith("head.") and not torch.equal(v, after[k]))
     torch.testing.assert_close(saved[key], 0.9 * before.state_dict()[key] + 0.1 * after[key])
     torch.testing.assert_close(state["ema"][key], saved[key])
@@ -244,9 +243,8 @@ def test_an_rl_step_learns_the_speed_scale_and_bc_drives_the_il_plan_at_it(il_pl
     set_bc_references(data, reference, config, step=0)
     plain = data["ref_action"].clone()
     set_bc_references(data, reference, config, step=0, speed_scale=torch.tensor(math.log(0.9)))
-    torch.testing.assert_close(
-        data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4
-    )  # float32 scaling of < 70 m
+    # float32 scaling of < 70 m
+    torch.testing.assert_close(data["ref_action"][..., :2], 0.9 * plain[..., :2], rtol=1e-5, atol=1e-4)
     torch.testing.assert_close(data["ref_action"][..., 2], plain[..., 2])
     with pytest.raises(ValueError, match="speed_scale_std"):
         RLConfig(init=str(il_planner), speed_scale_std=0.1)  # nothing to explore without a learnt scale
@@ -355,16 +353,13 @@ def test_the_learnt_speed_scale_moves_toward_the_scale_of_the_draw_that_scored_b
         data
     )
     scale = planner.head.speed_log_scale
-    assert (
-        torch.autograd.grad(losses["loss_policy"], scale, retain_graph=True, allow_unused=True)[0] is None
-    )  # each row's mean at its drawn scale
-    assert (
-        torch.autograd.grad(losses["loss_bc"], scale, retain_graph=True, allow_unused=True)[0] is None
-    )  # BC pulls the plans, not s
+    # each row's mean at its drawn scale
+    assert torch.autograd.grad(losses["loss_policy"], scale, retain_graph=True, allow_unused=True)[0] is None
+    # BC pulls the plans, not s
+    assert torch.autograd.grad(losses["loss_bc"], scale, retain_graph=True, allow_unused=True)[0] is None
     (gradient,) = torch.autograd.grad(losses["loss_speed_scale"], scale)
-    assert (gradient < 0) == (
-        noise[winner] > 0
-    )  # descent raises s when the faster draw won, lowers it when the slower one did
+    # descent raises s when the faster draw won, lowers it when the slower one did
+    assert (gradient < 0) == (noise[winner] > 0)
 
 
 def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner, tmp_path):
@@ -409,14 +404,12 @@ def test_train_rl_recipe_sets_defaults_that_explicit_options_override(il_planner
     config = json.loads((out / "config.json").read_text())
     assert config["objective"] == "plan" and config["baseline"] == "deterministic" and config["explore_steps"] == 1
     assert config["steps"] == 1 and config["group_size"] == 4  # given on the command line: over the recipe's 150 and 16
-    assert (
-        config["sample_speed_std"] == 0.1
-    )  # over the recipe's 0.15; valid only with its eta 0: validated once, on the merged settings
+    # over the recipe's 0.15; valid only with its eta 0: validated once, on the merged settings
+    assert config["sample_speed_std"] == 0.1
     assert config["scenes"] == "synthetic-rl" and config["normalize_advantage"] is False  # the recipe's, not given
     assert config["speed_scale_lr"] == 0.02 and config["speed_decel_limit"] == 2.0 and config["speed_scale_std"] == 0.1
-    assert (
-        DiffusionPlanner.load(out / "best").head.speed_log_scale is not None
-    )  # the head RL trained: with its eased scale
+    # the head RL trained: with its eased scale
+    assert DiffusionPlanner.load(out / "best").head.speed_log_scale is not None
     assert (out / "best" / "model.safetensors").exists()
 
 
@@ -671,9 +664,8 @@ def test_sb3_ppo_baselines_train_in_flat_mode(env_name, scenes, tmp_path):
         )
     )
     assert 0.0 <= summary["eval_mean_reward"] <= 1.0 and (tmp_path / "ppo" / "ppo.zip").exists()
-    assert (
-        "time/total_timesteps" in (tmp_path / "ppo" / "progress.csv").read_text().splitlines()[0]
-    )  # the training log, in the run
+    # the training log, in the run
+    assert "time/total_timesteps" in (tmp_path / "ppo" / "progress.csv").read_text().splitlines()[0]
 
 
 def test_the_planning_env_passes_torchrls_spec_check_and_rewards_pdms():
@@ -749,9 +741,8 @@ def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
         {**row(1, 80.0, 81.4), "ec_il": 20.0, "ec_rl": 20.0},
         {**row(2, 82.0, 83.6), "ec_il": 20.0, "ec_rl": 18.5},
     ]
-    assert (
-        abs(summarise("fast", with_ec)["ec_drop"] - 3.5 / 3) < 1e-9 and not summarise("fast", with_ec)["holds"]
-    )  # EC fell 1.17 points
+    # EC fell 1.17 points
+    assert abs(summarise("fast", with_ec)["ec_drop"] - 3.5 / 3) < 1e-9 and not summarise("fast", with_ec)["holds"]
     with_ec[0]["ec_rl"] = 19.5
     assert summarise("fast", with_ec)["holds"]
 
@@ -783,10 +774,11 @@ def test_rl_config_rejects_a_misspelt_choice_at_start():
 def test_bench_rl_plots_val_curves_of_both_baselines(tmp_path):
     from experiments.bench_rl import WINDOW, plot_val_curves
 
+    # the deterministic baseline logs the plan's reward
     for branch, extra in (
         ("fast", "reward_deterministic"),
         ("slow", "reward"),
-    ):  # the deterministic baseline logs the plan's reward
+    ):
         log = tmp_path / branch / "seed0" / "rl"
         log.mkdir(parents=True)
         lines = [f"step,val_PDMS,{extra}"] + [
@@ -886,6 +878,7 @@ def test_a_loss_reads_the_tensordict_keys_it_declares(il_planner):
         loss.set_keys(reward="r")
     obs = demonstrations(scene_cache("synthetic-mini", OBSERVATION, 3), progress=False)
     advantage = torch.tensor([1.0, -0.5, 0.0])
+    # no "advantage" key: the loss must read the one it was told to
     data = TensorDict(
         {
             **{k: obs[k] for k in obs.keys() if k != "scene_index"},
@@ -893,7 +886,7 @@ def test_a_loss_reads_the_tensordict_keys_it_declares(il_planner):
             "group_advantage": advantage,
         },
         batch_size=[3],
-    )  # no "advantage" key: the loss must read the one it was told to
+    )
     out = loss(data, torch.Generator().manual_seed(0))
     torch.testing.assert_close(out["mean_weight"], loss.weights(advantage).mean())
 

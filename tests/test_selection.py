@@ -90,9 +90,10 @@ def test_scorer_predicts_every_subscore_and_a_pdms_shaped_meta_score(setting):
         setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12])
     assert set(out) == {"NC", "DAC", "DDC", "TTC", "C", "EP", "meta"}
     assert all(v.shape == (12, setting["data"]["plans"].shape[1]) and np.all((v >= 0) & (v <= 1)) for v in out.values())
+    # float32: 6 roundings
     np.testing.assert_allclose(
         out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5
-    )  # float32: 6 roundings
+    )
     quality = scorer_quality(setting["scorer"], setting["data"])
     assert "EP_mae" in quality and -1 <= quality["meta_spearman"] <= 1
 
@@ -137,9 +138,8 @@ def test_forecast_features_judge_plans_against_the_observed_agents_only(setting)
     features = forecast_features(obs, scenes, plans)
     assert features.shape == (*plans.shape[:2], len(FORECAST_FEATURES))
     truth = score_many(list(zip(scenes, plans, strict=False)))
-    np.testing.assert_array_equal(
-        features[..., 1], np.stack([r.DAC for r in truth])
-    )  # the map part is the scorer's own
+    # the map part is the scorer's own
+    np.testing.assert_array_equal(features[..., 1], np.stack([r.DAC for r in truth]))
     # an observed agent parked on the first pose of the plan is a collision in the forecast ...
     i = int(np.flatnonzero(obs["agents_mask"].sum(1) < obs["agents_mask"].shape[1])[0])
     one = {k: v[i : i + 1].copy() for k, v in obs.items()}
@@ -253,20 +253,20 @@ def test_selection_experiment_writes_the_table(tmp_path):
         "hybriddrive",
         "dualdrive",
     )
-    assert (
-        rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12
-    )  # the oracle bounds every selector
+    # the oracle bounds every selector
+    assert rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12
     for branch in ("fast", "slow"):
         assert (
             rows[branch]["PDMS"]
             <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12
             <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
         )
+    # gamma is fitted on val
     assert (
         rows["dualdrive"]["val_slow_share"] <= 0.3
         and 0 <= rows["dualdrive"]["slow_share"] <= 1
         and result["scenes"] == 16
-    )  # gamma is fitted on val
+    )
     assert result["split_sizes"] == {"train": 16, "val": 16, "test": 16}
     assert (
         set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"}

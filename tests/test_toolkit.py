@@ -131,9 +131,8 @@ def test_every_form_of_policy_gives_the_same_rows(tmp_path, user_module):
         policy_kwargs={"fraction": 1.0},
     )
     constant = evaluate("constant_velocity", "synthetic-mini", tmp_path / "cv.parquet", limit=6, progress=False)
-    np.testing.assert_allclose(
-        _scores(faster), _scores(constant), atol=1e-6
-    )  # kwargs reach the class: fraction 1 is constant velocity
+    # kwargs reach the class: fraction 1 is constant velocity
+    np.testing.assert_allclose(_scores(faster), _scores(constant), atol=1e-6)
 
 
 def test_a_spec_is_rebuilt_in_each_worker_and_batches_do_not_change_rows(tmp_path, user_module):

@@ -168,9 +168,8 @@ class ScoringCache:
         if version in self._stored_pdm_closed:
             return np.asarray(self._stored_pdm_closed[version], dtype=np.float64)
         observation, unroller, states = self._pdm_proposals
-        if (
-            "_pdm_v2" if version == "v1" else "_pdm_v1"
-        ) in self.__dict__:  # the other version is planned: nothing else needs them
+        # the other version is planned: nothing else needs them
+        if ("_pdm_v2" if version == "v1" else "_pdm_v1") in self.__dict__:
             del self.__dict__["_pdm_proposals"]
         ctx = self.forecast_context(observation, version)
         metrics = plan_metrics(states, ctx, version)

@@ -62,9 +62,8 @@ class Scores:
     EPDMS: np.ndarray
     raw_progress: np.ndarray = field(repr=False)
     states: np.ndarray = field(repr=False)  # [K, 41, 11] simulated rollouts
-    collision_step: np.ndarray | None = field(
-        default=None, repr=False
-    )  # [K] first at-fault collision (10 Hz step), inf if none
+    # [K] first at-fault collision (10 Hz step), inf if none
+    collision_step: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def reward(self) -> np.ndarray:
