@@ -103,7 +103,7 @@ def test_the_readme_quotes_navsims_own_scoring_speed_from_the_reference_vectors(
     assert f"20 real Argoverse 2 windows, {plans} plans" in text
 
 
-def test_the_readme_quotes_the_paper_heads_exact_parameter_count():
+def test_the_readme_quotes_the_heads_parameter_counts():
     from navplan.policies.dit import PRESETS, DiTHead
 
     counted = sum(p.numel() for p in DiTHead(PRESETS["paper"], backbone_dim=1536).parameters())
