@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from navplan.envs.constants import EGO_HALF_LENGTH, EGO_HALF_WIDTH, REAR_AXLE_TO_CENTER
@@ -66,3 +67,37 @@ def box_corners(cx, cy, c, s, half_length, half_width, cl=None, sl=None) -> np.n
     out[..., 3, 0], out[..., 3, 1] = cx + (-lat_x + lon_x), cy + (-lat_y + lon_y)
     out[..., 4, 0], out[..., 4, 1] = cx, cy
     return out
+
+
+@numba.njit(cache=True)
+def _ego_boxes(x, y, heading, rear_to_center, half_length, half_width):
+    n = x.shape[0]
+    out = np.empty((n, 5, 2))
+    for i in range(n):
+        c, s = np.cos(heading[i]), np.sin(heading[i])
+        cl, sl = np.cos(heading[i] + np.pi / 2), np.sin(heading[i] + np.pi / 2)
+        cx = x[i] + (0.0 * cl + rear_to_center * c)
+        cy = y[i] + (0.0 * sl + rear_to_center * s)
+        lon_x, lon_y = half_length * c, half_length * s
+        lat_x, lat_y = half_width * cl, half_width * sl
+        out[i, 0, 0], out[i, 0, 1] = cx + (lat_x + lon_x), cy + (lat_y + lon_y)
+        out[i, 1, 0], out[i, 1, 1] = cx + (lat_x - lon_x), cy + (lat_y - lon_y)
+        out[i, 2, 0], out[i, 2, 1] = cx + (-lat_x - lon_x), cy + (-lat_y - lon_y)
+        out[i, 3, 0], out[i, 3, 1] = cx + (-lat_x + lon_x), cy + (-lat_y + lon_y)
+        out[i, 4, 0], out[i, 4, 1] = cx, cy
+    return out
+
+
+def ego_boxes(states: np.ndarray) -> np.ndarray:
+    """`ego_corners` of simulated states [..., 11] (x, y, heading first): [..., 5, 2], compiled,
+    the same operations in the same order."""
+    flat = states.reshape(-1, states.shape[-1])
+    out = _ego_boxes(
+        np.ascontiguousarray(flat[:, 0]),
+        np.ascontiguousarray(flat[:, 1]),
+        np.ascontiguousarray(flat[:, 2]),
+        REAR_AXLE_TO_CENTER,
+        EGO_HALF_LENGTH,
+        EGO_HALF_WIDTH,
+    )
+    return out.reshape(states.shape[:-1] + (5, 2))

@@ -67,3 +67,37 @@ def box_circles(corners):
             r = max(r, (flat[i, c, 0] - cx) ** 2 + (flat[i, c, 1] - cy) ** 2)
         out[i, 0], out[i, 1], out[i, 2] = cx, cy, np.sqrt(r) + 1e-9
     return out.reshape(corners.shape[:-2] + (3,))
+
+
+CULL_CHUNK = 8  # steps per culling window: agents whose boxes stay away from the ego's over a window are skipped
+CULL_SLACK = 1e-6  # m added to every culling box, far above rounding, so culling never hides a contact
+
+
+@numba.njit(cache=True)
+def window_boxes(corners, valid, chunk, reach):
+    """[A, C, 4] (xmin, ymin, xmax, ymax) of each agent's valid boxes over the steps
+    [c * chunk, c * chunk + chunk + reach) of window c; an empty window has xmin > xmax."""
+    n_agents, steps = corners.shape[0], corners.shape[1]
+    n_chunks = (steps + chunk - 1) // chunk
+    out = np.empty((n_agents, n_chunks, 4))
+    for a in range(n_agents):
+        for c in range(n_chunks):
+            xmin = ymin = np.inf
+            xmax = ymax = -np.inf
+            for k in range(c * chunk, min(c * chunk + chunk + reach, steps)):
+                if not valid[a, k]:
+                    continue
+                for i in range(4):
+                    xmin = min(xmin, corners[a, k, i, 0])
+                    xmax = max(xmax, corners[a, k, i, 0])
+                    ymin = min(ymin, corners[a, k, i, 1])
+                    ymax = max(ymax, corners[a, k, i, 1])
+            out[a, c, 0], out[a, c, 1] = xmin - CULL_SLACK, ymin - CULL_SLACK
+            out[a, c, 2], out[a, c, 3] = xmax + CULL_SLACK, ymax + CULL_SLACK
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def boxes_overlap(a, xmin, ymin, xmax, ymax) -> bool:
+    """Whether box a (xmin, ymin, xmax, ymax) meets the closed box given, edges included."""
+    return a[0] <= xmax and xmin <= a[2] and a[1] <= ymax and ymin <= a[3]

@@ -11,25 +11,32 @@ import numba
 import numpy as np
 
 from navplan.envs.constants import AGENT_BEHIND_DEG, COLLISION_STOPPED_SPEED
-from navplan.envs.scoring.box_intersection import box_circles, convex_intersects, relative_angle
+from navplan.envs.scoring.box_intersection import (
+    CULL_CHUNK,
+    CULL_SLACK,
+    box_circles,
+    boxes_overlap,
+    convex_intersects,
+    relative_angle,
+    window_boxes,
+)
 
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 
 
-def no_at_fault_collisions(
-    ego_corners, ego_states, lateral_at_fault, agent_corners, agent_centers, agent_valid, is_agent, is_stopped
-):
+def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, observation):
+    """(NC [K], first at-fault step [K]) of ego boxes [K, S, 4, 2] against the observation's agents."""
     return _nc(
         ego_corners,
         box_circles(ego_corners),
         ego_states,
         lateral_at_fault,
-        agent_corners,
-        box_circles(np.ascontiguousarray(agent_corners)),
-        agent_centers,
-        agent_valid,
-        is_agent,
-        is_stopped,
+        observation.corners,
+        observation.circles,
+        observation.centers,
+        observation.valid,
+        observation.is_agent,
+        observation.is_stopped,
     )
 
 
@@ -47,17 +54,43 @@ def _nc(
     is_stopped,
 ):
     """ego_corners [K, S, 4, 2]; ego_states [K, S, 11]; lateral_at_fault [K, S] (multiple lanes or
-    off-road); agents [A, >=S, ...]. Returns (score [K], first at-fault step [K], inf if none)."""
+    off-road); agents [A, >=S, ...]. Returns (score [K], first at-fault step [K], inf if none).
+
+    Agents whose boxes stay clear of the ego's over a window of CULL_CHUNK steps are skipped there
+    (they cannot touch it), as in the TTC test."""
     k_plans, steps = ego_corners.shape[0], ego_corners.shape[1]
     n_agents = agent_corners.shape[0]
     scores = np.ones(k_plans)
     times = np.full(k_plans, np.inf)
     segment = np.zeros((2, 2))
+    windows = window_boxes(agent_corners, agent_valid, CULL_CHUNK, 0)
+    candidates = np.empty(n_agents, np.int64)
     for p in range(k_plans):
         ignored = np.zeros(n_agents, dtype=np.bool_)
         for k in range(steps):
+            if scores[p] == 0.0:
+                break  # the worst score and the first at-fault step are both set: nothing later changes
+            if k % CULL_CHUNK == 0:
+                xmin = ymin = np.inf
+                xmax = ymax = -np.inf
+                for kk in range(k, min(k + CULL_CHUNK, steps)):
+                    for c in range(4):
+                        xmin, xmax = min(xmin, ego_corners[p, kk, c, 0]), max(xmax, ego_corners[p, kk, c, 0])
+                        ymin, ymax = min(ymin, ego_corners[p, kk, c, 1]), max(ymax, ego_corners[p, kk, c, 1])
+                n_candidates = 0
+                for a in range(n_agents):
+                    if boxes_overlap(
+                        windows[a, k // CULL_CHUNK],
+                        xmin - CULL_SLACK,
+                        ymin - CULL_SLACK,
+                        xmax + CULL_SLACK,
+                        ymax + CULL_SLACK,
+                    ):
+                        candidates[n_candidates] = a
+                        n_candidates += 1
             ego = ego_corners[p, k]
-            for a in range(n_agents):
+            for i in range(n_candidates):
+                a = candidates[i]
                 if ignored[a] or not agent_valid[a, k]:
                     continue
                 reach = ego_circles[p, k, 2] + agent_circles[a, k, 2]

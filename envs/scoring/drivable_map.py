@@ -10,6 +10,7 @@ within rounding distance of an edge are handed to GEOS, whose robust predicates 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -32,6 +33,12 @@ class DrivableMap:
     vertices: np.ndarray  # [V, 2] every exterior ring, concatenated
     offsets: np.ndarray  # [P + 1] ring p is vertices[offsets[p]:offsets[p + 1]]
 
+    @cached_property
+    def edge_chunks(self) -> tuple[np.ndarray, np.ndarray]:
+        """(chunk bounds [C, 4], first chunk of each polygon [P + 1]): each ring's edges in runs of
+        EDGE_CHUNK with their bounding box, so a point test skips the runs far from every point."""
+        return _edge_chunks(self.vertices, self.offsets)
+
     def indices(self, layers: tuple[int, ...]) -> np.ndarray:
         cache = self.__dict__.setdefault("_indices", {})
         if layers not in cache:
@@ -45,12 +52,16 @@ class DrivableMap:
             return np.zeros((len(indices), len(points)), dtype=bool)
         x = np.ascontiguousarray(points[:, 0], dtype=np.float64)
         y = np.ascontiguousarray(points[:, 1], dtype=np.float64)
-        state = _crossing_test(x, y, self.vertices, self.offsets, self.bounds, indices)
-        unsure_rows, unsure_points = np.nonzero(state == UNSURE)
-        for row in np.unique(unsure_rows):
-            cols = unsure_points[unsure_rows == row]
-            state[row, cols] = shapely.contains_xy(self.polygons[indices[row]], x[cols], y[cols])
-        return state == INSIDE
+        chunk_bounds, chunk_offsets = self.edge_chunks
+        state, unsure = _crossing_test(
+            x, y, self.vertices, self.offsets, self.bounds, chunk_bounds, chunk_offsets, indices
+        )
+        if unsure:  # rare: only points within rounding distance of an edge
+            unsure_rows, unsure_points = np.nonzero(state == UNSURE)
+            for row in np.unique(unsure_rows):
+                cols = unsure_points[unsure_rows == row]
+                state[row, cols] = shapely.contains_xy(self.polygons[indices[row]], x[cols], y[cols])
+        return state.view(np.bool_)  # OUTSIDE, INSIDE = 0, 1: the bytes are already the booleans
 
     def any_contains(self, points: np.ndarray, layers: tuple[int, ...]) -> np.ndarray:
         """Whether each point [N, 2] lies strictly inside some polygon of the layers."""
@@ -100,46 +111,123 @@ OUTSIDE, INSIDE, UNSURE = 0, 1, 2
 _EDGE_TOLERANCE = 1e-9  # relative: |cross product| below this x edge length x coordinate scale
 
 
-@numba.njit(cache=True)
-def _crossing_test(x, y, vertices, offsets, bounds, indices):
-    """[len(indices), N] int8: OUTSIDE, INSIDE, or UNSURE (within rounding distance of an edge).
+EDGE_CHUNK = 16  # edges per culling run
 
-    Points are sorted by y once; each edge then visits only the points in its own y band (a
-    binary search), so the cost is edges x nearby points, not edges x all points."""
-    out = np.zeros((len(indices), len(x)), dtype=np.int8)
-    order = np.argsort(y, kind="mergesort")
-    ys, xs = y[order], x[order]
+
+@numba.njit(cache=True)
+def _edge_chunks(vertices, offsets):
+    n_polygons = len(offsets) - 1
+    chunk_offsets = np.zeros(n_polygons + 1, np.int64)
+    for p in range(n_polygons):
+        edges = offsets[p + 1] - offsets[p]
+        chunk_offsets[p + 1] = chunk_offsets[p] + (edges + EDGE_CHUNK - 1) // EDGE_CHUNK
+    bounds = np.empty((chunk_offsets[-1], 4))
+    for p in range(n_polygons):
+        start, end = offsets[p], offsets[p + 1]
+        for c in range(chunk_offsets[p + 1] - chunk_offsets[p]):
+            xmin = ymin = np.inf
+            xmax = ymax = -np.inf
+            for v in range(start + c * EDGE_CHUNK, min(start + (c + 1) * EDGE_CHUNK, end)):
+                w = v + 1 if v + 1 < end else start
+                for u in (v, w):
+                    xmin, xmax = min(xmin, vertices[u, 0]), max(xmax, vertices[u, 0])
+                    ymin, ymax = min(ymin, vertices[u, 1]), max(ymax, vertices[u, 1])
+            bounds[chunk_offsets[p] + c] = (xmin, ymin, xmax, ymax)
+    return bounds, chunk_offsets
+
+
+BUCKET_HEIGHT = 0.25  # m: points are bucketed by y, so an edge visits only the points of its own y band
+
+
+@numba.njit(cache=True)
+def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets, indices):
+    """([len(indices), N] int8: OUTSIDE, INSIDE, or UNSURE (within rounding distance of an edge),
+    the number of UNSURE entries).
+
+    Points are bucketed by y once (a counting sort, linear in N); each edge then visits only the
+    buckets of its own y band and keeps the points inside the band exactly, so the cost is
+    edges x nearby points, not edges x all points. Runs of EDGE_CHUNK edges whose box (with the
+    slack) misses the points' y range, or lies wholly left of every point, are skipped whole.
+    Which points an edge visits does not change their result: a point outside an edge's band, or
+    right of it, can neither cross nor touch it."""
+    n = len(x)
+    out = np.zeros((len(indices), n), dtype=np.int8)
+    if n == 0:
+        return out, 0
+    y_low, y_high = y.min(), y.max()
+    x_low, x_high = x.min(), x.max()
+    n_buckets = min(n, int((y_high - y_low) / BUCKET_HEIGHT) + 1)
+    height = (y_high - y_low) / n_buckets + 1e-12
+    bucket = np.minimum(((y - y_low) / height).astype(np.int64), n_buckets - 1)
+    starts = np.zeros(n_buckets + 1, np.int64)
+    for q in range(n):
+        starts[bucket[q] + 1] += 1
+    for b in range(n_buckets):
+        starts[b + 1] += starts[b]
+    fill = starts[:-1].copy()
+    order = np.empty(n, np.int64)
+    for q in range(n):
+        order[fill[bucket[q]]] = q
+        fill[bucket[q]] += 1
+    points = np.empty((n, 2))
+    points[:, 0], points[:, 1] = x[order], y[order]
+    grid = (y_low, y_high, x_low, height)
+    unsure = 0
     for row in range(len(indices)):
         p = indices[row]
-        xmin, ymin, xmax, ymax = bounds[p, 0], bounds[p, 1], bounds[p, 2], bounds[p, 3]
-        lo, hi = np.searchsorted(ys, ymin, "left"), np.searchsorted(ys, ymax, "right")
-        if lo >= hi:
+        box = bounds[p]
+        if box[3] < y_low or box[1] > y_high or box[2] < x_low or box[0] > x_high:
             continue
-        scale = max(abs(xmin), abs(xmax), abs(ymin), abs(ymax)) + 1.0
+        scale = max(abs(box[0]), abs(box[2]), abs(box[1]), abs(box[3])) + 1.0
         slack = 1e-4 * scale  # far above any edge tolerance, so the skips never hide an edge case
-        start, end = offsets[p], offsets[p + 1]
-        for v in range(start, end):
-            w = v + 1 if v + 1 < end else start
-            ax, ay, bx, by = vertices[v, 0], vertices[v, 1], vertices[w, 0], vertices[w, 1]
-            band_lo = max(lo, np.searchsorted(ys, min(ay, by) - slack, "left"))
-            band_hi = min(hi, np.searchsorted(ys, max(ay, by) + slack, "right"))
-            tol = _EDGE_TOLERANCE * (abs(bx - ax) + abs(by - ay)) * scale
-            reach = max(ax, bx) + slack
-            for q in range(band_lo, band_hi):
-                px = xs[q]
-                if px > reach or px < xmin or px > xmax:
-                    continue  # edge wholly to the left (the rightward ray misses it), or outside the box
-                j = order[q]
-                if out[row, j] == UNSURE:
-                    continue
-                py = ys[q]
-                cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
-                if (
-                    abs(cross) <= tol
-                    and min(ax, bx) - tol <= px <= max(ax, bx) + tol
-                    and min(ay, by) - tol <= py <= max(ay, by) + tol
-                ):
-                    out[row, j] = UNSURE
-                elif (ay <= py < by and cross > 0.0) or (by <= py < ay and cross < 0.0):
-                    out[row, j] = INSIDE - out[row, j]  # toggle OUTSIDE <-> INSIDE
-    return out
+        for chunk in range(chunk_offsets[p], chunk_offsets[p + 1]):
+            run = chunk_bounds[chunk]
+            if run[1] - slack > y_high or run[3] + slack < y_low or run[2] + slack < x_low:
+                continue
+            first_edge = offsets[p] + (chunk - chunk_offsets[p]) * EDGE_CHUNK
+            edges = (first_edge, min(first_edge + EDGE_CHUNK, offsets[p + 1]), offsets[p], offsets[p + 1])
+            unsure += _visit_edges(out[row], points, order, starts, vertices, edges, box, scale, slack, grid)
+    return out, unsure
+
+
+@numba.njit(cache=True)
+def _visit_edges(state, points, order, starts, vertices, edges, box, scale, slack, grid):
+    """The crossing test of one run of a ring's edges against the points in their y bands; updates
+    `state` (one polygon's row) and returns how many points it marked UNSURE."""
+    first_edge, last_edge, ring_start, ring_end = edges
+    xmin, ymin, xmax, ymax = box[0], box[1], box[2], box[3]
+    y_low, y_high, x_low, height = grid
+    n_buckets = len(starts) - 1
+    unsure = 0
+    for v in range(first_edge, last_edge):
+        w = v + 1 if v + 1 < ring_end else ring_start
+        ax, ay, bx, by = vertices[v, 0], vertices[v, 1], vertices[w, 0], vertices[w, 1]
+        band_low = max(ymin, min(ay, by) - slack)
+        band_high = min(ymax, max(ay, by) + slack)
+        if band_low > y_high or band_high < y_low or band_low > band_high:
+            continue
+        first = max(0, min(n_buckets - 1, int((band_low - y_low) / height) - 1))
+        last = max(0, min(n_buckets - 1, int((band_high - y_low) / height) + 1))
+        tol = _EDGE_TOLERANCE * (abs(bx - ax) + abs(by - ay)) * scale
+        reach = max(ax, bx) + slack
+        for q in range(starts[first], starts[last + 1]):
+            py = points[q, 1]
+            if py < band_low or py > band_high:
+                continue
+            px = points[q, 0]
+            if px > reach or px < xmin or px > xmax:
+                continue  # edge wholly to the left (the rightward ray misses it), or outside the box
+            j = order[q]
+            if state[j] == UNSURE:
+                continue
+            cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+            if (
+                abs(cross) <= tol
+                and min(ax, bx) - tol <= px <= max(ax, bx) + tol
+                and min(ay, by) - tol <= py <= max(ay, by) + tol
+            ):
+                state[j] = UNSURE
+                unsure += 1
+            elif (ay <= py < by and cross > 0.0) or (by <= py < ay and cross < 0.0):
+                state[j] = INSIDE - state[j]  # toggle OUTSIDE <-> INSIDE
+    return unsure

@@ -3,8 +3,8 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
-import shapely
 
 from navplan.envs.constants import LANE_KEEPING_DEVIATION_M, LANE_KEEPING_STEPS
 from navplan.envs.scoring.route import Centerline
@@ -13,8 +13,13 @@ from navplan.envs.scoring.route import Centerline
 def lane_keeping(centerline: Centerline, centers: np.ndarray, in_intersection: np.ndarray) -> np.ndarray:
     """centers [K, S, 2], in_intersection [K, S] -> LK [K] in {0, 1}."""
     k, s = in_intersection.shape
-    deviation = shapely.distance(centerline.linestring, shapely.points(centers.reshape(-1, 2))).reshape(k, s)
-    far = deviation > LANE_KEEPING_DEVIATION_M
+    far = centerline.distance(centers.reshape(-1, 2)).reshape(k, s) > LANE_KEEPING_DEVIATION_M
+    return _keeps_lane(far, np.ascontiguousarray(in_intersection), LANE_KEEPING_STEPS)
+
+
+@numba.njit(cache=True)
+def _keeps_lane(far, in_intersection, limit):
+    k, s = far.shape
     out = np.ones(k)
     for p in range(k):
         counter = 0
@@ -22,7 +27,7 @@ def lane_keeping(centerline: Centerline, centers: np.ndarray, in_intersection: n
             if in_intersection[p, step]:
                 continue
             counter = counter + 1 if far[p, step] else 0
-            if counter >= LANE_KEEPING_STEPS:
+            if counter >= limit:
                 out[p] = 0.0
                 break
     return out

@@ -10,13 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navplan.envs.geometry import ego_corners
+from navplan.envs.geometry import ego_boxes
 from navplan.envs.scoring.collisions import no_at_fault_collisions
 from navplan.envs.scoring.comfort import is_comfortable_v1, is_comfortable_v2
 from navplan.envs.scoring.drivable_area import drivable_area_compliance
 from navplan.envs.scoring.drivable_map import DrivableMap
 from navplan.envs.scoring.driving_direction import driving_direction_compliance
-from navplan.envs.scoring.ego_area import ego_area, footprint_polygons
+from navplan.envs.scoring.ego_area import ego_area
 from navplan.envs.scoring.lane_keeping import lane_keeping
 from navplan.envs.scoring.observation import Observation
 from navplan.envs.scoring.progress import raw_progress
@@ -45,23 +45,15 @@ def plan_metrics(
     """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`).
 
     `comfort`: v1's C when the caller computed it for a larger batch (it needs no scene)."""
-    coords = ego_corners(states[..., S.X], states[..., S.Y], states[..., S.HEADING])
+    coords = ego_boxes(states)
     area = ego_area(coords, states[..., S.X : S.Y + 1], ctx.drivable, ctx.route_lane_ids)
     obs = ctx.observation
     steps = states.shape[1]
-    nc, nc_time = no_at_fault_collisions(
-        np.ascontiguousarray(coords[:, :, :4]),
-        states,
-        area.multiple_lanes | area.non_drivable,
-        obs.corners,
-        obs.centers,
-        obs.valid,
-        obs.is_agent,
-        obs.is_stopped,
-    )
+    boxes = np.ascontiguousarray(coords[:, :, :4])
+    nc, nc_time = no_at_fault_collisions(boxes, states, area.multiple_lanes | area.non_drivable, obs)
     risky = area.multiple_lanes | area.non_drivable | area.rear_axle_in_intersection
     last = min(ctx.ttc_last_step, obs.steps - 1 - 9, steps - 1)
-    ttc, ttc_time = time_to_collision(np.ascontiguousarray(coords[:, :, :4]), states, risky, obs, last)
+    ttc, ttc_time = time_to_collision(boxes, states, risky, obs, last)
     oncoming = area.oncoming if version == "v1" else area.oncoming & ~area.center_in_intersection
     out = {
         "NC": nc,
@@ -75,7 +67,7 @@ def plan_metrics(
     if version == "v1":
         out["C"] = is_comfortable_v1(states) if comfort is None else comfort
         return out
-    out["TLC"] = traffic_light_compliance(footprint_polygons(coords), list(ctx.red_lights))
+    out["TLC"] = traffic_light_compliance(coords, list(ctx.red_lights))
     out["LK"] = lane_keeping(ctx.centerline, coords[:, :, 4], area.center_in_intersection)
     if ctx.history is None or len(ctx.history) == 0:
         out["HC"] = np.ones(len(states))

@@ -8,12 +8,14 @@ from the first appearance. v1 uses keyframes up to 5 s (51 steps), v2 up to 4 s 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from navplan.envs.constants import AGENT_CATEGORIES, COLLISION_STOPPED_SPEED, SIM_DT
 from navplan.envs.geometry import box_corners, wrap_angle
 from navplan.envs.scene import Scene
+from navplan.envs.scoring.box_intersection import box_circles
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,11 @@ class Observation:
     @property
     def steps(self) -> int:
         return self.valid.shape[1]
+
+    @cached_property
+    def circles(self) -> np.ndarray:
+        """[A, S, 3] bounding circles of the boxes (the collision tests' cheap reject), built once."""
+        return box_circles(np.ascontiguousarray(self.corners))
 
 
 def interpolate_tracks(scene: Scene, horizon_s: float, dt: float = SIM_DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -12,9 +12,8 @@ from navplan.envs.scoring.route import Centerline
 
 def raw_progress(centerline: Centerline, centers: np.ndarray) -> np.ndarray:
     """centers [K, S, 2] -> metres from the first to the last step, clipped at 0."""
-    start = centerline.project(centers[:, 0])
-    end = centerline.project(centers[:, -1])
-    return np.clip(end - start, 0.0, None)
+    ends = centerline.project(np.concatenate([centers[:, 0], centers[:, -1]]))
+    return np.clip(ends[len(centers) :] - ends[: len(centers)], 0.0, None)
 
 
 def ego_progress(

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -15,6 +16,7 @@ import shapely.ops
 from navplan.envs.geometry import ego_corners, wrap_angle
 from navplan.envs.scene import Lane, MapData, Roadblock
 from navplan.envs.scoring.drivable_map import LANE_LAYERS, DrivableMap
+from navplan.envs.scoring.polyline import distance_to_points, project_points
 
 
 def baseline_headings(points: np.ndarray) -> np.ndarray:
@@ -48,9 +50,18 @@ class Centerline:
     def length(self) -> float:
         return float(self.progress[-1])
 
+    @cached_property
+    def vertices(self) -> np.ndarray:
+        """[N, 2] the linestring's coordinates, contiguous, for the compiled measures."""
+        return np.ascontiguousarray(self.states[:, :2], dtype=np.float64)
+
     def project(self, points: np.ndarray) -> np.ndarray:
-        """Arc length of the nearest point for points [N, 2]."""
-        return shapely.line_locate_point(self.linestring, shapely.points(points))
+        """Arc length of the nearest point for points [N, 2] (shapely's `line_locate_point`, bit for bit)."""
+        return project_points(self.vertices, np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2))
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance to the path of points [N, 2] (shapely's `distance`, bit for bit)."""
+        return distance_to_points(self.vertices, np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2))
 
     def interpolate(self, distances: np.ndarray) -> np.ndarray:
         """(x, y, heading) at distances along the path, clipped to [1e-5, length] as upstream."""

@@ -112,15 +112,18 @@ def score(
     cache = scene if isinstance(scene, ScoringCache) else ScoringCache(scene)
     plans = check_plans(plans)
     states = simulate_plans(plans, cache.ego, cache.scene.timestamp_us)
-    return _score_states(cache, states, version, previous_plans, human_filter)
+    metrics = plan_metrics(states, cache.context(version), version)
+    ec = _extended_comfort(cache, states, previous_plans) if version == "v2" else None
+    return _aggregate([cache], [metrics], states, version, ec, human_filter)
 
 
 def score_many(
     groups: Sequence[tuple[Scene | ScoringCache, Plans]], version: str = "v1", human_filter: bool = True
 ) -> list[Scores]:
     """Score plans on several scenes: [(scene, plans [K_i, N, 3]), ...] -> one `Scores` per scene,
-    equal to `score(scene, plans)` for each, with one rollout and one comfort pass for all plans
-    (what a vector env over distinct scenes needs)."""
+    equal to `score(scene, plans)` for each, with one rollout, one comfort pass and one aggregation
+    for all plans: only the metrics that read a scene's map and agents run scene by scene (what a
+    vector env over distinct scenes needs)."""
     check_version(version)
     caches = [scene if isinstance(scene, ScoringCache) else ScoringCache(scene) for scene, _ in groups]
     plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups, strict=False)]
@@ -128,10 +131,23 @@ def score_many(
         return []
     states, bounds = rollout_many(caches, plans)
     comfort = is_comfortable_v1(states) if version == "v1" else None
-    return [
-        _score_states(c, states[a:b], version, None, human_filter, None if comfort is None else comfort[a:b])
+    metrics = [
+        plan_metrics(states[a:b], c.context(version), version, None if comfort is None else comfort[a:b])
         for c, a, b in zip(caches, bounds[:-1], bounds[1:], strict=False)
     ]
+    scores = _aggregate(caches, metrics, states, version, None, human_filter)
+    return [_rows(scores, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
+
+
+def _rows(scores: Scores, start: int, stop: int) -> Scores:
+    """The plans [start, stop) of a batch's scores."""
+    return Scores(
+        version=scores.version,
+        **{name: getattr(scores, name)[start:stop] for name in ALL_SCORES},
+        raw_progress=scores.raw_progress[start:stop],
+        states=scores.states[start:stop],
+        collision_step=scores.collision_step[start:stop],
+    )
 
 
 def rollout_many(caches: Sequence[ScoringCache], plans: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -151,30 +167,18 @@ def rollout_many(caches: Sequence[ScoringCache], plans: Sequence[np.ndarray]) ->
     return simulate_references(references, egos), np.cumsum([0] + [len(p) for p in plans])
 
 
-def _score_states(
-    cache: ScoringCache,
-    states: np.ndarray,
-    version: str,
-    previous_plans: Plans | None,
-    human_filter: bool,
-    comfort: np.ndarray | None = None,
-) -> Scores:
-    metrics = plan_metrics(states, cache.context(version), version, comfort)
-    reference = cache.pdm_closed(version).metrics
+def _extended_comfort(cache: ScoringCache, states: np.ndarray, previous_plans: Plans | None) -> np.ndarray:
+    """v2's EC against the previous frame's plans, NaN without them."""
     k = len(states)
-    if version == "v1":
-        return _aggregate_v1(metrics, reference, states, k)
-    ec = _nan(k)
-    if previous_plans is not None:
-        previous = check_plans(previous_plans, "previous_plans")
-        if previous.shape[0] != k:
-            raise ValueError(f"previous_plans: expected {k} plans to pair with plans, got {previous.shape[0]}")
-        if cache.scene.previous_ego is None:
-            raise ValueError(f"scene {cache.scene.token!r} has no previous ego state, so EC cannot be computed")
-        prev_states = simulate_plans(previous, cache.scene.previous_ego, cache.scene.timestamp_us - 500_000)
-        ec = extended_comfort(states, prev_states)
-    human = cache.human.metrics if (human_filter and cache.human is not None) else None
-    return _aggregate_v2(metrics, reference, states, ec, human)
+    if previous_plans is None:
+        return _nan(k)
+    previous = check_plans(previous_plans, "previous_plans")
+    if previous.shape[0] != k:
+        raise ValueError(f"previous_plans: expected {k} plans to pair with plans, got {previous.shape[0]}")
+    if cache.scene.previous_ego is None:
+        raise ValueError(f"scene {cache.scene.token!r} has no previous ego state, so EC cannot be computed")
+    prev_states = simulate_plans(previous, cache.scene.previous_ego, cache.scene.timestamp_us - 500_000)
+    return extended_comfort(states, prev_states)
 
 
 def _reference_best(reference: dict, version: str) -> float:
@@ -182,13 +186,47 @@ def _reference_best(reference: dict, version: str) -> float:
     return float(reference["raw_progress"][0] * multiplier_of(reference, version)[0])
 
 
-def _aggregate_v1(m: dict, ref: dict, states: np.ndarray, k: int) -> Scores:
-    multiplier = multiplier_of(m, "v1")
-    ep = ego_progress(
-        m["raw_progress"], multiplier, "v1", np.maximum(m["raw_progress"] * multiplier, _reference_best(ref, "v1"))
+def _aggregate(
+    caches: Sequence[ScoringCache],
+    metrics: Sequence[dict],
+    states: np.ndarray,
+    version: str,
+    ec: np.ndarray | None,
+    human_filter: bool,
+) -> Scores:
+    """Scores of the plans of several scenes at once: each plan's EP normaliser pairs it with its
+    own scene's PDM-Closed reference, and v2's human filter is its scene's."""
+    counts = [len(m["NC"]) for m in metrics]
+    m = (
+        {name: np.concatenate([part[name] for part in metrics]) for name in metrics[0]}
+        if len(metrics) > 1
+        else metrics[0]
     )
+    best = np.repeat([_reference_best(c.pdm_closed(version).metrics, version) for c in caches], counts)
+    if version == "v1":
+        return _aggregate_v1(m, best, states)
+    human_fails = None
+    if human_filter:
+        fails = [_human_fails(c) for c in caches]
+        if any(f is not None for f in fails):
+            human_fails = {name: np.repeat([f is not None and f[name] for f in fails], counts) for name in FILTERED}
+    return _aggregate_v2(m, best, states, _nan(len(states)) if ec is None else ec, human_fails)
+
+
+def _human_fails(cache: ScoringCache) -> dict[str, bool] | None:
+    """Which filtered v2 sub-scores the logged human fails in this scene (None for synthetic frames)."""
+    if cache.human is None:
+        return None
+    human = dict(cache.human.metrics)
+    human["EP"] = np.ones(1)  # scored alone, a plan is its own progress normaliser
+    return {name: bool(human[name][0] == 0.0) for name in FILTERED}
+
+
+def _aggregate_v1(m: dict, best: np.ndarray, states: np.ndarray) -> Scores:
+    multiplier = multiplier_of(m, "v1")
+    ep = ego_progress(m["raw_progress"], multiplier, "v1", np.maximum(m["raw_progress"] * multiplier, best))
     pdms = aggregate({**m, "EP": ep}, "v1", multiplier=multiplier)
-    nan = _nan(k)
+    nan = _nan(len(states))
     return Scores(
         version="v1",
         NC=m["NC"],
@@ -209,21 +247,18 @@ def _aggregate_v1(m: dict, ref: dict, states: np.ndarray, k: int) -> Scores:
     )
 
 
-def _aggregate_v2(m: dict, ref: dict, states: np.ndarray, ec: np.ndarray, human: dict | None) -> Scores:
-    k = len(states)
+def _aggregate_v2(
+    m: dict, best: np.ndarray, states: np.ndarray, ec: np.ndarray, human_fails: dict[str, np.ndarray] | None
+) -> Scores:
+    """`human_fails`: per filtered sub-score, the plans whose scene's human fails it (those score 1)."""
     multiplier = multiplier_of(m, "v2")
     values = {name: m[name].copy() for name in FILTERED if name != "EP"}
-    values["EP"] = ego_progress(
-        m["raw_progress"], multiplier, "v2", np.maximum(m["raw_progress"] * multiplier, _reference_best(ref, "v2"))
-    )
-    if human is not None:
-        human_values = dict(human)
-        human_values["EP"] = np.ones(1)  # scored alone, a plan is its own progress normaliser
+    values["EP"] = ego_progress(m["raw_progress"], multiplier, "v2", np.maximum(m["raw_progress"] * multiplier, best))
+    if human_fails is not None:
         for name in FILTERED:
-            if human_values[name][0] == 0.0:
-                values[name] = np.ones(k)
+            values[name] = np.where(human_fails[name], 1.0, values[name])
     epdms = aggregate({**values, "EC": ec}, "v2")  # over 16, or over 14 where EC is NaN
-    nan = _nan(k)
+    nan = _nan(len(states))
     return Scores(
         version="v2",
         NC=values["NC"],

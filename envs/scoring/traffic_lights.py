@@ -21,10 +21,28 @@ def red_light_polygons(scene, route_lane_ids: list[str], steps: int) -> list[tup
     return out
 
 
-def traffic_light_compliance(ego_polygons: np.ndarray, lights: list[tuple[shapely.Polygon, np.ndarray]]) -> np.ndarray:
-    """ego_polygons [K, S] -> TLC [K] in {0, 1}."""
-    out = np.ones(ego_polygons.shape[0])
+def traffic_light_compliance(coords: np.ndarray, lights: list[tuple[shapely.Polygon, np.ndarray]]) -> np.ndarray:
+    """coords [K, S, 5, 2] ego boxes (FL, RL, RR, FR, centre) -> TLC [K] in {0, 1}.
+
+    Only the boxes of red steps whose bounding box meets the light's are made into polygons and
+    tested: the others cannot touch it."""
+    k, s = coords.shape[:2]
+    out = np.ones(k)
+    if not lights:
+        return out
+    corners = coords[..., :4, :]
+    low, high = corners.min(axis=2), corners.max(axis=2)  # [K, S, 2]
     for shape, red in lights:
-        hits = shapely.intersects(ego_polygons, shape) & red[None, : ego_polygons.shape[1]]
-        out[hits.any(axis=1)] = 0.0
+        xmin, ymin, xmax, ymax = shapely.bounds(shape)
+        near = (
+            red[None, :s]
+            & (low[..., 0] <= xmax)
+            & (high[..., 0] >= xmin)
+            & (low[..., 1] <= ymax)
+            & (high[..., 1] >= ymin)
+        )
+        plans, steps = np.nonzero(near)
+        if len(plans):
+            hits = shapely.intersects(shapely.polygons(corners[plans, steps]), shape)
+            out[plans[hits]] = 0.0
     return out

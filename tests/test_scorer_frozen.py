@@ -1,0 +1,24 @@
+"""The compiled scorer against the scores the previous (numpy and shapely) scorer gave on 240
+synthetic-val scenes x 64 plans: binary and ternary sub-scores identical, EP, PDMS and EPDMS
+within 1e-6 (the frozen file keeps them in float32)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tests.scorer_frozen import CONTINUOUS, load_frozen, score_table
+
+
+def test_scorer_matches_the_frozen_scores_of_the_previous_scorer():
+    frozen = load_frozen()
+    current = score_table()
+    assert sorted(current) == sorted(frozen)
+    for key, expected in frozen.items():
+        got = current[key]
+        assert got.shape == expected.shape, key
+        if key.split("_", 1)[1] in CONTINUOUS:
+            worst = np.max(np.abs(got - expected))
+            assert worst <= 1e-6, f"{key}: differs by up to {worst:.3g}"
+        else:
+            differ = np.argwhere(got != expected)
+            assert len(differ) == 0, f"{key}: {len(differ)} plans differ, first (scene, plan) {tuple(differ[0])}"
