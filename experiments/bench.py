@@ -1,7 +1,11 @@
-"""`make bench`: speed figures as JSON lines (one core), on a fixed, checksummed bench scene.
+"""`make bench`: speed figures as JSON lines (one thread, one core), on a committed, checksummed
+bench scene (`experiments/data/bench_scene.json`; the bench stops if its SHA-256 differs).
 
 The bench scene is a synthetic three-lane road with 50 agents within 60 m of the ego; the plans
-are the logged future perturbed so that some collide and some leave the road.
+are the logged future perturbed so that some collide and some leave the road. Every timed scorer
+call gets a batch of its own, drawn before the clock starts, and nothing that depends on the
+plans is kept between calls (the scene's scoring cache is, as in every use). Rewrite the scene
+with `python -m experiments.bench --write-scene` (and update BENCH_SCENE_SHA256).
 """
 
 from __future__ import annotations
@@ -30,13 +34,15 @@ from experiments.bench_env import (  # noqa: E402 (after the thread limits)
 from experiments.bench_policy import plan_latency_rows  # noqa: E402 (after the thread limits)
 from navplan.envs.atomic import strict_json  # noqa: E402 (after the thread limits)
 from navplan.envs.constants import CATEGORIES  # noqa: E402 (after the thread limits)
-from navplan.envs.data.json_scene import JsonScene, json_scene_to_dict, write_json_scene  # noqa: E402 (after the thread limits)
+from navplan.envs.data.json_scene import JsonScene, load_json_scene, write_json_scene  # noqa: E402 (after the thread limits)
 from navplan.envs.data.synthetic import generate_scene  # noqa: E402 (after the thread limits)
 from navplan.envs.scene import Scene  # noqa: E402 (after the thread limits)
 from navplan.envs.scoring.cache import ScoringCache  # noqa: E402 (after the thread limits)
 from navplan.envs.scoring.scorer import score  # noqa: E402 (after the thread limits)
 
-BENCH_FILE = Path("results") / "bench_scene.json"
+BENCH_SCENE = Path(__file__).parent / "data" / "bench_scene.json"
+BENCH_SCENE_SHA256 = "13bf848c28169f353445984e8840208169c79e988f40ddae517aa961ef57e703"
+THREADS = 1  # the thread limits above: every figure is per core
 
 
 def bench_scene(num_agents: int = 50, seed: int = 7) -> Scene:
@@ -77,6 +83,15 @@ def bench_scene(num_agents: int = 50, seed: int = 7) -> Scene:
     ).validate()
 
 
+def load_bench_scene(path: Path = BENCH_SCENE, sha256: str = BENCH_SCENE_SHA256) -> Scene:
+    """The committed bench scene, or SystemExit if its bytes are not the ones the figures were measured on."""
+    data = path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    if digest != sha256:
+        raise SystemExit(f"{path}: SHA-256 {digest} is not the bench scene's {sha256}; restore the file")
+    return load_json_scene(path).scene
+
+
 def bench_plans(scene: Scene, k: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     base = scene.human_future[:8]
@@ -90,26 +105,35 @@ def bench_plans(scene: Scene, k: int, seed: int = 0) -> np.ndarray:
     return plans
 
 
-def _time(fn, min_seconds: float = 1.0, min_calls: int = 3) -> float:
-    fn()
+def _time_batches(fn, batches: list, min_seconds: float = 1.0, min_calls: int = 3) -> float:
+    """Seconds per call of fn(batch), each call on the next pre-drawn batch (the first, untimed, warms up)."""
+    fn(batches[0])
     calls, start = 0, time.perf_counter()
     while calls < min_calls or time.perf_counter() - start < min_seconds:
-        fn()
+        fn(batches[1 + calls % (len(batches) - 1)])
         calls += 1
     return (time.perf_counter() - start) / calls
 
 
+def plan_pool(scene: Scene, k: int, plans_in_pool: int = 20_000) -> list[np.ndarray]:
+    """Distinct batches of k plans, enough that a one-second timing rarely meets the same batch twice."""
+    return [bench_plans(scene, k, seed) for seed in range(max(8, min(4096, plans_in_pool // k)))]
+
+
 def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
-    scene = bench_scene()
+    scene = load_bench_scene()
     cache = ScoringCache(scene)
-    score(cache, bench_plans(scene, 2), version)  # warm: PDM-Closed, numba
+    score(cache, bench_plans(scene, 2, seed=10**6), version)  # warm: PDM-Closed, numba
     rows = []
     for k in ks:
-        plans = bench_plans(scene, k)
-        previous = plans if version == "v2" else None
-        seconds = _time(lambda plans=plans, previous=previous: score(cache, plans, version, previous_plans=previous))
+        pool = plan_pool(scene, k)
+
+        def call(plans, k=k):
+            return score(cache, plans, version, previous_plans=plans if version == "v2" else None)
+
+        seconds = _time_batches(call, pool)
         tracemalloc.start()
-        score(cache, plans, version, previous_plans=previous)
+        call(pool[0])
         peak = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
         rows.append(
@@ -118,22 +142,40 @@ def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
                 "version": version,
                 "k": k,
                 "agents": scene.num_agents,
+                "threads": THREADS,
                 "plans_per_s": round(k / seconds, 1),
                 "peak_mb": round(peak, 2),
+                "fresh_batches": len(pool),
             }
         )
     return rows
 
 
-def write_bench_scene() -> str:
-    scene = bench_scene()
-    write_json_scene(JsonScene(scene, ()), BENCH_FILE)
-    return hashlib.sha256(json.dumps(json_scene_to_dict(JsonScene(scene, ())), sort_keys=True).encode()).hexdigest()
+def write_bench_scene(path: Path = BENCH_SCENE) -> str:
+    """Write the bench scene from its generator; returns the SHA-256 to put in BENCH_SCENE_SHA256."""
+    write_json_scene(JsonScene(bench_scene(), ()), path)
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def main() -> int:
-    digest = write_bench_scene()
-    print(json.dumps({"bench": "bench_scene", "path": str(BENCH_FILE), "sha256": digest}), flush=True)
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
+def main(argv: list[str] | None = None) -> int:
+    if "--write-scene" in (sys.argv[1:] if argv is None else argv):
+        print(write_bench_scene())
+        return 0
+    load_bench_scene()
+    row = {"bench": "bench_scene", "path": "experiments/data/bench_scene.json", "sha256": BENCH_SCENE_SHA256}
+    print(json.dumps({**row, "cpu": cpu_model(), "threads": THREADS}), flush=True)
     for version in ("v1", "v2"):
         for row in score_bench(version):
             print(json.dumps(strict_json(row), allow_nan=False), flush=True)

@@ -37,33 +37,39 @@ def single_env_rows(scenes: int = 64) -> list[dict]:
     return [{"bench": "env", "env": "NavsimPlan-v0", "scenes": scenes, "steps_per_s": round(_steps_per_s(episode), 1)}]
 
 
-def vector_env_rows(num_envs: int = 64) -> list[dict]:
+def vector_env_rows(set_ups=((64, 64), (256, 256), (64, 1), (256, 1))) -> list[dict]:
+    """Scored plans per second of the native vector env, for (envs, distinct scenes) set-ups: one env
+    per scene is `NavsimPlan-v0-vector<envs>`; every env on one scene is `...-vector<envs>-1scene`."""
+    return [_vector_row(num_envs, scenes) for num_envs, scenes in set_ups]
+
+
+def _vector_row(num_envs: int, scenes: int) -> dict:
     vec = gym.make_vec(
         "NavsimPlan-v0",
         num_envs=num_envs,
         vectorization_mode="vector_entry_point",
-        config={"scene_limit": num_envs, "scene_order": "cycle"},
+        config={"scene_limit": scenes, "scene_order": "cycle"},
     )
     _, info = vec.reset(seed=None)
     actions = np.stack(
         [constant_velocity_plan(vec.scenes.get(vec.scenes.source.index_of(t)).cache.scene) for t in info["scene_token"]]
     ).astype(np.float32)
-    vec.step(actions)  # every scene now cached; the cycle returns the same 64 scenes
+    vec.step(actions)  # every scene now cached; the cycle returns the same scenes
 
     def batch() -> int:
         vec.step(actions)
         return num_envs
 
-    return [
-        {
-            "bench": "env",
-            "env": f"NavsimPlan-v0-vector{num_envs}",
-            "num_envs": num_envs,
-            "distinct_scenes": num_envs,
-            "steps_per_s": round(_steps_per_s(batch), 1),
-            "unit": "scored plans per second",
-        }
-    ]
+    name = f"NavsimPlan-v0-vector{num_envs}" + ("" if scenes == num_envs else f"-{scenes}scene")
+    return {
+        "bench": "env",
+        "env": name,
+        "num_envs": num_envs,
+        "distinct_scenes": len(set(info["scene_token"])),
+        "threads": 1,
+        "steps_per_s": round(_steps_per_s(batch), 1),
+        "unit": "scored plans per second",
+    }
 
 
 def highway_rows(count: int = 200) -> list[dict]:

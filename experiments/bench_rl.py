@@ -140,6 +140,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, consecutive=None) -> dict
             "bench_s": round(time.time() - started, 1),
             "plans_per_s": round(rl["plans_per_s"], 1),
             "score_share": round(rl["score_share"], 3),
+            "step_budget": {key: round(value, 5) for key, value in rl.get("step_budget", {}).items()},
         }
     )
     return row
@@ -243,8 +244,12 @@ def bench(args: BenchArgs) -> int:
         futures = {pool.submit(_job, args, *job): job for job in jobs}
         for future in as_completed(futures):
             row = future.result()
+            budget = row.pop("step_budget")
             rows[row["branch"]].append(row)
             print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+            # where an RL step's time goes (mean seconds per step of the run)
+            step_row = {"bench": "rl_step", "branch": row["branch"], "seed": row["seed"], **budget}
+            print(json.dumps(strict_json(step_row), allow_nan=False), flush=True)
     for branch, branch_rows in rows.items():
         summary = summarise(branch, sorted(branch_rows, key=lambda r: r["seed"]), args.av2)
         print(json.dumps(strict_json(summary), allow_nan=False), flush=True)

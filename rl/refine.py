@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
@@ -396,8 +397,13 @@ def _refine(config: RLConfig, overwrite: bool) -> dict:
     collector, env = make_collector(config, run.actor, run.env_kwargs, start) if start < config.steps else ([], None)
     started = time.time()
     bar = tqdm(total=config.steps, initial=start, desc="RL", disable=not config.progress)
+    waiting, scored = time.perf_counter(), 0.0 if env is None else env.score_seconds
+    budgets: list[list[float]] = []
     for batch in collector:
+        collect_s = time.perf_counter() - waiting
         values = _step(run, batch, state.step)
+        values.update(step_budget(collect_s, None if env is None else env.score_seconds - scored, values))
+        budgets.append([values[key] for key in STEP_BUDGET])
         if config.collector == "ray":
             collector.update_policy_weights_()
         state.step += 1
@@ -408,6 +414,7 @@ def _refine(config: RLConfig, overwrite: bool) -> dict:
         bar.set_postfix(reward=f"{values['reward']:.3f}")
         if state.step >= config.steps:
             break
+        waiting, scored = time.perf_counter(), 0.0 if env is None else env.score_seconds
     wall = time.time() - started
     if hasattr(collector, "shutdown"):
         collector.shutdown()
@@ -423,6 +430,8 @@ def _refine(config: RLConfig, overwrite: bool) -> dict:
             "wall_s": wall,
             "plans_per_s": (state.step - start) * config.frames_per_step / wall if wall > 0 else float("nan"),
             "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan"),
+            # this process's steps: the mean seconds per step of each part (step_budget)
+            "step_budget": dict(zip(STEP_BUDGET, np.mean(budgets, axis=0).tolist(), strict=True)) if budgets else {},
         }
     )
     summary["fingerprint"] = read_fingerprint(run.out)  # what produced this run, in its summary too
@@ -549,6 +558,7 @@ def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
     """One optimiser step on a collected batch: advantages, BC references, the losses (policy, BC and
     the optional IL and trust-region anchors), the update, the weight average; returns the step's log values."""
     config, planner = run.config, run.planner
+    loss_started = time.perf_counter()
     data = batch.reshape(-1)
     run.buffer.extend(data)
     data = run.buffer[:]
@@ -579,12 +589,16 @@ def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
     total = sum(value for key, value in losses.items() if key.startswith("loss_"))
     run.state.optimizer.zero_grad(set_to_none=True)
     total.backward()
+    optim_started = time.perf_counter()
     grad_norm = torch.nn.utils.clip_grad_norm_(run.trainable, config.grad_clip)
     run.state.optimizer.step()
     if run.state.average is not None:
         run.state.average.update(planner)
+    finished = time.perf_counter()
     rewards = data["next", "reward"]
     return {
+        "loss_s": optim_started - loss_started,
+        "optim_s": finished - optim_started,
         "reward": rewards.mean().item(),
         "reward_std": rewards.std().item(),
         **(
@@ -602,6 +616,20 @@ def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
             if ("next", name) in data.keys(True)
         },
     }
+
+
+STEP_BUDGET = ("sample_s", "score_s", "loss_s", "optim_s", "score_share")
+
+
+def step_budget(collect_s: float, score_s: float | None, values: dict) -> dict:
+    """Where one RL step's time went: sampling the plans (the collector's wait less the env's
+    scoring), scoring them, the loss (advantages, references, forward and backward) and the
+    optimiser (clip, step, weight average); `score_share` of their sum. A remote (Ray) collector's
+    scoring is not seen here: its whole wait counts as sampling and score_s is NaN."""
+    score = float("nan") if score_s is None else score_s
+    sample = collect_s - (0.0 if score_s is None else score_s)
+    total = collect_s + values["loss_s"] + values["optim_s"]
+    return {"sample_s": sample, "score_s": score, "score_share": score / total if total > 0 else float("nan")}
 
 
 def _evaluate(run: RLRun, step: int) -> dict:

@@ -439,18 +439,20 @@ def _alive(pid: int) -> bool:
 
 
 def test_highway_plan_runs_from_a_plain_script_without_a_main_guard(tmp_path):
+    # the default scenes come from the shipped set; episode 1000 on is made in the calling process
     script = tmp_path / "train.py"
     script.write_text(
         textwrap.dedent("""
         import gymnasium as gym
         import navplan.envs
+        from navplan.envs.data.highway import HighwayScenes
 
         env = gym.make("HighwayPlan-v0", config={"scenes": "highway-50"})
         obs, info = env.reset(seed=0)
         for _ in range(3):
             obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
             obs, info = env.reset()
-        print("episodes ran", info["scene_token"])
+        print("episodes ran", info["scene_token"], HighwayScenes(1002).scene(1001).token)
     """)
     )
     env = {**os.environ, "NAVPLAN_CACHE_DIR": str(tmp_path / "cache")}
@@ -458,14 +460,9 @@ def test_highway_plan_runs_from_a_plain_script_without_a_main_guard(tmp_path):
         [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
     )
     assert run.returncode == 0, run.stderr
-    assert run.stdout.startswith("episodes ran highway-")
+    assert run.stdout.startswith("episodes ran highway-") and run.stdout.split()[-1] == "highway-001001"
     cached = sorted((tmp_path / "cache").rglob("*.npz"))
-    assert len(cached) == 4  # one scene made per episode drawn, not the whole set up front
-    cached[0].write_bytes(b"")  # a corrupt cache file is made again, not a crash
-    run = subprocess.run(
-        [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
-    )
-    assert run.returncode == 0, run.stderr
+    assert [path.name for path in cached] == ["001001.npz"]  # only the scene made, none of the shipped ones
 
 
 def test_summaries_are_strict_json_with_the_fingerprint(tmp_path):

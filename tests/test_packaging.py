@@ -55,8 +55,10 @@ def test_the_wheel_holds_only_navplan_and_runs_from_another_folder(tmp_path):
         capture_output=True,
     )
     wheel = next(wheels.glob("navplan-*.whl"))
-    tops = {name.split("/")[0] for name in zipfile.ZipFile(wheel).namelist()}
+    names = zipfile.ZipFile(wheel).namelist()
+    tops = {name.split("/")[0] for name in names}
     assert tops == {"navplan", wheel.name.split("-py")[0] + ".dist-info"}, tops
+    assert "navplan/envs/data/highway-1000.npz" in names  # HighwayPlan-v0's scenes ship with it
 
     venv = tmp_path / "venv"  # a new environment: navplan from the wheel, its dependencies from this one
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)

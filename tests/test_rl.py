@@ -3,6 +3,7 @@ resume after SIGKILL, the Ray collector, and IL + RL end to end on HighwayPlan-v
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import math
@@ -453,7 +454,7 @@ def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
     from navplan.policies.planner import DiffusionPlanner
 
     before = DiffusionPlanner.load(il_planner)
-    refine(
+    summary = refine(
         RLConfig(
             init=str(il_planner),
             steps=1,
@@ -468,6 +469,14 @@ def test_an_rl_step_changes_the_head_only(il_planner, tmp_path):
             lr=1e-2,
         )
     )
+    # each step logs where its time went, and the summary holds their means
+    with open(tmp_path / "rl" / "log.csv") as handle:
+        logged = [{k: float(v) for k, v in row.items() if v} for row in csv.DictReader(handle)]
+    step = next(row for row in logged if row["step"] == 1 and "score_s" in row)
+    assert all(step[key] > 0 for key in ("sample_s", "score_s", "loss_s", "optim_s"))
+    total = step["sample_s"] + step["score_s"] + step["loss_s"] + step["optim_s"]
+    assert step["score_share"] == pytest.approx(step["score_s"] / total)
+    assert summary["step_budget"]["score_s"] == pytest.approx(step["score_s"])
     after = torch.load(tmp_path / "rl" / "checkpoint.pt", weights_only=False)["model"]
     backbone = {k: v for k, v in before.state_dict().items() if k.startswith("backbone.")}
     assert backbone and all(torch.equal(v, after[k]) for k, v in backbone.items())

@@ -2,17 +2,24 @@
 forward to give the logged futures, with an IDM/MOBIL-driven ego whose future is the human plan.
 
 highway-env is the proxy the field runs CI on; turning its frames into `Scene`s lets every policy,
-trainer and the exact PDM scorer run on it unchanged. `HighwayScenes` makes each scene when it is
-first drawn, in the calling process (no worker pool, so a plain script without an
-`if __name__ == "__main__"` guard works), and caches it as a one-scene store under
-`$NAVPLAN_CACHE_DIR` (default `~/.cache/navplan`); a later process loads it in a millisecond, and a
-corrupt cache file is made again.
+trainer and the exact PDM scorer run on it unchanged.
+
+The default set (3 lanes, 20 vehicles, episodes 0-999: `highway-1000` and every `highway-N` up to
+it) ships with the package as one compact file, `highway-1000.npz` (`highway_set`), with
+PDM-Closed's plans for both versions, so a fresh machine's first episode costs a scene decode and a
+scoring cache, not a highway-env simulation and a PDM-Closed plan. Other scenes are made when first
+drawn, in the calling process (no worker pool, so a plain script without an `if __name__ ==
+"__main__"` guard works), and cached as one-scene stores under `$NAVPLAN_CACHE_DIR` (default
+`~/.cache/navplan`); a later process loads them in a millisecond, and a corrupt cache file is made
+again. Rebuild the shipped set after a change to the generator or the scorer:
+`python -m experiments.build_highway_set`.
 """
 
 from __future__ import annotations
 
 import os
 import warnings
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +38,7 @@ BLOCK_LENGTH = 50.0  # m per roadblock of the cropped map
 MAP_BEHIND, MAP_AHEAD = 100.0, 300.0
 VEHICLE_SIZE = (5.0, 2.0, 1.5)  # highway-env's Vehicle.LENGTH, WIDTH; a height for the box
 GENERATOR_VERSION = 1
+SHIPPED_SET = Path(__file__).with_name("highway-1000.npz")
 
 
 def cache_dir() -> Path:
@@ -70,6 +78,9 @@ class HighwayScenes:
 
     def scene(self, index: int) -> Scene:
         episode = self.seed + self._check(index)
+        shipped = shipped_scenes(self.lanes, self.vehicles)
+        if shipped is not None and episode < len(shipped):
+            return shipped.scene(episode)
         path = self.folder / f"{episode:06d}.npz"
         if path.exists():
             try:
@@ -81,6 +92,12 @@ class HighwayScenes:
         scene = generate_highway_scene(episode, self.lanes, self.vehicles, self._env)
         write_store([scene], path, metadata={"generator": GENERATOR_VERSION, "episode": episode})
         return scene
+
+    def stored_cache(self, index: int) -> dict:
+        """PDM-Closed's plans of a shipped scene (none for a scene made here: planned on first use)."""
+        episode = self.seed + self._check(index)
+        shipped = shipped_scenes(self.lanes, self.vehicles)
+        return shipped.stored_cache(episode) if shipped is not None and episode < len(shipped) else {}
 
     def fingerprint(self) -> dict:
         return {
@@ -96,6 +113,23 @@ class HighwayScenes:
         if not 0 <= index < self._size:
             raise IndexError(f"scene index {index} out of range for {self.name!r} ({self._size} scenes)")
         return int(index)
+
+
+@cache
+def shipped_scenes(lanes: int, vehicles: int):
+    """The shipped default set where it was made with these settings (episode i is scene i), else
+    None; a missing or corrupt file means scenes are made as for any other settings."""
+    from navplan.envs.data.highway_set import HighwaySetError, ShippedHighwaySet
+
+    if not SHIPPED_SET.exists():
+        return None
+    try:
+        shipped = ShippedHighwaySet(SHIPPED_SET)
+    except HighwaySetError as error:
+        warnings.warn(f"ignoring the shipped highway scenes: {error}", stacklevel=2)
+        return None
+    settings = {"generator": GENERATOR_VERSION, "lanes": lanes, "vehicles": vehicles, "seed": 0}
+    return shipped if all(shipped.header.get(key) == value for key, value in settings.items()) else None
 
 
 def _make_env(lanes: int, vehicles: int):
@@ -147,8 +181,27 @@ def _scene_from_track(track: np.ndarray, seed: int, lanes: int) -> Scene:
     x1 = x0 + MAP_BEHIND + MAP_AHEAD
     inside = (keyframes[0, :, 0] >= x0) & (keyframes[0, :, 0] <= x1)
     agents = keyframes[:, inside].transpose(1, 0, 2)  # [A, 11, 4]
-    count = len(agents)
     velocities = agents[..., 3:4] * np.stack([np.cos(agents[..., 2]), np.sin(agents[..., 2])], axis=-1)
+    return highway_scene(
+        seed, lanes, x0, history, human, np.flatnonzero(inside), np.ascontiguousarray(agents[..., :3]), velocities
+    )
+
+
+def highway_scene(
+    seed: int,
+    lanes: int,
+    x0: float,
+    ego_states: np.ndarray,
+    human_future: np.ndarray,
+    vehicles: np.ndarray,
+    agent_poses: np.ndarray,
+    agent_velocities: np.ndarray,
+) -> Scene:
+    """The scene of episode `seed` from what varies between episodes: the map's start x0, the ego's
+    4 history states, the human future and the vehicles (highway-env indices) with their keyframes;
+    the map, times, ids and sizes follow from those (what the shipped set stores)."""
+    x1 = x0 + MAP_BEHIND + MAP_AHEAD
+    count = len(vehicles)
     return Scene(
         token=f"highway-{seed:06d}",
         log_name=f"highway-env-l{lanes}",
@@ -156,18 +209,18 @@ def _scene_from_track(track: np.ndarray, seed: int, lanes: int) -> Scene:
         source="highway",
         timestamp_us=1_000_000_000 + seed * 10_000_000,
         ego_times=np.array([-1.5, -1.0, -0.5, 0.0]),
-        ego_states=history,
-        agent_ids=tuple(f"vehicle-{i}" for i in np.flatnonzero(inside)),
+        ego_states=ego_states,
+        agent_ids=tuple(f"vehicle-{i}" for i in vehicles),
         agent_categories=np.zeros(count, np.int64),
         agent_sizes=np.tile(VEHICLE_SIZE, (count, 1)),
         agent_times=np.arange(11) * 0.5,
-        agent_poses=np.ascontiguousarray(agents[..., :3]),
-        agent_velocities=np.ascontiguousarray(velocities),
+        agent_poses=np.ascontiguousarray(agent_poses),
+        agent_velocities=np.ascontiguousarray(agent_velocities),
         agent_valid=np.ones((count, 11), bool),
         map=_straight_map(x0, x1, lanes),
         route_roadblock_ids=tuple(f"block-{k}" for k in range(int(round((x1 - x0) / BLOCK_LENGTH)))),
-        human_future=human,
-        previous_ego=history[-2].copy(),
+        human_future=human_future,
+        previous_ego=ego_states[-2].copy(),
         driving_command=1,
         tags=("highway",),
     ).validate()

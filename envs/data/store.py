@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import zipfile
 from collections.abc import Iterable, Sequence
@@ -156,40 +157,85 @@ def load_store(path: str | os.PathLike) -> list[Scene]:
 
 def load_store_entries(path: str | os.PathLike) -> tuple[list[Scene], list[dict[str, np.ndarray]]]:
     """Scenes and their stored scoring caches (empty dicts where none, or for another scorer)."""
-    path = Path(path)
-    with _open(path) as archive:
-        manifest = _manifest(archive, path)
-        arrays = {}
-        for name, digest in manifest["sha256"].items():
-            try:
-                array = archive[name]
-            except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
-                raise StoreError(f"{path}: member {name!r} unreadable ({error})") from None
-            if hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() != digest:
-                raise StoreError(f"{path}: member {name!r} fails its checksum (file corrupt or edited)")
-            arrays[name] = array
-    cursors = {name: 0 for name in arrays}
+    reader = StoreReader(path)
+    entries = [reader.entry(i) for i in range(len(reader))]
+    return [scene for scene, _ in entries], [cache for _, cache in entries]
 
-    def take(member: str, shape):
-        if shape is None:
-            return None
-        size = int(np.prod(shape))
-        start = cursors[member]
-        cursors[member] = start + size
-        return arrays[member][start : start + size].reshape(shape)
 
-    valid_caches = manifest.get("scorer") == SCORER_VERSION
-    try:
-        scenes, caches = [], []
-        for record in manifest["scenes"]:
-            scenes.append(_scene_from_record(record, take))
+class StoreReader:
+    """A store opened once: every member read and checked against its checksum up front, each
+    scene decoded only when asked for (a large store's first scene costs one scene, not all)."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = path = Path(path)
+        with _open(path) as archive:
+            manifest = _manifest(archive, path)
+            arrays = {}
+            for name, digest in manifest["sha256"].items():
+                try:
+                    array = archive[name]
+                except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
+                    raise StoreError(f"{path}: member {name!r} unreadable ({error})") from None
+                if hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest() != digest:
+                    raise StoreError(f"{path}: member {name!r} fails its checksum (file corrupt or edited)")
+                arrays[name] = array
+        self.manifest, self._arrays = manifest, arrays
+        self._valid_caches = manifest.get("scorer") == SCORER_VERSION
+        self._records = manifest["scenes"]
+        try:  # where each scene's pieces start in every member
+            self._starts, cursor = [], dict.fromkeys(arrays, 0)
+            for record in self._records:
+                self._starts.append(dict(cursor))
+                for member, size in _record_sizes(record):
+                    cursor[member] = cursor.get(member, 0) + size
+        except (KeyError, ValueError, TypeError, AttributeError) as error:
+            raise StoreError(f"{path}: malformed scene record ({error})") from None
+
+    def __len__(self) -> int:
+        return len(self._records)
+
+    def entry(self, index: int) -> tuple[Scene, dict[str, np.ndarray]]:
+        """Scene `index` and its stored scoring cache (an empty dict where none, or for another scorer)."""
+        record, cursors = self._records[index], dict(self._starts[index])
+
+        def take(member: str, shape):
+            if shape is None:
+                return None
+            size = int(np.prod(shape))
+            start = cursors[member]
+            cursors[member] = start + size
+            return self._arrays[member][start : start + size].reshape(shape)
+
+        try:
+            scene = _scene_from_record(record, take)
             stored = {name: take(f"cache_{name}", shape) for name, shape in record.get("cache", {}).items()}
-            caches.append(stored if valid_caches else {})
-        return scenes, caches
-    except SceneError as error:
-        raise StoreError(f"{path}: {error}") from None
-    except (KeyError, ValueError, TypeError) as error:
-        raise StoreError(f"{path}: malformed scene record ({error})") from None
+            return scene, stored if self._valid_caches else {}
+        except SceneError as error:
+            raise StoreError(f"{self.path}: {error}") from None
+        except (KeyError, ValueError, TypeError) as error:
+            raise StoreError(f"{self.path}: malformed scene record ({error})") from None
+
+
+def _record_sizes(record: dict):
+    """(member, element count) of every piece of one scene record, in the order they were packed."""
+
+    def size(shape) -> int:
+        return 0 if shape is None else math.prod(shape)
+
+    m = record["map"]
+    for lane in m["lanes"]:
+        yield "lane_polygon", size(lane["polygon"])
+        yield "lane_centerline", size(lane["centerline"])
+    for block in m["roadblocks"]:
+        yield "block_polygon", size(block["polygon"])
+    for area in m["intersections"]:
+        yield "intersection_polygon", size(area["polygon"])
+    for area in m["carpark_areas"]:
+        yield "carpark_polygon", size(area["polygon"])
+    for name, shape in record["shapes"].items():
+        yield name, size(shape)
+    for name, shape in record.get("cache", {}).items():
+        yield f"cache_{name}", size(shape)
 
 
 def _open(path: Path):

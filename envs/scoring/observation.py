@@ -50,26 +50,35 @@ def interpolate_tracks(scene: Scene, horizon_s: float, dt: float = SIM_DT) -> tu
     velocities = np.zeros((n, steps, 2))
     valid = np.zeros((n, steps), bool)
     static = ~np.isin(scene.agent_categories, list(AGENT_CATEGORIES))
-    for i in range(n):
-        frames = np.flatnonzero(scene.agent_valid[i, keep])
+    patterns = scene.agent_valid[:, keep]
+    if n == 0:
+        return poses, velocities, valid
+    # tracks seen at the same keyframes are interpolated together (one group when every track is seen
+    # throughout), with the arithmetic of one track at a time
+    unique, group_of = np.unique(patterns, axis=0, return_inverse=True)
+    for group, pattern in enumerate(unique):
+        rows = np.flatnonzero(group_of.reshape(-1) == group)
+        frames = np.flatnonzero(pattern)
         if len(frames) == 0:
             continue
         t = key_times[frames]
-        values = np.concatenate([scene.agent_poses[i, keep][frames], scene.agent_velocities[i, keep][frames]], axis=1)
-        if static[i]:
-            values[:, 3:] = 0.0
+        values = np.concatenate(
+            [scene.agent_poses[rows][:, keep][:, frames], scene.agent_velocities[rows][:, keep][:, frames]], axis=2
+        )  # [R, F, 5]
+        values[static[rows], :, 3:] = 0.0
         if len(frames) == 1:
-            poses[i], velocities[i], valid[i] = values[0, :3], values[0, 3:], True
+            poses[rows], velocities[rows], valid[rows] = values[:, :1, :3], values[:, :1, 3:], True
             continue
-        values[:, 2] = np.unwrap(values[:, 2])
-        inside = (times >= t[0] - 1e-9) & (times <= t[-1] + 1e-9)
+        values[:, :, 2] = np.unwrap(values[:, :, 2], axis=1)
+        inside = np.flatnonzero((times >= t[0] - 1e-9) & (times <= t[-1] + 1e-9))
         q = times[inside]
         hi = np.clip(np.searchsorted(t, q), 1, len(t) - 1)
         lo = hi - 1
-        slope = (values[hi] - values[lo]) / (t[hi] - t[lo])[:, None]
-        interp = slope * (q - t[lo])[:, None] + values[lo]
-        interp[:, 2] = wrap_angle(interp[:, 2])
-        poses[i, inside], velocities[i, inside], valid[i, inside] = interp[:, :3], interp[:, 3:], True
+        slope = (values[:, hi] - values[:, lo]) / (t[hi] - t[lo])[None, :, None]
+        interp = slope * (q - t[lo])[None, :, None] + values[:, lo]
+        interp[..., 2] = wrap_angle(interp[..., 2])
+        cells = (rows[:, None], inside[None, :])
+        poses[cells], velocities[cells], valid[cells] = interp[..., :3], interp[..., 3:], True
     return poses, velocities, valid
 
 

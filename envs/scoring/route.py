@@ -26,7 +26,9 @@ def baseline_headings(points: np.ndarray) -> np.ndarray:
 
 
 def baseline_length(points: np.ndarray) -> float:
-    return float(shapely.LineString(points).length)
+    """shapely's LineString length without building one: GEOS sums the segment lengths in order."""
+    d = np.diff(np.asarray(points, dtype=np.float64), axis=0)
+    return float(np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))[-1]) if len(d) else 0.0
 
 
 @dataclass(frozen=True)
