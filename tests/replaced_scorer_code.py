@@ -10,10 +10,15 @@ import shapely
 from navplan.envs.constants import (
     AGENT_AHEAD_DEG,
     AGENT_BEHIND_DEG,
+    AGENT_CATEGORIES,
     COLLISION_STOPPED_SPEED,
     DRIVING_DIRECTION_COMPLIANCE_M,
     DRIVING_DIRECTION_HORIZON_S,
     DRIVING_DIRECTION_VIOLATION_M,
+    EC_ACCELERATION,
+    EC_JERK,
+    EC_YAW_ACCEL,
+    EC_YAW_RATE,
     LANE_KEEPING_DEVIATION_M,
     LANE_KEEPING_STEPS,
     LQR_CURVATURE_RATE_PENALTY,
@@ -331,3 +336,60 @@ def traffic_light_compliance(ego_polygons, lights):
         hits = shapely.intersects(ego_polygons, shape) & red[None, : ego_polygons.shape[1]]
         out[hits.any(axis=1)] = 0.0
     return out
+
+
+def interpolate_tracks(scene, horizon_s: float, dt: float = SIM_DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(poses [A, S, 3], velocities [A, S, 2], valid [A, S]) at 10 Hz from keyframes <= horizon."""
+    steps = int(round(horizon_s / dt)) + 1
+    times = np.arange(steps) * dt
+    keep = scene.agent_times <= horizon_s + 1e-9
+    key_times = scene.agent_times[keep]
+    n = scene.num_agents
+    poses = np.zeros((n, steps, 3))
+    velocities = np.zeros((n, steps, 2))
+    valid = np.zeros((n, steps), bool)
+    static = ~np.isin(scene.agent_categories, list(AGENT_CATEGORIES))
+    for i in range(n):
+        frames = np.flatnonzero(scene.agent_valid[i, keep])
+        if len(frames) == 0:
+            continue
+        t = key_times[frames]
+        values = np.concatenate([scene.agent_poses[i, keep][frames], scene.agent_velocities[i, keep][frames]], axis=1)
+        if static[i]:
+            values[:, 3:] = 0.0
+        if len(frames) == 1:
+            poses[i], velocities[i], valid[i] = values[0, :3], values[0, 3:], True
+            continue
+        values[:, 2] = np.unwrap(values[:, 2])
+        inside = (times >= t[0] - 1e-9) & (times <= t[-1] + 1e-9)
+        q = times[inside]
+        hi = np.clip(np.searchsorted(t, q), 1, len(t) - 1)
+        lo = hi - 1
+        slope = (values[hi] - values[lo]) / (t[hi] - t[lo])[:, None]
+        interp = slope * (q - t[lo])[:, None] + values[lo]
+        interp[:, 2] = wrap_angle(interp[:, 2])
+        poses[i, inside], velocities[i, inside], valid[i, inside] = interp[:, :3], interp[:, 3:], True
+    return poses, velocities, valid
+
+
+def _ec_features(states: np.ndarray) -> tuple[np.ndarray, ...]:
+    dt = _mean_dt(states.shape[1])
+    magnitude = np.hypot(states[..., AX], states[..., AY])
+    return (
+        _acceleration(magnitude),
+        _jerk(magnitude, 15, dt),
+        yaw_rate(states, dt),
+        yaw_acceleration(states, dt, poly=2),
+    )
+
+
+def extended_comfort(current: np.ndarray, previous: np.ndarray, frame_gap_s: float = 0.5) -> np.ndarray:
+    """current, previous: simulated states [K, 41, 11] -> EC [K] in {0, 1}."""
+    offset = int(round(frame_gap_s / SIM_DT))
+    cur = current[:, : current.shape[1] - offset]
+    prev = previous[:, offset:]
+    bounds = (EC_ACCELERATION, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL)
+    ok = np.ones(current.shape[0], bool)
+    for a, b, bound in zip(_ec_features(cur), _ec_features(prev), bounds, strict=False):
+        ok &= np.sqrt(np.mean((a - b) ** 2, axis=1)) <= bound
+    return ok.astype(np.float64)

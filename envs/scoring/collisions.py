@@ -18,7 +18,6 @@ from navplan.envs.scoring.box_intersection import (
     boxes_overlap,
     convex_intersects,
     relative_angle,
-    window_boxes,
 )
 
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
@@ -35,6 +34,7 @@ def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, observatio
         observation.circles,
         observation.centers,
         observation.valid,
+        observation.windows(0),
         observation.is_agent,
         observation.is_stopped,
     )
@@ -50,6 +50,7 @@ def _nc(
     agent_circles,
     agent_centers,
     agent_valid,
+    windows,
     is_agent,
     is_stopped,
 ):
@@ -63,7 +64,6 @@ def _nc(
     scores = np.ones(k_plans)
     times = np.full(k_plans, np.inf)
     segment = np.zeros((2, 2))
-    windows = window_boxes(agent_corners, agent_valid, CULL_CHUNK, 0)
     candidates = np.empty(n_agents, np.int64)
     for p in range(k_plans):
         ignored = np.zeros(n_agents, dtype=np.bool_)

@@ -39,37 +39,6 @@ def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -
     return operator
 
 
-def _smooth(series: np.ndarray, window: int, poly: int = 2, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
-    n = series.shape[-1]
-    return series @ _savgol_operator(n, min(window, n), poly, deriv, float(delta))
-
-
-def _acceleration(series: np.ndarray, window: int = 8) -> np.ndarray:
-    return np.round(_smooth(series, window), 8)
-
-
-def _jerk(acceleration_series: np.ndarray, window: int, dt: float) -> np.ndarray:
-    return np.round(_smooth(_acceleration(acceleration_series), window, deriv=1, delta=dt), 8)
-
-
-def phase_unwrap(headings: np.ndarray) -> np.ndarray:
-    adjustments = np.zeros_like(headings)
-    adjustments[..., 1:] = np.cumsum(np.round(np.diff(headings, axis=-1) / (2.0 * np.pi)), axis=-1)
-    return headings - 2.0 * np.pi * adjustments
-
-
-def yaw_rate(states: np.ndarray, dt: float) -> np.ndarray:
-    return np.round(_smooth(phase_unwrap(states[..., HEADING]), 5, poly=2, deriv=1, delta=dt), 8)
-
-
-def yaw_acceleration(states: np.ndarray, dt: float, poly: int) -> np.ndarray:
-    return np.round(_smooth(phase_unwrap(states[..., HEADING]), 5, poly=poly, deriv=2, delta=dt), 8)
-
-
-def _within(values: np.ndarray, low: float, high: float) -> np.ndarray:
-    return np.all((values > low) & (values < high), axis=-1)
-
-
 def _mean_dt(n: int) -> float:
     return float(np.diff(np.arange(n) * SIM_DT).mean())
 
@@ -175,16 +144,6 @@ def _comfort_kernel(states, v2, acceleration_op, pre_jerk_op, jerk_op, yaw_accel
             continue
         out[p] = 1.0
     return out
-
-
-def center_acceleration(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """nuPlan's rear-axle -> centre shift, both terms added to the x component only."""
-    ax = (
-        states[..., AX]
-        + REAR_AXLE_TO_CENTER * states[..., YAW_RATE] ** 2
-        + REAR_AXLE_TO_CENTER * states[..., YAW_ACCEL]
-    )
-    return ax, states[..., AY]
 
 
 def is_comfortable_v2(states: np.ndarray) -> np.ndarray:

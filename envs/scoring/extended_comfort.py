@@ -1,40 +1,55 @@
 """EC, two-frame extended comfort: RMS differences between the plan of this frame and the plan
-of the previous frame over their common 3.5 s (`ego_is_two_frame_extended_comfort`)."""
+of the previous frame over their common 3.5 s (`ego_is_two_frame_extended_comfort`).
+
+The four smoothed series (acceleration and jerk magnitude, yaw rate and acceleration) are
+compiled plan by plan as in `comfort`; the RMS is numpy's mean over each series, as before."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from navplan.envs.constants import EC_ACCELERATION, EC_JERK, EC_YAW_ACCEL, EC_YAW_RATE, SIM_DT
-from navplan.envs.scoring.comfort import (
-    AX,
-    AY,
-    _acceleration,
-    _jerk,
-    _mean_dt,
-    yaw_acceleration,
-    yaw_rate,
-)
+from navplan.envs.scoring.comfort import AX, AY, HEADING, _mean_dt, _savgol_operator, _smoothed
 
 
-def _features(states: np.ndarray) -> tuple[np.ndarray, ...]:
-    dt = _mean_dt(states.shape[1])
-    magnitude = np.hypot(states[..., AX], states[..., AY])
-    return (
-        _acceleration(magnitude),
-        _jerk(magnitude, 15, dt),
-        yaw_rate(states, dt),
-        yaw_acceleration(states, dt, poly=2),
+def _features(states: np.ndarray) -> np.ndarray:
+    """[4, K, n]: acceleration magnitude, jerk magnitude, yaw rate, yaw acceleration."""
+    n = states.shape[1]
+    dt = _mean_dt(n)
+    return _features_kernel(
+        np.ascontiguousarray(states, dtype=np.float64),
+        _savgol_operator(n, min(8, n), 2, 0, 1.0),
+        _savgol_operator(n, min(15, n), 2, 1, dt),
+        _savgol_operator(n, min(5, n), 2, 1, dt),
+        _savgol_operator(n, min(5, n), 2, 2, dt),
     )
+
+
+@numba.njit(cache=True)
+def _features_kernel(states, acceleration_op, jerk_op, yaw_rate_op, yaw_acceleration_op):
+    k, n = states.shape[0], states.shape[1]
+    out = np.empty((4, k, n))
+    magnitude, heading = np.empty(n), np.empty(n)
+    for p in range(k):
+        adjustment = 0.0
+        for t in range(n):
+            magnitude[t] = np.hypot(states[p, t, AX], states[p, t, AY])
+            if t > 0:  # phase_unwrap
+                adjustment += np.rint((states[p, t, HEADING] - states[p, t - 1, HEADING]) / (2.0 * np.pi))
+            heading[t] = states[p, t, HEADING] - 2.0 * np.pi * adjustment
+        _smoothed(magnitude, acceleration_op, out[0, p])
+        _smoothed(out[0, p], jerk_op, out[1, p])
+        _smoothed(heading, yaw_rate_op, out[2, p])
+        _smoothed(heading, yaw_acceleration_op, out[3, p])
+    return out
 
 
 def extended_comfort(current: np.ndarray, previous: np.ndarray, frame_gap_s: float = 0.5) -> np.ndarray:
     """current, previous: simulated states [K, 41, 11] -> EC [K] in {0, 1}."""
     offset = int(round(frame_gap_s / SIM_DT))
-    cur = current[:, : current.shape[1] - offset]
-    prev = previous[:, offset:]
-    bounds = (EC_ACCELERATION, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL)
-    ok = np.ones(current.shape[0], bool)
-    for a, b, bound in zip(_features(cur), _features(prev), bounds, strict=False):
-        ok &= np.sqrt(np.mean((a - b) ** 2, axis=1)) <= bound
-    return ok.astype(np.float64)
+    cur = _features(current[:, : current.shape[1] - offset])
+    prev = _features(previous[:, offset:])
+    rms = np.sqrt(np.mean((cur - prev) ** 2, axis=2))  # [4, K]
+    bounds = np.array([EC_ACCELERATION, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL])[:, None]
+    return np.all(rms <= bounds, axis=0).astype(np.float64)

@@ -15,7 +15,7 @@ import numpy as np
 from navplan.envs.constants import AGENT_CATEGORIES, COLLISION_STOPPED_SPEED, SIM_DT
 from navplan.envs.geometry import box_corners, wrap_angle
 from navplan.envs.scene import Scene
-from navplan.envs.scoring.box_intersection import box_circles
+from navplan.envs.scoring.box_intersection import CULL_CHUNK, box_circles, window_boxes
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,14 @@ class Observation:
     @property
     def steps(self) -> int:
         return self.valid.shape[1]
+
+    def windows(self, reach: int) -> np.ndarray:
+        """[A, C, 4] each track's bounding box over culling window c's steps plus `reach` more
+        (`box_intersection.window_boxes`), built once per reach."""
+        cache = self.__dict__.setdefault("_windows", {})
+        if reach not in cache:
+            cache[reach] = window_boxes(np.ascontiguousarray(self.corners), self.valid, CULL_CHUNK, reach)
+        return cache[reach]
 
     @cached_property
     def circles(self) -> np.ndarray:

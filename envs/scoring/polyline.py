@@ -63,16 +63,46 @@ def project_points(vertices, points):
     return out
 
 
+RUN = 16  # segments per bounding box of the distance search
+
+
 @numba.njit(cache=True)
-def distance_to_points(vertices, points):
+def segment_runs(vertices):
+    """[R, 4] bounding boxes (xmin, ymin, xmax, ymax) of the polyline's runs of RUN segments."""
+    n_runs = max(1, (vertices.shape[0] - 1 + RUN - 1) // RUN)
+    out = np.empty((n_runs, 4))
+    for r in range(n_runs):
+        first, last = r * RUN, min((r + 1) * RUN, vertices.shape[0] - 1)
+        xmin = ymin = np.inf
+        xmax = ymax = -np.inf
+        for i in range(first, last + 1):
+            xmin, xmax = min(xmin, vertices[i, 0]), max(xmax, vertices[i, 0])
+            ymin, ymax = min(ymin, vertices[i, 1]), max(ymax, vertices[i, 1])
+        out[r] = (xmin, ymin, xmax, ymax)
+    return out
+
+
+@numba.njit(cache=True)
+def distance_to_points(vertices, points, runs):
     """Least distance from each of points [N, 2] to the polyline vertices [V, 2] (GEOS's
-    point-to-segment distance, minimised over the segments)."""
+    point-to-segment distance, minimised over the segments). Runs of segments are searched nearest
+    box first, and a run whose box is farther than the best distance found (by more than rounding)
+    is skipped: its segments cannot hold the minimum, so the minimum is GEOS's to the bit."""
     out = np.empty(points.shape[0])
+    n_runs = runs.shape[0]
+    bound = np.empty(n_runs)
     for q in range(points.shape[0]):
         px, py = points[q, 0], points[q, 1]
+        for r in range(n_runs):
+            dx = max(runs[r, 0] - px, 0.0, px - runs[r, 2])
+            dy = max(runs[r, 1] - py, 0.0, py - runs[r, 3])
+            bound[r] = math.sqrt(dx * dx + dy * dy)
         best = np.inf
-        for i in range(vertices.shape[0] - 1):
-            d = _point_to_segment(px, py, vertices[i, 0], vertices[i, 1], vertices[i + 1, 0], vertices[i + 1, 1])
-            best = min(best, d)
+        for r in np.argsort(bound):
+            if bound[r] > best * (1.0 + 1e-9) + 1e-9:
+                break
+            for i in range(r * RUN, min((r + 1) * RUN, vertices.shape[0] - 1)):
+                d = _point_to_segment(px, py, vertices[i, 0], vertices[i, 1], vertices[i + 1, 0], vertices[i + 1, 1])
+                best = min(best, d)
         out[q] = best
     return out

@@ -16,7 +16,7 @@ import shapely.ops
 from navplan.envs.geometry import ego_corners, wrap_angle
 from navplan.envs.scene import Lane, MapData, Roadblock
 from navplan.envs.scoring.drivable_map import LANE_LAYERS, DrivableMap
-from navplan.envs.scoring.polyline import distance_to_points, project_points
+from navplan.envs.scoring.polyline import distance_to_points, project_points, segment_runs
 
 
 def baseline_headings(points: np.ndarray) -> np.ndarray:
@@ -63,7 +63,13 @@ class Centerline:
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance to the path of points [N, 2] (shapely's `distance`, bit for bit)."""
-        return distance_to_points(self.vertices, np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2))
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        return distance_to_points(self.vertices, points, self.segment_runs)
+
+    @cached_property
+    def segment_runs(self) -> np.ndarray:
+        """The distance search's boxes of segment runs (`polyline.segment_runs`), built once."""
+        return segment_runs(self.vertices)
 
     def interpolate(self, distances: np.ndarray) -> np.ndarray:
         """(x, y, heading) at distances along the path, clipped to [1e-5, length] as upstream."""

@@ -25,7 +25,6 @@ from navplan.envs.scoring.box_intersection import (
     boxes_overlap,
     convex_intersects,
     relative_angle,
-    window_boxes,
 )
 
 _AHEAD = np.deg2rad(AGENT_AHEAD_DEG)
@@ -43,6 +42,7 @@ def time_to_collision(ego_corners, ego_states, risky_area, observation, last_ste
         observation.circles,
         observation.centers,
         observation.valid,
+        observation.windows(int(_OFFSETS[-1])),
         _OFFSETS,
         last_step,
     )
@@ -58,6 +58,7 @@ def _ttc(
     agent_circles,
     agent_centers,
     agent_valid,
+    windows,
     offsets,
     last_step,
 ):
@@ -73,7 +74,6 @@ def _ttc(
     times = np.full(k_plans, np.inf)
     moved = np.zeros((4, 2))
     reach = offsets[offsets.shape[0] - 1]
-    windows = window_boxes(agent_corners, agent_valid, CULL_CHUNK, reach)
     max_delta = reach * SIM_DT
     candidates = np.empty(n_agents, np.int64)
     for p in range(k_plans):

@@ -1,0 +1,178 @@
+"""Where a `score()` call's time goes: microseconds per plan by stage, for K = 1, 64 and 256 plans
+and both versions, on the committed bench scene (one thread).
+
+Each stage is the library function the scorer calls for it, wrapped here for the run (exclusive
+time: a stage's time leaves out the stages it calls); "aggregation and checks" is the rest of the
+call (input checks, EP's normalisation, PDMS / EPDMS, building `Scores`). Writes the JSON and the
+Markdown table: `python -m experiments.scorer_profile --out docs/results/scorer_profile.json
+--markdown docs/scorer_profile.md`.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import sys  # noqa: E402 (after the thread limits)
+import time  # noqa: E402 (after the thread limits)
+from collections import Counter  # noqa: E402 (after the thread limits)
+from contextlib import contextmanager  # noqa: E402 (after the thread limits)
+from pathlib import Path  # noqa: E402 (after the thread limits)
+
+from experiments.bench import BENCH_SCENE_SHA256, THREADS, cpu_model, load_bench_scene, plan_pool  # noqa: E402
+from navplan.envs.atomic import write_json  # noqa: E402 (after the thread limits)
+from navplan.envs.scoring import metrics, scorer  # noqa: E402 (after the thread limits)
+from navplan.envs.scoring.cache import ScoringCache  # noqa: E402 (after the thread limits)
+from navplan.envs.simulation import rollout  # noqa: E402 (after the thread limits)
+from navplan.evaluation.commands import Command, run_command  # noqa: E402 (after the thread limits)
+
+STAGES = {  # stage -> the (module, function) the scorer calls for it
+    "interpolation": [(rollout, "plans_to_reference")],
+    "LQR profile fit": [(rollout, "fit_profiles")],
+    "LQR rollout": [(rollout, "_rollout")],
+    "ego boxes": [(metrics, "ego_boxes")],
+    "drivable area (point tests, flags)": [(metrics, "ego_area")],
+    "collisions (NC)": [(metrics, "no_at_fault_collisions")],
+    "TTC": [(metrics, "time_to_collision")],
+    "DAC": [(metrics, "drivable_area_compliance")],
+    "DDC": [(metrics, "driving_direction_compliance")],
+    "progress (EP)": [(metrics, "raw_progress")],
+    "comfort (C, HC)": [(metrics, "is_comfortable_v1"), (metrics, "is_comfortable_v2")],
+    "lane keeping (LK)": [(metrics, "lane_keeping")],
+    "traffic lights (TLC)": [(metrics, "traffic_light_compliance")],
+    "extended comfort (EC)": [(scorer, "extended_comfort")],
+}
+REST = "aggregation and checks"
+
+
+@contextmanager
+def timed_stages():
+    """Wrap every stage's function; yields the Counter of exclusive seconds per stage."""
+    seconds: Counter = Counter()
+    children = [0.0]  # the time spent in wrapped calls below the current one
+    originals = []
+
+    def wrap(name, function):
+        def timed(*args, **kwargs):
+            outer = children[0]
+            children[0] = 0.0
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - start
+                seconds[name] += elapsed - children[0]
+                children[0] = outer + elapsed
+
+        return timed
+
+    for name, targets in STAGES.items():
+        for module, attribute in targets:
+            originals.append((module, attribute, getattr(module, attribute)))
+            setattr(module, attribute, wrap(name, getattr(module, attribute)))
+    try:
+        yield seconds
+    finally:
+        for module, attribute, function in originals:
+            setattr(module, attribute, function)
+
+
+def profile(ks=(1, 64, 256), min_seconds: float = 2.0) -> dict:
+    scene = load_bench_scene()
+    cache = ScoringCache(scene)
+    rows = []
+    for version in ("v1", "v2"):
+        for k in ks:
+            pool = plan_pool(scene, k)
+
+            def call(plans, version=version):
+                return scorer.score(cache, plans, version, previous_plans=plans if version == "v2" else None)
+
+            call(pool[0])  # warm: PDM-Closed, numba
+            with timed_stages() as seconds:
+                calls, start = 0, time.perf_counter()
+                while calls < 3 or time.perf_counter() - start < min_seconds:
+                    call(pool[calls % len(pool)])
+                    calls += 1
+                total = time.perf_counter() - start
+            stages = {name: seconds[name] / calls / k * 1e6 for name in STAGES if name in seconds}
+            stages[REST] = total / calls / k * 1e6 - sum(stages.values())
+            rows.append(
+                {
+                    "version": version,
+                    "k": k,
+                    "us_per_plan": round(total / calls / k * 1e6, 2),
+                    "plans_per_s": round(calls * k / total, 1),
+                    "stages_us_per_plan": {name: round(value, 2) for name, value in stages.items()},
+                }
+            )
+    return {
+        "bench_scene_sha256": BENCH_SCENE_SHA256,
+        "agents": scene.num_agents,
+        "cpu": cpu_model(),
+        "threads": THREADS,
+        "note": "timed with every stage wrapped, so a little slower than make bench's untouched calls",
+        "rows": rows,
+    }
+
+
+def markdown(result: dict, command: str) -> str:
+    """The profile as a Markdown page: one table, stages down, (version, K) across."""
+    rows = result["rows"]
+    names = list(dict.fromkeys(name for row in rows for name in row["stages_us_per_plan"]))
+    head = "| stage (us per plan) | " + " | ".join(f"{r['version']} K={r['k']}" for r in rows) + " |"
+    lines = [
+        "# Scorer profile",
+        "",
+        f"Microseconds per plan in each stage of one `score()` call on the bench scene ({result['agents']} agents),",
+        f"one thread of a {result['cpu']}. Written by `{command}`; the figures are in",
+        "`docs/results/scorer_profile.json`. Timed with every stage wrapped, so the totals run a little above",
+        "`make bench`'s untouched calls.",
+        "",
+        head,
+        "|---|" + "---:|" * len(rows),
+    ]
+    for name in names:
+        cells = [f"{r['stages_us_per_plan'].get(name, 0.0):.1f}" for r in rows]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append("| **total** | " + " | ".join(f"**{r['us_per_plan']:.1f}**" for r in rows) + " |")
+    lines.append("| plans per second | " + " | ".join(f"{r['plans_per_s']:,.0f}" for r in rows) + " |")
+    lines += [
+        "",
+        "What holds each column: at K = 1 a call pays fixed costs once for one plan (the compiled kernels'",
+        "dispatch, array set-up, the aggregation's small numpy operations); from K = 64 on, the map's point",
+        "tests (drivable area) and the LQR rollout, both compiled and linear in the plans, take most of the",
+        "time. v2 adds the previous frame's rollout for EC, history comfort and lane keeping.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _arguments(parser) -> None:
+    parser.add_argument("--out", default="results/scorer_profile.json", help="JSON file to write")
+    parser.add_argument("--markdown", default=None, help="also write the Markdown table here")
+    parser.add_argument("--seconds", type=float, default=2.0, help="timed seconds per (version, K)")
+
+
+def _run(args) -> int:
+    result = profile(min_seconds=args.seconds)
+    write_json(Path(args.out), result)
+    if args.markdown:
+        command = f"python -m experiments.scorer_profile --out {args.out} --markdown {args.markdown}"
+        Path(args.markdown).write_text(markdown(result, command))
+    for row in result["rows"]:
+        print(row)
+    return 0
+
+
+COMMAND = Command("microseconds per plan by scorer stage, K = 1, 64, 256, v1 and v2", _arguments, _run)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(COMMAND, argv, prog="python -m experiments.scorer_profile")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
