@@ -25,7 +25,7 @@ from navplan.envs.navsim_plan import INFO_SCORES
 from navplan.envs.observation import observation_space
 from navplan.envs.rendering import DrawnPlan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
-from navplan.envs.scoring.scorer import score_many
+from navplan.envs.scoring.scorer import score_batch
 
 
 def _check_group_size(size, num_envs: int) -> int:
@@ -155,16 +155,14 @@ class NavsimPlanVectorEnv(VectorEnv):
         for i, entry in enumerate(entries):
             groups.setdefault(entry.index, []).append(i)
         batches = [(entries[members[0]].cache, plans[members]) for members in groups.values()]
-        for members, scores in zip(
-            groups.values(), score_many(batches, self.config.version, self.config.human_filter), strict=False
-        ):
-            rows = np.array(members)
-            rewards[rows] = scores.reward
-            rollouts[rows] = scores.states
-            collisions[rows] = np.where(scores.NC < 1, scores.collision_step, np.inf)
-            for name in names:
-                columns[name][rows] = getattr(scores, name)
-            columns["raw_progress"][rows] = scores.raw_progress
+        scores, _ = score_batch(batches, self.config.version, self.config.human_filter)
+        rows = np.concatenate([np.asarray(members) for members in groups.values()])  # the batch's order
+        rewards[rows] = scores.reward
+        rollouts[rows] = scores.states
+        collisions[rows] = np.where(scores.NC < 1, scores.collision_step, np.inf)
+        for name in names:
+            columns[name][rows] = getattr(scores, name)
+        columns["raw_progress"][rows] = scores.raw_progress
         info: dict[str, Any] = dict(columns)
         info.update(self._scene_infos(entries))
         for name in list(columns):

@@ -17,7 +17,7 @@ from navplan.envs.scoring import comfort, driving_direction, lane_keeping, traff
 from navplan.envs.scoring.box_intersection import box_circles
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.collisions import no_at_fault_collisions
-from navplan.envs.scoring.polyline import distance_to_points, project_points, segment_runs
+from navplan.envs.scoring.polyline import distance_to_points, project_points, segment_runs, segment_starts
 from navplan.envs.scoring.route import Centerline
 from navplan.envs.scoring.ttc import time_to_collision
 from navplan.envs.simulation.profile_fit import fit_profiles
@@ -65,7 +65,8 @@ def test_polyline_projection_and_distance_are_geos_bit_for_bit():
         if trial % 3 == 0:
             points = np.concatenate([points, np.round(rng.normal(vertices.mean(0), 10, (100, 2)))])
         np.testing.assert_array_equal(
-            project_points(vertices, points), shapely.line_locate_point(line, shapely.points(points))
+            project_points(vertices, points, segment_runs(vertices), *segment_starts(vertices)),
+            shapely.line_locate_point(line, shapely.points(points)),
         )
         np.testing.assert_array_equal(
             distance_to_points(vertices, points, segment_runs(vertices)), shapely.distance(line, shapely.points(points))

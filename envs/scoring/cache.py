@@ -160,6 +160,14 @@ class ScoringCache:
         states = simulate_references(reference, self.ego)
         return Reference(poses, states[0], plan_metrics(states, self.context(version), version))
 
+    def reference_best(self, version: str) -> float:
+        """The PDM-Closed reference's masked progress: one side of each plan's EP normaliser."""
+        cache = self.__dict__.setdefault("_reference_best", {})
+        if version not in cache:
+            metrics = self.pdm_closed(version).metrics
+            cache[version] = float(metrics["raw_progress"][0] * multiplier_of(metrics, version)[0])
+        return cache[version]
+
     def pdm_closed_poses(self, version: str) -> np.ndarray:
         """PDM-Closed's 5 s trajectory [51, 3] (global rear-axle poses at 0.1 s), as stored or planned."""
         return self.pdm_closed(version).poses

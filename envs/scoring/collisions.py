@@ -23,11 +23,12 @@ from navplan.envs.scoring.box_intersection import (
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 
 
-def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, observation):
-    """(NC [K], first at-fault step [K]) of ego boxes [K, S, 4, 2] against the observation's agents."""
+def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, observation, ego_circles=None):
+    """(NC [K], first at-fault step [K]) of ego boxes [K, S, 4, 2] against the observation's agents
+    (`ego_circles`: their `box_circles` where the caller has them)."""
     return _nc(
         ego_corners,
-        box_circles(ego_corners),
+        box_circles(ego_corners) if ego_circles is None else ego_circles,
         ego_states,
         lateral_at_fault,
         observation.corners,

@@ -172,6 +172,13 @@ def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets,
     points = np.empty((n, 2))
     points[:, 0], points[:, 1] = x[order], y[order]
     grid = (y_low, y_high, x_low, height)
+    # each bucket's x extent: a polygon, a run or an edge whose bands hold no point left of it is skipped
+    bucket_x = np.empty((n_buckets, 2))
+    bucket_x[:, 0], bucket_x[:, 1] = np.inf, -np.inf
+    for q in range(n):
+        b = bucket[order[q]]
+        bucket_x[b, 0] = min(bucket_x[b, 0], points[q, 0])
+        bucket_x[b, 1] = max(bucket_x[b, 1], points[q, 0])
     unsure = 0
     for row in range(len(indices)):
         p = indices[row]
@@ -180,14 +187,35 @@ def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets,
             continue
         scale = max(abs(box[0]), abs(box[2]), abs(box[1]), abs(box[3])) + 1.0
         slack = 1e-4 * scale  # far above any edge tolerance, so the skips never hide an edge case
+        seen_low, seen_high = _x_extent(bucket_x, grid, box[1], box[3])
+        if seen_high < box[0] or seen_low > box[2]:
+            continue  # no point within the polygon's box
         for chunk in range(chunk_offsets[p], chunk_offsets[p + 1]):
             run = chunk_bounds[chunk]
             if run[1] - slack > y_high or run[3] + slack < y_low or run[2] + slack < x_low:
                 continue
+            seen_low, seen_high = _x_extent(bucket_x, grid, max(box[1], run[1] - slack), min(box[3], run[3] + slack))
+            if seen_low > run[2] + slack or seen_high < box[0] or seen_low > box[2]:
+                continue  # every point of the run's band is right of it or outside the polygon's box
             first_edge = offsets[p] + (chunk - chunk_offsets[p]) * EDGE_CHUNK
             edges = (first_edge, min(first_edge + EDGE_CHUNK, offsets[p + 1]), offsets[p], offsets[p + 1])
             unsure += _visit_edges(out[row], points, order, starts, vertices, edges, box, scale, slack, grid)
     return out, unsure
+
+
+@numba.njit(cache=True)
+def _x_extent(bucket_x, grid, low, high):
+    """(min, max) x of the points in the buckets that cover y in [low, high] (a superset of them)."""
+    y_low, y_high, _, height = grid
+    n_buckets = bucket_x.shape[0]
+    if low > y_high or high < y_low or low > high:
+        return np.inf, -np.inf
+    first = max(0, min(n_buckets - 1, int((low - y_low) / height) - 1))
+    last = max(0, min(n_buckets - 1, int((high - y_low) / height) + 1))
+    seen_low, seen_high = np.inf, -np.inf
+    for b in range(first, last + 1):
+        seen_low, seen_high = min(seen_low, bucket_x[b, 0]), max(seen_high, bucket_x[b, 1])
+    return seen_low, seen_high
 
 
 @numba.njit(cache=True)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from navplan.envs.geometry import ego_boxes
+from navplan.envs.scoring.box_intersection import box_circles
 from navplan.envs.scoring.collisions import no_at_fault_collisions
 from navplan.envs.scoring.comfort import is_comfortable_v1, is_comfortable_v2
 from navplan.envs.scoring.drivable_area import drivable_area_compliance
@@ -40,20 +41,26 @@ class MetricContext:
 
 
 def plan_metrics(
-    states: np.ndarray, ctx: MetricContext, version: str, comfort: np.ndarray | None = None
+    states: np.ndarray,
+    ctx: MetricContext,
+    version: str,
+    comfort: np.ndarray | None = None,
+    coords: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`).
 
-    `comfort`: v1's C when the caller computed it for a larger batch (it needs no scene)."""
-    coords = ego_boxes(states)
+    `comfort` (v1's C) and `coords` (`ego_boxes(states)`) where the caller computed them for a
+    larger batch: neither needs the scene."""
+    coords = ego_boxes(states) if coords is None else coords
     area = ego_area(coords, states[..., S.X : S.Y + 1], ctx.drivable, ctx.route_lane_ids)
     obs = ctx.observation
     steps = states.shape[1]
     boxes = np.ascontiguousarray(coords[:, :, :4])
-    nc, nc_time = no_at_fault_collisions(boxes, states, area.multiple_lanes | area.non_drivable, obs)
+    circles = box_circles(boxes)
+    nc, nc_time = no_at_fault_collisions(boxes, states, area.multiple_lanes | area.non_drivable, obs, circles)
     risky = area.multiple_lanes | area.non_drivable | area.rear_axle_in_intersection
     last = min(ctx.ttc_last_step, obs.steps - 1 - 9, steps - 1)
-    ttc, ttc_time = time_to_collision(boxes, states, risky, obs, last)
+    ttc, ttc_time = time_to_collision(boxes, states, risky, obs, last, circles)
     oncoming = area.oncoming if version == "v1" else area.oncoming & ~area.center_in_intersection
     out = {
         "NC": nc,

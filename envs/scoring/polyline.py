@@ -27,39 +27,65 @@ def _point_to_segment(px, py, ax, ay, bx, by):
 
 
 @numba.njit(cache=True)
-def project_points(vertices, points):
+def _measure_along(px, py, ax, ay, bx, by, start, length):
+    """GEOS `segmentNearestMeasure` with `LineSegment::projectionFactor`: the arc length of the
+    point's projection onto the segment that starts `start` along the line."""
+    if px == ax and py == ay:
+        factor = 0.0
+    elif px == bx and py == by:
+        factor = 1.0
+    else:
+        dx, dy = bx - ax, by - ay
+        len2 = dx * dx + dy * dy
+        factor = ((px - ax) * dx + (py - ay) * dy) / len2 if len2 > 0.0 else np.nan
+    if factor <= 0.0:
+        return start
+    if factor <= 1.0:
+        return start + factor * length
+    return start + length
+
+
+@numba.njit(cache=True)
+def segment_starts(vertices):
+    """[V] the arc length where each segment starts, summed in order as GEOS does, and the lengths."""
+    n = vertices.shape[0]
+    starts, lengths = np.zeros(n), np.zeros(n)
+    total = 0.0
+    for i in range(n - 1):
+        ax, ay, bx, by = vertices[i, 0], vertices[i, 1], vertices[i + 1, 0], vertices[i + 1, 1]
+        lengths[i] = math.sqrt((ax - bx) * (ax - bx) + (ay - by) * (ay - by))
+        starts[i] = total
+        total += lengths[i]
+    return starts, lengths
+
+
+@numba.njit(cache=True)
+def project_points(vertices, points, runs, starts, lengths):
     """Arc length along the polyline vertices [V, 2] of the nearest point to each of points [N, 2]:
-    GEOS `LengthIndexOfPoint::indexOfFromStart` (the first segment of least distance wins)."""
+    GEOS `LengthIndexOfPoint::indexOfFromStart`, the first segment of least distance wins. The
+    least distance is found nearest run first, skipping runs farther than it (`distance_to_points`),
+    then the first segment at that distance in line order gives the measure: GEOS's to the bit."""
     out = np.empty(points.shape[0])
+    best = distance_to_points(vertices, points, runs)
+    n_runs = runs.shape[0]
     for q in range(points.shape[0]):
         px, py = points[q, 0], points[q, 1]
-        best_distance = np.inf
-        measure = -1.0
-        start = 0.0
-        for i in range(vertices.shape[0] - 1):
-            ax, ay, bx, by = vertices[i, 0], vertices[i, 1], vertices[i + 1, 0], vertices[i + 1, 1]
-            length = math.sqrt((ax - bx) * (ax - bx) + (ay - by) * (ay - by))
-            distance = _point_to_segment(px, py, ax, ay, bx, by)
-            # segmentNearestMeasure, with LineSegment::projectionFactor
-            if px == ax and py == ay:
-                factor = 0.0
-            elif px == bx and py == by:
-                factor = 1.0
-            else:
-                dx, dy = bx - ax, by - ay
-                len2 = dx * dx + dy * dy
-                factor = ((px - ax) * dx + (py - ay) * dy) / len2 if len2 > 0.0 else np.nan
-            if factor <= 0.0:
-                at = start
-            elif factor <= 1.0:
-                at = start + factor * length
-            else:
-                at = start + length
-            if distance < best_distance and at > -1.0:
-                measure = at
-                best_distance = distance
-            start += length
-        out[q] = measure
+        limit = best[q] * (1.0 + 1e-9) + 1e-9
+        out[q] = -1.0
+        for r in range(n_runs):
+            dx = max(runs[r, 0] - px, 0.0, px - runs[r, 2])
+            dy = max(runs[r, 1] - py, 0.0, py - runs[r, 3])
+            if math.sqrt(dx * dx + dy * dy) > limit:
+                continue
+            found = False
+            for i in range(r * RUN, min((r + 1) * RUN, vertices.shape[0] - 1)):
+                ax, ay, bx, by = vertices[i, 0], vertices[i, 1], vertices[i + 1, 0], vertices[i + 1, 1]
+                if _point_to_segment(px, py, ax, ay, bx, by) == best[q]:
+                    out[q] = _measure_along(px, py, ax, ay, bx, by, starts[i], lengths[i])
+                    found = True
+                    break
+            if found:
+                break
     return out
 
 

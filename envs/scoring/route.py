@@ -16,7 +16,7 @@ import shapely.ops
 from navplan.envs.geometry import ego_corners, wrap_angle
 from navplan.envs.scene import Lane, MapData, Roadblock
 from navplan.envs.scoring.drivable_map import LANE_LAYERS, DrivableMap
-from navplan.envs.scoring.polyline import distance_to_points, project_points, segment_runs
+from navplan.envs.scoring.polyline import distance_to_points, project_points, segment_runs, segment_starts
 
 
 def baseline_headings(points: np.ndarray) -> np.ndarray:
@@ -59,12 +59,18 @@ class Centerline:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Arc length of the nearest point for points [N, 2] (shapely's `line_locate_point`, bit for bit)."""
-        return project_points(self.vertices, np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2))
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        return project_points(self.vertices, points, self.segment_runs, *self.segment_starts)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance to the path of points [N, 2] (shapely's `distance`, bit for bit)."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
         return distance_to_points(self.vertices, points, self.segment_runs)
+
+    @cached_property
+    def segment_starts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where each segment starts along the path and its length (`polyline.segment_starts`)."""
+        return segment_starts(self.vertices)
 
     @cached_property
     def segment_runs(self) -> np.ndarray:

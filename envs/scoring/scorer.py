@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from navplan.envs.constants import PLAN_POSES
+from navplan.envs.geometry import ego_boxes
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.comfort import is_comfortable_v1
@@ -121,22 +122,31 @@ def score_many(
     groups: Sequence[tuple[Scene | ScoringCache, Plans]], version: str = "v1", human_filter: bool = True
 ) -> list[Scores]:
     """Score plans on several scenes: [(scene, plans [K_i, N, 3]), ...] -> one `Scores` per scene,
-    equal to `score(scene, plans)` for each, with one rollout, one comfort pass and one aggregation
-    for all plans: only the metrics that read a scene's map and agents run scene by scene (what a
-    vector env over distinct scenes needs)."""
+    equal to `score(scene, plans)` for each (`score_batch`, split by scene)."""
+    scores, bounds = score_batch(groups, version, human_filter)
+    return [] if scores is None else [_rows(scores, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
+
+
+def score_batch(
+    groups: Sequence[tuple[Scene | ScoringCache, Plans]], version: str = "v1", human_filter: bool = True
+) -> tuple[Scores | None, np.ndarray]:
+    """The plans of several scenes scored as one batch: (`Scores` of every plan, scene after scene,
+    and the bounds [S + 1] of each scene's rows; None for no scenes). One rollout, one comfort pass
+    and one aggregation for all plans: only the metrics that read a scene's map and agents run
+    scene by scene (what a vector env over distinct scenes needs)."""
     check_version(version)
     caches = [scene if isinstance(scene, ScoringCache) else ScoringCache(scene) for scene, _ in groups]
     plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups, strict=False)]
     if not plans:
-        return []
+        return None, np.zeros(1, np.int64)
     states, bounds = rollout_many(caches, plans)
     comfort = is_comfortable_v1(states) if version == "v1" else None
+    coords = ego_boxes(states)
     metrics = [
-        plan_metrics(states[a:b], c.context(version), version, None if comfort is None else comfort[a:b])
+        plan_metrics(states[a:b], c.context(version), version, None if comfort is None else comfort[a:b], coords[a:b])
         for c, a, b in zip(caches, bounds[:-1], bounds[1:], strict=False)
     ]
-    scores = _aggregate(caches, metrics, states, version, None, human_filter)
-    return [_rows(scores, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
+    return _aggregate(caches, metrics, states, version, None, human_filter), bounds
 
 
 def _rows(scores: Scores, start: int, stop: int) -> Scores:
@@ -181,11 +191,6 @@ def _extended_comfort(cache: ScoringCache, states: np.ndarray, previous_plans: P
     return extended_comfort(states, prev_states)
 
 
-def _reference_best(reference: dict, version: str) -> float:
-    """The PDM-Closed reference's masked progress: one side of each plan's EP normaliser."""
-    return float(reference["raw_progress"][0] * multiplier_of(reference, version)[0])
-
-
 def _aggregate(
     caches: Sequence[ScoringCache],
     metrics: Sequence[dict],
@@ -202,7 +207,7 @@ def _aggregate(
         if len(metrics) > 1
         else metrics[0]
     )
-    best = np.repeat([_reference_best(c.pdm_closed(version).metrics, version) for c in caches], counts)
+    best = np.repeat([c.reference_best(version) for c in caches], counts)
     if version == "v1":
         return _aggregate_v1(m, best, states)
     human_fails = None

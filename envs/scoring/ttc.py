@@ -32,10 +32,11 @@ _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 _OFFSETS = np.array(TTC_FUTURE_STEPS, dtype=np.int64)
 
 
-def time_to_collision(ego_corners, ego_states, risky_area, observation, last_step: int):
+def time_to_collision(ego_corners, ego_states, risky_area, observation, last_step: int, ego_circles=None):
+    """(TTC [K], first step of a hit [K]) of ego boxes [K, S, 4, 2] (`ego_circles` as in NC)."""
     return _ttc(
         ego_corners,
-        box_circles(ego_corners),
+        box_circles(ego_corners) if ego_circles is None else ego_circles,
         ego_states,
         risky_area,
         observation.corners,
