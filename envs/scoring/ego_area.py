@@ -46,12 +46,21 @@ def polygon_roles(drivable: DrivableMap, route_lane_ids: frozenset) -> np.ndarra
     return cache[route_lane_ids]
 
 
+PLANS_PER_PASS = 64  # the point tests' [polygons, points] table of 64 plans stays in cache; more would not
+
+
 def ego_area(coords: np.ndarray, rear_axle: np.ndarray, drivable: DrivableMap, route_lane_ids: frozenset) -> EgoArea:
     """coords [K, S, 5, 2] (FL, RL, RR, FR, centre); rear_axle [K, S, 2]."""
     k, s = coords.shape[:2]
     points = np.concatenate([coords, rear_axle[:, :, None, :]], axis=2)  # [K, S, 6, 2]
-    inside = drivable.points_in_polygons(points.reshape(-1, 2))  # [P, K * S * 6]
-    flags = _fold_flags(inside, polygon_roles(drivable, frozenset(route_lane_ids)), k * s).reshape(5, k, s)
+    roles = polygon_roles(drivable, frozenset(route_lane_ids))
+    flags = np.concatenate(
+        [
+            _fold_flags(drivable.points_in_polygons(points[a : a + PLANS_PER_PASS].reshape(-1, 2)), roles, n * s)
+            for a, n in ((a, min(PLANS_PER_PASS, k - a)) for a in range(0, max(k, 1), PLANS_PER_PASS))
+        ],
+        axis=1,
+    ).reshape(5, k, s)  # each pass: [P, plans * S * 6] memberships folded to [5, plans * S]
     return EgoArea(*flags)
 
 
