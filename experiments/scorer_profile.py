@@ -30,21 +30,38 @@ from navplan.evaluation.commands import Command, run_command  # noqa: E402 (afte
 
 STAGES = {  # stage -> the (module, function) the scorer calls for it
     "interpolation": [(rollout, "plans_to_reference")],
-    "LQR profile fit": [(rollout, "fit_profiles")],
-    "LQR rollout": [(rollout, "_rollout")],
-    "ego boxes": [(metrics, "ego_boxes")],
-    "drivable area (point tests, flags)": [(metrics, "ego_area")],
-    "collisions (NC)": [(metrics, "no_at_fault_collisions")],
-    "TTC": [(metrics, "time_to_collision")],
-    "DAC": [(metrics, "drivable_area_compliance")],
-    "DDC": [(metrics, "driving_direction_compliance")],
-    "progress (EP)": [(metrics, "raw_progress")],
-    "comfort (C, HC)": [(metrics, "is_comfortable_v1"), (metrics, "is_comfortable_v2")],
-    "lane keeping (LK)": [(metrics, "lane_keeping")],
-    "traffic lights (TLC)": [(metrics, "traffic_light_compliance")],
-    "extended comfort (EC)": [(scorer, "extended_comfort")],
+    "lqr_fit": [(rollout, "fit_profiles")],
+    "lqr_rollout": [(rollout, "_rollout")],
+    "ego_boxes": [(metrics, "ego_boxes")],
+    "drivable_area": [(metrics, "ego_area")],
+    "collisions": [(metrics, "no_at_fault_collisions")],
+    "ttc": [(metrics, "time_to_collision")],
+    "dac": [(metrics, "drivable_area_compliance")],
+    "ddc": [(metrics, "driving_direction_compliance")],
+    "progress": [(metrics, "raw_progress")],
+    "comfort": [(metrics, "is_comfortable_v1"), (metrics, "is_comfortable_v2")],
+    "lane_keeping": [(metrics, "lane_keeping")],
+    "traffic_lights": [(metrics, "traffic_light_compliance")],
+    "extended_comfort": [(scorer, "extended_comfort")],
 }
-REST = "aggregation and checks"
+REST = "aggregation"
+LABELS = {
+    "interpolation": "plan to 10 Hz reference (interpolation)",
+    "lqr_fit": "LQR velocity and curvature fit",
+    "lqr_rollout": "LQR tracking on the bicycle model",
+    "ego_boxes": "ego boxes",
+    "drivable_area": "drivable area: point tests and area flags",
+    "collisions": "collisions (NC)",
+    "ttc": "time to collision (TTC)",
+    "dac": "DAC",
+    "ddc": "DDC",
+    "progress": "progress along the centreline (EP)",
+    "comfort": "comfort (C, HC)",
+    "lane_keeping": "lane keeping (LK)",
+    "traffic_lights": "traffic lights (TLC)",
+    "extended_comfort": "extended comfort (EC)",
+    REST: "aggregation and checks (EP normaliser, PDMS / EPDMS, inputs)",
+}
 
 
 @contextmanager
@@ -127,24 +144,26 @@ def markdown(result: dict, command: str) -> str:
         "# Scorer profile",
         "",
         f"Microseconds per plan in each stage of one `score()` call on the bench scene ({result['agents']} agents),",
-        f"one thread of a {result['cpu']}. Written by `{command}`; the figures are in",
-        "`docs/results/scorer_profile.json`. Timed with every stage wrapped, so the totals run a little above",
-        "`make bench`'s untouched calls.",
+        f"one thread ({result['cpu']}). Written by `{command}`",
+        "(the figures: `docs/results/scorer_profile.json`). Timed with every stage wrapped, so the totals run",
+        "a little above `make bench`'s untouched calls.",
         "",
         head,
         "|---|" + "---:|" * len(rows),
     ]
     for name in names:
-        cells = [f"{r['stages_us_per_plan'].get(name, 0.0):.1f}" for r in rows]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        cells = [f"{r['stages_us_per_plan'][name]:.1f}" if name in r["stages_us_per_plan"] else "" for r in rows]
+        lines.append(f"| {LABELS[name]} | " + " | ".join(cells) + " |")
     lines.append("| **total** | " + " | ".join(f"**{r['us_per_plan']:.1f}**" for r in rows) + " |")
     lines.append("| plans per second | " + " | ".join(f"{r['plans_per_s']:,.0f}" for r in rows) + " |")
     lines += [
         "",
-        "What holds each column: at K = 1 a call pays fixed costs once for one plan (the compiled kernels'",
-        "dispatch, array set-up, the aggregation's small numpy operations); from K = 64 on, the map's point",
-        "tests (drivable area) and the LQR rollout, both compiled and linear in the plans, take most of the",
-        "time. v2 adds the previous frame's rollout for EC, history comfort and lane keeping.",
+        "What holds each column: at K = 1 a call pays its fixed costs for one plan (the compiled kernels'",
+        "dispatch, array set-up, the aggregation's small numpy operations; v2 rolls out the previous frame's",
+        "plan for EC too). From K = 64 on, the per-plan work is what is left: the map's point tests (about",
+        "250 points a plan against the polygons near them), the LQR rollout (a sequential 40-step loop per",
+        "plan) and, in v2, lane keeping's distance of 41 box centres to the centreline. Every stage is",
+        "compiled and linear in the plans, so throughput is flat from K = 64 to K = 256.",
         "",
     ]
     return "\n".join(lines)
