@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     load_bench_scene()
     row = {"bench": "bench_scene", "path": "experiments/data/bench_scene.json", "sha256": BENCH_SCENE_SHA256}
-    print(json.dumps({**row, "cpu": cpu_model(), "threads": THREADS}), flush=True)
+    print(json.dumps({**row, "cpu": cpu_model(), "cores": os.cpu_count(), "threads": THREADS}), flush=True)
     for version in ("v1", "v2"):
         for row in score_bench(version):
             print(json.dumps(strict_json(row), allow_nan=False), flush=True)

@@ -13,6 +13,8 @@ import numpy as np
 import navplan.envs  # noqa: F401  (registers the envs)
 from navplan.envs.planning.baselines import constant_velocity_plan
 
+THREADS = 1  # make bench limits BLAS, OpenMP and numba to one thread before anything is imported
+
 
 def _steps_per_s(run_once, min_seconds: float = 2.0) -> float:
     count, start = 0, time.perf_counter()
@@ -34,7 +36,8 @@ def single_env_rows(scenes: int = 64) -> list[dict]:
         env.step(plans[env.scene.token])
         return 1
 
-    return [{"bench": "env", "env": "NavsimPlan-v0", "scenes": scenes, "steps_per_s": round(_steps_per_s(episode), 1)}]
+    rate = round(_steps_per_s(episode), 1)
+    return [{"bench": "env", "env": "NavsimPlan-v0", "scenes": scenes, "threads": THREADS, "steps_per_s": rate}]
 
 
 def vector_env_rows(set_ups=((64, 64), (256, 256), (64, 1), (256, 1))) -> list[dict]:
@@ -51,13 +54,16 @@ def _vector_row(num_envs: int, scenes: int) -> dict:
         config={"scene_limit": scenes, "scene_order": "cycle"},
     )
     _, info = vec.reset(seed=None)
-    actions = np.stack(
+    base = np.stack(
         [constant_velocity_plan(vec.scenes.get(vec.scenes.source.index_of(t)).cache.scene) for t in info["scene_token"]]
-    ).astype(np.float32)
-    vec.step(actions)  # every scene now cached; the cycle returns the same scenes
+    )
+    vec.step(base.astype(np.float32))  # every scene now cached; the cycle returns the same scenes
+    rng = np.random.default_rng(0)  # each step scores plans of its own, drawn before the clock starts
+    pool = [(base * rng.uniform(0.6, 1.3, (num_envs, 1, 1))).astype(np.float32) for _ in range(64)]
+    steps = iter(range(10**9))
 
     def batch() -> int:
-        vec.step(actions)
+        vec.step(pool[next(steps) % len(pool)])
         return num_envs
 
     name = f"NavsimPlan-v0-vector{num_envs}" + ("" if scenes == num_envs else f"-{scenes}scene")
@@ -66,15 +72,16 @@ def _vector_row(num_envs: int, scenes: int) -> dict:
         "env": name,
         "num_envs": num_envs,
         "distinct_scenes": len(set(info["scene_token"])),
-        "threads": 1,
+        "threads": THREADS,
         "steps_per_s": round(_steps_per_s(batch), 1),
         "unit": "scored plans per second",
     }
 
 
 def highway_rows(count: int = 200) -> list[dict]:
-    """HighwayPlan-v0 on `count` scenes: the first pass from `gym.make` on an empty cache (every
-    scene made on its first episode, generation included), then warm episodes over the same scenes."""
+    """HighwayPlan-v0 on `count` scenes: the first pass from `gym.make` on an empty cache (each
+    scene's first episode: the shipped set opened, the scene decoded, its scoring cache and
+    observation built), then warm episodes over the same scenes."""
     with tempfile.TemporaryDirectory() as cache:  # a cold cache, timed honestly
         previous = os.environ.get("NAVPLAN_CACHE_DIR")
         os.environ["NAVPLAN_CACHE_DIR"] = cache
@@ -99,20 +106,14 @@ def highway_rows(count: int = 200) -> list[dict]:
         env.step(plans[env.scene.token])
         return 1
 
-    # the cache is no longer built ahead: build_s is the first pass that makes it (generation, reset and step
-    # of each scene)
+    # build_s: the first pass, from gym.make on an empty cache to the last scene's first step
     return [
-        {
-            "bench": "highway_cache",
-            "scenes": count,
-            "build_s": round(first_seconds, 1),
-            "workers": 1,
-            "made": "on demand, first pass",
-        },
+        {"bench": "highway_cache", "scenes": count, "build_s": round(first_seconds, 1), "threads": THREADS},
         {
             "bench": "env",
             "env": "HighwayPlan-v0",
             "scenes": count,
+            "threads": THREADS,
             "steps_per_s": round(_steps_per_s(episode), 1),
             "first_pass_steps_per_s": round(first_pass, 1),
         },
@@ -133,7 +134,8 @@ def highway_env_row() -> dict:
             env.reset()
         return 1
 
-    return {"bench": "env", "env": "highway-fast-v0", "steps_per_s": round(_steps_per_s(step), 1), "actions": "random"}
+    rate = round(_steps_per_s(step), 1)
+    return {"bench": "env", "env": "highway-fast-v0", "threads": THREADS, "steps_per_s": rate, "actions": "random"}
 
 
 def store_load_rows(split: str = "synthetic-val") -> list[dict]:
@@ -156,5 +158,6 @@ def store_load_rows(split: str = "synthetic-val") -> list[dict]:
             "scenes_per_s": round(len(scenes) / seconds, 1),
             "bytes_per_scene": int(size / len(scenes)),
             "with_scoring_caches": True,
+            "threads": THREADS,
         }
     ]

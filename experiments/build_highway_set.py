@@ -12,6 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from navplan.envs.atomic import atomic_path
 from navplan.envs.data.highway import GENERATOR_VERSION, SHIPPED_SET
 from navplan.envs.data.highway_set import ShippedHighwaySet, write_highway_set
 from navplan.envs.data.store import load_store_entries, scenes_equal
@@ -30,7 +31,8 @@ def build(out: Path = SHIPPED_SET, workers: int | None = None) -> Path:
         rebuilt = ShippedHighwaySet(candidate)
         if not scenes_equal([rebuilt.scene(i) for i in range(len(rebuilt))], scenes):
             raise SystemExit("the compact set does not rebuild the generated scenes exactly")
-        out.write_bytes(candidate.read_bytes())
+        with atomic_path(out) as tmp:
+            tmp.write_bytes(candidate.read_bytes())
     return out
 
 

@@ -3,6 +3,8 @@ differential tests' reference: each compiled stage must give what its predecesso
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numba
 import numpy as np
 import shapely
@@ -23,6 +25,7 @@ from navplan.envs.constants import (
     LANE_KEEPING_STEPS,
     LQR_CURVATURE_RATE_PENALTY,
     LQR_INITIAL_CURVATURE_PENALTY,
+    LQR_JERK_PENALTY,
     MAX_ABS_LAT_ACCEL,
     MAX_ABS_LON_JERK,
     MAX_ABS_MAG_JERK,
@@ -38,10 +41,29 @@ from navplan.envs.geometry import principal_value, wrap_angle
 from navplan.envs.scoring.box_intersection import convex_intersects, relative_angle
 from navplan.envs.scoring.comfort import AX, AY, HEADING, YAW_ACCEL, YAW_RATE
 from navplan.envs.scoring.comfort import _savgol_operator as savgol_operator
-from navplan.envs.simulation.profile_fit import velocity_solver
 
 _AHEAD = np.deg2rad(AGENT_AHEAD_DEG)
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
+
+
+@lru_cache(maxsize=4)
+def _jerk_regulariser(m: int) -> np.ndarray:
+    """R^T R for R = [0 | D], D the (M-2) x (M-1) first difference: penalises jerk, not v0."""
+    banded = np.zeros((m - 2, m - 1))
+    eye = np.eye(m - 2)
+    banded[:, 1:] = eye
+    banded[:, :-1] = -eye
+    r = np.block([np.zeros((m - 2, 1)), banded])
+    return r.T @ r
+
+
+@lru_cache(maxsize=4)
+def _velocity_solver(m: int, dt: float) -> np.ndarray:
+    """(C^T C + lambda R^T R)^-1 C^T for the velocity fit: C[i, 0] = dt, C[i, j] = dt^2 for 1 <= j <= i."""
+    c = np.tril(np.full((m, m), dt**2))
+    c[:, 0] = dt
+    normal = c.T @ c + LQR_JERK_PENALTY * _jerk_regulariser(m)
+    return np.linalg.solve(normal, c.T)
 
 
 def fit_profiles(poses: np.ndarray, dt: float = SIM_DT) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +78,7 @@ def fit_profiles(poses: np.ndarray, dt: float = SIM_DT) -> tuple[np.ndarray, np.
     # (cos^2 + sin^2 = 1) is one constant matrix and only A^T y depends on the plan.
     headings = poses[:, :-1, 2]
     along = np.cos(headings) * xy[..., 0] + np.sin(headings) * xy[..., 1]  # [K, M]
-    solution = (along[:, None, :] * velocity_solver(m, dt)[None]).sum(axis=-1)  # row by row: batch-independent
+    solution = (along[:, None, :] * _velocity_solver(m, dt)[None]).sum(axis=-1)  # row by row: batch-independent
     velocity = _integrate(solution[:, 0], solution[:, 1:], dt)
 
     a = np.repeat(np.tri(m)[None], k, axis=0)

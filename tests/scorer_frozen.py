@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from navplan.envs.atomic import atomic_path
 from navplan.envs.data.synthetic import generate_scene
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.scorer import V1_NAMES, V2_NAMES, score
@@ -57,7 +58,8 @@ def write_frozen(path: Path = FROZEN) -> None:
         for key, values in table.items()
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, **packed)
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        np.savez_compressed(handle, **packed)
 
 
 def load_frozen(path: Path = FROZEN) -> dict[str, np.ndarray]:

@@ -55,3 +55,14 @@ def test_a_damaged_shipped_set_is_refused_by_name_and_scenes_are_made_instead(tm
         assert scenes_equal([scene], [generate_highway_scene(2)])
     finally:
         highway.shipped_scenes.cache_clear()
+
+
+def test_a_corrupt_cache_file_of_a_made_scene_is_made_again(tmp_path, monkeypatch):
+    monkeypatch.setenv("NAVPLAN_CACHE_DIR", str(tmp_path))
+    source = HighwayScenes(1001)
+    made = source.scene(1000)
+    (path,) = tmp_path.rglob("001000.npz")
+    path.write_bytes(b"not a store")
+    with pytest.warns(UserWarning, match="remaking highway scene 1000"):
+        again = HighwayScenes(1001).scene(1000)
+    assert scenes_equal([again], [made])

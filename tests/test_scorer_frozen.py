@@ -22,3 +22,20 @@ def test_scorer_matches_the_frozen_scores_of_the_previous_scorer():
         else:
             differ = np.argwhere(got != expected)
             assert len(differ) == 0, f"{key}: {len(differ)} plans differ, first (scene, plan) {tuple(differ[0])}"
+
+
+def test_a_plans_scores_do_not_depend_on_its_batch_across_the_64_plan_passes():
+    from navplan.envs.data.synthetic import generate_scene
+    from navplan.envs.scoring.cache import ScoringCache
+    from navplan.envs.scoring.scorer import ALL_SCORES, score
+    from tests.scorer_frozen import frozen_plans
+
+    scene = generate_scene("synthetic-val", 5)
+    cache = ScoringCache(scene)
+    plans = np.concatenate([frozen_plans(scene, 5), frozen_plans(scene, 6), frozen_plans(scene, 7)[:22]])  # 150
+    for version in ("v1", "v2"):
+        batch = score(cache, plans, version)
+        for start, stop in ((0, 1), (63, 65), (127, 150)):  # across and after the passes' edges
+            part = score(cache, plans[start:stop], version)
+            for name in ALL_SCORES:
+                np.testing.assert_array_equal(getattr(part, name), getattr(batch, name)[start:stop], err_msg=name)

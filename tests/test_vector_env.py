@@ -34,6 +34,20 @@ def test_native_vector_env_matches_the_single_env_scene_by_scene():
     assert info["final_obs"][0]["ego_status"].shape == (8,)
 
 
+def test_envs_sharing_scenes_in_any_order_get_each_plans_own_score():
+    # scenes repeat at non-adjacent envs: the batch groups them and scatters the scores back
+    vec = gym.make_vec("NavsimPlan-v0", num_envs=6, vectorization_mode="vector_entry_point")
+    tokens = ["synthetic-train-00003", "synthetic-train-00009", "synthetic-train-00003"] * 2
+    vec.reset(options={"scene_tokens": tokens})
+    plans = _plans_for(tokens) * np.linspace(0.6, 1.2, 6)[:, None, None].astype(np.float32)
+    _, rewards, _, _, info = vec.step(plans)
+    single = gym.make("NavsimPlan-v0").unwrapped
+    for i, (token, plan) in enumerate(zip(tokens, plans, strict=True)):
+        single.reset(options={"scene_token": token})
+        _, reward, _, _, step_info = single.step(plan)
+        assert reward == rewards[i] and step_info["NC"] == info["final_info"]["NC"][i]
+
+
 def test_reset_takes_scene_tokens_so_a_group_shares_a_scene():
     vec = gym.make_vec("NavsimPlan-v0", num_envs=4, vectorization_mode="vector_entry_point")
     tokens = ["synthetic-train-00007"] * 4

@@ -46,8 +46,8 @@ def cache_dir() -> Path:
 
 
 class HighwayScenes:
-    """`count` highway-env scenes (episode seeds `seed`, `seed + 1`, ...), tokens `highway-<seed:06d>`,
-    each made on first use and cached on disk."""
+    """`count` highway-env scenes (episode seeds `seed`, `seed + 1`, ...), tokens `highway-<seed:06d>`:
+    from the shipped set where it holds them, else made on first use and cached on disk."""
 
     def __init__(self, count: int, lanes: int = 3, vehicles: int = 20, seed: int = 0, limit: int | None = None):
         if count < 1:
