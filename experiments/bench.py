@@ -18,7 +18,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import hashlib  # noqa: E402 (after the thread limits)
 import json  # noqa: E402 (after the thread limits)
 import sys  # noqa: E402 (after the thread limits)
-import time  # noqa: E402 (after the thread limits)
 import tracemalloc  # noqa: E402 (after the thread limits)
 from dataclasses import replace  # noqa: E402 (after the thread limits)
 from pathlib import Path  # noqa: E402 (after the thread limits)
@@ -32,6 +31,7 @@ from experiments.bench_env import (  # noqa: E402 (after the thread limits)
     vector_env_rows,
 )
 from experiments.bench_policy import plan_latency_rows  # noqa: E402 (after the thread limits)
+from experiments.timing import WINDOWS, median_rate  # noqa: E402 (after the thread limits)
 from navplan.envs.atomic import strict_json  # noqa: E402 (after the thread limits)
 from navplan.envs.constants import CATEGORIES  # noqa: E402 (after the thread limits)
 from navplan.envs.data.json_scene import JsonScene, load_json_scene, write_json_scene  # noqa: E402 (after the thread limits)
@@ -105,14 +105,18 @@ def bench_plans(scene: Scene, k: int, seed: int = 0) -> np.ndarray:
     return plans
 
 
-def _time_batches(fn, batches: list, min_seconds: float = 1.0, min_calls: int = 3) -> float:
-    """Seconds per call of fn(batch), each call on the next pre-drawn batch (the first, untimed, warms up)."""
+def _plans_per_s(fn, batches: list) -> float:
+    """Plans per second of fn(batch), each call on the next pre-drawn batch (the first, untimed,
+    warms up): the median of `timing.WINDOWS` windows."""
     fn(batches[0])
-    calls, start = 0, time.perf_counter()
-    while calls < min_calls or time.perf_counter() - start < min_seconds:
-        fn(batches[1 + calls % (len(batches) - 1)])
-        calls += 1
-    return (time.perf_counter() - start) / calls
+    calls = iter(range(10**12))
+
+    def run_once() -> int:
+        batch = batches[1 + next(calls) % (len(batches) - 1)]
+        fn(batch)
+        return len(batch)
+
+    return median_rate(run_once, window_s=0.3)
 
 
 def plan_pool(scene: Scene, k: int, plans_in_pool: int = 20_000) -> list[np.ndarray]:
@@ -131,7 +135,7 @@ def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
         def call(plans, k=k):
             return score(cache, plans, version, previous_plans=plans if version == "v2" else None)
 
-        seconds = _time_batches(call, pool)
+        rate = _plans_per_s(call, pool)
         tracemalloc.start()
         call(pool[0])
         peak = tracemalloc.get_traced_memory()[1] / 2**20
@@ -143,7 +147,8 @@ def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
                 "k": k,
                 "agents": scene.num_agents,
                 "threads": THREADS,
-                "plans_per_s": round(k / seconds, 1),
+                "plans_per_s": round(rate, 1),
+                "windows": WINDOWS,
                 "peak_mb": round(peak, 2),
                 "fresh_batches": len(pool),
             }

@@ -11,16 +11,10 @@ import gymnasium as gym
 import numpy as np
 
 import navplan.envs  # noqa: F401  (registers the envs)
+from experiments.timing import WINDOWS, median_rate
 from navplan.envs.planning.baselines import constant_velocity_plan
 
 THREADS = 1  # make bench limits BLAS, OpenMP and numba to one thread before anything is imported
-
-
-def _steps_per_s(run_once, min_seconds: float = 2.0) -> float:
-    count, start = 0, time.perf_counter()
-    while time.perf_counter() - start < min_seconds:
-        count += run_once()
-    return count / (time.perf_counter() - start)
 
 
 def single_env_rows(scenes: int = 64) -> list[dict]:
@@ -36,8 +30,17 @@ def single_env_rows(scenes: int = 64) -> list[dict]:
         env.step(plans[env.scene.token])
         return 1
 
-    rate = round(_steps_per_s(episode), 1)
-    return [{"bench": "env", "env": "NavsimPlan-v0", "scenes": scenes, "threads": THREADS, "steps_per_s": rate}]
+    rate = round(median_rate(episode), 1)
+    return [
+        {
+            "bench": "env",
+            "env": "NavsimPlan-v0",
+            "scenes": scenes,
+            "threads": THREADS,
+            "steps_per_s": rate,
+            "windows": WINDOWS,
+        }
+    ]
 
 
 def vector_env_rows(set_ups=((64, 64), (256, 256), (64, 1), (256, 1))) -> list[dict]:
@@ -73,7 +76,8 @@ def _vector_row(num_envs: int, scenes: int) -> dict:
         "num_envs": num_envs,
         "distinct_scenes": len(set(info["scene_token"])),
         "threads": THREADS,
-        "steps_per_s": round(_steps_per_s(batch), 1),
+        "steps_per_s": round(median_rate(batch), 1),
+        "windows": WINDOWS,
         "unit": "scored plans per second",
     }
 
@@ -114,7 +118,8 @@ def highway_rows(count: int = 200) -> list[dict]:
             "env": "HighwayPlan-v0",
             "scenes": count,
             "threads": THREADS,
-            "steps_per_s": round(_steps_per_s(episode), 1),
+            "steps_per_s": round(median_rate(episode), 1),
+            "windows": WINDOWS,
             "first_pass_steps_per_s": round(first_pass, 1),
         },
         highway_env_row(),
@@ -134,8 +139,15 @@ def highway_env_row() -> dict:
             env.reset()
         return 1
 
-    rate = round(_steps_per_s(step), 1)
-    return {"bench": "env", "env": "highway-fast-v0", "threads": THREADS, "steps_per_s": rate, "actions": "random"}
+    rate = round(median_rate(step), 1)
+    return {
+        "bench": "env",
+        "env": "highway-fast-v0",
+        "threads": THREADS,
+        "steps_per_s": rate,
+        "windows": WINDOWS,
+        "actions": "random",
+    }
 
 
 def store_load_rows(split: str = "synthetic-val") -> list[dict]:

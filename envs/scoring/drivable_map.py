@@ -39,6 +39,10 @@ class DrivableMap:
         EDGE_CHUNK with their bounding box, so a point test skips the runs far from every point."""
         return _edge_chunks(self.vertices, self.offsets)
 
+    @cached_property
+    def all_indices(self) -> np.ndarray:
+        return np.arange(len(self.tokens))
+
     def indices(self, layers: tuple[int, ...]) -> np.ndarray:
         cache = self.__dict__.setdefault("_indices", {})
         if layers not in cache:
@@ -47,7 +51,7 @@ class DrivableMap:
 
     def points_in_polygons(self, points: np.ndarray, indices: np.ndarray | None = None) -> np.ndarray:
         """Strict-interior membership [len(indices), N] of points [N, 2]."""
-        indices = np.arange(len(self.tokens)) if indices is None else np.asarray(indices, dtype=np.int64)
+        indices = self.all_indices if indices is None else np.asarray(indices, dtype=np.int64)
         if len(points) == 0 or len(indices) == 0:
             return np.zeros((len(indices), len(points)), dtype=bool)
         x = np.ascontiguousarray(points[:, 0], dtype=np.float64)
@@ -234,8 +238,9 @@ def _visit_edges(state, points, order, starts, vertices, edges, box, scale, slac
         band_high = min(ymax, max(ay, by) + slack)
         if band_low > y_high or band_high < y_low or band_low > band_high:
             continue
-        first = max(0, min(n_buckets - 1, int((band_low - y_low) / height) - 1))
-        last = max(0, min(n_buckets - 1, int((band_high - y_low) / height) + 1))
+        # the buckets' own formula, monotone in y: a point of the band lies in buckets first..last
+        first = max(0, min(n_buckets - 1, int((band_low - y_low) / height)))
+        last = max(0, min(n_buckets - 1, int((band_high - y_low) / height)))
         tol = _EDGE_TOLERANCE * (abs(bx - ax) + abs(by - ay)) * scale
         reach = max(ax, bx) + slack
         for q in range(starts[first], starts[last + 1]):

@@ -54,13 +54,11 @@ def ego_area(coords: np.ndarray, rear_axle: np.ndarray, drivable: DrivableMap, r
     k, s = coords.shape[:2]
     points = np.concatenate([coords, rear_axle[:, :, None, :]], axis=2)  # [K, S, 6, 2]
     roles = polygon_roles(drivable, frozenset(route_lane_ids))
-    flags = np.concatenate(
-        [
-            _fold_flags(drivable.points_in_polygons(points[a : a + PLANS_PER_PASS].reshape(-1, 2)), roles, n * s)
-            for a, n in ((a, min(PLANS_PER_PASS, k - a)) for a in range(0, max(k, 1), PLANS_PER_PASS))
-        ],
-        axis=1,
-    ).reshape(5, k, s)  # each pass: [P, plans * S * 6] memberships folded to [5, plans * S]
+    passes = [
+        _fold_flags(drivable.points_in_polygons(points[a : a + PLANS_PER_PASS].reshape(-1, 2)), roles, n * s)
+        for a, n in ((a, min(PLANS_PER_PASS, k - a)) for a in range(0, max(k, 1), PLANS_PER_PASS))
+    ]  # each pass: [P, plans * S * 6] memberships folded to [5, plans * S]
+    flags = (passes[0] if len(passes) == 1 else np.concatenate(passes, axis=1)).reshape(5, k, s)
     return EgoArea(*flags)
 
 

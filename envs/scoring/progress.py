@@ -13,7 +13,7 @@ from navplan.envs.scoring.route import Centerline
 def raw_progress(centerline: Centerline, centers: np.ndarray) -> np.ndarray:
     """centers [K, S, 2] -> metres from the first to the last step, clipped at 0."""
     ends = centerline.project(np.concatenate([centers[:, 0], centers[:, -1]]))
-    return np.clip(ends[len(centers) :] - ends[: len(centers)], 0.0, None)
+    return np.maximum(ends[len(centers) :] - ends[: len(centers)], 0.0)  # np.clip's result, without its overhead
 
 
 def ego_progress(
