@@ -1,7 +1,11 @@
 """`navplan analyze`: the paper's RQ1 analyses for two saved planners on one split: features at the
-backbone and decision levels, linear CKA, PCA-whitened CCA, the Shared--Unique SAE (decision level)
-with its shuffled-pair control, per-scene winners and decisive wins; JSON plus CKA / CCA / t-SNE
-plots in the output folder."""
+backbone and decision levels, linear CKA and PCA-whitened CCA each beside its permutation null, the
+paper's aligned energy, the Shared--Unique SAE (decision level) fitted on 80 % of the scenes and
+scored on the held-out rest, with its shuffled-pair control, per-scene winners and decisive wins;
+JSON plus CKA / CCA / t-SNE plots in the output folder.
+
+Both similarity statistics are biased upwards at small N; use N >= 1,200 scenes (e.g.
+`--scenes synthetic-test`) and read each value against its null."""
 
 from __future__ import annotations
 
@@ -16,8 +20,8 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation import plots
 from navplan.evaluation.behavior import decisive_wins
-from navplan.evaluation.representation import linear_cka, pca_whitened_cca
-from navplan.evaluation.sae import SAEConfig, sae_metrics, shuffled_control, sweep, train_sae
+from navplan.evaluation.representation import aligned_energy, linear_cka, pca_whitened_cca, permutation_null
+from navplan.evaluation.sae import SAEConfig, held_out_split, sae_metrics, shuffled_control, sweep, train_sae
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -44,6 +48,7 @@ def run_analysis(
     sae: SAEConfig = SAEConfig(),
     threads: int = 2,
     sae_sweep: bool = False,
+    permutations: int = 200,
 ) -> dict:
     torch.set_num_threads(threads)
     cache = scene_cache(split, OBSERVATION, limit)
@@ -65,22 +70,32 @@ def run_analysis(
             "cka": linear_cka(fast[level], slow[level]),
             "cca_mean@10": cca.mean_at(10),
             "cca_count_above_0.8": cca.count_above(0.8),
-            "cca_aligned_energy": cca.aligned_energy(),
+            "cca_aligned_energy_fast": aligned_energy(fast[level], cca.x_directions, cca.correlations),
+            "cca_aligned_energy_slow": aligned_energy(slow[level], cca.y_directions, cca.correlations),
             "cca_dims": list(cca.dims),
+            "null": {
+                name: test.as_dict()
+                for name, test in permutation_null(fast[level], slow[level], permutations, sae.seed).items()
+            },
         }
     config = replace(
         sae,
         shared_dim=min(sae.shared_dim, fast["decision"].shape[1]),
         unique_dim=min(sae.unique_dim, fast["decision"].shape[1]),
     )
-    model, sx, sy = train_sae(slow["decision"], fast["decision"], config)
-    metrics = sae_metrics(model, sx, sy, slow["decision"], fast["decision"])
-    control = shuffled_control(slow["decision"], fast["decision"], config)
+    fit, held_out = held_out_split(len(entries), seed=config.seed)
+    x, y = slow["decision"], fast["decision"]
+    model, sx, sy = train_sae(x[fit], y[fit], config)
+    metrics = sae_metrics(model, sx, sy, x[held_out], y[held_out])
+    control = shuffled_control(x, y, config, fit, held_out)
     result["sae_decision"] = {
         **{k: v for k, v in metrics.items() if k != "attribution"},
         "attribution": metrics["attribution"],
         "shuffled_cka_shared": control["cka_shared"],
         "shuffled_cka_original": control["cka_original"],
+        "fit_scenes": len(fit),
+        "held_out_scenes": len(held_out),
+        "fit_r2_full_x": sae_metrics(model, sx, sy, x[fit], y[fit])["r2_full_x"],
     }
     if sae_sweep:  # the paper's sweep over use_raw_mse x cross_weight, same features
         Path(out).mkdir(parents=True, exist_ok=True)

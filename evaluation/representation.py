@@ -1,11 +1,18 @@
 """Representation analyses of the paper's RQ1: linear CKA and PCA-whitened CCA between two
-branches' features of the same scenes ([N, d1] and [N, d2], rows paired by scene)."""
+branches' features of the same scenes ([N, d1] and [N, d2], rows paired by scene), the paper's
+original-space aligned energy, and a permutation null for each statistic.
+
+Both statistics are biased upwards at small N (two independent 50-dimensional sets give CKA near
+0.3 and CCA mean@10 near 0.9 at N = 120), so a value means little without the null beside it: the
+same statistic after the pairing of scenes is shuffled."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+ALIGNED_RHO = 0.8  # the paper's tau: canonical directions with rho above it count as aligned
 
 
 def _centered(x: np.ndarray) -> np.ndarray:
@@ -15,49 +22,131 @@ def _centered(x: np.ndarray) -> np.ndarray:
     return x - x.mean(axis=0, keepdims=True)
 
 
-def linear_cka(x: np.ndarray, y: np.ndarray) -> float:
-    """Linear CKA (Kornblith et al. 2019): ||Y^T X||_F^2 / (||X^T X||_F ||Y^T Y||_F) on centred features;
-    invariant to rotations and isotropic scaling, 1 for identical representations."""
+def _paired(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x, y = _centered(x), _centered(y)
     if len(x) != len(y):
         raise ValueError(f"features must pair the same scenes: {len(x)} vs {len(y)} rows")
+    return x, y
+
+
+def linear_cka(x: np.ndarray, y: np.ndarray) -> float:
+    """Linear CKA (Kornblith et al. 2019): ||Y^T X||_F^2 / (||X^T X||_F ||Y^T Y||_F) on centred features;
+    invariant to rotations and isotropic scaling, 1 for identical representations."""
+    x, y = _paired(x, y)
     cross = np.linalg.norm(y.T @ x) ** 2
     return float(cross / (np.linalg.norm(x.T @ x) * np.linalg.norm(y.T @ y)))
 
 
-def _whiten(x: np.ndarray, variance: float, ridge: float) -> np.ndarray:
-    """PCA to `variance` of the variance, then unit variance per component (ridge for stability)."""
-    u, s, _ = np.linalg.svd(x, full_matrices=False)
+def _whiten(x: np.ndarray, variance: float, ridge: float) -> tuple[np.ndarray, np.ndarray]:
+    """PCA to `variance` of the variance, then unit variance per component (ridge for stability):
+    (whitened scores [N, k], the map W [d, k] with scores = x @ W)."""
+    _, s, vt = np.linalg.svd(x, full_matrices=False)
     explained = np.cumsum(s**2) / np.sum(s**2)
     k = int(np.searchsorted(explained, variance) + 1)
-    scores = u[:, :k] * s[:k]
-    return scores / np.sqrt(scores.var(axis=0, keepdims=True) + ridge)
+    scale = np.sqrt((s[:k] ** 2) / len(x) + ridge)  # each component's std, as scores.var() gives it
+    transform = vt[:k].T / scale
+    return x @ transform, transform
 
 
 @dataclass(frozen=True)
 class CCAResult:
     correlations: np.ndarray  # [k] canonical correlations, descending
     dims: tuple[int, int]  # whitened dimensions kept for x and y
+    x_directions: np.ndarray  # [dx, k] canonical directions in x's centred coordinates, in rho order
+    y_directions: np.ndarray  # [dy, k]
 
     def mean_at(self, k: int) -> float:
         return float(np.mean(self.correlations[:k]))
 
-    def count_above(self, threshold: float = 0.8) -> int:
+    def count_above(self, threshold: float = ALIGNED_RHO) -> int:
         return int(np.sum(self.correlations > threshold))
 
-    def aligned_energy(self) -> float:
-        """Fraction of the canonical spectrum's energy (sum rho^2 / k)."""
-        return float(np.mean(self.correlations**2)) if self.correlations.size else 0.0
+
+def aligned_energy(features: np.ndarray, directions: np.ndarray, correlations: np.ndarray, tau=ALIGNED_RHO) -> float:
+    """The paper's Frac^align(tau): the share of the centred features' energy ||X||_F^2 that lies in
+    the span of the canonical directions with rho > tau (mapped back to the original coordinates,
+    then orthonormalised); 0 when no direction is that aligned."""
+    x = _centered(features)
+    chosen = directions[:, correlations > tau]
+    if chosen.shape[1] == 0:
+        return 0.0
+    basis, _ = np.linalg.qr(chosen)
+    return float(np.linalg.norm(x @ basis) ** 2 / np.linalg.norm(x) ** 2)
+
+
+def _cca_bases(x, y, variance: float, ridge: float):
+    """Orthonormal bases of the whitened scores and the maps from the centred features to them."""
+    wx, tx = _whiten(x, variance, ridge)
+    wy, ty = _whiten(y, variance, ridge)
+    qx, rx = np.linalg.qr(wx)
+    qy, ry = np.linalg.qr(wy)
+    return qx, qy, tx @ np.linalg.inv(rx), ty @ np.linalg.inv(ry)
 
 
 def pca_whitened_cca(x: np.ndarray, y: np.ndarray, variance: float = 0.99, ridge: float = 1e-8) -> CCAResult:
     """CCA after PCA-whitening each side to 99 % variance (ridge 1e-8): the singular values of the
-    cross-covariance of the whitened, re-orthonormalised scores."""
-    x, y = _centered(x), _centered(y)
-    if len(x) != len(y):
-        raise ValueError(f"features must pair the same scenes: {len(x)} vs {len(y)} rows")
-    wx, wy = _whiten(x, variance, ridge), _whiten(y, variance, ridge)
-    qx, _ = np.linalg.qr(wx)
-    qy, _ = np.linalg.qr(wy)
-    rho = np.clip(np.linalg.svd(qx.T @ qy, compute_uv=False), 0.0, 1.0)
-    return CCAResult(np.sort(rho)[::-1], (wx.shape[1], wy.shape[1]))
+    cross-covariance of the whitened, re-orthonormalised scores, with the canonical directions."""
+    x, y = _paired(x, y)
+    qx, qy, mx, my = _cca_bases(x, y, variance, ridge)
+    a, rho, bt = np.linalg.svd(qx.T @ qy, full_matrices=False)
+    return CCAResult(np.clip(rho, 0.0, 1.0), (qx.shape[1], qy.shape[1]), mx @ a, my @ bt.T)
+
+
+@dataclass(frozen=True)
+class NullTest:
+    """A statistic beside its permutation null: the same statistic on `permutations` shuffled pairings."""
+
+    value: float
+    null_mean: float
+    null_p95: float
+    p_value: float  # (1 + #null >= value) / (1 + permutations)
+    permutations: int
+
+    def as_dict(self) -> dict:
+        return {
+            "value": self.value,
+            "null_mean": self.null_mean,
+            "null_p95": self.null_p95,
+            "p_value": self.p_value,
+            "permutations": self.permutations,
+        }
+
+
+def _null_test(value: float, null: np.ndarray) -> NullTest:
+    return NullTest(
+        float(value),
+        float(np.mean(null)),
+        float(np.quantile(null, 0.95)),
+        float((1 + np.sum(null >= value - 1e-12)) / (1 + len(null))),
+        len(null),
+    )
+
+
+def permutation_null(
+    x: np.ndarray,
+    y: np.ndarray,
+    permutations: int = 200,
+    seed: int = 0,
+    variance: float = 0.99,
+    ridge: float = 1e-8,
+    mean_at: int = 10,
+) -> dict[str, NullTest]:
+    """CKA, CCA mean@`mean_at` and the count of rho > 0.8, each against its value on shuffled
+    pairings of the rows (the scenes). Shuffling y's rows leaves y's own PCA and whitening as they
+    are, so the null reuses them: CKA through the Gram matrices, CCA through the whitened bases."""
+    x, y = _paired(x, y)
+    rng = np.random.default_rng(seed)
+    orders = [rng.permutation(len(y)) for _ in range(permutations)]
+    gram_x, gram_y = x @ x.T, y @ y.T
+    scale = np.linalg.norm(gram_x) * np.linalg.norm(gram_y)
+    cka_null = np.array([np.sum(gram_x * gram_y[o][:, o]) / scale for o in orders])
+    qx, qy, _, _ = _cca_bases(x, y, variance, ridge)
+    spectra = [np.clip(np.linalg.svd(qx.T @ qy, compute_uv=False), 0.0, 1.0)]
+    spectra += [np.clip(np.linalg.svd(qx.T @ qy[o], compute_uv=False), 0.0, 1.0) for o in orders]
+    means = np.array([np.mean(s[:mean_at]) for s in spectra])
+    counts = np.array([np.sum(s > ALIGNED_RHO) for s in spectra], dtype=np.float64)
+    return {
+        "cka": _null_test(np.sum(gram_x * gram_y) / scale, cka_null),
+        f"cca_mean@{mean_at}": _null_test(means[0], means[1:]),
+        f"cca_count_above_{ALIGNED_RHO}": _null_test(counts[0], counts[1:]),
+    }

@@ -233,11 +233,35 @@ def variance_attribution(model: SharedUniqueSAE, xs: np.ndarray, ys: np.ndarray)
     return out
 
 
-def shuffled_control(x: np.ndarray, y: np.ndarray, config: SAEConfig = SAEConfig()) -> dict:
-    """Retrain on randomly re-paired (x, y) and report the same metrics (pairing-dependence check)."""
-    order = np.random.default_rng(config.seed + 1).permutation(len(y))
-    model, sx, sy = train_sae(x, y[order], config)
-    return sae_metrics(model, sx, sy, x, y[order])
+HELD_OUT = 0.2  # share of the scenes the SAE never sees in training; its metrics are measured there
+
+
+def held_out_split(n: int, fraction: float = HELD_OUT, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(fit rows, held-out rows) of n paired scenes, a seeded random split, each sorted."""
+    if n < 10:
+        raise ValueError(f"the SAE needs at least 10 scenes to hold some out, got {n}")
+    order = np.random.default_rng([seed, n]).permutation(n)
+    cut = max(2, int(round(fraction * n)))
+    return np.sort(order[cut:]), np.sort(order[:cut])
+
+
+def shuffled_control(
+    x: np.ndarray,
+    y: np.ndarray,
+    config: SAEConfig = SAEConfig(),
+    fit: np.ndarray | None = None,
+    held_out: np.ndarray | None = None,
+) -> dict:
+    """Retrain on randomly re-paired (x, y) and report the same metrics (pairing-dependence check):
+    fitted on the `fit` rows and measured on the `held_out` rows (all rows for both by default),
+    each side re-paired by its own shuffle."""
+    rng = np.random.default_rng(config.seed + 1)
+    fit = np.arange(len(x)) if fit is None else fit
+    fit_y = y[fit][rng.permutation(len(fit))]
+    model, sx, sy = train_sae(x[fit], fit_y, config)
+    if held_out is None:
+        return sae_metrics(model, sx, sy, x[fit], fit_y)
+    return sae_metrics(model, sx, sy, x[held_out], y[held_out][rng.permutation(len(held_out))])
 
 
 def sweep(

@@ -12,7 +12,7 @@ from navplan.evaluation.behavior import (
     decisive_wins,
     win_table,
 )
-from navplan.evaluation.representation import linear_cka, pca_whitened_cca
+from navplan.evaluation.representation import aligned_energy, linear_cka, pca_whitened_cca, permutation_null
 
 
 def test_cka_is_one_on_itself_and_invariant_to_rotation_and_scale():
@@ -41,6 +41,41 @@ def test_cca_recovers_planted_canonical_correlations():
     # a sampling tolerance, not a float one: the standard error of a correlation estimate at n = 20,000 is < 0.007
     np.testing.assert_allclose(result.correlations[:3], rho, atol=0.02)
     assert result.count_above(0.8) == 1 and result.mean_at(2) == pytest.approx((0.95 + 0.7) / 2, abs=0.02)
+
+
+def test_aligned_energy_is_the_share_of_energy_in_the_highly_correlated_directions():
+    rng = np.random.default_rng(5)
+    n = 5000
+    z = rng.normal(size=(n, 1))  # one factor both sides share exactly
+    x = np.concatenate([3.0 * z, rng.normal(size=(n, 2))], axis=1)  # energy 9 of 11 in the shared axis
+    y = np.concatenate([z, rng.normal(size=(n, 3))], axis=1) @ ortho_group.rvs(4, random_state=6)
+    result = pca_whitened_cca(x, y)
+    assert result.count_above(0.8) == 1 and result.correlations[0] == pytest.approx(1.0, abs=1e-6)
+    # a sampling tolerance: the private axes' sample energies vary by a few per cent at n = 5,000
+    assert aligned_energy(x, result.x_directions, result.correlations) == pytest.approx(9 / 11, abs=0.02)
+    assert aligned_energy(y, result.y_directions, result.correlations) == pytest.approx(1 / 4, abs=0.02)
+    assert aligned_energy(x, result.x_directions, result.correlations, tau=1.1) == 0.0
+    # the old definition, mean rho^2, is not that share
+    assert np.mean(result.correlations**2) < 0.5
+
+
+def test_permutation_null_calls_independent_features_unremarkable_and_shared_ones_significant():
+    rng = np.random.default_rng(7)
+    n = 120
+    x, y = rng.normal(size=(n, 50)), rng.normal(size=(n, 50))
+    independent = permutation_null(x, y, permutations=99, seed=0)
+    # the bias the null is there for: CCA on 50 + 50 dimensions and 120 scenes looks aligned
+    assert independent["cca_mean@10"].value > 0.8 and independent["cca_mean@10"].p_value > 0.05
+    assert independent["cka"].value == pytest.approx(linear_cka(x, y), rel=1e-9)
+    assert independent["cka"].p_value > 0.05 and independent["cka"].null_mean > 0.2
+    shared = rng.normal(size=(n, 5))
+    x2 = np.concatenate([shared, rng.normal(size=(n, 45))], axis=1)
+    y2 = np.concatenate([shared, rng.normal(size=(n, 45))], axis=1)
+    aligned = permutation_null(x2, y2, permutations=99, seed=0)
+    assert aligned["cka"].p_value == pytest.approx(0.01) and aligned["cca_mean@10"].p_value == pytest.approx(0.01)
+    assert aligned["cca_count_above_0.8"].value >= 5
+    with pytest.raises(ValueError, match="pair the same scenes"):
+        permutation_null(x, y[:-1])
 
 
 def test_win_counting_on_a_hand_made_table():
@@ -81,6 +116,7 @@ def test_sae_separates_planted_shared_and_unique_factors():
     from navplan.evaluation.sae import (
         SAEConfig,
         contributions,
+        held_out_split,
         sae_metrics,
         shuffled_control,
         train_sae,
@@ -89,8 +125,10 @@ def test_sae_separates_planted_shared_and_unique_factors():
     x, y, ux, uy = _planted()
     torch.set_num_threads(1)
     config = SAEConfig(shared_dim=4, unique_dim=2)
-    model, sx, sy = train_sae(x, y, config)
-    metrics = sae_metrics(model, sx, sy, x, y)
+    fit, held_out = held_out_split(len(x))
+    assert len(held_out) == 400 and not set(fit) & set(held_out) and len(fit) + len(held_out) == len(x)
+    model, sx, sy = train_sae(x[fit], y[fit], config)
+    metrics = sae_metrics(model, sx, sy, x[held_out], y[held_out])  # scenes the SAE never saw
     for side in ("x", "y"):
         assert metrics[f"r2_cross_{side}"] >= 0.9 * metrics[f"r2_shared_{side}"]
         assert metrics[f"r2_full_{side}"] > 0.9
@@ -99,7 +137,7 @@ def test_sae_separates_planted_shared_and_unique_factors():
             torch.as_tensor(sx(x), dtype=torch.float32), torch.as_tensor(sy(y), dtype=torch.float32)
         )
     assert linear_cka(zux.numpy(), ux) >= 0.9 and linear_cka(zuy.numpy(), uy) >= 0.9
-    control = shuffled_control(x, y, config)
+    control = shuffled_control(x, y, config, fit, held_out)
     assert control["cka_shared"] <= 0.5 * metrics["cka_shared"]
     assert set(contributions(model, sx(x), sy(y))) == {"x_s", "x_u", "y_s", "y_u"}
 
@@ -151,6 +189,12 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
     result = json.loads((tmp_path / "analysis" / "analysis.json").read_text())
     assert 0 <= result["backbone"]["cka"] <= 1 and 0 <= result["decision"]["cka"] <= 1
     assert {"r2_full_x", "r2_cross_y", "shuffled_cka_shared"} <= set(result["sae_decision"])
+    assert result["sae_decision"]["held_out_scenes"] + result["sae_decision"]["fit_scenes"] == result["scenes"]
+    for level in ("backbone", "decision"):
+        null = result[level]["null"]
+        assert null["cka"]["value"] == pytest.approx(result[level]["cka"], rel=1e-9)
+        assert 0 < null["cka"]["p_value"] <= 1 and null["cca_mean@10"]["permutations"] == 200
+        assert 0 <= result[level]["cca_aligned_energy_fast"] <= 1 + 1e-9
     for name in ("cka.png", "cca.png", "tsne_decision.png"):
         assert (tmp_path / "analysis" / name).stat().st_size > 2000
 
@@ -343,3 +387,16 @@ def test_the_rq1_study_aggregates_each_seeds_analysis(tmp_path):
     cka = result["rows"]["backbone_cka"]["per_seed"]
     assert cka[0] == pytest.approx(cka[1], abs=1e-6)  # linear CKA is symmetric in the two branches
     assert json.loads(out.read_text())["rows"] == json.loads(json.dumps(result["rows"]))
+
+
+def test_null_study_writes_per_seed_rows_and_tells_shared_from_independent(tmp_path):
+    import json
+
+    from experiments.rq1_null import run_null_study
+
+    out = tmp_path / "null.json"
+    run_null_study(sizes=(150,), shared_counts=(0, 10), dims=20, seeds=2, permutations=49, out=str(out))
+    result = json.loads(out.read_text())
+    assert len(result["rows"]) == 4 and {e["shared"] for e in result["summary"]} == {0, 10}
+    independent, shared = sorted(result["summary"], key=lambda e: e["shared"])
+    assert shared["cka"]["p_value"] == pytest.approx(0.02) and independent["cka"]["p_value"] > 0.05
