@@ -17,6 +17,7 @@ from navplan.envs.scoring import comfort, driving_direction, lane_keeping, traff
 from navplan.envs.scoring.box_intersection import box_circles
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.collisions import no_at_fault_collisions
+from navplan.envs.scoring.drivable_map import DrivableMap
 from navplan.envs.scoring.polyline import distance_to_points, project_points, segment_runs, segment_starts
 from navplan.envs.scoring.route import Centerline
 from navplan.envs.scoring.ttc import time_to_collision
@@ -34,11 +35,27 @@ def _rollouts(count: int = 24, split: str = "synthetic-val"):
         yield cache, simulate_plans(frozen_plans(cache.scene, index), cache.ego, cache.scene.timestamp_us)
 
 
-def test_point_in_polygon_agrees_with_geos_on_1e5_points_with_vertices_and_edges():
+def _translated(drivable: DrivableMap, offset: np.ndarray) -> DrivableMap:
+    """The same map moved by `offset` (e.g. to UTM coordinates), rebuilt as `build_drivable_map` does."""
+    polygons = shapely.transform(drivable.polygons, lambda xy: xy + offset)
+    shapely.prepare(polygons)
+    rings = [shapely.get_coordinates(p.exterior) for p in polygons]
+    return DrivableMap(
+        drivable.tokens,
+        drivable.layers,
+        polygons,
+        np.ascontiguousarray(shapely.bounds(polygons)),
+        np.ascontiguousarray(np.concatenate(rings)),
+        np.cumsum([0] + [len(r) for r in rings]).astype(np.int64),
+    )
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (664_000.0, 3_997_000.0)], ids=["local", "utm"])
+def test_point_in_polygon_agrees_with_geos_on_1e5_points_with_vertices_and_edges(offset):
     rng = np.random.default_rng(0)
     total = 0
     for index in range(12):
-        drivable = ScoringCache(generate_scene("synthetic-val", index)).drivable
+        drivable = _translated(ScoringCache(generate_scene("synthetic-val", index)).drivable, np.array(offset))
         v = drivable.vertices
         along = v[:-1] + rng.uniform(0, 1, (len(v) - 1, 1)) * (v[1:] - v[:-1])  # on (or a rounding off) edges
         nudged = along + rng.choice([-1e-9, 0.0, 1e-9], (len(along), 2))

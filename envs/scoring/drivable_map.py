@@ -34,9 +34,10 @@ class DrivableMap:
     offsets: np.ndarray  # [P + 1] ring p is vertices[offsets[p]:offsets[p + 1]]
 
     @cached_property
-    def edge_chunks(self) -> tuple[np.ndarray, np.ndarray]:
-        """(chunk bounds [C, 4], first chunk of each polygon [P + 1]): each ring's edges in runs of
-        EDGE_CHUNK with their bounding box, so a point test skips the runs far from every point."""
+    def edge_chunks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(chunk bounds [C, 4], first chunk of each polygon [P + 1], each polygon's longest edge
+        [P] as |dx| + |dy|): each ring's edges in runs of EDGE_CHUNK with their bounding box, so a
+        point test skips the runs far from every point, by a margin that covers its edge tolerance."""
         return _edge_chunks(self.vertices, self.offsets)
 
     @cached_property
@@ -56,9 +57,9 @@ class DrivableMap:
             return np.zeros((len(indices), len(points)), dtype=bool)
         x = np.ascontiguousarray(points[:, 0], dtype=np.float64)
         y = np.ascontiguousarray(points[:, 1], dtype=np.float64)
-        chunk_bounds, chunk_offsets = self.edge_chunks
+        chunk_bounds, chunk_offsets, longest_edge = self.edge_chunks
         state, unsure = _crossing_test(
-            x, y, self.vertices, self.offsets, self.bounds, chunk_bounds, chunk_offsets, indices
+            x, y, self.vertices, self.offsets, self.bounds, chunk_bounds, chunk_offsets, longest_edge, indices
         )
         if unsure:  # rare: only points within rounding distance of an edge
             unsure_rows, unsure_points = np.nonzero(state == UNSURE)
@@ -126,8 +127,12 @@ def _edge_chunks(vertices, offsets):
         edges = offsets[p + 1] - offsets[p]
         chunk_offsets[p + 1] = chunk_offsets[p] + (edges + EDGE_CHUNK - 1) // EDGE_CHUNK
     bounds = np.empty((chunk_offsets[-1], 4))
+    longest = np.zeros(n_polygons)
     for p in range(n_polygons):
         start, end = offsets[p], offsets[p + 1]
+        for v in range(start, end):
+            w = v + 1 if v + 1 < end else start
+            longest[p] = max(longest[p], abs(vertices[w, 0] - vertices[v, 0]) + abs(vertices[w, 1] - vertices[v, 1]))
         for c in range(chunk_offsets[p + 1] - chunk_offsets[p]):
             xmin = ymin = np.inf
             xmax = ymax = -np.inf
@@ -137,14 +142,14 @@ def _edge_chunks(vertices, offsets):
                     xmin, xmax = min(xmin, vertices[u, 0]), max(xmax, vertices[u, 0])
                     ymin, ymax = min(ymin, vertices[u, 1]), max(ymax, vertices[u, 1])
             bounds[chunk_offsets[p] + c] = (xmin, ymin, xmax, ymax)
-    return bounds, chunk_offsets
+    return bounds, chunk_offsets, longest
 
 
 BUCKET_HEIGHT = 0.25  # m: points are bucketed by y, so an edge visits only the points of its own y band
 
 
 @numba.njit(cache=True)
-def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets, indices):
+def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets, longest_edge, indices):
     """([len(indices), N] int8: OUTSIDE, INSIDE, or UNSURE (within rounding distance of an edge),
     the number of UNSURE entries).
 
@@ -190,7 +195,9 @@ def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets,
         if box[3] < y_low or box[1] > y_high or box[2] < x_low or box[0] > x_high:
             continue
         scale = max(abs(box[0]), abs(box[2]), abs(box[1]), abs(box[3])) + 1.0
-        slack = 1e-4 * scale  # far above any edge tolerance, so the skips never hide an edge case
+        # twice the widest UNSURE zone of the polygon's edges, plus rounding: the skips never hide an
+        # edge case, and stay centimetres wide at UTM coordinates (a fixed share of the scale would not)
+        slack = 2.0 * _EDGE_TOLERANCE * longest_edge[p] * scale + 1e-12 * scale
         seen_low, seen_high = _x_extent(bucket_x, grid, box[1], box[3])
         if seen_high < box[0] or seen_low > box[2]:
             continue  # no point within the polygon's box
