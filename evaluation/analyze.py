@@ -26,6 +26,8 @@ from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 
+NULL_NAMES = {"aligned_energy_x": "cca_aligned_energy_fast", "aligned_energy_y": "cca_aligned_energy_slow"}
+
 
 def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, np.ndarray]:
     """Backbone [N, d] and flattened decision [N, 8 * 512] features, plus the plans [N, 8, 3]."""
@@ -73,8 +75,8 @@ def run_analysis(
             "cca_aligned_energy_fast": aligned_energy(fast[level], cca.x_directions, cca.correlations),
             "cca_aligned_energy_slow": aligned_energy(slow[level], cca.y_directions, cca.correlations),
             "cca_dims": list(cca.dims),
-            "null": {
-                name: test.as_dict()
+            "null": {  # x is the fast branch, y the slow
+                NULL_NAMES.get(name, name): test.as_dict()
                 for name, test in permutation_null(fast[level], slow[level], permutations, sae.seed).items()
             },
         }
@@ -99,7 +101,7 @@ def run_analysis(
     }
     if sae_sweep:  # the paper's sweep over use_raw_mse x cross_weight, same features
         Path(out).mkdir(parents=True, exist_ok=True)
-        write_json(Path(out) / "sae_sweep.json", sweep(slow["decision"], fast["decision"], config), default=float)
+        write_json(Path(out) / "sae_sweep.json", sweep(x, y, config, fit=fit, held_out=held_out), default=float)
     result["wins"] = {str(tau): decisive_wins(pdms["slow"][None], pdms["fast"][None], tau) for tau in (0.2, 0.5, 0.9)}
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,9 @@ def _arguments(parser) -> None:
     parser.add_argument("--limit", type=positive_int, default=None)
     parser.add_argument("--out", default="results/analysis")
     parser.add_argument(
+        "--permutations", type=positive_int, default=200, help="shuffled pairings in each statistic's null"
+    )
+    parser.add_argument(
         "--sae-sweep", action="store_true", help="also the SAE sweep over use_raw_mse x cross_weight (sae_sweep.json)"
     )
 
@@ -20,7 +23,15 @@ def _arguments(parser) -> None:
 def _run(args) -> int:
     from navplan.evaluation.analyze import run_analysis
 
-    result = run_analysis(args.fast, args.slow, args.scenes, args.out, args.limit, sae_sweep=args.sae_sweep)
+    result = run_analysis(
+        args.fast,
+        args.slow,
+        args.scenes,
+        args.out,
+        args.limit,
+        sae_sweep=args.sae_sweep,
+        permutations=args.permutations,
+    )
     print_json({k: result[k] for k in ("scenes", "pdms", "backbone", "decision")})
     return 0
 

@@ -2,9 +2,10 @@
 branches' features of the same scenes ([N, d1] and [N, d2], rows paired by scene), the paper's
 original-space aligned energy, and a permutation null for each statistic.
 
-Both statistics are biased upwards at small N (two independent 50-dimensional sets give CKA near
-0.3 and CCA mean@10 near 0.9 at N = 120), so a value means little without the null beside it: the
-same statistic after the pairing of scenes is shuffled."""
+All of them are biased upwards when N is not large against the features' dimensions (two
+independent 50-dimensional sets at N = 120 give a CCA mean@10 far above zero: see
+`experiments.rq1_null`), so a value means little without the null beside it: the same statistic
+after the pairing of scenes is shuffled."""
 
 from __future__ import annotations
 
@@ -62,20 +63,27 @@ class CCAResult:
         return int(np.sum(self.correlations > threshold))
 
 
-def aligned_energy(features: np.ndarray, directions: np.ndarray, correlations: np.ndarray, tau=ALIGNED_RHO) -> float:
+def aligned_energy(
+    features: np.ndarray, directions: np.ndarray, correlations: np.ndarray, tau: float = ALIGNED_RHO
+) -> float:
     """The paper's Frac^align(tau): the share of the centred features' energy ||X||_F^2 that lies in
     the span of the canonical directions with rho > tau (mapped back to the original coordinates,
     then orthonormalised); 0 when no direction is that aligned."""
-    x = _centered(features)
-    chosen = directions[:, correlations > tau]
+    return _energy_share(_centered(features), directions[:, correlations > tau])
+
+
+def _energy_share(x: np.ndarray, chosen: np.ndarray) -> float:
     if chosen.shape[1] == 0:
         return 0.0
     basis, _ = np.linalg.qr(chosen)
     return float(np.linalg.norm(x @ basis) ** 2 / np.linalg.norm(x) ** 2)
 
 
-def _cca_bases(x, y, variance: float, ridge: float):
-    """Orthonormal bases of the whitened scores and the maps from the centred features to them."""
+def _cca_bases(
+    x: np.ndarray, y: np.ndarray, variance: float, ridge: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(qx [N, kx], qy [N, ky], mx [dx, kx], my [dy, ky]): orthonormal bases of the whitened scores
+    and the maps from the centred features to them (qx = x @ mx)."""
     wx, tx = _whiten(x, variance, ridge)
     wy, ty = _whiten(y, variance, ridge)
     qx, rx = np.linalg.qr(wx)
@@ -131,22 +139,33 @@ def permutation_null(
     ridge: float = 1e-8,
     mean_at: int = 10,
 ) -> dict[str, NullTest]:
-    """CKA, CCA mean@`mean_at` and the count of rho > 0.8, each against its value on shuffled
-    pairings of the rows (the scenes). Shuffling y's rows leaves y's own PCA and whitening as they
-    are, so the null reuses them: CKA through the Gram matrices, CCA through the whitened bases."""
+    """CKA, CCA mean@`mean_at`, the count of rho > 0.8 and both sides' aligned energy, each against
+    its value on shuffled pairings of the rows (the scenes). Shuffling y's rows leaves y's own PCA
+    and whitening as they are, so the null reuses them: CKA through the Gram matrices, CCA through
+    the whitened bases (the same statistics as recomputing on the shuffled pairs)."""
     x, y = _paired(x, y)
     rng = np.random.default_rng(seed)
-    orders = [rng.permutation(len(y)) for _ in range(permutations)]
+    orders = [np.arange(len(y))] + [rng.permutation(len(y)) for _ in range(permutations)]
     gram_x, gram_y = x @ x.T, y @ y.T
     scale = np.linalg.norm(gram_x) * np.linalg.norm(gram_y)
-    cka_null = np.array([np.sum(gram_x * gram_y[o][:, o]) / scale for o in orders])
-    qx, qy, _, _ = _cca_bases(x, y, variance, ridge)
-    spectra = [np.clip(np.linalg.svd(qx.T @ qy, compute_uv=False), 0.0, 1.0)]
-    spectra += [np.clip(np.linalg.svd(qx.T @ qy[o], compute_uv=False), 0.0, 1.0) for o in orders]
-    means = np.array([np.mean(s[:mean_at]) for s in spectra])
-    counts = np.array([np.sum(s > ALIGNED_RHO) for s in spectra], dtype=np.float64)
+    cka = np.array([np.sum(gram_x * gram_y[o][:, o]) / scale for o in orders])
+    qx, qy, mx, my = _cca_bases(x, y, variance, ridge)
+    stats = []
+    for o in orders:  # y's rows shuffled: its canonical directions follow the same rows
+        a, rho, bt = np.linalg.svd(qx.T @ qy[o], full_matrices=False)
+        rho = np.clip(rho, 0.0, 1.0)
+        aligned = rho > ALIGNED_RHO
+        stats.append(
+            (
+                np.mean(rho[:mean_at]),
+                np.sum(aligned),
+                _energy_share(x, mx @ a[:, aligned]),
+                _energy_share(y, my @ bt.T[:, aligned]),
+            )
+        )
+    stats = np.array(stats, dtype=np.float64)
+    names = (f"cca_mean@{mean_at}", f"cca_count_above_{ALIGNED_RHO}", "aligned_energy_x", "aligned_energy_y")
     return {
-        "cka": _null_test(np.sum(gram_x * gram_y) / scale, cka_null),
-        f"cca_mean@{mean_at}": _null_test(means[0], means[1:]),
-        f"cca_count_above_{ALIGNED_RHO}": _null_test(counts[0], counts[1:]),
+        "cka": _null_test(cka[0], cka[1:]),
+        **{name: _null_test(stats[0, i], stats[1:, i]) for i, name in enumerate(names)},
     }

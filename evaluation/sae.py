@@ -238,8 +238,8 @@ HELD_OUT = 0.2  # share of the scenes the SAE never sees in training; its metric
 
 def held_out_split(n: int, fraction: float = HELD_OUT, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(fit rows, held-out rows) of n paired scenes, a seeded random split, each sorted."""
-    if n < 10:
-        raise ValueError(f"the SAE needs at least 10 scenes to hold some out, got {n}")
+    if n < 20:
+        raise ValueError(f"the SAE needs at least 20 scenes to hold some out, got {n}")
     order = np.random.default_rng([seed, n]).permutation(n)
     cut = max(2, int(round(fraction * n)))
     return np.sort(order[cut:]), np.sort(order[:cut])
@@ -255,6 +255,8 @@ def shuffled_control(
     """Retrain on randomly re-paired (x, y) and report the same metrics (pairing-dependence check):
     fitted on the `fit` rows and measured on the `held_out` rows (all rows for both by default),
     each side re-paired by its own shuffle."""
+    if held_out is not None and fit is None:
+        raise ValueError("shuffled_control: held_out rows need the fit rows too (else it trains on them)")
     rng = np.random.default_rng(config.seed + 1)
     fit = np.arange(len(x)) if fit is None else fit
     fit_y = y[fit][rng.permutation(len(fit))]
@@ -265,17 +267,25 @@ def shuffled_control(
 
 
 def sweep(
-    x: np.ndarray, y: np.ndarray, base: SAEConfig = SAEConfig(), cross_weights=(0.0, 0.1, 0.2, 0.5, 1.0)
+    x: np.ndarray,
+    y: np.ndarray,
+    base: SAEConfig = SAEConfig(),
+    cross_weights=(0.0, 0.1, 0.2, 0.5, 1.0),
+    fit: np.ndarray | None = None,
+    held_out: np.ndarray | None = None,
 ) -> list[dict]:
-    """The paper's sweep over use_raw_mse x cross_weight."""
+    """The paper's sweep over use_raw_mse x cross_weight: each SAE trained on the `fit` rows and
+    measured on the `held_out` rows (all rows for both by default)."""
     from dataclasses import replace
 
+    fit = np.arange(len(x)) if fit is None else fit
+    held_out = fit if held_out is None else held_out
     rows = []
     for raw in (False, True):
         for weight in cross_weights:
             config = replace(base, use_raw_mse=raw, cross_weight=weight)
-            model, sx, sy = train_sae(x, y, config)
-            metrics = sae_metrics(model, sx, sy, x, y)
+            model, sx, sy = train_sae(x[fit], y[fit], config)
+            metrics = sae_metrics(model, sx, sy, x[held_out], y[held_out])
             metrics.pop("attribution")
             rows.append({"use_raw_mse": raw, "cross_weight": weight, **metrics})
     return rows

@@ -3,8 +3,9 @@ separates that bias from real alignment.
 
 Two feature sets of `dims` dimensions each, either independent or sharing `shared` latent factors
 (the rest independent, plus noise), at each sample size over several seeds: linear CKA, CCA
-mean@10 and the paper's aligned energy, each value beside the mean and 95th percentile of its
-permutation null and its p-value. Writes one JSON file (per-seed rows and means).
+mean@10, the count of rho > 0.8 and the paper's aligned energy, each beside the mean and 95th
+percentile of its permutation null and its p-value. Writes one JSON file (per-seed rows, and
+means over the seeds of CKA, CCA mean@10 and aligned energy).
 
     python -m experiments.rq1_null --out docs/results/rq1_null.json
 """
@@ -18,7 +19,7 @@ import numpy as np
 
 from navplan.envs.atomic import write_json
 from navplan.evaluation.commands import Command, positive_int, print_json, run_command
-from navplan.evaluation.representation import aligned_energy, pca_whitened_cca, permutation_null
+from navplan.evaluation.representation import permutation_null
 
 
 def paired_features(n: int, dims: int, shared: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -37,16 +38,7 @@ def paired_features(n: int, dims: int, shared: int, seed: int) -> tuple[np.ndarr
 def null_row(n: int, dims: int, shared: int, seed: int, permutations: int) -> dict:
     x, y = paired_features(n, dims, shared, seed)
     tests = permutation_null(x, y, permutations, seed)
-    cca = pca_whitened_cca(x, y)
-    return {
-        "n": n,
-        "dims": dims,
-        "shared": shared,
-        "seed": seed,
-        **{name: test.as_dict() for name, test in tests.items()},
-        "aligned_energy_x": aligned_energy(x, cca.x_directions, cca.correlations),
-        "aligned_energy_y": aligned_energy(y, cca.y_directions, cca.correlations),
-    }
+    return {"n": n, "dims": dims, "shared": shared, "seed": seed, **{name: t.as_dict() for name, t in tests.items()}}
 
 
 def run_null_study(
@@ -68,13 +60,12 @@ def run_null_study(
         for shared in shared_counts:
             group = [r for r in rows if r["n"] == n and r["shared"] == shared]
             entry = {"n": n, "shared": shared, "seeds": len(group)}
-            for name in ("cka", "cca_mean@10"):
+            for name in ("cka", "cca_mean@10", "aligned_energy_x"):
                 entry[name] = {}
                 for field in ("value", "null_mean", "null_p95", "p_value"):
                     values = [r[name][field] for r in group]
                     entry[name][field] = float(np.mean(values))
                     entry[name][f"{field}_spread"] = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
-            entry["aligned_energy_x"] = float(np.mean([r["aligned_energy_x"] for r in group]))
             summary.append(entry)
     result = {"dims": dims, "permutations": permutations, "summary": summary, "rows": rows}
     write_json(out, result)

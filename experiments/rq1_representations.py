@@ -20,14 +20,28 @@ from navplan.evaluation.commands import Command, add_scenes_argument, pairs, pos
 from navplan.evaluation.sae import SAEConfig
 
 HEADLINES = {
-    "backbone_cka": ("backbone", "cka"),
-    "decision_cka": ("decision", "cka"),
-    "backbone_cca_mean@10": ("backbone", "cca_mean@10"),
-    "decision_cca_mean@10": ("decision", "cca_mean@10"),
+    **{
+        f"{level}_{name}": (level, name)
+        for level in ("backbone", "decision")
+        for name in ("cka", "cca_mean@10", "cca_aligned_energy_fast", "cca_aligned_energy_slow")
+    },
+    **{
+        f"{level}_{name}_{field}": (level, "null", name, field)
+        for level in ("backbone", "decision")
+        for name in ("cka", "cca_mean@10")
+        for field in ("null_mean", "p_value")
+    },
     "sae_cka_shared": ("sae_decision", "cka_shared"),
     "sae_shuffled_cka_shared": ("sae_decision", "shuffled_cka_shared"),
 }
-"""name -> (section, key) of `run_analysis`'s result."""
+"""name -> path of keys into `run_analysis`'s result: each statistic, its permutation null's mean
+and p-value, the SAE's held-out figures."""
+
+
+def _at(result: dict, path: tuple[str, ...]) -> float:
+    for key in path:
+        result = result[key]
+    return float(result)
 
 
 def run_representations(
@@ -45,8 +59,8 @@ def run_representations(
         for i, (fast, slow) in enumerate(pairs_)
     ]
     rows = {}
-    for name, (section, key) in HEADLINES.items():
-        values = [float(result[section][key]) for result in per_seed]
+    for name, path in HEADLINES.items():
+        values = [_at(result, path) for result in per_seed]
         spread = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
         rows[name] = {"mean": float(np.mean(values)), "spread": spread, "per_seed": values}
     result = {"scenes": scenes, "seeds": len(per_seed), "pairs": [list(p) for p in pairs_], "rows": rows}

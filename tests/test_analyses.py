@@ -59,6 +59,36 @@ def test_aligned_energy_is_the_share_of_energy_in_the_highly_correlated_directio
     assert np.mean(result.correlations**2) < 0.5
 
 
+def test_canonical_directions_give_the_canonical_variates_in_general_position():
+    rng = np.random.default_rng(11)
+    n = 3000
+    z = rng.normal(size=(n, 3))
+    x = np.concatenate([z, rng.normal(size=(n, 4))], axis=1) @ rng.normal(size=(7, 7)) + 5.0
+    y = np.concatenate([0.8 * z + 0.6 * rng.normal(size=(n, 3)), rng.normal(size=(n, 2))], axis=1) @ rng.normal(
+        size=(5, 6)
+    )
+    result = pca_whitened_cca(x, y)
+    u, v = (x - x.mean(0)) @ result.x_directions, (y - y.mean(0)) @ result.y_directions
+    k = len(result.correlations)
+    cross = np.corrcoef(u.T, v.T)[:k, k : 2 * k]  # variate i of x against variate j of y
+    np.testing.assert_allclose(np.diag(cross), result.correlations, atol=1e-9)
+    np.testing.assert_allclose(cross - np.diag(np.diag(cross)), 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.corrcoef(u.T), np.eye(k), atol=1e-9)  # variates uncorrelated within a side
+    assert np.all(np.diff(result.correlations) <= 0)
+
+
+def test_permutation_null_equals_recomputing_on_the_shuffled_pairs():
+    rng = np.random.default_rng(12)
+    x, y = rng.normal(size=(80, 6)), rng.normal(size=(80, 5)) + rng.normal(size=(80, 1))
+    tests = permutation_null(x, y, permutations=1, seed=3)
+    order = np.random.default_rng(3).permutation(80)  # the null's one shuffle
+    shuffled = pca_whitened_cca(x, y[order])
+    assert tests["cka"].null_mean == pytest.approx(linear_cka(x, y[order]), rel=1e-9)
+    assert tests["cca_mean@10"].null_mean == pytest.approx(shuffled.mean_at(10), rel=1e-9)
+    energy = aligned_energy(x, shuffled.x_directions, shuffled.correlations, tau=0.8)
+    assert tests["aligned_energy_x"].null_mean == pytest.approx(energy, abs=1e-12)
+
+
 def test_permutation_null_calls_independent_features_unremarkable_and_shared_ones_significant():
     rng = np.random.default_rng(7)
     n = 120
