@@ -404,13 +404,19 @@ def test_the_rq1_study_aggregates_each_seeds_analysis(tmp_path):
     pairs = [(str(tmp_path / "fast"), str(tmp_path / "slow")), (str(tmp_path / "slow"), str(tmp_path / "fast"))]
     out = tmp_path / "rq1.json"
     result = run_representations(
-        pairs, "synthetic-mini", str(out), limit=16, sae=SAEConfig(epochs=2, hidden=16), threads=1
+        pairs, "synthetic-mini", str(out), limit=24, sae=SAEConfig(epochs=2, hidden=16), threads=1
     )
     assert result["seeds"] == 2 and set(result["rows"]) == set(HEADLINES)
-    for name, (section, key) in HEADLINES.items():
-        per_seed = [
-            json.loads((tmp_path / "rq1" / f"seed{i}" / "analysis.json").read_text())[section][key] for i in (0, 1)
-        ]
+    assert {"decision_cka_p_value", "decision_cca_mean@10_null_mean", "backbone_cca_aligned_energy_slow"} <= set(
+        HEADLINES
+    )
+    for name, path in HEADLINES.items():
+        per_seed = []
+        for i in (0, 1):
+            value = json.loads((tmp_path / "rq1" / f"seed{i}" / "analysis.json").read_text())
+            for key in path:
+                value = value[key]
+            per_seed.append(value)
         row = result["rows"][name]
         assert row["per_seed"] == pytest.approx(per_seed) and row["mean"] == pytest.approx(np.mean(per_seed))
         assert row["spread"] == pytest.approx(np.std(per_seed, ddof=1))
