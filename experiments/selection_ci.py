@@ -5,7 +5,8 @@ For each selection method: its mean score, its paired difference to the referenc
 (the one chosen on val, named by the caller) and to every other single planner, each with a 95 %
 percentile interval over 10,000 resamples of the scenes, and the share of the oracle's gap it closes
 (the oracle picks, per scene, the best of the named planners' plans), from the reference and, the
-stricter control, from the single planner best on these scenes.
+stricter control, from the single planner best on these scenes; and each policy's latency per scene
+from the benchmark's latency sidecars, where they are there.
 
     python -m experiments.selection_ci results/demo --reference slow --methods hybriddrive dualdrive \\
         --singles fast slow pdm_closed constant_velocity --oracle-of fast slow --out results/selection_ci.json
@@ -42,6 +43,25 @@ def load_scores(folder: Path, names: Sequence[str], score: str) -> tuple[list[st
     return tokens, {name: np.array([tables[name][t] for t in tokens], dtype=np.float64) for name in names}
 
 
+def load_latency(folder: Path, names: Sequence[str]) -> dict[str, dict]:
+    """Per policy, from its benchmark's latency sidecar where it has one: the median and mean
+    milliseconds per scene of its whole plan call (a batch's wall time over its scenes; a selection
+    wrapper's scorer and the map features it reads included) and the batch size."""
+    out = {}
+    for name in names:
+        path = folder / f"{name}.latency.parquet"
+        if path.is_file():
+            table = pq.read_table(path).to_pydict()
+            ms = np.array(table["latency_ms"], dtype=np.float64)
+            ms = ms[np.isfinite(ms)]
+            out[name] = {
+                "median_ms": float(np.median(ms)),
+                "mean_ms": float(np.mean(ms)),
+                "batch_size": float(np.median(table["batch_size"])),
+            }
+    return out
+
+
 def run_selection_ci(
     folder: str,
     reference: str,
@@ -67,6 +87,7 @@ def run_selection_ci(
         "best_single_on_these_scenes": best_on_test,
         "means": {name: float(scores[name].mean()) for name in names} | {"oracle": float(oracle.mean())},
         "oracle_of": list(oracle_of),
+        "latency": load_latency(Path(folder), names),
         "methods": {},
     }
     for method in methods:

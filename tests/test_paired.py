@@ -74,6 +74,7 @@ def test_the_selection_study_pairs_scenes_by_token_and_drops_invalid_ones(tmp_pa
     out = tmp_path / "ci.json"
     result = run_selection_ci(str(tmp_path), "slow", ["hybrid"], ["fast", "slow"], ["fast", "slow"], out=str(out))
     assert result["scenes"] == 299 and json.loads(out.read_text())["scenes"] == 299
+    assert result["latency"] == {}  # no sidecars here
     keep = np.array(valid)
     against = result["methods"]["hybrid"]["against"]["slow"]
     assert against["mean"] == pytest.approx(np.mean(hybrid[keep] - slow[keep]))
