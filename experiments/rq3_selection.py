@@ -34,6 +34,7 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.cache import proposal_scores
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.commands import Command, pairs, positive_int, print_json, run_command
+from navplan.evaluation.paired import gap_closed, paired_bootstrap
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -319,6 +320,37 @@ def run_selection(
         name: {str(g): int(np.sum(best - truth[np.arange(n), choice] > g)) for g in TAIL_GAPS}
         for name, choice in (("hybriddrive", hybrid), ("dualdrive", dual), ("scorer_endpoints_only", endpoints))
     }
+    scenes = np.arange(n)
+    per_scene = {
+        "fast": truth[:, 0],
+        "slow": truth[:, 10],
+        "scorer_endpoints_only": truth[scenes, endpoints],
+        "hybriddrive": truth[scenes, hybrid],
+        "dualdrive": truth[scenes, dual],
+    }
+    val_best = (
+        "fast"
+        if pdms_of(val, np.zeros(len(val["entries"]), int)) >= pdms_of(val, np.full(len(val["entries"]), 10))
+        else "slow"
+    )
+    oracle_of_two = np.maximum(truth[:, 0], truth[:, 10])
+    paired = {
+        "val_best_single": val_best,
+        "methods": {
+            method: {
+                "against_val_best_single": paired_bootstrap(
+                    per_scene[method], per_scene[val_best], seed=seed
+                ).as_dict(),
+                "against_endpoints_only": paired_bootstrap(
+                    per_scene[method], per_scene["scorer_endpoints_only"], seed=seed
+                ).as_dict(),
+                "oracle_gap_closed": gap_closed(per_scene[method], per_scene[val_best], oracle_of_two, seed=seed)
+                if oracle_of_two.mean() > per_scene[val_best].mean()
+                else None,
+            }
+            for method in ("hybriddrive", "dualdrive")
+        },
+    }
     by = {r["method"]: r["PDMS"] for r in rows}
     better = max(by["fast"], by["slow"])
     gap = by["oracle_best_of_11"] - better
@@ -330,6 +362,7 @@ def run_selection(
         "dualdrive_sweep": sweep,
         "tail_risk": tail,
         "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"),
+        "paired": paired,  # per-scene paired bootstrap intervals: the wrappers against the val-chosen branch
         "latency_ms": latency,
         "fast_dir": fast_dir,
         "slow_dir": slow_dir,

@@ -241,6 +241,12 @@ def test_selection_experiment_writes_the_table(tmp_path):
     )
     rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
     assert {"fast", "slow", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
+    paired = result["paired"]  # each wrapper against the val-chosen branch, paired over the test scenes
+    reference = rows[paired["val_best_single"]]["PDMS"]
+    for method in ("hybriddrive", "dualdrive"):
+        against = paired["methods"][method]["against_val_best_single"]
+        assert against["mean"] == pytest.approx(rows[method]["PDMS"] - reference)
+        assert against["low"] <= against["mean"] <= against["high"] and against["scenes"] == 16
     assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
     selectors = (
         "fast",
