@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 
 from navplan.envs.atomic import atomic_path
-from navplan.envs.data.highway import GENERATOR_VERSION, SHIPPED_SET
+from navplan.envs.data.highway import GENERATOR_VERSION, SHIPPED_SET, HighwayScenes
 from navplan.envs.data.highway_set import ShippedHighwaySet, write_highway_set
 from navplan.envs.data.store import load_store_entries, scenes_equal
 from navplan.evaluation.build_store import build_store
@@ -21,9 +21,14 @@ from navplan.evaluation.build_store import build_store
 COUNT, LANES, VEHICLES = 1000, 3, 20
 
 
+def fresh_scenes() -> HighwayScenes:
+    """The scenes made anew, neither from the shipped set nor the disk cache (the store's source)."""
+    return HighwayScenes(COUNT, LANES, VEHICLES, fresh=True)
+
+
 def build(out: Path = SHIPPED_SET, workers: int | None = None) -> Path:
     with tempfile.TemporaryDirectory() as folder:
-        store = build_store(f"highway-{COUNT}", Path(folder) / "highway.npz", workers=workers)
+        store = build_store("experiments.build_highway_set:fresh_scenes", Path(folder) / "highway.npz", workers=workers)
         scenes, caches = load_store_entries(store)
     header = {"generator": GENERATOR_VERSION, "lanes": LANES, "vehicles": VEHICLES, "seed": 0}
     with tempfile.TemporaryDirectory() as folder:

@@ -47,15 +47,25 @@ def cache_dir() -> Path:
 
 class HighwayScenes:
     """`count` highway-env scenes (episode seeds `seed`, `seed + 1`, ...), tokens `highway-<seed:06d>`:
-    from the shipped set where it holds them, else made on first use and cached on disk."""
+    from the shipped set where it holds them, else made on first use and cached on disk. `fresh`
+    makes every scene, reading neither (what a rebuild of the shipped set is checked against)."""
 
-    def __init__(self, count: int, lanes: int = 3, vehicles: int = 20, seed: int = 0, limit: int | None = None):
+    def __init__(
+        self,
+        count: int,
+        lanes: int = 3,
+        vehicles: int = 20,
+        seed: int = 0,
+        limit: int | None = None,
+        fresh: bool = False,
+    ):
         if count < 1:
             raise ValueError(f"highway-N needs N >= 1 scenes, got {count}")
         self.name = f"highway-{count}"
         self.lanes, self.vehicles, self.seed = lanes, vehicles, seed
         self._size = count if limit is None else min(count, limit)
         self._env = None
+        self.fresh = fresh
         self.folder = cache_dir() / f"highway-g{GENERATOR_VERSION}-l{lanes}-v{vehicles}"
 
     def __len__(self) -> int:
@@ -78,6 +88,8 @@ class HighwayScenes:
 
     def scene(self, index: int) -> Scene:
         episode = self.seed + self._check(index)
+        if self.fresh:
+            return generate_highway_scene(episode, self.lanes, self.vehicles, self._highway_env())
         shipped = shipped_scenes(self.lanes, self.vehicles)
         if shipped is not None and episode < len(shipped):
             return shipped.scene(episode)
@@ -87,15 +99,20 @@ class HighwayScenes:
                 return load_store(path)[0]
             except StoreError as error:  # a corrupt cache file is made again, not trusted
                 warnings.warn(f"remaking highway scene {episode}: {error}", stacklevel=2)
-        if self._env is None:
-            self._env = _make_env(self.lanes, self.vehicles)
-        scene = generate_highway_scene(episode, self.lanes, self.vehicles, self._env)
+        scene = generate_highway_scene(episode, self.lanes, self.vehicles, self._highway_env())
         write_store([scene], path, metadata={"generator": GENERATOR_VERSION, "episode": episode})
         return scene
+
+    def _highway_env(self):
+        if self._env is None:
+            self._env = _make_env(self.lanes, self.vehicles)
+        return self._env
 
     def stored_cache(self, index: int) -> dict:
         """PDM-Closed's plans of a shipped scene (none for a scene made here: planned on first use)."""
         episode = self.seed + self._check(index)
+        if self.fresh:
+            return {}
         shipped = shipped_scenes(self.lanes, self.vehicles)
         return shipped.stored_cache(episode) if shipped is not None and episode < len(shipped) else {}
 
