@@ -20,13 +20,14 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation import plots
 from navplan.evaluation.behavior import decisive_wins
-from navplan.evaluation.representation import aligned_energy, linear_cka, pca_whitened_cca, permutation_null
+from navplan.evaluation.representation import pca_whitened_cca, permutation_null
 from navplan.evaluation.sae import SAEConfig, held_out_split, sae_metrics, shuffled_control, sweep, train_sae
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 
 NULL_NAMES = {"aligned_energy_x": "cca_aligned_energy_fast", "aligned_energy_y": "cca_aligned_energy_slow"}
+"""`permutation_null`'s names for x and y -> the branches' names in `analysis.json`."""
 
 
 def extract(planner: DiffusionPlanner, obs: dict, batch: int = 64) -> dict[str, np.ndarray]:
@@ -66,20 +67,19 @@ def run_analysis(
     result: dict = {"split": split, "scenes": len(entries), "pdms": {k: float(v.mean()) for k, v in pdms.items()}}
     spectra = {}
     for level in ("backbone", "decision"):
-        cca = pca_whitened_cca(fast[level], slow[level])
+        cca = pca_whitened_cca(fast[level], slow[level])  # the spectrum and the kept dimensions
         spectra[level] = cca.correlations
-        result[level] = {
-            "cka": linear_cka(fast[level], slow[level]),
-            "cca_mean@10": cca.mean_at(10),
-            "cca_count_above_0.8": cca.count_above(0.8),
-            "cca_aligned_energy_fast": aligned_energy(fast[level], cca.x_directions, cca.correlations),
-            "cca_aligned_energy_slow": aligned_energy(slow[level], cca.y_directions, cca.correlations),
-            "cca_dims": list(cca.dims),
-            "null": {  # x is the fast branch, y the slow
-                NULL_NAMES.get(name, name): test.as_dict()
-                for name, test in permutation_null(fast[level], slow[level], permutations, sae.seed).items()
-            },
+        # each statistic is its null test's observed value (x is the fast branch, y the slow)
+        null = {
+            NULL_NAMES.get(name, name): test
+            for name, test in permutation_null(fast[level], slow[level], permutations, sae.seed).items()
         }
+        result[level] = {
+            **{name: test.value for name, test in null.items()},
+            "cca_dims": list(cca.dims),
+            "null": {name: test.as_dict() for name, test in null.items()},
+        }
+        result[level]["cca_count_above_0.8"] = int(result[level]["cca_count_above_0.8"])
     config = replace(
         sae,
         shared_dim=min(sae.shared_dim, fast["decision"].shape[1]),

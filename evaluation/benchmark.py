@@ -148,7 +148,7 @@ def write_part(
     with atomic_path(part, suffix=".parquet") as tmp:
         pq.write_table(pa.Table.from_pylist(rows, schema=_schema().with_metadata(metadata)), tmp)
     sidecar = pa.table({"token": [r["token"] for r in rows], "latency_ms": latency, "batch_size": batches})
-    with atomic_path(_latency_path(part), suffix=".parquet") as tmp:
+    with atomic_path(latency_path(part), suffix=".parquet") as tmp:
         pq.write_table(sidecar.replace_schema_metadata(metadata), tmp)
     return len(indices)
 
@@ -234,7 +234,7 @@ def _row(
     return row
 
 
-def _latency_path(part: Path) -> Path:
+def latency_path(part: Path) -> Path:
     """The latency sidecar of a results file or part, in the same folder: part-00003.latency.parquet."""
     return part.with_name(part.stem + ".latency.parquet")
 
@@ -256,8 +256,8 @@ def _part_ok(path: Path, count: int, fingerprint_digest: str) -> bool:
         metadata = pq.read_metadata(path)
         return (
             metadata.num_rows == count
-            and _latency_path(path).exists()
-            and pq.read_metadata(_latency_path(path)).num_rows == count
+            and latency_path(path).exists()
+            and pq.read_metadata(latency_path(path)).num_rows == count
             and (metadata.metadata or {}).get(FINGERPRINT_KEY) == fingerprint_digest.encode()
         )
     except Exception:
@@ -356,9 +356,9 @@ def evaluate(
         results = (
             pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
         )
-        latency = pa.concat_tables([pq.read_table(_latency_path(p)) for p in parts]) if parts else None
+        latency = pa.concat_tables([pq.read_table(latency_path(p)) for p in parts]) if parts else None
         if latency is not None:  # the sidecar first: a finished `out` always has its own beside it
-            with atomic_path(_latency_path(out), suffix=".parquet") as tmp:
+            with atomic_path(latency_path(out), suffix=".parquet") as tmp:
                 pq.write_table(latency.replace_schema_metadata(metadata), tmp)
         with atomic_path(out, suffix=".parquet") as tmp:
             pq.write_table(results.replace_schema_metadata(metadata), tmp)
@@ -381,7 +381,7 @@ def _on_ray(address: str, job: Job, chunks: list[tuple]):
 
 
 def _with_latency(results: pa.Table, out: Path) -> pa.Table:
-    sidecar = _latency_path(out)
+    sidecar = latency_path(out)
     if results.num_rows and sidecar.exists():
         return results.append_column("latency_ms", pq.read_table(sidecar).column("latency_ms"))
     return results

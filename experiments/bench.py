@@ -10,39 +10,38 @@ with `python -m experiments.bench --write-scene` (and update BENCH_SCENE_SHA256)
 
 from __future__ import annotations
 
+from experiments.one_thread import THREADS  # first: the thread limits, before numpy or numba load
+
+# isort: split
+
+import hashlib
+import json
 import os
+import sys
+import tracemalloc
+from dataclasses import replace
+from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import hashlib  # noqa: E402 (after the thread limits)
-import json  # noqa: E402 (after the thread limits)
-import sys  # noqa: E402 (after the thread limits)
-import tracemalloc  # noqa: E402 (after the thread limits)
-from dataclasses import replace  # noqa: E402 (after the thread limits)
-from pathlib import Path  # noqa: E402 (after the thread limits)
-
-import numpy as np  # noqa: E402 (after the thread limits)
-
-from experiments.bench_env import (  # noqa: E402 (after the thread limits)
+from experiments.bench_env import (
     highway_rows,
     single_env_rows,
     store_load_rows,
     vector_env_rows,
 )
-from experiments.bench_policy import plan_latency_rows  # noqa: E402 (after the thread limits)
-from experiments.timing import WINDOWS, median_rate  # noqa: E402 (after the thread limits)
-from navplan.envs.atomic import strict_json  # noqa: E402 (after the thread limits)
-from navplan.envs.constants import CATEGORIES  # noqa: E402 (after the thread limits)
-from navplan.envs.data.json_scene import JsonScene, load_json_scene, write_json_scene  # noqa: E402 (after the thread limits)
-from navplan.envs.data.synthetic import generate_scene  # noqa: E402 (after the thread limits)
-from navplan.envs.scene import Scene  # noqa: E402 (after the thread limits)
-from navplan.envs.scoring.cache import ScoringCache  # noqa: E402 (after the thread limits)
-from navplan.envs.scoring.scorer import score  # noqa: E402 (after the thread limits)
+from experiments.bench_policy import plan_latency_rows
+from experiments.timing import WINDOWS, median_rate
+from navplan.envs.atomic import strict_json
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.data.json_scene import JsonScene, load_json_scene, write_json_scene
+from navplan.envs.data.synthetic import generate_scene
+from navplan.envs.scene import Scene
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.scoring.scorer import score
 
 BENCH_SCENE = Path(__file__).parent / "data" / "bench_scene.json"
 BENCH_SCENE_SHA256 = "13bf848c28169f353445984e8840208169c79e988f40ddae517aa961ef57e703"
-THREADS = 1  # the thread limits above: every figure is per core
 
 
 def bench_scene(num_agents: int = 50, seed: int = 7) -> Scene:

@@ -11,10 +11,9 @@ import gymnasium as gym
 import numpy as np
 
 import navplan.envs  # noqa: F401  (registers the envs)
+from experiments.one_thread import THREADS
 from experiments.timing import WINDOWS, median_rate
 from navplan.envs.planning.baselines import constant_velocity_plan
-
-THREADS = 1  # make bench limits BLAS, OpenMP and numba to one thread before anything is imported
 
 
 def single_env_rows(scenes: int = 64) -> list[dict]:

@@ -315,11 +315,6 @@ def run_selection(
                 "mean_ms": dual_ms(float(calls.mean())),
             }
         )
-    best = truth.max(axis=1)
-    tail = {
-        name: {str(g): int(np.sum(best - truth[np.arange(n), choice] > g)) for g in TAIL_GAPS}
-        for name, choice in (("hybriddrive", hybrid), ("dualdrive", dual), ("scorer_endpoints_only", endpoints))
-    }
     scenes = np.arange(n)
     per_scene = {
         "fast": truth[:, 0],
@@ -327,6 +322,11 @@ def run_selection(
         "scorer_endpoints_only": truth[scenes, endpoints],
         "hybriddrive": truth[scenes, hybrid],
         "dualdrive": truth[scenes, dual],
+    }
+    best = truth.max(axis=1)
+    tail = {
+        name: {str(g): int(np.sum(best - per_scene[name] > g)) for g in TAIL_GAPS}
+        for name in ("hybriddrive", "dualdrive", "scorer_endpoints_only")
     }
     val_best = (
         "fast"

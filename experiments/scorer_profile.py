@@ -10,23 +10,22 @@ Markdown table: `python -m experiments.scorer_profile --out docs/results/scorer_
 
 from __future__ import annotations
 
-import os
+from experiments.one_thread import THREADS  # first: the thread limits, before numpy or numba load
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# isort: split
 
-import sys  # noqa: E402 (after the thread limits)
-import time  # noqa: E402 (after the thread limits)
-from collections import Counter  # noqa: E402 (after the thread limits)
-from contextlib import contextmanager  # noqa: E402 (after the thread limits)
-from pathlib import Path  # noqa: E402 (after the thread limits)
+import sys
+import time
+from collections import Counter
+from contextlib import contextmanager
+from pathlib import Path
 
-from experiments.bench import BENCH_SCENE_SHA256, THREADS, cpu_model, load_bench_scene, plan_pool  # noqa: E402
-from navplan.envs.atomic import write_json  # noqa: E402 (after the thread limits)
-from navplan.envs.scoring import metrics, scorer  # noqa: E402 (after the thread limits)
-from navplan.envs.scoring.cache import ScoringCache  # noqa: E402 (after the thread limits)
-from navplan.envs.simulation import rollout  # noqa: E402 (after the thread limits)
-from navplan.evaluation.commands import Command, run_command  # noqa: E402 (after the thread limits)
+from experiments.bench import BENCH_SCENE_SHA256, cpu_model, load_bench_scene, plan_pool
+from navplan.envs.atomic import write_json
+from navplan.envs.scoring import metrics, scorer
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.envs.simulation import rollout
+from navplan.evaluation.commands import Command, run_command
 
 STAGES = {  # stage -> the (module, function) the scorer calls for it
     "interpolation": [(rollout, "plans_to_reference")],

@@ -22,6 +22,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from navplan.envs.atomic import write_json
+from navplan.evaluation.benchmark import latency_path
 from navplan.evaluation.commands import Command, positive_int, print_json, run_command
 from navplan.evaluation.paired import RESAMPLES, gap_closed, paired_bootstrap
 
@@ -49,7 +50,7 @@ def load_latency(folder: Path, names: Sequence[str]) -> dict[str, dict]:
     wrapper's scorer and the map features it reads included) and the batch size."""
     out = {}
     for name in names:
-        path = folder / f"{name}.latency.parquet"
+        path = latency_path(folder / f"{name}.parquet")
         if path.is_file():
             table = pq.read_table(path).to_pydict()
             ms = np.array(table["latency_ms"], dtype=np.float64)

@@ -180,7 +180,7 @@ def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets,
         fill[bucket[q]] += 1
     points = np.empty((n, 2))
     points[:, 0], points[:, 1] = x[order], y[order]
-    grid = (y_low, y_high, x_low, height)
+    grid = (y_low, y_high, height)
     # each bucket's x extent: a polygon, a run or an edge whose bands hold no point left of it is skipped
     bucket_x = np.empty((n_buckets, 2))
     bucket_x[:, 0], bucket_x[:, 1] = np.inf, -np.inf
@@ -217,7 +217,7 @@ def _crossing_test(x, y, vertices, offsets, bounds, chunk_bounds, chunk_offsets,
 @numba.njit(cache=True)
 def _x_extent(bucket_x, grid, low, high):
     """(min, max) x of the points in the buckets that cover y in [low, high] (a superset of them)."""
-    y_low, y_high, _, height = grid
+    y_low, y_high, height = grid
     n_buckets = bucket_x.shape[0]
     if low > y_high or high < y_low or low > high:
         return np.inf, -np.inf
@@ -235,7 +235,7 @@ def _visit_edges(state, points, order, starts, vertices, edges, box, scale, slac
     `state` (one polygon's row) and returns how many points it marked UNSURE."""
     first_edge, last_edge, ring_start, ring_end = edges
     xmin, ymin, xmax, ymax = box[0], box[1], box[2], box[3]
-    y_low, y_high, x_low, height = grid
+    y_low, y_high, height = grid
     n_buckets = len(starts) - 1
     unsure = 0
     for v in range(first_edge, last_edge):
