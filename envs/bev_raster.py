@@ -9,11 +9,14 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
+from navplan.envs.constants import AGENT_HISTORY_TIMES
 from navplan.envs.geometry import absolute_to_relative, box_corners
-from navplan.envs.scene import Scene
+from navplan.envs.scene import Scene, history_slots
 from navplan.envs.scoring.cache import ScoringCache
 
-CHANNELS = ("drivable", "route", "centerlines", "vehicles", "vulnerable", "static", "red_lights")
+HISTORY_CHANNELS = ("agents_-0.5s", "agents_-1.0s", "agents_-1.5s", "agents_-2.0s")
+"""Every visible agent's box at each past keyframe: the motion a single frame cannot show."""
+CHANNELS = ("drivable", "route", "centerlines", "vehicles", "vulnerable", "static", "red_lights", *HISTORY_CHANNELS)
 VULNERABLE = (1, 2)  # pedestrian, bicycle
 STATIC = (3, 4, 5, 6)
 
@@ -40,14 +43,20 @@ class EgoCanvas:
         return list(zip(cols.tolist(), rows.tolist(), strict=False))
 
 
-def agent_boxes(scene: Scene, step: int = 0, visible_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Global corners [A, 4, 2] and categories [A] of the agents valid at keyframe `step`."""
+def agent_boxes(
+    scene: Scene, step: int = 0, visible_only: bool = True, history: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Global corners [A, 4, 2] and categories [A] of the agents valid at keyframe `step` (of the
+    scene's agent history with `history`, where the visible agents are those visible now)."""
     if not scene.num_agents:
         return np.zeros((0, 4, 2)), np.zeros(0, int)
-    keep = scene.agent_valid[:, step].copy()
+    valid, all_poses = (
+        (scene.agent_history_valid, scene.agent_history_poses) if history else (scene.agent_valid, scene.agent_poses)
+    )
+    keep = valid[:, step].copy()
     if visible_only and scene.agent_occluded is not None:
         keep &= ~scene.agent_occluded
-    poses, sizes = scene.agent_poses[keep, step], scene.agent_sizes[keep]
+    poses, sizes = all_poses[keep, step], scene.agent_sizes[keep]
     corners = box_corners(
         poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2]), sizes[:, 0] / 2, sizes[:, 1] / 2
     )
@@ -81,4 +90,8 @@ def rasterize(cache: ScoringCache, pixels: int, meters_per_pixel: float) -> np.n
     for box, category in zip(corners, categories, strict=False):
         name = "vehicles" if category == 0 else "vulnerable" if category in VULNERABLE else "static"
         draw[name].polygon(canvas.pixels_of(canvas.local(box)), fill=255)
+    for slot, index in history_slots(scene, AGENT_HISTORY_TIMES):
+        name = HISTORY_CHANNELS[len(HISTORY_CHANNELS) - 1 - slot]  # slots run oldest first
+        for box in agent_boxes(scene, index, history=True)[0]:
+            draw[name].polygon(canvas.pixels_of(canvas.local(box)), fill=255)
     return np.stack([np.asarray(layers[name], dtype=np.float32) / 255.0 for name in CHANNELS])

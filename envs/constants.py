@@ -26,6 +26,7 @@ SIM_DT = 0.1  # proposal_sampling.interval_length
 SIM_STEPS = 40  # proposal_sampling.num_poses
 SIM_STATES = SIM_STEPS + 1  # 41 states, t = 0..4 s
 KEYFRAME_DT = 0.5
+AGENT_HISTORY_TIMES = (-2.0, -1.5, -1.0, -0.5)  # the agent keyframes before now an observation shows
 
 # --- BatchLQRTracker ---------------------------------------------------------------------------
 LQR_Q_LONGITUDINAL = 10.0  # q_longitudinal

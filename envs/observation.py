@@ -10,6 +10,8 @@ would miss them. Padded entries are zero and flagged 0 in their mask.
 | `ego_history`    | [4, 5]     | x, y, heading, vx, vy of the last 4 frames (0.5 s apart, oldest first)   |
 | `agents`         | [N, 15]    | x, y, cos h, sin h, vx, vy, length, width, category one-hot (7)          |
 | `agents_mask`    | [N]        | 1 for a real agent                                                       |
+| `agents_history` | [N, 4, 4]  | the same agents' x, y, cos h, sin h at -2.0, -1.5, -1.0, -0.5 s          |
+| `agents_history_mask` | [N, 4] | 1 where the scene has that agent at that past keyframe                  |
 | `map_polylines`  | [M, P, 2]  | lane / connector centrelines in driving direction, P points each         |
 | `map_attributes` | [M, 4]     | on route, is connector, speed limit (m/s, 0 unknown), red light now      |
 | `map_mask`       | [M]        | 1 for a real polyline                                                    |
@@ -26,10 +28,10 @@ import numpy as np
 from gymnasium import spaces
 
 from navplan.envs.bev_raster import CHANNELS, rasterize
-from navplan.envs.constants import CATEGORIES
+from navplan.envs.constants import AGENT_HISTORY_TIMES, CATEGORIES
 from navplan.envs.feature_cache import open_features
 from navplan.envs.geometry import absolute_to_relative
-from navplan.envs.scene import Scene
+from navplan.envs.scene import Scene, history_slots
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.simulation.state_index import StateIndex
 
@@ -38,6 +40,8 @@ OBSERVATION_KEYS = (
     "ego_history",
     "agents",
     "agents_mask",
+    "agents_history",
+    "agents_history_mask",
     "map_polylines",
     "map_attributes",
     "map_mask",
@@ -46,6 +50,8 @@ OBSERVATION_KEYS = (
     "features",
 )
 HISTORY_FRAMES = 4
+OBSERVATION_VERSION = 2
+"""The observation layout: 2 added `agents_history` and the BEV's agent-history channels."""
 AGENT_FEATURES = 8 + len(CATEGORIES)
 MAP_ATTRIBUTES = 4
 POSITION_BOUND = 1000.0  # m; observations are clipped into their boxes
@@ -105,6 +111,8 @@ def observation_space(config: ObservationConfig) -> spaces.Dict:
         "ego_history": box((HISTORY_FRAMES, 5), -POSITION_BOUND, POSITION_BOUND),
         "agents": box((n, AGENT_FEATURES), -POSITION_BOUND, POSITION_BOUND),
         "agents_mask": box((n,), 0.0, 1.0),
+        "agents_history": box((n, len(AGENT_HISTORY_TIMES), 4), -POSITION_BOUND, POSITION_BOUND),
+        "agents_history_mask": box((n, len(AGENT_HISTORY_TIMES)), 0.0, 1.0),
         "map_polylines": box((m, p, 2), -POSITION_BOUND, POSITION_BOUND),
         "map_attributes": box((m, MAP_ATTRIBUTES), 0.0, SPEED_BOUND),
         "map_mask": box((m,), 0.0, 1.0),
@@ -157,19 +165,28 @@ def _ego_history(scene: Scene) -> np.ndarray:
     return out
 
 
+def observed_agents(scene: Scene, config: ObservationConfig) -> np.ndarray:
+    """Indices of the agents an observation shows, in its order: valid and visible now, within
+    `agent_radius_m`, the nearest `max_agents`."""
+    if not scene.num_agents:
+        return np.zeros(0, int)
+    visible = scene.agent_valid[:, 0].copy()
+    if scene.agent_occluded is not None:
+        visible &= ~scene.agent_occluded
+    poses = absolute_to_relative(scene.ego[:3], scene.agent_poses[:, 0])
+    distance = np.hypot(poses[:, 0], poses[:, 1])
+    chosen = np.flatnonzero(visible & (distance <= config.agent_radius_m))
+    return chosen[np.argsort(distance[chosen], kind="stable")][: config.max_agents]
+
+
 def _agents(scene: Scene, config: ObservationConfig) -> dict[str, np.ndarray]:
     n = config.max_agents
     features = np.zeros((n, AGENT_FEATURES))
     mask = np.zeros(n)
     if scene.num_agents:
         ego = scene.ego
-        visible = scene.agent_valid[:, 0].copy()
-        if scene.agent_occluded is not None:
-            visible &= ~scene.agent_occluded
         poses = absolute_to_relative(ego[:3], scene.agent_poses[:, 0])
-        distance = np.hypot(poses[:, 0], poses[:, 1])
-        chosen = np.flatnonzero(visible & (distance <= config.agent_radius_m))
-        chosen = chosen[np.argsort(distance[chosen], kind="stable")][:n]
+        chosen = observed_agents(scene, config)
         c, s = np.cos(ego[2]), np.sin(ego[2])
         velocity = scene.agent_velocities[chosen, 0]
         k = len(chosen)
@@ -181,7 +198,22 @@ def _agents(scene: Scene, config: ObservationConfig) -> dict[str, np.ndarray]:
         features[:k, 6:8] = scene.agent_sizes[chosen, :2]
         features[np.arange(k), 8 + scene.agent_categories[chosen]] = 1.0
         mask[:k] = 1.0
-    return {"agents": features, "agents_mask": mask}
+        history, history_mask = _agent_history(scene, chosen, n)
+    else:
+        history, history_mask = np.zeros((n, len(AGENT_HISTORY_TIMES), 4)), np.zeros((n, len(AGENT_HISTORY_TIMES)))
+    return {"agents": features, "agents_mask": mask, "agents_history": history, "agents_history_mask": history_mask}
+
+
+def _agent_history(scene: Scene, chosen: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    history = np.zeros((n, len(AGENT_HISTORY_TIMES), 4))
+    mask = np.zeros((n, len(AGENT_HISTORY_TIMES)))
+    for slot, index in history_slots(scene, AGENT_HISTORY_TIMES):
+        poses = absolute_to_relative(scene.ego[:3], scene.agent_history_poses[chosen, index])
+        valid = scene.agent_history_valid[chosen, index]
+        k = len(chosen)
+        history[:k, slot] = np.column_stack([poses[:, :2], np.cos(poses[:, 2]), np.sin(poses[:, 2])]) * valid[:, None]
+        mask[:k, slot] = valid
+    return history, mask
 
 
 def _resample(points: np.ndarray, count: int) -> np.ndarray:

@@ -82,7 +82,8 @@ class Scene:
     """One frame of a log: ego history, agents over the future keyframes, map, route.
 
     Shapes: H ego frames (the last is now, t = 0), T agent keyframes (t = 0 first), A agents,
-    L traffic lights. Times are seconds relative to now.
+    L traffic lights, P agent history keyframes (before now; absent where the source has none).
+    Times are seconds relative to now.
     """
 
     token: str
@@ -112,6 +113,10 @@ class Scene:
     camera_paths: tuple[str, ...] = ()
     lidar_path: str | None = None
     feature_key: str | None = None
+    agent_history_times: np.ndarray | None = None  # [P] seconds before now, increasing, all < 0
+    agent_history_poses: np.ndarray | None = None  # [A, P, 3] the agents' past keyframes
+    agent_history_velocities: np.ndarray | None = None  # [A, P, 2]
+    agent_history_valid: np.ndarray | None = None  # [A, P] bool
 
     @property
     def ego(self) -> np.ndarray:
@@ -121,6 +126,11 @@ class Scene:
     @property
     def num_agents(self) -> int:
         return len(self.agent_ids)
+
+    @property
+    def history_frames(self) -> int:
+        """P, the agent keyframes before now (0 where the scene has no agent history)."""
+        return 0 if self.agent_history_times is None else len(self.agent_history_times)
 
     def validate(self) -> Scene:
         """Raise `SceneError` naming the first bad field; return self when all is well."""
@@ -154,6 +164,28 @@ class Scene:
         _finite(self.agent_poses[self.agent_valid], "agent_poses")
         _finite(self.agent_velocities[self.agent_valid], "agent_velocities")
         _check(a == 0 or np.all(self.agent_valid.any(axis=1)), "agent_valid", "every agent needs a valid keyframe")
+        history = (
+            self.agent_history_times,
+            self.agent_history_poses,
+            self.agent_history_velocities,
+            self.agent_history_valid,
+        )
+        _check(
+            all(h is None for h in history) or all(h is not None for h in history),
+            "agent_history_times",
+            "the four agent_history fields come together or not at all",
+        )
+        if self.agent_history_times is not None:
+            p = _shape(self.agent_history_times, "agent_history_times", 1)
+            _finite(self.agent_history_times, "agent_history_times")
+            _check(p == 0 or np.all(np.diff(self.agent_history_times) > 0), "agent_history_times", "must increase")
+            _check(p == 0 or self.agent_history_times[-1] < 0, "agent_history_times", "must lie before now (< 0)")
+            _shape(self.agent_history_poses, "agent_history_poses", 3, (a, p, 3))
+            _shape(self.agent_history_velocities, "agent_history_velocities", 3, (a, p, 2))
+            _shape(self.agent_history_valid, "agent_history_valid", 2, (a, p))
+            _check(self.agent_history_valid.dtype == bool, "agent_history_valid", "must be boolean")
+            _finite(self.agent_history_poses[self.agent_history_valid], "agent_history_poses")
+            _finite(self.agent_history_velocities[self.agent_history_valid], "agent_history_velocities")
         if self.agent_occluded is not None:
             _shape(self.agent_occluded, "agent_occluded", 1, (a,))
         n_lights = len(self.traffic_light_ids)
@@ -176,6 +208,16 @@ class Scene:
             _finite(lane.polygon, f"map.lanes[{lane.id}].polygon")
             _finite(lane.centerline, f"map.lanes[{lane.id}].centerline")
         return self
+
+
+def history_slots(scene: Scene, times: tuple[float, ...]) -> list[tuple[int, int]]:
+    """(slot in `times`, index in the scene's agent history) for each of `times` the scene has."""
+    have = () if scene.agent_history_times is None else scene.agent_history_times
+    slots = []
+    for slot, t in enumerate(times):
+        if len(have) and np.min(np.abs(have - t)) < 1e-6:
+            slots.append((slot, int(np.argmin(np.abs(have - t)))))
+    return slots
 
 
 def scene_digest(scene: Scene) -> str:

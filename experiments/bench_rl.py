@@ -1,19 +1,27 @@
-"""`make bench-rl`: for both demo branches and 3 seeds, IL to its validation plateau, then RL at
-the default reward weights (the `evaluated-plan` recipe; `--recipe recogdrive` for
-ReCogDrive's); both planners scored on synthetic-test (v1 PDMS and sub-scores, v2 LK and HC) and
-for v2 EC on the real Argoverse 2 windows (the synthetic scenes are single frames; EC needs a frame's
-predecessor). The six runs share two worker processes. One JSON line per run, then a summary line
-per branch.
+"""`make bench-rl`: RL measured against its controls (issue 24). For both demo branches and 3
+seeds: the backbone pretrained (`rl.pretrain`), IL to its validation plateau (shared by every arm),
+then each arm from that IL checkpoint:
 
-Runs already finished in `--out` are not retrained, only scored again: `python -m experiments.bench_rl
---out <an earlier bench's folder>` re-measures its planners on the current synthetic-test. A row's
-`wall_s` is the IL + RL training time the runs recorded; `bench_s` what this bench spent on it."""
+- `recogdrive` and `evaluated-plan`: the two RL recipes (`rl.refine.RECIPES`);
+- `control_speed_scale`: no training, the IL planner's plans eased to a speed scale (the recipe's
+  2 m/s^2 easing) chosen on val on a 0.025 grid over [0.6, 1.1];
+- `control_more_il`: IL continued from the IL checkpoint on the train plus RL scenes, for at least
+  the RL arms' number of labelled plans and wall time, best-on-val checkpoint.
+
+Each arm is scored on synthetic-test at eta 0 and eta 1 (v1 PDMS and sub-scores, v2 LK, HC, EPDMS);
+the best RL arm and the best control are chosen on val per branch, and the gain is the mean per-seed
+paired test difference. One JSON line per arm and run (`rl_arm`), the per-run IL-to-RL lines (`rl`,
+one per recipe), where each RL step's time goes (`rl_step`) and one `rl_summary` line per branch.
+
+Runs already finished in `--out` are not retrained, only scored again."""
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
+import math
 import os
 import shutil
 import sys
@@ -26,31 +34,49 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from experiments.speed_scale import scaled_plans
 from navplan.envs.atomic import atomic_path, strict_json
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.commands import Command, json_object, positive_int, run_command
+from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
-from navplan.rl.data import evaluate_extended_comfort, evaluate_planner
+from navplan.rl.data import SCORE_NAMES, evaluate_extended_comfort, evaluate_planner
 from navplan.rl.imitation import ILConfig, train_il
+from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
+from navplan.rl.training import stream_seed
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+RL_ARMS = ("recogdrive", "evaluated-plan")
+CONTROL_ARMS = ("control_speed_scale", "control_more_il")
+SCALE_GRID = tuple(round(0.6 + 0.025 * i, 3) for i in range(21))  # 0.6 ... 1.1
+EASING = 2.0  # m/s^2: the recipe's easing of a speed scale (`speed_decel_limit`)
+VAL_SCENES = 120  # the val scenes every arm is chosen on
 
 
 @dataclass(frozen=True)
 class BenchArgs:
     """What the bench runs; every field is a `--flag` of `make bench-rl ARGS=...` / `python -m experiments.bench_rl`."""
 
+    pretrain_steps: int = 100
+    """Backbone pretraining steps (batch 32) of each run (`rl.pretrain`), the same for both branches."""
     il_steps: int = 1500
-    """IL steps of each run (to the validation plateau)."""
-    recipe: str = "evaluated-plan"
-    """The RL recipe (`rl.refine.RECIPES`)."""
+    """IL steps of each run (to the validation plateau), the same for both branches."""
+    recipes: tuple[str, ...] = RL_ARMS
+    """The RL arms (`rl.refine.RECIPES`)."""
     rl_steps: int | None = None
-    """RL steps (default: the recipe's)."""
+    """RL steps of every recipe (default: each recipe's own)."""
     options: dict = field(default_factory=dict)
-    """RLConfig fields over the recipe's (a variant benched without a new recipe)."""
+    """RLConfig fields over every recipe's (a variant benched without a new recipe)."""
+    controls: bool = True
+    """Run the two controls (`control_speed_scale`, `control_more_il`)."""
+    more_il_scenes: str = "synthetic-train+synthetic-rl"
+    """The more-IL control's demonstrations: IL's scenes plus the RL recipes' own."""
     workers: int = 2
     seeds: tuple[int, ...] = (0, 1, 2)
     out: str = "results/bench_rl"
@@ -62,9 +88,14 @@ class BenchArgs:
     """Consecutive real frames on which EC is measured (44 of the repository's 47 Argoverse 2 windows have
     their predecessor)."""
 
-    @property
-    def steps(self) -> int:
-        return self.rl_steps if self.rl_steps is not None else RECIPES[self.recipe].get("steps", RLConfig.steps)
+    def steps(self, recipe: str) -> int:
+        return self.rl_steps if self.rl_steps is not None else RECIPES[recipe].get("steps", RLConfig.steps)
+
+    def labelled_plans(self, recipe: str) -> int:
+        """Plans an RL run scores: the number of labelled plans the more-IL control must at least see."""
+        config = {**RECIPES[recipe], **self.options}
+        spg = config.get("scenes_per_step", RLConfig.scenes_per_step)
+        return self.steps(recipe) * spg * config.get("group_size", RLConfig.group_size)
 
 
 def test_scores(planner: DiffusionPlanner, test, consecutive=None) -> dict:
@@ -92,15 +123,28 @@ def reuse_il_run(source: str, config: ILConfig) -> None:
     shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
 
 
-def run(args: BenchArgs, branch: str, seed: int, test, consecutive=None) -> dict:
+def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) -> list[dict]:
+    """One branch and seed: pretraining, IL, then every arm from IL's best checkpoint; a row per arm
+    (`rl_arm`) and per RL recipe (`rl`, IL against RL as before) and its step budget (`rl_step`)."""
     folder = f"{args.out}/{branch}/seed{seed}"
     started = time.time()
+    pretrain = PretrainConfig(
+        branch=branch,
+        seed=seed,
+        steps=args.pretrain_steps,
+        batch_size=32,
+        out=f"{folder}/pretrain",
+        progress=False,
+        threads=1,
+    )
+    pretrain_backbone(pretrain)
     il = ILConfig(
         branch=branch,
         seed=seed,
         steps=args.il_steps,
         freeze_backbone=branch == "slow",
-        val_limit=120,
+        backbone_init=pretrain.out,
+        val_limit=VAL_SCENES,
         eval_every=250,
         out=f"{folder}/il",
         progress=False,
@@ -109,25 +153,125 @@ def run(args: BenchArgs, branch: str, seed: int, test, consecutive=None) -> dict
     if args.il_from and not os.path.exists(il.out):
         reuse_il_run(f"{args.il_from}/{branch}/seed{seed}", il)
     il_run = train_il(il)
-    il_scores = test_scores(DiffusionPlanner.load(f"{folder}/il/best"), test, consecutive)
-    rl_config = RLConfig(
-        **{**RECIPES[args.recipe], "steps": args.steps, **args.options},
-        init=f"{folder}/il/best",
-        seed=seed,
-        out=f"{folder}/rl",
-        progress=False,
-        threads=1,
-    )
-    rl = refine(rl_config)
-    # the RL checkpoint with the best val PDMS among its evaluations (the IL start is not a candidate)
-    rl_scores = test_scores(DiffusionPlanner.load(f"{folder}/rl/best"), test, consecutive)
+    il_planner = DiffusionPlanner.load(f"{folder}/il/best")
+    il_scores = test_scores(il_planner, test, consecutive)
+    rows, rl_walls = [], []
+    for recipe in args.recipes:
+        rl_config = RLConfig(
+            **{**RECIPES[recipe], "steps": args.steps(recipe), **args.options},
+            init=f"{folder}/il/best",
+            seed=seed,
+            val_limit=VAL_SCENES,
+            out=f"{folder}/rl_{recipe}",
+            progress=False,
+            threads=1,
+        )
+        rl = refine(rl_config)
+        rl_walls.append(rl["wall_s"])
+        planner = DiffusionPlanner.load(f"{folder}/rl_{recipe}/best")  # best val PDMS among its evaluations
+        rl_scores = test_scores(planner, test, consecutive)
+        rows.append(arm_row(branch, seed, recipe, planner, test, val, rl["wall_s"]))
+        rows.append(_il_to_rl_row(args, branch, seed, recipe, rl, il_scores, rl_scores, il_run, started))
+    if args.controls:
+        rows.append(speed_scale_row(branch, seed, il_planner, test, val))
+        plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
+        per_step = il_run["wall_s"] / max(1, il.steps)
+        steps = max(math.ceil(plans / il.batch_size), math.ceil(max(rl_walls, default=0.0) / max(per_step, 1e-9)), 1)
+        more = dataclasses.replace(
+            il,
+            init=f"{folder}/il/best",
+            backbone_init=None,
+            scenes=args.more_il_scenes,
+            steps=steps,
+            warmup_steps=min(il.warmup_steps, steps // 10),
+            eval_every=max(1, steps // 4),
+            out=f"{folder}/more_il",
+        )
+        more_run = train_il(more)
+        planner = DiffusionPlanner.load(f"{folder}/more_il/best")
+        rows.append(arm_row(branch, seed, "control_more_il", planner, test, val, more_run["wall_s"], steps=steps))
+    return rows
+
+
+def arm_row(branch, seed, arm, planner, test, val, wall_s, scale=None, **extra) -> dict:
+    """An arm's test scores at eta 0 (v1 sub-scores, v2 LK, HC, EPDMS) and eta 1 and its val PDMS,
+    as fractions; `scale` eases the plans (the speed-scale control)."""
+    v1, v2 = _scores(planner, test, "v1", scale), _scores(planner, test, "v2", scale)
+    return {
+        "bench": "rl_arm",
+        "branch": branch,
+        "seed": seed,
+        "arm": arm,
+        "pdms": v1["PDMS"],
+        "pdms_eta1": _scores(planner, test, "v1", scale, eta=1.0, seed=seed)["PDMS"],
+        "epdms": v2["EPDMS"],
+        "val_pdms": _scores(planner, val, "v1", scale)["PDMS"],
+        **{name.lower(): v1[name] for name in ("NC", "DAC", "TTC", "EP", "C")},
+        **{name.lower(): v2[name] for name in ("LK", "HC")},
+        "wall_s": round(float(wall_s), 1),
+        **({"scale": scale} if scale is not None else {}),
+        **extra,
+    }
+
+
+def speed_scale_row(branch: str, seed: int, planner: DiffusionPlanner, test, val) -> dict:
+    """The IL planner's plans eased to the scale best on val (a grid over [0.6, 1.1])."""
+    started = time.time()
+    best = max(SCALE_GRID, key=lambda s: _scores(planner, val, "v1", s)["PDMS"])
+    return arm_row(branch, seed, "control_speed_scale", planner, test, val, time.time() - started, scale=best)
+
+
+def _scores(planner: DiffusionPlanner, cache, version: str, scale=None, eta: float = 0.0, seed: int = 0) -> dict:
+    """Mean sub-scores of the planner's plans on `cache`, eased to `scale` (None: as planned)."""
+    key = (planner, cache, version, scale, eta, seed)  # the objects, kept alive: an id could be reused
+    if key not in _SCORE_MEMO:
+        if scale is None:
+            _SCORE_MEMO[key] = evaluate_planner(planner, cache, version, eta=eta, seed=seed)
+        else:
+            entries = [cache.get(i) for i in range(len(cache))]
+            obs = stack_observations([e.observation for e in entries])
+            plans = _plans(planner, cache, obs, eta, seed)
+            speeds = np.hypot(obs["ego_status"][:, 4], obs["ego_status"][:, 5])
+            eased = scaled_plans(plans, scale, speeds, EASING)
+            results = score_many([(e.cache, p[None]) for e, p in zip(entries, eased, strict=True)], version)
+            _SCORE_MEMO[key] = {name: float(np.nanmean([getattr(r, name)[0] for r in results])) for name in SCORE_NAMES}
+    return _SCORE_MEMO[key]
+
+
+_SCORE_MEMO: dict = {}
+_PLAN_MEMO: dict = {}
+
+
+def _plans(planner: DiffusionPlanner, cache, obs, eta: float, seed: int) -> np.ndarray:
+    key = (planner, cache, eta, seed)
+    if key not in _PLAN_MEMO:
+        planner.eval()
+        with torch.no_grad():
+            _PLAN_MEMO[key] = (
+                planner.plan_in_batches(obs)
+                if eta == 0
+                else np.concatenate(
+                    [
+                        planner.plan(
+                            {k: v[i : i + 64] for k, v in obs.items()},
+                            eta=eta,
+                            seed=stream_seed(seed, "train_noise", i),
+                        )
+                        for i in range(0, len(cache), 64)
+                    ]
+                )
+            )
+    return _PLAN_MEMO[key]
+
+
+def _il_to_rl_row(args, branch, seed, recipe, rl, il_scores, rl_scores, il_run, started) -> dict:
     row = {
         "bench": "rl",
         "branch": branch,
         "seed": seed,
-        "recipe": args.recipe,
+        "recipe": recipe,
         "options": args.options,
-        "rl_steps": args.steps,
+        "rl_steps": args.steps(recipe),
         "best_step": rl["best_step"],
         **({"speed_scale": round(rl["speed_scale"], 4)} if "speed_scale" in rl else {}),
     }  # a learnt scale (`speed_scale_lr`) of the best checkpoint
@@ -146,15 +290,51 @@ def run(args: BenchArgs, branch: str, seed: int, test, consecutive=None) -> dict
     return row
 
 
-@lru_cache(maxsize=2)
-def _scenes(spec: str):
+@lru_cache(maxsize=3)
+def _scenes(spec: str, limit: int | None = None):
     """A worker's scene cache of `spec`, built once for all the runs it is given."""
-    return scene_cache(spec, OBSERVATION)
+    return scene_cache(spec, OBSERVATION, limit)
 
 
-def _job(args: BenchArgs, branch: str, seed: int) -> dict:
+def _job(args: BenchArgs, branch: str, seed: int) -> list[dict]:
     torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
-    return run(args, branch, seed, _scenes("synthetic-test"), _scenes(args.av2) if Path(args.av2).exists() else None)
+    consecutive = _scenes(args.av2) if Path(args.av2).exists() else None
+    return run(args, branch, seed, _scenes("synthetic-test"), _scenes("synthetic-val", VAL_SCENES), consecutive)
+
+
+def summarise_arms(branch: str, rows: list[dict]) -> dict:
+    """The best RL arm and the best control chosen on val (mean val PDMS over seeds), and the RL arm's
+    gain over the control: the mean per-seed paired test difference (fractions) at eta 0 and eta 1,
+    with the sample std of the per-seed gains; `holds` asks gain >= 0.01 and gain > 2 x spread."""
+    by_arm: dict[str, dict[int, dict]] = {}
+    for row in rows:
+        by_arm.setdefault(row["arm"], {})[row["seed"]] = row
+
+    def best(arms):
+        present = [a for a in arms if a in by_arm]
+        return max(present, key=lambda a: np.mean([r["val_pdms"] for r in by_arm[a].values()])) if present else None
+
+    rl_arm, control = best(RL_ARMS), best(CONTROL_ARMS)
+    summary = {"bench": "rl_summary", "branch": branch, "best_rl_arm": rl_arm, "best_control_arm": control}
+    if rl_arm is None or control is None:
+        return summary
+    seeds = sorted(set(by_arm[rl_arm]) & set(by_arm[control]))
+    for suffix, key in (("", "pdms"), ("_eta1", "pdms_eta1")):
+        gains = np.array([by_arm[rl_arm][s][key] - by_arm[control][s][key] for s in seeds])
+        summary[f"gain_over_control{suffix}"] = float(gains.mean())
+        summary[f"gain_spread{suffix}"] = float(gains.std(ddof=1)) if len(gains) > 1 else 0.0
+    summary["seeds"] = len(seeds)
+    summary["holds"] = bool(
+        summary["gain_over_control"] >= 0.01 and summary["gain_over_control"] > 2 * summary["gain_spread"]
+    )
+    summary["arms"] = {
+        arm: {
+            "val_pdms": float(np.mean([r["val_pdms"] for r in runs.values()])),
+            "pdms": float(np.mean([r["pdms"] for r in runs.values()])),
+        }
+        for arm, runs in by_arm.items()
+    }
+    return summary
 
 
 def summarise(branch: str, rows: list[dict], av2: str = BenchArgs.av2) -> dict:
@@ -206,7 +386,8 @@ def plot_val_curves(out: str | Path = BenchArgs.out) -> Path:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for axis, branch in zip(axes, ("fast", "slow"), strict=False):
-        for colour, log in zip(plt.cm.tab10.colors, sorted(Path(out, branch).glob("seed*/rl/log.csv")), strict=False):
+        logs = sorted(Path(out, branch).glob("seed*/rl*/log.csv"))
+        for colour, log in zip(plt.cm.tab10.colors * 3, logs, strict=False):
             rows = list(csv.DictReader(log.open()))
             val = [(int(float(r["step"])), 100 * float(r["val_PDMS"])) for r in rows if r.get("val_PDMS")]
             train = [
@@ -215,7 +396,7 @@ def plot_val_curves(out: str | Path = BenchArgs.out) -> Path:
                 if r.get("reward_deterministic")
             ]
             if val:
-                axis.plot(*zip(*val, strict=False), "o-", color=colour, label=f"{log.parts[-3]} val")
+                axis.plot(*zip(*val, strict=False), "o-", color=colour, label=f"{log.parts[-3]} {log.parts[-2]} val")
             if len(train) >= WINDOW:
                 steps, reward = zip(*train, strict=False)
                 axis.plot(
@@ -224,7 +405,7 @@ def plot_val_curves(out: str | Path = BenchArgs.out) -> Path:
                     ":",
                     color=colour,
                     alpha=0.6,
-                    label=f"{log.parts[-3]} train",
+                    label=f"{log.parts[-3]} {log.parts[-2]} train",
                 )
         axis.set(title=f"{branch} branch", xlabel="RL step", ylabel="PDMS %")
         axis.grid(alpha=0.3)
@@ -239,31 +420,43 @@ def plot_val_curves(out: str | Path = BenchArgs.out) -> Path:
 
 def bench(args: BenchArgs) -> int:
     jobs = [(branch, seed) for branch in ("fast", "slow") for seed in args.seeds]
-    rows: dict[str, list[dict]] = {"fast": [], "slow": []}
+    rl_rows: dict[tuple[str, str], list[dict]] = {}
+    arm_rows: dict[str, list[dict]] = {"fast": [], "slow": []}
     with process_pool(args.workers) as pool:
         futures = {pool.submit(_job, args, *job): job for job in jobs}
         for future in as_completed(futures):
-            row = future.result()
-            budget = row.pop("step_budget")
-            rows[row["branch"]].append(row)
-            print(json.dumps(strict_json(row), allow_nan=False), flush=True)
-            # where an RL step's time goes (mean seconds per step of the run)
-            step_row = {"bench": "rl_step", "branch": row["branch"], "seed": row["seed"], **budget}
-            print(json.dumps(strict_json(step_row), allow_nan=False), flush=True)
-    for branch, branch_rows in rows.items():
-        summary = summarise(branch, sorted(branch_rows, key=lambda r: r["seed"]), args.av2)
-        print(json.dumps(strict_json(summary), allow_nan=False), flush=True)
+            for row in future.result():
+                if row["bench"] == "rl":
+                    budget = row.pop("step_budget")
+                    rl_rows.setdefault((row["branch"], row["recipe"]), []).append(row)
+                    print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+                    # where an RL step's time goes (mean seconds per step of the run)
+                    step_row = {"bench": "rl_step", "branch": row["branch"], "seed": row["seed"], **budget}
+                    print(json.dumps(strict_json({**step_row, "recipe": row["recipe"]}), allow_nan=False), flush=True)
+                else:
+                    arm_rows[row["branch"]].append(row)
+                    print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+    for (branch, recipe), rows in sorted(rl_rows.items()):
+        summary = summarise(branch, sorted(rows, key=lambda r: r["seed"]), args.av2)
+        print(json.dumps(strict_json({**summary, "bench": "rl_recipe_summary", "recipe": recipe}), allow_nan=False))
+    for branch, rows in arm_rows.items():
+        print(json.dumps(strict_json(summarise_arms(branch, rows)), allow_nan=False), flush=True)
     print(json.dumps({"bench": "rl_plot", "path": str(plot_val_curves(args.out))}), flush=True)
     return 0
 
 
 def _arguments(parser) -> None:
+    parser.add_argument("--pretrain-steps", type=positive_int, default=BenchArgs.pretrain_steps)
     parser.add_argument("--il-steps", type=positive_int, default=BenchArgs.il_steps, help="IL steps of each run")
-    parser.add_argument("--recipe", choices=sorted(RECIPES), default=BenchArgs.recipe, help="the RL recipe")
-    parser.add_argument("--rl-steps", type=positive_int, default=None, help="RL steps (default: the recipe's)")
     parser.add_argument(
-        "--options", type=json_object, default={}, metavar="JSON", help="RLConfig fields over the recipe's"
+        "--recipes", type=recipe_list, default=BenchArgs.recipes, metavar="A,B", help="the RL arms (recipe names)"
     )
+    parser.add_argument("--rl-steps", type=positive_int, default=None, help="RL steps (default: each recipe's)")
+    parser.add_argument(
+        "--options", type=json_object, default={}, metavar="JSON", help="RLConfig fields over the recipes'"
+    )
+    parser.add_argument("--no-controls", dest="controls", action="store_false", help="skip the two controls")
+    parser.add_argument("--more-il-scenes", default=BenchArgs.more_il_scenes, metavar="SPEC")
     parser.add_argument("--workers", type=positive_int, default=BenchArgs.workers)
     parser.add_argument("--seeds", type=positive_int_list, default=BenchArgs.seeds, metavar="0,1,2")
     parser.add_argument("--out", default=BenchArgs.out, help="runs finished here are scored again, not retrained")
@@ -271,6 +464,14 @@ def _arguments(parser) -> None:
         "--il-from", default=None, metavar="FOLDER", help="finished IL runs <branch>/seed<S> to copy in"
     )
     parser.add_argument("--av2", default=BenchArgs.av2, metavar="FOLDER", help="Argoverse 2 logs EC is measured on")
+
+
+def recipe_list(text: str) -> tuple[str, ...]:
+    names = tuple(v for v in text.split(",") if v)
+    unknown = [n for n in names if n not in RECIPES]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"expected recipe names of {sorted(RECIPES)}, got {text!r}")
+    return names
 
 
 def positive_int_list(text: str) -> tuple[int, ...]:

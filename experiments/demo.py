@@ -47,6 +47,7 @@ from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.imitation import ILConfig, train_il
+from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
 
 TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}
@@ -60,8 +61,10 @@ class DemoSize:
     train_scenes: int | None
     val_scenes: int | None
     test_scenes: int | None
+    pretrain_steps: int
+    """Backbone pretraining steps (batch `PRETRAIN_BATCH`), the same for both branches (`rl.pretrain`)."""
     il_steps: dict
-    """Per branch: IL optimiser steps (batch 64, warm-up + cosine)."""
+    """Per branch: IL optimiser steps (batch 64, warm-up + cosine); equal budgets make the branches' comparison fair."""
     selection_train_scenes: int | None
     """Train scenes the selection scorer learns from (its candidates are planned and scored on each)."""
     rl_steps: int
@@ -77,10 +80,14 @@ class DemoSize:
     """DiT head overrides of the `cpu` preset."""
 
 
+PRETRAIN_STEPS = 50  # batch 32: the slow backbone's step costs ~4 s on one core, the fast one's ~0.2 s
+PRETRAIN_BATCH = 32
+IL_STEPS = 450
 QUICK = DemoSize(
     train_scenes=96,
     val_scenes=24,
     test_scenes=24,
+    pretrain_steps=3,
     il_steps={"fast": 40, "slow": 40},
     selection_train_scenes=None,
     rl_steps=3,
@@ -96,7 +103,8 @@ FULL = DemoSize(
     train_scenes=None,
     val_scenes=120,
     test_scenes=None,
-    il_steps={"fast": 300, "slow": 600},
+    pretrain_steps=PRETRAIN_STEPS,
+    il_steps={"fast": IL_STEPS, "slow": IL_STEPS},
     selection_train_scenes=600,
     rl_steps=0,
     rl_scenes_per_step=16,
@@ -128,6 +136,7 @@ def _il(name: str, size: DemoSize, folder: Path, stores: dict[str, str]) -> dict
             branch=name,
             head_overrides=size.head,
             freeze_backbone=name == "slow",
+            backbone_init=str(folder / "pretrain"),
             scenes=stores["train"],
             val_scenes=stores["val"],
             steps=size.il_steps[name],
@@ -140,8 +149,25 @@ def _il(name: str, size: DemoSize, folder: Path, stores: dict[str, str]) -> dict
 
 
 def _branch(name: str, size: DemoSize, folder: Path, stores: dict[str, str]) -> tuple[dict, dict | None]:
-    """IL, then (with `rl_steps`) RL from its best checkpoint: one branch's training, in one worker."""
+    """Backbone pretraining, IL from it, then (with `rl_steps`) RL from IL's best checkpoint: one
+    branch's training, in one worker."""
+    _pretrain(name, size, folder, stores)
     return _il(name, size, folder, stores), _rl(size, folder, stores) if size.rl_steps > 0 else None
+
+
+def _pretrain(name: str, size: DemoSize, folder: Path, stores: dict[str, str]) -> dict:
+    return start_over_if_foreign(
+        pretrain_backbone,
+        PretrainConfig(
+            branch=name,
+            scenes=stores["train"],
+            steps=size.pretrain_steps,
+            batch_size=PRETRAIN_BATCH,
+            threads=1,
+            out=str(folder / "pretrain"),
+            progress=False,
+        ),
+    )
 
 
 def _rl(size: DemoSize, folder: Path, stores: dict[str, str]) -> dict:

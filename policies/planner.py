@@ -22,7 +22,7 @@ from torch import nn
 
 from navplan.envs.atomic import atomic_path, write_json
 from navplan.envs.fingerprint import qualified_name, weights_digest
-from navplan.envs.observation import ObservationConfig
+from navplan.envs.observation import OBSERVATION_VERSION, ObservationConfig
 from navplan.envs.scene import Scene
 from navplan.policies.backbones import make_backbone
 from navplan.policies.base import ObsBatch, Policy, batch_size
@@ -57,6 +57,8 @@ class PlannerConfig:
     name: str = "diffusion"
     observation: dict = field(default_factory=lambda: {"bev": True})
     """The env's observation config it was trained on (`ObservationConfig` fields): what it must be given."""
+    observation_version: int = OBSERVATION_VERSION
+    """The observation layout it was trained on; a planner of another layout refuses to load."""
 
     def dit_config(self) -> DiTConfig:
         if self.head not in PRESETS:
@@ -364,9 +366,15 @@ class DiffusionPlanner(nn.Module, Policy):
             if not (folder / name).exists():
                 raise FileNotFoundError(f"{folder / name} is missing: not a saved DiffusionPlanner")
         try:
-            config = PlannerConfig(**json.loads((folder / "config.json").read_text()))
+            fields = json.loads((folder / "config.json").read_text())
+            config = PlannerConfig(**fields)
         except (ValueError, TypeError) as error:  # not JSON, or fields PlannerConfig does not have
             raise PlannerLoadError(f"{folder / 'config.json'}: not a DiffusionPlanner config ({error})") from None
+        if config.observation_version != OBSERVATION_VERSION or "observation_version" not in fields:
+            raise PlannerLoadError(
+                f"{folder / 'config.json'}: trained on observation version {fields.get('observation_version', 1)}, "
+                f"this build gives version {OBSERVATION_VERSION} (agent history and its BEV channels); retrain it"
+            )
         planner = cls(config)
         try:
             planner.load_state_dict(load_file(str(folder / "model.safetensors")))

@@ -11,7 +11,6 @@ resumes exactly (same data order and noise: both are drawn from (seed, step)).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,8 +28,9 @@ from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.config_cli import check_positive
 from navplan.rl.data import demonstrations, evaluate_planner, observation_of
 from navplan.rl.losses import DiffusionILLoss
+from navplan.rl.pretrain import WEIGHTS, load_pretrained
 from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
-from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, stream_generator
+from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, lr_at, stream_generator
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,11 @@ class ILConfig:
     """DiTConfig fields to change (width, depth, ...)."""
     freeze_backbone: bool = False
     """Keep the backbone fixed (the paper's VLM branch) or train it jointly (its vision branch)."""
+    backbone_init: str | None = None
+    """A pretraining run's folder (`rl.pretrain`) whose backbone weights the planner starts from."""
+    init: str | None = None
+    """A saved planner to continue from (IL continued: `make bench-rl`'s more-IL control); its
+    weights replace the branch's fresh ones, `backbone_init` included."""
     scenes: str = "synthetic-train"
     """Training scene source (split, highway-N, folder, store)."""
     train_limit: int | None = None
@@ -101,14 +106,6 @@ class ILConfig:
             raise ValueError(f"ILConfig.betas must be two numbers in [0, 1), got {self.betas!r}")
 
 
-def lr_at(step: int, config) -> float:
-    """Linear warm-up to `lr`, then cosine decay to `min_lr` at `steps`."""
-    if step < config.warmup_steps:
-        return config.lr * (step + 1) / config.warmup_steps
-    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
-    return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1 + math.cos(math.pi * min(1.0, progress)))
-
-
 def make_planner(
     branch: str,
     head: str,
@@ -147,6 +144,10 @@ def _train_il(config: ILConfig, overwrite: bool) -> dict:
             scenes=source_fingerprint(open_source(config.scenes, config.train_limit)),
             val_scenes=source_fingerprint(open_source(config.val_scenes, config.val_limit)),
             features=file_digest(config.observation.get("features_path")),
+            backbone_init=None
+            if config.backbone_init is None
+            else file_digest(str(Path(config.backbone_init) / WEIGHTS)),
+            init=None if config.init is None else file_digest(str(Path(config.init) / "model.safetensors")),
         ),
         overwrite,
     )
@@ -160,6 +161,10 @@ def _train_il(config: ILConfig, overwrite: bool) -> dict:
         config.backbone_kwargs,
         config.observation,
     )
+    if config.backbone_init is not None:
+        load_pretrained(planner.backbone, config.backbone_init, planner.config.backbone)
+    if config.init is not None:
+        planner.load_state_dict(DiffusionPlanner.load(config.init).state_dict())
     loss_module = DiffusionILLoss(planner)
     optimizer = torch.optim.AdamW(
         planner.trainable_parameters(), lr=config.lr, weight_decay=config.weight_decay, betas=tuple(config.betas)

@@ -40,12 +40,11 @@ from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.actor import DiffusionActor
 from navplan.rl.config_cli import check_positive
 from navplan.rl.data import SCORE_NAMES, demonstrations, evaluate_planner, observation_of
-from navplan.rl.imitation import lr_at
 from navplan.rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from navplan.rl.reward import RewardWeights
 from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
 from navplan.rl.torch_env import PlanningEnv
-from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, stream_generator
+from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, lr_at, stream_generator
 
 
 @dataclass(frozen=True)
@@ -136,6 +135,9 @@ class RLConfig:
     """Weight of the trust-region term (with anchor_scenes > 0)."""
     clip_epsilon: float | None = None
     """None: ReCogDrive's one-step REINFORCE; a float: PPO-style ratio clipping (DPPO uses 0.01)."""
+    update_epochs: int = 1
+    """Optimiser updates per collected batch. With one, the sampling and the updated policy are the
+    same and every ratio is 1; clipping acts only from the second update on (PPO runs several)."""
     sample_eta: float = 1.0
     """1: ReCogDrive's exploration (chains from noise, DDIM eta = 1); 0: the deterministic chain that is
     evaluated, with N(0, sample_std_floor) added per step (log-probs then use that std too)."""
@@ -193,7 +195,15 @@ class RLConfig:
         """Reject a misspelt choice or a bad count at start, not after the first collection."""
         check_positive(
             self,
-            integers=("steps", "scenes_per_step", "group_size", "eval_every", "checkpoint_every", "threads"),
+            integers=(
+                "steps",
+                "scenes_per_step",
+                "group_size",
+                "eval_every",
+                "checkpoint_every",
+                "threads",
+                "update_epochs",
+            ),
             numbers=("lr",),
             optional=("scene_limit", "val_limit", "explore_steps"),
         )
@@ -567,38 +577,26 @@ def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
     set_bc_references(data, run.reference, config, step, run.speed_scale if config.speed_scale_lr > 0 else None)
     for group in run.state.optimizer.param_groups:
         group["lr"] = lr_at(step, config) * group.get("lr_factor", 1.0)  # a checkpoint from before the factor: 1
-    if config.objective == "dawr":  # the regression's diffusion noise is drawn from (seed, step) too
-        losses = run.loss_module(data, stream_generator(config.seed, "awr_noise", step))
-    else:
-        losses = run.loss_module(data)
-    if config.il_coeff > 0:  # the IL anchor's batch and diffusion noise are drawn from (seed, step): resumable
-        anchor = stream_generator(config.seed, "il_anchor", step)
-        rows = run.demos[torch.randint(0, len(run.demos), (config.il_batch,), generator=anchor)]
-        losses.set("loss_il", config.il_coeff * planner.il_loss(observation_of(rows), rows["target"], anchor))
-    if config.anchor_scenes > 0:
-        chosen = torch.randint(
-            0, len(run.demos), (config.anchor_scenes,), generator=stream_generator(config.seed, "plan_anchor", step)
-        )
-        rows = run.demos[chosen]
-        x0 = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
-        std = run.actor.exploration.std  # the trust region is measured in the exploration's metric
-        distance = exploration_log_prob(x0, x0, std, run.anchor_factor) - exploration_log_prob(
-            rows["reference_x0"], x0, std, run.anchor_factor
-        )
-        losses.set("loss_anchor", config.anchor_coeff * distance.mean())
-    total = sum(value for key, value in losses.items() if key.startswith("loss_"))
-    run.state.optimizer.zero_grad(set_to_none=True)
-    total.backward()
-    optim_started = time.perf_counter()
-    grad_norm = torch.nn.utils.clip_grad_norm_(run.trainable, config.grad_clip)
-    run.state.optimizer.step()
+    clip_fractions, optim_s = [], 0.0
+    for epoch in range(config.update_epochs):  # the same batch again: the ratio leaves 1 from the second on
+        losses = _losses(run, data, step, epoch)
+        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
+        run.state.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        optim_started = time.perf_counter()
+        grad_norm = torch.nn.utils.clip_grad_norm_(run.trainable, config.grad_clip)
+        run.state.optimizer.step()
+        optim_s += time.perf_counter() - optim_started
+        if "clip_fraction" in losses.keys():
+            clip_fractions.append(float(losses["clip_fraction"]))
     if run.state.average is not None:
         run.state.average.update(planner)
     finished = time.perf_counter()
     rewards = data["next", "reward"]
     return {
-        "loss_s": optim_started - loss_started,
-        "optim_s": finished - optim_started,
+        "loss_s": finished - loss_started - optim_s,
+        "optim_s": optim_s,
+        **({"clip_fraction_max": max(clip_fractions)} if clip_fractions else {}),
         "reward": rewards.mean().item(),
         "reward_std": rewards.std().item(),
         **(
@@ -616,6 +614,34 @@ def _step(run: RLRun, batch: TensorDictBase, step: int) -> dict:
             if ("next", name) in data.keys(True)
         },
     }
+
+
+def _losses(run: RLRun, data: TensorDictBase, step: int, epoch: int) -> TensorDictBase:
+    """The step's losses on the collected batch: policy and BC, and the optional IL and trust-region
+    anchors (their batches and noise drawn from (seed, step), and epoch after the first: resumable)."""
+    config, planner = run.config, run.planner
+
+    def stream(name: str) -> torch.Generator:
+        return stream_generator(config.seed, name if epoch == 0 else f"{name}_epoch{epoch}", step)
+
+    if config.objective == "dawr":
+        losses = run.loss_module(data, stream("awr_noise"))
+    else:
+        losses = run.loss_module(data)
+    if config.il_coeff > 0:
+        anchor = stream("il_anchor")
+        rows = run.demos[torch.randint(0, len(run.demos), (config.il_batch,), generator=anchor)]
+        losses.set("loss_il", config.il_coeff * planner.il_loss(observation_of(rows), rows["target"], anchor))
+    if config.anchor_scenes > 0:
+        chosen = torch.randint(0, len(run.demos), (config.anchor_scenes,), generator=stream("plan_anchor"))
+        rows = run.demos[chosen]
+        x0 = planner.sample(planner.encode(observation_of(rows)), eta=0.0)["chain"][:, -1]
+        std = run.actor.exploration.std  # the trust region is measured in the exploration's metric
+        distance = exploration_log_prob(x0, x0, std, run.anchor_factor) - exploration_log_prob(
+            rows["reference_x0"], x0, std, run.anchor_factor
+        )
+        losses.set("loss_anchor", config.anchor_coeff * distance.mean())
+    return losses
 
 
 STEP_BUDGET = ("sample_s", "score_s", "loss_s", "optim_s", "score_share")

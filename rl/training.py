@@ -5,6 +5,7 @@ validation, and the checkpoint a killed run resumes from."""
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,3 +129,11 @@ class TrainingState:
     def evaluated(self) -> nn.Module:
         """What is scored on validation and exported: the averaged weights where there are any."""
         return self.module if self.average is None else self.average.applied_to(self.module)
+
+
+def lr_at(step: int, config) -> float:
+    """Linear warm-up to `lr`, then cosine decay to `min_lr` at `steps`."""
+    if step < config.warmup_steps:
+        return config.lr * (step + 1) / config.warmup_steps
+    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
+    return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1 + math.cos(math.pi * min(1.0, progress)))

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from navplan.envs.atomic import atomic_path
-from navplan.envs.data.synthetic import generate_scene
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.scorer import V1_NAMES, V2_NAMES, score
+from tests.synthetic_v1 import generate_scene  # the scenes the table was frozen on (split version 1)
 
 FROZEN = Path(__file__).parent / "data" / "scorer_frozen" / "synthetic-val_240x64.npz"
 SPLIT, SCENES, PLANS = "synthetic-val", 240, 64

@@ -144,7 +144,7 @@ SCENE_FILES = [  # (id, mutation, what the message names)
         _set("route_roadblock_ids", ["no-such-block"]),
         "Scene.route_roadblock_ids: names unknown roadblock",
     ),
-    ("another format", _set("format", "navsim_ref_scene/9"), "key 'format': must be 'navsim_ref_scene/1'"),
+    ("another format", _set("format", "navsim_ref_scene/9"), "key 'format': must be one of"),
     (
         "root not an object",
         lambda data: data.clear() or data.update({"format": "navsim_ref_scene/1"}),
@@ -564,7 +564,9 @@ def test_a_benchmark_whose_scenes_fail_exits_1_after_scoring_the_rest(tmp_path):
 def test_a_planner_folder_with_broken_weights_or_config_is_named(tmp_path):
     folder = tmp_path / "planner"
     folder.mkdir()
-    (folder / "config.json").write_text("{}")
+    from navplan.envs.observation import OBSERVATION_VERSION
+
+    (folder / "config.json").write_text(json.dumps({"observation_version": OBSERVATION_VERSION}))
     (folder / "model.safetensors").write_bytes(b"not safetensors")
     run = _cli(
         "benchmark",
@@ -583,4 +585,9 @@ def test_a_planner_folder_with_broken_weights_or_config_is_named(tmp_path):
 
     (folder / "config.json").write_text('{"branch": "fast", "layers": 3}')
     with pytest.raises(PlannerLoadError, match=re.escape(f"{folder / 'config.json'}: not a DiffusionPlanner config")):
+        DiffusionPlanner.load(folder)
+    (folder / "config.json").write_text("{}")  # a planner saved before agent history: refused by name
+    with pytest.raises(
+        PlannerLoadError, match=re.escape(f"{folder / 'config.json'}: trained on observation version 1")
+    ):
         DiffusionPlanner.load(folder)

@@ -36,6 +36,45 @@ def test_json_round_trip_is_exact(path):
     assert json_scene_to_dict(load_json_scene(path)) == json.loads(path.read_text())
 
 
+def test_agent_history_survives_json_version_2_and_the_store(tmp_path):
+    """A synthetic scene's 2 s of agent history is written as navsim_ref_scene/2 (states before now)
+    and read back exactly; the store keeps it too; a scene without history stays version 1."""
+    from navplan.envs.data.json_scene import JsonScene, parse_json_scene
+    from navplan.envs.data.store import load_store, scenes_equal, write_store
+    from navplan.envs.data.synthetic import generate_scene
+
+    scene = generate_scene("synthetic-mini", 3)
+    assert scene.history_frames == 4 and scene.num_agents
+    data = json_scene_to_dict(JsonScene(scene, ()))
+    assert data["format"] == "navsim_ref_scene/2" and data["agents"][0]["states"][0]["t"] == -2.0
+    back = parse_json_scene(data).scene
+    for name in ("agent_history_poses", "agent_history_velocities", "agent_history_valid", "agent_poses"):
+        assert np.array_equal(getattr(back, name), getattr(scene, name)), name
+    assert scenes_equal(load_store(write_store([scene], tmp_path / "s.npz")), [scene])
+    data["agents"][0]["states"][0]["t"] = -2.5
+    with pytest.raises(JsonSceneError, match=r"agents\[0\]\.states\[0\]\.t': must lie in \[-2, 10.0\]"):
+        parse_json_scene(data)
+    assert json.loads(vector_files()[0].read_text())["format"] == "navsim_ref_scene/1"  # version 1 still reads
+
+
+def test_a_store_of_another_split_version_is_refused_by_name(tmp_path):
+    from navplan.envs.data.sources import open_source
+    from navplan.envs.data.store import write_store
+    from navplan.envs.data.synthetic import SPLIT_VERSION, SplitVersionError
+    from tests.synthetic_v1 import generate_scene as generate_v1
+
+    old = {"kind": "synthetic", "split": "synthetic-mini", "split_version": SPLIT_VERSION - 1, "scenes": 2}
+    path = write_store(
+        [generate_v1("synthetic-mini", i) for i in range(2)],
+        tmp_path / "old.npz",
+        metadata={"fingerprint": {"scenes": old}},
+    )
+    with pytest.raises(
+        SplitVersionError, match=rf"old\.npz: built from synthetic-mini of synthetic split version {SPLIT_VERSION - 1}"
+    ):
+        open_source(str(path))
+
+
 def test_bad_file_error_names_file_and_key(tmp_path):
     data = json.loads(vector_files()[0].read_text())
     del data["ego"]["vx"]

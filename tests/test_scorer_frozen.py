@@ -25,10 +25,10 @@ def test_scorer_matches_the_frozen_scores_of_the_previous_scorer():
 
 
 def test_a_plans_scores_do_not_depend_on_its_batch_across_the_64_plan_passes():
-    from navplan.envs.data.synthetic import generate_scene
     from navplan.envs.scoring.cache import ScoringCache
     from navplan.envs.scoring.scorer import ALL_SCORES, score
     from tests.scorer_frozen import frozen_plans
+    from tests.synthetic_v1 import generate_scene
 
     scene = generate_scene("synthetic-val", 5)
     cache = ScoringCache(scene)

@@ -1,4 +1,7 @@
-"""Plain-JSON scenes, format `navsim_ref_scene/1` (`spec/vectors/README.md`), read and written.
+"""Plain-JSON scenes, formats `navsim_ref_scene/1` (`spec/vectors/README.md`) and `/2`, read and written.
+
+Version 2 adds agent history: an agent's `states` may start before now, at -2.0, -1.5, -1.0 and
+-0.5 s. Version 1 files still read, and a scene without agent history is written as version 1.
 
 A file holds one scene plus candidate plans. Reading gives a `JsonScene`; writing it back gives
 the same JSON object (keys the format does not model are carried in `extra`).
@@ -15,10 +18,11 @@ from typing import Any
 import numpy as np
 
 from navplan.envs.atomic import atomic_path
-from navplan.envs.constants import CATEGORIES, KEYFRAME_DT, PLAN_POSES
-from navplan.envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError
+from navplan.envs.constants import AGENT_HISTORY_TIMES, CATEGORIES, KEYFRAME_DT, PLAN_POSES
+from navplan.envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError, history_slots
 
 FORMAT = "navsim_ref_scene/1"
+FORMAT_WITH_HISTORY = "navsim_ref_scene/2"
 _AGENT_KEYS = {"track_id", "type", "length", "width", "height", "states"}
 MAX_AGENT_TIME_S = 10.0  # agent states lie on the 0.5 s keyframe grid from 0 to here (NAVSIM's logs: 0 ... 5 s)
 
@@ -67,7 +71,9 @@ def load_json_scene(path: str | os.PathLike) -> JsonScene:
 
 def parse_json_scene(data: dict) -> JsonScene:
     _require(isinstance(data, dict), "<root>", "must be an object")
-    _require(data.get("format") == FORMAT, "format", f"must be {FORMAT!r}, got {data.get('format')!r}")
+    formats = (FORMAT, FORMAT_WITH_HISTORY)
+    _require(data.get("format") in formats, "format", f"must be one of {formats}, got {data.get('format')!r}")
+    with_history = data["format"] == FORMAT_WITH_HISTORY
     name = _get(data, "name", str)
     ego = _ego_state(_get(data, "ego", dict), "ego")
     history = _get(data, "ego_history", list, default=[])
@@ -84,6 +90,9 @@ def parse_json_scene(data: dict) -> JsonScene:
     poses = np.zeros((num_agents, num_times, 3))
     velocities = np.zeros((num_agents, num_times, 2))
     valid = np.zeros((num_agents, num_times), bool)
+    past = len(AGENT_HISTORY_TIMES) if with_history else 0
+    past_poses, past_velocities = np.zeros((num_agents, past, 3)), np.zeros((num_agents, past, 2))
+    past_valid = np.zeros((num_agents, past), bool)
     categories = np.zeros(num_agents, np.int64)
     sizes = np.zeros((num_agents, 3))
     ids, agent_extra = [], []
@@ -107,19 +116,20 @@ def parse_json_scene(data: dict) -> JsonScene:
             "must be a number",
         )
         sizes[i] = [agent["length"], agent["width"], float("nan") if height is None else height]
-        previous = -1
+        previous = -past - 1
         for j, state in enumerate(_get(agent, "states", list, where)):
             at = f"{where}.states[{j}]"
-            k = _keyframe(_get(state, "t", (int, float), at), f"{at}.t")
+            k = _keyframe(_get(state, "t", (int, float), at), f"{at}.t", past)
             _require(k > previous, f"{at}.t", "must increase from state to state")
             previous = k
-            poses[i, k] = [
-                _finite_number(_get(state, key, (int, float), at), f"{at}.{key}") for key in ("x", "y", "heading")
-            ]
-            velocities[i, k] = [
+            pose = [_finite_number(_get(state, key, (int, float), at), f"{at}.{key}") for key in ("x", "y", "heading")]
+            velocity = [
                 _finite_number(_get(state, key, (int, float), at, default=0.0), f"{at}.{key}") for key in ("vx", "vy")
             ]
-            valid[i, k] = True
+            if k < 0:  # a history keyframe
+                past_poses[i, past + k], past_velocities[i, past + k], past_valid[i, past + k] = pose, velocity, True
+            else:
+                poses[i, k], velocities[i, k], valid[i, k] = pose, velocity, True
         _require(valid[i].any(), f"{where}.states", "needs at least one state")
         agent_extra.append({key: value for key, value in agent.items() if key not in _AGENT_KEYS})
     sizes[np.isnan(sizes)] = 0.0
@@ -158,6 +168,10 @@ def parse_json_scene(data: dict) -> JsonScene:
         agent_poses=poses,
         agent_velocities=velocities,
         agent_valid=valid,
+        agent_history_times=np.array(AGENT_HISTORY_TIMES) if with_history else None,
+        agent_history_poses=past_poses if with_history else None,
+        agent_history_velocities=past_velocities if with_history else None,
+        agent_history_valid=past_valid if with_history else None,
         map=_map(_get(data, "map", dict)),
         route_roadblock_ids=tuple(str(r) for r in _get(data, "route_roadblock_ids", list)),
         traffic_light_ids=light_ids,
@@ -200,7 +214,7 @@ def json_scene_to_dict(item: JsonScene) -> dict:
     """The inverse of `parse_json_scene`."""
     scene = item.scene
     out: dict[str, Any] = {
-        "format": FORMAT,
+        "format": FORMAT_WITH_HISTORY if scene.history_frames else FORMAT,
         "name": scene.token,
         "description": item.description,
         "tags": list(scene.tags),
@@ -230,15 +244,15 @@ def json_scene_to_dict(item: JsonScene) -> dict:
             "width": float(scene.agent_sizes[i, 1]),
             "height": float(scene.agent_sizes[i, 2]),
         }
-        agent["states"] = [
-            {
-                "t": float(scene.agent_times[k]),
-                "x": float(scene.agent_poses[i, k, 0]),
-                "y": float(scene.agent_poses[i, k, 1]),
-                "heading": float(scene.agent_poses[i, k, 2]),
-                "vx": float(scene.agent_velocities[i, k, 0]),
-                "vy": float(scene.agent_velocities[i, k, 1]),
-            }
+        past = [
+            _state_dict(
+                AGENT_HISTORY_TIMES[slot], scene.agent_history_poses[i, k], scene.agent_history_velocities[i, k]
+            )
+            for slot, k in history_slots(scene, AGENT_HISTORY_TIMES)
+            if scene.agent_history_valid[i, k]
+        ]
+        agent["states"] = past + [
+            _state_dict(scene.agent_times[k], scene.agent_poses[i, k], scene.agent_velocities[i, k])
             for k in np.flatnonzero(scene.agent_valid[i])
         ]
         if i < len(item.agent_extra):
@@ -325,10 +339,25 @@ def _finite_number(value, where: str = "") -> float:
     return float(value)
 
 
-def _keyframe(t: float, where: str) -> int:
-    """The index of an agent state's time on the 0.5 s keyframe grid (0 ... MAX_AGENT_TIME_S)."""
+def _state_dict(t: float, pose: np.ndarray, velocity: np.ndarray) -> dict:
+    return {
+        "t": float(t),
+        "x": float(pose[0]),
+        "y": float(pose[1]),
+        "heading": float(pose[2]),
+        "vx": float(velocity[0]),
+        "vy": float(velocity[1]),
+    }
+
+
+def _keyframe(t: float, where: str, past: int = 0) -> int:
+    """The index of an agent state's time on the 0.5 s keyframe grid (-past ... MAX_AGENT_TIME_S);
+    negative for the `past` history keyframes of a version-2 file."""
+    earliest = -past * KEYFRAME_DT if past else 0.0
     _require(
-        np.isfinite(t) and 0.0 <= t <= MAX_AGENT_TIME_S, where, f"must lie in [0, {MAX_AGENT_TIME_S}] s, got {t!r}"
+        np.isfinite(t) and earliest - 1e-9 <= t <= MAX_AGENT_TIME_S,
+        where,
+        f"must lie in [{earliest:g}, {MAX_AGENT_TIME_S}] s, got {t!r}",
     )
     k = int(round(t / KEYFRAME_DT))
     _require(abs(k * KEYFRAME_DT - t) < 1e-6, where, f"must lie on the {KEYFRAME_DT} s keyframe grid, got {t!r}")

@@ -11,7 +11,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
-from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, generate_scene, split_size
+import numpy as np
+
+from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, check_split_version, generate_scene, split_size
 from navplan.envs.fingerprint import class_code_digest, digest, file_digest, qualified_name
 from navplan.envs.object_spec import SpecError, UnknownNameError, import_object, is_object_spec
 from navplan.envs.scene import Scene, scene_digest
@@ -230,6 +232,8 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
     if not isinstance(spec, (str, Path)):
         raise SpecError(f"scenes must be a source name, a path or a SceneSource, got {type(spec).__name__}")
     text, path = str(spec), Path(spec)
+    if "+" in text and not path.exists():  # several sources read as one, in order
+        return _limited(ConcatSource([open_source(part) for part in text.split("+")], text), limit)
     kind = source_kind(text)
     if kind == "synthetic":
         return SyntheticScenes(text, limit)
@@ -240,8 +244,9 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
     if kind == "object":
         return _limited(_user_source(text), limit)
     if kind == "store":
-        from navplan.envs.data.store import load_store_entries, store_digest
+        from navplan.envs.data.store import load_store_entries, store_digest, store_metadata
 
+        check_split_version(store_metadata(path), str(path))
         scenes, caches = load_store_entries(path)
         return _limited(SceneList(scenes, path.stem, caches, store_digest(path)), limit)
     if kind == "av2":
@@ -290,6 +295,50 @@ def _limited(source: SceneSource, limit: int | None) -> SceneSource:
             [source.scene(i) for i in range(limit)], source.name, [source.stored_cache(i) for i in range(limit)]
         )
     return LimitedSource(source, limit)
+
+
+class ConcatSource:
+    """Several sources as one (`synthetic-train+synthetic-rl`): their scenes in order; tokens must
+    not repeat across them."""
+
+    def __init__(self, sources: Sequence[SceneSource], name: str):
+        self.sources, self.name = tuple(sources), name
+        self._starts = np.cumsum([0] + [len(s) for s in self.sources])
+        tokens = [s.token(i) for s in self.sources for i in range(len(s))]
+        if len(set(tokens)) != len(tokens):
+            raise SpecError(f"scenes {name!r}: the sources share scene tokens")
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def _part(self, index: int) -> tuple[SceneSource, int]:
+        if not 0 <= index < len(self):
+            raise IndexError(f"{self.name} has {len(self)} scenes; index {index} is out of range")
+        part = int(np.searchsorted(self._starts, index, side="right") - 1)
+        return self.sources[part], index - int(self._starts[part])
+
+    def fingerprint(self) -> dict:
+        return {"kind": "concat", "name": self.name, "parts": [source_fingerprint(s) for s in self.sources]}
+
+    def token(self, index: int) -> str:
+        source, i = self._part(index)
+        return source.token(i)
+
+    def scene(self, index: int) -> Scene:
+        source, i = self._part(index)
+        return source.scene(i)
+
+    def stored_cache(self, index: int) -> dict:
+        source, i = self._part(index)
+        return source.stored_cache(i) if hasattr(source, "stored_cache") else {}
+
+    def index_of(self, token: str) -> int:
+        for start, source in zip(self._starts, self.sources, strict=False):
+            try:
+                return int(start) + source.index_of(token)
+            except (KeyError, UnknownSceneError):
+                continue
+        raise UnknownSceneError(f"scene {token!r} is not in {self.name}")
 
 
 class LimitedSource:

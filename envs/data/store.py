@@ -38,6 +38,10 @@ ARRAY_FIELDS = {
     "agent_occluded": np.bool_,
     "human_future": np.float64,
     "previous_ego": np.float64,
+    "agent_history_times": np.float64,  # absent from stores written before agent history
+    "agent_history_poses": np.float64,
+    "agent_history_velocities": np.float64,
+    "agent_history_valid": np.bool_,
 }
 TEXT_FIELDS = (
     "token",
@@ -341,7 +345,7 @@ def _scene_from_record(record: dict, take) -> Scene:
     )
     intersections = tuple(Area(a["id"], take("intersection_polygon", a["polygon"])) for a in m["intersections"])
     carparks = tuple(Area(a["id"], take("carpark_polygon", a["polygon"])) for a in m["carpark_areas"])
-    arrays = {name: take(name, record["shapes"][name]) for name in ARRAY_FIELDS}
+    arrays = {name: take(name, record["shapes"].get(name)) for name in ARRAY_FIELDS}
     if arrays["traffic_light_red"] is None:
         arrays["traffic_light_red"] = np.zeros((0, 0), bool)
     text = {name: record[name] for name in TEXT_FIELDS}

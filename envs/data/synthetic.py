@@ -3,22 +3,28 @@
 Six scenario families, one per tag the paper's taxonomy uses (simple_lane_keep,
 intersection_semantic, curve_merge_ramp, workzone_cone, narrow_unclear_boundary,
 occlusion_dense_clutter), drawn in equal shares. Traffic follows its lanes with IDM (leaders
-brake, queues form, pedestrians cross, cones close lanes); the logged human future comes from a
-careful IDM driver that follows the route and yields to what will be in its way, without looking
-at the scorer. Every scene sits under a random rigid transform so no heading is special.
+brake, queues form, pedestrians cross, cones close lanes), simulated from 2.5 s before the frame so
+every agent has a 2 Hz history. The logged human future comes from `causal_human`: a careful IDM
+driver that reacts, after a reaction time, to what it could see, never to an agent's future, and
+never looks at the scorer. Every hazard it avoids shows itself in the frame's history (a leader
+already braking, a pedestrian already walking toward the lane, a merging car already drifting),
+except in scenes tagged `unforeseeable` (under a tenth), where the surprise is real for the human
+too. Every scene sits under a random rigid transform so no heading is special.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
 import shapely
 
-from navplan.envs.constants import CATEGORIES, EGO_FRONT_LENGTH, EGO_HALF_WIDTH
+from navplan.envs.constants import CATEGORIES, REAR_AXLE_TO_CENTER
+from navplan.envs.data.causal_human import DT, STEPS, Human, World, hidden_from, idm, interp_path, occluder_corners
 from navplan.envs.data.road_builder import MapBuilder, arc_path, offset
-from navplan.envs.geometry import absolute_to_relative, box_corners, ego_corners, wrap_angle
+from navplan.envs.geometry import absolute_to_relative, wrap_angle
 from navplan.envs.object_spec import UnknownNameError
 from navplan.envs.scene import MapData, Scene
 
@@ -30,13 +36,31 @@ TAGS = (
     "narrow_unclear_boundary",
     "occlusion_dense_clutter",
 )
-SPLIT_VERSION = 1
+SPLIT_VERSION = 2
 """What the generator makes of a split: bumped whenever a split's scenes change, so stores, runs and
-benchmarks of the old scenes are told apart from the new (their fingerprints carry it)."""
+benchmarks of the old scenes are told apart from the new (their fingerprints carry it).
+2: the causal human, agent history, foreseeable hazards, curb fillets at intersections."""
 
 
 class UnknownSplitError(UnknownNameError):
     """A split name the generator does not know."""
+
+
+class SplitVersionError(ValueError):
+    """Something built from another version of the synthetic splits; the message names it."""
+
+
+def check_split_version(metadata: dict, where: str) -> None:
+    """Refuse what was built from synthetic scenes of another SPLIT_VERSION (a store's metadata, a
+    run's fingerprint): its scenes are not the ones this generator makes under the same names."""
+    scenes = metadata.get("fingerprint", {}).get("scenes", {}) if isinstance(metadata, dict) else {}
+    if isinstance(scenes, dict) and scenes.get("kind") == "synthetic":
+        version = scenes.get("split_version", 1)
+        if version != SPLIT_VERSION:
+            raise SplitVersionError(
+                f"{where}: built from {scenes.get('split')} of synthetic split version {version}; this generator "
+                f"makes version {SPLIT_VERSION} under that name: rebuild it (navplan build-store)"
+            )
 
 
 SPLITS = {  # name: (seed, number of scenes)
@@ -46,9 +70,13 @@ SPLITS = {  # name: (seed, number of scenes)
     "synthetic-mini": (4004, 36),
     "synthetic-rl": (5005, 4800),  # RL's scenes: ones the IL planner never imitated (its human futures unused)
 }
-DT = 0.1
-STEPS = 50  # 5 s at 10 Hz
+PAST_S = 2.5  # the world is simulated from here: the 2 s of history plus the longest reaction time's view
+PAST_STEPS = round(PAST_S / DT)
 KEY_TIMES = np.arange(11) * 0.5
+HISTORY_TIMES = np.array([-2.0, -1.5, -1.0, -0.5])  # agent keyframes before the frame (2 Hz)
+REACTION_STEPS = (5, 10)  # the human's reaction time, 0.5 ... 1.0 s, drawn per scene
+CURB_FILLET_M = 6.0
+UNFORESEEABLE = {"occlusion_dense_clutter": 0.25, "lead_braking": 0.12}  # share of those scenes made surprises
 SIZES = {
     "vehicle": (4.8, 2.0, 1.6),
     "pedestrian": (0.6, 0.6, 1.7),
@@ -60,6 +88,9 @@ SIZES = {
 
 @dataclass
 class Actor:
+    """An agent as drawn: `progress` and `speed` are its state at t = 0 (the simulation starts it
+    earlier, where it must have been); `brake_at` < 0 means it was already braking at the frame."""
+
     kind: str
     path: np.ndarray  # [N, 3] poses at ~1 m (moving actors) or [1, 3] (static)
     progress: float = 0.0
@@ -70,25 +101,41 @@ class Actor:
     velocity_xy: tuple | None = None  # straight-line movers (pedestrians)
     start_time: float = 0.0
 
+    @property
+    def static(self) -> bool:
+        return self.velocity_xy is None and len(self.path) == 1
 
-def _interp_path(path: np.ndarray, s: np.ndarray) -> np.ndarray:
+
+def _start_state(actor: Actor) -> tuple[float, float]:
+    """Progress and speed at t = -PAST_S that bring the actor to its drawn state at t = 0."""
+    braking = min(max(-actor.brake_at, 0.0), PAST_S)
+    start_speed = actor.speed + actor.brake_decel * braking
+    travelled = start_speed * (PAST_S - braking) + 0.5 * (start_speed + actor.speed) * braking
+    return max(actor.progress - travelled, 0.0), start_speed
+
+
+def _arc_table(path: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Arc length and the x, y, unwrapped heading columns of a path, for `interp_path` done once."""
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
-    s = np.clip(s, 0.0, arc[-1])
-    x = np.interp(s, arc, path[:, 0])
-    y = np.interp(s, arc, path[:, 1])
-    h = np.interp(s, arc, np.unwrap(path[:, 2]))
-    return np.stack([x, y, h], axis=-1)
+    return arc, path[:, 0], path[:, 1], np.unwrap(path[:, 2])
 
 
-def _simulate_actors(actors: list[Actor]) -> np.ndarray:
-    """Poses [A, 51, 3] at 10 Hz; vehicles on a shared path follow each other with IDM."""
-    n = len(actors)
-    poses = np.zeros((n, STEPS + 1, 3))
-    progress = np.array([a.progress for a in actors], float)
-    speed = np.array([a.speed for a in actors], float)
+def _simulate_actors(actors: list[Actor]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses [A, S, 3], velocities [A, S, 2] and the last applied acceleration [A, S] at 10 Hz from
+    t = -PAST_S to 5 s; vehicles on a shared path follow each other with IDM."""
+    n, samples = len(actors), PAST_STEPS + STEPS + 1
+    poses, velocity, applied = np.zeros((n, samples, 3)), np.zeros((n, samples, 2)), np.zeros((n, samples))
+    starts = [_start_state(a) for a in actors]
+    progress = np.array([p for p, _ in starts], float)
+    speed = np.array([v for _, v in starts], float)
+    desired = np.array(
+        [max(a.desired, v) if a.brake_at < 0 else a.desired for a, (_, v) in zip(actors, starts, strict=True)]
+    )
     path_ids = [id(a.path) for a in actors]
-    for t in range(STEPS + 1):
-        time = t * DT
+    tracks = {i: _arc_table(a.path) for i, a in enumerate(actors) if a.velocity_xy is None and not a.static}
+    accel = np.zeros(n)
+    for t in range(samples):
+        time = (t - PAST_STEPS) * DT
         for i, a in enumerate(actors):
             if a.velocity_xy is not None:
                 moving = max(0.0, time - a.start_time)
@@ -97,18 +144,25 @@ def _simulate_actors(actors: list[Actor]) -> np.ndarray:
                     a.path[0, 1] + a.velocity_xy[1] * moving,
                     a.path[0, 2],
                 ]
-            elif len(a.path) == 1:
+                velocity[i, t] = a.velocity_xy if time >= a.start_time else (0.0, 0.0)
+            elif a.static:
                 poses[i, t] = a.path[0]
             else:
-                poses[i, t] = _interp_path(a.path, np.array([progress[i]]))[0]
-        if t == STEPS:
+                arc, xs, ys, hs = tracks[i]
+                at = min(max(progress[i], 0.0), arc[-1])
+                poses[i, t] = np.interp(at, arc, xs), np.interp(at, arc, ys), np.interp(at, arc, hs)
+                velocity[i, t] = speed[i] * np.cos(poses[i, t, 2]), speed[i] * np.sin(poses[i, t, 2])
+        applied[:, t] = accel
+        if t == samples - 1:
             break
         accel = np.zeros(n)
         for i, a in enumerate(actors):
-            if a.velocity_xy is not None or len(a.path) == 1:
+            if a.velocity_xy is not None or a.static:
                 continue
             if time >= a.brake_at:
                 accel[i] = -a.brake_decel if speed[i] > 0 else 0.0
+                continue
+            if desired[i] <= 0.0:  # a stopped vehicle stays stopped
                 continue
             gap, lead_speed = 1e9, speed[i]
             for j in range(n):
@@ -116,71 +170,12 @@ def _simulate_actors(actors: list[Actor]) -> np.ndarray:
                     g = progress[j] - progress[i] - 5.0
                     if g < gap:
                         gap, lead_speed = g, speed[j]
-            accel[i] = _idm(speed[i], a.desired, gap, speed[i] - lead_speed)
-        speed = np.maximum(speed + accel * DT, 0.0)
+            accel[i] = idm(speed[i], desired[i], gap, speed[i] - lead_speed)
+        new_speed = np.maximum(speed + accel * DT, 0.0)
+        accel = (new_speed - speed) / DT
+        speed = new_speed
         progress = progress + speed * DT
-    return poses
-
-
-def _idm(
-    v: float,
-    v0: float,
-    gap: float,
-    dv: float,
-    a_max: float = 1.5,
-    b: float = 2.0,
-    s0: float = 2.0,
-    headway: float = 1.5,
-) -> float:
-    s_star = s0 + max(0.0, v * headway + v * dv / (2 * np.sqrt(a_max * b)))
-    free = 1 - (v / max(v0, 0.1)) ** 4
-    return float(np.clip(a_max * (free - (s_star / max(gap, 0.1)) ** 2), -8.0, a_max))
-
-
-def _drive_human(
-    path: np.ndarray,
-    v0: float,
-    desired: float,
-    obstacles: np.ndarray,
-    half_widths: np.ndarray,
-    half_lengths: np.ndarray,
-    stop_at: float | None,
-) -> np.ndarray:
-    """The logged ego: IDM along `path`, yielding to obstacles [A, 51, 2] that will be in its way."""
-    line = shapely.LineString(path[:, :2])
-    s, v = 0.0, v0
-    out = np.zeros((STEPS + 1, 3))
-    n = len(obstacles)
-    if n:
-        pts = shapely.points(obstacles.reshape(-1, 2))
-        along = shapely.line_locate_point(line, pts).reshape(n, STEPS + 1)
-        lateral = shapely.distance(line, pts).reshape(n, STEPS + 1)
-        in_way = lateral < (half_widths[:, None] + EGO_HALF_WIDTH + 0.8)
-    for t in range(STEPS + 1):
-        out[t] = _interp_path(path, np.array([s]))[0]
-        if t == STEPS:
-            break
-        gap, lead_v = 1e9, v
-        if n:
-            horizon = min(STEPS, t + 35)
-            for i in range(n):
-                window = in_way[i, t : horizon + 1]
-                if not window.any():
-                    continue
-                first = t + int(np.argmax(window))
-                obj_s = along[i, first]
-                g = obj_s - s - EGO_FRONT_LENGTH - half_lengths[i] - 1.0
-                if obj_s > s - 1.0 and g < gap:
-                    obj_v = (along[i, min(t + 1, STEPS)] - along[i, t]) / DT if first == t else 0.0
-                    gap, lead_v = g, max(obj_v, 0.0)
-        if stop_at is not None and stop_at > s:
-            g = stop_at - s - EGO_FRONT_LENGTH
-            if g < gap:
-                gap, lead_v = g, 0.0
-        a = _idm(v, desired, max(gap, 0.1), v - lead_v, a_max=1.2, b=3.0, s0=3.0, headway=2.0)
-        v = max(v + a * DT, 0.0)
-        s = s + v * DT
-    return out
+    return poses, velocity, applied
 
 
 def _rng(split_seed: int, index: int) -> np.random.Generator:
@@ -193,6 +188,22 @@ def _lane_path(builder_ids: list[list[str]], lane: int, lanes: dict) -> np.ndarr
     points = points[keep]
     heading = np.arctan2(np.gradient(points[:, 1]), np.gradient(points[:, 0]))
     return np.column_stack([points, heading])
+
+
+def _in_view(rng: np.random.Generator, speed: float) -> float:
+    """How far ahead a foreseeable pedestrian is at the frame: far enough to stop for at ~3 m/s^2
+    after a reaction time."""
+    near = max(25.0, 2.5 * speed + 12.0)
+    return float(rng.uniform(near, near + 20.0))
+
+
+def _pedestrian(curb: np.ndarray, direction: float, speed: float, start_time: float) -> Actor:
+    """A pedestrian at `curb` at t = 0, walking along `direction` from `start_time` (negative: it
+    set off before the frame, from where it must have been)."""
+    velocity = (speed * np.cos(direction), speed * np.sin(direction))
+    walked = max(-start_time, 0.0)
+    start = np.array([[curb[0] - velocity[0] * walked, curb[1] - velocity[1] * walked, direction]])
+    return Actor("pedestrian", start, velocity_xy=velocity, start_time=start_time)
 
 
 def _road_scene(rng: np.random.Generator, tag: str):
@@ -249,13 +260,13 @@ def _road_scene(rng: np.random.Generator, tag: str):
             gap = float(rng.uniform(14, 40 if stopped_gap is None else stopped_gap - 15))
             v_lead = float(rng.uniform(0.4, 1.0) * v_ego)
             if rng.random() < 0.4:
-                vehicle(
-                    lane_paths[ego_lane],
-                    ego_s0 + gap,
-                    v_lead,
-                    brake_at=float(rng.uniform(0.5, 2.0)),
-                    brake_decel=float(rng.uniform(2.0, 5.0)),
-                )
+                if rng.random() < UNFORESEEABLE["lead_braking"]:  # brakes after the frame, no cue in it
+                    brake_at, decel = float(rng.uniform(0.5, 2.0)), float(rng.uniform(2.0, 5.0))
+                    tags.append("unforeseeable")
+                else:  # already braking in the history the frame shows, far enough ahead to ease off
+                    brake_at, decel = float(rng.uniform(-1.6, -1.0)), float(rng.uniform(1.5, 3.0))
+                    gap = max(gap, 28.0) if stopped_gap is None else max(gap, min(28.0, stopped_gap - 15))
+                vehicle(lane_paths[ego_lane], ego_s0 + gap, v_lead, brake_at=brake_at, brake_decel=decel)
                 tags.append("lead_braking")
             else:
                 vehicle(lane_paths[ego_lane], ego_s0 + gap, v_lead)
@@ -275,7 +286,8 @@ def _road_scene(rng: np.random.Generator, tag: str):
             tags.append("cyclist")
         if tag == "curve_merge_ramp" and n_forward > 1:
             other = ego_lane + 1 if ego_lane + 1 < n_forward else ego_lane - 1
-            s_m = ego_s0 + float(rng.uniform(15, 35))
+            s_car = ego_s0 + float(rng.uniform(10, 30))
+            s_m = s_car - float(rng.uniform(2, 6))  # already drifting toward the ego lane at the frame
             blend = np.clip((np.arange(len(ego_path)) - s_m) / 20.0, 0, 1)
             blend = blend * blend * (3 - 2 * blend)
             n_pts = min(len(lane_paths[other]), len(lane_paths[ego_lane]))
@@ -284,56 +296,64 @@ def _road_scene(rng: np.random.Generator, tag: str):
                 + lane_paths[ego_lane][:n_pts, :2] * blend[:n_pts, None]
             )
             heading = np.arctan2(np.gradient(pts[:, 1]), np.gradient(pts[:, 0]))
-            vehicle(np.column_stack([pts, heading]), s_m - 5, float(rng.uniform(0.6, 0.9) * v_ego))
+            vehicle(np.column_stack([pts, heading]), s_car, float(rng.uniform(0.6, 0.9) * v_ego))
             tags.append("merging_vehicle")
     if tag == "workzone_cone":
         lane, s0, s1 = closed
         cone_path = lane_paths[lane]
         for s in np.arange(s0, s1, float(rng.uniform(3, 6))):
-            pose = _interp_path(cone_path, np.array([s]))[0]
+            pose = interp_path(cone_path, np.array([s]))[0]
             side = offset(pose[None], float(rng.uniform(-1.0, 1.0)))[0]
             actors.append(Actor("traffic_cone", np.array([[side[0], side[1], pose[2]]])))
         if rng.random() < 0.5:
-            pose = _interp_path(cone_path, np.array([s0 + 2]))[0]
+            pose = interp_path(cone_path, np.array([s0 + 2]))[0]
             actors.append(Actor("barrier", pose[None]))
     if tag == "occlusion_dense_clutter":
         park = offset(ego_path, -(n_forward - ego_lane - 0.5) * lane_width - 1.5)
         spots = np.sort(rng.choice(np.arange(45, 160, 6.5), size=int(rng.integers(8, 15)), replace=False))
+        surprise = bool(rng.random() < UNFORESEEABLE["occlusion_dense_clutter"])
+        s_ped = ego_s0 + float(rng.uniform(18, 35) if surprise else _in_view(rng, v_ego))
+        if not surprise:  # a gap in the parked row: the pedestrian walks out in plain view
+            spots = spots[(spots < s_ped - 10.0) | (spots > s_ped + 3.0)]
         for s in spots:
             i = int(min(s, len(park) - 1))
             actors.append(Actor("vehicle", np.array([[park[i, 0], park[i, 1], ego_path[i, 2]]])))
-        s_ped = float(rng.uniform(18, 35)) + ego_s0
         i = int(s_ped)
-        start = offset(ego_path[i : i + 1], -(n_forward - ego_lane - 0.5) * lane_width - 1.2)[0]
+        curb = offset(ego_path[i : i + 1], -(n_forward - ego_lane - 0.5) * lane_width - 1.2)[0]
         direction = ego_path[i, 2] + np.pi / 2
         v_ped = float(rng.uniform(1.0, 1.6))
-        actors.append(
-            Actor(
-                "pedestrian",
-                np.array([[start[0], start[1], direction]]),
-                velocity_xy=(v_ped * np.cos(direction), v_ped * np.sin(direction)),
-                start_time=float(rng.uniform(0.0, 1.5)),
-            )
-        )
+        if surprise:  # steps out from between parked cars after the frame
+            start_time = float(rng.uniform(0.3, 1.5))
+            tags.append("unforeseeable")
+        else:  # already walking toward the lane
+            start_time = float(rng.uniform(-2.0, -0.8))
+        actors.append(_pedestrian(curb, direction, v_ped, start_time))
         if rng.random() < 0.6:
             vehicle(lane_paths[ego_lane], ego_s0 + float(rng.uniform(20, 45)), float(rng.uniform(0.5, 0.9) * v_ego))
         tags += ["parked_vehicles", "pedestrian_crossing"]
     if tag in ("simple_lane_keep", "narrow_unclear_boundary") and rng.random() < 0.25:
-        s_ped = ego_s0 + float(rng.uniform(25, 50))
+        s_ped = ego_s0 + _in_view(rng, v_ego)
         i = int(s_ped)
         direction = ego_path[i, 2] + np.pi / 2
-        start = offset(ego_path[i : i + 1], -(n_forward - ego_lane) * lane_width - 1.0)[0]
+        curb = offset(ego_path[i : i + 1], -(n_forward - ego_lane) * lane_width - 1.0)[0]
         v_ped = float(rng.uniform(1.0, 1.6))
-        actors.append(
-            Actor(
-                "pedestrian",
-                np.array([[start[0], start[1], direction]]),
-                velocity_xy=(v_ped * np.cos(direction), v_ped * np.sin(direction)),
-            )
-        )
+        actors.append(_pedestrian(curb, direction, v_ped, float(rng.uniform(-2.0, -0.8))))
         tags.append("pedestrian_crossing")
     route = [block[0].rsplit("_", 1)[0] for block in fwd]
     return builder, ego_path, ego_s0, v_ego, speed_limit, actors, route, 1, [], None, tags
+
+
+def _curb_fillets(builder: MapBuilder, square: shapely.Polygon, radius: float) -> shapely.Geometry:
+    """The rounded curbs where each road meets the junction square: the closing (grow, then shrink
+    by `radius`) of square and roads fills their square inner corners, which a turning car's
+    footprint would otherwise clip."""
+    near = square.buffer(2 * radius, join_style="mitre")
+    roads = shapely.union_all(
+        [shapely.Polygon(b["polygon"]).intersection(near) for b in builder.blocks if not b["connector"]]
+    )
+    local = square.union(roads)
+    closed = local.buffer(radius, join_style="round").buffer(-radius, join_style="round")
+    return closed.difference(local).intersection(square.buffer(radius, join_style="mitre"))
 
 
 def _intersection_scene(rng: np.random.Generator):
@@ -378,6 +398,7 @@ def _intersection_scene(rng: np.random.Generator):
     for lane in builder.lanes:
         if lane["connector"]:
             union = union.union(shapely.Polygon(lane["polygon"]))
+    union = union.union(_curb_fillets(builder, square, CURB_FILLET_M))
     builder.intersections.append(np.asarray(shapely.Polygon(union.exterior.coords).exterior.coords))
     conn = f"C{movement}_{ego_lane}"
     dst_lane = ego_lane if movement == 1 else (0 if movement == 0 else n - 1)
@@ -416,20 +437,50 @@ def _intersection_scene(rng: np.random.Generator):
     return builder, ego_path, ego_s0, v_ego, speed_limit, actors, route, movement, lights, stop_at, tags
 
 
-def _occlusion(centers: np.ndarray, corners: np.ndarray, ego_xy: np.ndarray) -> np.ndarray:
-    """An agent is hidden when the sight line from the ego centre to it crosses another box."""
-    boxes = shapely.polygons(corners)
-    hidden = np.zeros(len(centers), bool)
-    for i, c in enumerate(centers):
-        line = shapely.LineString([ego_xy, c])
-        hits = shapely.intersects(boxes, line)
-        hits[i] = False
-        hidden[i] = bool(hits.any())
-    return hidden
+@dataclass(frozen=True)
+class _Draft:
+    """A scene before the random rigid transform: its world, the human's inputs and the rest."""
+
+    world: World
+    path: np.ndarray  # the ego's route path [N, 3]
+    s0: float  # its arc length at t = 0
+    v0: float
+    speed_limit: float
+    reaction_steps: int
+    stop_at: float | None  # a red light's stop line, arc length from s0
+    kinds: tuple[str, ...]
+    sizes: np.ndarray
+    map_data: MapData
+    route: tuple[str, ...]
+    command: int
+    lights: tuple
+    red: bool
+    tags: tuple[str, ...]
+    theta: float
+    shift: np.ndarray
+
+    def to_global(self, poses: np.ndarray) -> np.ndarray:
+        out = poses.copy()
+        out[..., :2] = _rotate(poses[..., :2], self.theta) + self.shift
+        out[..., 2] = wrap_angle(poses[..., 2] + self.theta)
+        return out
+
+    @property
+    def human(self) -> Human:
+        """The scene's human, built once per draft (the cuts of a test reuse it)."""
+        if "_human" not in self.__dict__:
+            human = Human(self.path, self.s0, self.v0, self.speed_limit, self.world, self.reaction_steps, self.stop_at)
+            object.__setattr__(self, "_human", human)
+        return self.__dict__["_human"]
 
 
-def generate_scene(split: str, index: int) -> Scene:
-    """Scene `index` of a split; the same arguments always give the same scene."""
+def _rotate(xy: np.ndarray, theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+@lru_cache(maxsize=4)
+def _draft(split: str, index: int) -> _Draft:
     if split not in SPLITS:
         raise UnknownSplitError(f"unknown split {split!r}; known: {sorted(SPLITS)}")
     seed, size = SPLITS[split]
@@ -442,74 +493,91 @@ def generate_scene(split: str, index: int) -> Scene:
     else:
         builder, path, s0, v0, limit, actors, route, command, lights, stop_at, tags = _road_scene(rng, tag)
         stop_at = None
-    poses = _simulate_actors(actors)  # [A, 51, 3]
-    kinds = [a.kind for a in actors]
-    sizes = np.array([SIZES[k] for k in kinds]).reshape(-1, 3)
-    half_w = sizes[:, 1] / 2 if len(kinds) else np.zeros(0)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
-    ahead = arc >= s0 - 1e-9
-    drive_path = np.concatenate([_interp_path(path, np.array([s0])), path[ahead][1:]])
-    half_l = sizes[:, 0] / 2 if len(kinds) else np.zeros(0)
-    human = _drive_human(
-        drive_path, v0, limit, poses[:, :, :2], half_w, half_l, None if stop_at is None else stop_at - s0
+    poses, velocity, accel = _simulate_actors(actors)
+    kinds = tuple(a.kind for a in actors)
+    sizes = np.array([SIZES[k] for k in kinds], float).reshape(-1, 3)
+    world = World(
+        xy=poses[..., :2],
+        heading=poses[..., 2],
+        velocity=velocity,
+        accel=accel,
+        present=np.ones(poses.shape[:2], bool),
+        static=np.array([a.static for a in actors], bool),
+        half_length=sizes[:, 0] / 2,
+        half_width=sizes[:, 1] / 2,
+        vehicle=np.array([k == "vehicle" for k in kinds], bool),
+        past_steps=PAST_STEPS,
     )
-    history_s = s0 - v0 * np.array([1.5, 1.0, 0.5])
-    history = _interp_path(path, history_s)
-    keys = np.arange(0, STEPS + 1, 5)
-    velocity = np.gradient(poses[:, :, :2], DT, axis=1) if len(kinds) else np.zeros((0, STEPS + 1, 2))
-    static = np.isin(kinds, ["traffic_cone", "barrier"]) | np.array(
-        [len(a.path) == 1 and a.velocity_xy is None for a in actors], bool
-    )
-    velocity[static] = 0.0
-
+    reaction = int(rng.integers(REACTION_STEPS[0], REACTION_STEPS[1] + 1))
     theta = float(rng.uniform(-np.pi, np.pi))
     shift = rng.uniform(-2000, 2000, size=2)
+    return _Draft(
+        world=world,
+        path=path,
+        s0=s0,
+        v0=v0,
+        speed_limit=limit,
+        reaction_steps=reaction,
+        stop_at=None if stop_at is None else stop_at - s0,
+        kinds=kinds,
+        sizes=sizes,
+        map_data=_transform_map(builder.build(), lambda xy: _rotate(xy, theta) + shift),
+        route=tuple(route),
+        command=int(command),
+        lights=tuple(cid for cid, _ in lights),
+        red=bool(lights and lights[0][1]),
+        tags=tuple(tags),
+        theta=theta,
+        shift=shift,
+    )
 
-    def tf_xy(xy):
-        c, s = np.cos(theta), np.sin(theta)
-        return np.stack(
-            [c * xy[..., 0] - s * xy[..., 1] + shift[0], s * xy[..., 0] + c * xy[..., 1] + shift[1]], axis=-1
-        )
 
-    def tf_pose(p):
-        out = p.copy()
-        out[..., :2] = tf_xy(p[..., :2])
-        out[..., 2] = wrap_angle(p[..., 2] + theta)
-        return out
+def human_poses(split: str, index: int, cut: tuple[str, float] | None = None) -> np.ndarray:
+    """The human's global rear-axle poses [51, 3] at t = 0 ... 5 s in scene `index` of `split`; with
+    `cut = (track_id, t_s)` the agent `track_id` is removed from t_s on (its log replays until then)."""
+    draft = _draft(split, index)
+    present = None
+    if cut is not None:
+        track_id, t_s = cut
+        ids = _agent_ids(draft.kinds)
+        if track_id not in ids:
+            raise KeyError(f"cut: scene {split}-{index:05d} has no agent {track_id!r}; it has {list(ids)}")
+        present = draft.world.without(ids.index(track_id), PAST_STEPS + max(math.ceil(t_s / DT - 1e-9), -PAST_STEPS))
+    return draft.to_global(draft.human.drive(present).poses)
 
-    ego_now = tf_pose(human[0])
-    ego_hist = tf_pose(history)
+
+def reaction_time_s(split: str, index: int) -> float:
+    """The human's reaction time in that scene."""
+    return _draft(split, index).reaction_steps * DT
+
+
+def _agent_ids(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(f"{kind}_{i}" for i, kind in enumerate(kinds))
+
+
+def generate_scene(split: str, index: int) -> Scene:
+    """Scene `index` of a split; the same arguments always give the same scene."""
+    draft = _draft(split, index)
+    world, n = draft.world, len(draft.kinds)
+    human = draft.to_global(draft.human.drive().poses)
+    ego_now = human[0]
+    ego_history = draft.to_global(interp_path(draft.path, draft.s0 - draft.v0 * np.array([1.5, 1.0, 0.5])))
     ego_states = np.zeros((4, 7))
-    ego_states[:3, :3] = ego_hist
+    ego_states[:3, :3] = ego_history
     ego_states[3, :3] = ego_now
-    ego_states[:, 3] = v0
-    human_rel = absolute_to_relative(ego_now, tf_pose(human[5::5]))
-    agent_poses = tf_pose(poses[:, keys]) if len(kinds) else np.zeros((0, 11, 3))
-    c, s = np.cos(theta), np.sin(theta)
-    vel = velocity[:, keys]
-    agent_vel = (
-        np.stack([c * vel[..., 0] - s * vel[..., 1], s * vel[..., 0] + c * vel[..., 1]], axis=-1)
-        if len(kinds)
-        else np.zeros((0, 11, 2))
-    )
-    map_data = _transform_map(builder.build(), tf_xy)
-    corners0 = (
-        box_corners(
-            agent_poses[:, 0, 0],
-            agent_poses[:, 0, 1],
-            np.cos(agent_poses[:, 0, 2]),
-            np.sin(agent_poses[:, 0, 2]),
-            sizes[:, 0] / 2,
-            sizes[:, 1] / 2,
-        )[:, :4]
-        if len(kinds)
-        else np.zeros((0, 4, 2))
-    )
-    ego_center = ego_corners(np.array(ego_now[0]), np.array(ego_now[1]), np.array(ego_now[2]))[4]
-    occluded = _occlusion(agent_poses[:, 0, :2], corners0, ego_center) if len(kinds) else np.zeros(0, bool)
+    ego_states[:, 3] = draft.v0
+    keys = PAST_STEPS + np.arange(0, STEPS + 1, 5)
+    past = PAST_STEPS + np.round(HISTORY_TIMES / DT).astype(int)
+    poses = np.concatenate([world.xy, world.heading[..., None]], axis=-1)
+    velocity = _rotate(world.velocity, draft.theta)
+    corners, occluders = occluder_corners(world)
+    local_now = interp_path(draft.path, np.array([draft.s0]))[0]
+    eye = local_now[:2] + REAR_AXLE_TO_CENTER * np.array([np.cos(local_now[2]), np.sin(local_now[2])])
+    occluded = hidden_from(eye, world.xy[:, PAST_STEPS], corners, occluders)
+    tags = list(draft.tags)
     if occluded.any():
         tags.append("occluded_agents")
-    n_lights = len(lights)
+    n_lights = len(draft.lights)
     scene = Scene(
         token=f"{split}-{index:05d}",
         log_name=f"{split}-log{index // 12:04d}",
@@ -518,21 +586,25 @@ def generate_scene(split: str, index: int) -> Scene:
         timestamp_us=10_000_000,
         ego_times=np.array([-1.5, -1.0, -0.5, 0.0]),
         ego_states=ego_states,
-        agent_ids=tuple(f"{kind}_{i}" for i, kind in enumerate(kinds)),
-        agent_categories=np.array([CATEGORIES.index(k) for k in kinds], dtype=np.int64),
-        agent_sizes=sizes,
+        agent_ids=_agent_ids(draft.kinds),
+        agent_categories=np.array([CATEGORIES.index(k) for k in draft.kinds], dtype=np.int64),
+        agent_sizes=draft.sizes,
         agent_times=KEY_TIMES.copy(),
-        agent_poses=agent_poses,
-        agent_velocities=agent_vel,
-        agent_valid=np.ones((len(kinds), 11), bool),
-        map=map_data,
-        route_roadblock_ids=tuple(route),
-        traffic_light_ids=tuple(cid for cid, _ in lights),
-        traffic_light_red=np.array([[red] * 11 for _, red in lights], bool).reshape(n_lights, 11),
+        agent_poses=draft.to_global(poses[:, keys]),
+        agent_velocities=velocity[:, keys],
+        agent_valid=np.ones((n, len(keys)), bool),
+        agent_history_times=HISTORY_TIMES.copy(),
+        agent_history_poses=draft.to_global(poses[:, past]),
+        agent_history_velocities=velocity[:, past],
+        agent_history_valid=np.ones((n, len(past)), bool),
+        map=draft.map_data,
+        route_roadblock_ids=draft.route,
+        traffic_light_ids=draft.lights,
+        traffic_light_red=np.full((n_lights, len(keys)), draft.red, bool),
         agent_occluded=occluded,
-        human_future=human_rel,
+        human_future=absolute_to_relative(ego_now, human[5::5]),
         previous_ego=ego_states[2].copy(),
-        driving_command=int(command),
+        driving_command=draft.command,
         tags=tuple(dict.fromkeys(tags)),
     )
     return scene.validate()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from navplan.envs.bev_raster import CHANNELS
 from navplan.policies.backbones.base import Backbone
 
 
@@ -35,7 +36,11 @@ class ResNetBackbone(Backbone):
     """Stem + stages of basic blocks, each halving the resolution; tokens = the last feature map."""
 
     def __init__(
-        self, in_channels: int = 7, widths: tuple[int, ...] = (32, 64, 128), blocks: int = 1, input_key: str = "bev"
+        self,
+        in_channels: int = len(CHANNELS),
+        widths: tuple[int, ...] = (32, 64, 128),
+        blocks: int = 1,
+        input_key: str = "bev",
     ):
         super().__init__()
         self.dim, self.input_keys = widths[-1], (input_key,)
@@ -61,7 +66,7 @@ class ViTBackbone(Backbone):
 
     def __init__(
         self,
-        in_channels: int = 7,
+        in_channels: int = len(CHANNELS),
         image_size: int = 64,
         patch: int = 8,
         dim: int = 128,

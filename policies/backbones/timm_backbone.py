@@ -3,11 +3,14 @@ as tokens. Weights come only from a local file; nothing is downloaded."""
 
 from __future__ import annotations
 
+from navplan.envs.bev_raster import CHANNELS
 from navplan.policies.backbones.base import Backbone
 
 
 class TimmBackbone(Backbone):
-    def __init__(self, model_name: str, in_channels: int = 7, weights_path: str | None = None, input_key: str = "bev"):
+    def __init__(
+        self, model_name: str, in_channels: int = len(CHANNELS), weights_path: str | None = None, input_key: str = "bev"
+    ):
         super().__init__()
         try:
             import timm

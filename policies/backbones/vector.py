@@ -1,4 +1,4 @@
-"""The scene-vector transformer: one token per agent, per map polyline, for the ego (status +
+"""The scene-vector transformer: one token per agent (now and its 2 s history), per map polyline, for the ego (status +
 history) and for the route, encoded with a transformer that ignores padded entries. Its token
 sequence stands in for a VLM's hidden states in the demo's slow branch."""
 
@@ -7,8 +7,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from navplan.envs.constants import AGENT_HISTORY_TIMES
 from navplan.policies.backbones.base import Backbone
 
+HISTORY_FEATURES = len(AGENT_HISTORY_TIMES) * 5  # x, y, cos h, sin h and the mask per past keyframe
 SIZES = {"small": {"dim": 128, "depth": 2, "heads": 4}, "large": {"dim": 384, "depth": 12, "heads": 8}}
 
 
@@ -20,6 +22,8 @@ class SceneVectorBackbone(Backbone):
     input_keys = (
         "agents",
         "agents_mask",
+        "agents_history",
+        "agents_history_mask",
         "map_polylines",
         "map_attributes",
         "map_mask",
@@ -43,7 +47,7 @@ class SceneVectorBackbone(Backbone):
             raise ValueError(f"size must be one of {sorted(SIZES)}, got {size!r}")
         spec = SIZES[size]
         self.dim = dim or spec["dim"]
-        self.agent = _mlp(agent_features, self.dim)
+        self.agent = _mlp(agent_features + HISTORY_FEATURES, self.dim)
         self.polyline = _mlp(polyline_points * 2 + 4, self.dim)
         self.ego = _mlp(8 + 4 * 5, self.dim)
         self.route = _mlp(route_points * 3, self.dim)
@@ -64,7 +68,8 @@ class SceneVectorBackbone(Backbone):
         b = obs["ego_status"].shape[0]
         ego = self.ego(torch.cat([obs["ego_status"], obs["ego_history"].flatten(1)], dim=-1))[:, None] + self.kind[0]
         route = self.route(obs["route"].flatten(1))[:, None] + self.kind[1]
-        agents = self.agent(obs["agents"]) + self.kind[2]
+        history = torch.cat([obs["agents_history"].flatten(2), obs["agents_history_mask"]], dim=-1)
+        agents = self.agent(torch.cat([obs["agents"], history], dim=-1)) + self.kind[2]
         polylines = (
             self.polyline(torch.cat([obs["map_polylines"].flatten(2), obs["map_attributes"]], dim=-1)) + self.kind[3]
         )

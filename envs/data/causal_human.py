@@ -1,0 +1,261 @@
+"""The logged human of the synthetic scenes: a careful IDM driver that acts only on what it could see.
+
+At each 0.1 s step it acts on what it perceived one reaction time earlier (0.5 to 1.0 s, drawn per
+scene): the agents present then, within the observation's radius, in its line of sight past parked
+and static objects, and among the nearest `count`, each with its pose, velocity and acceleration
+at that instant. It forecasts each one along and across its own path (vehicles at constant
+acceleration until they stop, everyone else at constant velocity) and yields to the first that will
+be in its way within 3.5 s. It never reads an agent's future: removing an agent from t_s on leaves
+its poses up to t_s + reaction time unchanged, and so does changing anything it did not perceive
+(`tests/test_causal_human.py`). It keeps no memory between steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import shapely
+
+from navplan.envs.constants import EGO_FRONT_LENGTH, EGO_HALF_WIDTH, REAR_AXLE_TO_CENTER
+
+DT = 0.1
+STEPS = 50  # the logged future: 5 s at 10 Hz
+LOOKAHEAD_STEPS = 35  # how far ahead the human forecasts who will be in its way
+CLEARANCE_M = 0.8  # lateral margin beyond both half-widths that still counts as in its way
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What the human can see: the observation's agent radius and count (`ObservationConfig`)."""
+
+    radius_m: float = 80.0
+    count: int = 32
+
+
+@dataclass(frozen=True)
+class World:
+    """The agents around the ego at 10 Hz from t = -past_steps * DT: arrays [A, S] per agent."""
+
+    xy: np.ndarray  # [A, S, 2] box centres
+    heading: np.ndarray  # [A, S]
+    velocity: np.ndarray  # [A, S, 2] global, the agent's velocity at that instant
+    accel: np.ndarray  # [A, S] along its heading, the last acceleration it applied
+    present: np.ndarray  # [A, S] bool: the agent exists (a cut removes it from then on)
+    static: np.ndarray  # [A] bool: parked vehicles, cones and barriers, the only occluders
+    half_length: np.ndarray  # [A]
+    half_width: np.ndarray  # [A]
+    vehicle: np.ndarray  # [A] bool: forecast at constant acceleration
+    past_steps: int
+
+    def without(self, agent: int, from_sample: int) -> np.ndarray:
+        """`present` with `agent` gone from sample `from_sample` on."""
+        present = self.present.copy()
+        present[agent, from_sample:] = False
+        return present
+
+
+@dataclass(frozen=True)
+class Drive:
+    poses: np.ndarray  # [STEPS + 1, 3] rear-axle poses at t = 0 ... 5 s
+    perceived: np.ndarray  # [STEPS, A] bool: whom each step's decision read
+
+
+def occluder_corners(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Corners [O, 4, 2] of the static agents (they never move) and their agent indices [O]."""
+    index = np.flatnonzero(world.static)
+    xy, h = world.xy[index, 0], world.heading[index, 0]
+    c, s = np.cos(h), np.sin(h)
+    hl, hw = world.half_length[index, None], world.half_width[index, None]
+    signs = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
+    corners = (
+        xy[:, None, :]
+        + (signs[None, :, 0] * hl)[..., None] * np.stack([c, s], -1)[:, None, :]
+        + (signs[None, :, 1] * hw)[..., None] * np.stack([-s, c], -1)[:, None, :]
+    )
+    return corners, index
+
+
+def hidden_from(
+    eye: np.ndarray,
+    targets: np.ndarray,
+    corners: np.ndarray,
+    occluders: np.ndarray,
+    target_ids: np.ndarray | None = None,
+) -> np.ndarray:
+    """[A] bool: the sight line from `eye` to each target crosses a static box other than its own
+    (`occluders` and `target_ids`, default 0 ... A - 1, are agent indices)."""
+    if not len(corners) or not len(targets):
+        return np.zeros(len(targets), bool)
+    a, b = corners, np.roll(corners, -1, axis=1)  # edges [O, 4, 2]
+    sight = targets - eye  # [A, 2]
+
+    def cross(u, v):
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    d1 = cross(sight[:, None, None], a[None] - eye)  # [A, O, 4]
+    d2 = cross(sight[:, None, None], b[None] - eye)
+    edge = (b - a)[None]
+    d3 = cross(edge, eye - a[None])
+    d4 = cross(edge, targets[:, None, None] - a[None])
+    crosses = ((d1 * d2) <= 0) & ((d3 * d4) <= 0)
+    ids = np.arange(len(targets)) if target_ids is None else target_ids
+    crosses &= occluders[None, :, None] != ids[:, None, None]
+    return crosses.any(axis=(1, 2))
+
+
+def perceived_at(
+    world: World, sample: int, ego_pose: np.ndarray, corners: np.ndarray, occluders: np.ndarray, perception: Perception
+) -> np.ndarray:
+    """[A] bool: whom the ego at `ego_pose` (rear axle) sees at `sample`, the observation's rule."""
+    present = world.present[:, sample].copy()
+    occ_present = world.present[occluders, sample]
+    xy = world.xy[:, sample]
+    eye = ego_pose[:2] + REAR_AXLE_TO_CENTER * np.array([np.cos(ego_pose[2]), np.sin(ego_pose[2])])
+    distance = np.hypot(*(xy - ego_pose[:2]).T)
+    seen = present & (distance <= perception.radius_m)
+    candidates = np.flatnonzero(seen)
+    if len(candidates):
+        hidden = hidden_from(eye, xy[candidates], corners[occ_present], occluders[occ_present], candidates)
+        seen[candidates[hidden]] = False
+    chosen = np.flatnonzero(seen)
+    chosen = chosen[np.argsort(distance[chosen], kind="stable")][: perception.count]
+    out = np.zeros(len(present), bool)
+    out[chosen] = True
+    return out
+
+
+def interp_path(path: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Poses [len(s), 3] at arc lengths `s` along a path [N, 3] (clamped to its ends)."""
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
+    s = np.clip(s, 0.0, arc[-1])
+    x = np.interp(s, arc, path[:, 0])
+    y = np.interp(s, arc, path[:, 1])
+    h = np.interp(s, arc, np.unwrap(path[:, 2]))
+    return np.stack([x, y, h], axis=-1)
+
+
+def _path_frame(path: np.ndarray, xy: np.ndarray):
+    """Arc length, signed lateral offset and the path heading at the nearest point of each xy [N, 2]."""
+    line = shapely.LineString(path[:, :2])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
+    points = shapely.points(xy)
+    along = shapely.line_locate_point(line, points)
+    foot = shapely.get_coordinates(shapely.line_interpolate_point(line, along))
+    heading = np.interp(along, arc, np.unwrap(path[:, 2]))
+    normal = np.stack([-np.sin(heading), np.cos(heading)], axis=-1)
+    lateral = np.sum((xy - foot) * normal, axis=-1)
+    return along, lateral, heading
+
+
+class Human:
+    """The human of one scene: everything that does not change when agents are cut, computed once."""
+
+    def __init__(
+        self,
+        path: np.ndarray,
+        s0: float,
+        v0: float,
+        desired: float,
+        world: World,
+        reaction_steps: int,
+        stop_at: float | None,
+    ):
+        """`path` [N, 3] is the ego's route, `s0` its arc length at t = 0, `stop_at` a red light's stop
+        line (arc length from s0) or None."""
+        self.world, self.s0, self.v0, self.desired = world, s0, v0, desired
+        self.reaction_steps, self.stop_at = reaction_steps, stop_at
+        self.arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
+        self.xs, self.ys, self.hs = path[:, 0], path[:, 1], np.unwrap(path[:, 2])
+        n, samples = world.xy.shape[:2]
+        along, lateral, heading = (
+            (a.reshape(n, samples) for a in _path_frame(path, world.xy.reshape(-1, 2)))
+            if n
+            else (np.zeros((0, samples)),) * 3
+        )
+        self.ahead = along - s0  # arc length ahead of the ego's t = 0 position
+        self.across = lateral
+        c, s = np.cos(heading), np.sin(heading)
+        self.along_speed = world.velocity[..., 0] * c + world.velocity[..., 1] * s
+        self.across_speed = -world.velocity[..., 0] * s + world.velocity[..., 1] * c
+        self.along_accel = world.accel * np.cos(world.heading - heading)
+        self.corners, self.occluders = occluder_corners(world)
+        self.reach = world.half_width + EGO_HALF_WIDTH + CLEARANCE_M
+        self.horizon = reaction_steps * DT + np.arange(LOOKAHEAD_STEPS + 1) * DT  # from what it saw onward
+        self.past_poses = self._poses_at(s0 - v0 * DT * np.arange(world.past_steps, 0, -1))  # the log before t = 0
+
+    def _poses_at(self, s: np.ndarray) -> np.ndarray:
+        s = np.clip(s, 0.0, self.arc[-1])
+        return np.stack(
+            [np.interp(s, self.arc, self.xs), np.interp(s, self.arc, self.ys), np.interp(s, self.arc, self.hs)], -1
+        )
+
+    def drive(
+        self, present: np.ndarray | None = None, perception: Perception = Perception(), steps: int = STEPS
+    ) -> Drive:
+        """The human's poses; `present` [A, S] overrides which agents exist when (a cut, an edit);
+        `steps` < STEPS stops early (the poses after it stay zero)."""
+        world = self.world if present is None else replace(self.world, present=present)
+        n, past, tau = len(world.xy), world.past_steps, self.reaction_steps
+        s, v = 0.0, self.v0
+        poses = np.zeros((STEPS + 1, 3))
+        perceived = np.zeros((STEPS, n), bool)
+        for k in range(min(steps, STEPS) + 1):
+            poses[k] = self._poses_at(np.array([self.s0 + s]))[0]
+            if k == steps:
+                break
+            q = past + k - tau  # the sample it reacts to
+            ego_then = self.past_poses[q] if q < past else poses[q - past]
+            gap, lead_v = 1e9, v
+            if n:
+                seen = perceived_at(world, q, ego_then, self.corners, self.occluders, perception)
+                perceived[k] = seen
+                gap, lead_v = self._nearest_in_way(np.flatnonzero(seen), q, s, gap, lead_v)
+            if self.stop_at is not None and self.stop_at > s:
+                g = self.stop_at - s - EGO_FRONT_LENGTH
+                if g < gap:
+                    gap, lead_v = g, 0.0
+            accel = idm(v, self.desired, max(gap, 0.1), v - lead_v, a_max=1.2, b=3.0, s0=3.0, headway=2.0)
+            v = max(v + accel * DT, 0.0)
+            s = s + v * DT
+        return Drive(poses, perceived)
+
+    def _nearest_in_way(self, j: np.ndarray, q: int, s: float, gap: float, lead_v: float) -> tuple[float, float]:
+        """The gap to, and speed of, the nearest perceived agent forecast to be in the ego's way."""
+        if not len(j):
+            return gap, lead_v
+        vs = self.along_speed[j, q]
+        a = np.where(self.world.vehicle[j] & (vs > 0), np.clip(self.along_accel[j, q], -8.0, 1.0), 0.0)
+        stop = np.where(a < 0, vs / np.maximum(-a, 1e-9), np.inf)
+        t = np.minimum(self.horizon[None], stop[:, None])
+        ahead = self.ahead[j, q, None] + vs[:, None] * t + 0.5 * a[:, None] * t**2
+        across = self.across[j, q, None] + self.across_speed[j, q, None] * self.horizon[None]
+        in_way = np.abs(across) < self.reach[j, None]
+        first = np.argmax(in_way, axis=1)
+        rows = np.arange(len(j))
+        obj_s = ahead[rows, first]
+        g = obj_s - s - EGO_FRONT_LENGTH - self.world.half_length[j] - 1.0
+        ok = in_way.any(axis=1) & (obj_s > s - 1.0)
+        if not ok.any():
+            return gap, lead_v
+        best = np.flatnonzero(ok)[np.argmin(g[ok])]
+        if g[best] >= gap:
+            return gap, lead_v
+        speed = vs[best] + a[best] * t[best, 0]
+        return float(g[best]), (max(float(speed), 0.0) if first[best] == 0 else 0.0)
+
+
+def idm(
+    v: float,
+    v0: float,
+    gap: float,
+    dv: float,
+    a_max: float = 1.5,
+    b: float = 2.0,
+    s0: float = 2.0,
+    headway: float = 1.5,
+) -> float:
+    """The intelligent driver model's acceleration."""
+    s_star = s0 + max(0.0, v * headway + v * dv / (2 * np.sqrt(a_max * b)))
+    free = 1 - (v / max(v0, 0.1)) ** 4
+    return float(np.clip(a_max * (free - (s_star / max(gap, 0.1)) ** 2), -8.0, a_max))

@@ -1,0 +1,161 @@
+"""Issue 24's training pieces: the observation's agent history, backbone pretraining on the same
+budget for both branches, IL from it, ratio clipping that acts, combined scene sources and the
+bench's arm summary."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from navplan.envs.bev_raster import CHANNELS, HISTORY_CHANNELS
+from navplan.envs.data.synthetic import generate_scene
+from navplan.envs.geometry import absolute_to_relative
+from navplan.envs.observation import ObservationConfig, build_observation, observed_agents
+from navplan.envs.scoring.cache import ScoringCache
+from navplan.rl.imitation import train_il
+from navplan.rl.pretrain import PretrainConfig, forecast_targets, load_pretrained, pretrain_backbone
+from navplan.rl.refine import RLConfig, refine
+from tests.test_rl import TINY_HEAD, tiny_il_config
+
+
+@pytest.fixture(scope="module")
+def il_planner(tmp_path_factory):
+    out = tmp_path_factory.mktemp("il")
+    train_il(tiny_il_config(out))
+    return out / "best"
+
+
+def test_the_observation_carries_each_shown_agents_history_in_vectors_and_bev_channels():
+    scene = generate_scene("synthetic-mini", 2)
+    obs = build_observation(ScoringCache(scene), ObservationConfig(bev=True))
+    chosen = observed_agents(scene, ObservationConfig())
+    assert len(chosen) and obs["agents_history_mask"][: len(chosen)].all()
+    assert not obs["agents_history_mask"][len(chosen) :].any()
+    expected = absolute_to_relative(scene.ego[:3], scene.agent_history_poses[chosen[0], 0])  # -2.0 s
+    np.testing.assert_allclose(obs["agents_history"][0, 0, :2], expected[:2], atol=1e-4)
+    np.testing.assert_allclose(obs["agents_history"][0, 0, 2:], [np.cos(expected[2]), np.sin(expected[2])], atol=1e-5)
+    assert obs["bev"].shape[0] == len(CHANNELS)
+    history = obs["bev"][[CHANNELS.index(c) for c in HISTORY_CHANNELS]]
+    assert (history.sum(axis=(1, 2)) > 0).all()  # moving agents drawn at every past keyframe
+    assert not np.array_equal(history[0], history[-1])  # and they moved
+
+
+def test_forecast_targets_are_the_shown_agents_displacements():
+    scene = generate_scene("synthetic-mini", 3)
+    config = ObservationConfig()
+    targets, mask = forecast_targets(scene, config)
+    chosen = observed_agents(scene, config)
+    now = absolute_to_relative(scene.ego[:3], scene.agent_poses[chosen[0], 0])
+    later = absolute_to_relative(scene.ego[:3], scene.agent_poses[chosen[0], 4])  # 2 s
+    np.testing.assert_allclose(targets[0, 1], later[:2] - now[:2], atol=1e-9)
+    assert mask[: len(chosen)].all() and not mask[len(chosen) :].any()
+
+
+@pytest.mark.parametrize("branch", ["fast", "slow"])
+def test_pretraining_lowers_the_forecast_loss_and_il_starts_from_it(branch, tmp_path):
+    from navplan.rl.imitation import ILConfig
+
+    out = tmp_path / "pretrain"
+    config = PretrainConfig(
+        branch=branch, scenes="synthetic-mini", steps=6, batch_size=8, lr=3e-3, warmup_steps=1, out=str(out),
+        threads=1, progress=False,
+    )  # fmt: skip
+    summary = pretrain_backbone(config)
+    assert summary["final_loss"] < summary["first_loss"]
+    assert pretrain_backbone(config) == summary  # finished: returned, not retrained
+    il = train_il(
+        ILConfig(
+            branch=branch,
+            head_overrides=TINY_HEAD,
+            scenes="synthetic-mini",
+            val_scenes="synthetic-mini",
+            val_limit=4,
+            steps=1,
+            batch_size=8,
+            eval_every=1,
+            backbone_init=str(out),
+            freeze_backbone=True,
+            out=str(tmp_path / "il"),
+            threads=1,
+            progress=False,
+        )  # fmt: skip
+    )
+    from navplan.policies.planner import DiffusionPlanner
+
+    planner = DiffusionPlanner.load(tmp_path / "il" / "best")
+    from safetensors.torch import load_file
+
+    pretrained = load_file(str(out / "backbone.safetensors"))
+    for key, value in planner.backbone.state_dict().items():  # frozen in IL: still the pretrained weights
+        torch.testing.assert_close(value, pretrained[key])
+    assert il["steps"] == 1
+    other = "slow" if branch == "fast" else "fast"
+    from navplan.rl.imitation import make_planner
+
+    with pytest.raises(ValueError, match="pretrained backbone"):
+        load_pretrained(
+            make_planner(other, "cpu", TINY_HEAD, False).backbone, out, "vector_large" if other == "slow" else "resnet"
+        )
+
+
+def test_ratio_clipping_acts_from_the_second_update_epoch(il_planner, tmp_path):
+    def run(epochs: int, name: str) -> list[float]:
+        refine(
+            RLConfig(
+                init=str(il_planner),
+                steps=2,
+                scenes_per_step=2,
+                group_size=4,
+                scene_limit=8,
+                val_limit=4,
+                eval_every=2,
+                out=str(tmp_path / name),
+                progress=False,
+                threads=1,
+                lr=3e-2,
+                clip_epsilon=1e-3,
+                update_epochs=epochs,
+            )  # fmt: skip
+        )
+        rows = list(csv.DictReader((tmp_path / name / "log.csv").open()))
+        return [float(r["clip_fraction_max"]) for r in rows if r.get("clip_fraction_max")]
+
+    assert run(1, "one") == [0.0, 0.0]  # one update: the policy that sampled is the one updated, ratio 1
+    assert max(run(3, "three")) > 0.0
+
+
+def test_a_concatenated_source_reads_its_parts_in_order():
+    from navplan.envs.data.sources import open_source, source_fingerprint
+
+    source = open_source("synthetic-mini+synthetic-val", limit=40)
+    assert (
+        len(source) == 40 and source.token(35) == "synthetic-mini-00035" and source.token(36) == "synthetic-val-00000"
+    )
+    assert source.index_of("synthetic-val-00003") == 39
+    assert source.scene(36).token == "synthetic-val-00000"
+    fingerprint = json.dumps(source_fingerprint(open_source("synthetic-mini+synthetic-val")))
+    assert "synthetic-mini" in fingerprint and "synthetic-val" in fingerprint
+
+
+def test_bench_rl_chooses_arms_on_val_and_pairs_the_gain_by_seed():
+    from experiments.bench_rl import summarise_arms
+
+    def row(arm, seed, val, test):
+        return {"arm": arm, "seed": seed, "val_pdms": val, "pdms": test, "pdms_eta1": test - 0.01}
+
+    rows = [
+        *(row("recogdrive", s, 0.80, 0.80 + 0.01 * s) for s in range(3)),
+        *(row("evaluated-plan", s, 0.85, 0.84 + 0.01 * s + 0.001 * s * s) for s in range(3)),
+        *(row("control_speed_scale", s, 0.83, 0.82 + 0.01 * s) for s in range(3)),
+        *(row("control_more_il", s, 0.81, 0.90) for s in range(3)),  # best on test, not on val
+    ]
+    summary = summarise_arms("fast", rows)
+    assert summary["best_rl_arm"] == "evaluated-plan" and summary["best_control_arm"] == "control_speed_scale"
+    gains = np.array([0.02 + 0.001 * s * s for s in range(3)])
+    assert summary["gain_over_control"] == pytest.approx(gains.mean())
+    assert summary["gain_spread"] == pytest.approx(gains.std(ddof=1))
+    assert summary["holds"]  # 2.2 points, spread 0.2
