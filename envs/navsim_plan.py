@@ -56,8 +56,10 @@ class NavsimPlanEnv(gym.Env):
 
     ## Observation space
     A `Dict` (`envs.observation`): `ego_status` [8], `ego_history` [4, 5], `agents` [32, 15] with
-    `agents_mask`, `map_polylines` [48, 20, 2] with `map_attributes` and `map_mask`, `route` [20, 3],
-    and `bev` [7, 64, 64] when `observation={"bev": True}`; sizes are configurable.
+    `agents_mask`, their 2 s history `agents_history` [32, 4, 4] with `agents_history_mask`,
+    `map_polylines` [48, 20, 2] with `map_attributes` and `map_mask`, `route` [20, 3], and `bev`
+    [11, 64, 64] (seven layers now, four of the agents at -0.5 ... -2 s) when
+    `observation={"bev": True}`; sizes are configurable.
 
     ## Reward
     PDMS (`version="v1"`) or per-frame EPDMS without EC (`"v2"`), in [0, 1]; `info` holds the

@@ -36,6 +36,7 @@ import torch
 
 from experiments.speed_scale import scaled_plans
 from navplan.envs.atomic import atomic_path, strict_json
+from navplan.envs.data.sources import open_source
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
@@ -77,6 +78,8 @@ class BenchArgs:
     """Run the two controls (`control_speed_scale`, `control_more_il`)."""
     more_il_scenes: str = "synthetic-train+synthetic-rl"
     """The more-IL control's demonstrations: IL's scenes plus the RL recipes' own."""
+    test_limit: int | None = None
+    """Only the first N synthetic-test scenes (None: all 1,200)."""
     workers: int = 2
     seeds: tuple[int, ...] = (0, 1, 2)
     out: str = "results/bench_rl"
@@ -90,6 +93,11 @@ class BenchArgs:
 
     def steps(self, recipe: str) -> int:
         return self.rl_steps if self.rl_steps is not None else RECIPES[recipe].get("steps", RLConfig.steps)
+
+    def scene_draws(self, recipe: str) -> int:
+        """Scenes an RL run draws (with repeats): the RL scenes the more-IL control adds to IL's."""
+        config = {**RECIPES[recipe], **self.options}
+        return self.steps(recipe) * config.get("scenes_per_step", RLConfig.scenes_per_step)
 
     def labelled_plans(self, recipe: str) -> int:
         """Plans an RL run scores: the number of labelled plans the more-IL control must at least see."""
@@ -175,6 +183,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
     if args.controls:
         rows.append(speed_scale_row(branch, seed, il_planner, test, val))
         plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
+        il_scene_count = len(open_source(il.scenes, il.train_limit))
         per_step = il_run["wall_s"] / max(1, il.steps)
         steps = max(math.ceil(plans / il.batch_size), math.ceil(max(rl_walls, default=0.0) / max(per_step, 1e-9)), 1)
         more = dataclasses.replace(
@@ -182,14 +191,27 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
             init=f"{folder}/il/best",
             backbone_init=None,
             scenes=args.more_il_scenes,
+            train_limit=il_scene_count + max((args.scene_draws(r) for r in args.recipes), default=0),
             steps=steps,
             warmup_steps=min(il.warmup_steps, steps // 10),
             eval_every=max(1, steps // 4),
             out=f"{folder}/more_il",
         )
-        more_run = train_il(more)
+        more_run = train_il(more)  # IL's scenes first, then as many RL scenes as RL drew (or all it has)
         planner = DiffusionPlanner.load(f"{folder}/more_il/best")
-        rows.append(arm_row(branch, seed, "control_more_il", planner, test, val, more_run["wall_s"], steps=steps))
+        rows.append(
+            arm_row(
+                branch,
+                seed,
+                "control_more_il",
+                planner,
+                test,
+                val,
+                more_run["wall_s"],
+                steps=steps,
+                rl_wall_s=round(max(rl_walls, default=0.0), 1),
+            )  # fmt: skip
+        )  # its wall_s against the RL arms' rl_wall_s: the budget it was given
     return rows
 
 
@@ -299,7 +321,8 @@ def _scenes(spec: str, limit: int | None = None):
 def _job(args: BenchArgs, branch: str, seed: int) -> list[dict]:
     torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
     consecutive = _scenes(args.av2) if Path(args.av2).exists() else None
-    return run(args, branch, seed, _scenes("synthetic-test"), _scenes("synthetic-val", VAL_SCENES), consecutive)
+    test = _scenes("synthetic-test", args.test_limit)
+    return run(args, branch, seed, test, _scenes("synthetic-val", VAL_SCENES), consecutive)
 
 
 def summarise_arms(branch: str, rows: list[dict]) -> dict:
@@ -457,6 +480,7 @@ def _arguments(parser) -> None:
     )
     parser.add_argument("--no-controls", dest="controls", action="store_false", help="skip the two controls")
     parser.add_argument("--more-il-scenes", default=BenchArgs.more_il_scenes, metavar="SPEC")
+    parser.add_argument("--test-limit", type=positive_int, default=None, help="the first N test scenes")
     parser.add_argument("--workers", type=positive_int, default=BenchArgs.workers)
     parser.add_argument("--seeds", type=positive_int_list, default=BenchArgs.seeds, metavar="0,1,2")
     parser.add_argument("--out", default=BenchArgs.out, help="runs finished here are scored again, not retrained")

@@ -162,7 +162,7 @@ def _train_il(config: ILConfig, overwrite: bool) -> dict:
         config.observation,
     )
     if config.backbone_init is not None:
-        load_pretrained(planner.backbone, config.backbone_init, planner.config.backbone)
+        load_pretrained(planner.backbone, config.backbone_init, planner.config.backbone, planner.config.backbone_kwargs)
     if config.init is not None:
         planner.load_state_dict(DiffusionPlanner.load(config.init).state_dict())
     loss_module = DiffusionILLoss(planner)

@@ -173,6 +173,7 @@ def pretrain_backbone(config: PretrainConfig, overwrite: bool = False) -> dict:
             save_file(state, str(tmp))
         summary = {
             "backbone": spec.backbone,
+            "backbone_kwargs": spec.backbone_kwargs,
             "steps": config.steps,
             "first_loss": first,
             "final_loss": last,
@@ -182,7 +183,7 @@ def pretrain_backbone(config: PretrainConfig, overwrite: bool = False) -> dict:
         return write_json(out / "summary.json", summary)
 
 
-def load_pretrained(backbone: Backbone, folder: str | Path, backbone_name: str) -> Backbone:
+def load_pretrained(backbone: Backbone, folder: str | Path, backbone_name: str, backbone_kwargs: dict) -> Backbone:
     """Load a pretraining run's weights into `backbone`; refuses another backbone's run by name."""
     import json
 
@@ -190,8 +191,12 @@ def load_pretrained(backbone: Backbone, folder: str | Path, backbone_name: str) 
     summary_path = folder / "summary.json"
     if not summary_path.exists() or not (folder / WEIGHTS).exists():
         raise FileNotFoundError(f"{folder}: not a finished pretraining run (needs summary.json and {WEIGHTS})")
-    recorded = json.loads(summary_path.read_text()).get("backbone")
-    if recorded != backbone_name:
-        raise ValueError(f"{summary_path}: pretrained backbone {recorded!r}, but the planner's is {backbone_name!r}")
+    summary = json.loads(summary_path.read_text())
+    recorded = (summary.get("backbone"), summary.get("backbone_kwargs", {}))
+    if recorded != (backbone_name, dict(backbone_kwargs)):
+        raise ValueError(
+            f"{summary_path}: pretrained backbone {recorded[0]!r} {recorded[1]}, but the planner's is "
+            f"{backbone_name!r} {dict(backbone_kwargs)}"
+        )
     backbone.load_state_dict(load_file(str(folder / WEIGHTS)))
     return backbone

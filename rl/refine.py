@@ -216,6 +216,11 @@ class RLConfig:
             raise ValueError(
                 "speed_scale_std explores the learnt speed scale: it needs speed_scale_lr > 0 and objective 'plan'"
             )
+        if self.clip_epsilon is not None and (self.update_epochs < 2 or self.objective != "diffgrpo"):
+            raise ValueError(
+                "clip_epsilon clips the updated policy's ratio to the sampling one, which is 1 on the first "
+                "update: it needs update_epochs >= 2 and objective 'diffgrpo'"
+            )
         if self.objective == "plan" and (self.sample_eta != 0 or self.explore_steps != 1):
             raise ValueError(
                 "objective 'plan' explores around the evaluated plan: it needs sample_eta 0 and explore_steps 1"

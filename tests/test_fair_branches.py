@@ -57,7 +57,7 @@ def test_forecast_targets_are_the_shown_agents_displacements():
 
 @pytest.mark.parametrize("branch", ["fast", "slow"])
 def test_pretraining_lowers_the_forecast_loss_and_il_starts_from_it(branch, tmp_path):
-    from navplan.rl.imitation import ILConfig
+    from navplan.rl.imitation import ILConfig, make_planner
 
     out = tmp_path / "pretrain"
     config = PretrainConfig(
@@ -93,39 +93,43 @@ def test_pretraining_lowers_the_forecast_loss_and_il_starts_from_it(branch, tmp_
     for key, value in planner.backbone.state_dict().items():  # frozen in IL: still the pretrained weights
         torch.testing.assert_close(value, pretrained[key])
     assert il["steps"] == 1
-    other = "slow" if branch == "fast" else "fast"
-    from navplan.rl.imitation import make_planner
-
+    other = make_planner("slow" if branch == "fast" else "fast", "cpu", TINY_HEAD, False)
     with pytest.raises(ValueError, match="pretrained backbone"):
-        load_pretrained(
-            make_planner(other, "cpu", TINY_HEAD, False).backbone, out, "vector_large" if other == "slow" else "resnet"
-        )
+        load_pretrained(other.backbone, out, other.config.backbone, other.config.backbone_kwargs)
 
 
 def test_ratio_clipping_acts_from_the_second_update_epoch(il_planner, tmp_path):
-    def run(epochs: int, name: str) -> list[float]:
+    """With one update per batch the ratio is 1 and clipping cannot act, so that is refused; over
+    three epochs ratios leave the band and the clipped update differs from the unclipped one."""
+    with pytest.raises(ValueError, match="update_epochs >= 2"):
+        RLConfig(init=str(il_planner), clip_epsilon=1e-3)
+
+    def run(clip: float | None, name: str) -> tuple[list[float], dict]:
         refine(
             RLConfig(
                 init=str(il_planner),
-                steps=2,
+                steps=1,
                 scenes_per_step=2,
                 group_size=4,
                 scene_limit=8,
                 val_limit=4,
-                eval_every=2,
+                eval_every=1,
                 out=str(tmp_path / name),
                 progress=False,
                 threads=1,
                 lr=3e-2,
-                clip_epsilon=1e-3,
-                update_epochs=epochs,
+                clip_epsilon=clip,
+                update_epochs=3,
             )  # fmt: skip
         )
         rows = list(csv.DictReader((tmp_path / name / "log.csv").open()))
-        return [float(r["clip_fraction_max"]) for r in rows if r.get("clip_fraction_max")]
+        state = torch.load(tmp_path / name / "checkpoint.pt", weights_only=False)["model"]
+        return [float(r["clip_fraction_max"]) for r in rows if r.get("clip_fraction_max")], state
 
-    assert run(1, "one") == [0.0, 0.0]  # one update: the policy that sampled is the one updated, ratio 1
-    assert max(run(3, "three")) > 0.0
+    fractions, clipped = run(1e-3, "clipped")
+    _, free = run(None, "free")
+    assert max(fractions) > 0.0
+    assert any(not torch.equal(v, free[k]) for k, v in clipped.items() if k.startswith("head."))
 
 
 def test_a_concatenated_source_reads_its_parts_in_order():

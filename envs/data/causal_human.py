@@ -18,19 +18,24 @@ import numpy as np
 import shapely
 
 from navplan.envs.constants import EGO_FRONT_LENGTH, EGO_HALF_WIDTH, REAR_AXLE_TO_CENTER
+from navplan.envs.observation import ObservationConfig
 
 DT = 0.1
 STEPS = 50  # the logged future: 5 s at 10 Hz
 LOOKAHEAD_STEPS = 35  # how far ahead the human forecasts who will be in its way
 CLEARANCE_M = 0.8  # lateral margin beyond both half-widths that still counts as in its way
+CURVE_LATERAL = 2.0  # m/s^2: the lateral acceleration the human allows itself in a curve
+CURVE_BRAKE = 1.5  # m/s^2: how gently it slows for a curve ahead
+CURVE_LOOKAHEAD_M = 80.0
+CURVE_WINDOW_M = 5.0
 
 
 @dataclass(frozen=True)
 class Perception:
-    """What the human can see: the observation's agent radius and count (`ObservationConfig`)."""
+    """What the human can see: by default the observation's agent radius and count."""
 
-    radius_m: float = 80.0
-    count: int = 32
+    radius_m: float = ObservationConfig.agent_radius_m
+    count: int = ObservationConfig.max_agents
 
 
 @dataclass(frozen=True)
@@ -48,11 +53,29 @@ class World:
     vehicle: np.ndarray  # [A] bool: forecast at constant acceleration
     past_steps: int
 
-    def without(self, agent: int, from_sample: int) -> np.ndarray:
-        """`present` with `agent` gone from sample `from_sample` on."""
-        present = self.present.copy()
-        present[agent, from_sample:] = False
-        return present
+    def without(self, agent: int, from_sample: int) -> World:
+        """The same world with `agent` gone from sample `from_sample` on."""
+        hidden = np.zeros_like(self.present)
+        hidden[agent, from_sample:] = True
+        return self.hiding(hidden)
+
+    def hiding(self, hidden: np.ndarray) -> World:
+        """The world with the agent-samples of `hidden` [A, S] gone: absent, and their states NaN, so
+        a human that read them anyway would not drive as before."""
+
+        def blank(array):
+            out = array.astype(float, copy=True)
+            out[hidden] = np.nan
+            return out
+
+        return replace(
+            self,
+            xy=blank(self.xy),
+            heading=blank(self.heading),
+            velocity=blank(self.velocity),
+            accel=blank(self.accel),
+            present=self.present & ~hidden,
+        )
 
 
 @dataclass(frozen=True)
@@ -136,15 +159,18 @@ def interp_path(path: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def _path_frame(path: np.ndarray, xy: np.ndarray):
-    """Arc length, signed lateral offset and the path heading at the nearest point of each xy [N, 2]."""
+    """Arc length, signed lateral offset and the path heading at the nearest point of each xy [N, 2]
+    (NaN for a NaN point: a blanked sample)."""
     line = shapely.LineString(path[:, :2])
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
-    points = shapely.points(xy)
-    along = shapely.line_locate_point(line, points)
-    foot = shapely.get_coordinates(shapely.line_interpolate_point(line, along))
-    heading = np.interp(along, arc, np.unwrap(path[:, 2]))
-    normal = np.stack([-np.sin(heading), np.cos(heading)], axis=-1)
-    lateral = np.sum((xy - foot) * normal, axis=-1)
+    along, lateral, heading = (np.full(len(xy), np.nan) for _ in range(3))
+    known = np.isfinite(xy).all(axis=1)
+    points = shapely.points(xy[known])
+    along[known] = shapely.line_locate_point(line, points)
+    foot = shapely.get_coordinates(shapely.line_interpolate_point(line, along[known]))
+    heading[known] = np.interp(along[known], arc, np.unwrap(path[:, 2]))
+    normal = np.stack([-np.sin(heading[known]), np.cos(heading[known])], axis=-1)
+    lateral[known] = np.sum((xy[known] - foot) * normal, axis=-1)
     return along, lateral, heading
 
 
@@ -167,6 +193,7 @@ class Human:
         self.reaction_steps, self.stop_at = reaction_steps, stop_at
         self.arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
         self.xs, self.ys, self.hs = path[:, 0], path[:, 1], np.unwrap(path[:, 2])
+        self.curve_speed = _curve_speeds(self.arc, self.hs, desired)
         n, samples = world.xy.shape[:2]
         along, lateral, heading = (
             (a.reshape(n, samples) for a in _path_frame(path, world.xy.reshape(-1, 2)))
@@ -190,12 +217,9 @@ class Human:
             [np.interp(s, self.arc, self.xs), np.interp(s, self.arc, self.ys), np.interp(s, self.arc, self.hs)], -1
         )
 
-    def drive(
-        self, present: np.ndarray | None = None, perception: Perception = Perception(), steps: int = STEPS
-    ) -> Drive:
-        """The human's poses; `present` [A, S] overrides which agents exist when (a cut, an edit);
-        `steps` < STEPS stops early (the poses after it stay zero)."""
-        world = self.world if present is None else replace(self.world, present=present)
+    def drive(self, perception: Perception = Perception(), steps: int = STEPS) -> Drive:
+        """The human's poses; `steps` < STEPS stops early (the poses after it stay zero)."""
+        world = self.world
         n, past, tau = len(world.xy), world.past_steps, self.reaction_steps
         s, v = 0.0, self.v0
         poses = np.zeros((STEPS + 1, 3))
@@ -215,10 +239,20 @@ class Human:
                 g = self.stop_at - s - EGO_FRONT_LENGTH
                 if g < gap:
                     gap, lead_v = g, 0.0
-            accel = idm(v, self.desired, max(gap, 0.1), v - lead_v, a_max=1.2, b=3.0, s0=3.0, headway=2.0)
+            desired = self._speed_for_curves(self.s0 + s)
+            accel = idm(v, desired, max(gap, 0.1), v - lead_v, a_max=1.2, b=3.0, s0=3.0, headway=2.0)
             v = max(v + accel * DT, 0.0)
             s = s + v * DT
         return Drive(poses, perceived)
+
+    def _speed_for_curves(self, at: float) -> float:
+        """The speed from which the curves ahead can be reached braking at CURVE_BRAKE (the map is
+        known: a driver slows for a turn it sees coming)."""
+        ahead = (self.arc >= at) & (self.arc <= at + CURVE_LOOKAHEAD_M)
+        if not ahead.any():
+            return self.desired
+        reachable = np.sqrt(self.curve_speed[ahead] ** 2 + 2 * CURVE_BRAKE * (self.arc[ahead] - at))
+        return float(min(self.desired, reachable.min()))
 
     def _nearest_in_way(self, j: np.ndarray, q: int, s: float, gap: float, lead_v: float) -> tuple[float, float]:
         """The gap to, and speed of, the nearest perceived agent forecast to be in the ego's way."""
@@ -243,6 +277,19 @@ class Human:
             return gap, lead_v
         speed = vs[best] + a[best] * t[best, 0]
         return float(g[best]), (max(float(speed), 0.0) if first[best] == 0 else 0.0)
+
+
+def _curve_speeds(arc: np.ndarray, heading: np.ndarray, limit: float) -> np.ndarray:
+    """The speed at each path point that keeps the lateral acceleration within CURVE_LATERAL, with
+    the curvature smoothed over CURVE_WINDOW_M (the joins of lane pieces are not curves)."""
+    if len(arc) < 3:
+        return np.full(len(arc), limit)
+    grid = np.arange(0.0, arc[-1] + 1.0, 1.0)
+    h = np.interp(grid, arc, heading)
+    window = int(CURVE_WINDOW_M)
+    smooth = np.convolve(np.gradient(h, grid), np.ones(window) / window, mode="same")
+    curvature = np.abs(np.interp(arc, grid, smooth))
+    return np.minimum(limit, np.sqrt(CURVE_LATERAL / np.maximum(curvature, 1e-6)))
 
 
 def idm(

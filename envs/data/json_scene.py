@@ -214,7 +214,7 @@ def json_scene_to_dict(item: JsonScene) -> dict:
     """The inverse of `parse_json_scene`."""
     scene = item.scene
     out: dict[str, Any] = {
-        "format": FORMAT_WITH_HISTORY if scene.history_frames else FORMAT,
+        "format": FORMAT_WITH_HISTORY if history_slots(scene, AGENT_HISTORY_TIMES) else FORMAT,
         "name": scene.token,
         "description": item.description,
         "tags": list(scene.tags),

@@ -54,13 +54,23 @@ def check_split_version(metadata: dict, where: str) -> None:
     """Refuse what was built from synthetic scenes of another SPLIT_VERSION (a store's metadata, a
     run's fingerprint): its scenes are not the ones this generator makes under the same names."""
     scenes = metadata.get("fingerprint", {}).get("scenes", {}) if isinstance(metadata, dict) else {}
-    if isinstance(scenes, dict) and scenes.get("kind") == "synthetic":
-        version = scenes.get("split_version", 1)
+    for part in _synthetic_parts(scenes):  # a split, or one inside a limited or concatenated source
+        version = part.get("split_version", 1)
         if version != SPLIT_VERSION:
             raise SplitVersionError(
-                f"{where}: built from {scenes.get('split')} of synthetic split version {version}; this generator "
+                f"{where}: built from {part.get('split')} of synthetic split version {version}; this generator "
                 f"makes version {SPLIT_VERSION} under that name: rebuild it (navplan build-store)"
             )
+
+
+def _synthetic_parts(fingerprint) -> list[dict]:
+    if isinstance(fingerprint, dict):
+        if fingerprint.get("kind") == "synthetic":
+            return [fingerprint]
+        return [p for value in fingerprint.values() for p in _synthetic_parts(value)]
+    if isinstance(fingerprint, list):
+        return [p for value in fingerprint for p in _synthetic_parts(value)]
+    return []
 
 
 SPLITS = {  # name: (seed, number of scenes)
@@ -70,7 +80,7 @@ SPLITS = {  # name: (seed, number of scenes)
     "synthetic-mini": (4004, 36),
     "synthetic-rl": (5005, 4800),  # RL's scenes: ones the IL planner never imitated (its human futures unused)
 }
-PAST_S = 2.5  # the world is simulated from here: the 2 s of history plus the longest reaction time's view
+PAST_S = 2.5  # the world is simulated from here: the 2 s of agent history and a margin before it
 PAST_STEPS = round(PAST_S / DT)
 KEY_TIMES = np.arange(11) * 0.5
 HISTORY_TIMES = np.array([-2.0, -1.5, -1.0, -0.5])  # agent keyframes before the frame (2 Hz)
@@ -259,6 +269,8 @@ def _road_scene(rng: np.random.Generator, tag: str):
         if rng.random() < 0.7:
             gap = float(rng.uniform(14, 40 if stopped_gap is None else stopped_gap - 15))
             v_lead = float(rng.uniform(0.4, 1.0) * v_ego)
+            # no log closes on a slower leader without room to ease off: a headway plus 2 s of the closing speed
+            gap = max(gap, min(1.2 * v_ego + 2.0 * (v_ego - v_lead), 40.0 if stopped_gap is None else stopped_gap - 15))
             if rng.random() < 0.4:
                 if rng.random() < UNFORESEEABLE["lead_braking"]:  # brakes after the frame, no cue in it
                     brake_at, decel = float(rng.uniform(0.5, 2.0)), float(rng.uniform(2.0, 5.0))
@@ -286,11 +298,12 @@ def _road_scene(rng: np.random.Generator, tag: str):
             tags.append("cyclist")
         if tag == "curve_merge_ramp" and n_forward > 1:
             other = ego_lane + 1 if ego_lane + 1 < n_forward else ego_lane - 1
-            s_car = ego_s0 + float(rng.uniform(10, 30))
+            s_car = ego_s0 + float(rng.uniform(18, 35))
             s_m = s_car - float(rng.uniform(2, 6))  # already drifting toward the ego lane at the frame
-            blend = np.clip((np.arange(len(ego_path)) - s_m) / 20.0, 0, 1)
-            blend = blend * blend * (3 - 2 * blend)
             n_pts = min(len(lane_paths[other]), len(lane_paths[ego_lane]))
+            along = _arc_table(lane_paths[other][:n_pts])[0]  # the car's own arc length until it drifts
+            blend = np.clip((along - s_m) / 20.0, 0, 1)
+            blend = blend * blend * (3 - 2 * blend)
             pts = (
                 lane_paths[other][:n_pts, :2] * (1 - blend[:n_pts, None])
                 + lane_paths[ego_lane][:n_pts, :2] * blend[:n_pts, None]
@@ -313,8 +326,8 @@ def _road_scene(rng: np.random.Generator, tag: str):
         spots = np.sort(rng.choice(np.arange(45, 160, 6.5), size=int(rng.integers(8, 15)), replace=False))
         surprise = bool(rng.random() < UNFORESEEABLE["occlusion_dense_clutter"])
         s_ped = ego_s0 + float(rng.uniform(18, 35) if surprise else _in_view(rng, v_ego))
-        if not surprise:  # a gap in the parked row: the pedestrian walks out in plain view
-            spots = spots[(spots < s_ped - 10.0) | (spots > s_ped + 3.0)]
+        if not surprise:  # a gap in the parked row wide enough for the sight line: the pedestrian is in plain view
+            spots = spots[(spots < s_ped - 0.35 * (s_ped - ego_s0) - 4.0) | (spots > s_ped + 3.0)]
         for s in spots:
             i = int(min(s, len(park) - 1))
             actors.append(Actor("vehicle", np.array([[park[i, 0], park[i, 1], ego_path[i, 2]]])))
@@ -467,11 +480,14 @@ class _Draft:
 
     @property
     def human(self) -> Human:
-        """The scene's human, built once per draft (the cuts of a test reuse it)."""
+        """The scene's human, built once per draft."""
         if "_human" not in self.__dict__:
-            human = Human(self.path, self.s0, self.v0, self.speed_limit, self.world, self.reaction_steps, self.stop_at)
-            object.__setattr__(self, "_human", human)
+            object.__setattr__(self, "_human", self.human_in(self.world))
         return self.__dict__["_human"]
+
+    def human_in(self, world: World) -> Human:
+        """The scene's human in `world`: this scene's world edited (an agent cut, hidden samples)."""
+        return Human(self.path, self.s0, self.v0, self.speed_limit, world, self.reaction_steps, self.stop_at)
 
 
 def _rotate(xy: np.ndarray, theta: float) -> np.ndarray:
@@ -536,14 +552,19 @@ def human_poses(split: str, index: int, cut: tuple[str, float] | None = None) ->
     """The human's global rear-axle poses [51, 3] at t = 0 ... 5 s in scene `index` of `split`; with
     `cut = (track_id, t_s)` the agent `track_id` is removed from t_s on (its log replays until then)."""
     draft = _draft(split, index)
-    present = None
+    human = draft.human
     if cut is not None:
         track_id, t_s = cut
         ids = _agent_ids(draft.kinds)
         if track_id not in ids:
             raise KeyError(f"cut: scene {split}-{index:05d} has no agent {track_id!r}; it has {list(ids)}")
-        present = draft.world.without(ids.index(track_id), PAST_STEPS + max(math.ceil(t_s / DT - 1e-9), -PAST_STEPS))
-    return draft.to_global(draft.human.drive(present).poses)
+        human = draft.human_in(draft.world.without(ids.index(track_id), cut_sample(t_s)))
+    return draft.to_global(human.drive().poses)
+
+
+def cut_sample(t_s: float) -> int:
+    """The first world sample at or after t_s (the world starts at -PAST_S)."""
+    return PAST_STEPS + max(math.ceil(t_s / DT - 1e-9), -PAST_STEPS)
 
 
 def reaction_time_s(split: str, index: int) -> float:
