@@ -191,10 +191,6 @@ def test_every_foreseeable_hazard_shows_itself_at_the_frame():
         speeds_then = np.hypot(*np.moveaxis(scene.agent_history_velocities, -1, 0))  # [A, P]
         speeds_now = np.hypot(*scene.agent_velocities[:, 0].T)
         rel = absolute_to_relative(scene.ego[:3], scene.agent_poses[:, 0])
-        heading = scene.ego[2]
-        sideways = (
-            -np.sin(heading) * scene.agent_velocities[:, 0, 0] + np.cos(heading) * scene.agent_velocities[:, 0, 1]
-        )
         for i, agent in enumerate(scene.agent_ids):
             if agent.startswith("pedestrian"):
                 assert speeds_now[i] > 0.5 and not scene.agent_occluded[i], (scene.token, agent)
