@@ -112,7 +112,7 @@ FULL = DemoSize(
     scorer_epochs=5,
     sae_epochs=300,
     workers=2,
-    expected_s={"scenes": 164, "train": 284, "select_evaluate_analyze": 400, "evaluate_selectors": 140, "plots": 3},
+    expected_s={"scenes": 77, "train": 396, "select_evaluate_analyze": 216, "evaluate_selectors": 97, "plots": 2},
 )
 RL_STEPS = RECIPES["evaluated-plan"][
     "steps"

@@ -76,9 +76,10 @@ def test_no_decimal_number_or_percentage_goes_unmarked(name):
 def test_the_marker_check_catches_a_wrong_or_unmarked_quote():
     assert unmarked_numbers("PDMS rose by 1.3 points, 40 % of scenes") == ["1.3", "40 %"]
     assert unmarked_numbers("v1.1 and `0.5 s`, 3 seeds, 2026-12-17") == []
-    quote = quoted_numbers("81.2<!-- docs/demo/summary.json: systems.dualdrive.PDMS * 100 -->")[0]
-    assert round(100 * lookup(quote["file"], quote["key"]), 1) == 81.2
-    wrong = quoted_numbers("80.0<!-- docs/demo/summary.json: systems.dualdrive.PDMS * 100 -->")[0]
+    right = round(100 * lookup("docs/demo/summary.json", "systems.dualdrive.PDMS"), 1)
+    quote = quoted_numbers(f"{right}<!-- docs/demo/summary.json: systems.dualdrive.PDMS * 100 -->")[0]
+    assert round(100 * lookup(quote["file"], quote["key"]), 1) == float(quote["num"])
+    wrong = quoted_numbers(f"{right + 1.1:.1f}<!-- docs/demo/summary.json: systems.dualdrive.PDMS * 100 -->")[0]
     assert round(100 * lookup(wrong["file"], wrong["key"]), 1) != float(wrong["num"])
 
 
