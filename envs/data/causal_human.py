@@ -127,6 +127,11 @@ def hidden_from(
     return crosses.any(axis=(1, 2))
 
 
+def eye_of(ego_pose: np.ndarray) -> np.ndarray:
+    """Where sight lines start: the centre of the ego's box, from its rear-axle pose."""
+    return ego_pose[:2] + REAR_AXLE_TO_CENTER * np.array([np.cos(ego_pose[2]), np.sin(ego_pose[2])])
+
+
 def perceived_at(
     world: World, sample: int, ego_pose: np.ndarray, corners: np.ndarray, occluders: np.ndarray, perception: Perception
 ) -> np.ndarray:
@@ -134,7 +139,7 @@ def perceived_at(
     present = world.present[:, sample].copy()
     occ_present = world.present[occluders, sample]
     xy = world.xy[:, sample]
-    eye = ego_pose[:2] + REAR_AXLE_TO_CENTER * np.array([np.cos(ego_pose[2]), np.sin(ego_pose[2])])
+    eye = eye_of(ego_pose)
     distance = np.hypot(*(xy - ego_pose[:2]).T)
     seen = present & (distance <= perception.radius_m)
     candidates = np.flatnonzero(seen)
@@ -148,27 +153,43 @@ def perceived_at(
     return out
 
 
+@dataclass(frozen=True)
+class ArcPath:
+    """A path indexed by arc length: its poses at any arc length, clamped to its ends."""
+
+    arc: np.ndarray  # [N] arc length at each point
+    xs: np.ndarray
+    ys: np.ndarray
+    hs: np.ndarray  # heading, unwrapped
+
+    @classmethod
+    def of(cls, path: np.ndarray) -> ArcPath:
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
+        return cls(arc, path[:, 0], path[:, 1], np.unwrap(path[:, 2]))
+
+    def at(self, s: np.ndarray) -> np.ndarray:
+        """Poses [len(s), 3] at arc lengths `s`."""
+        s = np.clip(s, 0.0, self.arc[-1])
+        return np.stack(
+            [np.interp(s, self.arc, self.xs), np.interp(s, self.arc, self.ys), np.interp(s, self.arc, self.hs)], -1
+        )
+
+
 def interp_path(path: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Poses [len(s), 3] at arc lengths `s` along a path [N, 3] (clamped to its ends)."""
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
-    s = np.clip(s, 0.0, arc[-1])
-    x = np.interp(s, arc, path[:, 0])
-    y = np.interp(s, arc, path[:, 1])
-    h = np.interp(s, arc, np.unwrap(path[:, 2]))
-    return np.stack([x, y, h], axis=-1)
+    return ArcPath.of(path).at(s)
 
 
-def _path_frame(path: np.ndarray, xy: np.ndarray):
+def _path_frame(path: np.ndarray, table: ArcPath, xy: np.ndarray):
     """Arc length, signed lateral offset and the path heading at the nearest point of each xy [N, 2]
     (NaN for a NaN point: a blanked sample)."""
     line = shapely.LineString(path[:, :2])
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
     along, lateral, heading = (np.full(len(xy), np.nan) for _ in range(3))
     known = np.isfinite(xy).all(axis=1)
     points = shapely.points(xy[known])
     along[known] = shapely.line_locate_point(line, points)
     foot = shapely.get_coordinates(shapely.line_interpolate_point(line, along[known]))
-    heading[known] = np.interp(along[known], arc, np.unwrap(path[:, 2]))
+    heading[known] = np.interp(along[known], table.arc, table.hs)
     normal = np.stack([-np.sin(heading[known]), np.cos(heading[known])], axis=-1)
     lateral[known] = np.sum((xy[known] - foot) * normal, axis=-1)
     return along, lateral, heading
@@ -191,12 +212,11 @@ class Human:
         line (arc length from s0) or None."""
         self.world, self.s0, self.v0, self.desired = world, s0, v0, desired
         self.reaction_steps, self.stop_at = reaction_steps, stop_at
-        self.arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
-        self.xs, self.ys, self.hs = path[:, 0], path[:, 1], np.unwrap(path[:, 2])
-        self.curve_speed = _curve_speeds(self.arc, self.hs, desired)
+        self.path = ArcPath.of(path)
+        self.curve_speed = _curve_speeds(self.path.arc, self.path.hs, desired)
         n, samples = world.xy.shape[:2]
         along, lateral, heading = (
-            (a.reshape(n, samples) for a in _path_frame(path, world.xy.reshape(-1, 2)))
+            (a.reshape(n, samples) for a in _path_frame(path, self.path, world.xy.reshape(-1, 2)))
             if n
             else (np.zeros((0, samples)),) * 3
         )
@@ -209,13 +229,7 @@ class Human:
         self.corners, self.occluders = occluder_corners(world)
         self.reach = world.half_width + EGO_HALF_WIDTH + CLEARANCE_M
         self.horizon = reaction_steps * DT + np.arange(LOOKAHEAD_STEPS + 1) * DT  # from what it saw onward
-        self.past_poses = self._poses_at(s0 - v0 * DT * np.arange(world.past_steps, 0, -1))  # the log before t = 0
-
-    def _poses_at(self, s: np.ndarray) -> np.ndarray:
-        s = np.clip(s, 0.0, self.arc[-1])
-        return np.stack(
-            [np.interp(s, self.arc, self.xs), np.interp(s, self.arc, self.ys), np.interp(s, self.arc, self.hs)], -1
-        )
+        self.past_poses = self.path.at(s0 - v0 * DT * np.arange(world.past_steps, 0, -1))  # the log before t = 0
 
     def drive(self, perception: Perception = Perception(), steps: int = STEPS) -> Drive:
         """The human's poses; `steps` < STEPS stops early (the poses after it stay zero)."""
@@ -225,7 +239,7 @@ class Human:
         poses = np.zeros((STEPS + 1, 3))
         perceived = np.zeros((STEPS, n), bool)
         for k in range(min(steps, STEPS) + 1):
-            poses[k] = self._poses_at(np.array([self.s0 + s]))[0]
+            poses[k] = self.path.at(np.array([self.s0 + s]))[0]
             if k == steps:
                 break
             q = past + k - tau  # the sample it reacts to
@@ -248,10 +262,11 @@ class Human:
     def _speed_for_curves(self, at: float) -> float:
         """The speed from which the curves ahead can be reached braking at CURVE_BRAKE (the map is
         known: a driver slows for a turn it sees coming)."""
-        ahead = (self.arc >= at) & (self.arc <= at + CURVE_LOOKAHEAD_M)
+        arc = self.path.arc
+        ahead = (arc >= at) & (arc <= at + CURVE_LOOKAHEAD_M)
         if not ahead.any():
             return self.desired
-        reachable = np.sqrt(self.curve_speed[ahead] ** 2 + 2 * CURVE_BRAKE * (self.arc[ahead] - at))
+        reachable = np.sqrt(self.curve_speed[ahead] ** 2 + 2 * CURVE_BRAKE * (arc[ahead] - at))
         return float(min(self.desired, reachable.min()))
 
     def _nearest_in_way(self, j: np.ndarray, q: int, s: float, gap: float, lead_v: float) -> tuple[float, float]:

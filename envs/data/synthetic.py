@@ -16,13 +16,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import shapely
 
-from navplan.envs.constants import CATEGORIES, REAR_AXLE_TO_CENTER
-from navplan.envs.data.causal_human import DT, STEPS, Human, World, hidden_from, idm, interp_path, occluder_corners
+from navplan.envs.constants import CATEGORIES
+from navplan.envs.data.causal_human import (
+    DT,
+    STEPS,
+    ArcPath,
+    Human,
+    World,
+    eye_of,
+    hidden_from,
+    idm,
+    interp_path,
+    occluder_corners,
+)
 from navplan.envs.data.road_builder import MapBuilder, arc_path, offset
 from navplan.envs.geometry import absolute_to_relative, wrap_angle
 from navplan.envs.object_spec import UnknownNameError
@@ -124,12 +135,6 @@ def _start_state(actor: Actor) -> tuple[float, float]:
     return max(actor.progress - travelled, 0.0), start_speed
 
 
-def _arc_table(path: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Arc length and the x, y, unwrapped heading columns of a path, for `interp_path` done once."""
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
-    return arc, path[:, 0], path[:, 1], np.unwrap(path[:, 2])
-
-
 def _simulate_actors(actors: list[Actor]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses [A, S, 3], velocities [A, S, 2] and the last applied acceleration [A, S] at 10 Hz from
     t = -PAST_S to 5 s; vehicles on a shared path follow each other with IDM."""
@@ -142,7 +147,7 @@ def _simulate_actors(actors: list[Actor]) -> tuple[np.ndarray, np.ndarray, np.nd
         [max(a.desired, v) if a.brake_at < 0 else a.desired for a, (_, v) in zip(actors, starts, strict=True)]
     )
     path_ids = [id(a.path) for a in actors]
-    tracks = {i: _arc_table(a.path) for i, a in enumerate(actors) if a.velocity_xy is None and not a.static}
+    tracks = {i: ArcPath.of(a.path) for i, a in enumerate(actors) if a.velocity_xy is None and not a.static}
     accel = np.zeros(n)
     for t in range(samples):
         time = (t - PAST_STEPS) * DT
@@ -158,9 +163,7 @@ def _simulate_actors(actors: list[Actor]) -> tuple[np.ndarray, np.ndarray, np.nd
             elif a.static:
                 poses[i, t] = a.path[0]
             else:
-                arc, xs, ys, hs = tracks[i]
-                at = min(max(progress[i], 0.0), arc[-1])
-                poses[i, t] = np.interp(at, arc, xs), np.interp(at, arc, ys), np.interp(at, arc, hs)
+                poses[i, t] = tracks[i].at(np.array([progress[i]]))[0]
                 velocity[i, t] = speed[i] * np.cos(poses[i, t, 2]), speed[i] * np.sin(poses[i, t, 2])
         applied[:, t] = accel
         if t == samples - 1:
@@ -301,7 +304,7 @@ def _road_scene(rng: np.random.Generator, tag: str):
             s_car = ego_s0 + float(rng.uniform(18, 35))
             s_m = s_car - float(rng.uniform(2, 6))  # already drifting toward the ego lane at the frame
             n_pts = min(len(lane_paths[other]), len(lane_paths[ego_lane]))
-            along = _arc_table(lane_paths[other][:n_pts])[0]  # the car's own arc length until it drifts
+            along = ArcPath.of(lane_paths[other][:n_pts]).arc  # the car's own arc length until it drifts
             blend = np.clip((along - s_m) / 20.0, 0, 1)
             blend = blend * blend * (3 - 2 * blend)
             pts = (
@@ -478,12 +481,10 @@ class _Draft:
         out[..., 2] = wrap_angle(poses[..., 2] + self.theta)
         return out
 
-    @property
+    @cached_property
     def human(self) -> Human:
         """The scene's human, built once per draft."""
-        if "_human" not in self.__dict__:
-            object.__setattr__(self, "_human", self.human_in(self.world))
-        return self.__dict__["_human"]
+        return self.human_in(self.world)
 
     def human_in(self, world: World) -> Human:
         """The scene's human in `world`: this scene's world edited (an agent cut, hidden samples)."""
@@ -592,8 +593,7 @@ def generate_scene(split: str, index: int) -> Scene:
     poses = np.concatenate([world.xy, world.heading[..., None]], axis=-1)
     velocity = _rotate(world.velocity, draft.theta)
     corners, occluders = occluder_corners(world)
-    local_now = interp_path(draft.path, np.array([draft.s0]))[0]
-    eye = local_now[:2] + REAR_AXLE_TO_CENTER * np.array([np.cos(local_now[2]), np.sin(local_now[2])])
+    eye = eye_of(interp_path(draft.path, np.array([draft.s0]))[0])
     occluded = hidden_from(eye, world.xy[:, PAST_STEPS], corners, occluders)
     tags = list(draft.tags)
     if occluded.any():
