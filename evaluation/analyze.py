@@ -21,7 +21,15 @@ from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation import plots
 from navplan.evaluation.behavior import decisive_wins
 from navplan.evaluation.representation import pca_whitened_cca, permutation_null
-from navplan.evaluation.sae import SAEConfig, held_out_split, sae_metrics, shuffled_control, sweep, train_sae
+from navplan.evaluation.sae import (
+    SAEConfig,
+    held_out_split,
+    reconstruction_r2,
+    sae_metrics,
+    shuffled_control,
+    sweep,
+    train_sae,
+)
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -97,7 +105,7 @@ def run_analysis(
         "shuffled_cka_original": control["cka_original"],
         "fit_scenes": len(fit),
         "held_out_scenes": len(held_out),
-        "fit_r2_full_x": sae_metrics(model, sx, sy, x[fit], y[fit])["r2_full_x"],
+        "fit_r2_full_x": reconstruction_r2(model, sx, sy, x[fit], y[fit])["r2_full_x"],
     }
     if sae_sweep:  # the paper's sweep over use_raw_mse x cross_weight, same features
         Path(out).mkdir(parents=True, exist_ok=True)

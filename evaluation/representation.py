@@ -9,7 +9,7 @@ after the pairing of scenes is shuffled."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -111,13 +111,7 @@ class NullTest:
     permutations: int
 
     def as_dict(self) -> dict:
-        return {
-            "value": self.value,
-            "null_mean": self.null_mean,
-            "null_p95": self.null_p95,
-            "p_value": self.p_value,
-            "permutations": self.permutations,
-        }
+        return asdict(self)
 
 
 def _null_test(value: float, null: np.ndarray) -> NullTest:

@@ -169,22 +169,35 @@ def _r2(estimate: np.ndarray, target: np.ndarray) -> float:
 
 
 @torch.no_grad()
-def sae_metrics(model: SharedUniqueSAE, sx: Standardizer, sy: Standardizer, x: np.ndarray, y: np.ndarray) -> dict:
-    """R2 full / shared / cross per branch, the self-cross gap, shared-space CKA, original-space CKA,
-    and the output-space variance attribution, in standardised space."""
-    xs, ys = sx(x), sy(y)
-    r = {
-        k: v.numpy()
-        for k, v in model.reconstructions(
-            torch.as_tensor(xs, dtype=torch.float32), torch.as_tensor(ys, dtype=torch.float32)
-        ).items()
-    }
+def _reconstructions(model: SharedUniqueSAE, xs: np.ndarray, ys: np.ndarray) -> dict[str, np.ndarray]:
+    out = model.reconstructions(torch.as_tensor(xs, dtype=torch.float32), torch.as_tensor(ys, dtype=torch.float32))
+    return {k: v.numpy() for k, v in out.items()}
+
+
+def _reconstruction_r2(r: dict[str, np.ndarray], xs: np.ndarray, ys: np.ndarray) -> dict[str, float]:
     out = {}
     for name, target in (("x", xs), ("y", ys)):
         out[f"r2_full_{name}"] = _r2(r[name], target)
         out[f"r2_shared_{name}"] = _r2(r[f"{name}_s"], target)
         out[f"r2_cross_{name}"] = _r2(r[f"{name}_cross"], target)
         out[f"gap_{name}"] = out[f"r2_shared_{name}"] - out[f"r2_cross_{name}"]
+    return out
+
+
+def reconstruction_r2(model: SharedUniqueSAE, sx: Standardizer, sy: Standardizer, x: np.ndarray, y: np.ndarray) -> dict:
+    """R2 full / shared / cross per branch and the self-cross gap, in standardised space (the part of
+    `sae_metrics` without its CKAs and attribution)."""
+    xs, ys = sx(x), sy(y)
+    return _reconstruction_r2(_reconstructions(model, xs, ys), xs, ys)
+
+
+@torch.no_grad()
+def sae_metrics(model: SharedUniqueSAE, sx: Standardizer, sy: Standardizer, x: np.ndarray, y: np.ndarray) -> dict:
+    """R2 full / shared / cross per branch, the self-cross gap, shared-space CKA, original-space CKA,
+    and the output-space variance attribution, in standardised space."""
+    xs, ys = sx(x), sy(y)
+    r = _reconstructions(model, xs, ys)
+    out = _reconstruction_r2(r, xs, ys)
     out["cka_shared"] = linear_cka(r["zsx"], r["zsy"])
     out["cka_original"] = linear_cka(xs, ys)
     out["attribution"] = variance_attribution(model, xs, ys)

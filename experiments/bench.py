@@ -15,6 +15,7 @@ from experiments.one_thread import THREADS  # first: the thread limits, before n
 # isort: split
 
 import hashlib
+import itertools
 import json
 import os
 import sys
@@ -108,7 +109,7 @@ def _plans_per_s(fn, batches: list) -> float:
     """Plans per second of fn(batch), each call on the next pre-drawn batch (the first, untimed,
     warms up): the median of `timing.WINDOWS` windows."""
     fn(batches[0])
-    calls = iter(range(10**12))
+    calls = itertools.count()
 
     def run_once() -> int:
         batch = batches[1 + next(calls) % (len(batches) - 1)]

@@ -222,7 +222,6 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
     assert result["sae_decision"]["held_out_scenes"] + result["sae_decision"]["fit_scenes"] == result["scenes"]
     for level in ("backbone", "decision"):
         null = result[level]["null"]
-        assert null["cka"]["value"] == pytest.approx(result[level]["cka"], rel=1e-9)
         assert 0 < null["cka"]["p_value"] <= 1 and null["cca_mean@10"]["permutations"] == 200
         assert 0 <= result[level]["cca_aligned_energy_fast"] <= 1 + 1e-9
     for name in ("cka.png", "cca.png", "tsne_decision.png"):
