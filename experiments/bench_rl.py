@@ -39,16 +39,13 @@ from navplan.envs.atomic import atomic_path, strict_json
 from navplan.envs.data.sources import open_source
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.commands import Command, json_object, positive_int, run_command
-from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
-from navplan.rl.data import SCORE_NAMES, evaluate_extended_comfort, evaluate_planner
+from navplan.rl.data import evaluate_extended_comfort, evaluate_planner, mean_scores, planner_plans
 from navplan.rl.imitation import ILConfig, train_il
 from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
-from navplan.rl.training import stream_seed
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -245,45 +242,23 @@ def speed_scale_row(branch: str, seed: int, planner: DiffusionPlanner, test, val
 
 def _scores(planner: DiffusionPlanner, cache, version: str, scale=None, eta: float = 0.0, seed: int = 0) -> dict:
     """Mean sub-scores of the planner's plans on `cache`, eased to `scale` (None: as planned)."""
-    key = (planner, cache, version, scale, eta, seed)  # the objects, kept alive: an id could be reused
-    if key not in _SCORE_MEMO:
-        if scale is None:
-            _SCORE_MEMO[key] = evaluate_planner(planner, cache, version, eta=eta, seed=seed)
-        else:
-            entries = [cache.get(i) for i in range(len(cache))]
-            obs = stack_observations([e.observation for e in entries])
-            plans = _plans(planner, cache, obs, eta, seed)
-            speeds = np.hypot(obs["ego_status"][:, 4], obs["ego_status"][:, 5])
-            eased = scaled_plans(plans, scale, speeds, EASING)
-            results = score_many([(e.cache, p[None]) for e, p in zip(entries, eased, strict=True)], version)
-            _SCORE_MEMO[key] = {name: float(np.nanmean([getattr(r, name)[0] for r in results])) for name in SCORE_NAMES}
-    return _SCORE_MEMO[key]
+    plans = _plans(planner, cache, eta, seed)
+    if scale is not None:
+        speeds = np.array([np.hypot(*cache.get(i).observation["ego_status"][4:6]) for i in range(len(cache))])
+        plans = scaled_plans(plans, scale, speeds, EASING)
+    return mean_scores(cache, plans, version)
 
 
-_SCORE_MEMO: dict = {}
-_PLAN_MEMO: dict = {}
+_PLANS: dict = {}
 
 
-def _plans(planner: DiffusionPlanner, cache, obs, eta: float, seed: int) -> np.ndarray:
+def _plans(planner: DiffusionPlanner, cache, eta: float, seed: int) -> np.ndarray:
+    """The planner's plans on `cache`, made once per run for every score and scale read from them
+    (keyed by the objects, kept alive: an id could be reused)."""
     key = (planner, cache, eta, seed)
-    if key not in _PLAN_MEMO:
-        planner.eval()
-        with torch.no_grad():
-            _PLAN_MEMO[key] = (
-                planner.plan_in_batches(obs)
-                if eta == 0
-                else np.concatenate(
-                    [
-                        planner.plan(
-                            {k: v[i : i + 64] for k, v in obs.items()},
-                            eta=eta,
-                            seed=stream_seed(seed, "train_noise", i),
-                        )
-                        for i in range(0, len(cache), 64)
-                    ]
-                )
-            )
-    return _PLAN_MEMO[key]
+    if key not in _PLANS:
+        _PLANS[key] = planner_plans(planner, cache, eta=eta, seed=seed)
+    return _PLANS[key]
 
 
 def _il_to_rl_row(args, branch, seed, recipe, rl, il_scores, rl_scores, il_run, started) -> dict:

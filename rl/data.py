@@ -49,6 +49,34 @@ def observation_of(td: TensorDict) -> dict[str, torch.Tensor]:
 
 
 @torch.no_grad()
+def planner_plans(
+    planner: DiffusionPlanner, cache: SceneCache, batch_size: int = 64, eta: float = 0.0, seed: int = 0
+) -> np.ndarray:
+    """[S, 8, 3] the planner's plans for every scene of `cache`: deterministic (eta = 0), or
+    ReCogDrive's stochastic sampling (eta = 1), seeded per batch from (seed, batch start)."""
+    planner.eval()
+    plans = []
+    for start in range(0, len(cache), batch_size):
+        obs = stack_observations([cache.get(i).observation for i in range(start, min(start + batch_size, len(cache)))])
+        plans.append(planner.plan(obs, eta=eta, seed=None if eta == 0 else stream_seed(seed, "train_noise", start)))
+    return np.concatenate(plans)
+
+
+def mean_scores(cache: SceneCache, plans: np.ndarray, version: str = "v1", batch_size: int = 64) -> dict[str, float]:
+    """Mean sub-scores of one plan [S, 8, 3] per scene of `cache` (NaN where a score is NaN everywhere)."""
+    totals: dict[str, list] = {}
+    for start in range(0, len(cache), batch_size):
+        entries = [cache.get(i) for i in range(start, min(start + batch_size, len(cache)))]
+        chunk = plans[start : start + len(entries)]
+        for result in score_many([(e.cache, p[None]) for e, p in zip(entries, chunk, strict=True)], version):
+            for name in SCORE_NAMES:
+                totals.setdefault(name, []).append(float(getattr(result, name)[0]))
+    return {
+        name: float(np.nanmean(values)) if not np.all(np.isnan(values)) else float("nan")
+        for name, values in totals.items()
+    }
+
+
 def evaluate_planner(
     planner: DiffusionPlanner,
     cache: SceneCache,
@@ -59,19 +87,7 @@ def evaluate_planner(
 ) -> dict[str, float]:
     """Mean sub-scores of the planner's plans over every scene of `cache`: deterministic (eta = 0),
     or ReCogDrive's stochastic evaluation (eta = 1, std floor 1e-4, noise clipped to 1), seeded."""
-    planner.eval()
-    totals: dict[str, list] = {}
-    for start in range(0, len(cache), batch_size):
-        entries = [cache.get(i) for i in range(start, min(start + batch_size, len(cache)))]
-        obs = stack_observations([e.observation for e in entries])
-        plans = planner.plan(obs, eta=eta, seed=None if eta == 0 else stream_seed(seed, "train_noise", start))
-        for result in score_many([(e.cache, p[None]) for e, p in zip(entries, plans, strict=False)], version):
-            for name in SCORE_NAMES:
-                totals.setdefault(name, []).append(float(getattr(result, name)[0]))
-    return {
-        name: float(np.nanmean(values)) if not np.all(np.isnan(values)) else float("nan")
-        for name, values in totals.items()
-    }
+    return mean_scores(cache, planner_plans(planner, cache, batch_size, eta, seed), version, batch_size)
 
 
 @torch.no_grad()
