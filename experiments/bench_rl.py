@@ -42,7 +42,7 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.evaluation.commands import Command, json_object, positive_int, run_command
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
-from navplan.rl.data import evaluate_extended_comfort, evaluate_planner, mean_scores, planner_plans
+from navplan.rl.data import evaluate_extended_comfort, mean_scores, planner_plans
 from navplan.rl.imitation import ILConfig, train_il
 from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
@@ -104,9 +104,10 @@ class BenchArgs:
 
 
 def test_scores(planner: DiffusionPlanner, test, consecutive=None) -> dict:
-    """v1 and v2 sub-scores on `test`; EC on `consecutive` (a cache of consecutive frames) when given."""
-    v1 = evaluate_planner(planner, test, "v1")
-    v2 = evaluate_planner(planner, test, "v2")
+    """v1 and v2 sub-scores on `test`, both from the one set of plans every arm row also reads; EC on
+    `consecutive` (a cache of consecutive frames) when given."""
+    plans = _plans(planner, test, 0.0, 0)
+    v1, v2 = mean_scores(test, plans, "v1"), mean_scores(test, plans, "v2")
     scores = {
         "pdms": v1["PDMS"],
         "c": v1["C"],
@@ -172,7 +173,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
             threads=1,
         )
         rl = refine(rl_config)
-        rl_walls.append(rl["wall_s"])
+        rl_walls.append(rl["wall_s"] * rl_config.steps / max(1, rl.get("steps_run", rl_config.steps)))  # resumed: whole
         planner = DiffusionPlanner.load(f"{folder}/rl_{recipe}/best")  # best val PDMS among its evaluations
         rl_scores = test_scores(planner, test, consecutive)
         rows.append(arm_row(branch, seed, recipe, planner, test, val, rl["wall_s"]))
@@ -181,7 +182,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
         rows.append(speed_scale_row(branch, seed, il_planner, test, val))
         plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
         il_scene_count = len(open_source(il.scenes, il.train_limit))
-        per_step = il_run["wall_s"] / max(1, il.steps)
+        per_step = il_run["wall_s"] / max(1, il_run.get("steps_run", il.steps))  # IL's pace, resumed or not
         steps = max(math.ceil(plans / il.batch_size), math.ceil(max(rl_walls, default=0.0) / max(per_step, 1e-9)), 1)
         more = dataclasses.replace(
             il,

@@ -50,7 +50,7 @@ from navplan.selection.train_scorer import (
     train_scorer,
 )
 
-TABLE_VERSION = 2  # bump when a row is added or redefined: finished seeds of another version are rerun
+TABLE_VERSION = 3  # bump when a row is added or redefined: finished seeds of another version are rerun
 MAX_SLOW_SHARE = 0.3
 SAMPLES = 5  # stochastic plans per branch besides the deterministic one: Best-of-n for n <= 6
 LATENCY_SCENES = 24
@@ -138,6 +138,73 @@ def _adaptive_alpha(train: dict, test: dict, seed: int) -> np.ndarray:
     target = (best * alphas).sum(1) / best.sum(1)  # the mean alpha of the tied best candidates
     model = HistGradientBoostingRegressor(max_iter=200, random_state=seed).fit(inputs(train), target)
     return np.abs(model.predict(inputs(test))[:, None] - alphas[None]).argmin(axis=1)
+
+
+def candidate_diagnostics(truth: np.ndarray, meta: np.ndarray, alphas: np.ndarray, tie: float = 1e-9) -> dict:
+    """Why interpolated candidates help or not, from each scene's true PDMS and the scorer's
+    meta-score of every candidate ([N, C], endpoints first and last):
+
+    - headroom: how often, and by how much, an interior candidate truly beats both endpoints (the
+      most the interpolations can add over a perfect choice between the two plans);
+    - calibration per candidate: mean predicted against mean true PDMS and the mean absolute error;
+    - ranking AUC within scenes: of the candidate pairs whose true PDMS differ, the share the scorer
+      orders rightly (ties in the score count half), over all pairs, the endpoint pair only, and the
+      pairs of an interior candidate with an endpoint;
+    - what the scorer did: how often it picked an interior candidate, and the true PDMS of those picks
+      against its own endpoint pick on the same scenes."""
+    truth, meta = np.asarray(truth, dtype=np.float64), np.asarray(meta, dtype=np.float64)
+    if truth.shape != meta.shape or truth.ndim != 2 or truth.shape[1] != len(alphas) or truth.shape[1] < 3:
+        raise ValueError(f"truth {truth.shape} and meta {meta.shape} must both be [scenes, {len(alphas)}]")
+    n, c = truth.shape
+    interior, ends = truth[:, 1:-1].max(1), np.maximum(truth[:, 0], truth[:, -1])
+    beats = interior > ends + tie
+
+    i, j = np.triu_indices(c, k=1)
+    true_diff, meta_diff = truth[:, i] - truth[:, j], meta[:, i] - meta[:, j]
+    counted = np.abs(true_diff) > tie
+    agree = np.where(np.abs(meta_diff) > 0, (np.sign(meta_diff) == np.sign(true_diff)).astype(float), 0.5)
+
+    def auc(pairs: np.ndarray) -> dict:
+        mask = counted & pairs[None]
+        return {"auc": float(agree[mask].mean()) if mask.any() else None, "pairs": int(mask.sum())}
+
+    endpoint_pair = (i == 0) & (j == c - 1)
+    interior_endpoint = ((i == 0) | (j == c - 1)) & ~endpoint_pair
+    picked = meta.argmax(1)
+    endpoint_pick = np.where(meta[:, 0] >= meta[:, -1], 0, c - 1)
+    rows = np.arange(n)
+    took_interior = (picked > 0) & (picked < c - 1)
+    return {
+        "scenes": n,
+        "headroom": {
+            "interior_beats_both_endpoints_share": float(beats.mean()),
+            "mean_gain_where_it_does": float((interior - ends)[beats].mean()) if beats.any() else 0.0,
+            "oracle_of_all_minus_oracle_of_endpoints": float(truth.max(1).mean() - ends.mean()),
+        },
+        "per_candidate": [
+            {
+                "alpha": float(a),
+                "true_pdms": float(truth[:, k].mean()),
+                "predicted": float(meta[:, k].mean()),
+                "mae": float(np.abs(meta[:, k] - truth[:, k]).mean()),
+                "picked_share": float((picked == k).mean()),
+                "truly_best_share": float((truth[:, k] >= truth.max(1) - tie).mean()),
+            }
+            for k, a in enumerate(alphas)
+        ],
+        "ranking_auc": {
+            "all_pairs": auc(np.ones_like(i, dtype=bool)),
+            "endpoint_pair": auc(endpoint_pair),
+            "interior_with_endpoint": auc(interior_endpoint),
+        },
+        "scorer_picks": {
+            "interior_share": float(took_interior.mean()),
+            "pdms_of_interior_picks": float(truth[rows, picked][took_interior].mean()) if took_interior.any() else None,
+            "pdms_of_its_endpoint_pick_there": float(truth[rows, endpoint_pick][took_interior].mean())
+            if took_interior.any()
+            else None,
+        },
+    }
 
 
 def _median_ms(fn, scenes: int) -> float:
@@ -363,6 +430,7 @@ def run_selection(
         "tail_risk": tail,
         "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"),
         "paired": paired,  # per-scene paired bootstrap intervals: the wrappers against the val-chosen branch
+        "candidates": candidate_diagnostics(truth, test["meta"], candidate_alphas()),
         "latency_ms": latency,
         "fast_dir": fast_dir,
         "slow_dir": slow_dir,
@@ -431,8 +499,21 @@ def aggregate(results: Sequence[dict]) -> dict:
             for k in dict.fromkeys(k for r in results for k in r["scorer_quality"])
         },
         "latency_ms": {k: float(np.mean([r["latency_ms"][k] for r in results])) for k in results[0]["latency_ms"]},
+        "candidates": _mean_over_seeds([r["candidates"] for r in results]),
         "scenes": results[0]["scenes"],
     }
+
+
+def _mean_over_seeds(values: list):
+    """The mean of each number over seeds, nested structure kept (None where any seed has none)."""
+    first = values[0]
+    if isinstance(first, dict):
+        return {k: _mean_over_seeds([v[k] for v in values]) for k in first}
+    if isinstance(first, list):
+        return [_mean_over_seeds([v[i] for v in values]) for i in range(len(first))]
+    if first is None or any(v is None for v in values):
+        return None
+    return float(np.mean(values))
 
 
 def run_study(

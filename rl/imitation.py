@@ -221,6 +221,7 @@ def _train_il(config: ILConfig, overwrite: bool) -> dict:
         "best_step": state.best.step,
         "steps": config.steps,
         "wall_s": time.time() - started,
+        "steps_run": config.steps - start,  # the steps wall_s timed: a resumed run's last segment only
     }
     summary["fingerprint"] = read_fingerprint(out)  # what produced this run, in its summary too
     return write_json(out / "summary.json", summary)  # as a reader gets it back: NaN as None

@@ -443,6 +443,7 @@ def _refine(config: RLConfig, overwrite: bool) -> dict:
             "best_step": state.best.step,
             "steps": config.steps,
             "wall_s": wall,
+            "steps_run": state.step - start,  # the steps wall_s timed: a resumed run's last segment only
             "plans_per_s": (state.step - start) * config.frames_per_step / wall if wall > 0 else float("nan"),
             "score_share": env.score_seconds / wall if env is not None and wall > 0 else float("nan"),
             # this process's steps: the mean seconds per step of each part (step_budget)

@@ -335,6 +335,7 @@ def test_study_aggregates_seeds_with_spread():
             "dualdrive_sweep": [{"fast_share": 1.0, "PDMS": fast, "mean_ms": 5.0}],
             "tail_risk": {"hybriddrive": {"0.2": 1, "0.5": 0}},
             "latency_ms": {"hybrid": 40.0},
+            "candidates": {"ranking_auc": {"all_pairs": {"auc": 0.6 + seed / 10, "pairs": 10}}, "none": None},
         }
 
     summary = aggregate([one(0, 0.70, 0.80), one(1, 0.72, 0.80), one(2, 0.74, 0.83)])
@@ -347,6 +348,35 @@ def test_study_aggregates_seeds_with_spread():
         summary["checks"]["dual_latency_vs_hybrid"] == 4.0
         and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
     )
+    mean_auc = {"all_pairs": {"auc": pytest.approx(0.7), "pairs": 10.0}}
+    assert summary["candidates"] == {"ranking_auc": mean_auc, "none": None}
+
+
+def test_candidate_diagnostics_read_headroom_calibration_and_ranking():
+    """Why interpolations help or not: hand-made scenes whose headroom, within-scene ranking AUC
+    (ties in the score count half, ties in the truth are not counted) and picks are known."""
+    from experiments.rq3_selection import candidate_diagnostics
+
+    truth = np.array([[0.5, 0.9, 0.6, 0.4], [0.8, 0.7, 0.6, 0.5], [1.0, 1.0, 1.0, 1.0], [0.2, 0.2, 0.2, 0.3]])
+    meta = np.array([[0.5, 0.9, 0.6, 0.4], [0.4, 0.3, 0.1, 0.2], [0.0, 0.0, 0.0, 0.0], [0.7, 0.7, 0.7, 0.7]])
+    out = candidate_diagnostics(truth, meta, np.array([1.0, 0.7, 0.3, 0.0]))
+    assert out["headroom"]["interior_beats_both_endpoints_share"] == 0.25
+    assert out["headroom"]["mean_gain_where_it_does"] == pytest.approx(0.4)
+    assert out["headroom"]["oracle_of_all_minus_oracle_of_endpoints"] == pytest.approx(0.1)
+    auc = out["ranking_auc"]
+    assert auc["all_pairs"] == {"auc": pytest.approx(12.5 / 15), "pairs": 15}
+    assert auc["endpoint_pair"] == {"auc": pytest.approx(2.5 / 3), "pairs": 3}
+    assert auc["interior_with_endpoint"] == {"auc": pytest.approx(0.8), "pairs": 10}
+    assert out["scorer_picks"] == {
+        "interior_share": 0.25,
+        "pdms_of_interior_picks": pytest.approx(0.9),
+        "pdms_of_its_endpoint_pick_there": pytest.approx(0.5),
+    }
+    first = out["per_candidate"][0]
+    assert first["alpha"] == 1.0 and first["true_pdms"] == pytest.approx(0.625)
+    assert first["mae"] == pytest.approx((0 + 0.4 + 1.0 + 0.5) / 4) and first["picked_share"] == 0.75
+    with pytest.raises(ValueError, match="scenes, 4"):
+        candidate_diagnostics(truth[:, :3], meta[:, :3], np.array([1.0, 0.7, 0.3, 0.0]))
 
 
 def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_path):
