@@ -29,6 +29,13 @@ class PairedDifference:
         return asdict(self)
 
 
+def seed_spread(values) -> float:
+    """The sample standard deviation over seeds (training runs), 0 for one run: the spread every
+    multi-seed table reports beside its mean, and twice of which a claimed gain must clear."""
+    values = np.asarray(values, dtype=np.float64)
+    return float(values.std(ddof=1)) if values.size > 1 else 0.0
+
+
 def _check_pairs(*scores: np.ndarray) -> list[np.ndarray]:
     arrays = [np.asarray(s, dtype=np.float64) for s in scores]
     if any(a.ndim != 1 for a in arrays) or len({len(a) for a in arrays}) != 1:

@@ -21,11 +21,13 @@ import argparse
 import csv
 import dataclasses
 import json
+import logging
 import math
 import os
 import shutil
 import sys
 import time
+import traceback
 from concurrent.futures import as_completed
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
@@ -37,9 +39,11 @@ import torch
 from experiments.speed_scale import scaled_plans
 from navplan.envs.atomic import atomic_path, strict_json
 from navplan.envs.data.sources import open_source
+from navplan.envs.fingerprint import code_identity
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.evaluation.commands import Command, json_object, positive_int, run_command
+from navplan.evaluation.paired import seed_spread
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.data import evaluate_extended_comfort, mean_scores, planner_plans
@@ -84,6 +88,8 @@ class BenchArgs:
     il_from: str | None = None
     """A folder of finished IL runs `<branch>/seed<S>` made with these IL settings (e.g. the selection study's
     `results/branches`): copied in and resumed (a no-op) instead of retrained."""
+    summarise: str | None = None
+    """A finished bench's output: print its `rl_summary` lines again from its `rl_arm` lines, run nothing."""
     av2: str = str(REPO / "tests" / "data" / "argoverse2")
     """Consecutive real frames on which EC is measured (44 of the repository's 47 Argoverse 2 windows have
     their predecessor)."""
@@ -129,6 +135,11 @@ def reuse_il_run(source: str, config: ILConfig) -> None:
     shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
 
 
+def progress(branch: str, seed: int, stage: str, started: float) -> None:
+    """One stderr line per finished stage of a run: a 100-minute bench says where it is."""
+    print(f"bench-rl {branch} seed {seed}: {stage} ({time.time() - started:.0f} s)", file=sys.stderr, flush=True)
+
+
 def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) -> list[dict]:
     """One branch and seed: pretraining, IL, then every arm from IL's best checkpoint; a row per arm
     (`rl_arm`) and per RL recipe (`rl`, IL against RL as before) and its step budget (`rl_step`)."""
@@ -144,6 +155,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
         threads=1,
     )
     pretrain_backbone(pretrain)
+    progress(branch, seed, "pretrained", started)
     il = ILConfig(
         branch=branch,
         seed=seed,
@@ -161,6 +173,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
     il_run = train_il(il)
     il_planner = DiffusionPlanner.load(f"{folder}/il/best")
     il_scores = test_scores(il_planner, test, consecutive)
+    progress(branch, seed, "IL trained and scored", started)
     rows, rl_walls = [], []
     for recipe in args.recipes:
         rl_config = RLConfig(
@@ -178,8 +191,10 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
         rl_scores = test_scores(planner, test, consecutive)
         rows.append(arm_row(branch, seed, recipe, planner, test, val, rl["wall_s"]))
         rows.append(_il_to_rl_row(args, branch, seed, recipe, rl, il_scores, rl_scores, il_run, started))
+        progress(branch, seed, f"RL {recipe} trained and scored", started)
     if args.controls:
         rows.append(speed_scale_row(branch, seed, il_planner, test, val))
+        progress(branch, seed, "speed-scale control chosen and scored", started)
         plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
         il_scene_count = len(open_source(il.scenes, il.train_limit))
         per_step = il_run["wall_s"] / max(1, il_run.get("steps_run", il.steps))  # IL's pace, resumed or not
@@ -210,6 +225,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
                 rl_wall_s=round(max(rl_walls, default=0.0), 1),
             )  # fmt: skip
         )  # its wall_s against the RL arms' rl_wall_s: the budget it was given
+        progress(branch, seed, "more-IL control trained and scored", started)
     return rows
 
 
@@ -296,6 +312,9 @@ def _scenes(spec: str, limit: int | None = None):
 
 def _job(args: BenchArgs, branch: str, seed: int) -> list[dict]:
     torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
+    for handler in logging.getLogger("torchrl").handlers:  # its INFO lines would land among the JSON lines
+        if isinstance(handler, logging.StreamHandler):
+            handler.setStream(sys.stderr)
     consecutive = _scenes(args.av2) if Path(args.av2).exists() else None
     test = _scenes("synthetic-test", args.test_limit)
     return run(args, branch, seed, test, _scenes("synthetic-val", VAL_SCENES), consecutive)
@@ -321,19 +340,44 @@ def summarise_arms(branch: str, rows: list[dict]) -> dict:
     for suffix, key in (("", "pdms"), ("_eta1", "pdms_eta1")):
         gains = np.array([by_arm[rl_arm][s][key] - by_arm[control][s][key] for s in seeds])
         summary[f"gain_over_control{suffix}"] = float(gains.mean())
-        summary[f"gain_spread{suffix}"] = float(gains.std(ddof=1)) if len(gains) > 1 else 0.0
+        summary[f"gain_spread{suffix}"] = seed_spread(gains)
     summary["seeds"] = len(seeds)
     summary["holds"] = bool(
         summary["gain_over_control"] >= 0.01 and summary["gain_over_control"] > 2 * summary["gain_spread"]
     )
+    summary["per_seed_gains"] = [by_arm[rl_arm][s]["pdms"] - by_arm[control][s]["pdms"] for s in seeds]
     summary["arms"] = {
         arm: {
             "val_pdms": float(np.mean([r["val_pdms"] for r in runs.values()])),
             "pdms": float(np.mean([r["pdms"] for r in runs.values()])),
+            "pdms_spread": seed_spread([r["pdms"] for r in runs.values()]),
+            **{
+                key: float(np.mean([r[key] for r in runs.values()]))
+                for key in ("pdms_eta1", "epdms")
+                if all(key in r for r in runs.values())
+            },
         }
         for arm, runs in by_arm.items()
     }
     return summary
+
+
+def summarise_file(path: str) -> list[dict]:
+    """The `rl_summary` lines of a finished bench's output, from its `rl_arm` lines alone: a summary
+    re-read (or redefined) without retraining or rescoring anything."""
+    rows = []
+    for number, line in enumerate(Path(path).read_text().splitlines(), 1):
+        if line.startswith("{"):
+            try:
+                row = json.loads(line)
+            except ValueError as error:
+                raise ValueError(f"{path}:{number}: not a JSON line ({error})") from None
+            if row.get("bench") == "rl_arm":
+                rows.append(row)
+    if not rows:
+        raise ValueError(f"{path}: holds no rl_arm lines (the output of make bench-rl)")
+    branches = dict.fromkeys(r["branch"] for r in rows)
+    return [summarise_arms(branch, [r for r in rows if r["branch"] == branch]) for branch in branches]
 
 
 def summarise(branch: str, rows: list[dict], av2: str = BenchArgs.av2) -> dict:
@@ -343,10 +387,8 @@ def summarise(branch: str, rows: list[dict], av2: str = BenchArgs.av2) -> dict:
     gain to clear twice the larger spread of the IL and RL levels instead (seed-to-seed differences
     of IL included)."""
     gain = np.array([r["pdms_rl"] - r["pdms_il"] for r in rows])
-    gain_spread = float(gain.std(ddof=1)) if len(gain) > 1 else 0.0
-    level_spread = max(
-        float(np.std([r[f"pdms_{k}"] for r in rows], ddof=1)) if len(rows) > 1 else 0.0 for k in ("il", "rl")
-    )
+    gain_spread = seed_spread(gain)
+    level_spread = max(seed_spread([r[f"pdms_{k}"] for r in rows]) for k in ("il", "rl"))
     lk = float(np.mean([r["lk_il"] - r["lk_rl"] for r in rows]))
     hc = float(np.mean([r["hc_il"] - r["hc_rl"] for r in rows]))
     measured = all("ec_il" in r for r in rows)
@@ -418,12 +460,24 @@ def plot_val_curves(out: str | Path = BenchArgs.out) -> Path:
 
 
 def bench(args: BenchArgs) -> int:
+    if args.summarise is not None:
+        for summary in summarise_file(args.summarise):
+            print(json.dumps(strict_json(summary), allow_nan=False), flush=True)
+        return 0
     jobs = [(branch, seed) for branch in ("fast", "slow") for seed in args.seeds]
+    # what made the lines below: the settings and the code (a results file is read with its source)
+    print(json.dumps({"bench": "rl_run", **strict_json(dataclasses.asdict(args)), "code": code_identity()}), flush=True)
     rl_rows: dict[tuple[str, str], list[dict]] = {}
     arm_rows: dict[str, list[dict]] = {"fast": [], "slow": []}
     with process_pool(args.workers) as pool:
         futures = {pool.submit(_job, args, *job): job for job in jobs}
+        failed = []
         for future in as_completed(futures):
+            if (error := future.exception()) is not None:  # said now, not after the other runs' hour of work
+                failed.append(futures[future])
+                print(f"bench-rl: the {' seed '.join(map(str, futures[future]))} run failed:", file=sys.stderr)
+                traceback.print_exception(error, file=sys.stderr)
+                continue
             for row in future.result():
                 if row["bench"] == "rl":
                     budget = row.pop("step_budget")
@@ -435,6 +489,8 @@ def bench(args: BenchArgs) -> int:
                 else:
                     arm_rows[row["branch"]].append(row)
                     print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+    if failed:  # the finished runs are kept in OUT: a rerun scores them again, not retrains them
+        raise RuntimeError(f"bench-rl: {len(failed)} of {len(jobs)} runs failed: {failed}; no summary written")
     for (branch, recipe), rows in sorted(rl_rows.items()):
         summary = summarise(branch, sorted(rows, key=lambda r: r["seed"]), args.av2)
         print(json.dumps(strict_json({**summary, "bench": "rl_recipe_summary", "recipe": recipe}), allow_nan=False))
@@ -464,6 +520,7 @@ def _arguments(parser) -> None:
         "--il-from", default=None, metavar="FOLDER", help="finished IL runs <branch>/seed<S> to copy in"
     )
     parser.add_argument("--av2", default=BenchArgs.av2, metavar="FOLDER", help="Argoverse 2 logs EC is measured on")
+    parser.add_argument("--summarise", default=None, metavar="FILE", help="re-summarise a finished bench's output")
 
 
 def recipe_list(text: str) -> tuple[str, ...]:

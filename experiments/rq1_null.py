@@ -19,6 +19,7 @@ import numpy as np
 
 from navplan.envs.atomic import write_json
 from navplan.evaluation.commands import Command, positive_int, print_json, run_command
+from navplan.evaluation.paired import seed_spread
 from navplan.evaluation.representation import permutation_null
 
 
@@ -65,7 +66,7 @@ def run_null_study(
                 for field in ("value", "null_mean", "null_p95", "p_value"):
                     values = [r[name][field] for r in group]
                     entry[name][field] = float(np.mean(values))
-                    entry[name][f"{field}_spread"] = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+                    entry[name][f"{field}_spread"] = seed_spread(values)
             summary.append(entry)
     result = {"dims": dims, "permutations": permutations, "summary": summary, "rows": rows}
     write_json(out, result)

@@ -17,6 +17,7 @@ import numpy as np
 from navplan.envs.atomic import write_json
 from navplan.evaluation.analyze import run_analysis
 from navplan.evaluation.commands import Command, add_scenes_argument, pairs, positive_int, print_json, run_command
+from navplan.evaluation.paired import seed_spread
 from navplan.evaluation.sae import SAEConfig
 
 HEADLINES = {
@@ -61,7 +62,7 @@ def run_representations(
     rows = {}
     for name, path in HEADLINES.items():
         values = [_at(result, path) for result in per_seed]
-        spread = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+        spread = seed_spread(values)
         rows[name] = {"mean": float(np.mean(values)), "spread": spread, "per_seed": values}
     result = {"scenes": scenes, "seeds": len(per_seed), "pairs": [list(p) for p in pairs_], "rows": rows}
     write_json(out, result)

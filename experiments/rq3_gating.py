@@ -28,6 +28,7 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.analyze import extract
 from navplan.evaluation.commands import Command, run_command
+from navplan.evaluation.paired import seed_spread
 from navplan.evaluation.sae import SAEConfig, energies, train_sae
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
@@ -179,7 +180,7 @@ def aggregate_gating(paths: list[str | Path], out: str | Path | None = None) -> 
         row = {
             "method": first["method"],
             "PDMS": float(values.mean()),
-            "spread": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+            "spread": seed_spread(values),
             "per_seed": values.tolist(),
         }
         row.update({k: [r["rows"][i][k] for r in results] for k in first if k not in ("method", "PDMS")})

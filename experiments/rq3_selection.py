@@ -34,7 +34,7 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.cache import proposal_scores
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.commands import Command, pairs, positive_int, print_json, run_command
-from navplan.evaluation.paired import gap_closed, paired_bootstrap
+from navplan.evaluation.paired import gap_closed, paired_bootstrap, seed_spread
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -342,6 +342,7 @@ def run_selection(
     rule = np.where(rule_based_choice(test["obs"], test["candidates"][:, [0, -1]]) == 1, 10, 0)
     hybrid = np.argmax(test["meta"], axis=1)
     dual, slow_calls = dual_choice(test, gamma)
+    oracle_of_two = np.maximum(truth[:, 0], truth[:, 10])
     rows = [
         {"method": "fast", "PDMS": pdms_of(test, np.zeros(n, int))},
         {"method": "slow", "PDMS": pdms_of(test, np.full(n, 10))},
@@ -350,7 +351,7 @@ def run_selection(
             for name in ("fast", "slow")
             for k in (3, 6)
         ),
-        {"method": "oracle_best_of_2", "PDMS": float(np.maximum(truth[:, 0], truth[:, 10]).mean())},
+        {"method": "oracle_best_of_2", "PDMS": float(oracle_of_two.mean())},
         {
             "method": "oracle_best_of_6",
             "PDMS": float(np.concatenate([sampled["fast"][:, :3], sampled["slow"][:, :3]], 1).max(1).mean()),
@@ -400,7 +401,6 @@ def run_selection(
         if pdms_of(val, np.zeros(len(val["entries"]), int)) >= pdms_of(val, np.full(len(val["entries"]), 10))
         else "slow"
     )
-    oracle_of_two = np.maximum(truth[:, 0], truth[:, 10])
     paired = {
         "val_best_single": val_best,
         "methods": {
@@ -451,7 +451,7 @@ def aggregate(results: Sequence[dict]) -> dict:
         row = {
             "method": method,
             "PDMS": float(values.mean()),
-            "spread": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+            "spread": seed_spread(values),
             "per_seed": values.tolist(),
         }
         if method == "dualdrive":
@@ -470,12 +470,12 @@ def aggregate(results: Sequence[dict]) -> dict:
     hybrid_ms = float(np.mean([r["latency_ms"]["hybrid"] for r in results]))
     checks = {
         "hybrid_gain_over_better_branch": float(gain.mean()),
-        "hybrid_gain_spread": float(gain.std(ddof=1)) if len(gain) > 1 else 0.0,
+        "hybrid_gain_spread": seed_spread(gain),
         "hybrid_beats_better_branch_by_2_spreads": bool(
             by["hybriddrive"]["PDMS"] - by[better_branch]["PDMS"]
             > 2 * max(by["hybriddrive"]["spread"], by[better_branch]["spread"])
         ),
-        "hybrid_gain_exceeds_2_paired_spreads": bool(len(gain) > 1 and gain.mean() > 2 * gain.std(ddof=1)),
+        "hybrid_gain_exceeds_2_paired_spreads": bool(len(gain) > 1 and gain.mean() > 2 * seed_spread(gain)),
         "hybrid_recovers_oracle_gap": float(np.mean(gain / np.where(gap > 0, gap, np.nan))),
         "within_best_of_6_below_cross_best_of_2": bool(
             max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]

@@ -63,6 +63,14 @@ def load_latency(folder: Path, names: Sequence[str]) -> dict[str, dict]:
     return out
 
 
+def _gap_closed(method, reference, oracle, resamples: int, seed: int) -> dict | None:
+    """The oracle-gap share, or None where the oracle is not above the reference (a single planner
+    outside `--oracle-of` may beat the oracle of the others: there is then no gap to close)."""
+    if oracle.mean() <= reference.mean():
+        return None
+    return gap_closed(method, reference, oracle, resamples, seed)
+
+
 def run_selection_ci(
     folder: str,
     reference: str,
@@ -97,9 +105,9 @@ def run_selection_ci(
                 single: paired_bootstrap(scores[method], scores[single], resamples, seed).as_dict()
                 for single in singles
             },
-            "oracle_gap_closed": gap_closed(scores[method], scores[reference], oracle, resamples, seed),
+            "oracle_gap_closed": _gap_closed(scores[method], scores[reference], oracle, resamples, seed),
             # the stricter control: the single planner that is best on these very scenes
-            "oracle_gap_closed_from_best_single": gap_closed(
+            "oracle_gap_closed_from_best_single": _gap_closed(
                 scores[method], scores[best_on_test], oracle, resamples, seed
             ),
         }

@@ -163,3 +163,51 @@ def test_bench_rl_chooses_arms_on_val_and_pairs_the_gain_by_seed():
     assert summary["gain_over_control"] == pytest.approx(gains.mean())
     assert summary["gain_spread"] == pytest.approx(gains.std(ddof=1))
     assert summary["holds"]  # 2.2 points, spread 0.2
+    assert summary["per_seed_gains"] == pytest.approx(gains.tolist())
+    assert summary["arms"]["control_more_il"]["pdms_spread"] == 0.0 and "epdms" not in summary["arms"]["recogdrive"]
+
+
+def test_bench_rl_resummarises_a_finished_output_from_its_arm_lines(tmp_path, capsys):
+    import json
+
+    from experiments.bench_rl import BenchArgs, bench, summarise_arms
+
+    rows = [
+        {"bench": "rl_arm", "branch": b, "seed": s, "arm": a, "val_pdms": v, "pdms": v + 0.01 * s, "pdms_eta1": v}
+        for b in ("fast", "slow")
+        for s in range(3)
+        for a, v in (("recogdrive", 0.8), ("control_speed_scale", 0.7))
+    ]
+    path = tmp_path / "bench.jsonl"
+    path.write_text("noise from a library\n" + "\n".join(json.dumps(r) for r in rows) + "\n")
+    assert bench(BenchArgs(summarise=str(path))) == 0
+    printed = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert printed == [summarise_arms(b, [r for r in rows if r["branch"] == b]) for b in ("fast", "slow")]
+    assert printed[0]["gain_over_control"] == pytest.approx(0.1)
+    path.write_text('{"bench": "rl", "branch": "fast"}\n')
+    with pytest.raises(ValueError, match="bench.jsonl: holds no rl_arm lines"):
+        bench(BenchArgs(summarise=str(path)))
+
+
+def test_bench_rl_says_a_failed_run_at_once_keeps_the_others_and_writes_no_summary(monkeypatch, capsys):
+    """A run that fails is reported when it fails, the other runs' rows still come out, and the
+    bench then refuses to summarise a partial set of runs."""
+    import json
+    from concurrent.futures import ThreadPoolExecutor
+
+    import experiments.bench_rl as bench_rl
+
+    def job(args, branch, seed):
+        if (branch, seed) == ("slow", 1):
+            raise ValueError("slow seed 1 broke")
+        return [{"bench": "rl_arm", "branch": branch, "seed": seed, "arm": "recogdrive", "val_pdms": 0.8}]
+
+    monkeypatch.setattr(bench_rl, "_job", job)
+    monkeypatch.setattr(bench_rl, "process_pool", lambda workers: ThreadPoolExecutor(1))
+    with pytest.raises(RuntimeError, match=r"1 of 4 runs failed: \[\('slow', 1\)\]"):
+        bench_rl.bench(bench_rl.BenchArgs(seeds=(0, 1)))
+    out, err = capsys.readouterr()
+    assert "the slow seed 1 run failed" in err and "slow seed 1 broke" in err
+    lines = [json.loads(line) for line in out.strip().splitlines()]
+    assert lines[0]["bench"] == "rl_run" and lines[0]["seeds"] == [0, 1] and "commit" in lines[0]["code"]
+    assert len(lines) == 4 and "rl_summary" not in out

@@ -86,3 +86,21 @@ def test_the_selection_study_pairs_scenes_by_token_and_drops_invalid_ones(tmp_pa
         run_selection_ci(str(tmp_path), "slow", ["dual"], ["fast", "slow"], ["fast", "slow"], out=str(out))
     with pytest.raises(ValueError, match="--reference"):
         run_selection_ci(str(tmp_path), "pdm", ["hybrid"], ["fast", "slow"], ["fast", "slow"], out=str(out))
+
+
+def test_the_selection_study_has_no_gap_share_where_a_single_planner_beats_the_oracle(tmp_path):
+    """A single planner outside --oracle-of that beats the oracle of the others leaves no gap to
+    close: the share is None, the paired differences are still written."""
+    from experiments.selection_ci import run_selection_ci
+
+    rng = np.random.default_rng(5)
+    tokens = [f"s{i:03d}" for i in range(200)]
+    fast, slow = rng.uniform(0.4, 0.6, 200), rng.uniform(0.4, 0.6, 200)
+    for name, scores in (("fast", fast), ("slow", slow), ("pdm", np.full(200, 0.9)), ("hybrid", slow + 0.01)):
+        _write(tmp_path, name, tokens, scores)
+    result = run_selection_ci(
+        str(tmp_path), "slow", ["hybrid"], ["fast", "slow", "pdm"], ["fast", "slow"], out=str(tmp_path / "ci.json")
+    )
+    method = result["methods"]["hybrid"]
+    assert result["best_single_on_these_scenes"] == "pdm" and method["oracle_gap_closed_from_best_single"] is None
+    assert method["oracle_gap_closed"]["share"] > 0 and method["against"]["pdm"]["mean"] < 0
