@@ -111,3 +111,23 @@ def test_the_readme_quotes_the_heads_parameter_counts():
     assert f"{counted:,} parameters with a 1536-wide VLM projector" in " ".join(
         (ROOT / "README.md").read_text().split()
     )
+
+
+def test_the_rl_bench_summary_is_what_its_arm_lines_give():
+    """The committed re-summary of the RL bench (`--summarise`) agrees with the summary the bench
+    itself printed on every field both hold, and with the arm lines it is derived from."""
+    from experiments.bench_rl import summarise_file
+
+    bench = ROOT / "docs" / "results" / "bench_rl_2026-12-21_split2.jsonl"
+    printed = {r["branch"]: r for r in map(json.loads, bench.read_text().splitlines()) if r["bench"] == "rl_summary"}
+    committed = [json.loads(line) for line in (bench.parent / (bench.stem + "_summary.jsonl")).read_text().splitlines()]
+    assert committed == summarise_file(str(bench))
+    assert {r["branch"] for r in committed} == set(printed) == {"fast", "slow"}
+    for again in committed:
+        first = printed[again["branch"]]
+        for key in ("best_rl_arm", "best_control_arm", "seeds", "holds"):
+            assert again[key] == first[key]
+        for key in ("gain_over_control", "gain_spread", "gain_over_control_eta1", "gain_spread_eta1"):
+            assert again[key] == pytest.approx(first[key], abs=1e-12)
+        for arm, values in first["arms"].items():
+            assert again["arms"][arm]["pdms"] == pytest.approx(values["pdms"], abs=1e-12)
