@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -84,8 +85,19 @@ def pairs(planners: Sequence[str], command: str) -> list[tuple[str, str]]:
     return list(zip(planners[::2], planners[1::2], strict=False))
 
 
+def results_only_on_stdout() -> None:
+    """Send library log lines to stderr, so that a command's stdout carries its results (JSON lines)
+    alone. TorchRL logs INFO to stdout: redirected here if it is imported, and through the
+    environment for an import to come, this process's or a spawned worker's."""
+    os.environ.setdefault("TORCHRL_CONSOLE_STREAM", "stderr")
+    for handler in logging.getLogger("torchrl").handlers:
+        if type(handler) is logging.StreamHandler:  # its console handler, on stdout by default (not a subclass)
+            handler.setStream(sys.__stderr__)  # the process's own: a replaced sys.stderr may be closed later
+
+
 def execute(name: str, command: Command, args: argparse.Namespace) -> int:
     """Run a parsed command, bad input turned into its exit code and a one-line message."""
+    results_only_on_stdout()
     try:
         return command.run(args)
     except USAGE_ERRORS as error:

@@ -101,3 +101,13 @@ def gap_closed(
         "resamples": resamples,
         "level": level,
     }
+
+
+def gap_closed_if_any(
+    method: np.ndarray, reference: np.ndarray, oracle: np.ndarray, resamples: int = RESAMPLES, seed: int = 0
+) -> dict | None:
+    """`gap_closed`, or None where the oracle is not above the reference on average (a single
+    planner outside the oracle's set may beat it): there is then no gap to close."""
+    if np.mean(oracle) <= np.mean(reference):
+        return None
+    return gap_closed(method, reference, oracle, resamples, seed)

@@ -21,7 +21,6 @@ import argparse
 import csv
 import dataclasses
 import json
-import logging
 import math
 import os
 import shutil
@@ -135,6 +134,12 @@ def reuse_il_run(source: str, config: ILConfig) -> None:
     shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
 
 
+def seconds_per_step(summary: dict, steps: int) -> float:
+    """A finished IL or RL run's pace: its `wall_s` timed only the `steps_run` of its last segment
+    when it was resumed (older summaries: all `steps`)."""
+    return summary["wall_s"] / max(1, summary.get("steps_run", steps))
+
+
 def progress(branch: str, seed: int, stage: str, started: float) -> None:
     """One stderr line per finished stage of a run: a 100-minute bench says where it is."""
     print(f"bench-rl {branch} seed {seed}: {stage} ({time.time() - started:.0f} s)", file=sys.stderr, flush=True)
@@ -186,7 +191,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
             threads=1,
         )
         rl = refine(rl_config)
-        rl_walls.append(rl["wall_s"] * rl_config.steps / max(1, rl.get("steps_run", rl_config.steps)))  # resumed: whole
+        rl_walls.append(rl_config.steps * seconds_per_step(rl, rl_config.steps))
         planner = DiffusionPlanner.load(f"{folder}/rl_{recipe}/best")  # best val PDMS among its evaluations
         rl_scores = test_scores(planner, test, consecutive)
         rows.append(arm_row(branch, seed, recipe, planner, test, val, rl["wall_s"]))
@@ -197,7 +202,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
         progress(branch, seed, "speed-scale control chosen and scored", started)
         plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
         il_scene_count = len(open_source(il.scenes, il.train_limit))
-        per_step = il_run["wall_s"] / max(1, il_run.get("steps_run", il.steps))  # IL's pace, resumed or not
+        per_step = seconds_per_step(il_run, il.steps)
         steps = max(math.ceil(plans / il.batch_size), math.ceil(max(rl_walls, default=0.0) / max(per_step, 1e-9)), 1)
         more = dataclasses.replace(
             il,
@@ -312,9 +317,6 @@ def _scenes(spec: str, limit: int | None = None):
 
 def _job(args: BenchArgs, branch: str, seed: int) -> list[dict]:
     torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
-    for handler in logging.getLogger("torchrl").handlers:  # its INFO lines would land among the JSON lines
-        if isinstance(handler, logging.StreamHandler):
-            handler.setStream(sys.stderr)
     consecutive = _scenes(args.av2) if Path(args.av2).exists() else None
     test = _scenes("synthetic-test", args.test_limit)
     return run(args, branch, seed, test, _scenes("synthetic-val", VAL_SCENES), consecutive)
@@ -338,14 +340,15 @@ def summarise_arms(branch: str, rows: list[dict]) -> dict:
         return summary
     seeds = sorted(set(by_arm[rl_arm]) & set(by_arm[control]))
     for suffix, key in (("", "pdms"), ("_eta1", "pdms_eta1")):
-        gains = np.array([by_arm[rl_arm][s][key] - by_arm[control][s][key] for s in seeds])
-        summary[f"gain_over_control{suffix}"] = float(gains.mean())
+        gains = [by_arm[rl_arm][s][key] - by_arm[control][s][key] for s in seeds]
+        summary[f"gain_over_control{suffix}"] = float(np.mean(gains))
         summary[f"gain_spread{suffix}"] = seed_spread(gains)
+        if key == "pdms":
+            summary["per_seed_gains"] = gains
     summary["seeds"] = len(seeds)
     summary["holds"] = bool(
         summary["gain_over_control"] >= 0.01 and summary["gain_over_control"] > 2 * summary["gain_spread"]
     )
-    summary["per_seed_gains"] = [by_arm[rl_arm][s]["pdms"] - by_arm[control][s]["pdms"] for s in seeds]
     summary["arms"] = {
         arm: {
             "val_pdms": float(np.mean([r["val_pdms"] for r in runs.values()])),
@@ -474,8 +477,9 @@ def bench(args: BenchArgs) -> int:
         failed = []
         for future in as_completed(futures):
             if (error := future.exception()) is not None:  # said now, not after the other runs' hour of work
-                failed.append(futures[future])
-                print(f"bench-rl: the {' seed '.join(map(str, futures[future]))} run failed:", file=sys.stderr)
+                branch, seed = futures[future]
+                failed.append((branch, seed))
+                print(f"bench-rl: the {branch} seed {seed} run failed:", file=sys.stderr)
                 traceback.print_exception(error, file=sys.stderr)
                 continue
             for row in future.result():

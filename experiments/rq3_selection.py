@@ -34,7 +34,7 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.cache import proposal_scores
 from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.commands import Command, pairs, positive_int, print_json, run_command
-from navplan.evaluation.paired import gap_closed, paired_bootstrap, seed_spread
+from navplan.evaluation.paired import gap_closed_if_any, paired_bootstrap, seed_spread
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -411,9 +411,9 @@ def run_selection(
                 "against_endpoints_only": paired_bootstrap(
                     per_scene[method], per_scene["scorer_endpoints_only"], seed=seed
                 ).as_dict(),
-                "oracle_gap_closed": gap_closed(per_scene[method], per_scene[val_best], oracle_of_two, seed=seed)
-                if oracle_of_two.mean() > per_scene[val_best].mean()
-                else None,
+                "oracle_gap_closed": gap_closed_if_any(
+                    per_scene[method], per_scene[val_best], oracle_of_two, seed=seed
+                ),
             }
             for method in ("hybriddrive", "dualdrive")
         },

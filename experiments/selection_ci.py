@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 from navplan.envs.atomic import write_json
 from navplan.evaluation.benchmark import latency_path
 from navplan.evaluation.commands import Command, positive_int, print_json, run_command
-from navplan.evaluation.paired import RESAMPLES, gap_closed, paired_bootstrap
+from navplan.evaluation.paired import RESAMPLES, gap_closed_if_any, paired_bootstrap
 
 
 def load_scores(folder: Path, names: Sequence[str], score: str) -> tuple[list[str], dict[str, np.ndarray]]:
@@ -63,14 +63,6 @@ def load_latency(folder: Path, names: Sequence[str]) -> dict[str, dict]:
     return out
 
 
-def _gap_closed(method, reference, oracle, resamples: int, seed: int) -> dict | None:
-    """The oracle-gap share, or None where the oracle is not above the reference (a single planner
-    outside `--oracle-of` may beat the oracle of the others: there is then no gap to close)."""
-    if oracle.mean() <= reference.mean():
-        return None
-    return gap_closed(method, reference, oracle, resamples, seed)
-
-
 def run_selection_ci(
     folder: str,
     reference: str,
@@ -105,9 +97,9 @@ def run_selection_ci(
                 single: paired_bootstrap(scores[method], scores[single], resamples, seed).as_dict()
                 for single in singles
             },
-            "oracle_gap_closed": _gap_closed(scores[method], scores[reference], oracle, resamples, seed),
+            "oracle_gap_closed": gap_closed_if_any(scores[method], scores[reference], oracle, resamples, seed),
             # the stricter control: the single planner that is best on these very scenes
-            "oracle_gap_closed_from_best_single": _gap_closed(
+            "oracle_gap_closed_from_best_single": gap_closed_if_any(
                 scores[method], scores[best_on_test], oracle, resamples, seed
             ),
         }

@@ -211,3 +211,22 @@ def test_bench_rl_says_a_failed_run_at_once_keeps_the_others_and_writes_no_summa
     lines = [json.loads(line) for line in out.strip().splitlines()]
     assert lines[0]["bench"] == "rl_run" and lines[0]["seeds"] == [0, 1] and "commit" in lines[0]["code"]
     assert len(lines) == 4 and "rl_summary" not in out
+
+
+def test_a_command_keeps_library_log_lines_off_its_stdout(capfd):
+    """TorchRL logs INFO to stdout; inside a navplan command they go to stderr, so stdout holds the
+    command's JSON lines alone."""
+    import logging
+
+    import torchrl  # noqa: F401  (its logger and handler exist once imported)
+
+    from navplan.evaluation.commands import Command, run_command
+
+    def run(args):
+        logging.getLogger("torchrl").info("Initialized LazyTensorStorage")
+        print('{"bench": "x"}')
+        return 0
+
+    assert run_command(Command("a command", lambda parser: None, run), []) == 0
+    out, err = capfd.readouterr()
+    assert out == '{"bench": "x"}\n' and "LazyTensorStorage" in err
