@@ -3,9 +3,10 @@ planners a property of complementary representations, or would any two planners 
 of the given planners gets its cross-model oracle Best-of-2 on synthetic-test and its gain over the
 better member; pairs within a backbone family are compared with pairs across families.
 
-`train_controls` trains the two extra demo-size planners this needs beside the branches: a ViT on
-the BEV raster (image family, like the fast ResNet) and the small scene-vector transformer (vector
-family, like the slow branch).
+`train_controls` trains the two extra planners this needs beside the branches, each as `make
+bench-rl` trains a branch: a ViT on the BEV raster (image family, like the fast ResNet) and the
+small scene-vector transformer (vector family, like the slow branch). The ViT is also the single
+planner RQ3's selection table holds its wrappers against (`rq3_selection --control`).
 """
 
 from __future__ import annotations
@@ -20,35 +21,61 @@ from navplan.envs.atomic import write_json
 from navplan.envs.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.scorer import score_many
-from navplan.evaluation.commands import Command, print_json, run_command
+from navplan.evaluation.commands import Command, positive_int, print_json, run_command
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.imitation import ILConfig, train_il
+from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 
 FAMILIES = {"resnet": "image", "vit": "image", "vector_small": "vector", "vector_large": "vector"}
+CONTROL_BRANCH = {"vit": "fast", "vector_small": "slow"}  # whose observation and IL rule a control takes
 
 
-def train_controls(out: str = "results/controls", steps: int = 1500, seed: int = 0, threads: int = 1) -> dict[str, str]:
-    """IL-train the ViT and the small scene-vector planners; returns {backbone: saved folder}."""
+def train_controls(
+    out: str = "results/controls",
+    steps: int = 1500,
+    seed: int = 0,
+    threads: int = 1,
+    pretrain_steps: int = 100,
+    backbones: tuple[str, ...] = ("vit", "vector_small"),
+) -> dict[str, str]:
+    """Train each control planner as `make bench-rl` trains a branch (the same pretraining budget,
+    then IL with the branch's freezing rule): the ViT as the fast branch, the small scene-vector
+    transformer as the slow one. Returns {backbone: saved folder}; finished runs are reused."""
     folders = {}
-    for backbone, branch in (("vit", "fast"), ("vector_small", "slow")):
+    for backbone in backbones:
+        branch = CONTROL_BRANCH[backbone]
         folder = Path(out) / backbone
-        if not (folder / "summary.json").exists():
-            train_il(
-                ILConfig(
-                    branch=branch,
-                    backbone=backbone,
-                    steps=steps,
-                    val_limit=120,
-                    eval_every=250,
-                    seed=seed,
-                    threads=threads,
-                    out=str(folder),
-                    progress=False,
-                )
+        pretrain = None
+        if pretrain_steps:
+            pretrain = PretrainConfig(
+                branch=branch,
+                backbone=backbone,
+                seed=seed,
+                steps=pretrain_steps,
+                batch_size=32,
+                out=str(folder / "pretrain"),
+                progress=False,
+                threads=threads,
             )
-        folders[backbone] = str(folder / "best")
+            pretrain_backbone(pretrain)
+        train_il(
+            ILConfig(
+                branch=branch,
+                backbone=backbone,
+                steps=steps,
+                freeze_backbone=branch == "slow",
+                backbone_init=pretrain.out if pretrain else None,
+                val_limit=120,
+                eval_every=250,
+                seed=seed,
+                threads=threads,
+                out=str(folder / "il") if pretrain else str(folder),
+                progress=False,
+            )
+        )
+        folders[backbone] = str(folder / ("il/best" if pretrain else "best"))
     return folders
 
 
@@ -100,8 +127,12 @@ def _arguments(parser) -> None:
         "planners", nargs="*", help="BACKBONE=FOLDER (backbone: resnet, vit, vector_small, vector_large)"
     )
     parser.add_argument(
-        "--train", action="store_true", help="first train the ViT and small scene-vector planners into results/controls"
+        "--train", action="store_true", help="first train the controls (pretraining, then IL) into --controls-out"
     )
+    parser.add_argument("--controls-out", default="results/controls", help="where --train puts the controls")
+    parser.add_argument("--backbones", nargs="+", choices=sorted(CONTROL_BRANCH), default=sorted(CONTROL_BRANCH))
+    parser.add_argument("--seed", type=int, default=0, help="the controls' training seed")
+    parser.add_argument("--threads", type=positive_int, default=1)
     parser.add_argument("--out", default="results/oracle_controls.json")
 
 
@@ -110,7 +141,12 @@ def _run(args) -> int:
         raise SpecError(f"backbone_controls takes BACKBONE=FOLDER items, got {args.planners}")
     planners = dict(item.split("=", 1) for item in args.planners)
     if args.train:
-        planners.update(train_controls())
+        backbones = tuple(args.backbones)
+        trained = train_controls(args.controls_out, seed=args.seed, threads=args.threads, backbones=backbones)
+        print_json({"trained": trained})
+        planners.update(trained)
+    if len(planners) < 2:
+        return 0  # training only: no pair to compare
     result = run_controls(planners, args.out)
     print_json({"single": result["single"], "mean_gain": result["mean_gain"]})
     return 0

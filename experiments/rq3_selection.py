@@ -7,7 +7,11 @@ synthetic-train and gamma chosen on synthetic-val only:
 - trajectory mean (alpha = 0.5); rule-based selection (`rule_based_choice`); PDM-Closed's rule on the
   11 candidates (`forecast_rule_choice`: the best PDMS against the constant-velocity forecast); adaptive weighting
   (a gradient-boosting model of the oracle's best alpha, fitted on train); the scorer on the two
-  endpoints only; HybridDrive; DualDrive (gamma: the best val PDMS with at most 30 % slow calls).
+  endpoints only; HybridDrive; DualDrive (gamma: the best val PDMS with at most 30 % slow calls);
+- control planners (`controls`, e.g. the ViT of `backbone_controls`): single planners the wrappers
+  must beat too. The single planner chosen on val is the best of the branches and the controls, and
+  `paired` holds each wrapper against it, against every single planner, and against the
+  endpoints-only scorer, by paired bootstrap over scenes.
 
 Latencies are per scene at batch 1 on one thread after a warm-up, medians over scenes: DualDrive's
 mean latency is fast + scorer(1 plan) + slow share x (slow + scorer(11 plans)); HybridDrive's is
@@ -30,6 +34,7 @@ import torch
 
 from navplan.envs.atomic import write_json
 from navplan.envs.data.synthetic import split_size
+from navplan.envs.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
 from navplan.envs.scoring.cache import proposal_scores
 from navplan.envs.scoring.scorer import score_many
@@ -50,7 +55,7 @@ from navplan.selection.train_scorer import (
     train_scorer,
 )
 
-TABLE_VERSION = 3  # bump when a row is added or redefined: finished seeds of another version are rerun
+TABLE_VERSION = 4  # bump when a row is added or redefined: finished seeds of another version are rerun
 MAX_SLOW_SHARE = 0.3
 SAMPLES = 5  # stochastic plans per branch besides the deterministic one: Best-of-n for n <= 6
 LATENCY_SCENES = 24
@@ -91,6 +96,14 @@ def _split(cache, fast: DiffusionPlanner, slow: DiffusionPlanner, seed: int, sam
 def _true(entries, candidates: np.ndarray) -> dict[str, np.ndarray]:
     results = score_many([(e.cache, c) for e, c in zip(entries, candidates, strict=False)], "v1")
     return {name: np.stack([getattr(r, name) for r in results]) for name in (*HEADS, "PDMS")}
+
+
+def control_pdms(planner: DiffusionPlanner, val: dict, test: dict) -> dict[str, np.ndarray]:
+    """A control planner's per-scene PDMS on val and test (its deterministic plans)."""
+    return {
+        name: _true(split["entries"], planner.plan_in_batches(split["obs"])[:, None])["PDMS"][:, 0]
+        for name, split in (("val", val), ("test", test))
+    }
 
 
 def _features(obs: dict, plans: np.ndarray) -> np.ndarray:
@@ -263,9 +276,11 @@ def run_selection(
     eval_limit: int | None = None,
     scorer_out: str | None = None,
     sources: dict[str, str] | None = None,
+    controls: dict[str, str] | None = None,
 ) -> dict:
     """`sources` may give each split's scenes another way (e.g. a scene store of it, with its
-    stored PDM-Closed): {"train": ..., "val": ..., "test": ...}; by default the generated splits."""
+    stored PDM-Closed): {"train": ..., "val": ..., "test": ...}; by default the generated splits.
+    `controls`: {name: saved planner folder} of single planners beside the branches."""
     torch.set_num_threads(threads)
     fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
     specs = {name: f"synthetic-{name}" for name in ("train", "val", "test")} | dict(sources or {})
@@ -309,6 +324,10 @@ def run_selection(
     for split in splits.values():
         split["meta"] = scorer.score(split["obs"], split["candidates"], forecast=split["forecast"])["meta"]
     val, test = splits["val"], splits["test"]
+    singles = {"fast": {split: splits[split]["truth"]["PDMS"][:, 0] for split in ("val", "test")}}
+    singles["slow"] = {split: splits[split]["truth"]["PDMS"][:, 10] for split in ("val", "test")}
+    for name, folder in (controls or {}).items():
+        singles[f"control_{name}"] = control_pdms(DiffusionPlanner.load(folder), val, test)
     quality = scorer_quality(
         scorer,
         {
@@ -344,8 +363,7 @@ def run_selection(
     dual, slow_calls = dual_choice(test, gamma)
     oracle_of_two = np.maximum(truth[:, 0], truth[:, 10])
     rows = [
-        {"method": "fast", "PDMS": pdms_of(test, np.zeros(n, int))},
-        {"method": "slow", "PDMS": pdms_of(test, np.full(n, 10))},
+        *({"method": name, "PDMS": float(pdms["test"].mean())} for name, pdms in singles.items()),
         *(
             {"method": f"{name}_best_of_{k}", "PDMS": float(sampled[name][:, :k].max(1).mean())}
             for name in ("fast", "slow")
@@ -385,8 +403,7 @@ def run_selection(
         )
     scenes = np.arange(n)
     per_scene = {
-        "fast": truth[:, 0],
-        "slow": truth[:, 10],
+        **{name: pdms["test"] for name, pdms in singles.items()},
         "scorer_endpoints_only": truth[scenes, endpoints],
         "hybriddrive": truth[scenes, hybrid],
         "dualdrive": truth[scenes, dual],
@@ -396,11 +413,7 @@ def run_selection(
         name: {str(g): int(np.sum(best - per_scene[name] > g)) for g in TAIL_GAPS}
         for name in ("hybriddrive", "dualdrive", "scorer_endpoints_only")
     }
-    val_best = (
-        "fast"
-        if pdms_of(val, np.zeros(len(val["entries"]), int)) >= pdms_of(val, np.full(len(val["entries"]), 10))
-        else "slow"
-    )
+    val_best = max(singles, key=lambda name: singles[name]["val"].mean())  # first listed wins a tie
     paired = {
         "val_best_single": val_best,
         "methods": {
@@ -408,6 +421,9 @@ def run_selection(
                 "against_val_best_single": paired_bootstrap(
                     per_scene[method], per_scene[val_best], seed=seed
                 ).as_dict(),
+                "against_single": {
+                    name: paired_bootstrap(per_scene[method], per_scene[name], seed=seed).as_dict() for name in singles
+                },
                 "against_endpoints_only": paired_bootstrap(
                     per_scene[method], per_scene["scorer_endpoints_only"], seed=seed
                 ).as_dict(),
@@ -434,6 +450,7 @@ def run_selection(
         "latency_ms": latency,
         "fast_dir": fast_dir,
         "slow_dir": slow_dir,
+        "controls": dict(controls or {}),
         "scorer_config": dataclasses.asdict(scorer.config),
         "table_version": TABLE_VERSION,
         "split_sizes": {name: len(split["entries"]) for name, split in splits.items()},
@@ -467,6 +484,8 @@ def aggregate(results: Sequence[dict]) -> dict:
         for i in range(len(results[0]["dualdrive_sweep"]))
     ]
     better_branch = "fast" if by["fast"]["PDMS"] >= by["slow"]["PDMS"] else "slow"
+    val_best = [r["paired"]["val_best_single"] for r in results]
+    val_best_pdms = np.array([by[name]["per_seed"][i] for i, name in enumerate(val_best)])
     hybrid_ms = float(np.mean([r["latency_ms"]["hybrid"] for r in results]))
     checks = {
         "hybrid_gain_over_better_branch": float(gain.mean()),
@@ -477,6 +496,14 @@ def aggregate(results: Sequence[dict]) -> dict:
         ),
         "hybrid_gain_exceeds_2_paired_spreads": bool(len(gain) > 1 and gain.mean() > 2 * seed_spread(gain)),
         "hybrid_recovers_oracle_gap": float(np.mean(gain / np.where(gap > 0, gap, np.nan))),
+        **{
+            f"{method}_gain_over_val_best_single": float(np.mean(by[method]["per_seed"] - val_best_pdms))
+            for method in ("hybriddrive", "dualdrive")
+        },
+        **{
+            f"{method}_gain_over_val_best_single_spread": seed_spread(by[method]["per_seed"] - val_best_pdms)
+            for method in ("hybriddrive", "dualdrive")
+        },
         "within_best_of_6_below_cross_best_of_2": bool(
             max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]
         ),
@@ -488,7 +515,9 @@ def aggregate(results: Sequence[dict]) -> dict:
     return {
         "rows": rows,
         "seeds": [r["seed"] for r in results],
+        "val_best_single": val_best,
         "checks": checks,
+        "paired": [r["paired"] for r in results],  # each seed's intervals over scenes
         "dualdrive_sweep": sweep,
         "tail_risk": {
             name: {g: float(np.mean([r["tail_risk"][name][g] for r in results])) for g in results[0]["tail_risk"][name]}
@@ -523,19 +552,29 @@ def run_study(
     threads: int = 2,
     train_limit: int | None = None,
     eval_limit: int | None = None,
+    controls: Sequence[dict[str, str]] | None = None,
 ) -> dict:
-    """The table over seeds: one (fast, slow) pair of saved branches per seed (seed = position)."""
+    """The table over seeds: one (fast, slow) pair of saved branches per seed (seed = position),
+    and each seed's control planners ({name: folder}, e.g. from `control_folders`)."""
     folder = Path(out).parent
     results = []
     for seed, (fast_dir, slow_dir) in enumerate(pairs):
         path = folder / f"selection_seed{seed}.json"
         done = json.loads(path.read_text()) if path.exists() else {}
-        same = (fast_dir, dataclasses.asdict(ScorerConfig()), TABLE_VERSION, split_sizes(train_limit, eval_limit))
+        seed_controls = dict(controls[seed]) if controls else {}
+        same = (
+            fast_dir,
+            dataclasses.asdict(ScorerConfig()),
+            TABLE_VERSION,
+            split_sizes(train_limit, eval_limit),
+            seed_controls,
+        )
         if (
             done.get("fast_dir"),
             done.get("scorer_config"),
             done.get("table_version"),
             done.get("split_sizes"),
+            done.get("controls", {}),
         ) == same:
             results.append(done)  # a finished seed (same branches, scorer design, rows and scenes) is not rerun
             continue
@@ -550,11 +589,28 @@ def run_study(
                 threads,
                 eval_limit,
                 scorer_out=str(folder / f"scorer_seed{seed}"),
+                controls=seed_controls,
             )
         )
     summary = aggregate(results)
     write_json(out, summary)
     return summary
+
+
+def control_folders(templates: Sequence[str], seeds: int) -> list[dict[str, str]]:
+    """NAME=FOLDER items, "{seed}" in FOLDER standing for each seed -> one {name: folder} per seed;
+    a missing folder is named before any work starts."""
+    parsed = []
+    for item in templates:
+        name, _, template = item.partition("=")
+        if not name or not template:
+            raise SpecError(f"--control takes NAME=FOLDER (with {{seed}} for the seed), got {item!r}")
+        parsed.append((name, template))
+    out = [{name: template.replace("{seed}", str(seed)) for name, template in parsed} for seed in range(seeds)]
+    missing = [folder for per_seed in out for folder in per_seed.values() if not Path(folder).is_dir()]
+    if missing:
+        raise SpecError(f"--control: no saved planner at {missing}")
+    return out
 
 
 def _arguments(parser) -> None:
@@ -570,15 +626,24 @@ def _arguments(parser) -> None:
         help="scorer training scenes (default: all of synthetic-train)",
     )
     parser.add_argument("--eval-limit", type=positive_int, default=None, help="val / test scenes (default: all)")
+    parser.add_argument(
+        "--control",
+        action="append",
+        default=[],
+        metavar="NAME=FOLDER",
+        help="a control planner per seed ('{seed}' in FOLDER is the seed): vit=results/controls/seed{seed}/vit/il/best",
+    )
 
 
 def _run(args) -> int:
+    branches = pairs(args.planners, "rq3_selection")
     result = run_study(
-        pairs(args.planners, "rq3_selection"),
+        branches,
         args.out,
         args.scorer_epochs,
         train_limit=args.train_limit,
         eval_limit=args.eval_limit,
+        controls=control_folders(args.control, len(branches)),
     )
     for row in result["rows"]:
         print(f"{row['method']:>24}  PDMS {100 * row['PDMS']:.1f} +- {100 * row['spread']:.1f}")

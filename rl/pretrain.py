@@ -44,6 +44,10 @@ WEIGHTS = "backbone.safetensors"
 class PretrainConfig:
     branch: str = "fast"
     """Whose backbone to pretrain: a demo branch name."""
+    backbone: str | None = None
+    """Another `policies.backbones` name instead of the branch's (a control planner's, e.g. "vit")."""
+    backbone_kwargs: dict = field(default_factory=dict)
+    """Keyword arguments of that backbone."""
     observation: dict = field(default_factory=lambda: dict(OBSERVATION))
     """The env's observation config (as IL's)."""
     scenes: str = "synthetic-train"
@@ -125,24 +129,38 @@ def forecast_loss(backbone: Backbone, probe: ForecastProbe, batch: TensorDict) -
     return error.sum() / batch["forecast_mask"].sum().clamp(min=1.0)
 
 
+def pretrained_backbone(config: PretrainConfig) -> tuple[str, dict]:
+    """The backbone a run trains: the branch's, unless `backbone` names another."""
+    if config.backbone is not None:
+        return config.backbone, dict(config.backbone_kwargs)
+    spec = BRANCHES[config.branch]
+    return spec.backbone, dict(spec.backbone_kwargs)
+
+
+def pretrain_fingerprint(config: PretrainConfig) -> dict:
+    """The run's fingerprint; a branch's own backbone leaves the override fields out, so runs made
+    before they existed still match."""
+    fingerprint = run_fingerprint(config, scenes=source_fingerprint(open_source(config.scenes, config.train_limit)))
+    if config.backbone is None and not config.backbone_kwargs:
+        for key in ("backbone", "backbone_kwargs"):
+            fingerprint["inputs"]["config"].pop(key)
+    return fingerprint
+
+
 def pretrain_backbone(config: PretrainConfig, overwrite: bool = False) -> dict:
     """Train the branch's backbone on the forecasting task and write its weights to
     `out/backbone.safetensors` (atomically) with a summary; a finished run is returned as is."""
     with output_lock(config.out):
         out = Path(config.out)
-        claim_run(
-            out,
-            run_fingerprint(config, scenes=source_fingerprint(open_source(config.scenes, config.train_limit))),
-            overwrite,
-        )
+        claim_run(out, pretrain_fingerprint(config), overwrite)
         if (out / "summary.json").exists() and (out / WEIGHTS).exists() and not overwrite:
             import json
 
             return json.loads((out / "summary.json").read_text())
         torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)
-        spec = BRANCHES[config.branch]
-        backbone = make_backbone(spec.backbone, **spec.backbone_kwargs)
+        name, kwargs = pretrained_backbone(config)
+        backbone = make_backbone(name, **kwargs)
         probe = ForecastProbe(backbone.dim)
         parameters = [*backbone.parameters(), *probe.parameters()]
         optimizer = torch.optim.AdamW(parameters, lr=config.lr, weight_decay=config.weight_decay)
@@ -172,8 +190,8 @@ def pretrain_backbone(config: PretrainConfig, overwrite: bool = False) -> dict:
         with atomic_path(out / WEIGHTS, suffix=".safetensors") as tmp:
             save_file(state, str(tmp))
         summary = {
-            "backbone": spec.backbone,
-            "backbone_kwargs": spec.backbone_kwargs,
+            "backbone": name,
+            "backbone_kwargs": kwargs,
             "steps": config.steps,
             "first_loss": first,
             "final_loss": last,

@@ -475,6 +475,8 @@ def test_the_cli_refuses_bad_input_with_its_exit_code_and_a_named_message(case, 
 
 STUDY_CASES = [  # (study module, arguments, exit code, what stderr names)
     ("rq3_selection", ["a"], 2, "rq3_selection needs FAST SLOW pairs"),
+    ("rq3_selection", ["a", "b", "--control", "vit"], 2, "--control takes NAME=FOLDER"),
+    ("rq3_selection", ["a", "b", "--control", "vit=no/such/seed{seed}"], 2, "no saved planner at ['no/such/seed0']"),
     ("rq1_representations", ["a", "b", "c"], 2, "rq1_representations needs FAST SLOW pairs"),
     ("backbone_controls", ["resnet"], 2, "backbone_controls takes BACKBONE=FOLDER items"),
     ("rq3_gating", [], 2, "rq3_gating needs FAST SLOW planner folders"),

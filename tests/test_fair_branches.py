@@ -5,6 +5,7 @@ bench's arm summary."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -96,6 +97,30 @@ def test_pretraining_lowers_the_forecast_loss_and_il_starts_from_it(branch, tmp_
     other = make_planner("slow" if branch == "fast" else "fast", "cpu", TINY_HEAD, False)
     with pytest.raises(ValueError, match="pretrained backbone"):
         load_pretrained(other.backbone, out, other.config.backbone, other.config.backbone_kwargs)
+
+
+def test_a_control_backbone_pretrains_under_its_own_name_and_branch_runs_keep_their_fingerprint(tmp_path):
+    """The ViT control is pretrained like a branch (`PretrainConfig.backbone`): its weights say "vit",
+    so only a ViT planner loads them; a branch's own run fingerprints as before the override existed,
+    so finished branch runs are not refused."""
+    from navplan.envs.fingerprint import read_fingerprint
+    from navplan.rl.imitation import make_planner
+    from navplan.rl.pretrain import pretrain_fingerprint
+
+    out = tmp_path / "vit"
+    config = PretrainConfig(
+        branch="fast", backbone="vit", scenes="synthetic-mini", steps=2, batch_size=8, warmup_steps=1,
+        out=str(out), threads=1, progress=False,
+    )  # fmt: skip
+    assert pretrain_backbone(config)["backbone"] == "vit"
+    assert read_fingerprint(out)["inputs"]["config"]["backbone"] == "vit"
+    vit = make_planner("fast", "cpu", TINY_HEAD, False, backbone="vit")
+    load_pretrained(vit.backbone, out, "vit", {})
+    resnet = make_planner("fast", "cpu", TINY_HEAD, False)
+    with pytest.raises(ValueError, match="pretrained backbone 'vit'"):
+        load_pretrained(resnet.backbone, out, resnet.config.backbone, resnet.config.backbone_kwargs)
+    own = pretrain_fingerprint(dataclasses.replace(config, backbone=None))["inputs"]["config"]
+    assert "backbone" not in own and "backbone_kwargs" not in own and own["branch"] == "fast"
 
 
 def test_ratio_clipping_acts_from_the_second_update_epoch(il_planner, tmp_path):

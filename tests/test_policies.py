@@ -66,6 +66,26 @@ def test_eta_zero_is_deterministic_and_eta_one_is_seeded(batch):
     assert np.array_equal(a, b) and not np.allclose(a, c)
 
 
+def test_the_head_swap_chain_is_the_planners_own_eta_one_chain_at_either_end(batch):
+    """experiments.eta1_diagnosis reads its verdict off chains that swap heads mid-way: at switch 0
+    (all `last`) and at the step count (all `first`) they must be each planner's own seeded plan,
+    the learnt speed scale included, and in between differ from both."""
+    from experiments.eta1_diagnosis import encodings, mixed_chain
+
+    first = make_branch("fast")
+    torch.manual_seed(1)
+    last = make_branch("fast").with_speed_scale(decel_limit=2.0)
+    with torch.no_grad():
+        last.head.speed_log_scale.fill_(-0.2)
+    steps = len(last.schedule.step_parameters(1.0))
+    own_last, own_first = last.plan(batch, eta=1.0, seed=4), first.plan(batch, eta=1.0, seed=4)
+    conds = encodings(first, last, batch)
+    np.testing.assert_allclose(mixed_chain(first, last, conds, 0, seed=4), own_last, atol=1e-6)
+    np.testing.assert_allclose(mixed_chain(first, last, conds, steps, seed=4), own_first, atol=1e-6)
+    between = mixed_chain(first, last, conds, steps - 1, seed=4)
+    assert not np.allclose(between, own_last, atol=1e-3) and not np.allclose(between, own_first, atol=1e-3)
+
+
 def test_a_frozen_backbone_gets_no_gradient_and_keeps_its_weights(batch):
     planner = DiffusionPlanner(PlannerConfig(backbone="resnet", freeze_backbone=True))
     before = {k: v.clone() for k, v in planner.backbone.state_dict().items()}

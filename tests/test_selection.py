@@ -228,8 +228,10 @@ def test_selection_experiment_writes_the_table(tmp_path):
     from experiments.rq3_selection import run_selection
     from navplan.rl.imitation import make_planner
 
+    small = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
     for name in ("fast", "slow"):
-        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
+        make_planner(name, "cpu", small, False).save(tmp_path / name)
+    make_planner("fast", "cpu", small, False, backbone="vit").save(tmp_path / "vit")
     result = run_selection(
         str(tmp_path / "fast"),
         str(tmp_path / "slow"),
@@ -238,15 +240,22 @@ def test_selection_experiment_writes_the_table(tmp_path):
         eval_limit=16,
         scorer_epochs=1,
         threads=1,
+        controls={"vit": str(tmp_path / "vit")},
     )
     rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
-    assert {"fast", "slow", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
-    paired = result["paired"]  # each wrapper against the val-chosen branch, paired over the test scenes
+    assert {"fast", "slow", "control_vit", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
+    paired = result["paired"]  # each wrapper against the val-chosen single planner, paired over the test scenes
+    assert paired["val_best_single"] in ("fast", "slow", "control_vit") and result["controls"] == {
+        "vit": str(tmp_path / "vit")
+    }
     reference = rows[paired["val_best_single"]]["PDMS"]
     for method in ("hybriddrive", "dualdrive"):
         against = paired["methods"][method]["against_val_best_single"]
         assert against["mean"] == pytest.approx(rows[method]["PDMS"] - reference)
         assert against["low"] <= against["mean"] <= against["high"] and against["scenes"] == 16
+        for single in ("fast", "slow", "control_vit"):  # and against every single planner, the control included
+            difference = paired["methods"][method]["against_single"][single]["mean"]
+            assert difference == pytest.approx(rows[method]["PDMS"] - rows[single]["PDMS"])
     assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
     selectors = (
         "fast",
@@ -306,6 +315,8 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
     assert rerun == [] and experiment.split_sizes(None, 8)["test"] == 8
     experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=4)
     assert rerun == [0]
+    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8, controls=[{"vit": "V"}])
+    assert rerun == [0, 0]  # a seed measured without a control asked for now is measured again
 
 
 def test_study_aggregates_seeds_with_spread():
@@ -336,6 +347,7 @@ def test_study_aggregates_seeds_with_spread():
             "tail_risk": {"hybriddrive": {"0.2": 1, "0.5": 0}},
             "latency_ms": {"hybrid": 40.0},
             "candidates": {"ranking_auc": {"all_pairs": {"auc": 0.6 + seed / 10, "pairs": 10}}, "none": None},
+            "paired": {"val_best_single": "slow" if seed == 2 else "fast"},
         }
 
     summary = aggregate([one(0, 0.70, 0.80), one(1, 0.72, 0.80), one(2, 0.74, 0.83)])
@@ -348,6 +360,9 @@ def test_study_aggregates_seeds_with_spread():
         summary["checks"]["dual_latency_vs_hybrid"] == 4.0
         and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
     )
+    # against the single planner val chose per seed (seed 2 chose the weaker slow branch: gain 0.33)
+    assert summary["checks"]["hybriddrive_gain_over_val_best_single"] == pytest.approx((0.10 + 0.08 + 0.33) / 3)
+    assert summary["val_best_single"] == ["fast", "fast", "slow"] and len(summary["paired"]) == 3
     mean_auc = {"all_pairs": {"auc": pytest.approx(0.7), "pairs": 10.0}}
     assert summary["candidates"] == {"ranking_auc": mean_auc, "none": None}
 
