@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.bench_rl import VAL_SCENES
 from navplan.envs.atomic import write_json
 from navplan.envs.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
@@ -67,7 +68,7 @@ def train_controls(
                 steps=steps,
                 freeze_backbone=branch == "slow",
                 backbone_init=pretrain.out if pretrain else None,
-                val_limit=120,
+                val_limit=VAL_SCENES,
                 eval_every=250,
                 seed=seed,
                 threads=threads,
@@ -146,7 +147,11 @@ def _run(args) -> int:
         print_json({"trained": trained})
         planners.update(trained)
     if len(planners) < 2:
-        return 0  # training only: no pair to compare
+        if args.train:
+            return 0  # training only: no pair to compare
+        raise SpecError(
+            f"backbone_controls compares pairs: it needs two BACKBONE=FOLDER items or --train, got {args.planners}"
+        )
     result = run_controls(planners, args.out)
     print_json({"single": result["single"], "mean_gain": result["mean_gain"]})
     return 0

@@ -38,14 +38,14 @@ import torch
 from experiments.speed_scale import scaled_plans
 from navplan.envs.atomic import atomic_path, strict_json
 from navplan.envs.data.sources import open_source
-from navplan.envs.fingerprint import code_identity
+from navplan.envs.fingerprint import code_identity, weights_digest
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
 from navplan.evaluation.commands import Command, json_object, positive_int, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
-from navplan.rl.data import evaluate_extended_comfort, mean_scores, planner_plans
+from navplan.rl.data import backbone_tokens_of, evaluate_extended_comfort, mean_scores, planner_plans
 from navplan.rl.imitation import ILConfig, train_il
 from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
@@ -150,6 +150,7 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
     (`rl_arm`) and per RL recipe (`rl`, IL against RL as before) and its step budget (`rl_step`)."""
     folder = f"{args.out}/{branch}/seed{seed}"
     started = time.time()
+    _PLANS.clear(), _TOKENS.clear()  # another run's planners and backbones: never asked for again
     pretrain = PretrainConfig(
         branch=branch,
         seed=seed,
@@ -272,14 +273,20 @@ def _scores(planner: DiffusionPlanner, cache, version: str, scale=None, eta: flo
 
 
 _PLANS: dict = {}
+_TOKENS: dict = {}
 
 
 def _plans(planner: DiffusionPlanner, cache, eta: float, seed: int) -> np.ndarray:
     """The planner's plans on `cache`, made once per run for every score and scale read from them
-    (keyed by the objects, kept alive: an id could be reused)."""
+    (keyed by the objects, kept alive: an id could be reused). The backbone runs once per set of
+    its weights: IL, the RL arms (backbone frozen) and the slow branch's more-IL control (frozen
+    in IL too) share it, and the slow backbone's forward is most of a planning pass."""
     key = (planner, cache, eta, seed)
     if key not in _PLANS:
-        _PLANS[key] = planner_plans(planner, cache, eta=eta, seed=seed)
+        backbone = (weights_digest(planner.backbone.state_dict()), cache)
+        if backbone not in _TOKENS:
+            _TOKENS[backbone] = backbone_tokens_of(planner, cache)
+        _PLANS[key] = planner_plans(planner, cache, eta=eta, seed=seed, tokens=_TOKENS[backbone])
     return _PLANS[key]
 
 
@@ -467,7 +474,7 @@ def bench(args: BenchArgs) -> int:
         for summary in summarise_file(args.summarise):
             print(json.dumps(strict_json(summary), allow_nan=False), flush=True)
         return 0
-    jobs = [(branch, seed) for branch in ("fast", "slow") for seed in args.seeds]
+    jobs = [(branch, seed) for branch in ("slow", "fast") for seed in args.seeds]  # the longest runs first
     # what made the lines below: the settings and the code (a results file is read with its source)
     print(json.dumps({"bench": "rl_run", **strict_json(dataclasses.asdict(args)), "code": code_identity()}), flush=True)
     rl_rows: dict[tuple[str, str], list[dict]] = {}

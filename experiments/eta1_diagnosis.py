@@ -70,7 +70,8 @@ def _scores(entries, plans: np.ndarray) -> dict[str, np.ndarray]:
 
 def diagnose(il_dir: str, rl_dir: str, limit: int = 300, samples: int = 2, batch: int = 100) -> dict:
     """One IL / RL pair on the first `limit` test scenes: eta-0 and eta-1 scores of each, and the
-    eta-1 head-swap curve (PDMS against the step from which RL's head runs)."""
+    eta-1 head-swap curve (PDMS against the step from which RL's head runs; its displacements all
+    from RL's eta-0 plan)."""
     il, rl = DiffusionPlanner.load(il_dir), DiffusionPlanner.load(rl_dir)
     cache = scene_cache("synthetic-test", OBSERVATION, limit)
     entries = [cache.get(i) for i in range(len(cache))]
@@ -102,25 +103,32 @@ def diagnose(il_dir: str, rl_dir: str, limit: int = 300, samples: int = 2, batch
     rows["rl_eta1"] = summary(eta1(rl, rl, 0), eta0["rl"])
     curve = [{"rl_from_step": 0, **rows["rl_eta1"]}]  # IL's head before the step, RL's from it on
     curve += [{"rl_from_step": s, **summary(eta1(il, rl, s), eta0["rl"])} for s in range(1, steps + 1)]
-    rows["il_head_then_rl_last_step"] = curve[steps - 1]
+    rows["il_head_then_rl_last_step"] = {k: v for k, v in curve[steps - 1].items() if k != "rl_from_step"}
     rows["rl_head_then_il_last_step"] = summary(eta1(rl, il, steps - 1), eta0["il"])
-    return {"il_dir": il_dir, "rl_dir": rl_dir, "scenes": len(entries), "samples": samples, "steps": steps} | {
+    return {"il_dir": il_dir, "rl_dir": rl_dir, "branch": il.config.name, "scenes": len(entries)} | {
+        "samples": samples,
+        "steps": steps,
         "rows": rows,
         "switch_curve": curve,
         "speed_scale": None if rl.head.speed_log_scale is None else rl.head.speed_log_scale.exp().item(),
     }
 
 
+def mean_rows(runs: Sequence[dict]) -> dict:
+    """Each row's scores averaged over `runs`, with the PDMS spread over them (sample std: over seeds
+    where the runs are one branch's seeds)."""
+    return {
+        name: {key: float(np.mean([r["rows"][name][key] for r in runs])) for key in row}
+        | {"PDMS_spread": seed_spread(np.array([r["rows"][name]["PDMS"] for r in runs]))}
+        for name, row in runs[0]["rows"].items()
+    }
+
+
 def run(pairs_: Sequence[tuple[str, str]], out: str, limit: int, samples: int, threads: int = 2) -> dict:
     torch.set_num_threads(threads)
     runs = [diagnose(il_dir, rl_dir, limit, samples) for il_dir, rl_dir in pairs_]
-    names = list(runs[0]["rows"])
-    mean = {
-        name: {key: float(np.mean([r["rows"][name][key] for r in runs])) for key in runs[0]["rows"][name]}
-        | {"PDMS_spread": seed_spread(np.array([r["rows"][name]["PDMS"] for r in runs]))}
-        for name in names
-    }
-    result = {"runs": runs, "mean": mean}
+    branches = {r["branch"]: [x for x in runs if x["branch"] == r["branch"]] for r in runs}
+    result = {"runs": runs, "mean": mean_rows(runs), "by_branch": {b: mean_rows(rs) for b, rs in branches.items()}}
     write_json(out, result)
     return result
 

@@ -504,6 +504,14 @@ def aggregate(results: Sequence[dict]) -> dict:
             f"{method}_gain_over_val_best_single_spread": seed_spread(by[method]["per_seed"] - val_best_pdms)
             for method in ("hybriddrive", "dualdrive")
         },
+        # the share of the gap from the val-chosen single planner to the oracle of the two branches
+        # that each wrapper closes (`paired`), over the seeds that have a gap; `hybrid_recovers_oracle_gap`
+        # above is the older reading: from the better branch on test to the Best-of-11 oracle
+        **{
+            f"{method}_oracle_gap_closed{suffix}": reduce(gap_shares(results, method))
+            for method in ("hybriddrive", "dualdrive")
+            for suffix, reduce in (("", lambda v: float(np.mean(v)) if len(v) else None), ("_spread", seed_spread))
+        },
         "within_best_of_6_below_cross_best_of_2": bool(
             max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]
         ),
@@ -531,6 +539,12 @@ def aggregate(results: Sequence[dict]) -> dict:
         "candidates": _mean_over_seeds([r["candidates"] for r in results]),
         "scenes": results[0]["scenes"],
     }
+
+
+def gap_shares(results: Sequence[dict], method: str) -> np.ndarray:
+    """Each seed's share of the oracle gap the wrapper closes, the seeds without a gap left out."""
+    shares = [r["paired"]["methods"][method]["oracle_gap_closed"] for r in results]
+    return np.array([share["share"] for share in shares if share is not None])
 
 
 def _mean_over_seeds(values: list):
@@ -564,6 +578,7 @@ def run_study(
         seed_controls = dict(controls[seed]) if controls else {}
         same = (
             fast_dir,
+            slow_dir,
             dataclasses.asdict(ScorerConfig()),
             TABLE_VERSION,
             split_sizes(train_limit, eval_limit),
@@ -571,6 +586,7 @@ def run_study(
         )
         if (
             done.get("fast_dir"),
+            done.get("slow_dir"),
             done.get("scorer_config"),
             done.get("table_version"),
             done.get("split_sizes"),
@@ -605,6 +621,8 @@ def control_folders(templates: Sequence[str], seeds: int) -> list[dict[str, str]
         name, _, template = item.partition("=")
         if not name or not template:
             raise SpecError(f"--control takes NAME=FOLDER (with {{seed}} for the seed), got {item!r}")
+        if name in dict(parsed):
+            raise SpecError(f"--control: the name {name!r} is given twice")
         parsed.append((name, template))
     out = [{name: template.replace("{seed}", str(seed)) for name, template in parsed} for seed in range(seeds)]
     missing = [folder for per_seed in out for folder in per_seed.values() if not Path(folder).is_dir()]

@@ -50,16 +50,34 @@ def observation_of(td: TensorDict) -> dict[str, torch.Tensor]:
 
 @torch.no_grad()
 def planner_plans(
-    planner: DiffusionPlanner, cache: SceneCache, batch_size: int = 64, eta: float = 0.0, seed: int = 0
+    planner: DiffusionPlanner,
+    cache: SceneCache,
+    batch_size: int = 64,
+    eta: float = 0.0,
+    seed: int = 0,
+    tokens: np.ndarray | None = None,
 ) -> np.ndarray:
     """[S, 8, 3] the planner's plans for every scene of `cache`: deterministic (eta = 0), or
-    ReCogDrive's stochastic sampling (eta = 1), seeded per batch from (seed, batch start)."""
+    ReCogDrive's stochastic sampling (eta = 1), seeded per batch from (seed, batch start).
+    `tokens` [S, L, d] (`backbone_tokens_of`) stand in for the backbone: planners that share a
+    backbone's weights plan from one forward of it."""
     planner.eval()
     plans = []
     for start in range(0, len(cache), batch_size):
         obs = stack_observations([cache.get(i).observation for i in range(start, min(start + batch_size, len(cache)))])
+        if tokens is not None:
+            obs["backbone_tokens"] = tokens[start : start + batch_size]
         plans.append(planner.plan(obs, eta=eta, seed=None if eta == 0 else stream_seed(seed, "train_noise", start)))
     return np.concatenate(plans)
+
+
+def backbone_tokens_of(planner: DiffusionPlanner, cache: SceneCache, batch_size: int = 64) -> np.ndarray:
+    """[S, L, d] the planner's backbone tokens for every scene of `cache`, in `planner_plans`' batches."""
+    chunks = []
+    for start in range(0, len(cache), batch_size):
+        obs = stack_observations([cache.get(i).observation for i in range(start, min(start + batch_size, len(cache)))])
+        chunks.append(planner.backbone_tokens(planner.tensors(obs), batch_size).numpy())
+    return np.concatenate(chunks)
 
 
 def mean_scores(cache: SceneCache, plans: np.ndarray, version: str = "v1", batch_size: int = 64) -> dict[str, float]:

@@ -479,6 +479,8 @@ STUDY_CASES = [  # (study module, arguments, exit code, what stderr names)
     ("rq3_selection", ["a", "b", "--control", "vit=no/such/seed{seed}"], 2, "no saved planner at ['no/such/seed0']"),
     ("rq1_representations", ["a", "b", "c"], 2, "rq1_representations needs FAST SLOW pairs"),
     ("backbone_controls", ["resnet"], 2, "backbone_controls takes BACKBONE=FOLDER items"),
+    ("backbone_controls", ["resnet=x"], 2, "it needs two BACKBONE=FOLDER items or --train"),
+    ("eta1_diagnosis", ["a", "b", "c"], 2, "eta1_diagnosis needs FAST SLOW pairs"),
     ("rq3_gating", [], 2, "rq3_gating needs FAST SLOW planner folders"),
     ("bench_rl", ["--seeds", "0,x"], 2, "argument --seeds: expected comma-separated integers"),
     ("bench_rl", ["--recipes", "nope"], 2, "argument --recipes: expected recipe names"),

@@ -121,6 +121,10 @@ def test_a_control_backbone_pretrains_under_its_own_name_and_branch_runs_keep_th
         load_pretrained(resnet.backbone, out, resnet.config.backbone, resnet.config.backbone_kwargs)
     own = pretrain_fingerprint(dataclasses.replace(config, backbone=None))["inputs"]["config"]
     assert "backbone" not in own and "backbone_kwargs" not in own and own["branch"] == "fast"
+    with pytest.raises(ValueError, match="backbone_kwargs needs PretrainConfig.backbone"):
+        dataclasses.replace(config, backbone=None, backbone_kwargs={"depth": 2})
+    with pytest.raises(ValueError, match="PretrainConfig.backbone must be one of"):
+        dataclasses.replace(config, backbone="vitt")
 
 
 def test_ratio_clipping_acts_from_the_second_update_epoch(il_planner, tmp_path):

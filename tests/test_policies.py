@@ -86,6 +86,22 @@ def test_the_head_swap_chain_is_the_planners_own_eta_one_chain_at_either_end(bat
     assert not np.allclose(between, own_last, atol=1e-3) and not np.allclose(between, own_first, atol=1e-3)
 
 
+def test_the_head_swap_diagnosis_of_a_planner_with_itself_changes_nothing(tmp_path):
+    """The diagnosis' bookkeeping: swapping a planner's head for its own leaves every eta-1 row and
+    the whole switch curve at its eta-1 PDMS, and the rows it reports are the curve's points."""
+    from experiments.eta1_diagnosis import diagnose
+    from navplan.rl.imitation import make_planner
+
+    make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "p")
+    result = diagnose(str(tmp_path / "p"), str(tmp_path / "p"), limit=4, samples=1, batch=2)
+    rows, curve = result["rows"], result["switch_curve"]
+    assert result["branch"] == "fast" and len(curve) == result["steps"] + 1
+    for name in ("rl_eta1", "il_head_then_rl_last_step", "rl_head_then_il_last_step"):
+        assert rows[name]["PDMS"] == pytest.approx(rows["il_eta1"]["PDMS"], abs=1e-9)
+    assert all(point["PDMS"] == pytest.approx(rows["il_eta1"]["PDMS"], abs=1e-9) for point in curve)
+    assert rows["il_eta0"]["PDMS"] == rows["rl_eta0"]["PDMS"] and rows["il_eta1"]["ade_from_eta0_m"] > 0
+
+
 def test_a_frozen_backbone_gets_no_gradient_and_keeps_its_weights(batch):
     planner = DiffusionPlanner(PlannerConfig(backbone="resnet", freeze_backbone=True))
     before = {k: v.clone() for k, v in planner.backbone.state_dict().items()}

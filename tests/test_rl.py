@@ -909,3 +909,22 @@ def test_the_config_exploration_is_what_the_actor_and_the_bc_references_draw_wit
     quiet = exploration.sample_kwargs(explore=False)
     assert quiet["eta"] == 0.0 and quiet["explore_std"] == 0.0 and quiet["explore_speed_std"] == 0.0
     assert RLConfig().exploration.log_prob_kwargs()["std_floor"] == RLConfig().logprob_std_floor  # eta 1: its own floor
+
+
+@pytest.mark.parametrize("branch", ["fast", "slow"])
+def test_plans_from_shared_backbone_tokens_are_the_planners_own(branch):
+    """bench-rl plans every arm that shares a backbone's weights from one forward of it: the plans
+    must be those the planner makes alone, deterministic and sampled."""
+    from navplan.envs.scene_cache import scene_cache
+    from navplan.policies.branches import OBSERVATION
+    from navplan.rl.data import backbone_tokens_of, planner_plans
+
+    planner = make_planner(branch, "cpu", TINY_HEAD, False)
+    cache = scene_cache("synthetic-mini", OBSERVATION, 6)
+    tokens = backbone_tokens_of(planner, cache, batch_size=4)
+    for eta in (0.0, 1.0):
+        alone = planner_plans(planner, cache, batch_size=4, eta=eta, seed=2)
+        shared = planner_plans(planner, cache, batch_size=4, eta=eta, seed=2, tokens=tokens)
+        np.testing.assert_allclose(shared, alone, atol=1e-6)
+    blind = planner_plans(planner, cache, batch_size=4, tokens=np.zeros_like(tokens))  # the tokens are read
+    assert not np.allclose(blind, planner_plans(planner, cache, batch_size=4))

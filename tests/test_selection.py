@@ -306,6 +306,7 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
     finished = {
         "seed": 0,
         "fast_dir": "F",
+        "slow_dir": "S",
         "scorer_config": dataclasses.asdict(ScorerConfig()),
         "table_version": experiment.TABLE_VERSION,
         "split_sizes": experiment.split_sizes(None, 8),
@@ -317,6 +318,22 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
     assert rerun == [0]
     experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8, controls=[{"vit": "V"}])
     assert rerun == [0, 0]  # a seed measured without a control asked for now is measured again
+    experiment.run_study([("F", "S2")], out=str(tmp_path / "selection.json"), eval_limit=8)
+    assert rerun == [0, 0, 0]  # and one of another slow branch
+
+
+def test_control_folders_fill_each_seed_and_refuse_what_is_not_there(tmp_path):
+    from experiments.rq3_selection import control_folders
+    from navplan.envs.object_spec import SpecError
+
+    for seed in range(2):
+        (tmp_path / f"seed{seed}").mkdir()
+    template = f"vit={tmp_path}/seed{{seed}}"
+    assert control_folders([template], 2) == [{"vit": f"{tmp_path}/seed0"}, {"vit": f"{tmp_path}/seed1"}]
+    with pytest.raises(SpecError, match="seed2"):
+        control_folders([template], 3)
+    with pytest.raises(SpecError, match="given twice"):
+        control_folders([template, template], 2)
 
 
 def test_study_aggregates_seeds_with_spread():
@@ -347,7 +364,13 @@ def test_study_aggregates_seeds_with_spread():
             "tail_risk": {"hybriddrive": {"0.2": 1, "0.5": 0}},
             "latency_ms": {"hybrid": 40.0},
             "candidates": {"ranking_auc": {"all_pairs": {"auc": 0.6 + seed / 10, "pairs": 10}}, "none": None},
-            "paired": {"val_best_single": "slow" if seed == 2 else "fast"},
+            "paired": {
+                "val_best_single": "slow" if seed == 2 else "fast",
+                "methods": {
+                    "hybriddrive": {"oracle_gap_closed": {"share": seed / 10}},
+                    "dualdrive": {"oracle_gap_closed": None if seed == 1 else {"share": 0.3 + seed / 10}},
+                },
+            },
         }
 
     summary = aggregate([one(0, 0.70, 0.80), one(1, 0.72, 0.80), one(2, 0.74, 0.83)])
@@ -363,6 +386,10 @@ def test_study_aggregates_seeds_with_spread():
     # against the single planner val chose per seed (seed 2 chose the weaker slow branch: gain 0.33)
     assert summary["checks"]["hybriddrive_gain_over_val_best_single"] == pytest.approx((0.10 + 0.08 + 0.33) / 3)
     assert summary["val_best_single"] == ["fast", "fast", "slow"] and len(summary["paired"]) == 3
+    checks = summary["checks"]  # the oracle gap each wrapper closes, over the seeds that have one
+    assert checks["hybriddrive_oracle_gap_closed"] == pytest.approx(0.1)
+    assert checks["hybriddrive_oracle_gap_closed_spread"] == pytest.approx(0.1)
+    assert checks["dualdrive_oracle_gap_closed"] == pytest.approx(0.4)  # seed 1 had no gap to close
     mean_auc = {"all_pairs": {"auc": pytest.approx(0.7), "pairs": 10.0}}
     assert summary["candidates"] == {"ranking_auc": mean_auc, "none": None}
 
