@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import itertools
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from experiments.bench_rl import VAL_SCENES
+from experiments.bench_rl import training_configs
 from navplan.envs.atomic import write_json
 from navplan.envs.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
@@ -26,8 +25,8 @@ from navplan.evaluation.commands import Command, positive_int, print_json, run_c
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
-from navplan.rl.imitation import ILConfig, train_il
-from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
+from navplan.rl.imitation import train_il
+from navplan.rl.pretrain import pretrain_backbone
 
 FAMILIES = {"resnet": "image", "vit": "image", "vector_small": "vector", "vector_large": "vector"}
 CONTROL_BRANCH = {"vit": "fast", "vector_small": "slow"}  # whose observation and IL rule a control takes
@@ -41,42 +40,17 @@ def train_controls(
     pretrain_steps: int = 100,
     backbones: tuple[str, ...] = ("vit", "vector_small"),
 ) -> dict[str, str]:
-    """Train each control planner as `make bench-rl` trains a branch (the same pretraining budget,
-    then IL with the branch's freezing rule): the ViT as the fast branch, the small scene-vector
-    transformer as the slow one. Returns {backbone: saved folder}; finished runs are reused."""
+    """Train each control planner as `make bench-rl` trains a branch (`bench_rl.training_configs`):
+    the ViT as the fast branch, the small scene-vector transformer as the slow one. Returns
+    {backbone: saved folder}; finished runs are reused."""
     folders = {}
     for backbone in backbones:
-        branch = CONTROL_BRANCH[backbone]
-        folder = Path(out) / backbone
-        pretrain = None
-        if pretrain_steps:
-            pretrain = PretrainConfig(
-                branch=branch,
-                backbone=backbone,
-                seed=seed,
-                steps=pretrain_steps,
-                batch_size=32,
-                out=str(folder / "pretrain"),
-                progress=False,
-                threads=threads,
-            )
-            pretrain_backbone(pretrain)
-        train_il(
-            ILConfig(
-                branch=branch,
-                backbone=backbone,
-                steps=steps,
-                freeze_backbone=branch == "slow",
-                backbone_init=pretrain.out if pretrain else None,
-                val_limit=VAL_SCENES,
-                eval_every=250,
-                seed=seed,
-                threads=threads,
-                out=str(folder / "il") if pretrain else str(folder),
-                progress=False,
-            )
+        pretrain, il = training_configs(
+            f"{out}/{backbone}", CONTROL_BRANCH[backbone], seed, pretrain_steps, steps, backbone, threads
         )
-        folders[backbone] = str(folder / ("il/best" if pretrain else "best"))
+        pretrain_backbone(pretrain)
+        train_il(il)
+        folders[backbone] = f"{il.out}/best"
     return folders
 
 

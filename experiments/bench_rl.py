@@ -140,6 +140,44 @@ def seconds_per_step(summary: dict, steps: int) -> float:
     return summary["wall_s"] / max(1, summary.get("steps_run", steps))
 
 
+def training_configs(
+    folder: str,
+    branch: str,
+    seed: int,
+    pretrain_steps: int,
+    il_steps: int,
+    backbone: str | None = None,
+    threads: int = 1,
+) -> tuple[PretrainConfig, ILConfig]:
+    """How the bench trains a planner of `branch`'s kind (its observation and freezing rule): the
+    common pretraining budget, then IL from it, into `folder`/pretrain and `folder`/il; `backbone`
+    replaces the branch's (a control planner, `backbone_controls`)."""
+    pretrain = PretrainConfig(
+        branch=branch,
+        backbone=backbone,
+        seed=seed,
+        steps=pretrain_steps,
+        batch_size=32,
+        out=f"{folder}/pretrain",
+        progress=False,
+        threads=threads,
+    )
+    il = ILConfig(
+        branch=branch,
+        backbone=backbone,
+        seed=seed,
+        steps=il_steps,
+        freeze_backbone=branch == "slow",
+        backbone_init=pretrain.out,
+        val_limit=VAL_SCENES,
+        eval_every=250,
+        out=f"{folder}/il",
+        progress=False,
+        threads=threads,
+    )
+    return pretrain, il
+
+
 def progress(branch: str, seed: int, stage: str, started: float) -> None:
     """One stderr line per finished stage of a run: a 100-minute bench says where it is."""
     print(f"bench-rl {branch} seed {seed}: {stage} ({time.time() - started:.0f} s)", file=sys.stderr, flush=True)
@@ -151,29 +189,9 @@ def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) ->
     folder = f"{args.out}/{branch}/seed{seed}"
     started = time.time()
     _PLANS.clear(), _TOKENS.clear()  # another run's planners and backbones: never asked for again
-    pretrain = PretrainConfig(
-        branch=branch,
-        seed=seed,
-        steps=args.pretrain_steps,
-        batch_size=32,
-        out=f"{folder}/pretrain",
-        progress=False,
-        threads=1,
-    )
+    pretrain, il = training_configs(folder, branch, seed, args.pretrain_steps, args.il_steps)
     pretrain_backbone(pretrain)
     progress(branch, seed, "pretrained", started)
-    il = ILConfig(
-        branch=branch,
-        seed=seed,
-        steps=args.il_steps,
-        freeze_backbone=branch == "slow",
-        backbone_init=pretrain.out,
-        val_limit=VAL_SCENES,
-        eval_every=250,
-        out=f"{folder}/il",
-        progress=False,
-        threads=1,
-    )
     if args.il_from and not os.path.exists(il.out):
         reuse_il_run(f"{args.il_from}/{branch}/seed{seed}", il)
     il_run = train_il(il)

@@ -21,13 +21,13 @@ import torch
 
 from navplan.envs.atomic import write_json
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.commands import Command, pairs, positive_int, print_json, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.diffusion import ddim_mean, denormalize_trajectory
 from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.data import mean_scores
 
 SUBSCORES = ("NC", "DAC", "TTC", "EP", "C", "PDMS")
 
@@ -63,11 +63,6 @@ def mixed_chain(
     return denormalize_trajectory(x.clamp(-1.0, 1.0)).double().numpy()
 
 
-def _scores(entries, plans: np.ndarray) -> dict[str, np.ndarray]:
-    results = score_many([(e.cache, p[None]) for e, p in zip(entries, plans, strict=True)], "v1")
-    return {name: np.array([getattr(r, name)[0] for r in results]) for name in SUBSCORES}
-
-
 def diagnose(il_dir: str, rl_dir: str, limit: int = 300, samples: int = 2, batch: int = 100) -> dict:
     """One IL / RL pair on the first `limit` test scenes: eta-0 and eta-1 scores of each, and the
     eta-1 head-swap curve (PDMS against the step from which RL's head runs; its displacements all
@@ -89,8 +84,8 @@ def diagnose(il_dir: str, rl_dir: str, limit: int = 300, samples: int = 2, batch
         return np.stack(runs)  # [samples, N, 8, 3]
 
     def summary(plans_by_sample: np.ndarray, reference: np.ndarray | None = None) -> dict:
-        scored = [_scores(entries, plans) for plans in plans_by_sample]
-        row = {name: float(np.mean([s[name].mean() for s in scored])) for name in SUBSCORES}
+        scored = [mean_scores(cache, plans) for plans in plans_by_sample]
+        row = {name: float(np.mean([s[name] for s in scored])) for name in SUBSCORES}
         if reference is not None:  # mean displacement of the poses from the eta-0 plan, metres
             row["ade_from_eta0_m"] = float(
                 np.linalg.norm(plans_by_sample[..., :2] - reference[..., :2], axis=-1).mean()

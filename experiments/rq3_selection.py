@@ -496,22 +496,6 @@ def aggregate(results: Sequence[dict]) -> dict:
         ),
         "hybrid_gain_exceeds_2_paired_spreads": bool(len(gain) > 1 and gain.mean() > 2 * seed_spread(gain)),
         "hybrid_recovers_oracle_gap": float(np.mean(gain / np.where(gap > 0, gap, np.nan))),
-        **{
-            f"{method}_gain_over_val_best_single": float(np.mean(by[method]["per_seed"] - val_best_pdms))
-            for method in ("hybriddrive", "dualdrive")
-        },
-        **{
-            f"{method}_gain_over_val_best_single_spread": seed_spread(by[method]["per_seed"] - val_best_pdms)
-            for method in ("hybriddrive", "dualdrive")
-        },
-        # the share of the gap from the val-chosen single planner to the oracle of the two branches
-        # that each wrapper closes (`paired`), over the seeds that have a gap; `hybrid_recovers_oracle_gap`
-        # above is the older reading: from the better branch on test to the Best-of-11 oracle
-        **{
-            f"{method}_oracle_gap_closed{suffix}": reduce(gap_shares(results, method))
-            for method in ("hybriddrive", "dualdrive")
-            for suffix, reduce in (("", lambda v: float(np.mean(v)) if len(v) else None), ("_spread", seed_spread))
-        },
         "within_best_of_6_below_cross_best_of_2": bool(
             max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]
         ),
@@ -519,6 +503,16 @@ def aggregate(results: Sequence[dict]) -> dict:
         "dual_slow_share_at_most_0.3": bool(by["dualdrive"]["slow_share"] <= MAX_SLOW_SHARE),
         "dual_latency_vs_hybrid": hybrid_ms / by["dualdrive"]["mean_ms"],
     }
+    for method in ("hybriddrive", "dualdrive"):
+        gains = np.array(by[method]["per_seed"]) - val_best_pdms
+        checks[f"{method}_gain_over_val_best_single"] = float(gains.mean())
+        checks[f"{method}_gain_over_val_best_single_spread"] = seed_spread(gains)
+        # the share of the gap from the val-chosen single planner to the oracle of the two branches it
+        # closes, over the seeds with a gap (`hybrid_recovers_oracle_gap` is the older reading: from the
+        # better branch on test to the Best-of-11 oracle)
+        shares = gap_shares(results, method)
+        checks[f"{method}_oracle_gap_closed"] = float(shares.mean()) if len(shares) else None
+        checks[f"{method}_oracle_gap_closed_spread"] = seed_spread(shares)
     # an AUC needs both classes
     return {
         "rows": rows,

@@ -63,8 +63,7 @@ def planner_plans(
     backbone's weights plan from one forward of it."""
     planner.eval()
     plans = []
-    for start in range(0, len(cache), batch_size):
-        obs = stack_observations([cache.get(i).observation for i in range(start, min(start + batch_size, len(cache)))])
+    for start, obs in observation_batches(cache, batch_size):
         if tokens is not None:
             obs["backbone_tokens"] = tokens[start : start + batch_size]
         plans.append(planner.plan(obs, eta=eta, seed=None if eta == 0 else stream_seed(seed, "train_noise", start)))
@@ -73,11 +72,22 @@ def planner_plans(
 
 def backbone_tokens_of(planner: DiffusionPlanner, cache: SceneCache, batch_size: int = 64) -> np.ndarray:
     """[S, L, d] the planner's backbone tokens for every scene of `cache`, in `planner_plans`' batches."""
-    chunks = []
+    return np.concatenate(
+        [
+            planner.backbone_tokens(planner.tensors(obs), batch_size).numpy()
+            for _, obs in observation_batches(cache, batch_size)
+        ]
+    )
+
+
+def observation_batches(cache: SceneCache, batch_size: int):
+    """(start, stacked observations) per batch of `cache`'s scenes, in order: one batch in memory
+    at a time (a split's BEV rasters together would not fit)."""
     for start in range(0, len(cache), batch_size):
-        obs = stack_observations([cache.get(i).observation for i in range(start, min(start + batch_size, len(cache)))])
-        chunks.append(planner.backbone_tokens(planner.tensors(obs), batch_size).numpy())
-    return np.concatenate(chunks)
+        yield (
+            start,
+            stack_observations([cache.get(i).observation for i in range(start, min(start + batch_size, len(cache)))]),
+        )
 
 
 def mean_scores(cache: SceneCache, plans: np.ndarray, version: str = "v1", batch_size: int = 64) -> dict[str, float]:

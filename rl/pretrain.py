@@ -29,7 +29,7 @@ from navplan.envs.fingerprint import output_lock, read_fingerprint
 from navplan.envs.geometry import absolute_to_relative
 from navplan.envs.observation import ObservationConfig, observed_agents
 from navplan.envs.scene_cache import scene_cache
-from navplan.policies.backbones import BACKBONES, make_backbone
+from navplan.policies.backbones import BACKBONE_NAMES, make_backbone
 from navplan.policies.backbones.base import Backbone
 from navplan.policies.branches import BRANCHES, OBSERVATION
 from navplan.rl.config_cli import check_positive
@@ -72,9 +72,8 @@ class PretrainConfig:
             raise ValueError(
                 "PretrainConfig.backbone_kwargs needs PretrainConfig.backbone (the branch's own has its own)"
             )
-        if self.backbone is not None and self.backbone not in (*BACKBONES, "timm"):
-            known = sorted(BACKBONES) + ["timm"]
-            raise ValueError(f"PretrainConfig.backbone must be one of {known}, got {self.backbone!r}")
+        if self.backbone is not None and self.backbone not in BACKBONE_NAMES:
+            raise ValueError(f"PretrainConfig.backbone must be one of {list(BACKBONE_NAMES)}, got {self.backbone!r}")
         check_positive(self, integers=("steps", "batch_size", "threads"), numbers=("lr",), optional=("train_limit",))
 
 

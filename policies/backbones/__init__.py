@@ -14,6 +14,7 @@ BACKBONES = {
     "vector_large": lambda **kw: SceneVectorBackbone("large", **kw),
     "cached": CachedFeatureBackbone,
 }
+BACKBONE_NAMES = (*sorted(BACKBONES), "timm")  # every name make_backbone builds (timm imported only when asked)
 
 
 def make_backbone(name: str, **kwargs) -> Backbone:
@@ -22,8 +23,8 @@ def make_backbone(name: str, **kwargs) -> Backbone:
 
         return TimmBackbone(**kwargs)
     if name not in BACKBONES:
-        raise ValueError(f"unknown backbone {name!r}; known: {sorted(BACKBONES) + ['timm']}")
+        raise ValueError(f"unknown backbone {name!r}; known: {list(BACKBONE_NAMES)}")
     return BACKBONES[name](**kwargs)
 
 
-__all__ = ["BACKBONES", "Backbone", "make_backbone"]
+__all__ = ["BACKBONES", "BACKBONE_NAMES", "Backbone", "make_backbone"]
