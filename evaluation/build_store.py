@@ -82,9 +82,12 @@ def build_store(
     progress: bool = True,
     overwrite: bool = False,
     versions: tuple[str, ...] = VERSIONS,
+    same_code: bool = True,
 ) -> Path:
     """`versions`: whose PDM-Closed each scene's stored cache holds (one a store's readers never
-    score is computed when a scene is first scored instead)."""
+    score is computed when a scene is first scored instead). A finished store of the same inputs
+    made by other code is refused unless not `same_code` (its inputs name the split and scorer
+    versions: outputs made from it stay valid across commits)."""
     out = Path(out)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
@@ -101,7 +104,7 @@ def build_store(
                 recorded = store_metadata(out).get("fingerprint")
             except StoreError:
                 recorded = None
-            check_fingerprint(recorded, fingerprint, str(out), finished=True, same_code=True)
+            check_fingerprint(recorded, fingerprint, str(out), finished=True, same_code=same_code)
             return out
         parts_dir = out.with_name(out.name + ".parts")
         claim_parts(parts_dir, fingerprint, overwrite)

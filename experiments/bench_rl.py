@@ -13,7 +13,9 @@ the best RL arm and the best control are chosen on val per branch, and the gain 
 paired test difference. One JSON line per arm and run (`rl_arm`), the per-run IL-to-RL lines (`rl`,
 one per recipe), where each RL step's time goes (`rl_step`) and one `rl_summary` line per branch.
 
-Runs already finished in `--out` are not retrained, only scored again."""
+The splits are built once into scene stores under `--out`/scenes; a run's stages (IL, each RL
+recipe, the more-IL control) are scheduled on the workers as their inputs finish. Runs already
+finished in `--out` are not retrained, only scored again."""
 
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ import shutil
 import sys
 import time
 import traceback
-from concurrent.futures import as_completed
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from pathlib import Path
@@ -38,9 +40,11 @@ import torch
 from experiments.speed_scale import scaled_plans
 from navplan.envs.atomic import atomic_path, strict_json
 from navplan.envs.data.sources import open_source
+from navplan.envs.data.store import store_digest
 from navplan.envs.fingerprint import code_identity, weights_digest
 from navplan.envs.processes import process_pool
-from navplan.envs.scene_cache import scene_cache
+from navplan.envs.scene_cache import SceneCache, scene_cache
+from navplan.evaluation.build_store import VERSIONS, build_store
 from navplan.evaluation.commands import Command, json_object, positive_int, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.policies.branches import OBSERVATION
@@ -148,12 +152,17 @@ def training_configs(
     il_steps: int,
     backbone: str | None = None,
     threads: int = 1,
+    stores: dict[str, str] | None = None,
 ) -> tuple[PretrainConfig, ILConfig]:
     """How the bench trains a planner of `branch`'s kind (its observation and freezing rule): the
-    common pretraining budget, then IL from it, into `folder`/pretrain and `folder`/il; `backbone`
-    replaces the branch's (a control planner, `backbone_controls`)."""
+    common pretraining budget, then IL from it, into `folder`/pretrain and `folder`/il; `stores`
+    (split name: store) replaces the splits it reads; `backbone` replaces the branch's (a control
+    planner, `backbone_controls`)."""
+    stores = stores or {}
+    train, val = stores.get("synthetic-train", "synthetic-train"), stores.get("synthetic-val", "synthetic-val")
     pretrain = PretrainConfig(
         branch=branch,
+        scenes=train,
         backbone=backbone,
         seed=seed,
         steps=pretrain_steps,
@@ -169,6 +178,8 @@ def training_configs(
         steps=il_steps,
         freeze_backbone=branch == "slow",
         backbone_init=pretrain.out,
+        scenes=train,
+        val_scenes=val,
         val_limit=VAL_SCENES,
         eval_every=250,
         out=f"{folder}/il",
@@ -183,74 +194,125 @@ def progress(branch: str, seed: int, stage: str, started: float) -> None:
     print(f"bench-rl {branch} seed {seed}: {stage} ({time.time() - started:.0f} s)", file=sys.stderr, flush=True)
 
 
-def run(args: BenchArgs, branch: str, seed: int, test, val, consecutive=None) -> list[dict]:
-    """One branch and seed: pretraining, IL, then every arm from IL's best checkpoint; a row per arm
-    (`rl_arm`) and per RL recipe (`rl`, IL against RL as before) and its step budget (`rl_step`)."""
-    folder = f"{args.out}/{branch}/seed{seed}"
-    started = time.time()
-    _PLANS.clear(), _TOKENS.clear()  # another run's planners and backbones: never asked for again
-    pretrain, il = training_configs(folder, branch, seed, args.pretrain_steps, args.il_steps)
+STORE_VERSIONS = {
+    "synthetic-train": ("v1",),
+    "synthetic-rl": ("v1",),
+    "synthetic-val": VERSIONS,
+    "synthetic-test": VERSIONS,
+}
+"""The splits the bench reads and whose PDM-Closed their stores hold (RL and IL score v1 only)."""
+
+
+def scene_stores(args: BenchArgs) -> dict[str, str]:
+    """Each split the bench reads as a store under `out/scenes`, built once with both workers: the
+    runs read ~9,000 scenes each, ~36 ms a scene generated with its PDM-Closed against ~6 ms read.
+    A store made by older code is kept (its split and scorer versions are in its fingerprint), so
+    finished runs, whose fingerprints name the stores' content, are scored again, not refused."""
+    limits = {"synthetic-val": VAL_SCENES, "synthetic-test": args.test_limit}
+    folder = Path(args.out) / "scenes"
+    return {
+        split: str(
+            build_store(
+                split,
+                folder / f"{split}-{limits.get(split) or 'all'}.npz",
+                limits.get(split),
+                args.workers,
+                progress=False,
+                versions=versions,
+                same_code=False,
+            )
+        )
+        for split, versions in STORE_VERSIONS.items()
+    }
+
+
+def stored(spec: str, stores: dict[str, str]) -> str:
+    """`spec` with each split name (of `a+b` too) replaced by its store."""
+    return "+".join(stores.get(part, part) for part in spec.split("+"))
+
+
+def il_stage(args: BenchArgs, branch: str, seed: int, stores: dict[str, str], scenes) -> dict:
+    """Pretraining, IL, IL's test scores, and the speed-scale control (it only reads IL's plans)."""
+    folder, started = f"{args.out}/{branch}/seed{seed}", time.time()
+    pretrain, il = training_configs(folder, branch, seed, args.pretrain_steps, args.il_steps, stores=stores)
     pretrain_backbone(pretrain)
     progress(branch, seed, "pretrained", started)
     if args.il_from and not os.path.exists(il.out):
         reuse_il_run(f"{args.il_from}/{branch}/seed{seed}", il)
     il_run = train_il(il)
     il_planner = DiffusionPlanner.load(f"{folder}/il/best")
-    il_scores = test_scores(il_planner, test, consecutive)
+    il_scores = test_scores(il_planner, scenes.test, scenes.consecutive)
     progress(branch, seed, "IL trained and scored", started)
-    rows, rl_walls = [], []
-    for recipe in args.recipes:
-        rl_config = RLConfig(
-            **{**RECIPES[recipe], "steps": args.steps(recipe), **args.options},
-            init=f"{folder}/il/best",
-            seed=seed,
-            val_limit=VAL_SCENES,
-            out=f"{folder}/rl_{recipe}",
-            progress=False,
-            threads=1,
-        )
-        rl = refine(rl_config)
-        rl_walls.append(rl_config.steps * seconds_per_step(rl, rl_config.steps))
-        planner = DiffusionPlanner.load(f"{folder}/rl_{recipe}/best")  # best val PDMS among its evaluations
-        rl_scores = test_scores(planner, test, consecutive)
-        rows.append(arm_row(branch, seed, recipe, planner, test, val, rl["wall_s"]))
-        rows.append(_il_to_rl_row(args, branch, seed, recipe, rl, il_scores, rl_scores, il_run, started))
-        progress(branch, seed, f"RL {recipe} trained and scored", started)
-    if args.controls:
-        rows.append(speed_scale_row(branch, seed, il_planner, test, val))
+    rows = [speed_scale_row(branch, seed, il_planner, scenes.test, scenes.val)] if args.controls else []
+    if rows:
         progress(branch, seed, "speed-scale control chosen and scored", started)
-        plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
-        il_scene_count = len(open_source(il.scenes, il.train_limit))
-        per_step = seconds_per_step(il_run, il.steps)
-        steps = max(math.ceil(plans / il.batch_size), math.ceil(max(rl_walls, default=0.0) / max(per_step, 1e-9)), 1)
-        more = dataclasses.replace(
-            il,
-            init=f"{folder}/il/best",
-            backbone_init=None,
-            scenes=args.more_il_scenes,
-            train_limit=il_scene_count + max((args.scene_draws(r) for r in args.recipes), default=0),
-            steps=steps,
-            warmup_steps=min(il.warmup_steps, steps // 10),
-            eval_every=max(1, steps // 4),
-            out=f"{folder}/more_il",
-        )
-        more_run = train_il(more)  # IL's scenes first, then as many RL scenes as RL drew (or all it has)
-        planner = DiffusionPlanner.load(f"{folder}/more_il/best")
-        rows.append(
-            arm_row(
-                branch,
-                seed,
-                "control_more_il",
-                planner,
-                test,
-                val,
-                more_run["wall_s"],
-                steps=steps,
-                rl_wall_s=round(max(rl_walls, default=0.0), 1),
-            )  # fmt: skip
-        )  # its wall_s against the RL arms' rl_wall_s: the budget it was given
-        progress(branch, seed, "more-IL control trained and scored", started)
-    return rows
+    return {"rows": rows, "started": started, "il_run": il_run, "il_scores": il_scores}
+
+
+def rl_stage(args: BenchArgs, branch: str, seed: int, recipe: str, stores: dict[str, str], scenes, il: dict) -> dict:
+    """One RL arm from IL's best checkpoint: its `rl_arm` row, its IL-to-RL `rl` row and its wall
+    budget (the more-IL control's)."""
+    folder = f"{args.out}/{branch}/seed{seed}"
+    config = {**RECIPES[recipe], "steps": args.steps(recipe), **args.options}
+    rl_config = RLConfig(
+        **{**config, "scenes": stored(config.get("scenes", RLConfig.scenes), stores)},
+        val_scenes=stores["synthetic-val"],
+        init=f"{folder}/il/best",
+        seed=seed,
+        val_limit=VAL_SCENES,
+        out=f"{folder}/rl_{recipe}",
+        progress=False,
+        threads=1,
+    )
+    rl = refine(rl_config)
+    planner = DiffusionPlanner.load(f"{folder}/rl_{recipe}/best")  # best val PDMS among its evaluations
+    rl_scores = test_scores(planner, scenes.test, scenes.consecutive)
+    rows = [
+        arm_row(branch, seed, recipe, planner, scenes.test, scenes.val, rl["wall_s"]),
+        _il_to_rl_row(args, branch, seed, recipe, rl, il["il_scores"], rl_scores, il["il_run"], il["started"]),
+    ]
+    progress(branch, seed, f"RL {recipe} trained and scored", il["started"])
+    return {"rows": rows, "rl_wall_s": rl_config.steps * seconds_per_step(rl, rl_config.steps)}
+
+
+def more_il_stage(
+    args: BenchArgs, branch: str, seed: int, stores: dict[str, str], scenes, il: dict, rl_walls: list[float]
+) -> dict:
+    """IL continued from IL's checkpoint on IL's scenes and then the RL recipes' own, for at least
+    the RL arms' labelled plans and wall time."""
+    folder = f"{args.out}/{branch}/seed{seed}"
+    _, il_config = training_configs(folder, branch, seed, args.pretrain_steps, args.il_steps, stores=stores)
+    plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
+    il_scene_count = len(open_source(il_config.scenes, il_config.train_limit))
+    per_step = seconds_per_step(il["il_run"], il_config.steps)
+    rl_wall = max(rl_walls, default=0.0)
+    steps = max(math.ceil(plans / il_config.batch_size), math.ceil(rl_wall / max(per_step, 1e-9)), 1)
+    more = dataclasses.replace(
+        il_config,
+        init=f"{folder}/il/best",
+        backbone_init=None,
+        scenes=stored(args.more_il_scenes, stores),
+        train_limit=il_scene_count + max((args.scene_draws(r) for r in args.recipes), default=0),
+        steps=steps,
+        warmup_steps=min(il_config.warmup_steps, steps // 10),
+        eval_every=max(1, steps // 4),
+        out=f"{folder}/more_il",
+    )
+    more_run = train_il(more)  # IL's scenes first, then as many RL scenes as RL drew (or all it has)
+    planner = DiffusionPlanner.load(f"{folder}/more_il/best")
+    row = arm_row(
+        branch,
+        seed,
+        "control_more_il",
+        planner,
+        scenes.test,
+        scenes.val,
+        more_run["wall_s"],
+        steps=steps,
+        rl_wall_s=round(rl_wall, 1),
+    )  # its wall_s against the RL arms' rl_wall_s: the budget it was given
+    progress(branch, seed, "more-IL control trained and scored", il["started"])
+    return {"rows": [row]}
 
 
 def arm_row(branch, seed, arm, planner, test, val, wall_s, scale=None, **extra) -> dict:
@@ -340,11 +402,47 @@ def _scenes(spec: str, limit: int | None = None):
     return scene_cache(spec, OBSERVATION, limit)
 
 
-def _job(args: BenchArgs, branch: str, seed: int) -> list[dict]:
+@dataclass(frozen=True)
+class Scenes:
+    """What a worker scores every planner on."""
+
+    test: SceneCache
+    val: SceneCache
+    consecutive: SceneCache | None
+    """Consecutive real frames for EC (None where the folder is absent)."""
+
+
+_RUN: list = [None]  # the (branch, seed) whose backbone tokens _TOKENS holds in this worker
+
+
+def stages(args: BenchArgs) -> tuple[str, ...]:
+    """A run's stages in order: IL, each RL recipe, the more-IL control."""
+    return ("il", *args.recipes, *(("more_il",) if args.controls else ()))
+
+
+def depends_on(args: BenchArgs, stage: str) -> tuple[str, ...]:
+    return () if stage == "il" else ("il", *args.recipes) if stage == "more_il" else ("il",)
+
+
+def _job(args: BenchArgs, stores: dict[str, str], branch: str, seed: int, stage: str, inputs: dict) -> dict:
+    """One stage of one run in a worker; `inputs`: the results of the stages it depends on."""
     torch.set_num_threads(1)  # two workers on two cores: more threads oversubscribe them
-    consecutive = _scenes(args.av2) if Path(args.av2).exists() else None
-    test = _scenes("synthetic-test", args.test_limit)
-    return run(args, branch, seed, test, _scenes("synthetic-val", VAL_SCENES), consecutive)
+    _PLANS.clear()  # another stage's planners: never asked for again
+    if _RUN[0] != (branch, seed):  # another run's backbones too
+        _TOKENS.clear()
+        _RUN[0] = (branch, seed)
+    scenes = Scenes(
+        _scenes(stores["synthetic-test"]),
+        _scenes(stores["synthetic-val"]),
+        _scenes(args.av2) if Path(args.av2).exists() else None,
+    )
+    if stage == "il":
+        return il_stage(args, branch, seed, stores, scenes)
+    if stage == "more_il":
+        return more_il_stage(
+            args, branch, seed, stores, scenes, inputs["il"], [inputs[r]["rl_wall_s"] for r in args.recipes]
+        )
+    return rl_stage(args, branch, seed, stage, stores, scenes, inputs["il"])
 
 
 def summarise_arms(branch: str, rows: list[dict]) -> dict:
@@ -492,34 +590,66 @@ def bench(args: BenchArgs) -> int:
         for summary in summarise_file(args.summarise):
             print(json.dumps(strict_json(summary), allow_nan=False), flush=True)
         return 0
-    jobs = [(branch, seed) for branch in ("slow", "fast") for seed in args.seeds]  # the longest runs first
-    # what made the lines below: the settings and the code (a results file is read with its source)
-    print(json.dumps({"bench": "rl_run", **strict_json(dataclasses.asdict(args)), "code": code_identity()}), flush=True)
+    stores = scene_stores(args)
+    # what made the lines below: the settings, the scenes and the code (a results file is read with its source)
+    print(
+        json.dumps(
+            {
+                "bench": "rl_run",
+                **strict_json(dataclasses.asdict(args)),
+                "stores": {split: store_digest(path) for split, path in stores.items()},
+                "code": code_identity(),
+            }
+        ),
+        flush=True,
+    )
     rl_rows: dict[tuple[str, str], list[dict]] = {}
     arm_rows: dict[str, list[dict]] = {"fast": [], "slow": []}
+
+    def emit(row: dict) -> None:
+        if row["bench"] == "rl":
+            budget = row.pop("step_budget")
+            rl_rows.setdefault((row["branch"], row["recipe"]), []).append(row)
+            print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+            # where an RL step's time goes (mean seconds per step of the run)
+            step_row = {"bench": "rl_step", "branch": row["branch"], "seed": row["seed"], **budget}
+            print(json.dumps(strict_json({**step_row, "recipe": row["recipe"]}), allow_nan=False), flush=True)
+        else:
+            arm_rows[row["branch"]].append(row)
+            print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+
+    order = stages(args)
+    runs = [(branch, seed) for branch in ("slow", "fast") for seed in args.seeds]
+    todo = [(branch, seed, stage) for branch, seed in runs for stage in order]
+    # a free worker takes the slow runs' stages first (the longest), and later stages first (a run's
+    # RL before another run's IL): 2 workers stay busy to the end on stages of 3-17 minutes
+    priority = {job: (job[0] != "slow", -order.index(job[2]), job[1]) for job in todo}
+    results: dict[tuple, dict] = {}
+    failed: list[tuple[str, int]] = []
     with process_pool(args.workers) as pool:
-        futures = {pool.submit(_job, args, *job): job for job in jobs}
-        failed = []
-        for future in as_completed(futures):
-            if (error := future.exception()) is not None:  # said now, not after the other runs' hour of work
-                branch, seed = futures[future]
-                failed.append((branch, seed))
-                print(f"bench-rl: the {branch} seed {seed} run failed:", file=sys.stderr)
-                traceback.print_exception(error, file=sys.stderr)
-                continue
-            for row in future.result():
-                if row["bench"] == "rl":
-                    budget = row.pop("step_budget")
-                    rl_rows.setdefault((row["branch"], row["recipe"]), []).append(row)
-                    print(json.dumps(strict_json(row), allow_nan=False), flush=True)
-                    # where an RL step's time goes (mean seconds per step of the run)
-                    step_row = {"bench": "rl_step", "branch": row["branch"], "seed": row["seed"], **budget}
-                    print(json.dumps(strict_json({**step_row, "recipe": row["recipe"]}), allow_nan=False), flush=True)
-                else:
-                    arm_rows[row["branch"]].append(row)
-                    print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+        pending: dict = {}
+        while todo or pending:
+            ready = [j for j in todo if all((*j[:2], d) in results for d in depends_on(args, j[2]))]
+            for job in sorted(ready, key=priority.get)[: args.workers - len(pending)]:
+                todo.remove(job)
+                inputs = {d: results[(*job[:2], d)] for d in depends_on(args, job[2])}
+                pending[pool.submit(_job, args, stores, *job, inputs)] = job
+            if not pending:
+                break
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                job = pending.pop(future)
+                if (error := future.exception()) is not None:  # said now, not after the other runs' hour of work
+                    failed.append(job[:2])
+                    print(f"bench-rl: the {job[0]} seed {job[1]} run failed ({job[2]}):", file=sys.stderr)
+                    traceback.print_exception(error, file=sys.stderr)
+                    todo = [j for j in todo if j[:2] != job[:2]]
+                    continue
+                results[job] = future.result()
+                for row in results[job]["rows"]:
+                    emit(row)
     if failed:  # the finished runs are kept in OUT: a rerun scores them again, not retrains them
-        raise RuntimeError(f"bench-rl: {len(failed)} of {len(jobs)} runs failed: {failed}; no summary written")
+        raise RuntimeError(f"bench-rl: {len(failed)} of {len(runs)} runs failed: {failed}; no summary written")
     for (branch, recipe), rows in sorted(rl_rows.items()):
         summary = summarise(branch, sorted(rows, key=lambda r: r["seed"]), args.av2)
         print(json.dumps(strict_json({**summary, "bench": "rl_recipe_summary", "recipe": recipe}), allow_nan=False))

@@ -219,27 +219,76 @@ def test_bench_rl_resummarises_a_finished_output_from_its_arm_lines(tmp_path, ca
 
 
 def test_bench_rl_says_a_failed_run_at_once_keeps_the_others_and_writes_no_summary(monkeypatch, capsys):
-    """A run that fails is reported when it fails, the other runs' rows still come out, and the
-    bench then refuses to summarise a partial set of runs."""
+    """A run that fails is reported when it fails, its later stages are not started, the other
+    runs' rows still come out, and the bench then refuses to summarise a partial set of runs."""
     import json
     from concurrent.futures import ThreadPoolExecutor
 
     import experiments.bench_rl as bench_rl
 
-    def job(args, branch, seed):
-        if (branch, seed) == ("slow", 1):
-            raise ValueError("slow seed 1 broke")
-        return [{"bench": "rl_arm", "branch": branch, "seed": seed, "arm": "recogdrive", "val_pdms": 0.8}]
+    started = []
 
+    def job(args, stores, branch, seed, stage, inputs):
+        started.append((branch, seed, stage))
+        if (branch, seed, stage) == ("slow", 1, "recogdrive"):
+            raise ValueError("slow seed 1 broke")
+        if stage == "il":
+            return {"rows": []}
+        return {"rows": [{"bench": "rl_arm", "branch": branch, "seed": seed, "arm": stage, "val_pdms": 0.8}]}
+
+    monkeypatch.setattr(bench_rl, "scene_stores", lambda args: {})
     monkeypatch.setattr(bench_rl, "_job", job)
     monkeypatch.setattr(bench_rl, "process_pool", lambda workers: ThreadPoolExecutor(1))
     with pytest.raises(RuntimeError, match=r"1 of 4 runs failed: \[\('slow', 1\)\]"):
-        bench_rl.bench(bench_rl.BenchArgs(seeds=(0, 1)))
+        bench_rl.bench(bench_rl.BenchArgs(seeds=(0, 1), recipes=("recogdrive",), controls=False))
     out, err = capsys.readouterr()
-    assert "the slow seed 1 run failed" in err and "slow seed 1 broke" in err
+    assert "the slow seed 1 run failed (recogdrive)" in err and "slow seed 1 broke" in err
     lines = [json.loads(line) for line in out.strip().splitlines()]
     assert lines[0]["bench"] == "rl_run" and lines[0]["seeds"] == [0, 1] and "commit" in lines[0]["code"]
     assert len(lines) == 4 and "rl_summary" not in out
+    assert started.count(("slow", 1, "recogdrive")) == 1 and len(started) == 8
+
+
+def test_bench_rl_starts_a_stage_once_its_inputs_are_done_slow_runs_and_later_stages_first(monkeypatch):
+    """Stages run as their inputs finish: every RL recipe after its run's IL, the more-IL control
+    after both recipes with their wall times; one free worker takes the slow runs' stages and a
+    run's later stages first, so no worker idles while a long chain waits."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import experiments.bench_rl as bench_rl
+
+    order = []
+
+    def job(args, stores, branch, seed, stage, inputs):
+        order.append((branch, seed, stage))
+        assert set(inputs) == set(bench_rl.depends_on(args, stage))
+        if stage == "more_il":
+            assert [inputs[r]["rl_wall_s"] for r in args.recipes] == [1.0, 2.0]
+        return {"rows": [], "rl_wall_s": {"recogdrive": 1.0, "evaluated-plan": 2.0}.get(stage)}
+
+    monkeypatch.setattr(bench_rl, "scene_stores", lambda args: {})
+    monkeypatch.setattr(bench_rl, "_job", job)
+    monkeypatch.setattr(bench_rl, "plot_val_curves", lambda out: "plot.png")
+    monkeypatch.setattr(bench_rl, "summarise_arms", lambda branch, rows: {"bench": "rl_summary"})
+    monkeypatch.setattr(bench_rl, "process_pool", lambda workers: ThreadPoolExecutor(1))
+    assert bench_rl.bench(bench_rl.BenchArgs(seeds=(0, 1), workers=1)) == 0
+    stages = ["il", "evaluated-plan", "recogdrive", "more_il"]  # the later recipe first: one rule
+    assert order == [("slow", 0, "il"), *[("slow", 0, s) for s in stages[1:]], ("slow", 1, "il")] + [
+        *[("slow", 1, s) for s in stages[1:]],
+        *[("fast", seed, s) for seed in (0, 1) for s in stages],
+    ]
+
+
+def test_bench_rl_reads_split_names_from_their_stores():
+    from experiments.bench_rl import stored, training_configs
+
+    stores = {"synthetic-train": "s/train.npz", "synthetic-rl": "s/rl.npz", "synthetic-val": "s/val.npz"}
+    assert stored("synthetic-train+synthetic-rl", stores) == "s/train.npz+s/rl.npz"
+    assert stored("my/scenes.npz", stores) == "my/scenes.npz"
+    pretrain, il = training_configs("out", "fast", 0, 10, 20, stores=stores)
+    assert (pretrain.scenes, il.scenes, il.val_scenes) == ("s/train.npz", "s/train.npz", "s/val.npz")
+    pretrain, il = training_configs("out", "fast", 0, 10, 20)  # the controls' (backbone_controls): the splits
+    assert (pretrain.scenes, il.scenes, il.val_scenes) == ("synthetic-train", "synthetic-train", "synthetic-val")
 
 
 def test_a_command_keeps_library_log_lines_off_its_stdout(capfd):

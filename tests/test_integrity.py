@@ -159,6 +159,22 @@ def test_a_store_killed_then_built_for_another_split_is_refused(tmp_path, monkey
         build_store("synthetic-val", out, limit=120, workers=1, progress=False)
 
 
+def test_a_finished_store_of_other_code_is_refused_unless_its_inputs_are_enough(tmp_path, monkeypatch):
+    """A store built by another commit is rebuilt by default; with same_code=False (bench-rl's
+    stores, which its finished runs' fingerprints name) it is kept as it is, byte for byte."""
+    from navplan.envs import fingerprint as fingerprints
+
+    out = build_store("synthetic-mini", tmp_path / "mini.npz", limit=2, workers=1, progress=False, versions=("v1",))
+    before = out.read_bytes()
+    monkeypatch.setattr(fingerprints, "code_identity", lambda: {"navplan": "0", "commit": "another"})
+    with pytest.raises(FingerprintMismatch, match="code.commit"):
+        build_store("synthetic-mini", out, limit=2, workers=1, progress=False, versions=("v1",))
+    build_store("synthetic-mini", out, limit=2, workers=1, progress=False, versions=("v1",), same_code=False)
+    assert out.read_bytes() == before
+    with pytest.raises(FingerprintMismatch, match="inputs.limit"):  # other inputs are refused all the same
+        build_store("synthetic-mini", out, limit=1, workers=1, progress=False, versions=("v1",), same_code=False)
+
+
 def test_an_edited_store_manifest_is_refused_not_loaded_with_a_stale_pdm_closed(tmp_path):
     import zipfile
 
