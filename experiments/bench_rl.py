@@ -11,7 +11,8 @@ then each arm from that IL checkpoint:
 Each arm is scored on synthetic-test at eta 0 and eta 1 (v1 PDMS and sub-scores, v2 LK, HC, EPDMS);
 the best RL arm and the best control are chosen on val per branch, and the gain is the mean per-seed
 paired test difference. One JSON line per arm and run (`rl_arm`), the per-run IL-to-RL lines (`rl`,
-one per recipe), where each RL step's time goes (`rl_step`) and one `rl_summary` line per branch.
+one per recipe), where each RL step's time goes (`rl_step`), one `rl_summary` line per branch and
+where the bench's wall time went (`rl_schedule`: the stores, then each stage's start and end).
 
 The splits are built once into scene stores under `--out`/scenes; a run's stages (IL, each RL
 recipe, the more-IL control) are scheduled on the workers as their inputs finish. Runs already
@@ -316,7 +317,7 @@ def more_il_stage(
 
 
 def arm_row(branch, seed, arm, planner, test, val, wall_s, scale=None, **extra) -> dict:
-    """An arm's test scores at eta 0 (v1 sub-scores, v2 LK, HC, EPDMS) and eta 1 and its val PDMS,
+    """An arm's test scores at eta 0 (v1 sub-scores, v2 LK, HC, DDC, TLC, EPDMS) and eta 1 and its val PDMS,
     as fractions; `scale` eases the plans (the speed-scale control)."""
     v1, v2 = _scores(planner, test, "v1", scale), _scores(planner, test, "v2", scale)
     return {
@@ -329,7 +330,7 @@ def arm_row(branch, seed, arm, planner, test, val, wall_s, scale=None, **extra) 
         "epdms": v2["EPDMS"],
         "val_pdms": _scores(planner, val, "v1", scale)["PDMS"],
         **{name.lower(): v1[name] for name in ("NC", "DAC", "TTC", "EP", "C")},
-        **{name.lower(): v2[name] for name in ("LK", "HC")},
+        **{name.lower(): v2[name] for name in ("LK", "HC", "DDC", "TLC")},
         "wall_s": round(float(wall_s), 1),
         **({"scale": scale} if scale is not None else {}),
         **extra,
@@ -590,7 +591,9 @@ def bench(args: BenchArgs) -> int:
         for summary in summarise_file(args.summarise):
             print(json.dumps(strict_json(summary), allow_nan=False), flush=True)
         return 0
+    began = time.time()
     stores = scene_stores(args)
+    stores_s = time.time() - began
     # what made the lines below: the settings, the scenes and the code (a results file is read with its source)
     print(
         json.dumps(
@@ -625,6 +628,7 @@ def bench(args: BenchArgs) -> int:
     # RL before another run's IL): 2 workers stay busy to the end on stages of 3-17 minutes
     priority = {job: (job[0] != "slow", -order.index(job[2]), job[1]) for job in todo}
     results: dict[tuple, dict] = {}
+    spans: dict[tuple, list[float]] = {}  # each stage's start and end, seconds into the bench
     failed: list[tuple[str, int]] = []
     with process_pool(args.workers) as pool:
         pending: dict = {}
@@ -634,11 +638,13 @@ def bench(args: BenchArgs) -> int:
                 todo.remove(job)
                 inputs = {d: results[(*job[:2], d)] for d in depends_on(args, job[2])}
                 pending[pool.submit(_job, args, stores, *job, inputs)] = job
+                spans[job] = [round(time.time() - began, 1)]
             if not pending:
                 break
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 job = pending.pop(future)
+                spans[job].append(round(time.time() - began, 1))
                 if (error := future.exception()) is not None:  # said now, not after the other runs' hour of work
                     failed.append(job[:2])
                     print(f"bench-rl: the {job[0]} seed {job[1]} run failed ({job[2]}):", file=sys.stderr)
@@ -656,6 +662,10 @@ def bench(args: BenchArgs) -> int:
     for branch, rows in arm_rows.items():
         print(json.dumps(strict_json(summarise_arms(branch, rows)), allow_nan=False), flush=True)
     print(json.dumps({"bench": "rl_plot", "path": str(plot_val_curves(args.out))}), flush=True)
+    schedule = [{"branch": b, "seed": s, "stage": st, "start_s": a, "end_s": e} for (b, s, st), (a, e) in spans.items()]
+    # the bench's own wall time against its budget (100 minutes on 2 cores), and where it went
+    timing = {"wall_s": round(time.time() - began, 1), "stores_s": round(stores_s, 1), "stages": schedule}
+    print(json.dumps({"bench": "rl_schedule", "workers": args.workers, **timing}), flush=True)
     return 0
 
 

@@ -413,7 +413,7 @@ def run_selection(
         name: {str(g): int(np.sum(best - per_scene[name] > g)) for g in TAIL_GAPS}
         for name in ("hybriddrive", "dualdrive", "scorer_endpoints_only")
     }
-    val_best = max(singles, key=lambda name: singles[name]["val"].mean())  # first listed wins a tie
+    val_best = val_chosen(singles)
     paired = {
         "val_best_single": val_best,
         "methods": {
@@ -605,6 +605,12 @@ def run_study(
     summary = aggregate(results)
     write_json(out, summary)
     return summary
+
+
+def val_chosen(singles: dict[str, dict]) -> str:
+    """The single planner the wrappers are measured against: the one a user would deploy, best mean
+    PDMS on val (`singles[name]["val"]`, per scene), never on test; the first listed wins a tie."""
+    return max(singles, key=lambda name: singles[name]["val"].mean())
 
 
 def control_folders(templates: Sequence[str], seeds: int) -> list[dict[str, str]]:

@@ -249,10 +249,11 @@ def test_bench_rl_says_a_failed_run_at_once_keeps_the_others_and_writes_no_summa
     assert started.count(("slow", 1, "recogdrive")) == 1 and len(started) == 8
 
 
-def test_bench_rl_starts_a_stage_once_its_inputs_are_done_slow_runs_and_later_stages_first(monkeypatch):
+def test_bench_rl_starts_a_stage_once_its_inputs_are_done_slow_runs_and_later_stages_first(monkeypatch, capsys):
     """Stages run as their inputs finish: every RL recipe after its run's IL, the more-IL control
     after both recipes with their wall times; one free worker takes the slow runs' stages and a
     run's later stages first, so no worker idles while a long chain waits."""
+    import json
     from concurrent.futures import ThreadPoolExecutor
 
     import experiments.bench_rl as bench_rl
@@ -277,6 +278,11 @@ def test_bench_rl_starts_a_stage_once_its_inputs_are_done_slow_runs_and_later_st
         *[("slow", 1, s) for s in stages[1:]],
         *[("fast", seed, s) for seed in (0, 1) for s in stages],
     ]
+    schedule = json.loads(capsys.readouterr().out.strip().splitlines()[-1])  # where the bench's time went
+    assert schedule["bench"] == "rl_schedule" and schedule["wall_s"] >= schedule["stores_s"] >= 0
+    spans = {(r["branch"], r["seed"], r["stage"]): (r["start_s"], r["end_s"]) for r in schedule["stages"]}
+    assert set(spans) == set(order) and all(start <= end for start, end in spans.values())
+    assert spans[("slow", 0, "more_il")][0] >= spans[("slow", 0, "recogdrive")][1]
 
 
 def test_bench_rl_reads_split_names_from_their_stores():

@@ -504,3 +504,15 @@ def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
     within = [p for p in result["pairs"] if p["within_family"]]
     assert [sorted(p["pair"]) for p in within] == [["resnet", "vit"]]
     assert all(p["gain_over_better"] >= -1e-12 for p in result["pairs"])
+
+
+def test_rq3_measures_the_wrappers_against_the_single_planner_best_on_val_not_on_test():
+    from experiments.rq3_selection import val_chosen
+
+    singles = {
+        "fast": {"val": np.array([0.80, 0.90]), "test": np.array([0.95, 0.95])},  # best on test
+        "slow": {"val": np.array([0.90, 0.90]), "test": np.array([0.80, 0.80])},  # best on val
+        "control_vit": {"val": np.array([0.85, 0.95]), "test": np.array([0.90, 0.90])},  # ties slow on val
+    }
+    assert val_chosen(singles) == "slow"
+    assert val_chosen({"fast": singles["fast"], "control_vit": singles["control_vit"]}) == "control_vit"
