@@ -8,13 +8,13 @@ then each arm from that IL checkpoint:
 - `control_more_il`: IL continued from the IL checkpoint on the train plus RL scenes, for at least
   the RL arms' number of labelled plans and wall time, best-on-val checkpoint.
 
-Each arm is scored on synthetic-test at eta 0 and eta 1 (v1 PDMS and sub-scores, v2 LK, HC, EPDMS);
-the best RL arm and the best control are chosen on val per branch, and the gain is the mean per-seed
-paired test difference. One JSON line per arm and run (`rl_arm`), the per-run IL-to-RL lines (`rl`,
+Each arm is scored on synthetic-test at eta 0 and eta 1 (v1 PDMS and sub-scores, v2 LK, HC, DDC,
+TLC, EPDMS); the best RL arm and the best control are chosen on val per branch, and the gain is the
+mean per-seed paired test difference. One JSON line per arm and run (`rl_arm`), the per-run IL-to-RL lines (`rl`,
 one per recipe), where each RL step's time goes (`rl_step`), one `rl_summary` line per branch and
 where the bench's wall time went (`rl_schedule`: the stores, then each stage's start and end).
 
-The splits are built once into scene stores under `--out`/scenes; a run's stages (IL, each RL
+The splits are built once into scene stores under `--stores`; a run's stages (IL, each RL
 recipe, the more-IL control) are scheduled on the workers as their inputs finish. Runs already
 finished in `--out` are not retrained, only scored again."""
 
@@ -41,7 +41,7 @@ import torch
 from experiments.speed_scale import scaled_plans
 from navplan.envs.atomic import atomic_path, strict_json
 from navplan.envs.data.sources import open_source
-from navplan.envs.data.store import store_digest
+from navplan.envs.data.store import store_digest, store_metadata
 from navplan.envs.fingerprint import code_identity, weights_digest
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, scene_cache
@@ -88,6 +88,9 @@ class BenchArgs:
     workers: int = 2
     seeds: tuple[int, ...] = (0, 1, 2)
     out: str = "results/bench_rl"
+    stores: str = "results/scenes"
+    """Where the splits' scene stores are built once and reused: the runs' fingerprints name these paths, so
+    runs of another `--out` on the same stores can be taken in with `--il-from`."""
     """Runs already finished here are not retrained, only scored again."""
     il_from: str | None = None
     """A folder of finished IL runs `<branch>/seed<S>` made with these IL settings (e.g. the selection study's
@@ -205,13 +208,14 @@ STORE_VERSIONS = {
 
 
 def scene_stores(args: BenchArgs) -> dict[str, str]:
-    """Each split the bench reads as a store under `out/scenes`, built once with both workers: the
+    """Each split the bench reads as a store under `--stores`, built once with both workers: the
     runs read ~9,000 scenes each, ~36 ms a scene generated with its PDM-Closed against ~6 ms read.
     A store made by older code is kept (its split and scorer versions are in its fingerprint), so
-    finished runs, whose fingerprints name the stores' content, are scored again, not refused."""
+    finished runs, whose fingerprints name the stores, are scored again, not refused; the price: a
+    generator or PDM-Closed change without a version bump is not seen until the stores are removed."""
     limits = {"synthetic-val": VAL_SCENES, "synthetic-test": args.test_limit}
-    folder = Path(args.out) / "scenes"
-    return {
+    folder = Path(args.stores)
+    stores = {
         split: str(
             build_store(
                 split,
@@ -225,6 +229,10 @@ def scene_stores(args: BenchArgs) -> dict[str, str]:
         )
         for split, versions in STORE_VERSIONS.items()
     }
+    for path in stores.values():  # a scene the generator could not build would leave a split short
+        if failed := store_metadata(path).get("failed"):
+            raise ValueError(f"{path}: {len(failed)} scenes could not be built, the first: {failed[0]}")
+    return stores
 
 
 def stored(spec: str, stores: dict[str, str]) -> str:
@@ -256,8 +264,11 @@ def rl_stage(args: BenchArgs, branch: str, seed: int, recipe: str, stores: dict[
     folder = f"{args.out}/{branch}/seed{seed}"
     config = {**RECIPES[recipe], "steps": args.steps(recipe), **args.options}
     rl_config = RLConfig(
-        **{**config, "scenes": stored(config.get("scenes", RLConfig.scenes), stores)},
-        val_scenes=stores["synthetic-val"],
+        **{
+            **config,
+            "scenes": stored(config.get("scenes", RLConfig.scenes), stores),
+            "val_scenes": stored(config.get("val_scenes", RLConfig.val_scenes), stores),
+        },
         init=f"{folder}/il/best",
         seed=seed,
         val_limit=VAL_SCENES,
@@ -388,7 +399,7 @@ def _il_to_rl_row(args, branch, seed, recipe, rl, il_scores, rl_scores, il_run, 
     row.update(
         {
             "wall_s": round(il_run["wall_s"] + rl["wall_s"], 1),
-            "bench_s": round(time.time() - started, 1),
+            "bench_s": round(time.time() - started, 1),  # since the run's IL stage began, waits for a worker included
             "plans_per_s": round(rl["plans_per_s"], 1),
             "score_share": round(rl["score_share"], 3),
             "step_budget": {key: round(value, 5) for key, value in rl.get("step_budget", {}).items()},
@@ -422,6 +433,7 @@ def stages(args: BenchArgs) -> tuple[str, ...]:
 
 
 def depends_on(args: BenchArgs, stage: str) -> tuple[str, ...]:
+    """The stages whose results `stage` reads."""
     return () if stage == "il" else ("il", *args.recipes) if stage == "more_il" else ("il",)
 
 
@@ -646,7 +658,7 @@ def bench(args: BenchArgs) -> int:
                 job = pending.pop(future)
                 spans[job].append(round(time.time() - began, 1))
                 if (error := future.exception()) is not None:  # said now, not after the other runs' hour of work
-                    failed.append(job[:2])
+                    failed += [job[:2]] if job[:2] not in failed else []  # both recipes of a run can fail
                     print(f"bench-rl: the {job[0]} seed {job[1]} run failed ({job[2]}):", file=sys.stderr)
                     traceback.print_exception(error, file=sys.stderr)
                     todo = [j for j in todo if j[:2] != job[:2]]
@@ -685,6 +697,7 @@ def _arguments(parser) -> None:
     parser.add_argument("--workers", type=positive_int, default=BenchArgs.workers)
     parser.add_argument("--seeds", type=positive_int_list, default=BenchArgs.seeds, metavar="0,1,2")
     parser.add_argument("--out", default=BenchArgs.out, help="runs finished here are scored again, not retrained")
+    parser.add_argument("--stores", default=BenchArgs.stores, metavar="FOLDER", help="the splits' scene stores")
     parser.add_argument(
         "--il-from", default=None, metavar="FOLDER", help="finished IL runs <branch>/seed<S> to copy in"
     )
@@ -695,7 +708,7 @@ def _arguments(parser) -> None:
 def recipe_list(text: str) -> tuple[str, ...]:
     names = tuple(v for v in text.split(",") if v)
     unknown = [n for n in names if n not in RECIPES]
-    if not names or unknown:
+    if not names or unknown or len(set(names)) < len(names):  # a recipe twice: two jobs on one folder
         raise argparse.ArgumentTypeError(f"expected recipe names of {sorted(RECIPES)}, got {text!r}")
     return names
 

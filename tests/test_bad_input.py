@@ -484,6 +484,7 @@ STUDY_CASES = [  # (study module, arguments, exit code, what stderr names)
     ("rq3_gating", [], 2, "rq3_gating needs FAST SLOW planner folders"),
     ("bench_rl", ["--seeds", "0,x"], 2, "argument --seeds: expected comma-separated integers"),
     ("bench_rl", ["--recipes", "nope"], 2, "argument --recipes: expected recipe names"),
+    ("bench_rl", ["--recipes", "recogdrive,recogdrive"], 2, "argument --recipes: expected recipe names"),
     ("human_per_tag", ["--splits", "synthetic-nope", "--out", "/dev/null"], 2, "unknown split 'synthetic-nope'"),
     ("pretrain_ablation", ["no/such/demo"], 2, "no/such/demo/fast/il: no finished IL run of a demo here"),
 ]

@@ -230,7 +230,7 @@ def test_bench_rl_says_a_failed_run_at_once_keeps_the_others_and_writes_no_summa
 
     def job(args, stores, branch, seed, stage, inputs):
         started.append((branch, seed, stage))
-        if (branch, seed, stage) == ("slow", 1, "recogdrive"):
+        if (branch, seed, stage) == ("slow", 1, "il"):
             raise ValueError("slow seed 1 broke")
         if stage == "il":
             return {"rows": []}
@@ -242,11 +242,11 @@ def test_bench_rl_says_a_failed_run_at_once_keeps_the_others_and_writes_no_summa
     with pytest.raises(RuntimeError, match=r"1 of 4 runs failed: \[\('slow', 1\)\]"):
         bench_rl.bench(bench_rl.BenchArgs(seeds=(0, 1), recipes=("recogdrive",), controls=False))
     out, err = capsys.readouterr()
-    assert "the slow seed 1 run failed (recogdrive)" in err and "slow seed 1 broke" in err
+    assert "the slow seed 1 run failed (il)" in err and "slow seed 1 broke" in err
     lines = [json.loads(line) for line in out.strip().splitlines()]
     assert lines[0]["bench"] == "rl_run" and lines[0]["seeds"] == [0, 1] and "commit" in lines[0]["code"]
-    assert len(lines) == 4 and "rl_summary" not in out
-    assert started.count(("slow", 1, "recogdrive")) == 1 and len(started) == 8
+    assert len(lines) == 4 and "rl_summary" not in out  # rl_run and the 3 other runs' recogdrive rows
+    assert ("slow", 1, "recogdrive") not in started and len(started) == 7  # the failed run's RL never started
 
 
 def test_bench_rl_starts_a_stage_once_its_inputs_are_done_slow_runs_and_later_stages_first(monkeypatch, capsys):

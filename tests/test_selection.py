@@ -510,9 +510,9 @@ def test_rq3_measures_the_wrappers_against_the_single_planner_best_on_val_not_on
     from experiments.rq3_selection import val_chosen
 
     singles = {
-        "fast": {"val": np.array([0.80, 0.90]), "test": np.array([0.95, 0.95])},  # best on test
-        "slow": {"val": np.array([0.90, 0.90]), "test": np.array([0.80, 0.80])},  # best on val
-        "control_vit": {"val": np.array([0.85, 0.95]), "test": np.array([0.90, 0.90])},  # ties slow on val
+        "fast": {"val": np.array([0.5, 0.75]), "test": np.array([0.95, 0.95])},  # best on test
+        "slow": {"val": np.array([0.75, 0.75]), "test": np.array([0.80, 0.80])},  # best on val
+        "control_vit": {"val": np.array([0.5, 1.0]), "test": np.array([0.90, 0.90])},  # ties slow on val, exactly
     }
     assert val_chosen(singles) == "slow"
     assert val_chosen({"fast": singles["fast"], "control_vit": singles["control_vit"]}) == "control_vit"
