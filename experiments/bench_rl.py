@@ -88,10 +88,10 @@ class BenchArgs:
     workers: int = 2
     seeds: tuple[int, ...] = (0, 1, 2)
     out: str = "results/bench_rl"
+    """Runs already finished here are not retrained, only scored again."""
     stores: str = "results/scenes"
     """Where the splits' scene stores are built once and reused: the runs' fingerprints name these paths, so
     runs of another `--out` on the same stores can be taken in with `--il-from`."""
-    """Runs already finished here are not retrained, only scored again."""
     il_from: str | None = None
     """A folder of finished IL runs `<branch>/seed<S>` made with these IL settings (e.g. the selection study's
     `results/branches`): copied in and resumed (a no-op) instead of retrained."""
@@ -208,8 +208,8 @@ STORE_VERSIONS = {
 
 
 def scene_stores(args: BenchArgs) -> dict[str, str]:
-    """Each split the bench reads as a store under `--stores`, built once with both workers: the
-    runs read ~9,000 scenes each, ~36 ms a scene generated with its PDM-Closed against ~6 ms read.
+    """Each split the bench reads as a store under `--stores`, built once with both workers, instead
+    of generated again (with its PDM-Closed) by pretraining, IL, each RL env and the more-IL control.
     A store made by older code is kept (its split and scorer versions are in its fingerprint), so
     finished runs, whose fingerprints name the stores, are scored again, not refused; the price: a
     generator or PDM-Closed change without a version bump is not seen until the stores are removed."""
@@ -252,8 +252,9 @@ def il_stage(args: BenchArgs, branch: str, seed: int, stores: dict[str, str], sc
     il_planner = DiffusionPlanner.load(f"{folder}/il/best")
     il_scores = test_scores(il_planner, scenes.test, scenes.consecutive)
     progress(branch, seed, "IL trained and scored", started)
-    rows = [speed_scale_row(branch, seed, il_planner, scenes.test, scenes.val)] if args.controls else []
-    if rows:
+    rows = []
+    if args.controls:
+        rows.append(speed_scale_row(branch, seed, il_planner, scenes.test, scenes.val))
         progress(branch, seed, "speed-scale control chosen and scored", started)
     return {"rows": rows, "started": started, "il_run": il_run, "il_scores": il_scores}
 
@@ -433,8 +434,10 @@ def stages(args: BenchArgs) -> tuple[str, ...]:
 
 
 def depends_on(args: BenchArgs, stage: str) -> tuple[str, ...]:
-    """The stages whose results `stage` reads."""
-    return () if stage == "il" else ("il", *args.recipes) if stage == "more_il" else ("il",)
+    """The stages whose results `stage` reads: an RL recipe IL's, the more-IL control every recipe's too."""
+    if stage == "il":
+        return ()
+    return ("il", *args.recipes) if stage == "more_il" else ("il",)
 
 
 def _job(args: BenchArgs, stores: dict[str, str], branch: str, seed: int, stage: str, inputs: dict) -> dict:
