@@ -11,7 +11,7 @@ from PIL import Image, ImageDraw
 
 from navplan.envs.constants import AGENT_HISTORY_TIMES
 from navplan.envs.geometry import absolute_to_relative, box_corners
-from navplan.envs.scene import Scene, history_slots
+from navplan.envs.scene import Scene, drivable_areas, history_slots
 from navplan.envs.scoring.cache import ScoringCache
 
 HISTORY_CHANNELS = ("agents_-0.5s", "agents_-1.0s", "agents_-1.5s", "agents_-2.0s")
@@ -77,7 +77,7 @@ def rasterize(cache: ScoringCache, pixels: int, meters_per_pixel: float) -> np.n
     }
     for block in scene.map.roadblocks:
         draw["drivable"].polygon(canvas.pixels_of(canvas.local(block.polygon)), fill=255)
-    for area in scene.map.carpark_areas:
+    for area in drivable_areas(scene.map):
         draw["drivable"].polygon(canvas.pixels_of(canvas.local(area.polygon)), fill=255)
     for lane in scene.map.lanes:
         polygon = canvas.pixels_of(canvas.local(lane.polygon))
@@ -85,7 +85,8 @@ def rasterize(cache: ScoringCache, pixels: int, meters_per_pixel: float) -> np.n
             draw["route"].polygon(polygon, fill=255)
         if lane.id in red:
             draw["red_lights"].polygon(polygon, fill=255)
-        draw["centerlines"].line(canvas.pixels_of(canvas.local(lane.centerline)), fill=255, width=1)
+        if len(lane.centerline) >= 2:  # a metric cache's lanes have none
+            draw["centerlines"].line(canvas.pixels_of(canvas.local(lane.centerline)), fill=255, width=1)
     corners, categories = agent_boxes(scene)
     for box, category in zip(corners, categories, strict=False):
         name = "vehicles" if category == 0 else "vulnerable" if category in VULNERABLE else "static"

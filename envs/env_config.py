@@ -16,7 +16,8 @@ class NavsimPlanConfig:
     """Environment configuration; unknown keys are rejected by `from_dict`."""
 
     version: str = "v1"
-    """Reward: "v1" -> PDMS; "v2" -> per-frame EPDMS without EC (weights over 14)."""
+    """Reward: "v1" -> PDMS; "v2" -> per-frame EPDMS without EC (weights over 14); "v2-two-stage" ->
+    NAVSIM's two-stage EPDMS, an episode of two plans (`envs.two_stage_episode`)."""
     scenes: Any = "synthetic-train"
     """A synthetic split name, a `navsim_ref_scene/1` JSON file or folder, a `.npz` scene store, or a SceneSource."""
     scene_limit: int | None = None
@@ -31,10 +32,23 @@ class NavsimPlanConfig:
     """v2: set a metric to 1 where the logged human fails it too (NAVSIM v2.2's filter)."""
     cache_size: int = 4096
     """Scenes whose scoring cache and observation are kept in memory (LRU)."""
+    features: str | None = None
+    """`package.module:Name` of your own per-scene features, joined by scene token (`envs.scene_features`)."""
+    mapping: str | None = None
+    """"v2-two-stage": navsim's two-stage split file (`*_two_stage.yaml`, or JSON) where the scenes carry none."""
+
+    @property
+    def scorer_version(self) -> str:
+        """The version each plan is scored with ("v2" for two-stage episodes)."""
+        return "v2" if self.version == "v2-two-stage" else self.version
 
     def __post_init__(self):
-        if self.version not in ("v1", "v2"):
-            raise ValueError(f"config version must be 'v1' or 'v2', got {self.version!r}")
+        if self.version not in ("v1", "v2", "v2-two-stage"):
+            raise ValueError(f"config version must be 'v1', 'v2' or 'v2-two-stage', got {self.version!r}")
+        if self.mapping is not None and (not isinstance(self.mapping, str) or self.version != "v2-two-stage"):
+            raise ValueError(
+                f"config mapping is a two-stage split file for version 'v2-two-stage', got {self.mapping!r}"
+            )
         if self.scene_order not in ("random", "cycle"):
             raise ValueError(f"config scene_order must be 'random' or 'cycle', got {self.scene_order!r}")
         if self.action_mode not in ACTION_MODES:
@@ -50,6 +64,8 @@ class NavsimPlanConfig:
         if not isinstance(self.observation, ObservationConfig):
             fields = sorted(f.name for f in dataclasses.fields(ObservationConfig))
             raise ValueError(f"config observation must be a dict of {fields}, got {self.observation!r}")
+        if self.features is not None and not isinstance(self.features, str):
+            raise ValueError(f"config features must be a 'package.module:Name' string, got {self.features!r}")
         if isinstance(self.scenes, str) and not self.scenes.strip():
             raise ValueError(
                 "config scenes is empty: give a split name (e.g. synthetic-train), highway-N, a path or "

@@ -19,10 +19,10 @@ import numpy as np
 
 from navplan.envs.action_space import action_to_plans, plan_action_space
 from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
-from navplan.envs.observation import observation_space
 from navplan.envs.rendering import DrawnPlan, drawn_plan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
 from navplan.envs.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
+from navplan.envs.two_stage_episode import TWO_STAGE, TwoStageGroups, two_stage_mapping_of
 
 INFO_SCORES = {"v1": V1_NAMES, "v2": tuple(name for name in V2_NAMES if name != "EC")}
 
@@ -83,12 +83,16 @@ class NavsimPlanEnv(gym.Env):
         check_render_mode(render_mode)
         self.render_mode = render_mode
         self.scenes = SceneCache.from_config(self.config)
+        self.groups: TwoStageGroups | None = None
+        if self.config.version == TWO_STAGE:
+            self.groups = TwoStageGroups(self.scenes, two_stage_mapping_of(self.scenes.source, self.config.mapping))
         self.action_space = plan_action_space(self.config.action_mode)
-        self.observation_space = observation_space(self.config.observation)
+        self.observation_space = self.scenes.observation_space
         self._entry: SceneEntry | None = None
         self._cursor = 0
         self._done = False
         self._last_drawn: DrawnPlan | None = None
+        self._stage_one: tuple[float, dict] | None = None  # two-stage: the first stage's EPDMS and info
 
     # --- episode ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -99,6 +103,7 @@ class NavsimPlanEnv(gym.Env):
         self._entry = self.scenes.get(index)
         self._done = False
         self._last_drawn = None
+        self._stage_one = None
         return self._observation(), scene_info(self._entry)
 
     def step(self, action):
@@ -108,9 +113,30 @@ class NavsimPlanEnv(gym.Env):
             raise RuntimeError("the episode is over (one plan per scene): call reset() for the next scene")
         plan = action_to_plans(action, self.config.action_mode)
         scores = self._score(plan[None])
-        self._done = True
         self._last_drawn = drawn_plan("plan", plan, scores)
-        return self._observation(), float(scores.reward[0]), True, False, step_info(scores, 0, self._entry)
+        info = step_info(scores, 0, self._entry)
+        if self.groups is not None:
+            return self._two_stage_step(plan, float(scores.reward[0]), info)
+        self._done = True
+        return self._observation(), float(scores.reward[0]), True, False, info
+
+    def _two_stage_step(self, plan: np.ndarray, value: float, info: dict):
+        """Stage one: draw the follow-up the plan leads to (or end, its EPDMS 0); stage two: S1 x S2."""
+        if self._stage_one is None:
+            info = {**info, "stage": 1, "stage_one_EPDMS": value, "follow_up_token": "", "follow_up_weight": 0.0}
+            if value == 0.0:
+                self._done = True
+                return self._observation(), 0.0, True, False, {**info, "two_stage_EPDMS": 0.0}
+            index, weight = self.groups.draw(self._entry, plan, self.np_random)
+            self._stage_one = (value, info)
+            self._entry = self.scenes.get(index)
+            self._last_drawn = None
+            info.update(follow_up_token=self._entry.token, follow_up_weight=weight)
+            return self._observation(), 0.0, False, False, info
+        first, _ = self._stage_one
+        self._done = True
+        result = {**info, "stage": 2, "stage_one_EPDMS": first, "two_stage_EPDMS": first * value}
+        return self._observation(), first * value, True, False, result
 
     def score(self, plans) -> Scores:
         """Score plans [K, 8, 3] (ego frame) on the current scene; no state changes."""
@@ -141,7 +167,7 @@ class NavsimPlanEnv(gym.Env):
 
     # --- internals ----------------------------------------------------------------------------
     def _score(self, plans: np.ndarray) -> Scores:
-        return score(self._entry.cache, plans, self.config.version, human_filter=self.config.human_filter)
+        return score(self._entry.cache, plans, self.config.scorer_version, human_filter=self.config.human_filter)
 
     def _observation(self) -> dict[str, np.ndarray]:
         return {key: value.copy() for key, value in self._entry.observation.items()}
@@ -152,14 +178,19 @@ class NavsimPlanEnv(gym.Env):
             raise ValueError(f"unknown reset option(s) {unknown}; known: ['scene_index', 'scene_token']")
         source = self.scenes.source
         if "scene_token" in options:
-            return source.index_of(options["scene_token"])
+            index = source.index_of(options["scene_token"])
+            if self.groups is not None and not self.groups.is_first(index):
+                raise ValueError(f"scene_token {options['scene_token']!r} is not the first stage of a two-stage group")
+            return index
         if "scene_index" in options:
             index = options["scene_index"]
             if not isinstance(index, (int, np.integer)) or not 0 <= index < len(source):
                 raise ValueError(f"scene_index must be an integer in [0, {len(source)}), got {index!r}")
             return int(index)
+        choices = len(source) if self.groups is None else len(self.groups.first)
         if self.config.scene_order == "cycle":
-            index = self._cursor % len(source)
+            index = self._cursor % choices
             self._cursor += 1
-            return index
-        return int(self.np_random.integers(len(source)))
+        else:
+            index = int(self.np_random.integers(choices))
+        return index if self.groups is None else self.groups.first[index]

@@ -22,7 +22,6 @@ from gymnasium.vector.utils import batch_space
 from navplan.envs.action_space import action_to_plans, plan_action_space
 from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
 from navplan.envs.navsim_plan import INFO_SCORES
-from navplan.envs.observation import observation_space
 from navplan.envs.rendering import DrawnPlan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
 from navplan.envs.scoring.scorer import score_batch
@@ -62,12 +61,17 @@ class NavsimPlanVectorEnv(VectorEnv):
         _check_group_size(group_size, int(num_envs))
         check_render_mode(render_mode)
         self.config = NavsimPlanConfig.from_dict(config, **(_defaults or {}))
+        if self.config.version == "v2-two-stage":
+            raise ValueError(
+                "config version 'v2-two-stage': its episodes take two plans, the native vector env one; vectorise "
+                'NavsimPlan-v0 with gym.make_vec(..., vectorization_mode="sync") instead'
+            )
         self.num_envs = int(num_envs)
         self.group_size = int(group_size)
         self.render_mode = render_mode
         self.scenes = SceneCache.from_config(self.config)
         self.single_action_space = plan_action_space(self.config.action_mode)
-        self.single_observation_space = observation_space(self.config.observation)
+        self.single_observation_space = self.scenes.observation_space
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._entries: list[SceneEntry] | None = None

@@ -231,7 +231,7 @@ def _map(cache: ScoringCache, config: ObservationConfig) -> dict[str, np.ndarray
     polylines = np.zeros((m, p, 2))
     attributes = np.zeros((m, MAP_ATTRIBUTES))
     mask = np.zeros(m)
-    lanes = scene.map.lanes
+    lanes = [lane for lane in scene.map.lanes if len(lane.centerline)]  # a metric cache's lanes have none
     if lanes:
         ego = scene.ego
         local = [

@@ -20,6 +20,7 @@ from PIL import Image, ImageDraw, ImageFont
 from navplan.envs.atomic import atomic_path
 from navplan.envs.bev_raster import VULNERABLE, EgoCanvas, agent_boxes
 from navplan.envs.geometry import absolute_to_relative, ego_corners
+from navplan.envs.scene import drivable_areas
 from navplan.envs.scoring.cache import ScoringCache
 
 BACKGROUND = (32, 36, 40)
@@ -82,13 +83,14 @@ def render_scene(
     }
     for block in scene.map.roadblocks:
         draw.polygon(canvas.pixels_of(canvas.local(block.polygon)), fill=ROAD)
-    for area in scene.map.carpark_areas:
+    for area in drivable_areas(scene.map):
         draw.polygon(canvas.pixels_of(canvas.local(area.polygon)), fill=ROAD)
     for lane in scene.map.lanes:
         if lane.id in route or lane.id in red:
             draw.polygon(canvas.pixels_of(canvas.local(lane.polygon)), fill=RED_LIGHT if lane.id in red else ROUTE)
     for lane in scene.map.lanes:
-        draw.line(canvas.pixels_of(canvas.local(lane.centerline)), fill=CENTERLINE, width=1)
+        if len(lane.centerline) >= 2:  # a metric cache's lanes have none
+            draw.line(canvas.pixels_of(canvas.local(lane.centerline)), fill=CENTERLINE, width=1)
     image = _agents_over_time(image, canvas, scene)
     draw = ImageDraw.Draw(image)
     ego = ego_corners(np.zeros(1), np.zeros(1), np.zeros(1))[0, :4]

@@ -20,7 +20,11 @@ from navplan.envs.fingerprint import feed_array
 
 EGO_FIELDS = ("x", "y", "heading", "vx", "vy", "ax", "ay")
 COMMANDS = ("left", "straight", "right", "unknown")
-SOURCES = ("navsim", "synthetic", "av2", "highway", "json")
+SOURCES = ("navsim", "synthetic", "av2", "highway", "json", "metric_cache")
+ROADBLOCK, LANE, LANE_CONNECTOR, INTERSECTION, CARPARK_AREA = range(5)
+"""The map layers of NAVSIM's drivable-area map (`PDMDrivableMap`), as codes."""
+FRAME_TYPES = ("original", "synthetic")
+"""NAVSIM v2's `SceneFrameType`: the human filter applies to original (logged) frames only."""
 
 
 class SceneError(ValueError):
@@ -77,6 +81,68 @@ class MapData:
         return {block.id: block for block in self.roadblocks}
 
 
+def drivable_areas(map_data: MapData) -> tuple[Area, ...]:
+    """The areas drawn as road besides the roadblocks: carparks, and the intersections of a map that
+    has no roadblock connectors to cover them (a metric cache's, whose drivable map holds intersections)."""
+    if any(block.connector for block in map_data.roadblocks) or not map_data.intersections:
+        return map_data.carpark_areas
+    return map_data.carpark_areas + map_data.intersections
+
+
+@dataclass(frozen=True)
+class Rings:
+    """Simple polygons as their exterior rings, concatenated: ring p is `vertices[offsets[p]:offsets[p + 1]]`."""
+
+    vertices: np.ndarray  # [V, 2]
+    offsets: np.ndarray  # [P + 1] int64
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    def ring(self, index: int) -> np.ndarray:
+        return self.vertices[self.offsets[index] : self.offsets[index + 1]]
+
+    @classmethod
+    def of(cls, rings) -> Rings:
+        rings = [np.asarray(r, dtype=np.float64).reshape(-1, 2) for r in rings]
+        vertices = np.concatenate(rings) if rings else np.zeros((0, 2))
+        return cls(vertices, np.cumsum([0] + [len(r) for r in rings]).astype(np.int64))
+
+
+@dataclass(frozen=True)
+class ScoringInputs:
+    """What a NAVSIM metric cache holds for scoring, read by the scorer instead of derived from the map.
+
+    A cache has no lane graph to rebuild the route and centreline from, and NAVSIM scores against the
+    PDM-Closed trajectory it cached without planning it again; so a scene read from a cache keeps these
+    inputs exactly as the cache gives them, for the one NAVSIM version that wrote it. Agent boxes are
+    the cache's own polygons at the scene's 10 Hz agent steps (`Scene.agent_times`). States are NAVSIM
+    state arrays [11] (`envs.simulation.state_index.StateIndex`).
+    """
+
+    version: str  # "v1" (navsim v1.x cache) or "v2" (v2.x): the only version these inputs score
+    initial_state: np.ndarray  # [11] the ego now, steering and yaw rates included
+    pdm_closed_times_us: np.ndarray  # [N] int64
+    pdm_closed_poses: np.ndarray  # [N, 3] global rear-axle poses
+    centerline: np.ndarray  # [M, 3] x, y, heading (`PDMPath`)
+    route_lane_ids: tuple[str, ...]
+    drivable_ids: tuple[str, ...]
+    drivable_layers: np.ndarray  # [P] int64 layer codes (ROADBLOCK ... CARPARK_AREA above)
+    drivable_polygons: Rings
+    agent_corners: np.ndarray  # [A, S, 4, 2] front-left, rear-left, rear-right, front-right
+    agent_centroids: np.ndarray  # [A, S, 2]
+    history_times_us: np.ndarray  # [H] int64: v2's past ego trajectory (empty for v1)
+    history_states: np.ndarray  # [H, 11]
+    red_light_ids: tuple[str, ...] = ()  # v2: the lane connectors whose red light is on route
+    red_light_polygons: Rings = field(default_factory=lambda: Rings.of([]))
+    red_light_on: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))  # [L, S]
+
+    def state_at(self, time_us: int) -> np.ndarray | None:
+        """The logged ego state [11] at `time_us` from the past trajectory, None if not there."""
+        hits = np.flatnonzero(self.history_times_us == time_us)
+        return self.history_states[hits[0]].copy() if len(hits) else None
+
+
 @dataclass(frozen=True)
 class Scene:
     """One frame of a log: ego history, agents over the future keyframes, map, route.
@@ -117,6 +183,8 @@ class Scene:
     agent_history_poses: np.ndarray | None = None  # [A, P, 3] the agents' past keyframes
     agent_history_velocities: np.ndarray | None = None  # [A, P, 2]
     agent_history_valid: np.ndarray | None = None  # [A, P] bool
+    frame_type: str = "original"  # one of FRAME_TYPES
+    scoring_inputs: ScoringInputs | None = None  # what a metric cache precomputed (see `ScoringInputs`)
 
     @property
     def ego(self) -> np.ndarray:
@@ -202,12 +270,50 @@ class Scene:
         blocks = self.map.roadblock_by_id()
         for block_id in self.route_roadblock_ids:
             _check(block_id in blocks, "route_roadblock_ids", f"names unknown roadblock {block_id!r}")
+        # a metric cache holds lane polygons but no lane centrelines: those lanes carry none ([0, 2])
+        no_centerlines = self.scoring_inputs is not None
         for lane in self.map.lanes:
             _check(lane.polygon.ndim == 2 and lane.polygon.shape[1] == 2, "map.lanes", f"lane {lane.id} polygon")
-            _check(len(lane.centerline) >= 2, "map.lanes", f"lane {lane.id} centerline needs 2 points")
+            _check(
+                len(lane.centerline) >= 2 or (no_centerlines and lane.centerline.shape == (0, 2)),
+                "map.lanes",
+                f"lane {lane.id} centerline needs 2 points",
+            )
             _finite(lane.polygon, f"map.lanes[{lane.id}].polygon")
             _finite(lane.centerline, f"map.lanes[{lane.id}].centerline")
+        _check(self.frame_type in FRAME_TYPES, "frame_type", f"must be one of {FRAME_TYPES}, got {self.frame_type!r}")
+        if self.scoring_inputs is not None:
+            _check_inputs(self.scoring_inputs, self.agent_valid)
         return self
+
+
+def _check_inputs(inputs: ScoringInputs, valid: np.ndarray) -> None:
+    """Shapes and finiteness of a metric cache's scoring inputs (`valid` [A, S]: the scene's agents)."""
+    agents, steps = valid.shape
+    name = "scoring_inputs"
+    _check(inputs.version in ("v1", "v2"), f"{name}.version", f"must be 'v1' or 'v2', got {inputs.version!r}")
+    _shape(inputs.initial_state, f"{name}.initial_state", 1, (11,))
+    n = _shape(inputs.pdm_closed_poses, f"{name}.pdm_closed_poses", 2)
+    _check(n >= 2 and inputs.pdm_closed_poses.shape[1] == 3, f"{name}.pdm_closed_poses", "must be [N >= 2, 3]")
+    _shape(inputs.pdm_closed_times_us, f"{name}.pdm_closed_times_us", 1, (n,))
+    _check(np.all(np.diff(inputs.pdm_closed_times_us) > 0), f"{name}.pdm_closed_times_us", "must increase")
+    m = _shape(inputs.centerline, f"{name}.centerline", 2)
+    _check(m >= 2 and inputs.centerline.shape[1] == 3, f"{name}.centerline", "must be [M >= 2, 3]")
+    p = _shape(inputs.drivable_layers, f"{name}.drivable_layers", 1, (len(inputs.drivable_ids),))
+    _check(len(inputs.drivable_polygons) == p, f"{name}.drivable_polygons", f"must hold {p} rings")
+    _shape(inputs.agent_corners, f"{name}.agent_corners", 4, (agents, steps, 4, 2))
+    _shape(inputs.agent_centroids, f"{name}.agent_centroids", 3, (agents, steps, 2))
+    h = _shape(inputs.history_times_us, f"{name}.history_times_us", 1)
+    _shape(inputs.history_states, f"{name}.history_states", 2, (h, 11))
+    lights = len(inputs.red_light_ids)
+    _check(len(inputs.red_light_polygons) == lights, f"{name}.red_light_polygons", f"must hold {lights} rings")
+    if lights:
+        _shape(inputs.red_light_on, f"{name}.red_light_on", 2, (lights, steps))
+    for field_name in ("initial_state", "pdm_closed_poses", "centerline", "history_states"):
+        _finite(getattr(inputs, field_name), f"{name}.{field_name}")
+    _finite(inputs.drivable_polygons.vertices, f"{name}.drivable_polygons")
+    _finite(inputs.agent_corners[valid], f"{name}.agent_corners")
+    _finite(inputs.agent_centroids[valid], f"{name}.agent_centroids")
 
 
 def history_slots(scene: Scene, times: tuple[float, ...]) -> list[tuple[int, int]]:

@@ -10,10 +10,12 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+from gymnasium import spaces
 
 from navplan.envs.data.sources import SceneSource, open_source
 from navplan.envs.env_config import NavsimPlanConfig
-from navplan.envs.observation import ObservationConfig, build_observation
+from navplan.envs.observation import ObservationConfig, build_observation, observation_space
+from navplan.envs.scene_features import SceneFeatures, load_scene_features
 from navplan.envs.scoring.cache import ScoringCache
 
 
@@ -29,17 +31,35 @@ class SceneEntry:
 
 
 class SceneCache:
-    def __init__(self, source: SceneSource, observation: ObservationConfig, size: int):
+    def __init__(
+        self,
+        source: SceneSource,
+        observation: ObservationConfig,
+        size: int,
+        version: str | None = None,
+        features: SceneFeatures | None = None,
+    ):
+        """`version`: the env's scorer version; a scene that cannot score it (a metric cache of the
+        other NAVSIM version) is refused by name when it is drawn. `features`: a user's own features
+        joined to each observation by scene token."""
         self.source = source
         self.observation_config = observation
         self.size = size
+        self.version = version
+        self.features = features
+        self.observation_space = observation_space(observation)
+        if features is not None:
+            self.observation_space = spaces.Dict({**self.observation_space.spaces, **features.space.spaces})
         self._entries: OrderedDict[int, SceneEntry] = OrderedDict()
         self._token_index: dict[str, int] | None = None
 
     @classmethod
     def from_config(cls, config) -> SceneCache:
         """The cache of an env config (`NavsimPlanConfig`): its scene source, observation, size."""
-        return cls(open_source(config.scenes, config.scene_limit), config.observation, config.cache_size)
+        source = open_source(config.scenes, config.scene_limit)
+        reserved = set(observation_space(config.observation).spaces)
+        features = None if config.features is None else load_scene_features(config.features, reserved)
+        return cls(source, config.observation, config.cache_size, config.scorer_version, features)
 
     def __len__(self) -> int:
         return len(self.source)
@@ -60,7 +80,12 @@ class SceneCache:
         cache = ScoringCache(
             self.source.scene(index), {name.removeprefix("pdm_closed_"): poses for name, poses in stored.items()}
         )
-        observation = {key: _frozen(value) for key, value in build_observation(cache, self.observation_config).items()}
+        if self.version is not None:
+            cache.check_version(self.version)
+        observation = build_observation(cache, self.observation_config)
+        if self.features is not None:
+            observation.update(self.features(cache.scene.token))
+        observation = {key: _frozen(value) for key, value in observation.items()}
         entry = SceneEntry(index, cache, observation)
         self._entries[index] = entry
         while len(self._entries) > self.size:
@@ -76,8 +101,7 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 def scene_cache(scenes, observation: dict, limit: int | None = None) -> SceneCache:
     """Every scene of a source (split name, folder, store) kept in memory, with the observation of
     `observation` (an env config's dict): training and studies revisit them all."""
-    return SceneCache.from_config(
-        NavsimPlanConfig.from_dict(
-            {"scenes": scenes, "scene_limit": limit, "observation": observation, "cache_size": 10**6}
-        )
+    config = NavsimPlanConfig.from_dict(
+        {"scenes": scenes, "scene_limit": limit, "observation": observation, "cache_size": 10**6}
     )
+    return SceneCache(open_source(config.scenes, config.scene_limit), config.observation, config.cache_size)

@@ -44,6 +44,7 @@ from navplan.envs.fingerprint import (
     make_fingerprint,
     output_lock,
 )
+from navplan.envs.geometry import relative_to_absolute
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, SceneEntry
@@ -55,6 +56,9 @@ from navplan.policies.base import Policy, check_plans_shape, stack_observations
 V1 = score_names("v1")
 V2 = score_names("v2")
 COLUMNS = ("token", "log_name", "tags", "valid", "error", *[f"{n}_v1" for n in V1], *[f"{n}_v2" for n in V2])
+TWO_STAGE_COLUMNS = ("frame_type", "start_time", "endpoint_x", "endpoint_y", "start_point_x", "start_point_y")
+"""With `two_stage`, what NAVSIM's `run_pdm_score` keeps of each token for the aggregation, and `states_v2`
+(the plan's 41 x 11 simulated states, flat), from which the two-frame comfort of each pair is computed."""
 NAVSIM_V1_TABLE = ("NC", "DAC", "DDC", "TTC", "C", "EP", "PDMS")  # the order of NAVSIM's v1 leaderboard
 assert sorted(NAVSIM_V1_TABLE) == sorted(V1)
 NAVSIM_V2_TABLE = V2
@@ -74,12 +78,14 @@ class Job:
     observation: ObservationConfig
     batch_size: int
     key: str  # the run's fingerprint digest: a worker builds each job once
+    two_stage: bool = False
 
 
 _WORKER: dict[str, Any] = {}  # in a worker process: the job's policy and scene cache, built once
 
 
-def _ref(value: Any, what: str) -> tuple[str, Any]:
+def worker_ref(value: Any, what: str) -> tuple[str, Any]:
+    """A value for worker processes: a spec as text, anything else pickled (or a named error)."""
     if isinstance(value, (str, Path)):
         return ("spec", str(value))
     try:
@@ -91,17 +97,18 @@ def _ref(value: Any, what: str) -> tuple[str, Any]:
         ) from None
 
 
-def _unref(ref: tuple[str, Any]) -> Any:
+def from_worker_ref(ref: tuple[str, Any]) -> Any:
     kind, value = ref
     return value if kind == "spec" else pickle.loads(value)
 
 
 def install_job(job: Job) -> None:
     """A worker's initializer: build the job's policy and scene cache once for all its chunks."""
-    _WORKER["policy"] = resolve_policy(_unref(job.policy), json.loads(job.policy_kwargs))
-    _WORKER["scenes"] = SceneCache(open_source(_unref(job.scenes)), job.observation, size=4096)
+    _WORKER["policy"] = resolve_policy(from_worker_ref(job.policy), json.loads(job.policy_kwargs))
+    _WORKER["scenes"] = SceneCache(open_source(from_worker_ref(job.scenes)), job.observation, size=4096)
     _WORKER["batch_size"] = job.batch_size
     _WORKER["key"] = job.key
+    _WORKER["two_stage"] = job.two_stage
 
 
 def run_chunk(indices: list[int], part: str, job: Job | None = None) -> int:
@@ -110,11 +117,25 @@ def run_chunk(indices: list[int], part: str, job: Job | None = None) -> int:
     part carries the job's fingerprint digest."""
     if job is not None and _WORKER.get("key") != job.key:
         install_job(job)
-    return write_part(_WORKER["policy"], _WORKER["scenes"], indices, Path(part), _WORKER["key"], _WORKER["batch_size"])
+    return write_part(
+        _WORKER["policy"],
+        _WORKER["scenes"],
+        indices,
+        Path(part),
+        _WORKER["key"],
+        _WORKER["batch_size"],
+        _WORKER["two_stage"],
+    )
 
 
 def write_part(
-    policy: Policy, cache: SceneCache, indices: list[int], part: Path, fingerprint_digest: str, batch_size: int
+    policy: Policy,
+    cache: SceneCache,
+    indices: list[int],
+    part: Path,
+    fingerprint_digest: str,
+    batch_size: int,
+    two_stage: bool = False,
 ) -> int:
     tokens = cache.token_index
     entries, failed = _entries(cache, indices)
@@ -143,10 +164,13 @@ def write_part(
         have, *_plans(policy, [e for e in before if e is not None], batch_size), strict=False
     ):
         previous[j] = plan if error is None else error
-    rows = [_row(cache, index, entries[j], plans[j], errors[j], previous.get(j)) for j, index in enumerate(indices)]
+    rows = [
+        _row(cache, index, entries[j], plans[j], errors[j], previous.get(j), two_stage)
+        for j, index in enumerate(indices)
+    ]
     metadata = {FINGERPRINT_KEY: fingerprint_digest.encode()}
     with atomic_path(part, suffix=".parquet") as tmp:
-        pq.write_table(pa.Table.from_pylist(rows, schema=_schema().with_metadata(metadata)), tmp)
+        pq.write_table(pa.Table.from_pylist(rows, schema=_schema(two_stage).with_metadata(metadata)), tmp)
     sidecar = pa.table({"token": [r["token"] for r in rows], "latency_ms": latency, "batch_size": batches})
     with atomic_path(latency_path(part), suffix=".parquet") as tmp:
         pq.write_table(sidecar.replace_schema_metadata(metadata), tmp)
@@ -204,7 +228,13 @@ def _plan(policy: Policy, batch: Sequence[SceneEntry]) -> np.ndarray:
 
 
 def _row(
-    cache: SceneCache, index: int, entry: SceneEntry | None, plan: np.ndarray | None, error: Exception | None, previous
+    cache: SceneCache,
+    index: int,
+    entry: SceneEntry | None,
+    plan: np.ndarray | None,
+    error: Exception | None,
+    previous,
+    two_stage: bool = False,
 ) -> dict:
     if entry is None:
         row = {"token": cache.source.token(index), "log_name": "", "tags": "", "valid": True, "error": ""}
@@ -223,15 +253,39 @@ def _row(
         if isinstance(previous, Exception):  # this frame's plan still counts; only its EC goes undefined
             row["error"] = f"EC not scored: previous frame: {type(previous).__name__}: {previous}"[:500]
             previous = None
-        v1 = score(entry.cache, plan[None], "v1")
-        v2 = score(entry.cache, plan[None], "v2", previous_plans=None if previous is None else previous[None])
-        row.update({f"{n}_v1": float(getattr(v1, n)[0]) for n in V1})
-        row.update({f"{n}_v2": float(getattr(v2, n)[0]) for n in V2})
+        for version, names in (("v1", V1), ("v2", V2)):
+            if version not in entry.cache.versions:  # a metric cache scores its own version only
+                row.update({f"{n}_{version}": float("nan") for n in names})
+                continue
+            prev = None if previous is None or version == "v1" else previous[None]
+            result = score(entry.cache, plan[None], version, previous_plans=prev)
+            row.update({f"{n}_{version}": float(getattr(result, n)[0]) for n in names})
+            if two_stage and version == "v2":
+                row.update(_two_stage_fields(entry.cache, plan, result.states[0]))
     except Exception as failure:  # a failing scene is recorded and the run goes on
         row.update(valid=False, error=f"{type(failure).__name__}: {failure}"[:500])
         row.update({f"{n}_v1": float("nan") for n in V1})
         row.update({f"{n}_v2": float("nan") for n in V2})
+    if two_stage:
+        for name in TWO_STAGE_COLUMNS:
+            row.setdefault(name, float("nan") if name != "frame_type" else "")
+        row.setdefault("states_v2", None)
     return row
+
+
+def _two_stage_fields(cache, plan: np.ndarray, states: np.ndarray) -> dict:
+    """What `run_pdm_score` records of a token: its time, the plan's absolute endpoint, the rear axle now."""
+    ego = cache.scene.ego
+    end = relative_to_absolute(ego[:3], plan[-1:])[0]
+    return {
+        "frame_type": cache.scene.frame_type,
+        "start_time": cache.scene.timestamp_us * 1e-6,
+        "endpoint_x": float(end[0]),
+        "endpoint_y": float(end[1]),
+        "start_point_x": float(ego[0]),
+        "start_point_y": float(ego[1]),
+        "states_v2": states.ravel().tolist(),
+    }
 
 
 def latency_path(part: Path) -> Path:
@@ -239,7 +293,7 @@ def latency_path(part: Path) -> Path:
     return part.with_name(part.stem + ".latency.parquet")
 
 
-def _schema() -> pa.Schema:
+def _schema(two_stage: bool = False) -> pa.Schema:
     fields = [
         pa.field("token", pa.string()),
         pa.field("log_name", pa.string()),
@@ -247,7 +301,12 @@ def _schema() -> pa.Schema:
         pa.field("valid", pa.bool_()),
         pa.field("error", pa.string()),
     ]
-    return pa.schema(fields + [pa.field(c, pa.float64()) for c in COLUMNS[5:]])
+    fields += [pa.field(c, pa.float64()) for c in COLUMNS[5:]]
+    if two_stage:
+        fields += [pa.field("frame_type", pa.string())]
+        fields += [pa.field(c, pa.float64()) for c in TWO_STAGE_COLUMNS[1:]]
+        fields += [pa.field("states_v2", pa.list_(pa.float64()))]
+    return pa.schema(fields)
 
 
 def _part_ok(path: Path, count: int, fingerprint_digest: str) -> bool:
@@ -284,11 +343,12 @@ def evaluate(
     batch_size: int = BATCH_SIZE,
     policy_kwargs: dict | None = None,
     overwrite: bool = False,
+    two_stage: bool = False,
 ) -> pa.Table:
     """Evaluate a policy on a scene source into `out` (.parquet; the tables `write_tables` writes go
     beside it); returns the results table joined with latency. Resumes from `<out>.parts/` if a run
     of the same fingerprint was interrupted; returns the finished file if it already holds this run
-    (made by this code)."""
+    (made by this code). `two_stage` keeps what two-stage EPDMS aggregates (`TWO_STAGE_COLUMNS`)."""
     for name, value in (("workers", workers), ("batch_size", batch_size)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -309,7 +369,7 @@ def evaluate(
             batch_size=batch_size,
             observation=dataclasses.asdict(observation),
             scorer=SCORER_VERSION,
-            columns=COLUMNS,
+            columns=COLUMNS + ((*TWO_STAGE_COLUMNS, "states_v2") if two_stage else ()),
         )
         if out.exists() and not overwrite:
             check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True, same_code=True)
@@ -335,18 +395,19 @@ def evaluate(
             if ray_address is None and (workers == 1 or len(todo) <= 1):
                 cache = SceneCache(source, observation, size=4096)
                 for k in todo:
-                    bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size))
+                    bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size, two_stage))
             else:
                 job = Job(
-                    _ref(policy, "policy"),
+                    worker_ref(policy, "policy"),
                     json.dumps(policy_kwargs or {}),
-                    _ref(scenes, "scene source"),
+                    worker_ref(scenes, "scene source"),
                     observation,
                     batch_size,
                     key,
+                    two_stage,
                 )
                 if ray_address is not None:
-                    for done in _on_ray(ray_address, job, [(chunks[k], str(parts[k])) for k in todo]):
+                    for done in ray_tasks(ray_address, run_chunk, job, [(chunks[k], str(parts[k])) for k in todo]):
                         bar.update(done)
                 else:
                     with process_pool(min(workers, len(todo)), install_job, (job,)) as pool:
@@ -354,7 +415,9 @@ def evaluate(
                             bar.update(done)
         metadata = {FINGERPRINT_KEY: json.dumps(fingerprint).encode()}
         results = (
-            pa.concat_tables([pq.read_table(p) for p in parts]) if parts else pa.Table.from_pylist([], schema=_schema())
+            pa.concat_tables([pq.read_table(p) for p in parts])
+            if parts
+            else pa.Table.from_pylist([], schema=_schema(two_stage))
         )
         latency = pa.concat_tables([pq.read_table(latency_path(p)) for p in parts]) if parts else None
         if latency is not None:  # the sidecar first: a finished `out` always has its own beside it
@@ -368,16 +431,20 @@ def evaluate(
         return table
 
 
-def _on_ray(address: str, job: Job, chunks: list[tuple]):
-    """Done counts of the chunks run as Ray tasks; the job is put in the object store once."""
+def ray_tasks(address: str, function, job, chunks: list[tuple]):
+    """The results of `function(*chunk, job)` for each chunk, run as Ray tasks on the cluster at
+    `address` as they finish; the job is put in the object store once."""
     try:
         import ray
     except ImportError:
         raise ValueError("--ray needs ray: pip install 'navplan[ray]'") from None
     ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
     job_ref = ray.put(job)
-    remote = ray.remote(run_chunk)
-    yield from ray.get([remote.remote(*chunk, job_ref) for chunk in chunks])
+    remote = ray.remote(function)
+    pending = [remote.remote(*chunk, job_ref) for chunk in chunks]
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(ready[0])
 
 
 def _with_latency(results: pa.Table, out: Path) -> pa.Table:

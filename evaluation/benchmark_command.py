@@ -9,12 +9,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from navplan.envs.atomic import strict_json
-from navplan.envs.data.sources import source_kind
+from navplan.envs.atomic import strict_json, write_json
+from navplan.envs.data.sources import open_source, source_kind
+from navplan.envs.object_spec import SpecError
 from navplan.envs.scoring.metric_table import score_names
+from navplan.envs.scoring.two_stage import read_mapping
 from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, evaluate, failures, markdown_summary, summary
 from navplan.evaluation.commands import Command, add_scenes_argument, json_object, positive_int
 from navplan.evaluation.policy_spec import policy_label
+from navplan.evaluation.two_stage_benchmark import markdown_two_stage, two_stage_summary
 
 V2_ONLY = tuple(name for name in score_names("v2") if name not in NAVSIM_V1_TABLE)
 
@@ -45,6 +48,18 @@ def _arguments(parser) -> None:
     parser.add_argument("--batch-size", type=positive_int, default=32, help="scenes per policy call")
     parser.add_argument("--overwrite", action="store_true", help="start over where --out holds another run's results")
     parser.add_argument("--json", action="store_true", help="print one JSON object of the means instead of the tables")
+    parser.add_argument(
+        "--two-stage",
+        action="store_true",
+        help="also NAVSIM v2's two-stage EPDMS (stage one, stage two, combined; per tag) over the source's mapping",
+    )
+    parser.add_argument(
+        "--mapping",
+        default=None,
+        metavar="FILE",
+        help="the two-stage mapping: navsim's train_test_split/*_two_stage.yaml or a JSON list (synthetic-hard has "
+        "its own)",
+    )
 
 
 def _run(args) -> int:
@@ -60,14 +75,21 @@ def _run(args) -> int:
             batch_size=args.batch_size,
             policy_kwargs=args.policy_kwargs,
             overwrite=args.overwrite,
+            two_stage=args.two_stage,
         )
 
+    mapping = _mapping(args) if args.two_stage else None
     if args.out is None:
         with tempfile.TemporaryDirectory() as folder:
             table = run(Path(folder) / "rows.parquet")
     else:
         table = run(args.out)
     result = summary(table)
+    staged = None
+    if mapping is not None:
+        staged = two_stage_summary(table, mapping)
+        if args.out:
+            write_json(f"{Path(args.out).with_suffix('')}.two_stage.json", staged)
     if args.json:
         means = {name: result["all"][f"{name}_v1"] for name in NAVSIM_V1_TABLE}
         means.update({name: result["all"][f"{name}_v2"] for name in V2_ONLY})
@@ -81,6 +103,11 @@ def _run(args) -> int:
                         "scenes": result["all"]["scenes"],
                         "invalid": result["invalid"],
                         **means,
+                        **(
+                            {}
+                            if staged is None
+                            else {"two_stage": {k: v for k, v in staged["all"].items() if k != "columns"}}
+                        ),
                     }
                 ),
                 allow_nan=False,
@@ -93,10 +120,27 @@ def _run(args) -> int:
         print(markdown_summary(result, "v2"))
         where = f"; tables in {Path(args.out).with_suffix('')}.md, .csv and .json" if args.out else ""
         print(f"{table.num_rows} scenes, {result['invalid']} invalid{where}")
+        if staged is not None:
+            print("\ntwo-stage EPDMS (%), traffic replaying its log")
+            print(markdown_two_stage(staged))
     failed = failures(table)
     for line in failed:
         print(f"invalid: {line}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _headline(row: dict) -> dict:
+    return {key: row[key] for key in ("groups", "stage_one", "stage_two", "combined")}
+
+
+def _mapping(args) -> list:
+    """--mapping, or the source's own (`synthetic-hard`)."""
+    if args.mapping is not None:
+        return read_mapping(args.mapping)
+    source = open_source(args.scenes, args.limit)
+    if not hasattr(source, "two_stage_mapping"):
+        raise SpecError(f"--two-stage: {args.scenes!r} carries no two-stage mapping; give navsim's with --mapping")
+    return source.two_stage_mapping()
 
 
 COMMAND = Command(

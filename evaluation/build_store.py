@@ -41,8 +41,9 @@ def _worker_source(spec: str, limit: int | None) -> SceneSource:
 
 
 def scoring_caches(scene: Scene, versions: tuple[str, ...] = VERSIONS) -> dict:
+    """PDM-Closed's poses per version the scene scores (a metric cache's scene: its own, as cached)."""
     cache = ScoringCache(scene)
-    return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in versions}
+    return {f"pdm_closed_{v}": cache.pdm_closed_poses(v) for v in versions if v in cache.versions}
 
 
 def _build_part(

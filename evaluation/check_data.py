@@ -1,8 +1,9 @@
 """`navplan check-data PATH`: what a data folder holds before anything trains on it: its logs,
 frames and maps, found and missing, how many scenes would load, and the first failure by name.
 
-Reads NAVSIM / OpenScene log pickles (maps under `--maps` or `NUPLAN_MAPS_ROOT`), Argoverse 2
-sensor logs and motion-forecasting scenarios, `navsim_ref_scene/1` JSON files and scene stores.
+Reads NAVSIM / OpenScene log pickles (maps under `--maps` or `NUPLAN_MAPS_ROOT`), NAVSIM metric
+caches, Argoverse 2 sensor logs and motion-forecasting scenarios, `navsim_ref_scene/1` JSON files
+and scene stores; a folder of none of these is reported with the formats it looked for.
 Every scene is built as `open_source` builds it, so the count is what the env would see.
 """
 
@@ -33,6 +34,8 @@ def check_data(path: str | Path, map_root: str | None = None) -> dict:
         return _report(path, kind, [_store(path)], {})
     if kind == "av2":
         return _report(path, kind, _av2(path), {})
+    if kind == "metric_cache":
+        return _report(path, kind, _metric_caches(path), {})
     if kind == "navsim":
         return _report(path, kind, *_navsim(path, map_root))
     return _report(path, kind, _json_scenes(path), {})
@@ -81,6 +84,28 @@ def _json_scenes(path: Path) -> list[dict]:
         [path] if path.is_file() else sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
     )
     return [_attempt({"name": f.name, "kind": "json"}, lambda f=f: build(f)) for f in files]
+
+
+def _metric_caches(path: Path) -> list[dict]:
+    """One item per NAVSIM metric cache: its token, the NAVSIM version that wrote it, its frame type."""
+    from navplan.envs.data.metric_cache import read_metric_cache
+    from navplan.envs.data.metric_cache_files import find_metric_caches
+
+    try:
+        files = find_metric_caches(path)
+    except ValueError as error:
+        return [{"name": str(path), "kind": "metric_cache", "scenes": 0, "error": str(error)}]
+    items = []
+    for file in files:
+        item = {"name": file.parent.name, "kind": "metric_cache"}
+
+        def build(file=file, item=item) -> int:
+            scene = read_metric_cache(file)
+            item.update(version=scene.scoring_inputs.version, frame=scene.frame_type, agents=scene.num_agents)
+            return 1
+
+        items.append(_attempt(item, build))
+    return items
 
 
 def _av2(root: Path) -> list[dict]:
@@ -193,7 +218,7 @@ def _arguments(parser) -> None:
         "--scenes",
         required=True,
         metavar="PATH",
-        help="a NAVSIM / OpenScene log folder, an AV2 folder, scene JSON files or a .npz store",
+        help="a NAVSIM / OpenScene log folder, a NAVSIM metric cache, an AV2 folder, scene JSON files or a .npz store",
     )
     parser.add_argument("--maps", default=None, help="nuPlan map root (default: $NUPLAN_MAPS_ROOT)")
     parser.add_argument("--json", action="store_true", help="the report as one JSON object")

@@ -17,6 +17,7 @@ from navplan.evaluation.commands import Command, execute
 
 COMMANDS: dict[str, str] = {
     "score": "navplan.evaluation.score_files",
+    "score-vocab": "navplan.evaluation.score_vocab",
     "benchmark": "navplan.evaluation.benchmark_command",
     "check-data": "navplan.evaluation.check_data",
     "generate": "navplan.evaluation.generate",

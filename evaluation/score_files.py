@@ -1,4 +1,10 @@
-"""`navplan score FILE.json ...`: score every candidate of plain-JSON scenes, officially laid out."""
+"""`navplan score FILE ...`: score every candidate of plain-JSON scenes, or given plans on NAVSIM metric
+caches, laid out as NAVSIM's official result files (`*.official.json`, `scores/*.scores.json`).
+
+Metric caches take their plans from `--plans PLANS.json`: `{token: [{"name", "poses" [8 x 3], and
+optionally "previous_poses" [8 x 3] for v2's EC}, ...]}`. A cache scores the NAVSIM version that
+wrote it; `--version both` scores each cache's own, a version it cannot score fails that file.
+"""
 
 from __future__ import annotations
 
@@ -11,30 +17,38 @@ from pathlib import Path
 import numpy as np
 
 from navplan.envs.atomic import strict_json
-from navplan.envs.data.json_scene import JsonScene, load_json_scene
-from navplan.envs.scene import SceneError
+from navplan.envs.data.json_scene import Candidate, JsonScene, load_json_scene
+from navplan.envs.data.metric_cache import read_metric_cache
+from navplan.envs.data.metric_cache_files import find_metric_caches, is_metric_cache_spec
+from navplan.envs.object_spec import SpecError
+from navplan.envs.scene import Scene, SceneError
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.metric_table import metric_names
-from navplan.envs.scoring.scorer import V1_NAMES, score
+from navplan.envs.scoring.scorer import V1_NAMES, check_plans, score
 from navplan.evaluation.commands import Command
 
 
 def score_json_scene(item: JsonScene, versions: Iterable[str]) -> dict:
     """One object per file, laid out like the `*.official.json` files."""
-    cache = ScoringCache(item.scene)
-    plans = np.stack([c.poses for c in item.candidates])
-    out: dict = {"scene": item.scene.token}
+    return score_candidates(item.scene, item.candidates, versions)
+
+
+def score_candidates(scene: Scene, candidates: list[Candidate], versions: Iterable[str]) -> dict:
+    """Named candidate plans on one scene, laid out like the `*.official.json` files."""
+    cache = ScoringCache(scene)
+    plans = np.stack([c.poses for c in candidates])
+    out: dict = {"scene": scene.token}
     for version in versions:
         previous = None
         if (
             version == "v2"
-            and item.scene.previous_ego is not None
-            and all(c.previous_poses is not None for c in item.candidates)
+            and cache.previous_state is not None
+            and all(c.previous_poses is not None for c in candidates)
         ):
-            previous = np.stack([c.previous_poses for c in item.candidates])
+            previous = np.stack([c.previous_poses for c in candidates])
         result = score(cache, plans, version, previous_plans=previous)
         rows = []
-        for i, candidate in enumerate(item.candidates):
+        for i, candidate in enumerate(candidates):
             row = {"name": candidate.name}
             if version == "v1":
                 row.update({n: float(getattr(result, n)[i]) for n in V1_NAMES})
@@ -46,22 +60,31 @@ def score_json_scene(item: JsonScene, versions: Iterable[str]) -> dict:
             rows.append(row)
         out[version] = {
             "navsim": version,
-            "scene": item.scene.token,
+            "scene": scene.token,
             "route_lane_ids": list(cache.route_lane_ids),
             "candidates": rows,
         }
     return out
 
 
-def run(paths: list[str], version: str, as_json: bool) -> int:
+def run(paths: list[str], version: str, as_json: bool, plans_path: str | None = None) -> int:
     versions = ("v1", "v2") if version == "both" else (version,)
     failed = 0
-    for path in paths:
+    jobs = _jobs(paths)
+    if any(kind == "metric_cache" for kind, _ in jobs) and plans_path is None:
+        raise SpecError("metric caches hold no plans: give them with --plans PLANS.json ({token: [{name, poses}]})")
+    plans = None if plans_path is None else read_plans(plans_path)
+    for kind, path in jobs:
         try:
-            item = load_json_scene(path)
-            if not item.candidates:
-                raise SceneError(f"{path}: key 'candidates': no candidate plans to score")
-            result = score_json_scene(item, versions)
+            if kind == "metric_cache":
+                scene = read_metric_cache(path)
+                wanted = tuple(v for v in versions if version != "both" or v == scene.scoring_inputs.version)
+                result = score_candidates(scene, _plans_for(plans, scene.token, plans_path), wanted)
+            else:
+                item = load_json_scene(path)
+                if not item.candidates:
+                    raise SceneError(f"{path}: key 'candidates': no candidate plans to score")
+                result = score_json_scene(item, versions)
         except (SceneError, ValueError) as error:
             failed += 1
             print(f"error: {error}", file=sys.stderr)
@@ -74,8 +97,62 @@ def run(paths: list[str], version: str, as_json: bool) -> int:
         if as_json:
             print(json.dumps(strict_json(result), allow_nan=False))
         else:
-            _print_table(Path(path).name, result, versions)
+            name = result["scene"] if kind == "metric_cache" else Path(path).name
+            _print_table(name, result, [v for v in versions if v in result])
     return 1 if failed else 0
+
+
+def _jobs(paths: list[str]) -> list[tuple[str, Path]]:
+    """(kind, file) for every path: a metric cache file, folder or index expands to its cache files."""
+    jobs = []
+    for text in paths:
+        path = Path(text)
+        if path.exists() and is_metric_cache_spec(path):  # a missing file fails as its own row below
+            jobs += [("metric_cache", f) for f in find_metric_caches(path)]
+        else:
+            jobs.append(("json", path))
+    return jobs
+
+
+def read_plans(path: str | Path) -> dict[str, list[Candidate]]:
+    """`{token: [{"name", "poses", "previous_poses"?}, ...]}` as candidates, every entry checked by name."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such plans file") from None
+    except (UnicodeDecodeError, ValueError) as error:
+        raise ValueError(f"{path}: not a JSON file ({error})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected an object mapping each cache's token to its plans")
+    out = {}
+    for token, entries in data.items():
+        if not isinstance(entries, list) or not entries:
+            raise ValueError(f"{path}: key {token!r}: expected a non-empty list of {{name, poses}}")
+        candidates = []
+        for i, entry in enumerate(entries):
+            where = f"{path}: {token}[{i}]"
+            if not isinstance(entry, dict) or not isinstance(entry.get("name"), str) or "poses" not in entry:
+                raise ValueError(f"{where}: expected {{'name': str, 'poses': [[x, y, heading] x 8]}}")
+            unknown = sorted(set(entry) - {"name", "poses", "previous_poses"})
+            if unknown:
+                raise ValueError(f"{where}: unknown key(s) {unknown}")
+            previous = entry.get("previous_poses")
+            candidates.append(
+                Candidate(
+                    entry["name"],
+                    check_plans(entry["poses"], f"{where}.poses")[0],
+                    None if previous is None else check_plans(previous, f"{where}.previous_poses")[0],
+                )
+            )
+        out[token] = candidates
+    return out
+
+
+def _plans_for(plans: dict, token: str, path) -> list[Candidate]:
+    if token not in plans:
+        raise ValueError(f"{path}: holds no plans for metric cache {token!r}")
+    return plans[token]
 
 
 def _print_table(name: str, result: dict, versions) -> None:
@@ -90,13 +167,16 @@ def _print_table(name: str, result: dict, versions) -> None:
 
 
 def _arguments(parser) -> None:
-    parser.add_argument("files", nargs="+", help="scene files (navsim_ref_scene/1)")
+    parser.add_argument(
+        "files", nargs="+", help="scene files (navsim_ref_scene/1), or NAVSIM metric caches (files, folders, index)"
+    )
+    parser.add_argument("--plans", default=None, metavar="PLANS.json", help="the plans to score on metric caches")
     parser.add_argument("--version", choices=("v1", "v2", "both"), default="both", help="PDMS (v1), EPDMS (v2) or both")
     parser.add_argument("--json", action="store_true", help="one JSON object per file, laid out like *.official.json")
 
 
 COMMAND = Command(
-    "score the candidates of navsim_ref_scene/1 JSON files",
+    "score the candidates of navsim_ref_scene/1 JSON files, or given plans on NAVSIM metric caches",
     _arguments,
-    lambda args: run(args.files, args.version, args.json),
+    lambda args: run(args.files, args.version, args.json, args.plans),
 )

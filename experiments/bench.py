@@ -32,6 +32,7 @@ from experiments.bench_env import (
     vector_env_rows,
 )
 from experiments.bench_policy import plan_latency_rows
+from experiments.bench_vocab import metric_cache_load_rows, score_vocab_rows
 from experiments.timing import WINDOWS, median_rate
 from navplan.envs.atomic import strict_json
 from navplan.envs.constants import CATEGORIES
@@ -184,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     for version in ("v1", "v2"):
         for row in score_bench(version):
             print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+    for row in score_vocab_rows(load_bench_scene()) + metric_cache_load_rows():
+        print(json.dumps(strict_json(row), allow_nan=False), flush=True)
     for rows in (single_env_rows, vector_env_rows, highway_rows, store_load_rows, plan_latency_rows):
         for row in rows():
             print(json.dumps(strict_json(row), allow_nan=False), flush=True)

@@ -12,6 +12,8 @@ DATA = REPO / "tests" / "data"
 VECTORS = DATA / "vectors"
 AV2_ROOT = DATA / "argoverse2"
 AV2_LOGS = AV2_ROOT / "sensor_logs"
+METRIC_CACHES = DATA / "navsim_metric_cache"  # NAVSIM's own caches of the vectors, and its scores from them
+TWO_STAGE = DATA / "navsim_two_stage"
 # highway-env scenes are generated once and cached; tests share one cache outside the repository
 os.environ.setdefault("NAVPLAN_CACHE_DIR", str(Path(tempfile.gettempdir()) / "navplan-test-cache"))
 
@@ -21,3 +23,9 @@ def vector_files() -> list[Path]:
     files = [f for f in files if not f.name.endswith(".official.json")]
     assert len(files) == 40, f"expected the 40 reference scenes under {VECTORS}, found {len(files)}"
     return files
+
+
+def vector_file(name: str) -> Path:
+    """The reference scene file of a scene name (generated or Argoverse 2)."""
+    path = VECTORS / f"{name}.json"
+    return path if path.exists() else VECTORS / "av2" / f"{name}.json"

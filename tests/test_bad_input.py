@@ -8,6 +8,7 @@ import copy
 import json
 import math
 import os
+import pickle
 import re
 import subprocess
 import sys
@@ -238,7 +239,7 @@ STORE_CASES = [  # (id, how the file is made, what the message names)
     (
         "a store of another format version",
         lambda path: np.savez(path, manifest=np.frombuffer(b'{"format": "navplan_store/1"}', np.uint8)),
-        "format 'navplan_store/1', this version reads 'navplan_store/2'",
+        "format 'navplan_store/1', this version reads 'navplan_store/2' and 'navplan_store/3'",
     ),
 ]
 
@@ -259,7 +260,7 @@ ENV_CONFIGS = [  # (id, config, what the message names)
     ("human_filter 'no'", {"human_filter": "no"}, "config human_filter must be True or False, got 'no'"),
     ("negative scene_limit", {"scene_limit": -3}, "config scene_limit must be a positive integer"),
     ("unknown key", {"reward": "pdms"}, "unknown config key(s) ['reward']"),
-    ("version v3", {"version": "v3"}, "config version must be 'v1' or 'v2', got 'v3'"),
+    ("version v3", {"version": "v3"}, "config version must be 'v1', 'v2' or 'v2-two-stage', got 'v3'"),
     ("bev 'yes'", {"observation": {"bev": "yes"}}, "observation.bev must be True or False"),
     ("unknown observation key", {"observation": {"lidar": True}}, "unknown config observation key(s) ['lidar']"),
     ("zero agents", {"observation": {"max_agents": 0}}, "observation.max_agents must be a positive integer"),
@@ -599,3 +600,118 @@ def test_a_planner_folder_with_broken_weights_or_config_is_named(tmp_path):
         PlannerLoadError, match=re.escape(f"{folder / 'config.json'}: trained on observation version 1")
     ):
         DiffusionPlanner.load(folder)
+
+
+# --- NAVSIM metric caches -----------------------------------------------------------------------
+def _cache_rows():
+    """(id, how a copy of a real v2 cache is broken, what the message names)."""
+    import lzma
+
+    from navplan.envs.data.nuplan_pickle import ARGS, record
+
+    def truncated(source, target):
+        target.write_bytes(source.read_bytes()[:2000])
+
+    def not_lzma(source, target):
+        target.write_bytes(b"plain bytes, not an xz stream")
+
+    def another_class(source, target):
+        target.write_bytes(lzma.compress(pickle.dumps({"not": "a metric cache"})))
+
+    def unknown_global(source, target):
+        target.write_bytes(lzma.compress(b"\x80\x05cthis.module\nEvilThing\n)\x81."))
+
+    def rewrite(edit):
+        def apply(source, target):
+            from tests.metric_cache_fixtures import edited
+
+            edited(source, target, edit)
+
+        return apply
+
+    def nan_pose(tree):
+        states = tree.fields["trajectory"].args[0]
+        states[7].fields["_car_footprint"].fields["rear_axle"].fields["x"] = float("nan")
+
+    def future_field(tree):
+        tree.fields["reactive_agents"] = []
+
+    def drop_field(tree):
+        del tree.fields["centerline"]
+
+    def short_observation(tree):
+        obs = tree.fields["observation"].fields
+        obs["_detections_tracks"] = obs["_detections_tracks"][:30]
+
+    def foreign_layer(tree):
+        tree.fields["drivable_area_map"].args[1][0] = record("nuplan.common.maps.maps_datatypes.SemanticMapLayer", 4)
+
+    def other_vehicle(tree):
+        footprint = tree.fields["ego_state"].fields["_car_footprint"]
+        params = footprint.fields["_vehicle_parameters"]
+        params.fields[ARGS] = (1.9, 3.6, 1.0, 1.5, 2.7, "smart", "car", 1.5)
+
+    return [
+        ("truncated lzma", truncated, "truncated lzma stream"),
+        ("not lzma", not_lzma, "not an lzma (.xz) stream"),
+        ("a pickle of another class", another_class, "not a NAVSIM MetricCache (the pickle holds a dict)"),
+        ("an unknown global", unknown_global, "global this.module.EvilThing is not allowed"),
+        ("NaN poses", rewrite(nan_pose), "field trajectory.trajectory[7]._car_footprint.rear_axle.x: is nan"),
+        ("a layout of another version", rewrite(future_field), "unknown fields ['reactive_agents']"),
+        ("a missing field", rewrite(drop_field), "missing fields ['centerline']"),
+        ("a short observation", rewrite(short_observation), "holds 30 steps, NAVSIM's scorer reads 41"),
+        ("a foreign map layer", rewrite(foreign_layer), "layer 4 is not one NAVSIM's drivable map holds"),
+        ("another vehicle", rewrite(other_vehicle), "navplan simulates the Pacifica"),
+    ]
+
+
+CACHE_ROWS = _cache_rows()
+
+
+def _bad_cache(case, folder: Path) -> Path:
+    from tests.conftest import METRIC_CACHES
+
+    name, breaks, _ = case
+    good = sorted((METRIC_CACHES / "v2").rglob("metric_cache.pkl"))[0]
+    bad = folder / "log" / "unknown" / f"bad-{name.replace(' ', '-')}" / "metric_cache.pkl"
+    bad.parent.mkdir(parents=True)
+    breaks(good, bad)
+    return bad
+
+
+@pytest.mark.parametrize("case", CACHE_ROWS, ids=[c[0] for c in CACHE_ROWS])
+def test_a_bad_metric_cache_is_refused_by_file_and_field(case, tmp_path):
+    from navplan.envs.data.metric_cache import MetricCacheError, read_metric_cache
+
+    bad = _bad_cache(case, tmp_path)
+    with pytest.raises(MetricCacheError) as raised:
+        read_metric_cache(bad)
+    assert str(bad) in str(raised.value) and case[2] in str(raised.value), str(raised.value)
+
+
+def test_bad_caches_in_a_folder_are_named_and_the_rest_is_read_and_scored(tmp_path):
+    from tests.conftest import METRIC_CACHES
+
+    folder = tmp_path / "caches"
+    for path in sorted((METRIC_CACHES / "v2").rglob("metric_cache.pkl"))[:2]:
+        target = folder / path.relative_to(METRIC_CACHES / "v2")
+        target.parent.mkdir(parents=True)
+        target.write_bytes(path.read_bytes())
+    for case in CACHE_ROWS:
+        _bad_cache(case, folder)
+    run = _cli("check-data", "--scenes", str(folder))
+    assert run.returncode == 1 and "Traceback" not in run.stderr + run.stdout
+    assert f"2 scenes would load; {len(CACHE_ROWS)} of {len(CACHE_ROWS) + 2} items failed" in run.stdout
+    scored = _cli("benchmark", "--policy", "constant_velocity", "--scenes", str(folder), "--json")
+    assert scored.returncode == 1 and "Traceback" not in scored.stderr, scored.stderr
+    assert json.loads(scored.stdout)["scenes"] == 2
+    for _, _, message in CACHE_ROWS:
+        assert message in run.stdout and message in scored.stderr, message
+
+
+def test_an_empty_cache_folder_says_what_it_looked_for(tmp_path):
+    (tmp_path / "metadata").mkdir()
+    (tmp_path / "metadata" / "x_metadata_node_0.csv").write_text("file_name\n")
+    run = _cli("check-data", "--scenes", str(tmp_path))
+    assert run.returncode == 1 and "Traceback" not in run.stderr + run.stdout
+    assert "lists no metric cache files" in run.stdout + run.stderr

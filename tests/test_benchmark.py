@@ -94,11 +94,11 @@ def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tm
     original = benchmark.write_part
     computed = []
 
-    def interrupted(policy, cache, indices, part, key, batch_size):
+    def interrupted(policy, cache, indices, part, key, batch_size, *more):
         if computed:
             raise KeyboardInterrupt  # killed during the second chunk
         computed.append(indices[0])
-        return original(policy, cache, indices, part, key, batch_size)
+        return original(policy, cache, indices, part, key, batch_size, *more)
 
     monkeypatch.setattr(benchmark, "write_part", interrupted)
     with pytest.raises(KeyboardInterrupt):
@@ -108,8 +108,8 @@ def test_a_resumed_benchmark_skips_finished_chunks_and_leaves_no_part_folders(tm
     monkeypatch.setattr(
         benchmark,
         "write_part",
-        lambda policy, cache, indices, part, key, batch_size: (
-            computed.append(indices[0]) or original(policy, cache, indices, part, key, batch_size)
+        lambda policy, cache, indices, part, key, batch_size, *more: (
+            computed.append(indices[0]) or original(policy, cache, indices, part, key, batch_size, *more)
         ),
     )
     table = evaluate("constant_velocity", "synthetic-mini", out, limit=36, progress=False)

@@ -600,6 +600,7 @@ def test_a_run_killed_with_sigkill_resumes_to_the_same_weights(kind, il_planner,
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.xdist_group("ray")  # one Ray cluster at a time: `ray stop` ends them all
 def test_the_ray_collector_path_runs(il_planner, tmp_path):
     pytest.importorskip("ray", reason="ray is part of the test extras")
     summary = refine(

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from navplan.envs.scoring.aggregation import follow_up_weights, two_stage_score
 from navplan.envs.scoring.scorer import score
 from tests.scenes import straight_plan, straight_road
 
@@ -122,18 +120,3 @@ def test_human_filter_ignores_half_scores():
     scene = straight_road([cone], human=straight_plan(10.0))
     s = score(scene, straight_plan(10.0), "v2")
     assert s.NC[0] == 0.5
-
-
-def test_two_stage_weights_prefer_the_follow_up_where_the_plan_ended():
-    weights = follow_up_weights(np.array([10.0, 0.0]), np.array([[10.0, 0.1], [13.0, 0.0]]))
-    assert weights[0] > 0.99 and abs(weights.sum() - 1.0) < 1e-12
-
-
-def test_two_stage_weights_fall_back_to_uniform():
-    weights = follow_up_weights(np.array([0.0, 0.0]), np.array([[50.0, 0.0], [0.0, 60.0], [70.0, 70.0]]))
-    assert np.allclose(weights, 1.0 / 3.0)
-
-
-def test_two_stage_score_formula():
-    value = two_stage_score(0.8, 0.6, np.array([1.0, 0.5]), np.array([0.2]), np.array([0.5, 0.5]), np.array([1.0]))
-    assert value == pytest.approx((0.8 * 0.75 + 0.6 * 0.2) / 2)

@@ -357,6 +357,7 @@ def test_policy_specs_are_refused_by_name(tmp_path, monkeypatch):
         resolve_policy("userspecs:broken_factory")
 
 
+@pytest.mark.xdist_group("ray")  # one Ray cluster at a time: `ray stop` ends them all
 def test_the_benchmark_runs_its_chunks_as_ray_tasks(tmp_path, user_module):
     ray = pytest.importorskip("ray", reason="ray is part of the test extras")
     local = evaluate("userplanners:SlowPlanner", "synthetic-mini", tmp_path / "local.parquet", limit=36, progress=False)

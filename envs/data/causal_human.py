@@ -82,6 +82,8 @@ class World:
 class Drive:
     poses: np.ndarray  # [STEPS + 1, 3] rear-axle poses at t = 0 ... 5 s
     perceived: np.ndarray  # [STEPS, A] bool: whom each step's decision read
+    arc: np.ndarray  # [STEPS + 1] arc length along the path at each pose
+    speeds: np.ndarray  # [STEPS + 1] m/s at each pose
 
 
 def occluder_corners(world: World) -> tuple[np.ndarray, np.ndarray]:
@@ -237,9 +239,11 @@ class Human:
         n, past, tau = len(world.xy), world.past_steps, self.reaction_steps
         s, v = 0.0, self.v0
         poses = np.zeros((STEPS + 1, 3))
+        arc, speeds = np.zeros(STEPS + 1), np.zeros(STEPS + 1)
         perceived = np.zeros((STEPS, n), bool)
         for k in range(min(steps, STEPS) + 1):
             poses[k] = self.path.at(np.array([self.s0 + s]))[0]
+            arc[k], speeds[k] = self.s0 + s, v
             if k == steps:
                 break
             q = past + k - tau  # the sample it reacts to
@@ -257,7 +261,7 @@ class Human:
             accel = idm(v, desired, max(gap, 0.1), v - lead_v, a_max=1.2, b=3.0, s0=3.0, headway=2.0)
             v = max(v + accel * DT, 0.0)
             s = s + v * DT
-        return Drive(poses, perceived)
+        return Drive(poses, perceived, arc, speeds)
 
     def _speed_for_curves(self, at: float) -> float:
         """The speed from which the curves ahead can be reached braking at CURVE_BRAKE (the map is

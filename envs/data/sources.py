@@ -143,7 +143,7 @@ class SceneList:
         return indexed(self._index, token, self.name)
 
 
-SOURCE_KINDS = ("synthetic", "highway", "object", "store", "av2", "navsim", "json")
+SOURCE_KINDS = ("synthetic", "synthetic_hard", "highway", "object", "store", "av2", "metric_cache", "navsim", "json")
 
 
 def source_kind(spec: str | Path) -> str:
@@ -154,6 +154,8 @@ def source_kind(spec: str | Path) -> str:
         raise SpecError(
             "scenes is empty: give a split name (e.g. synthetic-test), highway-N, a path or package.module:Name"
         )
+    if text == "synthetic-hard":
+        return "synthetic_hard"
     if text in SPLITS:
         return "synthetic"
     if text.startswith("highway-") and text[len("highway-") :].isdigit():
@@ -163,7 +165,7 @@ def source_kind(spec: str | Path) -> str:
         return "object"
     if not path.exists():
         raise SceneSourceNotFound(
-            f"scene source {text!r}: no such file or folder (known names: {sorted(SPLITS)}, highway-N, "
+            f"scene source {text!r}: no such file or folder (known names: {sorted(SPLITS)}, synthetic-hard, highway-N, "
             "or package.module:Name)"
         )
     if path.suffix == ".npz":
@@ -172,6 +174,10 @@ def source_kind(spec: str | Path) -> str:
         next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)
     ):
         return "av2"
+    from navplan.envs.data.metric_cache_files import is_metric_cache_spec
+
+    if is_metric_cache_spec(path):
+        return "metric_cache"
     if path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
         return "navsim"
     if path.is_dir() or path.suffix == ".json":
@@ -179,7 +185,7 @@ def source_kind(spec: str | Path) -> str:
     raise SpecError(
         f"unknown scene source {text!r}: expected one of {sorted(SPLITS)}, highway-N, a .json file or folder, a "
         f".npz store, "
-        "a folder of AV2 logs or NAVSIM pickles, or package.module:Name"
+        "a folder of AV2 logs, NAVSIM logs or NAVSIM metric caches, or package.module:Name"
     )
 
 
@@ -220,8 +226,10 @@ class JsonSceneFiles:
 
 
 def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> SceneSource:
-    """A split name (`synthetic-train`, ...), `highway-N` (N highway-env scenes, cached), a folder
-    of Argoverse 2 logs, OpenScene log pickles (maps from `NUPLAN_MAPS_ROOT`), a
+    """A split name (`synthetic-train`, ...; `synthetic-hard`, the two-stage split), `highway-N` (N
+    highway-env scenes, cached), a folder
+    of Argoverse 2 logs, OpenScene log pickles (maps from `NUPLAN_MAPS_ROOT`), NAVSIM metric caches
+    (a cache folder, its `metadata/*.csv` index, one `metric_cache.pkl`, or a list of them), a
     `navsim_ref_scene/1` JSON file or folder, a scene store (`.npz`), a `package.module:Name` of the
     user's own (a `SceneSource`, a sequence of `Scene`s, or a class or zero-argument factory of one),
     or a source object."""
@@ -229,14 +237,22 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
         raise ValueError(f"scene limit must be a positive integer or None, got {limit!r}")
     if isinstance(spec, SceneSource) and not isinstance(spec, (str, Path)):
         return _limited(spec, limit)
+    if isinstance(spec, (list, tuple)) and spec and all(isinstance(s, (str, Path)) for s in spec):
+        return _limited(_several(spec), limit)
     if not isinstance(spec, (str, Path)):
-        raise SpecError(f"scenes must be a source name, a path or a SceneSource, got {type(spec).__name__}")
+        raise SpecError(
+            f"scenes must be a source name, a path, a list of paths or a SceneSource, got {type(spec).__name__}"
+        )
     text, path = str(spec), Path(spec)
     if "+" in text and not path.exists():  # several sources read as one, in order
         return _limited(ConcatSource([open_source(part) for part in text.split("+")], text), limit)
     kind = source_kind(text)
     if kind == "synthetic":
         return SyntheticScenes(text, limit)
+    if kind == "synthetic_hard":  # a limit keeps whole groups: the two-stage mapping needs all their frames
+        from navplan.envs.data.synthetic_hard import FRAMES_PER_GROUP, SyntheticHardScenes
+
+        return SyntheticHardScenes(None if limit is None else -(-limit // FRAMES_PER_GROUP))
     if kind == "highway":
         from navplan.envs.data.highway import HighwayScenes
 
@@ -253,6 +269,10 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
         from navplan.envs.data.av2 import load_av2_logs
 
         return _limited(SceneList(load_av2_logs(path), path.name), limit)
+    if kind == "metric_cache":
+        from navplan.envs.data.metric_cache_files import open_metric_caches
+
+        return _limited(open_metric_caches([path], path.name), limit)
     if kind == "navsim":
         from navplan.envs.data.navsim import load_navsim_scenes
 
@@ -267,6 +287,21 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
     from navplan.envs.data.json_scene import load_json_scene
 
     return _limited(SceneList([load_json_scene(path).scene], path.stem), limit)
+
+
+def _several(specs: Sequence[str | Path]) -> SceneSource:
+    """A list of specs as one source: metric caches as one cache source, anything else in order."""
+    from navplan.envs.data.metric_cache_files import open_metric_caches
+
+    name = "+".join(_short_name(Path(s)) for s in specs)
+    if all(source_kind(s) == "metric_cache" for s in specs):
+        return open_metric_caches(specs, name)
+    return ConcatSource([open_source(s) for s in specs], name)
+
+
+def _short_name(path: Path) -> str:
+    """A spec's name in a list: a cache file by its token (its folder), anything else by its own name."""
+    return path.parent.name if path.name == "metric_cache.pkl" else path.name
 
 
 def _user_source(spec: str) -> SceneSource:

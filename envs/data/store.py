@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from navplan.envs.atomic import atomic_path
-from navplan.envs.scene import Area, Lane, MapData, Roadblock, Scene, SceneError
+from navplan.envs.scene import Area, Lane, MapData, Rings, Roadblock, Scene, SceneError, ScoringInputs
 from navplan.envs.scoring.scorer import SCORER_VERSION
 
-STORE_FORMAT = "navplan_store/2"  # 2: the manifest is checksummed too
+STORE_FORMAT = "navplan_store/3"  # 2: the manifest is checksummed too; 3: frame type and metric caches' inputs
+READABLE_FORMATS = ("navplan_store/2", STORE_FORMAT)  # a format-2 store holds no metric-cache scene
 CACHE_FIELDS = ("pdm_closed_v1", "pdm_closed_v2")  # PDM-Closed's poses [51, 3], the costly part of a scoring cache
 ARRAY_FIELDS = {
     "ego_times": np.float64,
@@ -60,6 +61,23 @@ TEXT_FIELDS = (
     "traffic_light_ids",
 )
 MAP_ARRAYS = ("lane_polygon", "lane_centerline", "block_polygon", "intersection_polygon", "carpark_polygon")
+INPUT_ARRAYS = {  # a metric cache's `ScoringInputs`, member `inputs_<name>`
+    "initial_state": np.float64,
+    "pdm_closed_times_us": np.int64,
+    "pdm_closed_poses": np.float64,
+    "centerline": np.float64,
+    "drivable_layers": np.int64,
+    "drivable_vertices": np.float64,
+    "drivable_offsets": np.int64,
+    "agent_corners": np.float64,
+    "agent_centroids": np.float64,
+    "history_times_us": np.int64,
+    "history_states": np.float64,
+    "red_light_vertices": np.float64,
+    "red_light_offsets": np.int64,
+    "red_light_on": np.bool_,
+}
+INPUT_TEXT = ("version", "route_lane_ids", "drivable_ids", "red_light_ids")
 
 
 class StoreError(SceneError):
@@ -127,11 +145,11 @@ def write_store(
         **arrays,
     }
     with atomic_path(path) as tmp:
-        _write_npz(tmp, members)
+        write_npz(tmp, members)
     return path
 
 
-def _write_npz(path: Path, members: dict[str, np.ndarray]) -> None:
+def write_npz(path: Path, members: dict[str, np.ndarray]) -> None:
     """`np.savez_compressed` with every member dated 1980-01-01: the same scenes give the same bytes
     (numpy stamps the time of writing), so a resumed build ends identical to an uninterrupted one."""
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
@@ -238,6 +256,8 @@ def _record_sizes(record: dict):
         yield "carpark_polygon", size(area["polygon"])
     for name, shape in record["shapes"].items():
         yield name, size(shape)
+    for name, shape in (record.get("inputs") or {}).get("shapes", {}).items():
+        yield f"inputs_{name}", size(shape)
     for name, shape in record.get("cache", {}).items():
         yield f"cache_{name}", size(shape)
 
@@ -259,10 +279,11 @@ def _manifest(archive, path: Path) -> dict:
         manifest = json.loads(text.decode())
     except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
         raise StoreError(f"{path}: manifest missing or unreadable ({error})") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != STORE_FORMAT:
+    if not isinstance(manifest, dict) or manifest.get("format") not in READABLE_FORMATS:
         found = manifest.get("format") if isinstance(manifest, dict) else None
         raise StoreError(
-            f"{path}: format {found!r}, this version reads {STORE_FORMAT!r} (rebuild it with navplan build-store)"
+            f"{path}: format {found!r}, this version reads {' and '.join(map(repr, READABLE_FORMATS))} "
+            "(rebuild it with navplan build-store)"
         )
     try:
         recorded = archive["manifest_sha256"].tobytes().decode()
@@ -279,7 +300,9 @@ def _scene_record(scene: Scene, packer: _Packer) -> dict:
         record[name] = list(record[name])
     record["timestamp_us"] = int(scene.timestamp_us)
     record["driving_command"] = int(scene.driving_command)
+    record["frame_type"] = scene.frame_type
     record["shapes"] = {name: packer.add(name, getattr(scene, name), dtype) for name, dtype in ARRAY_FIELDS.items()}
+    record["inputs"] = None if scene.scoring_inputs is None else _inputs_record(scene.scoring_inputs, packer)
     record["map"] = {
         "lanes": [
             {
@@ -317,6 +340,55 @@ def _scene_record(scene: Scene, packer: _Packer) -> dict:
     return record
 
 
+def _input_arrays(inputs: ScoringInputs) -> dict[str, np.ndarray]:
+    return {
+        "initial_state": inputs.initial_state,
+        "pdm_closed_times_us": inputs.pdm_closed_times_us,
+        "pdm_closed_poses": inputs.pdm_closed_poses,
+        "centerline": inputs.centerline,
+        "drivable_layers": inputs.drivable_layers,
+        "drivable_vertices": inputs.drivable_polygons.vertices,
+        "drivable_offsets": inputs.drivable_polygons.offsets,
+        "agent_corners": inputs.agent_corners,
+        "agent_centroids": inputs.agent_centroids,
+        "history_times_us": inputs.history_times_us,
+        "history_states": inputs.history_states,
+        "red_light_vertices": inputs.red_light_polygons.vertices,
+        "red_light_offsets": inputs.red_light_polygons.offsets,
+        "red_light_on": inputs.red_light_on,
+    }
+
+
+def _inputs_record(inputs: ScoringInputs, packer: _Packer) -> dict:
+    arrays = _input_arrays(inputs)
+    record = {name: list(getattr(inputs, name)) for name in INPUT_TEXT if name != "version"}
+    record["version"] = inputs.version
+    record["shapes"] = {name: packer.add(f"inputs_{name}", arrays[name], dtype) for name, dtype in INPUT_ARRAYS.items()}
+    return record
+
+
+def _inputs_from_record(record: dict, take) -> ScoringInputs:
+    a = {name: take(f"inputs_{name}", record["shapes"][name]) for name in INPUT_ARRAYS}
+    return ScoringInputs(
+        version=record["version"],
+        initial_state=a["initial_state"],
+        pdm_closed_times_us=a["pdm_closed_times_us"],
+        pdm_closed_poses=a["pdm_closed_poses"],
+        centerline=a["centerline"],
+        route_lane_ids=tuple(record["route_lane_ids"]),
+        drivable_ids=tuple(record["drivable_ids"]),
+        drivable_layers=a["drivable_layers"],
+        drivable_polygons=Rings(a["drivable_vertices"], a["drivable_offsets"]),
+        agent_corners=a["agent_corners"],
+        agent_centroids=a["agent_centroids"],
+        history_times_us=a["history_times_us"],
+        history_states=a["history_states"],
+        red_light_ids=tuple(record["red_light_ids"]),
+        red_light_polygons=Rings(a["red_light_vertices"], a["red_light_offsets"]),
+        red_light_on=a["red_light_on"],
+    )
+
+
 def _scene_from_record(record: dict, take) -> Scene:
     m = record["map"]
     lanes = tuple(
@@ -351,7 +423,14 @@ def _scene_from_record(record: dict, take) -> Scene:
     text = {name: record[name] for name in TEXT_FIELDS}
     for name in ("tags", "camera_paths", "agent_ids", "route_roadblock_ids", "traffic_light_ids"):
         text[name] = tuple(text[name])
-    return Scene(map=MapData(lanes, blocks, intersections, carparks), **text, **arrays).validate()
+    inputs = record.get("inputs")
+    return Scene(
+        map=MapData(lanes, blocks, intersections, carparks),
+        frame_type=record.get("frame_type", "original"),  # format 2 held original frames only
+        scoring_inputs=None if inputs is None else _inputs_from_record(inputs, take),
+        **text,
+        **arrays,
+    ).validate()
 
 
 def scenes_equal(a: Sequence[Scene], b: Sequence[Scene]) -> bool:

@@ -135,10 +135,11 @@ def _start_state(actor: Actor) -> tuple[float, float]:
     return max(actor.progress - travelled, 0.0), start_speed
 
 
-def _simulate_actors(actors: list[Actor]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _simulate_actors(actors: list[Actor], future_steps: int = STEPS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses [A, S, 3], velocities [A, S, 2] and the last applied acceleration [A, S] at 10 Hz from
-    t = -PAST_S to 5 s; vehicles on a shared path follow each other with IDM."""
-    n, samples = len(actors), PAST_STEPS + STEPS + 1
+    t = -PAST_S to `future_steps` / 10 s; vehicles on a shared path follow each other with IDM (each
+    step depends only on the ones before it, so a longer world starts as a shorter one)."""
+    n, samples = len(actors), PAST_STEPS + future_steps + 1
     poses, velocity, applied = np.zeros((n, samples, 3)), np.zeros((n, samples, 2)), np.zeros((n, samples))
     starts = [_start_state(a) for a in actors]
     progress = np.array([p for p, _ in starts], float)
@@ -496,13 +497,19 @@ def _rotate(xy: np.ndarray, theta: float) -> np.ndarray:
     return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
 
 
-@lru_cache(maxsize=4)
 def _draft(split: str, index: int) -> _Draft:
     if split not in SPLITS:
         raise UnknownSplitError(f"unknown split {split!r}; known: {sorted(SPLITS)}")
     seed, size = SPLITS[split]
     if not 0 <= index < size:
         raise IndexError(f"{split} has {size} scenes; index {index} is out of range")
+    return draft_of(seed, size, index)
+
+
+@lru_cache(maxsize=4)
+def draft_of(seed: int, size: int, index: int, future_steps: int = STEPS) -> _Draft:
+    """Scene `index` of the split seeded `seed` (of `size` scenes) before it is cut into a frame, its
+    world simulated `future_steps` / 10 s past the frame."""
     rng = _rng(seed, index)
     tag = _tag_schedule(seed, size)[index]
     if tag == "intersection_semantic":
@@ -510,7 +517,7 @@ def _draft(split: str, index: int) -> _Draft:
     else:
         builder, path, s0, v0, limit, actors, route, command, lights, stop_at, tags = _road_scene(rng, tag)
         stop_at = None
-    poses, velocity, accel = _simulate_actors(actors)
+    poses, velocity, accel = _simulate_actors(actors, future_steps)
     kinds = tuple(a.kind for a in actors)
     sizes = np.array([SIZES[k] for k in kinds], float).reshape(-1, 3)
     world = World(
@@ -580,31 +587,61 @@ def _agent_ids(kinds: tuple[str, ...]) -> tuple[str, ...]:
 def generate_scene(split: str, index: int) -> Scene:
     """Scene `index` of a split; the same arguments always give the same scene."""
     draft = _draft(split, index)
-    world, n = draft.world, len(draft.kinds)
     human = draft.to_global(draft.human.drive().poses)
-    ego_now = human[0]
     ego_history = draft.to_global(interp_path(draft.path, draft.s0 - draft.v0 * np.array([1.5, 1.0, 0.5])))
     ego_states = np.zeros((4, 7))
     ego_states[:3, :3] = ego_history
-    ego_states[3, :3] = ego_now
+    ego_states[3, :3] = human[0]
     ego_states[:, 3] = draft.v0
-    keys = PAST_STEPS + np.arange(0, STEPS + 1, 5)
-    past = PAST_STEPS + np.round(HISTORY_TIMES / DT).astype(int)
+    return scene_at(
+        draft,
+        0,
+        interp_path(draft.path, np.array([draft.s0]))[0],
+        ego_states,
+        human[5::5],
+        token=f"{split}-{index:05d}",
+        log_name=f"{split}-log{index // 12:04d}",
+        previous_ego=ego_states[2].copy(),
+    )
+
+
+def scene_at(
+    draft: _Draft,
+    step: int,
+    local_ego: np.ndarray,
+    ego_states: np.ndarray,
+    human_future: np.ndarray,
+    token: str,
+    log_name: str,
+    previous_ego: np.ndarray | None,
+    previous_token: str | None = None,
+    frame_type: str = "original",
+    timestamp_us: int = 10_000_000,
+) -> Scene:
+    """The frame `step` / 10 s after the draft's t = 0: the ego's rear-axle pose in the draft's own frame
+    (`local_ego`, where sight lines start), its global states [4, 7] at -1.5 ... 0 s of the frame, the
+    human's global future poses every 0.5 s; agents at its keyframes and 2 s before."""
+    world, n = draft.world, len(draft.kinds)
+    now = PAST_STEPS + step
+    keys = now + np.arange(0, STEPS + 1, 5)
+    past = now + np.round(HISTORY_TIMES / DT).astype(int)
+    if past[0] < 0 or keys[-1] >= world.xy.shape[1]:
+        raise ValueError(f"frame {step / 10:.1f} s after the draft's t = 0 lies outside its simulated world")
     poses = np.concatenate([world.xy, world.heading[..., None]], axis=-1)
     velocity = _rotate(world.velocity, draft.theta)
     corners, occluders = occluder_corners(world)
-    eye = eye_of(interp_path(draft.path, np.array([draft.s0]))[0])
-    occluded = hidden_from(eye, world.xy[:, PAST_STEPS], corners, occluders)
+    ego_now = ego_states[-1]
+    occluded = hidden_from(eye_of(local_ego), world.xy[:, now], corners, occluders)
     tags = list(draft.tags)
     if occluded.any():
         tags.append("occluded_agents")
     n_lights = len(draft.lights)
     scene = Scene(
-        token=f"{split}-{index:05d}",
-        log_name=f"{split}-log{index // 12:04d}",
+        token=token,
+        log_name=log_name,
         map_name="synthetic",
         source="synthetic",
-        timestamp_us=10_000_000,
+        timestamp_us=timestamp_us,
         ego_times=np.array([-1.5, -1.0, -0.5, 0.0]),
         ego_states=ego_states,
         agent_ids=_agent_ids(draft.kinds),
@@ -623,10 +660,12 @@ def generate_scene(split: str, index: int) -> Scene:
         traffic_light_ids=draft.lights,
         traffic_light_red=np.full((n_lights, len(keys)), draft.red, bool),
         agent_occluded=occluded,
-        human_future=absolute_to_relative(ego_now, human[5::5]),
-        previous_ego=ego_states[2].copy(),
+        human_future=absolute_to_relative(ego_now, human_future),
+        previous_ego=previous_ego,
+        previous_token=previous_token,
         driving_command=draft.command,
         tags=tuple(dict.fromkeys(tags)),
+        frame_type=frame_type,
     )
     return scene.validate()
 

@@ -1,6 +1,9 @@
 """The scoring cache of one scene (NAVSIM's metric cache): route, centreline, drivable map,
 10 Hz agents, and the PDM-Closed reference rolled out and scored — built once, reused by every
 `score` call, so scoring K plans costs K rollouts and nothing else.
+
+A scene read from a NAVSIM metric cache brings these parts with it (`Scene.scoring_inputs`): they
+are taken as the cache holds them, nothing is derived from its map and PDM-Closed is not planned.
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ import numpy as np
 import shapely
 
 from navplan.envs.constants import (
+    AGENT_CATEGORIES,
+    COLLISION_STOPPED_SPEED,
     PLAN_POSES,
     SIM_STATES,
     SIM_STEPS,
@@ -24,8 +29,8 @@ from navplan.envs.planning.pdm_closed import (
     make_proposals,
     unroll_proposals,
 )
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.drivable_map import DrivableMap, build_drivable_map
+from navplan.envs.scene import Scene, SceneError, ScoringInputs
+from navplan.envs.scoring.drivable_map import DrivableMap, build_drivable_map, drivable_map_of
 from navplan.envs.scoring.metric_table import aggregate, multiplier_of
 from navplan.envs.scoring.metrics import MetricContext, plan_metrics
 from navplan.envs.scoring.observation import Observation, build_observation
@@ -60,19 +65,49 @@ class ScoringCache:
         which skips its planning (the cache's one expensive part)."""
         self.scene = scene
         self.ego = scene.ego
-        self.graph = RouteGraph(scene.map)
+        self.inputs: ScoringInputs | None = scene.scoring_inputs
+        self.initial_state = np.zeros(STATE_SIZE)
+        """The state every rollout starts from: the logged ego (no steering) or a metric cache's full state."""
+        self.initial_state[:LOGGED_STATE_SIZE] = self.ego
+        if self.inputs is not None:
+            self.initial_state = self.inputs.initial_state
         self._stored_pdm_closed = dict(pdm_closed or {})
 
     @cached_property
+    def graph(self) -> RouteGraph:
+        return RouteGraph(self.scene.map)
+
+    @property
+    def versions(self) -> tuple[str, ...]:
+        """The NAVSIM versions this scene scores: both, or a metric cache's own."""
+        return ("v1", "v2") if self.inputs is None else (self.inputs.version,)
+
+    def check_version(self, version: str) -> None:
+        """A metric cache scores the NAVSIM version that wrote it: anything else is refused by name."""
+        if self.inputs is not None and version != self.inputs.version:
+            raise SceneError(
+                f"scene {self.scene.token!r} comes from a NAVSIM {self.inputs.version} metric cache, which scores "
+                f"{self.inputs.version} only (asked for {version})"
+            )
+
+    @cached_property
     def route_roadblock_ids(self) -> tuple[str, ...]:
+        if self.inputs is not None:
+            return ()  # a metric cache keeps the route's lanes, not its roadblocks
         return tuple(self.graph.correct_route(self.ego[:3], list(self.scene.route_roadblock_ids)))
 
     @cached_property
     def route_lane_ids(self) -> tuple[str, ...]:
+        if self.inputs is not None:
+            return self.inputs.route_lane_ids
         return tuple(self.graph.route_lane_ids(list(self.route_roadblock_ids)))
 
     @cached_property
     def drivable(self) -> DrivableMap:
+        if self.inputs is not None:
+            rings = self.inputs.drivable_polygons
+            shapes = [shapely.Polygon(rings.ring(i)) for i in range(len(rings))]
+            return drivable_map_of(list(self.inputs.drivable_ids), list(self.inputs.drivable_layers), shapes)
         center = ego_corners(np.array(self.ego[0]), np.array(self.ego[1]), np.array(self.ego[2]))[4]
         return build_drivable_map(self.scene.map, center)
 
@@ -82,50 +117,69 @@ class ScoringCache:
 
     @cached_property
     def centerline(self) -> Centerline:
+        if self.inputs is not None:
+            return Centerline.from_states(self.inputs.centerline)
         if self.starting_lane is None:
             raise ValueError(f"scene {self.scene.token!r}: no on-route lane near the ego; cannot build a centreline")
         lanes = self.graph.dijkstra(self.starting_lane, list(self.route_roadblock_ids), list(self.route_lane_ids))
         return Centerline.from_states(self.graph.centerline_states(lanes))
 
     def observation(self, version: str) -> Observation:
+        self.check_version(version)
         return self._observation_v1 if version == "v1" else self._observation_v2
+
+    def _agents(self, horizon_s: float, drop: np.ndarray | None = None) -> Observation:
+        if self.inputs is not None:
+            return inputs_observation(self.scene, self.inputs, drop)
+        return build_observation(self.scene, horizon_s=horizon_s, drop=drop)
 
     @cached_property
     def _observation_v1(self) -> Observation:
-        return build_observation(self.scene, horizon_s=5.0)
+        return self._agents(5.0)
 
     @cached_property
     def _observation_v2(self) -> Observation:
         """v2 one-stage log replay drops tracks whose box meets the ego box at t = 0."""
-        full = build_observation(self.scene, horizon_s=4.0)
+        full = self._agents(4.0)
         ego_box = shapely.Polygon(ego_corners(np.array(self.ego[0]), np.array(self.ego[1]), np.array(self.ego[2]))[:4])
         drop = (
             full.valid[:, 0] & shapely.intersects(shapely.polygons(full.corners[:, 0]), ego_box)
             if self.scene.num_agents
             else None
         )
-        return build_observation(self.scene, horizon_s=4.0, drop=drop)
+        return self._agents(4.0, drop=drop)
 
     @cached_property
     def red_lights(self) -> tuple:
+        if self.inputs is not None:
+            rings, on = self.inputs.red_light_polygons, self.inputs.red_light_on
+            return tuple((shapely.Polygon(rings.ring(i)), on[i, :SIM_STATES]) for i in range(len(rings)))
         return tuple(red_light_polygons(self.scene, list(self.route_lane_ids), SIM_STATES))
 
     @cached_property
     def history_states(self) -> np.ndarray:
         """v2 HC padding: logged ego states interpolated at 0.1 s over [-1.5 s, 0), last one dropped."""
+        if self.inputs is not None:
+            return past_states(self.inputs.history_times_us, self.inputs.history_states)
         times_us = np.round(self.scene.ego_times * 1e6).astype(np.int64) + self.scene.timestamp_us
-        if len(times_us) < 2:
-            return np.zeros((0, STATE_SIZE))
-        values = np.zeros((1, len(times_us), STATE_SIZE))
-        values[0, :, :LOGGED_STATE_SIZE] = self.scene.ego_states
-        values[0, :, S.HEADING] = np.unwrap(self.scene.ego_states[:, S.HEADING])
-        sample = np.arange(times_us[0], times_us[-1], 100000)[:-1]
-        states = interpolate_linear(times_us, values, sample)[0]
-        states[:, S.HEADING] = principal_value(states[:, S.HEADING])
-        return states
+        states = np.zeros((len(times_us), STATE_SIZE))
+        states[:, :LOGGED_STATE_SIZE] = self.scene.ego_states
+        return past_states(times_us, states)
+
+    @cached_property
+    def previous_state(self) -> np.ndarray | None:
+        """The ego state [11] 0.5 s before now, which EC's previous plans start from (None if unknown)."""
+        if self.inputs is not None:
+            return self.inputs.state_at(self.scene.timestamp_us - 500_000)
+        if self.scene.previous_ego is None:
+            return None
+        state = np.zeros(STATE_SIZE)
+        state[:LOGGED_STATE_SIZE] = self.scene.previous_ego
+        return state
 
     def context(self, version: str, with_history: bool = True) -> MetricContext:
         """What the metrics read, built once per (version, with_history): every `score` call asks."""
+        self.check_version(version)
         key = (version, with_history)
         contexts = self.__dict__.setdefault("_contexts", {})
         if key not in contexts:
@@ -144,6 +198,7 @@ class ScoringCache:
         )
 
     def pdm_closed(self, version: str) -> Reference:
+        self.check_version(version)
         return self._pdm_v1 if version == "v1" else self._pdm_v2
 
     @cached_property
@@ -155,9 +210,12 @@ class ScoringCache:
         return self._reference(self._plan_pdm_closed("v2"), "v2")
 
     def _reference(self, poses: np.ndarray, version: str) -> Reference:
-        knots = self.scene.timestamp_us + np.arange(len(poses), dtype=np.int64) * 100000
+        if self.inputs is not None:  # the cached trajectory at its own time points
+            knots = self.inputs.pdm_closed_times_us
+        else:
+            knots = self.scene.timestamp_us + np.arange(len(poses), dtype=np.int64) * 100000
         reference = interpolate_poses(knots, poses[None], query_times_us(self.scene.timestamp_us))
-        states = simulate_references(reference, self.ego)
+        states = simulate_references(reference, self.initial_state)
         return Reference(poses, states[0], plan_metrics(states, self.context(version), version))
 
     def reference_best(self, version: str) -> float:
@@ -173,6 +231,8 @@ class ScoringCache:
         return self.pdm_closed(version).poses
 
     def _plan_pdm_closed(self, version: str) -> np.ndarray:
+        if self.inputs is not None:  # NAVSIM normalises EP by the cached trajectory; so do we
+            return self.inputs.pdm_closed_poses
         if version in self._stored_pdm_closed:
             return np.asarray(self._stored_pdm_closed[version], dtype=np.float64)
         observation, unroller, states = self._pdm_proposals
@@ -220,9 +280,9 @@ class ScoringCache:
     @cached_property
     def human(self) -> Reference | None:
         """The logged human future scored alone (v2 human filter); None for synthetic frames."""
-        if self.scene.human_future is None:
+        if self.scene.human_future is None or self.scene.frame_type != "original":
             return None
-        states = simulate_plans(self.scene.human_future[None, :PLAN_POSES], self.ego, self.scene.timestamp_us)
+        states = simulate_plans(self.scene.human_future[None, :PLAN_POSES], self.initial_state, self.scene.timestamp_us)
         metrics = plan_metrics(states, self.context("v2", with_history=False), "v2")
         return Reference(self.scene.human_future, states[0], metrics)
 
@@ -232,3 +292,37 @@ def proposal_scores(metrics: dict, version: str) -> np.ndarray:
     multiplier = multiplier_of(metrics, version)
     ep = ego_progress(metrics["raw_progress"], multiplier, version)
     return aggregate({**metrics, "EP": ep}, version, multiplier=multiplier)
+
+
+def past_states(times_us: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """v2's HC padding (`_calculate_history_comfort`): the past ego states [H, 11] at `times_us`
+    interpolated every 0.1 s over [first, last), the last of those samples dropped as NAVSIM drops it."""
+    if len(times_us) < 2:
+        return np.zeros((0, STATE_SIZE))
+    values = np.array(states, dtype=np.float64)[None].copy()
+    values[0, :, S.HEADING] = np.unwrap(values[0, :, S.HEADING])
+    sample = np.arange(times_us[0], times_us[-1], 100000)[:-1]
+    out = interpolate_linear(times_us, values, sample)[0]
+    out[:, S.HEADING] = principal_value(out[:, S.HEADING])
+    return out
+
+
+def inputs_observation(scene: Scene, inputs: ScoringInputs, drop: np.ndarray | None = None) -> Observation:
+    """A metric cache's agents as the scorer reads them: its own box polygons at every 10 Hz step,
+    shapely's centroids as the boxes' centres, the first appearance deciding whether a track stopped
+    (`drop` [A]: tracks left out of every step)."""
+    valid = scene.agent_valid if drop is None else scene.agent_valid & ~drop[:, None]
+    n = scene.num_agents
+    is_agent = np.isin(scene.agent_categories, list(AGENT_CATEGORIES))
+    first = np.argmax(scene.agent_valid, axis=1) if n else np.zeros(0, int)
+    first_speed = np.hypot(*scene.agent_velocities[np.arange(n), first].T) if n else np.zeros(0)
+    return Observation(
+        np.ascontiguousarray(inputs.agent_corners),
+        np.ascontiguousarray(inputs.agent_centroids),
+        scene.agent_poses[..., 2].copy(),
+        scene.agent_velocities,
+        valid,
+        is_agent,
+        ~is_agent | (first_speed <= COLLISION_STOPPED_SPEED),
+        scene.agent_ids,
+    )

@@ -17,9 +17,8 @@ import numpy as np
 import shapely
 
 from navplan.envs.constants import MAP_RADIUS
-from navplan.envs.scene import MapData
+from navplan.envs.scene import CARPARK_AREA, INTERSECTION, LANE, LANE_CONNECTOR, ROADBLOCK, MapData
 
-ROADBLOCK, LANE, LANE_CONNECTOR, INTERSECTION, CARPARK_AREA = range(5)
 DRIVABLE_LAYERS = (ROADBLOCK, INTERSECTION, CARPARK_AREA)
 LANE_LAYERS = (LANE, LANE_CONNECTOR)
 
@@ -101,6 +100,11 @@ def build_drivable_map(map_data: MapData, center_xy: np.ndarray, radius: float =
         for area in areas:
             if near(area.polygon):
                 tokens.append(area.id), layers.append(layer), shapes.append(shapely.Polygon(area.polygon))
+    return drivable_map_of(tokens, layers, shapes)
+
+
+def drivable_map_of(tokens: list[str], layers: list[int], shapes: list[shapely.Polygon]) -> DrivableMap:
+    """The map of these polygons in this order (a metric cache's `PDMDrivableMap`, or one built above)."""
     geometries = np.array(shapes, dtype=object)
     shapely.prepare(geometries)
     bounds = shapely.bounds(geometries) if len(geometries) else np.zeros((0, 4))

@@ -20,7 +20,6 @@ from navplan.envs.scoring.drivable_map import (
 )
 
 IS_LANE, IS_ON_ROUTE, IS_DRIVABLE, IS_INTERSECTION = 1, 2, 4, 8
-POINTS_PER_STATE = 6  # FL, RL, RR, FR, centre, rear axle
 
 
 @dataclass(frozen=True)
@@ -50,52 +49,68 @@ PLANS_PER_PASS = 64  # the point tests' [polygons, points] table of 64 plans sta
 
 
 def ego_area(coords: np.ndarray, rear_axle: np.ndarray, drivable: DrivableMap, route_lane_ids: frozenset) -> EgoArea:
-    """coords [K, S, 5, 2] (FL, RL, RR, FR, centre); rear_axle [K, S, 2]."""
+    """coords [K, S, 5, 2] (FL, RL, RR, FR, centre); rear_axle [K, S, 2].
+
+    Each point is tested only against the polygons its flags read (as upstream's reductions use
+    them): the corners against lanes and the drivable area, the centre against on-route lanes and
+    intersections, the rear axle against intersections."""
     k, s = coords.shape[:2]
-    points = np.concatenate([coords, rear_axle[:, :, None, :]], axis=2)  # [K, S, 6, 2]
     roles = polygon_roles(drivable, frozenset(route_lane_ids))
-    passes = [
-        _fold_flags(drivable.points_in_polygons(points[a : a + PLANS_PER_PASS].reshape(-1, 2)), roles, n * s)
-        for a, n in ((a, min(PLANS_PER_PASS, k - a)) for a in range(0, max(k, 1), PLANS_PER_PASS))
-    ]  # each pass: [P, plans * S * 6] memberships folded to [5, plans * S]
+    groups = (
+        np.flatnonzero(roles & (IS_LANE | IS_DRIVABLE)),
+        np.flatnonzero(roles & (IS_ON_ROUTE | IS_INTERSECTION)),
+        np.flatnonzero(roles & IS_INTERSECTION),
+    )
+    any_on_route = bool(np.any(roles & IS_ON_ROUTE))
+    passes = []
+    for a in range(0, max(k, 1), PLANS_PER_PASS):
+        part = slice(a, a + PLANS_PER_PASS)
+        corners = drivable.points_in_polygons(coords[part, :, :4].reshape(-1, 2), groups[0])
+        centre = drivable.points_in_polygons(coords[part, :, 4].reshape(-1, 2), groups[1])
+        axle = drivable.points_in_polygons(rear_axle[part].reshape(-1, 2), groups[2])
+        passes.append(
+            _fold_flags(corners, roles[groups[0]], centre, roles[groups[1]], axle, centre.shape[1], any_on_route)
+        )  # each pass: [5, plans * S]
     flags = (passes[0] if len(passes) == 1 else np.concatenate(passes, axis=1)).reshape(5, k, s)
     return EgoArea(*flags)
 
 
 @numba.njit(cache=True)
-def _fold_flags(inside, roles, n_states):
-    """inside [P, n_states * 6] -> [5, n_states]: multiple lanes, non-drivable, oncoming, centre and
-    rear axle in an intersection (upstream's reductions, polygon by polygon)."""
+def _fold_flags(corners, corner_roles, centre, centre_roles, axle, n_states, any_on_route):
+    """Memberships -> [5, n_states]: multiple lanes, non-drivable, oncoming, centre and rear axle in an
+    intersection (upstream's reductions, polygon by polygon). corners [Pc, n_states * 4], centre
+    [Pm, n_states], axle [Pa, n_states]."""
     lanes_touched = np.zeros(n_states, np.int64)
     lane_holds_all = np.zeros(n_states, np.bool_)
     corner_drivable = np.zeros((n_states, 4), np.bool_)
     center_on_route = np.zeros(n_states, np.bool_)
     out = np.zeros((5, n_states), np.bool_)
-    any_on_route = False
-    for p in range(inside.shape[0]):
-        role = roles[p]
-        row = inside[p]
+    for p in range(corners.shape[0]):
+        role, row = corner_roles[p], corners[p]
         for state in range(n_states):
-            b = state * POINTS_PER_STATE
+            b = state * 4
             if role & IS_LANE:
-                corners = np.int64(row[b]) + row[b + 1] + row[b + 2] + row[b + 3]
-                if corners > 0:
+                inside = np.int64(row[b]) + row[b + 1] + row[b + 2] + row[b + 3]
+                if inside > 0:
                     lanes_touched[state] += 1
-                if corners == 4:
+                if inside == 4:
                     lane_holds_all[state] = True
-                if role & IS_ON_ROUTE and row[b + 4]:
-                    center_on_route[state] = True
             if role & IS_DRIVABLE:
                 for c in range(4):
                     if row[b + c]:
                         corner_drivable[state, c] = True
-            if role & IS_INTERSECTION:
-                if row[b + 4]:
+    for p in range(centre.shape[0]):
+        role, row = centre_roles[p], centre[p]
+        for state in range(n_states):
+            if row[state]:
+                if role & IS_ON_ROUTE:
+                    center_on_route[state] = True
+                if role & IS_INTERSECTION:
                     out[3, state] = True
-                if row[b + 5]:
-                    out[4, state] = True
-        if role & IS_ON_ROUTE:
-            any_on_route = True
+    for p in range(axle.shape[0]):
+        for state in range(n_states):
+            if axle[p, state]:
+                out[4, state] = True
     for state in range(n_states):
         out[0, state] = lanes_touched[state] > 1 and not lane_holds_all[state]
         drivable_corners = 0

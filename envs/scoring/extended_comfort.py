@@ -45,9 +45,12 @@ def _features_kernel(states, acceleration_op, jerk_op, yaw_rate_op, yaw_accelera
     return out
 
 
-def extended_comfort(current: np.ndarray, previous: np.ndarray, frame_gap_s: float = 0.5) -> np.ndarray:
-    """current, previous: simulated states [K, 41, 11] -> EC [K] in {0, 1}."""
-    offset = int(round(frame_gap_s / SIM_DT))
+FRAME_OFFSET = round(0.5 / SIM_DT)  # consecutive NAVSIM frames are 0.5 s apart: 5 simulation steps
+
+
+def extended_comfort(current: np.ndarray, previous: np.ndarray, offset: int = FRAME_OFFSET) -> np.ndarray:
+    """current, previous: simulated states [K, T, 11] of frames `offset` steps apart -> EC [K] in
+    {0, 1}, on the T - offset instants both cover."""
     cur = _features(current[:, : current.shape[1] - offset])
     prev = _features(previous[:, offset:])
     rms = np.sqrt(np.mean((cur - prev) ** 2, axis=2))  # [4, K]

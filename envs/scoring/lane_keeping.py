@@ -13,7 +13,7 @@ from navplan.envs.scoring.route import Centerline
 def lane_keeping(centerline: Centerline, centers: np.ndarray, in_intersection: np.ndarray) -> np.ndarray:
     """centers [K, S, 2], in_intersection [K, S] -> LK [K] in {0, 1}."""
     k, s = in_intersection.shape
-    far = centerline.distance(centers.reshape(-1, 2)).reshape(k, s) > LANE_KEEPING_DEVIATION_M
+    far = centerline.farther_than(centers.reshape(-1, 2), LANE_KEEPING_DEVIATION_M).reshape(k, s)
     return _keeps_lane(far, np.ascontiguousarray(in_intersection), LANE_KEEPING_STEPS)
 
 

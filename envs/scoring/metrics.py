@@ -17,7 +17,7 @@ from navplan.envs.scoring.comfort import is_comfortable_v1, is_comfortable_v2
 from navplan.envs.scoring.drivable_area import drivable_area_compliance
 from navplan.envs.scoring.drivable_map import DrivableMap
 from navplan.envs.scoring.driving_direction import driving_direction_compliance
-from navplan.envs.scoring.ego_area import ego_area
+from navplan.envs.scoring.ego_area import EgoArea, ego_area
 from navplan.envs.scoring.lane_keeping import lane_keeping
 from navplan.envs.scoring.observation import Observation
 from navplan.envs.scoring.progress import raw_progress
@@ -46,13 +46,16 @@ def plan_metrics(
     version: str,
     comfort: np.ndarray | None = None,
     coords: np.ndarray | None = None,
+    area: EgoArea | None = None,
 ) -> dict[str, np.ndarray]:
     """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`).
 
     `comfort` (v1's C) and `coords` (`ego_boxes(states)`) where the caller computed them for a
-    larger batch: neither needs the scene."""
+    larger batch: neither needs the scene. `area` where the caller tested the same states on the
+    same map for the other version (v1 and v2 share the map, the route and so the ego area)."""
     coords = ego_boxes(states) if coords is None else coords
-    area = ego_area(coords, states[..., S.X : S.Y + 1], ctx.drivable, ctx.route_lane_ids)
+    if area is None:
+        area = ego_area(coords, states[..., S.X : S.Y + 1], ctx.drivable, ctx.route_lane_ids)
     obs = ctx.observation
     steps = states.shape[1]
     boxes = np.ascontiguousarray(coords[:, :, :4])

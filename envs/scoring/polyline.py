@@ -132,3 +132,31 @@ def distance_to_points(vertices, points, runs):
                 best = min(best, d)
         out[q] = best
     return out
+
+
+@numba.njit(cache=True)
+def farther_than(vertices, points, runs, limit):
+    """Whether each of points [N, 2] lies farther than `limit` from the polyline: the same as
+    `distance_to_points(...) > limit` to the bit (every segment distance is GEOS's, compared with
+    the limit), but a point stops at the first segment within the limit and skips every run whose
+    box lies beyond it (by more than rounding), with no sort of the runs."""
+    out = np.empty(points.shape[0], dtype=np.bool_)
+    n_runs = runs.shape[0]
+    slack = limit * (1.0 + 1e-9) + 1e-9
+    for q in range(points.shape[0]):
+        px, py = points[q, 0], points[q, 1]
+        far = True
+        for r in range(n_runs):
+            dx = max(runs[r, 0] - px, 0.0, px - runs[r, 2])
+            dy = max(runs[r, 1] - py, 0.0, py - runs[r, 3])
+            if dx > slack or dy > slack or math.sqrt(dx * dx + dy * dy) > slack:
+                continue
+            for i in range(r * RUN, min((r + 1) * RUN, vertices.shape[0] - 1)):
+                d = _point_to_segment(px, py, vertices[i, 0], vertices[i, 1], vertices[i + 1, 0], vertices[i + 1, 1])
+                if d <= limit:
+                    far = False
+                    break
+            if not far:
+                break
+        out[q] = far
+    return out

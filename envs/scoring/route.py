@@ -16,7 +16,13 @@ import shapely.ops
 from navplan.envs.geometry import ego_corners, wrap_angle
 from navplan.envs.scene import Lane, MapData, Roadblock
 from navplan.envs.scoring.drivable_map import LANE_LAYERS, DrivableMap
-from navplan.envs.scoring.polyline import distance_to_points, project_points, segment_runs, segment_starts
+from navplan.envs.scoring.polyline import (
+    distance_to_points,
+    farther_than,
+    project_points,
+    segment_runs,
+    segment_starts,
+)
 
 
 def baseline_headings(points: np.ndarray) -> np.ndarray:
@@ -66,6 +72,11 @@ class Centerline:
         """Distance to the path of points [N, 2] (shapely's `distance`, bit for bit)."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
         return distance_to_points(self.vertices, points, self.segment_runs)
+
+    def farther_than(self, points: np.ndarray, limit: float) -> np.ndarray:
+        """`distance(points) > limit`, without finding each point's least distance."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        return farther_than(self.vertices, points, self.segment_runs, float(limit))
 
     @cached_property
     def segment_starts(self) -> tuple[np.ndarray, np.ndarray]:

@@ -112,7 +112,7 @@ def score(
     check_version(version)
     cache = scene if isinstance(scene, ScoringCache) else ScoringCache(scene)
     plans = check_plans(plans)
-    states = simulate_plans(plans, cache.ego, cache.scene.timestamp_us)
+    states = simulate_plans(plans, cache.initial_state, cache.scene.timestamp_us)
     metrics = plan_metrics(states, cache.context(version), version)
     ec = _extended_comfort(cache, states, previous_plans) if version == "v2" else None
     return _aggregate([cache], [metrics], states, version, ec, human_filter)
@@ -149,6 +149,20 @@ def score_batch(
     return _aggregate(caches, metrics, states, version, None, human_filter), bounds
 
 
+def scores_of(
+    cache: ScoringCache,
+    metrics: dict,
+    states: np.ndarray,
+    version: str,
+    ec: np.ndarray | None = None,
+    human_filter: bool = True,
+) -> Scores:
+    """`Scores` of plans on one scene from their per-plan `metrics` (`plan_metrics`) and rollouts:
+    the EP normaliser, the human filter and the aggregation `score` applies, for callers that share
+    a rollout between versions (vocabulary scoring)."""
+    return _aggregate([cache], [metrics], states, version, ec, human_filter)
+
+
 def _rows(scores: Scores, start: int, stop: int) -> Scores:
     """The plans [start, stop) of a batch's scores."""
     return Scores(
@@ -163,7 +177,9 @@ def _rows(scores: Scores, start: int, stop: int) -> Scores:
 def rollout_many(caches: Sequence[ScoringCache], plans: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """One LQR rollout for the checked plans [K_i, N, 3] of several scenes: states [sum K_i, 41, 11]
     and the bounds [S + 1] of each scene's rows, equal to `simulate_plans` scene by scene."""
-    egos = np.concatenate([np.broadcast_to(c.ego, (len(p), len(c.ego))) for c, p in zip(caches, plans, strict=False)])
+    egos = np.concatenate(
+        [np.broadcast_to(c.initial_state, (len(p), len(c.initial_state))) for c, p in zip(caches, plans, strict=False)]
+    )
     t0 = np.concatenate(
         [np.full(len(p), c.scene.timestamp_us, dtype=np.int64) for c, p in zip(caches, plans, strict=False)]
     )
@@ -185,9 +201,9 @@ def _extended_comfort(cache: ScoringCache, states: np.ndarray, previous_plans: P
     previous = check_plans(previous_plans, "previous_plans")
     if previous.shape[0] != k:
         raise ValueError(f"previous_plans: expected {k} plans to pair with plans, got {previous.shape[0]}")
-    if cache.scene.previous_ego is None:
+    if cache.previous_state is None:
         raise ValueError(f"scene {cache.scene.token!r} has no previous ego state, so EC cannot be computed")
-    prev_states = simulate_plans(previous, cache.scene.previous_ego, cache.scene.timestamp_us - 500_000)
+    prev_states = simulate_plans(previous, cache.previous_state, cache.scene.timestamp_us - 500_000)
     return extended_comfort(states, prev_states)
 
 

@@ -87,12 +87,15 @@ def _interpolate_poses(poses, x, q, hi):
     return out
 
 
-def plans_to_reference(plans: np.ndarray, ego_pose: np.ndarray, t0_us: int) -> np.ndarray:
-    """Ego-frame plans [K, N, 3] -> global reference poses [K, 41, 3] starting at the ego pose."""
+def plans_to_reference(
+    plans: np.ndarray, ego_pose: np.ndarray, t0_us: int, interval_s: float = PLAN_INTERVAL_S
+) -> np.ndarray:
+    """Ego-frame plans [K, N, 3], `interval_s` apart (NAVSIM's 0.5 s, or a 0.1 s vocabulary's) ->
+    global reference poses [K, 41, 3] starting at the ego pose."""
     k, n, _ = plans.shape
     absolute = relative_to_absolute(ego_pose, plans)
     knots = np.concatenate([np.broadcast_to(ego_pose[:3], (k, 1, 3)), absolute], axis=1)
-    return interpolate_poses(plan_knot_times_us(t0_us, n), knots, query_times_us(t0_us))
+    return interpolate_poses(plan_knot_times_us(t0_us, n, interval_s), knots, query_times_us(t0_us))
 
 
 def plans_to_reference_many(plans: np.ndarray, ego_poses: np.ndarray, t0_us: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ from navplan.envs.constants import (
     LQR_STOPPING_GAIN,
     LQR_STOPPING_VELOCITY,
     MAX_STEERING_ANGLE,
+    PLAN_INTERVAL_S,
     SIM_DT,
     STEERING_TIME_CONSTANT,
     WHEEL_BASE,
@@ -33,20 +34,20 @@ from navplan.envs.simulation.state_index import STATE_SIZE
 
 
 def simulate_references(reference: np.ndarray, ego: np.ndarray) -> np.ndarray:
-    """Track reference poses [K, 41, 3] from the true ego state [7] (or one per plan, [K, 7]);
-    returns states [K, 41, 11]. The initial state is NAVSIM's: logged pose, velocity and
-    acceleration, no steering."""
+    """Track reference poses [K, 41, 3] from the true ego state (or one per plan); returns states
+    [K, 41, 11]. The ego is a logged state [7] (pose, velocity, acceleration: NAVSIM starts such a
+    state without steering or yaw rate) or a full NAVSIM state array [11] (a metric cache's)."""
     reference = np.ascontiguousarray(reference, dtype=np.float64)
     velocity, curvature = fit_profiles(reference)
     ego = np.asarray(ego, dtype=np.float64)
     state0 = np.zeros((len(reference), STATE_SIZE))
-    state0[:, :7] = ego[..., :7]
+    state0[:, : ego.shape[-1]] = ego
     return _rollout(reference, np.ascontiguousarray(velocity), np.ascontiguousarray(curvature), state0)
 
 
-def simulate_plans(plans: np.ndarray, ego: np.ndarray, t0_us: int) -> np.ndarray:
-    """Ego-frame plans [K, N, 3] -> simulated states [K, 41, 11]."""
-    return simulate_references(plans_to_reference(plans, ego, t0_us), ego)
+def simulate_plans(plans: np.ndarray, ego: np.ndarray, t0_us: int, interval_s: float = PLAN_INTERVAL_S) -> np.ndarray:
+    """Ego-frame plans [K, N, 3], `interval_s` apart -> simulated states [K, 41, 11]."""
+    return simulate_references(plans_to_reference(plans, ego, t0_us, interval_s), ego)
 
 
 @numba.njit(cache=True)

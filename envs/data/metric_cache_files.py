@@ -1,0 +1,130 @@
+"""NAVSIM metric caches as a scene source: a cache folder, its metadata index, one file or a list.
+
+NAVSIM's `run_metric_caching.py` writes `<root>/<log_name>/<scenario_type>/<token>/metric_cache.pkl`
+and indexes them in `<root>/metadata/*_metadata_node_*.csv` (a `file_name` column, paths absolute or
+relative to the folder the root lies in, as `MetricCacheLoader` reads them). A folder with that index
+is read from it (no walk over a 100k-file tree); without one, its `metric_cache.pkl` files are found
+by walking it. Each cache is read when its scene is drawn, so a bad file fails its own scene, by
+name, and the others are still read.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+from navplan.envs.data.metric_cache import CACHE_FILE, MetricCacheError, cache_root_relative, read_metric_cache
+from navplan.envs.data.sources import indexed
+from navplan.envs.fingerprint import digest, file_digest
+from navplan.envs.scene import Scene
+
+XZ_MAGIC = b"\xfd7zXZ\x00"
+METADATA_GLOB = "metadata/*_metadata_node_*.csv"
+
+
+def is_metric_cache_file(path: Path) -> bool:
+    """A `.pkl` that is an lzma (.xz) stream, as NAVSIM writes metric caches (its logs are plain pickles)."""
+    if path.name == CACHE_FILE:
+        return True
+    try:
+        with path.open("rb") as handle:
+            return path.suffix == ".pkl" and handle.read(len(XZ_MAGIC)) == XZ_MAGIC
+    except OSError:
+        return False
+
+
+def is_metric_cache_spec(path: Path) -> bool:
+    """Whether a path names metric caches: a cache file, a metadata CSV, or a folder holding either."""
+    if path.is_file():
+        return is_metric_cache_file(path) or (path.suffix == ".csv" and _is_index(path))
+    if path.is_dir():
+        return bool(list(path.glob(METADATA_GLOB))) or next(path.rglob(CACHE_FILE), None) is not None
+    return False
+
+
+def _is_index(path: Path) -> bool:
+    try:
+        with path.open(newline="") as handle:
+            return next(csv.reader(handle), []) == ["file_name"]
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return False
+
+
+def find_metric_caches(path: str | Path) -> list[Path]:
+    """The cache files a spec names, in the index's order (or sorted, found by walking the folder)."""
+    path = Path(path)
+    if path.is_file() and path.suffix == ".csv":
+        return _read_index(path, path.parent.parent)
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise MetricCacheError(f"{path}: no such metric cache file or folder")
+    indices = sorted(path.glob(METADATA_GLOB))
+    if indices:
+        files = list(dict.fromkeys(f for index in indices for f in _read_index(index, path)))
+        if not files:
+            raise MetricCacheError(f"{path}: its metadata index ({indices[0].name}) lists no metric cache files")
+        return files
+    files = sorted(path.rglob(CACHE_FILE))
+    if not files:
+        raise MetricCacheError(f"{path}: no {CACHE_FILE} in this folder or below it, and no {METADATA_GLOB} index")
+    return files
+
+
+def _read_index(index: Path, root: Path) -> list[Path]:
+    """The `file_name` rows of one NAVSIM metadata CSV, resolved against the cache root."""
+    try:
+        with index.open(newline="") as handle:
+            rows = list(csv.reader(handle))
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise MetricCacheError(f"{index}: unreadable metadata index ({error})") from None
+    if not rows or rows[0] != ["file_name"]:
+        raise MetricCacheError(f"{index}: a NAVSIM metadata index starts with the header 'file_name'")
+    for line, row in enumerate(rows[1:], start=2):
+        if len(row) != 1 or not row[0].strip():
+            raise MetricCacheError(f"{index}: line {line}: expected one file name, got {row!r}")
+    return [cache_root_relative(row[0], root) for row in rows[1:]]
+
+
+class MetricCacheFiles:
+    """Metric cache files as a scene source: tokens are the cache folders' names (NAVSIM's tokens)."""
+
+    def __init__(self, files: Sequence[Path], name: str):
+        if not files:
+            raise MetricCacheError(f"scenes {name!r}: no metric cache files")
+        self.files, self.name = [Path(f) for f in files], name
+        self._index: dict[str, int] = {}
+        for i, f in enumerate(self.files):
+            token = f.parent.name
+            if token in self._index:
+                raise MetricCacheError(
+                    f"scenes {name!r}: token {token!r} is cached twice ({self.files[self._index[token]]} and {f})"
+                )
+            self._index[token] = i
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def token(self, index: int) -> str:
+        return self.files[index].parent.name
+
+    def scene(self, index: int) -> Scene:
+        return read_metric_cache(self.files[index])
+
+    def index_of(self, token: str) -> int:
+        return indexed(self._index, token, self.name)
+
+    def fingerprint(self) -> dict:
+        """The caches' content: every file's SHA-256, by token."""
+        try:
+            content = digest([(self.token(i), file_digest(f)) for i, f in enumerate(self.files)])
+        except OSError as error:
+            raise MetricCacheError(f"scenes {self.name!r}: a cache file is unreadable ({error})") from None
+        return {"kind": "metric_cache", "name": self.name, "scenes": len(self), "content_sha256": content}
+
+
+def open_metric_caches(specs: Sequence[str | Path], name: str | None = None) -> MetricCacheFiles:
+    """One source over the caches of several specs (folders, indices, files), in order."""
+    files = [f for spec in specs for f in find_metric_caches(spec)]
+    return MetricCacheFiles(files, name or "+".join(Path(s).name for s in specs))
