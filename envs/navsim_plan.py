@@ -121,21 +121,23 @@ class NavsimPlanEnv(gym.Env):
         return self._observation(), float(scores.reward[0]), True, False, info
 
     def _two_stage_step(self, plan: np.ndarray, value: float, info: dict):
-        """Stage one: draw the follow-up the plan leads to (or end, its EPDMS 0); stage two: S1 x S2."""
+        """Stage one: draw the follow-up the plan leads to (or end, its EPDMS 0); stage two: S1 x S2.
+        Both steps' `info` hold the same keys: the stage, the frame's sub-scores, S1, the follow-up and
+        its weight, and S1 x S2 (NaN until the episode ends)."""
         if self._stage_one is None:
-            info = {**info, "stage": 1, "stage_one_EPDMS": value, "follow_up_token": "", "follow_up_weight": 0.0}
+            staged = {"stage": 1, "stage_one_EPDMS": value, "follow_up_token": "", "follow_up_weight": 0.0}
             if value == 0.0:
                 self._done = True
-                return self._observation(), 0.0, True, False, {**info, "two_stage_EPDMS": 0.0}
+                return self._observation(), 0.0, True, False, {**info, **staged, "two_stage_EPDMS": 0.0}
             index, weight = self.groups.draw(self._entry, plan, self.np_random)
-            self._stage_one = (value, info)
             self._entry = self.scenes.get(index)
             self._last_drawn = None
-            info.update(follow_up_token=self._entry.token, follow_up_weight=weight)
-            return self._observation(), 0.0, False, False, info
-        first, _ = self._stage_one
+            staged.update(follow_up_token=self._entry.token, follow_up_weight=weight)
+            self._stage_one = (value, staged)
+            return self._observation(), 0.0, False, False, {**info, **staged, "two_stage_EPDMS": float("nan")}
+        first, staged = self._stage_one
         self._done = True
-        result = {**info, "stage": 2, "stage_one_EPDMS": first, "two_stage_EPDMS": first * value}
+        result = {**info, **staged, "stage": 2, "two_stage_EPDMS": first * value}
         return self._observation(), first * value, True, False, result
 
     def score(self, plans) -> Scores:
@@ -184,8 +186,10 @@ class NavsimPlanEnv(gym.Env):
             return index
         if "scene_index" in options:
             index = options["scene_index"]
-            if not isinstance(index, (int, np.integer)) or not 0 <= index < len(source):
+            if not isinstance(index, (int, np.integer)) or isinstance(index, bool) or not 0 <= index < len(source):
                 raise ValueError(f"scene_index must be an integer in [0, {len(source)}), got {index!r}")
+            if self.groups is not None and not self.groups.is_first(int(index)):
+                raise ValueError(f"scene_index {index} is not the first stage of a two-stage group")
             return int(index)
         choices = len(source) if self.groups is None else len(self.groups.first)
         if self.config.scene_order == "cycle":

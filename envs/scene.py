@@ -24,6 +24,7 @@ SOURCES = ("navsim", "synthetic", "av2", "highway", "json", "metric_cache")
 ROADBLOCK, LANE, LANE_CONNECTOR, INTERSECTION, CARPARK_AREA = range(5)
 """The map layers of NAVSIM's drivable-area map (`PDMDrivableMap`), as codes."""
 FRAME_TYPES = ("original", "synthetic")
+PREVIOUS_FRAME_US, MAX_FRAME_GAP_US = 500_000, 550_000  # NAVSIM pairs frames 0 < dt < 0.55 s apart for EC
 """NAVSIM v2's `SceneFrameType`: the human filter applies to original (logged) frames only."""
 
 
@@ -137,10 +138,18 @@ class ScoringInputs:
     red_light_polygons: Rings = field(default_factory=lambda: Rings.of([]))
     red_light_on: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))  # [L, S]
 
-    def state_at(self, time_us: int) -> np.ndarray | None:
-        """The logged ego state [11] at `time_us` from the past trajectory, None if not there."""
-        hits = np.flatnonzero(self.history_times_us == time_us)
-        return self.history_states[hits[0]].copy() if len(hits) else None
+    def previous_frame(self, now_us: int) -> tuple[np.ndarray, int] | None:
+        """(state [11], time in us) of the logged frame before `now_us` that NAVSIM pairs with it for EC:
+        the past state nearest 0.5 s earlier, if it lies 0 ... 0.55 s before now (logged frames are
+        about, not exactly, 0.5 s apart); None without one."""
+        earlier = np.flatnonzero(self.history_times_us < now_us)
+        if not len(earlier):
+            return None
+        best = earlier[np.argmin(np.abs(self.history_times_us[earlier] - (now_us - PREVIOUS_FRAME_US)))]
+        gap = now_us - int(self.history_times_us[best])
+        if not 0 < gap < MAX_FRAME_GAP_US or round(gap / 100_000) == 0:
+            return None
+        return self.history_states[best].copy(), int(self.history_times_us[best])
 
 
 @dataclass(frozen=True)

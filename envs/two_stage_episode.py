@@ -4,9 +4,10 @@ An episode is one group of a two-stage source: the planner first plans the first
 follow-up it continues on is drawn with NAVSIM's pseudo-simulation weights of where that plan ended
 (`envs.scoring.two_stage.follow_up_weights`: the nearest start almost surely, any of them once all
 are far); the planner plans that follow-up, and the episode ends with reward S1 x S2, the two frames'
-EPDMS (one stage, EC left out). Drawing follow-up i with probability w_i makes the expected return
-S1 x sum_i w_i S2_i, the now side of NAVSIM's group value; a first stage that scores 0 ends the
-episode at once (the product is 0 whatever follows).
+EPDMS (one stage each, over 14: an episode holds no frame pair for EC). Drawing follow-up i with
+probability w_i makes the expected return S1 x sum_i w_i S2_i: the now side of NAVSIM's group value
+without EC (NAVSIM also averages in the side of the frame 0.5 s before, which an episode does not
+visit). A first stage that scores 0 ends the episode at once (the product is 0 whatever follows).
 """
 
 from __future__ import annotations

@@ -50,6 +50,7 @@ from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, SceneEntry
 from navplan.envs.scoring.metric_table import score_names
 from navplan.envs.scoring.scorer import SCORER_VERSION, score
+from navplan.evaluation.frame_pairs import with_paired_ec
 from navplan.evaluation.policy_spec import PolicySpec, policy_label, resolve_policy
 from navplan.policies.base import Policy, check_plans_shape, stack_observations
 
@@ -348,7 +349,8 @@ def evaluate(
     """Evaluate a policy on a scene source into `out` (.parquet; the tables `write_tables` writes go
     beside it); returns the results table joined with latency. Resumes from `<out>.parts/` if a run
     of the same fingerprint was interrupted; returns the finished file if it already holds this run
-    (made by this code). `two_stage` keeps what two-stage EPDMS aggregates (`TWO_STAGE_COLUMNS`)."""
+    (made by this code). `two_stage` keeps what two-stage EPDMS aggregates (`TWO_STAGE_COLUMNS`), as
+    does a source whose frames are paired by their log for EC (metric caches: `frame_pairs`)."""
     for name, value in (("workers", workers), ("batch_size", batch_size)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -361,6 +363,8 @@ def evaluate(
         source = open_source(scenes)
         built = resolve_policy(policy, policy_kwargs)
         observation = built.observation_config or ObservationConfig()
+        pairs_by_log = bool(getattr(source, "pairs_frames_by_log", False))  # EC from the log's frame order
+        keep_rollouts = two_stage or pairs_by_log
         fingerprint = make_fingerprint(
             policy=built.fingerprint(),
             policy_kwargs=policy_kwargs or {},
@@ -369,7 +373,7 @@ def evaluate(
             batch_size=batch_size,
             observation=dataclasses.asdict(observation),
             scorer=SCORER_VERSION,
-            columns=COLUMNS + ((*TWO_STAGE_COLUMNS, "states_v2") if two_stage else ()),
+            columns=COLUMNS + ((*TWO_STAGE_COLUMNS, "states_v2") if keep_rollouts else ()),
         )
         if out.exists() and not overwrite:
             check_fingerprint(recorded_fingerprint(out), fingerprint, str(out), finished=True, same_code=True)
@@ -395,7 +399,7 @@ def evaluate(
             if ray_address is None and (workers == 1 or len(todo) <= 1):
                 cache = SceneCache(source, observation, size=4096)
                 for k in todo:
-                    bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size, two_stage))
+                    bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size, keep_rollouts))
             else:
                 job = Job(
                     worker_ref(policy, "policy"),
@@ -404,7 +408,7 @@ def evaluate(
                     observation,
                     batch_size,
                     key,
-                    two_stage,
+                    keep_rollouts,
                 )
                 if ray_address is not None:
                     for done in ray_tasks(ray_address, run_chunk, job, [(chunks[k], str(parts[k])) for k in todo]):
@@ -417,8 +421,10 @@ def evaluate(
         results = (
             pa.concat_tables([pq.read_table(p) for p in parts])
             if parts
-            else pa.Table.from_pylist([], schema=_schema(two_stage))
+            else pa.Table.from_pylist([], schema=_schema(keep_rollouts))
         )
+        if pairs_by_log:
+            results = with_paired_ec(results)
         latency = pa.concat_tables([pq.read_table(latency_path(p)) for p in parts]) if parts else None
         if latency is not None:  # the sidecar first: a finished `out` always has its own beside it
             with atomic_path(latency_path(out), suffix=".parquet") as tmp:

@@ -38,7 +38,17 @@ def check_data(path: str | Path, map_root: str | None = None) -> dict:
         return _report(path, kind, _metric_caches(path), {})
     if kind == "navsim":
         return _report(path, kind, *_navsim(path, map_root))
-    return _report(path, kind, _json_scenes(path), {})
+    items = _json_scenes(path)
+    if not items:  # a folder of none of the formats: say which ones were looked for
+        return _report(path, "unknown", [{"name": str(path), "kind": "unknown", "scenes": 0, "error": KNOWN}], {})
+    return _report(path, kind, items, {})
+
+
+KNOWN = (
+    "no data navplan reads: it looks for scene JSON files (navsim_ref_scene/1 or /2), Argoverse 2 sensor logs or "
+    "scenarios, NAVSIM / OpenScene log pickles, NAVSIM metric caches (metric_cache.pkl, metadata/*.csv) and .npz "
+    "scene stores"
+)
 
 
 def _report(path: Path, kind: str, items: list[dict], maps: dict) -> dict:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from navplan.envs.atomic import strict_json
+from navplan.envs.constants import PLAN_POSES
 from navplan.envs.data.json_scene import Candidate, JsonScene, load_json_scene
 from navplan.envs.data.metric_cache import read_metric_cache
 from navplan.envs.data.metric_cache_files import find_metric_caches, is_metric_cache_spec
@@ -76,6 +77,8 @@ def run(paths: list[str], version: str, as_json: bool, plans_path: str | None = 
     plans = None if plans_path is None else read_plans(plans_path)
     for kind, path in jobs:
         try:
+            if kind == "failed":
+                raise SceneError(path)
             if kind == "metric_cache":
                 scene = read_metric_cache(path)
                 wanted = tuple(v for v in versions if version != "both" or v == scene.scoring_inputs.version)
@@ -103,12 +106,16 @@ def run(paths: list[str], version: str, as_json: bool, plans_path: str | None = 
 
 
 def _jobs(paths: list[str]) -> list[tuple[str, Path]]:
-    """(kind, file) for every path: a metric cache file, folder or index expands to its cache files."""
+    """(kind, file) for every path: a metric cache file, folder or index expands to its cache files;
+    one whose index cannot be read fails on its own (`("failed", message)`), the others are scored."""
     jobs = []
     for text in paths:
         path = Path(text)
         if path.exists() and is_metric_cache_spec(path):  # a missing file fails as its own row below
-            jobs += [("metric_cache", f) for f in find_metric_caches(path)]
+            try:
+                jobs += [("metric_cache", f) for f in find_metric_caches(path)]
+            except SceneError as error:
+                jobs.append(("failed", str(error)))
         else:
             jobs.append(("json", path))
     return jobs
@@ -141,12 +148,22 @@ def read_plans(path: str | Path) -> dict[str, list[Candidate]]:
             candidates.append(
                 Candidate(
                     entry["name"],
-                    check_plans(entry["poses"], f"{where}.poses")[0],
-                    None if previous is None else check_plans(previous, f"{where}.previous_poses")[0],
+                    _plan(entry["poses"], f"{where} ({entry['name']!r}).poses"),
+                    None if previous is None else _plan(previous, f"{where} ({entry['name']!r}).previous_poses"),
                 )
             )
         out[token] = candidates
     return out
+
+
+def _plan(value, where: str) -> np.ndarray:
+    """One NAVSIM `Trajectory.poses`: exactly 8 finite [x, y, heading], 0.5 s apart, ego frame."""
+    poses = check_plans(value, where)
+    if poses.shape != (1, PLAN_POSES, 3):
+        raise ValueError(
+            f"{where}: expected {PLAN_POSES} poses [x, y, heading] (0.5 s apart), got shape {poses.shape[1:]}"
+        )
+    return poses[0]
 
 
 def _plans_for(plans: dict, token: str, path) -> list[Candidate]:

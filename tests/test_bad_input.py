@@ -715,3 +715,14 @@ def test_an_empty_cache_folder_says_what_it_looked_for(tmp_path):
     run = _cli("check-data", "--scenes", str(tmp_path))
     assert run.returncode == 1 and "Traceback" not in run.stderr + run.stdout
     assert "lists no metric cache files" in run.stdout + run.stderr
+
+
+@pytest.mark.parametrize("command", ["check-data", "benchmark"])
+def test_a_folder_of_no_known_format_lists_every_format_looked_for(tmp_path, command):
+    (tmp_path / "notes.txt").write_text("not a scene")
+    extra = ("--policy", "constant_velocity", "--out", str(tmp_path / "out.parquet")) if command == "benchmark" else ()
+    run = _cli(command, "--scenes", str(tmp_path), *extra)
+    text = run.stdout + run.stderr
+    assert run.returncode != 0 and "Traceback" not in text
+    for name in ("navsim_ref_scene", "Argoverse 2", "NAVSIM", "metric cache", ".npz"):
+        assert name in text, name

@@ -26,7 +26,7 @@ from navplan.envs.data.sources import open_source
 from navplan.envs.data.store import load_store_entries, scenes_equal
 from navplan.envs.scene import SceneError
 from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.navsim_compat import V1_COLUMNS, V2_COLUMNS, load_metric_cache, pdm_score
+from navplan.envs.scoring.navsim_compat import V1_COLUMNS, V2_COLUMNS, V2_EXTRA, load_metric_cache, pdm_score
 from navplan.envs.scoring.scorer import score
 from tests.conftest import METRIC_CACHES, REPO, vector_file
 from tests.metric_cache_fixtures import edited
@@ -155,15 +155,21 @@ def test_a_cache_scores_its_own_version_and_refuses_the_other_by_name():
 def test_pdm_score_returns_navsims_columns_for_a_group_of_trajectories():
     official = json.loads((METRIC_CACHES / "scores" / "p13_straight_adjacent.scores.json").read_text())
     plans, previous = _candidates("p13_straight_adjacent")
-    for version, columns in (("v1", V1_COLUMNS), ("v2", V2_COLUMNS)):
+    expected_columns = {"v1": list(V1_COLUMNS.values()), "v2": [*V2_COLUMNS.values(), *V2_EXTRA]}
+    for version, columns in expected_columns.items():
         cache = load_metric_cache(METRIC_CACHES / official["metric_cache"][version]["path"])
         frame = pdm_score(cache, plans, previous_trajectories=previous if version == "v2" else None)
-        assert list(frame.columns) == list(columns.values()) and len(frame) == len(plans)
+        assert list(frame.columns) == columns and len(frame) == len(plans)
         theirs = [c["EPDMS_one_stage" if version == "v2" else "PDMS"] for c in official[version]["candidates"]]
         np.testing.assert_allclose(frame["score"], theirs, atol=1e-6, rtol=0)
         np.testing.assert_array_equal(
             frame["no_at_fault_collisions"], [c["NC"] for c in official[version]["candidates"]]
         )
+    candidates = official["v2"]["candidates"]  # NAVSIM's own PDMResults fields, from the last frame
+    np.testing.assert_allclose(frame["pdm_score"], [c["pdm_score_without_EC"] for c in candidates], atol=1e-6, rtol=0)
+    np.testing.assert_allclose(
+        frame["multiplicative_metrics_prod"], [c["debug"]["multiplicative_metrics_prod"] for c in candidates], atol=0
+    )
 
 
 def test_the_env_rewards_with_the_caches_score(tmp_path):
@@ -296,3 +302,28 @@ def test_the_readme_metric_cache_example_runs_verbatim():
     expected = pdm_score(load_metric_cache(find_cache_of("p13_straight_adjacent")), group)["score"][:3]
     printed = [float(line.split()[-1]) for line in run.stdout.strip().splitlines()[1:]]
     np.testing.assert_allclose(printed, expected.round(3), atol=1e-9)
+
+
+@pytest.mark.parametrize(("stamp_us", "paired"), [(9_520_000, True), (9_470_000, True), (9_400_000, False)])
+def test_ec_pairs_the_logged_frame_about_half_a_second_before(tmp_path, stamp_us, paired):
+    """Logged frames are about, not exactly, 0.5 s apart: NAVSIM pairs a frame with the one before it
+    when 0 < dt < 0.55 s and compares the rollouts round(dt / 0.1) steps apart."""
+    source = find_cache_of("p28_straight_mixed")
+    exact = read_metric_cache(source)
+    assert exact.timestamp_us == 10_000_000
+
+    def jitter(tree):
+        previous = tree.fields["past_human_trajectory"].args[0][-2]  # the frame at 9.5 s
+        previous.fields["_time_point"].fields["time_us"] = stamp_us
+
+    scene = read_metric_cache(
+        edited(source, tmp_path / "log" / "unknown" / source.parent.name / "metric_cache.pkl", jitter)
+    )
+    plans, previous = _candidates("p28_straight_mixed")
+    if paired:  # the same state, so the same EC: the offset rounds to 5 steps either way
+        ours = score(scene, plans, "v2", previous_plans=previous)
+        np.testing.assert_array_equal(ours.EC, score(exact, plans, "v2", previous_plans=previous).EC)
+        assert np.all(np.isfinite(ours.EC))
+    else:
+        with pytest.raises(ValueError, match="no previous ego state"):
+            score(scene, plans, "v2", previous_plans=previous)

@@ -4,10 +4,12 @@ written in chunks that resume, refuse another run's work, and decode to the scor
 from __future__ import annotations
 
 import os
+import secrets
 import shutil
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -104,8 +106,15 @@ def test_score_vocab_runs_its_chunks_on_a_ray_cluster_started_with_ray_start(tmp
     assert ray_cli, "the ray command is installed with ray"
     vocab = tmp_path / "vocab.npy"
     np.save(vocab, _vocab(48))
-    environment = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "PYTHONPATH": str(REPO)}
     temp = tempfile.mkdtemp(prefix="ray")  # short: Ray's socket paths must stay under 107 bytes
+    token = Path(temp) / "auth_token"  # Ray >= 2.61 starts clusters with token authentication
+    token.write_text(secrets.token_hex(32))
+    environment = {
+        **os.environ,
+        "RAY_USAGE_STATS_ENABLED": "0",
+        "PYTHONPATH": str(REPO),
+        "RAY_AUTH_TOKEN_PATH": str(token),
+    }
     start = [ray_cli, "start", "--head", "--num-cpus", "2", "--include-dashboard", "false", f"--temp-dir={temp}"]
     subprocess.run(start, check=True, capture_output=True, env=environment, timeout=120)
     try:
@@ -138,3 +147,17 @@ def test_score_vocab_runs_its_chunks_on_a_ray_cluster_started_with_ray_start(tmp
     for token in local.tokens:
         for name, values in local.scores(token)["v2"].items():
             np.testing.assert_array_equal(remote.scores(token)["v2"][name], values, err_msg=name)
+
+
+def test_the_score_vocab_command_scores_a_split_and_refuses_a_bad_vocabulary(tmp_path):
+    vocab = tmp_path / "vocab.npy"
+    np.save(vocab, _vocab(16))
+    command = [sys.executable, "-m", "navplan.evaluation.cli", "score-vocab", "--scenes", "synthetic-mini"]
+    command += ["--vocab", str(vocab), "--limit", "3", "--out", str(tmp_path / "out")]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=REPO)
+    assert done.returncode == 0, done.stderr[-2000:]
+    scores = read_vocab_scores(tmp_path / "out")
+    assert len(scores.tokens) == 3 and scores.scores(scores.tokens[0])["v1"]["PDMS"].shape == (16,)
+    np.save(vocab, np.zeros((4, 7, 3)))
+    bad = subprocess.run([*command[:-1], str(tmp_path / "other")], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr and "7 poses" in bad.stderr

@@ -132,6 +132,8 @@ def test_the_two_stage_env_rewards_s1_times_s2(source):
     _, reward, terminated, _, info = env.step(plan.astype(np.float32))
     s1 = float(score(ScoringCache(first), plan[None], "v2").EPDMS[0])
     assert not terminated and reward == 0.0 and info["stage"] == 1 and info["stage_one_EPDMS"] == pytest.approx(s1)
+    keys = set(info)
+    assert np.isnan(info["two_stage_EPDMS"])  # defined once the episode ends
     follow = source.scene(source.index_of(info["follow_up_token"]))
     end = relative_to_absolute(first.ego[:3], plan[-1:])[0, :2]
     starts = [source.scene(i).ego[:2] for i in range(2, FRAMES_PER_GROUP, 2)]
@@ -143,5 +145,29 @@ def test_the_two_stage_env_rewards_s1_times_s2(source):
     _, reward, terminated, _, info = env.step(plan2.astype(np.float32))
     s2 = float(score(ScoringCache(follow), plan2[None], "v2").EPDMS[0])
     assert terminated and info["stage"] == 2 and reward == pytest.approx(s1 * s2)
+    assert set(info) == keys and info["follow_up_token"] == follow.token  # one layout for both steps
     with pytest.raises(ValueError, match="not the first stage"):
         env.reset(options={"scene_token": source.token(2)})
+    with pytest.raises(ValueError, match="scene_index 2 is not the first stage"):
+        env.reset(options={"scene_index": 2})
+
+
+def test_ec_paired_by_log_and_time_is_the_ec_of_the_named_previous_frame(human_run):
+    """Metric caches do not name their previous frame: the benchmark pairs frames by log and start
+    time, as NAVSIM's one-stage run does. Where a scene does name it, both ways give one EC."""
+    from navplan.evaluation.frame_pairs import adjacent_frames, with_paired_ec
+
+    _, table = human_run
+    rows = table.to_pylist()
+    firsts = {now for now, _, _ in two_stage_mapping(GROUPS)}
+    pairs = adjacent_frames(rows)
+    paired_now = {rows[now]["token"] for now in pairs}
+    assert firsts <= paired_now  # each group's first stage finds its previous frame in the log
+    assert all(np.isfinite(row["EC_v2"]) for row in rows if row["token"] in firsts)  # what is to be restored
+    blank = [
+        {**row, "EC_v2": float("nan"), "EPDMS_v2": float("nan")} if row["token"] in firsts else row for row in rows
+    ]
+    restored = with_paired_ec(type(table).from_pylist(blank, schema=table.schema)).to_pylist()
+    for before, after in zip(rows, restored, strict=True):
+        np.testing.assert_array_equal(after["EC_v2"], before["EC_v2"], err_msg=before["token"])  # NaN stays NaN
+        np.testing.assert_allclose(after["EPDMS_v2"], before["EPDMS_v2"], atol=1e-12, rtol=0, err_msg=before["token"])

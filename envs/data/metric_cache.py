@@ -281,19 +281,9 @@ class _Converter:
 
     def boxes(self, shapes: list, where: str, indices: list[int]) -> np.ndarray:
         """Corners [N, 4, 2] of box polygons, checked all at once (each one named if one is wrong)."""
-        geometry = np.array(shapes, dtype=object) if shapes else np.zeros(0, dtype=object)
-        try:
-            fine = len(geometry) == 0 or (
-                np.all(shapely.get_type_id(geometry) == 3)
-                and np.all(shapely.get_num_interior_rings(geometry) == 0)
-                and np.all(shapely.get_num_coordinates(geometry) == 5)
-            )
-        except TypeError:  # something that is not a geometry
-            fine = False
-        if fine:
-            corners = shapely.get_coordinates(geometry).reshape(-1, 5, 2)[:, :4]
-            if np.all(np.isfinite(corners)):
-                return corners
+        corners = _box_rings(shapes)
+        if corners is not None:
+            return corners
         return np.array([self.polygon(g, f"{where}[{i}]", 4) for i, g in zip(indices, shapes, strict=True)])
 
     def frame_objects(self, frame, where: str) -> list[dict]:
@@ -315,10 +305,9 @@ class _Converter:
             out = None
         if out is not None:
             numbers = np.array([(*o["pose"], *o["size"], *o["velocity"]) for o in out], dtype=np.float64)
-            shapes = [o["corners"] for o in out]
-            with_shape = [i for i, g in enumerate(shapes) if g is not None]
-            geometry = np.array([shapes[i] for i in with_shape], dtype=object)
-            fine = (
+            with_shape = [i for i, o in enumerate(out) if o["corners"] is not None]
+            rings = _box_rings([out[i]["corners"] for i in with_shape])
+            fine = rings is not None and (
                 numbers.size == 0
                 or (
                     np.all(np.isfinite(numbers))
@@ -326,28 +315,14 @@ class _Converter:
                     and all(0 <= o["kind"] < len(CATEGORIES) for o in out)
                     and all(o["is_track"] == (o["kind"] in AGENT_TYPES) for o in out)
                 )
-            ) and (
-                not len(geometry)
-                or (
-                    np.all(shapely.get_type_id(geometry) == 3)
-                    and np.all(shapely.get_num_interior_rings(geometry) == 0)
-                    and np.all(shapely.get_num_coordinates(geometry) == 5)
-                )
             )
             if fine:
-                if len(geometry):
-                    rings = shapely.get_coordinates(geometry).reshape(-1, 5, 2)[:, :4]
-                    if np.all(np.isfinite(rings)):
-                        for i, ring in zip(with_shape, rings, strict=True):
-                            out[i]["corners"] = ring
-                        for o in out:
-                            if o["corners"] is None:
-                                o["corners"] = _box_corners(o["pose"], o["size"])
-                        return out
-                else:
-                    for o in out:
+                for i, ring in zip(with_shape, rings, strict=True):
+                    out[i]["corners"] = ring
+                for o in out:
+                    if o["corners"] is None:
                         o["corners"] = _box_corners(o["pose"], o["size"])
-                    return out
+                return out
         return [self.tracked_object(value, f"{where}[{i}]") for i, value in enumerate(listed)]
 
     def tracked_object(self, value, where: str) -> dict:
@@ -393,7 +368,8 @@ class _Converter:
             )
         f = tree.fields
         ego, t0 = self.ego_state(f["ego_state"], "ego_state")
-        token, scenario_type, log_name = self.path.parent.name, self.path.parent.parent.name, None
+        token = cache_token(self.path)
+        log_name, scenario_type = self.layout(f["file_path"])
         if version == "v2":
             log_name = self.text(f["log_name"], "log_name")
             timepoint = self.time_us(f["timepoint"], "timepoint")
@@ -453,10 +429,10 @@ class _Converter:
         if len(history_times):
             ego_times = (history_times - t0) * 1e-6
             ego_states = history_states[:, :7].copy()
-        previous = inputs.state_at(t0 - 500_000)
+        previous = inputs.previous_frame(t0)
         scene = Scene(
             token=token,
-            log_name=log_name or self.path.parent.parent.parent.name,
+            log_name=log_name,
             map_name=map_name,
             source="metric_cache",
             timestamp_us=int(t0),
@@ -474,7 +450,7 @@ class _Converter:
             traffic_light_ids=tuple(lid[len(RED_LIGHT_PREFIX) :] for lid in lights[0]),
             traffic_light_red=lights[2],
             human_future=human,
-            previous_ego=None if previous is None else previous[:7],
+            previous_ego=None if previous is None else previous[0][:7],
             tags=() if scenario_type in ("unknown", "") else (scenario_type,),
             frame_type=frame_type,
             scoring_inputs=inputs,
@@ -484,6 +460,15 @@ class _Converter:
             return scene.validate()
         except SceneError as error:
             raise MetricCacheError(f"{self.path}: {error}") from None
+
+    def layout(self, file_path) -> tuple[str, str]:
+        """(log name, scenario type) of `<root>/<log>/<type>/<token>/metric_cache.pkl`: from the path
+        NAVSIM wrote the cache to (`MetricCache.file_path`, relative to the cache root or absolute),
+        else from the folders the file lies in."""
+        parts = PurePath(str(file_path)).parts if isinstance(file_path, (str, PurePath)) else ()
+        if len(parts) >= 4:
+            return parts[-4], parts[-3]
+        return self.path.parent.parent.parent.name, self.path.parent.parent.name
 
     def centerline(self, value) -> np.ndarray:
         rec = self.record(value, "centerline", "PDMPath")
@@ -694,6 +679,31 @@ class _Converter:
             .copy(),
             "agent_history_valid": np.array(valid, dtype=bool).reshape(len(times), len(ids))[order].T.copy(),
         }
+
+
+def cache_token(path: Path) -> str:
+    """A cache's token: its folder's name, as NAVSIM's `MetricCacheLoader` reads it (`<token>/metric_cache.pkl`);
+    a file of another name (taken out of the layout) is its own stem."""
+    return path.parent.name if path.name == CACHE_FILE else path.stem
+
+
+def _box_rings(shapes: list) -> np.ndarray | None:
+    """Corners [N, 4, 2] of N box polygons (shapely Polygons of 4 corners, no holes, finite), checked in
+    one vectorised pass; None if any is not one, for the caller to name it one by one."""
+    if not shapes:
+        return np.zeros((0, 4, 2))
+    geometry = np.array(shapes, dtype=object)
+    try:
+        if not (
+            np.all(shapely.get_type_id(geometry) == 3)
+            and np.all(shapely.get_num_interior_rings(geometry) == 0)
+            and np.all(shapely.get_num_coordinates(geometry) == 5)
+        ):
+            return None
+    except TypeError:  # something that is not a geometry
+        return None
+    corners = shapely.get_coordinates(geometry).reshape(-1, 5, 2)[:, :4]
+    return corners if np.all(np.isfinite(corners)) else None
 
 
 def _box_corners(pose, size) -> np.ndarray:

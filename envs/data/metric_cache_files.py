@@ -14,9 +14,15 @@ import csv
 from collections.abc import Sequence
 from pathlib import Path
 
-from navplan.envs.data.metric_cache import CACHE_FILE, MetricCacheError, cache_root_relative, read_metric_cache
+from navplan.envs.data.metric_cache import (
+    CACHE_FILE,
+    MetricCacheError,
+    cache_root_relative,
+    cache_token,
+    read_metric_cache,
+)
 from navplan.envs.data.sources import indexed
-from navplan.envs.fingerprint import digest, file_digest
+from navplan.envs.fingerprint import digest
 from navplan.envs.scene import Scene
 
 XZ_MAGIC = b"\xfd7zXZ\x00"
@@ -39,7 +45,10 @@ def is_metric_cache_spec(path: Path) -> bool:
     if path.is_file():
         return is_metric_cache_file(path) or (path.suffix == ".csv" and _is_index(path))
     if path.is_dir():
-        return bool(list(path.glob(METADATA_GLOB))) or next(path.rglob(CACHE_FILE), None) is not None
+        for pattern in (METADATA_GLOB, CACHE_FILE, f"*/{CACHE_FILE}", f"*/*/{CACHE_FILE}", f"*/*/*/{CACHE_FILE}"):
+            if next(path.glob(pattern), None) is not None:  # the index, or NAVSIM's layout from any of its levels
+                return True
+        return next(path.rglob(CACHE_FILE), None) is not None
     return False
 
 
@@ -88,7 +97,11 @@ def _read_index(index: Path, root: Path) -> list[Path]:
 
 
 class MetricCacheFiles:
-    """Metric cache files as a scene source: tokens are the cache folders' names (NAVSIM's tokens)."""
+    """Metric cache files as a scene source: tokens are the cache folders' names (NAVSIM's tokens, as
+    its `MetricCacheLoader` reads them). A cache does not name the frame before it: a benchmark pairs
+    frames by their log and time, as NAVSIM's one-stage run does (`pairs_frames_by_log`)."""
+
+    pairs_frames_by_log = True
 
     def __init__(self, files: Sequence[Path], name: str):
         if not files:
@@ -96,7 +109,7 @@ class MetricCacheFiles:
         self.files, self.name = [Path(f) for f in files], name
         self._index: dict[str, int] = {}
         for i, f in enumerate(self.files):
-            token = f.parent.name
+            token = cache_token(f)
             if token in self._index:
                 raise MetricCacheError(
                     f"scenes {name!r}: token {token!r} is cached twice ({self.files[self._index[token]]} and {f})"
@@ -107,7 +120,7 @@ class MetricCacheFiles:
         return len(self.files)
 
     def token(self, index: int) -> str:
-        return self.files[index].parent.name
+        return cache_token(self.files[index])
 
     def scene(self, index: int) -> Scene:
         return read_metric_cache(self.files[index])
@@ -115,16 +128,26 @@ class MetricCacheFiles:
     def index_of(self, token: str) -> int:
         return indexed(self._index, token, self.name)
 
+    def first(self, limit: int) -> MetricCacheFiles:
+        """The first `limit` caches as a source of their own (its fingerprint names only those)."""
+        return MetricCacheFiles(self.files[:limit], self.name)
+
     def fingerprint(self) -> dict:
-        """The caches' content: every file's SHA-256, by token."""
+        """The caches, by token, path, size and modification time: a navtrain cache holds ~10 GB, too
+        much to hash at the start of every run; an edited or replaced file changes its size or time."""
         try:
-            content = digest([(self.token(i), file_digest(f)) for i, f in enumerate(self.files)])
+            stats = [(self.token(i), str(f), *_stat(f)) for i, f in enumerate(self.files)]
         except OSError as error:
             raise MetricCacheError(f"scenes {self.name!r}: a cache file is unreadable ({error})") from None
-        return {"kind": "metric_cache", "name": self.name, "scenes": len(self), "content_sha256": content}
+        return {"kind": "metric_cache", "name": self.name, "scenes": len(self), "files_sha256": digest(stats)}
 
 
 def open_metric_caches(specs: Sequence[str | Path], name: str | None = None) -> MetricCacheFiles:
     """One source over the caches of several specs (folders, indices, files), in order."""
     files = [f for spec in specs for f in find_metric_caches(spec)]
     return MetricCacheFiles(files, name or "+".join(Path(s).name for s in specs))
+
+
+def _stat(path: Path) -> tuple[int, int]:
+    stat = path.stat()
+    return stat.st_size, stat.st_mtime_ns

@@ -170,14 +170,14 @@ def source_kind(spec: str | Path) -> str:
         )
     if path.suffix == ".npz":
         return "store"
+    from navplan.envs.data.metric_cache_files import is_metric_cache_spec
+
+    if is_metric_cache_spec(path):  # first: its index or its layout tells at once, no walk of the tree
+        return "metric_cache"
     if path.is_dir() and (
         next(path.rglob("city_SE3_egovehicle.feather"), None) or next(path.rglob("scenario_*.parquet"), None)
     ):
         return "av2"
-    from navplan.envs.data.metric_cache_files import is_metric_cache_spec
-
-    if is_metric_cache_spec(path):
-        return "metric_cache"
     if path.suffix == ".pkl" or (path.is_dir() and next(path.rglob("*.pkl"), None)):
         return "navsim"
     if path.is_dir() or path.suffix == ".json":
@@ -281,7 +281,8 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
         files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
         if not files:
             raise SceneSourceNotFound(
-                f"{path}: no scene JSON files (navsim_ref_scene/1), AV2 logs or NAVSIM log pickles in it"
+                f"{path}: none of the formats navplan reads is in it: scene JSON files (navsim_ref_scene/1 or /2), "
+                "Argoverse 2 logs, NAVSIM / OpenScene log pickles, NAVSIM metric caches or a .npz scene store"
             )
         return _limited(JsonSceneFiles(files, path.name), limit)
     from navplan.envs.data.json_scene import load_json_scene
@@ -325,6 +326,8 @@ def _limited(source: SceneSource, limit: int | None) -> SceneSource:
         raise SpecError(f"scenes {getattr(source, 'name', type(source).__name__)!r}: the source holds no scenes")
     if limit is None or limit >= len(source):
         return source
+    if hasattr(source, "first"):  # a source that limits itself (metric caches: its first files alone)
+        return source.first(limit)
     if isinstance(source, SceneList):
         return SceneList(
             [source.scene(i) for i in range(limit)], source.name, [source.stored_cache(i) for i in range(limit)]

@@ -29,7 +29,7 @@ from navplan.envs.planning.pdm_closed import (
     make_proposals,
     unroll_proposals,
 )
-from navplan.envs.scene import Scene, SceneError, ScoringInputs
+from navplan.envs.scene import PREVIOUS_FRAME_US, Scene, SceneError, ScoringInputs
 from navplan.envs.scoring.drivable_map import DrivableMap, build_drivable_map, drivable_map_of
 from navplan.envs.scoring.metric_table import aggregate, multiplier_of
 from navplan.envs.scoring.metrics import MetricContext, plan_metrics
@@ -167,15 +167,21 @@ class ScoringCache:
         return past_states(times_us, states)
 
     @cached_property
-    def previous_state(self) -> np.ndarray | None:
-        """The ego state [11] 0.5 s before now, which EC's previous plans start from (None if unknown)."""
+    def previous_frame(self) -> tuple[np.ndarray, int] | None:
+        """(ego state [11], time in us) of the previous frame, which EC's previous plans start from: a
+        metric cache's logged state nearest 0.5 s before, or the scene's previous ego 0.5 s before;
+        None where the scene holds neither."""
         if self.inputs is not None:
-            return self.inputs.state_at(self.scene.timestamp_us - 500_000)
+            return self.inputs.previous_frame(self.scene.timestamp_us)
         if self.scene.previous_ego is None:
             return None
         state = np.zeros(STATE_SIZE)
         state[:LOGGED_STATE_SIZE] = self.scene.previous_ego
-        return state
+        return state, self.scene.timestamp_us - PREVIOUS_FRAME_US
+
+    @property
+    def previous_state(self) -> np.ndarray | None:
+        return None if self.previous_frame is None else self.previous_frame[0]
 
     def context(self, version: str, with_history: bool = True) -> MetricContext:
         """What the metrics read, built once per (version, with_history): every `score` call asks."""

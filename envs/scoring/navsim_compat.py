@@ -10,9 +10,11 @@ the cache each time) swaps it for one call per group:
 
 Columns: v1 as navsim v1.1's `PDMResults` (`no_at_fault_collisions`, `drivable_area_compliance`,
 `ego_progress`, `time_to_collision_within_bound`, `comfort`, `driving_direction_compliance`, `score`);
-v2 as v2.2's one-stage result rows (the eight sub-scores, `two_frame_extended_comfort`, `score`), the
-human filter applied as NAVSIM applies it. `two_frame_extended_comfort` is NaN (and `score` weighs
-over 14) unless the trajectories planned at the previous frame are given.
+v2 as the rows of v2.2's `pdm_score` (its `PDMResults`: the eight sub-scores with the human filter
+applied, `multiplicative_metrics_prod`, `weighted_metrics` with EC's slot 0, `weighted_metrics_array`,
+and `pdm_score`, the scorer's own score before the filter and without EC, stale as NAVSIM leaves it),
+then the one-stage run's `two_frame_extended_comfort` and `score` (EPDMS). `two_frame_extended_comfort`
+is NaN (and `score` weighs over 14) unless the trajectories planned at the previous frame are given.
 """
 
 from __future__ import annotations
@@ -44,10 +46,17 @@ V2_COLUMNS = {
     "TTC": "time_to_collision_within_bound",
     "LK": "lane_keeping",
     "HC": "history_comfort",
-    "EC": "two_frame_extended_comfort",
-    "EPDMS": "score",
 }
-"""navsim v2.2 `PDMResults` sub-scores, then the columns `compute_final_scores` leaves."""
+"""navsim v2.2 `PDMResults` sub-scores; the frame adds its other fields and the one-stage run's columns."""
+V2_EXTRA = (
+    "multiplicative_metrics_prod",
+    "weighted_metrics",
+    "weighted_metrics_array",
+    "pdm_score",
+    "two_frame_extended_comfort",
+    "score",
+)
+WEIGHTS_V2 = (5.0, 5.0, 2.0, 2.0, 2.0)  # pdm_scorer.yaml: EP, TTC, LK, HC, EC
 COLUMNS = {"v1": V1_COLUMNS, "v2": V2_COLUMNS}
 
 
@@ -81,4 +90,18 @@ def pdm_score(
     if version == "v1" and previous_trajectories is not None:
         raise ValueError("previous_trajectories: v1 has no two-frame comfort; they are a v2 input")
     result = score(cache, trajectories, version, previous_plans=previous_trajectories, human_filter=human_filter)
-    return pd.DataFrame({column: getattr(result, name) for name, column in COLUMNS[version].items()})
+    frame = pd.DataFrame({column: getattr(result, name) for name, column in COLUMNS[version].items()})
+    if version == "v1":
+        return frame
+    # pdm_score is the scorer's own, before the human filter and without EC (NAVSIM's row keeps it stale)
+    reuse = not human_filter and previous_trajectories is None
+    unfiltered = result if reuse else score(cache, trajectories, "v2", human_filter=False)
+    frame["multiplicative_metrics_prod"] = result.NC * result.DAC * result.DDC * result.TLC
+    frame["weighted_metrics"] = [
+        [ep, ttc, lk, hc, 0.0] for ep, ttc, lk, hc in zip(result.EP, result.TTC, result.LK, result.HC, strict=True)
+    ]
+    frame["weighted_metrics_array"] = [list(WEIGHTS_V2) for _ in range(len(frame))]
+    frame["pdm_score"] = unfiltered.EPDMS
+    frame["two_frame_extended_comfort"] = result.EC
+    frame["score"] = result.EPDMS
+    return frame

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from navplan.envs.constants import PLAN_POSES
+from navplan.envs.constants import PLAN_INTERVAL_S, PLAN_POSES
 from navplan.envs.geometry import ego_boxes
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
@@ -201,10 +201,19 @@ def _extended_comfort(cache: ScoringCache, states: np.ndarray, previous_plans: P
     previous = check_plans(previous_plans, "previous_plans")
     if previous.shape[0] != k:
         raise ValueError(f"previous_plans: expected {k} plans to pair with plans, got {previous.shape[0]}")
-    if cache.previous_state is None:
+    if cache.previous_frame is None:
         raise ValueError(f"scene {cache.scene.token!r} has no previous ego state, so EC cannot be computed")
-    prev_states = simulate_plans(previous, cache.previous_state, cache.scene.timestamp_us - 500_000)
-    return extended_comfort(states, prev_states)
+    return previous_frame_comfort(cache, states, previous)
+
+
+def previous_frame_comfort(
+    cache: ScoringCache, states: np.ndarray, previous: np.ndarray, interval_s: float = PLAN_INTERVAL_S
+) -> np.ndarray:
+    """EC of rollouts [K, 41, 11] against plans [K, N, 3] made at the previous frame, simulated from
+    its ego state and compared on the instants both cover (NAVSIM: round(dt / 0.1) steps apart)."""
+    state, time_us = cache.previous_frame
+    prev_states = simulate_plans(previous, state, time_us, interval_s)
+    return extended_comfort(states, prev_states, offset=round((cache.scene.timestamp_us - time_us) / 100_000))
 
 
 def _aggregate(

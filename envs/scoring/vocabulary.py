@@ -19,10 +19,9 @@ from navplan.envs.constants import PLAN_INTERVAL_S, SIM_DT, SIM_STEPS
 from navplan.envs.geometry import ego_boxes
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.ego_area import ego_area
-from navplan.envs.scoring.extended_comfort import extended_comfort
 from navplan.envs.scoring.metric_table import check_version, score_names
 from navplan.envs.scoring.metrics import plan_metrics
-from navplan.envs.scoring.scorer import check_plans, scores_of
+from navplan.envs.scoring.scorer import check_plans, previous_frame_comfort, scores_of
 from navplan.envs.simulation.rollout import simulate_plans
 from navplan.envs.simulation.state_index import StateIndex as S
 
@@ -63,8 +62,8 @@ def score_vocabulary(
         coords = ego_boxes(states)
         area = ego_area(coords, states[..., S.X : S.Y + 1], cache.drivable, frozenset(cache.route_lane_ids))
         ec = None
-        if "v2" in versions and cache.previous_state is not None:
-            ec = extended_comfort(states, simulate_plans(part, cache.previous_state, t0 - 500_000, interval))
+        if "v2" in versions and cache.previous_frame is not None:
+            ec = previous_frame_comfort(cache, states, part, interval)
         for version in versions:
             metrics = plan_metrics(states, cache.context(version), version, coords=coords, area=area)
             scores = scores_of(cache, metrics, states, version, ec if version == "v2" else None, human_filter)
