@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from navplan.envs.arrays import real_array
 from navplan.envs.constants import PLAN_POSES
 from navplan.envs.geometry import wrap_angle
 
@@ -33,10 +34,7 @@ def action_to_plans(action, mode: str, batch: bool = False) -> np.ndarray:
     Raises ValueError naming the problem (type, shape, NaN / inf, a coordinate out of bounds).
     Headings are wrapped onto [-pi, pi] (an angle, not a clip); x and y must lie in the bounds.
     """
-    try:
-        array = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be numbers, got {type(action).__name__}: {str(action)[:60]!r}") from None
+    array = real_array(action, "action")
     per_item = (PLAN_POSES, 3) if mode == "poses" else (PLAN_POSES * 3,)
     expected = ("B",) + per_item if batch else per_item
     if array.shape[batch:] != per_item or (batch and array.ndim != len(per_item) + 1):

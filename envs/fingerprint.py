@@ -335,16 +335,35 @@ def claim_parts(folder: str | Path, fingerprint: dict, overwrite: bool) -> None:
     write_fingerprint(folder, fingerprint)
 
 
+def check_output_file(path: str | Path, suffix: str, what: str) -> Path:
+    """`path` as an output file of `suffix`, or a ValueError that says why it cannot be one (a folder
+    there, another suffix); `output_lock` then says where the place cannot be written."""
+    path = Path(path)
+    if path.suffix != suffix:
+        raise ValueError(f"out must be a {suffix} path ({what}), got {str(path)!r}")
+    if path.is_dir():
+        raise ValueError(f"out {str(path)!r} is a folder: {what} is one file; name a file inside or beside it")
+    return path
+
+
 @contextmanager
 def output_lock(path: str | Path) -> Iterator[None]:
     """Hold an exclusive OS-level lock on `<path>.lock` while the block writes `path`; raise
     `OutputLocked` at once if another live process holds it. The lock file stays (removing it would
     let a third process lock a new file while a second still holds the old one)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise OutputLocked(f"{path}: cannot write it, {blocking} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputLocked(f"{path}: cannot create its folder {path.parent} ({error.strerror})") from None
     lock = FileLock(str(path) + ".lock", timeout=0)
     try:
         lock.acquire()
+    except PermissionError as error:
+        raise OutputLocked(f"{path}: cannot write in {path.parent} ({error.strerror or error})") from None
     except Timeout:
         raise OutputLocked(
             f"{path}: another run is writing it (lock {path}.lock held); wait for it or write elsewhere"

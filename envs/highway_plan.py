@@ -30,6 +30,8 @@ class HighwayPlanVectorEnv(NavsimPlanVectorEnv):
         config: dict | None = None,
         group_size: int = 1,
         render_mode: str | None = None,
-        **kwargs,
+        max_episode_steps: int | None = None,
     ):
-        super().__init__(num_envs, config, group_size, render_mode, _defaults=HIGHWAY_DEFAULTS, **kwargs)
+        super().__init__(
+            num_envs, config, group_size, render_mode, _defaults=HIGHWAY_DEFAULTS, max_episode_steps=max_episode_steps
+        )

@@ -40,6 +40,12 @@ def scene_info(entry: SceneEntry) -> dict[str, Any]:
     return {"scene_token": entry.token, "log_name": entry.cache.scene.log_name}
 
 
+def check_reset_options(options) -> None:
+    """`reset(options=...)` takes a dict (or None); a string or list there is a mistake, named."""
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict (or None), got {type(options).__name__} {options!r}")
+
+
 class NavsimPlanEnv(gym.Env):
     """`NavsimPlan-v0`: plan one recorded scene, scored as NAVSIM scores it.
 
@@ -96,6 +102,7 @@ class NavsimPlanEnv(gym.Env):
 
     # --- episode ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_reset_options(options)
         super().reset(seed=seed)
         if seed is not None:  # a seed also fixes where the cycle starts: same seed, same scenes
             self._cursor = int(self.np_random.integers(len(self.scenes)))
@@ -180,6 +187,10 @@ class NavsimPlanEnv(gym.Env):
             raise ValueError(f"unknown reset option(s) {unknown}; known: ['scene_index', 'scene_token']")
         source = self.scenes.source
         if "scene_token" in options:
+            if not isinstance(options["scene_token"], str):
+                raise ValueError(
+                    f"reset option scene_token must be a scene token (a string), got {options['scene_token']!r}"
+                )
             index = source.index_of(options["scene_token"])
             if self.groups is not None and not self.groups.is_first(index):
                 raise ValueError(f"scene_token {options['scene_token']!r} is not the first stage of a two-stage group")

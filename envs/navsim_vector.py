@@ -21,7 +21,7 @@ from gymnasium.vector.utils import batch_space
 
 from navplan.envs.action_space import action_to_plans, plan_action_space
 from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
-from navplan.envs.navsim_plan import INFO_SCORES
+from navplan.envs.navsim_plan import INFO_SCORES, check_reset_options
 from navplan.envs.rendering import DrawnPlan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
 from navplan.envs.scoring.scorer import score_batch
@@ -54,10 +54,17 @@ class NavsimPlanVectorEnv(VectorEnv):
         group_size: int = 1,
         render_mode: str | None = None,
         _defaults: dict | None = None,
-        **_ignored: Any,
+        max_episode_steps: int | None = None,
     ):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        """No other keyword: a typo (`grop_size=4`) fails by its name instead of running with G = 1.
+        `max_episode_steps` is what `gym.make_vec` passes for a spec that sets it; an episode is one
+        step, so only None or a positive integer is taken, and it changes nothing."""
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be None or a positive integer, got {max_episode_steps!r}")
         _check_group_size(group_size, int(num_envs))
         check_render_mode(render_mode)
         self.config = NavsimPlanConfig.from_dict(config, **(_defaults or {}))
@@ -79,6 +86,7 @@ class NavsimPlanVectorEnv(VectorEnv):
         self._last_drawn: list | None = None  # [(entry, DrawnPlan)] of the last scored step, for render()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_reset_options(options)
         super().reset(seed=seed)
         if seed is not None:
             self.single_action_space.seed(seed)
@@ -190,7 +198,12 @@ class NavsimPlanVectorEnv(VectorEnv):
         if "group_size" in options:
             self.group_size = _check_group_size(options["group_size"], self.num_envs)
         if "scene_tokens" in options:
-            tokens = list(options["scene_tokens"])
+            given = options["scene_tokens"]
+            if isinstance(given, (str, bytes)) or not isinstance(given, (list, tuple, np.ndarray)):
+                raise ValueError(f"reset option scene_tokens must be a list of tokens, got {given!r}")
+            tokens = list(given)
+            if not all(isinstance(token, str) for token in tokens):
+                raise ValueError(f"reset option scene_tokens must hold scene tokens (strings), got {tokens!r}")
             if len(tokens) != self.num_envs:
                 raise ValueError(
                     f"scene_tokens must list one token per env: expected {self.num_envs}, got {len(tokens)}"

@@ -26,6 +26,22 @@ class ObjectSpecError(SpecError):
     """A `package.module:Name` spec that does not name an importable object; the message says which part."""
 
 
+class UserCodeError(RuntimeError):
+    """A user's own code (a policy, a scene source) raised: the message names the spec, the method, the
+    exception's type and message; the traceback is kept as its cause (`navplan --debug` shows it)."""
+
+
+def user_call(where: str, function, *args, expected: tuple[type[BaseException], ...] = (), **kwargs):
+    """`function(*args, **kwargs)` with whatever it raises (SystemExit included, not Ctrl-C) as a
+    `UserCodeError` naming `where`; exceptions in `expected` (a scene's own `SceneError`, say) pass."""
+    try:
+        return function(*args, **kwargs)
+    except expected:
+        raise
+    except (Exception, SystemExit) as error:
+        raise UserCodeError(f"{where} raised {type(error).__name__}: {error}") from error
+
+
 def is_object_spec(text: str) -> bool:
     return bool(_SPEC.fullmatch(text))
 
@@ -43,6 +59,10 @@ def import_object(spec: str) -> Any:
         raise ObjectSpecError(
             f"{spec!r}: module {module_name!r} fails to import ({type(error).__name__}: {error})"
         ) from None
+    except (Exception, SystemExit) as error:  # its own code raised while importing
+        raise UserCodeError(
+            f"{spec!r}: module {module_name!r} fails to import ({type(error).__name__}: {error})"
+        ) from error
     for part in attribute.split("."):
         try:
             value = getattr(value, part)

@@ -4,9 +4,10 @@ simulated rollouts and what they scored.
 Drawn with Pillow (no display, no matplotlib figure per frame), in the ego frame (x up the image).
 Road grey, route blue, lane centrelines white, red-light lanes red; agents now filled (vehicles
 navy, pedestrians and cyclists orange, static objects brown) and where the log has them at 1, 2, 3
-and 4 s as fading outlines; ego green; the human future yellow dots. Each plan gets its own colour:
-its poses as dots, its rollout as a line, a ring and cross where its rollout first collides at
-fault (NC < 1), and a legend line with its PDMS (v1) or EPDMS (v2).
+and 4 s as fading outlines; ego green; the human future yellow rings over the plans. Each plan gets
+its own colour (none red-light red): its poses as dots, its rollout as a line, a red ring and cross,
+drawn last, where its rollout first collides at fault (NC < 1), and a legend line with its PDMS (v1)
+or EPDMS (v2); the legend names every colour.
 """
 
 from __future__ import annotations
@@ -33,7 +34,14 @@ VULNERABLE_COLOUR = (240, 140, 30)
 STATIC_COLOUR = (140, 100, 60)
 EGO = (40, 200, 90)
 HUMAN = (240, 220, 60)
-PLAN_COLOURS = ((230, 50, 50), (60, 220, 230), (230, 60, 230), (250, 250, 250), (150, 230, 80))
+PLAN_COLOURS = (
+    (60, 220, 230),
+    (230, 60, 230),
+    (250, 250, 250),
+    (150, 230, 80),
+    (255, 130, 190),
+)  # none is red-light red
+COLLISION = (255, 40, 40)
 FUTURE_SECONDS = (1.0, 2.0, 3.0, 4.0)  # agent outlines drawn at these times, fading
 STEP_S = 0.1  # the rollout's step
 
@@ -96,17 +104,20 @@ def render_scene(
     ego = ego_corners(np.zeros(1), np.zeros(1), np.zeros(1))[0, :4]
     draw.polygon(canvas.pixels_of(ego), fill=EGO, outline=(0, 0, 0))
     radius = max(1.5, 0.4 / meters_per_pixel)
-    if scene.human_future is not None:
-        _dots(draw, canvas.pixels_of(scene.human_future[:, :2]), HUMAN, radius * 0.8)
+    marks = []
     for colour, drawn in zip(_colours(len(plans)), plans, strict=False):
         if drawn.rollout is not None:
             local = absolute_to_relative(scene.ego[:3], np.asarray(drawn.rollout)[:, :3])[:, :2]
             draw.line(canvas.pixels_of(local), fill=colour, width=max(1, int(round(radius * 0.6))))
             if drawn.collision_step is not None:
-                _collision_mark(draw, canvas.pixels_of(local[int(drawn.collision_step)][None])[0], radius * 3)
+                marks.append(canvas.pixels_of(local[int(drawn.collision_step)][None])[0])
         points = canvas.pixels_of(np.asarray(drawn.plan)[:, :2])
         draw.line([canvas.pixels_of(np.zeros((1, 2)))[0]] + points, fill=colour, width=1)
         _dots(draw, points, colour, radius)
+    if scene.human_future is not None:  # over the plans, as rings: a plan on the human's path hides neither
+        _rings(draw, canvas.pixels_of(scene.human_future[:, :2]), HUMAN, radius * 1.4)
+    for point in marks:  # on top of everything
+        _collision_mark(draw, point, radius * 3)
     if legend:
         _legend(draw, plans, score_name, scene.human_future is not None)
     return np.asarray(image.convert("RGB"), dtype=np.uint8)
@@ -141,18 +152,25 @@ def _agents_over_time(image: Image.Image, canvas: EgoCanvas, scene) -> Image.Ima
 
 def _collision_mark(draw: ImageDraw.ImageDraw, point, size: float) -> None:
     col, row = point
-    draw.ellipse((col - size, row - size, col + size, row + size), outline=(255, 40, 40), width=2)
-    draw.line((col - size, row - size, col + size, row + size), fill=(255, 40, 40), width=2)
-    draw.line((col - size, row + size, col + size, row - size), fill=(255, 40, 40), width=2)
+    draw.ellipse((col - size, row - size, col + size, row + size), outline=COLLISION, width=2)
+    draw.line((col - size, row - size, col + size, row + size), fill=COLLISION, width=2)
+    draw.line((col - size, row + size, col + size, row - size), fill=COLLISION, width=2)
 
 
 def _legend(draw: ImageDraw.ImageDraw, plans: Sequence[DrawnPlan], score_name: str, human: bool) -> None:
-    font = ImageFont.load_default()
-    entries = [(EGO, "ego"), (VEHICLE, "agents now, fading at 1-4 s")] + ([(HUMAN, "human future")] if human else [])
+    font = ImageFont.load_default(size=11)  # the scalable font: the bitmap one drops spaces ("PDMS0.833")
+    entries = [
+        (EGO, "ego"),
+        (VEHICLE, "vehicles now, fading at 1-4 s"),
+        (VULNERABLE_COLOUR, "pedestrians, cyclists"),
+        (STATIC_COLOUR, "static objects (cones, barriers)"),
+        (ROUTE, "route lanes"),
+        (RED_LIGHT, "lane behind a red light"),
+    ] + ([(HUMAN, "human future (rings)")] if human else [])
     for colour, drawn in zip(_colours(len(plans)), plans, strict=False):
-        text = drawn.label + ("" if drawn.score is None else f"  {score_name} {drawn.score:.3f}")
+        text = drawn.label + ("" if drawn.score is None else f": {score_name} {drawn.score:.3f}")
         if drawn.collision_step is not None:
-            text += f"  collides at {drawn.collision_step * STEP_S:.1f} s (X)"
+            text += f", collides at {drawn.collision_step * STEP_S:.1f} s (red X)"
         entries.append((colour, text))
     line = 12
     width = 12 + max(int(draw.textlength(text, font=font)) for _, text in entries) + 8
@@ -161,6 +179,11 @@ def _legend(draw: ImageDraw.ImageDraw, plans: Sequence[DrawnPlan], score_name: s
         top = 7 + n * line
         draw.rectangle((8, top + 2, 15, top + 9), fill=colour)
         draw.text((19, top), text, fill=(235, 235, 235), font=font)
+
+
+def _rings(draw: ImageDraw.ImageDraw, points, colour, radius: float) -> None:
+    for col, row in points:
+        draw.ellipse((col - radius, row - radius, col + radius, row + radius), outline=colour, width=1)
 
 
 def _dots(draw: ImageDraw.ImageDraw, points, colour, radius: float) -> None:

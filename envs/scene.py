@@ -24,8 +24,16 @@ SOURCES = ("navsim", "synthetic", "av2", "highway", "json", "metric_cache")
 ROADBLOCK, LANE, LANE_CONNECTOR, INTERSECTION, CARPARK_AREA = range(5)
 """The map layers of NAVSIM's drivable-area map (`PDMDrivableMap`), as codes."""
 FRAME_TYPES = ("original", "synthetic")
-PREVIOUS_FRAME_US, MAX_FRAME_GAP_US = 500_000, 550_000  # NAVSIM pairs frames 0 < dt < 0.55 s apart for EC
 """NAVSIM v2's `SceneFrameType`: the human filter applies to original (logged) frames only."""
+PREVIOUS_FRAME_US, MAX_FRAME_GAP_US = 500_000, 550_000  # NAVSIM pairs frames 0 < dt < 0.55 s apart for EC
+
+# Plausible ranges: a value outside them is a broken file, not a scene (UTM coordinates are ~4e6 m, an
+# articulated bus ~18 m long, a highway ~40 m/s); every reader's scenes and the JSON schema use these.
+MAX_COORDINATE_M = 1e7
+MAX_HEADING_RAD = 4 * np.pi
+MAX_SPEED_MPS = 100.0
+MAX_ACCELERATION_MPS2 = 50.0
+MAX_AGENT_LENGTH_M, MAX_AGENT_WIDTH_M, MAX_AGENT_HEIGHT_M = 50.0, 10.0, 10.0
 
 
 class SceneError(ValueError):
@@ -209,6 +217,26 @@ class Scene:
         """P, the agent keyframes before now (0 where the scene has no agent history)."""
         return 0 if self.agent_history_times is None else len(self.agent_history_times)
 
+    def _check_ranges(self) -> None:
+        """Values a recording can hold: refused outside the plausible ranges rather than scored."""
+        ego, agents = self.ego_states, self.agent_poses[self.agent_valid]
+        _range(ego[:, :2], MAX_COORDINATE_M, "ego_states", "position (m)")
+        _range(ego[:, 2], MAX_HEADING_RAD, "ego_states", "heading (rad)")
+        _range(ego[:, 3:5], MAX_SPEED_MPS, "ego_states", "velocity (m/s)")
+        _range(ego[:, 5:7], MAX_ACCELERATION_MPS2, "ego_states", "acceleration (m/s^2)")
+        _range(agents[:, :2], MAX_COORDINATE_M, "agent_poses", "position (m)")
+        _range(agents[:, 2], MAX_HEADING_RAD, "agent_poses", "heading (rad)")
+        _range(self.agent_velocities[self.agent_valid], MAX_SPEED_MPS, "agent_velocities", "velocity (m/s)")
+        for column, bound, what in (
+            (0, MAX_AGENT_LENGTH_M, "length (m)"),
+            (1, MAX_AGENT_WIDTH_M, "width (m)"),
+            (2, MAX_AGENT_HEIGHT_M, "height (m)"),
+        ):
+            _range(self.agent_sizes[:, column], bound, "agent_sizes", what)
+        if self.human_future is not None:
+            _range(self.human_future[:, :2], MAX_COORDINATE_M, "human_future", "position (m)")
+        _check(self.timestamp_us >= 0, "timestamp_us", f"must be >= 0, got {self.timestamp_us}")
+
     def validate(self) -> Scene:
         """Raise `SceneError` naming the first bad field; return self when all is well."""
         _check(isinstance(self.token, str) and self.token != "", "token", "must be a non-empty string")
@@ -291,9 +319,64 @@ class Scene:
             _finite(lane.polygon, f"map.lanes[{lane.id}].polygon")
             _finite(lane.centerline, f"map.lanes[{lane.id}].centerline")
         _check(self.frame_type in FRAME_TYPES, "frame_type", f"must be one of {FRAME_TYPES}, got {self.frame_type!r}")
+        self._check_ranges()
+        _check_map(self.map, self.traffic_light_ids)
         if self.scoring_inputs is not None:
             _check_inputs(self.scoring_inputs, self.agent_valid)
         return self
+
+
+def _check_map(data: MapData, light_ids: tuple[str, ...]) -> None:
+    """The map's geometry and links: ids unique, rings of positive area, centrelines without repeated
+    consecutive points, every link naming an object of the map (a metric cache's lanes do not name
+    their roadblock: an empty roadblock id is not a link)."""
+    lanes, blocks = data.lane_by_id(), data.roadblock_by_id()
+    _check(len(lanes) == len(data.lanes), "map.lanes", f"lane ids must be unique, {_repeated(data.lanes)!r} repeats")
+    _check(
+        len(blocks) == len(data.roadblocks),
+        "map.roadblocks",
+        f"roadblock ids must be unique, {_repeated(data.roadblocks)!r} repeats",
+    )
+    for kind, items in (
+        ("lanes", data.lanes),
+        ("roadblocks", data.roadblocks),
+        ("intersections", data.intersections),
+        ("carpark_areas", data.carpark_areas),
+    ):
+        for item in items:
+            ring = item.polygon
+            if len(ring) == 0 and kind == "lanes":
+                continue  # a metric cache's lane holds no polygon of its own
+            _check(len(ring) >= 3, f"map.{kind}[{item.id}].polygon", f"needs 3 points, got {len(ring)}")
+            x, y = ring[:, 0] - ring[0, 0], ring[:, 1] - ring[0, 1]
+            area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+            _check(area > 1e-6, f"map.{kind}[{item.id}].polygon", f"has no area ({area:.3g} m^2)")
+    for lane in data.lanes:
+        where = f"map.lanes[{lane.id}]"
+        if len(lane.centerline) >= 2:
+            steps = np.hypot(*np.diff(lane.centerline, axis=0).T)
+            _check(bool(np.all(steps > 0)), f"{where}.centerline", "repeats a point (consecutive points must differ)")
+        for link in (*lane.incoming, *lane.outgoing):
+            _check(link in lanes, where, f"links lane {link!r}, which the map does not hold")
+        known = not blocks or lane.roadblock_id in ("", *blocks)  # "": a reader that does not know it
+        _check(known, where, f"names unknown roadblock {lane.roadblock_id!r}")
+    for block in data.roadblocks:
+        where = f"map.roadblocks[{block.id}]"
+        for lane_id in block.lanes:
+            _check(lane_id in lanes, where, f"holds lane {lane_id!r}, which the map does not hold")
+        for link in (*block.incoming, *block.outgoing):
+            _check(link in blocks, where, f"links roadblock {link!r}, which the map does not hold")
+    for light in light_ids:
+        _check(light in lanes, "traffic_light_ids", f"names lane connector {light!r}, which the map does not hold")
+
+
+def _repeated(items) -> str:
+    seen = set()
+    for item in items:
+        if item.id in seen:
+            return item.id
+        seen.add(item.id)
+    return ""
 
 
 def _check_inputs(inputs: ScoringInputs, valid: np.ndarray) -> None:
@@ -370,6 +453,12 @@ def _shape(array: np.ndarray, name: str, ndim: int, shape: tuple | None = None) 
     if shape is not None:
         _check(array.shape == shape, name, f"must have shape {shape}, got {array.shape}")
     return array.shape[0]
+
+
+def _range(values: np.ndarray, bound: float, name: str, what: str) -> None:
+    if values.size and not np.all(np.abs(values) <= bound):
+        worst = float(values.flat[np.argmax(np.abs(values))])
+        raise SceneError(f"Scene.{name}: {what} {worst:g} lies outside the plausible range +-{bound:g}")
 
 
 def _finite(array: np.ndarray, name: str) -> None:

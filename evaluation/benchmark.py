@@ -21,9 +21,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pickle
 import shutil
+import sys
 import time
+import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,12 +42,14 @@ from navplan.envs.data.sources import open_source, source_fingerprint
 from navplan.envs.fingerprint import (
     FingerprintMismatch,
     check_fingerprint,
+    check_output_file,
     claim_parts,
     digest,
     make_fingerprint,
     output_lock,
 )
 from navplan.envs.geometry import relative_to_absolute
+from navplan.envs.object_spec import UserCodeError, user_call
 from navplan.envs.observation import ObservationConfig
 from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, SceneEntry
@@ -225,7 +230,8 @@ def _plans(policy: Policy, entries: Sequence[SceneEntry], batch_size: int) -> tu
 def _plan(policy: Policy, batch: Sequence[SceneEntry]) -> np.ndarray:
     obs = stack_observations([e.observation for e in batch])
     scenes = [e.cache.scene for e in batch] if policy.requires_scene else None
-    return check_plans_shape(policy.plan(obs, scenes), len(batch), policy.name)
+    plans = user_call(f"policy {policy.name!r}: plan()", policy.plan, obs, scenes)
+    return check_plans_shape(plans, len(batch), policy.name)
 
 
 def _row(
@@ -264,7 +270,10 @@ def _row(
             if two_stage and version == "v2":
                 row.update(_two_stage_fields(entry.cache, plan, result.states[0]))
     except Exception as failure:  # a failing scene is recorded and the run goes on
-        row.update(valid=False, error=f"{type(failure).__name__}: {failure}"[:500])
+        if os.environ.get("NAVPLAN_DEBUG"):  # `navplan --debug`: where it failed, not only what
+            traceback.print_exception(failure, file=sys.stderr)
+        said = str(failure) if isinstance(failure, UserCodeError) else f"{type(failure).__name__}: {failure}"
+        row.update(valid=False, error=said[:500])  # a user's code: where it raised, what and why
         row.update({f"{n}_v1": float("nan") for n in V1})
         row.update({f"{n}_v2": float("nan") for n in V2})
     if two_stage:
@@ -356,9 +365,7 @@ def evaluate(
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
         raise ValueError(f"limit must be a positive integer or None, got {limit!r}")
-    out = Path(out)
-    if out.suffix != ".parquet":
-        raise ValueError(f"out must be a .parquet path (its tables and latency sidecar go beside it), got {str(out)!r}")
+    out = check_output_file(out, ".parquet", "the results table, with its tables and latency sidecar beside it")
     with output_lock(out):
         source = open_source(scenes)
         built = resolve_policy(policy, policy_kwargs)

@@ -21,7 +21,14 @@ from tqdm import tqdm
 
 from navplan.envs.data.sources import SceneSource, open_source, source_fingerprint
 from navplan.envs.data.store import StoreError, load_store_entries, store_metadata, write_store
-from navplan.envs.fingerprint import check_fingerprint, claim_parts, digest, make_fingerprint, output_lock
+from navplan.envs.fingerprint import (
+    check_fingerprint,
+    check_output_file,
+    claim_parts,
+    digest,
+    make_fingerprint,
+    output_lock,
+)
 from navplan.envs.processes import process_pool
 from navplan.envs.scene import Scene
 from navplan.envs.scoring.cache import ScoringCache
@@ -95,6 +102,7 @@ def build_store(
     if not versions or set(versions) - set(VERSIONS):
         raise ValueError(f"versions must be a non-empty subset of {VERSIONS}, got {versions!r}")
     versions = tuple(v for v in VERSIONS if v in versions)
+    out = check_output_file(out, ".npz", "a scene store")
     with output_lock(out):
         source = open_source(str(spec), limit)
         fingerprint = make_fingerprint(

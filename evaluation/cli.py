@@ -60,6 +60,9 @@ def build_parser(selected: str | None = None) -> tuple[argparse.ArgumentParser, 
     command's help is listed."""
     parser = argparse.ArgumentParser(prog="navplan", description="NAVSIM-faithful scoring, scenes and planners.")
     parser.add_argument("--version", action=_Version)
+    parser.add_argument(
+        "--debug", action="store_true", help="on an error, show its full traceback instead of its one-line message"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     by_name = {}
     for name, location in COMMANDS.items():
@@ -84,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exit_:  # argparse: usage errors (2), --help and --version (0)
         return int(exit_.code or 0)
     name, command = by_name[args.command]
+    if args.debug:
+        os.environ["NAVPLAN_DEBUG"] = "1"
     return execute(f"navplan {name}", command, args)
 
 

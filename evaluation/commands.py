@@ -20,12 +20,12 @@ from dataclasses import dataclass
 from navplan.envs.atomic import strict_json
 from navplan.envs.data.sources import UnknownSceneError
 from navplan.envs.fingerprint import OutputLocked
-from navplan.envs.object_spec import SpecError
+from navplan.envs.object_spec import SpecError, UserCodeError
 
 USAGE_ERRORS = (SpecError, FileNotFoundError, UnknownSceneError)
 """Arguments that name nothing that exists (a policy, a path, a scene token) or a config that cannot
 be built: exit 2, like argparse's own usage errors."""
-INPUT_ERRORS = (ValueError, KeyError, TypeError, OSError, OutputLocked)
+INPUT_ERRORS = (ValueError, KeyError, TypeError, OSError, OutputLocked, UserCodeError)
 """Bad files, scenes or outputs held by another run, each raised with a message that names it: exit 1."""
 SCENES_HELP = (
     "split name, highway-N, a data folder (AV2, NAVSIM), JSON file or folder, .npz store, or package.module:Name"
@@ -100,6 +100,10 @@ def execute(name: str, command: Command, args: argparse.Namespace) -> int:
     results_only_on_stdout()
     try:
         return command.run(args)
+    except BrokenPipeError:  # piped into `head`, which has read enough: stop quietly, as Unix tools do
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's last flush must not fail again
+        return 0
     except USAGE_ERRORS as error:
         return _fail(name, error, 2)
     except INPUT_ERRORS as error:

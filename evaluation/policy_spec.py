@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from navplan.envs.object_spec import SpecError, import_object, is_object_spec
+from navplan.envs.object_spec import SpecError, import_object, is_object_spec, user_call
 from navplan.policies.base import CallablePolicy, Policy
 
 PolicySpec = Policy | Callable | str | Path
@@ -77,7 +77,7 @@ def _from_object(value: Any, kwargs: dict, where: str) -> Policy:
             raise SpecError(f"policy {where!r} could not be built with kwargs {kwargs}: {error}") from None
         except ValueError:  # no signature to check (a builtin): calling it tells
             pass
-        built = value(**kwargs)
+        built = user_call(f"policy {where!r}: building it", value, **kwargs)
         if isinstance(built, Policy):
             return built
         if callable(built):

@@ -177,9 +177,12 @@ def _print_table(name: str, result: dict, versions) -> None:
         rows = result[version]["candidates"]
         columns = [k for k in rows[0] if k != "name"]
         print(f"{name} [{version}]")
-        print("  " + f"{'candidate':<28}" + "".join(f"{c:>8}" for c in columns))
+        widths = [max(8, len(c) + 2) for c in columns]  # a long name (EPDMS_one_stage) keeps its gap
+        print("  " + f"{'candidate':<28}" + "".join(f"{c:>{w}}" for c, w in zip(columns, widths, strict=True)))
         for row in rows:
-            cells = "".join(f"{'-' if row[c] is None else format(row[c], '.3f'):>8}" for c in columns)
+            cells = "".join(
+                f"{'-' if row[c] is None else format(row[c], '.3f'):>{w}}" for c, w in zip(columns, widths, strict=True)
+            )
             print("  " + f"{row['name'][:28]:<28}" + cells)
 
 

@@ -29,3 +29,12 @@ def vector_file(name: str) -> Path:
     """The reference scene file of a scene name (generated or Argoverse 2)."""
     path = VECTORS / f"{name}.json"
     return path if path.exists() else VECTORS / "av2" / f"{name}.json"
+
+
+# tensordict and torchrl attach a logging handler to the stderr of the moment they are first imported;
+# imported inside a test that captures output, it would write to a closed stream in every later test
+for _module in ("tensordict", "torchrl"):
+    try:
+        __import__(_module)
+    except ImportError:  # the RL extras are optional
+        pass

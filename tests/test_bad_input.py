@@ -12,14 +12,16 @@ import pickle
 import re
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from navplan.envs.data.json_scene import JsonSceneError, load_json_scene
 from navplan.envs.data.store import StoreError, load_store
-from tests.conftest import VECTORS
+from tests.conftest import REPO, VECTORS
 
 BASE = VECTORS / "p05_straight_lead.json"  # a lead vehicle, lanes, roadblocks, candidates with previous plans
 
@@ -59,86 +61,102 @@ def _states_out_of_order(data):
 SCENE_FILES = [  # (id, mutation, what the message names)
     ("agent state without x", _delete("agents.0.states.0.x"), "agents[0].states[0].x': is missing"),
     ("agent state with t = -1", _set("agents.0.states.0.t", -1), "agents[0].states[0].t': must lie in [0, 10.0] s"),
-    ("agent state with t = 1e9", _set("agents.0.states.0.t", 1e9), "agents[0].states[0].t': must lie in [0, 10.0] s"),
+    (
+        "agent state with t = 1e9",
+        _set("agents.0.states.0.t", 1e9),
+        "key 'agents[0].states[0].t': expected `float` <= 10.0",
+    ),
     ("agent state off the keyframe grid", _set("agents.0.states.1.t", 0.25), "must lie on the 0.5 s keyframe grid"),
     ("agent states out of order", _states_out_of_order, "agents[0].states[1].t': must increase"),
-    ("agent state x NaN", _set("agents.0.states.0.x", float("nan")), "agents[0].states[0].x': must be a finite number"),
+    (
+        "agent state x NaN",
+        _set("agents.0.states.0.x", float("nan")),
+        "key 'agents[0].states[0].x': expected `float` >= -10000000.0",
+    ),
     (
         "agent state heading a string",
         _set("agents.0.states.0.heading", "north"),
-        "agents[0].states[0].heading': has the wrong type str",
+        "key 'agents[0].states[0].heading': expected `float`",
     ),
-    ("agent with no states", _set("agents.0.states", []), "agents[0].states': needs at least one state"),
-    ("agent of an unknown type", _set("agents.0.type", "spaceship"), "agents[0].type': unknown category 'spaceship'"),
-    ("agent of negative length", _set("agents.0.length", -4.0), "agents[0].length': must be positive"),
-    ("agent width infinite", _set("agents.0.width", float("inf")), "agents[0].width': must be a finite number"),
-    ("agents not a list", _set("agents", {"a": 1}), "key 'agents': has the wrong type dict"),
-    ("agent states a number", _set("agents.0.states", 5), "agents[0].states': has the wrong type int"),
+    ("agent with no states", _set("agents.0.states", []), "key 'agents[0].states': expected `array` of length >= 1"),
+    (
+        "agent of an unknown type",
+        _set("agents.0.type", "spaceship"),
+        "key 'agents[0].type': must be one of ('vehicle', 'pedestrian', 'bicycle', 'traffic_cone'",
+    ),
+    ("agent of negative length", _set("agents.0.length", -4.0), "key 'agents[0].length': expected `float` > 0.0"),
+    ("agent width infinite", _set("agents.0.width", float("inf")), "key 'agents[0].width': expected `float` <= 10.0"),
+    ("agents not a list", _set("agents", {"a": 1}), "key 'agents': expected `array`, got `object`"),
+    ("agent states a number", _set("agents.0.states", 5), "key 'agents[0].states': expected `array`, got `int`"),
     (
         "lane successors a number",
         _set("map.lanes.0.outgoing", 7),
-        "map.lanes[0].outgoing': must be a list of ids, got 7",
+        "key 'map.lanes[0].outgoing': expected `array`, got `int`",
     ),
     (
         "candidate of 5 poses",
         _set("candidates.0.poses", [[1.0, 0.0, 0.0]] * 5),
-        "candidates[0].poses': must hold exactly 8 poses",
+        "key 'candidates[0].poses': expected `array` of length >= 8",
     ),
     (
         "previous plan of 9 poses",
         _set("candidates.0.previous_frame_poses", [[1.0, 0.0, 0.0]] * 9),
-        "previous_frame_poses': must hold exactly 8",
+        "key 'candidates[0].previous_frame_poses': expected `array` of length <= 8",
     ),
     (
         "candidate pose NaN",
         _set("candidates.0.poses.3", [float("nan"), 0.0, 0.0]),
-        "candidates[0].poses': holds NaN or inf",
+        "key 'candidates[0].poses[3][0]': expected `float` >= -10000000.0",
     ),
     (
         "candidate pose a string",
         _set("candidates.0.poses.3", "ahead"),
-        "candidates[0].poses': must be a list of [x, y, heading]",
+        "key 'candidates[0].poses[3]': expected `array`, got `str`",
     ),
     ("candidate without a name", _delete("candidates.0.name"), "candidates[0].name': is missing"),
     (
         "human trajectory of 3 poses",
         _set("human_trajectory", [[1.0, 0.0, 0.0]] * 3),
-        "human_trajectory': must hold at least 8 poses",
+        "key 'human_trajectory': expected `array` of length >= 8",
     ),
     (
         "roadblock polygon NaN",
         _set("map.roadblocks.0.polygon.1", [float("nan"), 0.0]),
-        "map.roadblocks[0].polygon': holds NaN or inf",
+        "key 'map.roadblocks[0].polygon[1][0]': expected `float` >= -10000000.0",
     ),
     (
         "roadblock polygon of 2 points",
         _set("map.roadblocks.0.polygon", [[0.0, 0.0], [1.0, 1.0]]),
-        "map.roadblocks[0].polygon': must be [N>=3, 2]",
+        "key 'map.roadblocks[0].polygon': expected `array` of length >= 3",
     ),
-    ("lane polygon inf", _set("map.lanes.0.polygon.0", [float("inf"), 0.0]), "map.lanes[0].polygon': holds NaN or inf"),
+    (
+        "lane polygon inf",
+        _set("map.lanes.0.polygon.0", [float("inf"), 0.0]),
+        "key 'map.lanes[0].polygon[0][0]': expected `float` <= 10000000.0",
+    ),
     (
         "lane centreline of one point",
         _set("map.lanes.0.centerline", [[0.0, 0.0]]),
-        "map.lanes[0].centerline': must be [N>=2, 2]",
+        "key 'map.lanes[0].centerline': expected `array` of length >= 2",
     ),
     (
         "lane speed limit inf",
         _set("map.lanes.0.speed_limit_mps", float("inf")),
-        "map.lanes[0].speed_limit_mps': must be a finite number",
+        "key 'map.lanes[0].speed_limit_mps': expected `float` <= 100.0",
     ),
     (
         "lane speed limit negative",
         _set("map.lanes.0.speed_limit_mps", -5.0),
-        "map.lanes[0].speed_limit_mps': must be a finite number >= 0",
+        "key 'map.lanes[0].speed_limit_mps': expected `float` >= 0.0",
     ),
     (
         "lane speed limit a string",
         _set("map.lanes.0.speed_limit_mps", "fast"),
-        "map.lanes[0].speed_limit_mps': must be a finite number",
+        "key 'map.lanes[0].speed_limit_mps': expected `float",
     ),
     ("map missing", _delete("map"), "key 'map': is missing"),
     ("ego missing", _delete("ego"), "key 'ego': is missing"),
-    ("ego speed NaN", _set("ego.vx", float("nan")), "key 'ego': holds NaN or inf"),
+    ("ego speed NaN", _set("ego.vx", float("nan")), "key 'ego.vx': expected `float` >= -100.0"),
     ("ego history out of order", _set("ego_history.0.t", -0.2), "Scene.ego_times: must be strictly increasing"),
     (
         "route through an unknown roadblock",
@@ -150,6 +168,160 @@ SCENE_FILES = [  # (id, mutation, what the message names)
         "root not an object",
         lambda data: data.clear() or data.update({"format": "navsim_ref_scene/1"}),
         "key 'name': is missing",
+    ),
+]
+
+
+def _insert(path: str, index: int, value_of):
+    """A mutation that inserts `value_of(list)` at `index` of the list at `path`."""
+
+    def mutate(data):
+        node = data
+        for key in path.split("."):
+            node = node[int(key)] if isinstance(node, list) else node[key]
+        node.insert(index, value_of(node))
+
+    return mutate
+
+
+NAN = float("nan")
+SCENE_FILES += [  # the schema: strict types (no string read as a boolean or number) and plausible ranges
+    (
+        "light red as a string",
+        _set("traffic_lights", [{"lane_connector_id": "R1_0", "red": "false"}]),
+        "key 'traffic_lights[0].red': expected `bool`, got `str`",
+    ),
+    (
+        "lane connector flag a string",
+        _set("map.lanes.0.connector", "no"),
+        "key 'map.lanes[0].connector': expected `bool`, got `str`",
+    ),
+    (
+        "roadblock connector flag a number",
+        _set("map.roadblocks.0.connector", 1),
+        "key 'map.roadblocks[0].connector': expected `bool`, got `int`",
+    ),
+    ("tags a string", _set("tags", "highway"), "key 'tags': expected `array`, got `str`"),
+    ("a tag a number", _set("tags", ["lead", 3]), "key 'tags[1]': expected `str`, got `int`"),
+    ("ego x a numeric string", _set("ego.x", "12.5"), "key 'ego.x': expected `float`, got `str`"),
+    ("ego vy a boolean", _set("ego.vy", True), "key 'ego.vy': expected `float`, got `bool`"),
+    ("timestamp a float", _set("timestamp_us", 1.5e7), "key 'timestamp_us': expected `int`, got `float`"),
+    ("timestamp negative", _set("timestamp_us", -1), "key 'timestamp_us': expected `int` >= 0"),
+    ("name empty", _set("name", ""), "key 'name': expected `str` of length >= 1"),
+    ("format missing", _delete("format"), "key 'format': is missing"),
+    ("ego x beyond 1e7 m", _set("ego.x", 2e7), "key 'ego.x': expected `float` <= 10000000.0, got 20000000.0"),
+    ("ego speed 200 m/s", _set("ego.vx", 200.0), "key 'ego.vx': expected `float` <= 100.0, got 200.0"),
+    ("ego acceleration 80 m/s2", _set("ego.ax", 80.0), "key 'ego.ax': expected `float` <= 50.0"),
+    ("ego history after now", _set("ego_history.0.t", 0.5), "key 'ego_history[0].t': expected `float` <"),
+    (
+        "previous ego speed a string",
+        _set("previous_frame_ego.vx", "3"),
+        "key 'previous_frame_ego.vx': expected `float`, got `str`",
+    ),
+    (
+        "agent speed 150 m/s",
+        _set("agents.0.states.0.vx", 150.0),
+        "key 'agents[0].states[0].vx': expected `float` <= 100.0",
+    ),
+    ("agent 80 m long", _set("agents.0.length", 80.0), "key 'agents[0].length': expected `float` <= 50.0"),
+    ("agent height negative", _set("agents.0.height", -1.0), "key 'agents[0].height': expected `float` >= 0.0"),
+    (
+        "agent heading 100 rad",
+        _set("agents.0.states.0.heading", 100.0),
+        "key 'agents[0].states[0].heading': expected `float` <= 12.56",
+    ),
+    (
+        "agent track id a boolean",
+        _set("agents.0.track_id", True),
+        "key 'agents[0].track_id': expected `int | str`, got `bool`",
+    ),
+    (
+        "agent track id null",
+        _set("agents.0.track_id", None),
+        "key 'agents[0].track_id': expected `int | str`, got `null`",
+    ),
+    ("agent type a number", _set("agents.0.type", 0), "key 'agents[0].type': expected `str`, got `int`"),
+    (
+        "candidate pose of two numbers",
+        _set("candidates.0.poses.0", [1.0, 0.0]),
+        "key 'candidates[0].poses[0]': expected `array` of length 3",
+    ),
+    ("candidate name a number", _set("candidates.0.name", 5), "key 'candidates[0].name': expected `str`, got `int`"),
+    ("human pose NaN", _set("human_trajectory.2", [NAN, 0.0, 0.0]), "key 'human_trajectory[2][0]'"),
+    (
+        "speed limit 500 m/s",
+        _set("map.lanes.0.speed_limit_mps", 500.0),
+        "key 'map.lanes[0].speed_limit_mps': expected `float` <= 100.0",
+    ),
+    ("route ids a string", _set("route_roadblock_ids", "R0"), "key 'route_roadblock_ids': expected `array`, got `str`"),
+    (
+        "intersection of two points",
+        _set("map.intersections", [{"id": "I", "polygon": [[0.0, 0.0], [1.0, 1.0]]}]),
+        "key 'map.intersections[0].polygon': expected `array` of length >= 3",
+    ),
+    ("lane id empty", _set("map.lanes.0.id", ""), "key 'map.lanes[0].id'"),
+]
+SCENE_FILES += [  # geometry and links, which no type can say (Scene.validate: every source)
+    (
+        "centreline of three identical points",
+        _set("map.lanes.0.centerline", [[0.0, 0.0]] * 3),
+        "Scene.map.lanes[R0_0].centerline: repeats a point",
+    ),
+    (
+        "centreline with a repeated point",
+        _insert("map.lanes.0.centerline", 5, lambda line: line[5]),
+        "Scene.map.lanes[R0_0].centerline: repeats a point",
+    ),
+    (
+        "roadblock polygon of no area",
+        _set("map.roadblocks.0.polygon", [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]),
+        "Scene.map.roadblocks[R0].polygon: has no area",
+    ),
+    (
+        "lane polygon of no area",
+        _set("map.lanes.0.polygon", [[5.0, 5.0]] * 4),
+        "Scene.map.lanes[R0_0].polygon: has no area",
+    ),
+    (
+        "carpark of no area",
+        _set("map.carpark_areas", [{"id": "P", "polygon": [[0.0, 0.0], [0.0, 1.0], [0.0, 2.0]]}]),
+        "Scene.map.carpark_areas[P].polygon: has no area",
+    ),
+    ("two lanes of one id", _set("map.lanes.1.id", "R0_0"), "Scene.map.lanes: lane ids must be unique, 'R0_0' repeats"),
+    (
+        "two roadblocks of one id",
+        _set("map.roadblocks.1.id", "R0"),
+        "Scene.map.roadblocks: roadblock ids must be unique, 'R0' repeats",
+    ),
+    (
+        "lane leading to a missing lane",
+        _set("map.lanes.0.outgoing", ["nowhere"]),
+        "Scene.map.lanes[R0_0]: links lane 'nowhere'",
+    ),
+    (
+        "lane coming from a missing lane",
+        _set("map.lanes.3.incoming", ["R0_0", "ghost"]),
+        "Scene.map.lanes[R1_0]: links lane 'ghost'",
+    ),
+    (
+        "lane of a missing roadblock",
+        _set("map.lanes.0.roadblock_id", "nowhere"),
+        "Scene.map.lanes[R0_0]: names unknown roadblock 'nowhere'",
+    ),
+    (
+        "roadblock holding a missing lane",
+        _set("map.roadblocks.0.lanes", ["R0_0", "ghost"]),
+        "Scene.map.roadblocks[R0]: holds lane 'ghost'",
+    ),
+    (
+        "roadblock leading nowhere",
+        _set("map.roadblocks.0.outgoing", ["ghost"]),
+        "Scene.map.roadblocks[R0]: links roadblock 'ghost'",
+    ),
+    (
+        "light on a missing connector",
+        _set("traffic_lights", [{"lane_connector_id": "ghost", "red": True}]),
+        "Scene.traffic_light_ids: names lane connector 'ghost'",
     ),
 ]
 
@@ -181,6 +353,73 @@ def test_an_unreadable_scene_file_is_refused_by_name(text, message, tmp_path):
     path.write_text(text)
     with pytest.raises(JsonSceneError, match=message):
         load_json_scene(path)
+
+
+def test_a_key_given_twice_is_refused_not_last_one_wins(base_scene, tmp_path):
+    text = json.dumps(base_scene).replace(
+        '"traffic_lights": []', '"traffic_lights": [{"lane_connector_id": "R1_0", "red": true, "red": false}]'
+    )
+    path = tmp_path / "twice.json"
+    path.write_text(text)
+    with pytest.raises(JsonSceneError, match=r"twice\.json: key 'red' appears twice in one object"):
+        load_json_scene(path)
+
+
+@pytest.mark.parametrize(
+    "content", [b"\xff\xfe{}", '{"name": "caf\u00e9"}'.encode("latin-1")], ids=["utf-16 mark", "latin-1"]
+)
+def test_a_file_that_is_not_utf8_is_named(content, tmp_path):
+    path = tmp_path / "latin.json"
+    path.write_bytes(content)
+    with pytest.raises(JsonSceneError, match=r"latin\.json: not UTF-8 text"):
+        load_json_scene(path)
+
+
+def _shifted(data: dict, dx: float, dy: float) -> None:
+    """Every global coordinate of a scene moved by (dx, dy): the ego, its history, agents, the map."""
+    for state in [data["ego"], *data["ego_history"], data["previous_frame_ego"]]:
+        state["x"] += dx
+        state["y"] += dy
+    for agent in data["agents"]:
+        for state in agent["states"]:
+            state["x"] += dx
+            state["y"] += dy
+    m = data["map"]
+    for item in m["lanes"] + m["roadblocks"] + m.get("intersections", []) + m.get("carpark_areas", []):
+        item["polygon"] = [[x + dx, y + dy] for x, y in item["polygon"]]
+    for lane in m["lanes"]:
+        lane["centerline"] = [[x + dx, y + dy] for x, y in lane["centerline"]]
+
+
+PLAUSIBLE = [  # unusual but real: accepted and scored
+    ("an 18 m articulated bus", lambda d: d["agents"][0].update(length=18.0, width=2.55, height=3.4)),
+    ("a 40 m/s highway", lambda d: (d["ego"].update(vx=40.0), d["agents"][0]["states"][0].update(vx=40.0))),
+    ("UTM coordinates of 4e6 m", lambda d: _shifted(d, 500_000.0, 4_000_000.0)),
+]
+
+
+@pytest.mark.parametrize("case", PLAUSIBLE, ids=[c[0] for c in PLAUSIBLE])
+def test_a_plausible_unusual_scene_is_still_accepted_and_scored(case, base_scene, tmp_path):
+    from navplan.envs.scoring.scorer import score
+
+    data = copy.deepcopy(base_scene)
+    case[1](data)
+    path = tmp_path / "unusual.json"
+    path.write_text(json.dumps(data))
+    item = load_json_scene(path)
+    result = score(item.scene, np.stack([c.poses for c in item.candidates]), "v1")
+    assert np.all(np.isfinite(result.PDMS))
+
+
+def test_the_published_json_schema_is_the_one_the_reader_enforces(base_scene):
+    """docs/navsim_ref_scene.schema.json is what `json_schema()` derives from the reader's types."""
+    from navplan.envs.data.json_scene_schema import json_schema
+
+    published = json.loads((REPO / "docs" / "navsim_ref_scene.schema.json").read_text())
+    assert published == json.loads(json.dumps(json_schema()))
+    scene = published["$defs"]["SceneFile"]
+    assert set(scene["required"]) == {"format", "name", "ego", "map", "route_roadblock_ids"}
+    assert published["$defs"]["TrafficLight"]["properties"]["red"]["type"] == "boolean"
 
 
 def test_a_lane_with_speed_limit_zero_is_scored(base_scene, tmp_path):
@@ -254,6 +493,98 @@ def test_a_bad_store_is_refused_naming_the_file(case, tmp_path):
     assert str(path) in str(raised.value) and message in str(raised.value)
 
 
+def _store_edited(tmp_path: Path, edit) -> Path:
+    """A store of three synthetic scenes whose manifest `edit(manifest, arrays)` changed, every checksum
+    recomputed after: what an edit by hand, or a buggy writer, leaves that checksums cannot catch."""
+    import hashlib
+
+    from navplan.envs.data.store import write_npz, write_store
+    from navplan.envs.data.synthetic import generate_scene
+
+    path = write_store([generate_scene("synthetic-mini", i) for i in range(3)], tmp_path / "good.npz")
+    with np.load(path) as archive:
+        manifest = json.loads(archive["manifest"].tobytes().decode())
+        arrays = {name: archive[name] for name in manifest["sha256"]}
+    edit(manifest, arrays)
+    manifest["sha256"] = {
+        name: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest() for name, a in arrays.items()
+    }
+    text = json.dumps(manifest).encode()
+    members = {
+        "manifest": np.frombuffer(text, np.uint8),
+        "manifest_sha256": np.frombuffer(hashlib.sha256(text).hexdigest().encode(), np.uint8),
+        **arrays,
+    }
+    write_npz(tmp_path / "edited.npz", members)
+    return tmp_path / "edited.npz"
+
+
+def _shape_of(scene: int, name: str, shape):
+    def edit(manifest, arrays):
+        manifest["scenes"][scene]["shapes"][name] = shape
+
+    return edit
+
+
+def _drop_tail(member: str, count: int):
+    def edit(manifest, arrays):
+        arrays[member] = arrays[member][:-count]
+
+    return edit
+
+
+def _add_tail(member: str):
+    def edit(manifest, arrays):
+        arrays[member] = np.concatenate([arrays[member], arrays[member][:3]])
+
+    return edit
+
+
+def _nested(manifest, arrays):
+    deep: dict = {}
+    node = deep
+    for _ in range(40):
+        node["x"] = {}
+        node = node["x"]
+    manifest["scenes"][0]["deep"] = deep
+
+
+EDITED_STORES = [  # (id, edit, what the message names); each passes every checksum
+    ("a record one row short", _shape_of(0, "human_future", [9, 3]), "its scene records"),
+    ("a negative shape", _shape_of(1, "human_future", [-10, 3]), "is not a list of non-negative integers"),
+    ("a shape of text", _shape_of(0, "ego_states", ["4", 7]), "is not a list of non-negative integers"),
+    ("a member with values left over", _add_tail("ego_states"), "member 'ego_states' holds"),
+    ("a member cut short", _drop_tail("agent_poses", 3), "member 'agent_poses' holds"),
+    (
+        "a record reading a member the store lacks",
+        _shape_of(0, "no_such_member", [4]),
+        "reads member 'no_such_member', which the store lacks",
+    ),
+    ("scenes not a list", lambda m, a: m.update(scenes={"0": m["scenes"][0]}), "the manifest's scenes must be a list"),
+    ("a manifest nested 40 deep", _nested, "nests deeper than a store's"),
+]
+
+
+@pytest.mark.parametrize("case", EDITED_STORES, ids=[c[0] for c in EDITED_STORES])
+def test_a_store_that_cannot_decode_what_was_written_is_refused_before_any_scene(case, tmp_path):
+    name, edit, message = case
+    path = _store_edited(tmp_path, edit)
+    with pytest.raises(StoreError) as raised:
+        from navplan.envs.data.store import StoreReader
+
+        StoreReader(path)  # refused on opening, before a scene is decoded
+    assert str(path) in str(raised.value) and message in str(raised.value), str(raised.value)
+
+
+def test_an_edited_store_that_still_fits_is_read_exactly(tmp_path):
+    """The control: re-checksumming alone changes nothing."""
+    from navplan.envs.data.store import scenes_equal
+    from navplan.envs.data.synthetic import generate_scene
+
+    path = _store_edited(tmp_path, lambda manifest, arrays: None)
+    assert scenes_equal(load_store(path), [generate_scene("synthetic-mini", i) for i in range(3)])
+
+
 ENV_CONFIGS = [  # (id, config, what the message names)
     ("observation as a string", {"observation": "bev"}, "config observation must be a dict of"),
     ("empty scenes", {"scenes": ""}, "config scenes is empty"),
@@ -282,6 +613,100 @@ def test_a_bad_env_config_is_refused_naming_the_key(case):
     with pytest.raises(ValueError) as raised:
         gym.make("NavsimPlan-v0", config=config)
     assert message in str(raised.value)
+
+
+VECTOR_ENV_CALLS = [  # (id, gym.make_vec keyword arguments, error type, what the message names)
+    ("a typo for group_size", {"num_envs": 4, "grop_size": 4}, TypeError, "grop_size"),
+    ("num_envs True", {"num_envs": True}, ValueError, "num_envs must be a positive integer, got True"),
+    ("num_envs 0", {"num_envs": 0}, ValueError, "num_envs must be a positive integer, got 0"),
+    ("group size not dividing", {"num_envs": 4, "group_size": 3}, ValueError, "group_size"),
+    ("max_episode_steps 0", {"num_envs": 2, "max_episode_steps": 0}, ValueError, "max_episode_steps must be None"),
+]
+
+
+@pytest.mark.parametrize("case", VECTOR_ENV_CALLS, ids=[c[0] for c in VECTOR_ENV_CALLS])
+@pytest.mark.parametrize("env_id", ["NavsimPlan-v0", "HighwayPlan-v0"])
+def test_a_bad_vector_env_argument_is_refused_by_name(case, env_id):
+    import gymnasium as gym
+
+    import navplan.envs  # noqa: F401
+
+    name, kwargs, error, message = case
+    config = {"scenes": "synthetic-mini", "scene_limit": 8} if env_id == "NavsimPlan-v0" else {"scene_limit": 8}
+    with pytest.raises(error, match=re.escape(message)):
+        gym.make_vec(env_id, vectorization_mode="vector_entry_point", config=config, **kwargs)
+
+
+RESET_OPTIONS = [  # (id, vector env?, options, what the message names)
+    ("options a string", False, "group_size", "reset options must be a dict (or None), got str 'group_size'"),
+    ("options a list", True, ["scene_tokens"], "reset options must be a dict (or None), got list"),
+    ("scene_tokens None", True, {"scene_tokens": None}, "scene_tokens must be a list of tokens, got None"),
+    ("scene_tokens a string", True, {"scene_tokens": "abc"}, "scene_tokens must be a list of tokens, got 'abc'"),
+    ("scene_tokens of numbers", True, {"scene_tokens": [1, 2]}, "scene_tokens must hold scene tokens (strings)"),
+    ("scene_token a number", False, {"scene_token": 3}, "scene_token must be a scene token (a string), got 3"),
+    ("scene_index True", False, {"scene_index": True}, "scene_index must be an integer in [0, 4), got True"),
+    ("scene_index 1.0", False, {"scene_index": 1.0}, "scene_index must be an integer in [0, 4), got 1.0"),
+    ("an unknown option", False, {"seed": 3}, "unknown reset option(s) ['seed']"),
+]
+
+
+@pytest.mark.parametrize("case", RESET_OPTIONS, ids=[c[0] for c in RESET_OPTIONS])
+def test_a_bad_reset_option_is_refused_by_name(case):
+    import gymnasium as gym
+
+    import navplan.envs  # noqa: F401
+
+    name, vector, options, message = case
+    config = {"scenes": "synthetic-mini", "scene_limit": 4}
+    if vector:
+        env = gym.make_vec("NavsimPlan-v0", num_envs=2, vectorization_mode="vector_entry_point", config=config)
+    else:
+        env = gym.make("NavsimPlan-v0", config=config).unwrapped
+    with pytest.raises(ValueError, match=re.escape(message)):
+        env.reset(seed=0, options=options)
+
+
+ACTIONS = [  # (id, action, what the message names)
+    ("numeric strings", np.full((8, 3), "1.5"), "action: expected real numbers, got strings"),
+    ("a string", "forward", "action: expected numbers, got a str 'forward'"),
+    ("complex numbers", np.ones((8, 3)) * (1 + 2j), "action: expected real numbers, got complex numbers"),
+    ("an object array", np.array([[1.0, 0.0, 0.0]] * 8, dtype=object), "action: expected real numbers, got objects"),
+    ("booleans", np.ones((8, 3), bool), "action: expected real numbers, got booleans"),
+    ("ragged lists", [[1.0, 0.0, 0.0]] * 7 + [[1.0]], "action: expected an array of numbers"),
+    ("seven poses", np.zeros((7, 3)), "action must have shape (8, 3)"),
+]
+
+
+@pytest.mark.parametrize("case", ACTIONS, ids=[c[0] for c in ACTIONS])
+def test_a_bad_action_is_refused_by_name(case):
+    import gymnasium as gym
+
+    import navplan.envs  # noqa: F401
+
+    name, action, message = case
+    env = gym.make("NavsimPlan-v0", config={"scenes": "synthetic-mini", "scene_limit": 2}).unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        env.step(action)
+
+
+PLANS = [  # (id, plans, what the message names): score()'s own refusals
+    ("seven poses", np.zeros((2, 7, 3)), "plans: expected shape [K, 8, 3] (x, y, heading per pose), got (2, 7, 3)"),
+    ("two columns", np.zeros((2, 8, 2)), "plans: expected shape [K, 8, 3]"),
+    ("numeric strings", np.full((1, 8, 3), "0"), "plans: expected real numbers, got strings"),
+    ("complex", np.zeros((1, 8, 3), complex), "plans: expected real numbers, got complex numbers"),
+    ("NaN", np.full((1, 8, 3), np.nan), "plans: non-finite value (NaN or inf) at index (0, 0, 0)"),
+]
+
+
+@pytest.mark.parametrize("case", PLANS, ids=[c[0] for c in PLANS])
+def test_score_refuses_plans_that_are_not_k_by_8_by_3_real_numbers(case):
+    from navplan.envs.data.synthetic import generate_scene
+    from navplan.envs.scoring.scorer import score
+
+    name, plans, message = case
+    with pytest.raises(ValueError, match=re.escape(message)):
+        score(generate_scene("synthetic-mini", 0), plans, "v1")
 
 
 def test_a_missing_scene_path_is_named():
@@ -726,3 +1151,260 @@ def test_a_folder_of_no_known_format_lists_every_format_looked_for(tmp_path, com
     assert run.returncode != 0 and "Traceback" not in text
     for name in ("navsim_ref_scene", "Argoverse 2", "NAVSIM", "metric cache", ".npz"):
         assert name in text, name
+
+
+USER_CODE = """
+import numpy as np
+from navplan.envs.data.synthetic import generate_scene
+from navplan.policies.base import Policy
+
+
+class RaisesInInit(Policy):
+    name = "raises_in_init"
+
+    def __init__(self):
+        raise RuntimeError("no GPU here")
+
+    def plan(self, obs, scenes=None):
+        return np.zeros((len(obs["ego_state"]), 8, 3))
+
+
+class RaisesInPlan(Policy):
+    name = "raises_in_plan"
+
+    def plan(self, obs, scenes=None):
+        raise ZeroDivisionError("bad batch")
+
+
+class ExitsInPlan(Policy):
+    name = "exits_in_plan"
+
+    def plan(self, obs, scenes=None):
+        raise SystemExit(3)
+
+
+class TokenFails:
+    name = "token_fails"
+
+    def __len__(self):
+        return 2
+
+    def token(self, index):
+        raise LookupError(f"no token {index}")
+
+    def scene(self, index):
+        return generate_scene("synthetic-mini", index)
+
+    def index_of(self, token):
+        return 0
+
+
+class LenFails(TokenFails):
+    def __len__(self):
+        raise RuntimeError("the index is on a server")
+
+
+class SceneFails(TokenFails):
+    def token(self, index):
+        return f"t{index}"
+
+    def scene(self, index):
+        raise MemoryError("too big")
+"""
+USER_FAILURES = [  # (id, benchmark arguments, what the one line names)
+    (
+        "policy raises at import",
+        ["--policy", "broken_at_import:Planner"],
+        "module 'broken_at_import' fails to import (RuntimeError: wrong CUDA)",
+    ),
+    (
+        "policy raises in its constructor",
+        ["--policy", "user_code:RaisesInInit"],
+        "policy 'user_code:RaisesInInit': building it raised RuntimeError: no GPU here",
+    ),
+    (
+        "policy raises in plan",
+        ["--policy", "user_code:RaisesInPlan"],
+        "policy 'raises_in_plan': plan() raised ZeroDivisionError: bad batch",
+    ),
+    (
+        "policy exits in plan",
+        ["--policy", "user_code:ExitsInPlan"],
+        "policy 'exits_in_plan': plan() raised SystemExit: 3",
+    ),
+    (
+        "source token raises",
+        ["--scenes", "user_code:TokenFails"],
+        "scenes 'user_code:TokenFails': token(0) raised LookupError: no token 0",
+    ),
+    (
+        "source len raises",
+        ["--scenes", "user_code:LenFails"],
+        "scenes 'user_code:LenFails': __len__() raised RuntimeError: the index is on a server",
+    ),
+    (
+        "source scene raises",
+        ["--scenes", "user_code:SceneFails"],
+        "scenes 'user_code:SceneFails': scene(0) raised MemoryError: too big",
+    ),
+]
+
+
+@pytest.mark.parametrize("case", USER_FAILURES, ids=[c[0] for c in USER_FAILURES])
+def test_a_users_code_that_fails_gives_one_line_and_the_traceback_only_with_debug(case, tmp_path):
+    name, arguments, message = case
+    (tmp_path / "user_code.py").write_text(USER_CODE)
+    (tmp_path / "broken_at_import.py").write_text("raise RuntimeError('wrong CUDA')\n")
+    base = {"--policy": "constant_velocity", "--scenes": "synthetic-mini"}
+    base.update(dict(zip(arguments[::2], arguments[1::2], strict=True)))
+    command = ["benchmark", *[x for pair in base.items() for x in pair], "--limit", "2", "--workers", "1"]
+    command += ["--out", str(tmp_path / "out.parquet")]
+    run = _cli(*command, cwd=tmp_path)
+    assert run.returncode == 1, run.stderr[-2000:]
+    assert message in run.stderr and "Traceback" not in run.stderr, run.stderr[-2000:]
+    if "plan()" not in message and "scene(0)" not in message:  # those fail per scene: rows left out by name
+        assert not (tmp_path / "out.parquet").exists()
+    debug = _cli("--debug", *command[:-1], str(tmp_path / "debug.parquet"), cwd=tmp_path)
+    assert debug.returncode != 0 and "Traceback" in debug.stderr
+
+
+def _blocked_parent(tmp_path: Path) -> str:
+    (tmp_path / "a_file").write_text("x")
+    return str(tmp_path / "a_file" / "out")
+
+
+OUTPUTS = [  # (id, command, how --out is made, what the one line says); none advises what cannot work
+    (
+        "benchmark into an existing folder",
+        "benchmark",
+        lambda t: (t / "res.parquet").mkdir() or str(t / "res.parquet"),
+        "is a folder: the results table",
+    ),
+    (
+        "benchmark under a file",
+        "benchmark",
+        lambda t: _blocked_parent(t) + ".parquet",
+        "a_file is a file, not a folder",
+    ),
+    ("benchmark to a csv", "benchmark", lambda t: str(t / "res.csv"), "out must be a .parquet path"),
+    (
+        "store into an existing folder",
+        "build-store",
+        lambda t: (t / "s.npz").mkdir() or str(t / "s.npz"),
+        "is a folder: a scene store is one file",
+    ),
+    ("store without .npz", "build-store", lambda t: str(t / "scenes.store"), "out must be a .npz path (a scene store)"),
+    ("store under a file", "build-store", lambda t: _blocked_parent(t) + ".npz", "a_file is a file, not a folder"),
+    (
+        "score-vocab over a file",
+        "score-vocab",
+        lambda t: (t / "v.out").write_text("x") and str(t / "v.out"),
+        "is a file: score-vocab writes a folder",
+    ),
+]
+
+
+@pytest.mark.parametrize("case", OUTPUTS, ids=[c[0] for c in OUTPUTS])
+def test_an_output_path_that_cannot_work_gets_the_true_reason(case, tmp_path):
+    name, command, make, message = case
+    out = make(tmp_path)
+    arguments = {
+        "benchmark": ["--policy", "constant_velocity", "--scenes", "synthetic-mini", "--limit", "2"],
+        "build-store": ["synthetic-mini", "--limit", "2"],
+        "score-vocab": ["--scenes", "synthetic-mini", "--limit", "2", "--vocab", str(tmp_path / "vocab.npy")],
+    }[command]
+    np.save(tmp_path / "vocab.npy", np.zeros((4, 8, 3)))
+    run = _cli(command, *arguments, "--out", out)
+    assert run.returncode != 0 and message in run.stderr and "Traceback" not in run.stderr, run.stderr[-1500:]
+    assert "--overwrite" not in run.stderr  # it would not help
+
+
+def test_navplan_score_keeps_a_gap_between_columns_and_exits_quietly_into_head():
+    run = _cli("score", str(BASE), "--version", "v2")
+    header = run.stdout.splitlines()[1].split()
+    assert header[-2:] == ["EC", "EPDMS_one_stage"], header
+    scenes = " ".join(str(p) for p in sorted(VECTORS.glob("p*.json")) if not p.name.endswith(".official.json"))
+    piped = subprocess.run(
+        f"{sys.executable} -m navplan.evaluation.cli score {scenes} --version both | head -1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        executable="/bin/bash",
+    )
+    assert piped.stdout.count("\n") == 1 and "Broken pipe" not in piped.stderr and piped.stderr == "", piped.stderr
+    status = subprocess.run(
+        f"set -o pipefail; {sys.executable} -m navplan.evaluation.cli score {scenes} | head -1 >/dev/null",
+        shell=True,
+        executable="/bin/bash",
+    )
+    assert status.returncode == 0
+
+
+def test_a_store_member_whose_header_claims_more_than_the_file_holds_is_refused(tmp_path):
+    """A member's .npy header says 1,000 values; its data holds 10: refused on opening, by name."""
+    import zipfile
+
+    from navplan.envs.data.store import StoreReader, write_store
+    from navplan.envs.data.synthetic import generate_scene
+
+    good = write_store([generate_scene("synthetic-mini", 0)], tmp_path / "good.npz")
+    bad = tmp_path / "claims.npz"
+    with zipfile.ZipFile(good) as source, zipfile.ZipFile(bad, "w") as target:
+        for info in source.infolist():
+            data = source.read(info)
+            if info.filename == "ego_states.npy":
+                header_end = data.index(b"\n") + 1
+                header = data[:header_end].decode("latin-1")
+                size = (len(data) - header_end) // 8
+                claimed = header.replace(f"({size},)", "(1000,)")
+                assert claimed != header
+                data = claimed.encode("latin-1")[:header_end] + data[header_end:]
+            target.writestr(info, data)
+    with pytest.raises(StoreError, match=r"claims\.npz: member 'ego_states' unreadable"):
+        StoreReader(bad)
+
+
+def test_a_users_source_scene_that_breaks_the_checks_is_left_out_by_name(tmp_path):
+    (tmp_path / "bad_source.py").write_text(
+        textwrap.dedent("""
+        import dataclasses
+        from navplan.envs.data.synthetic import generate_scene
+
+
+        class OneBadScene:
+            name = "one_bad"
+
+            def __len__(self):
+                return 2
+
+            def token(self, index):
+                return f"s{index}"
+
+            def scene(self, index):
+                scene = dataclasses.replace(generate_scene("synthetic-mini", index), token=f"s{index}")
+                if index == 1:  # a lane polygon collapsed to a line
+                    lane = dataclasses.replace(scene.map.lanes[0], polygon=scene.map.lanes[0].polygon[:2].repeat(2, 0))
+                    lanes = (lane, *scene.map.lanes[1:])
+                    scene = dataclasses.replace(scene, map=dataclasses.replace(scene.map, lanes=lanes))
+                return scene
+
+            def index_of(self, token):
+                return int(token[1:])
+        """)
+    )
+    out = tmp_path / "out.parquet"
+    run = _cli(
+        "benchmark",
+        "--policy",
+        "constant_velocity",
+        "--scenes",
+        "bad_source:OneBadScene",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        cwd=tmp_path,
+    )
+    assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr[-1500:]
+    assert "invalid: s1: SceneError: Scene.map.lanes[" in run.stderr and "has no area" in run.stderr
+    assert [r["valid"] for r in pq.read_table(out, columns=["valid"]).to_pylist()] == [True, False]

@@ -50,7 +50,7 @@ class Exploding(Policy):
 def test_a_failing_scene_is_recorded_and_the_run_goes_on(tmp_path):
     table = evaluate(Exploding(), "synthetic-mini", tmp_path / "x.parquet", limit=3, progress=False)
     assert table.num_rows == 3 and not any(table.column("valid").to_pylist())
-    assert table.column("error").to_pylist()[0] == "RuntimeError: boom"
+    assert table.column("error").to_pylist()[0].endswith("plan() raised RuntimeError: boom")
     assert summary(table)["invalid"] == 3
 
 

@@ -247,3 +247,18 @@ def test_a_render_shows_a_legend_each_plans_score_and_a_collision_mark():
     plain = render_scene(cache, drawn, legend=False)
     # the legend's black box
     assert (marked[4:40, 4:120] == 0).all(axis=-1).mean() > 0.3 and not (plain[4:40, 4:120] == 0).all(axis=-1).any()
+
+
+def test_a_render_shows_the_human_future_over_a_plan_on_it_and_no_plan_in_red_light_red():
+    from navplan.envs.data.synthetic import generate_scene
+    from navplan.envs.rendering import HUMAN, PLAN_COLOURS, RED_LIGHT, drawn_plan, render_scene
+    from navplan.envs.scoring.cache import ScoringCache
+    from navplan.envs.scoring.scorer import score
+
+    assert RED_LIGHT not in PLAN_COLOURS
+    scene = generate_scene("synthetic-mini", 29)
+    cache = ScoringCache(scene)
+    plan = scene.human_future[:8]
+    image = render_scene(cache, [drawn_plan("human plan", plan, score(cache, plan[None], "v1"))], legend=False)
+    human_pixels = np.all(image == np.array(HUMAN, np.uint8), axis=-1).sum()
+    assert human_pixels > 8 * 4  # each future pose's ring shows over the plan's dots on the same spot

@@ -52,7 +52,10 @@ def test_agent_history_survives_json_version_2_and_the_store(tmp_path):
         assert np.array_equal(getattr(back, name), getattr(scene, name)), name
     assert scenes_equal(load_store(write_store([scene], tmp_path / "s.npz")), [scene])
     data["agents"][0]["states"][0]["t"] = -2.5
-    with pytest.raises(JsonSceneError, match=r"agents\[0\]\.states\[0\]\.t': must lie in \[-2, 10.0\]"):
+    with pytest.raises(JsonSceneError, match=r"agents\[0\]\.states\[0\]\.t': expected `float` >= -2.0, got -2.5"):
+        parse_json_scene(data)
+    data["format"], data["agents"][0]["states"][0]["t"] = "navsim_ref_scene/1", -2.0  # version 1 has no history
+    with pytest.raises(JsonSceneError, match=r"agents\[0\]\.states\[0\]\.t': must lie in \[0, 10.0\] s"):
         parse_json_scene(data)
     assert json.loads(vector_files()[0].read_text())["format"] == "navsim_ref_scene/1"  # version 1 still reads
 
@@ -100,3 +103,21 @@ def test_score_command_scores_good_files_and_fails_on_bad_ones(tmp_path, capsys)
     official = json.loads(good.with_name(good.name.replace(".json", ".official.json")).read_text())
     assert [c["name"] for c in result["v1"]["candidates"]] == [c["name"] for c in official["v1"]["candidates"]]
     assert result["v1"]["candidates"][0]["PDMS"] == pytest.approx(official["v1"]["candidates"][0]["PDMS"], abs=1e-6)
+
+
+def test_a_store_built_by_build_store_for_another_split_version_is_refused(tmp_path, monkeypatch):
+    """The guard reads the split version where `build-store` writes it (fingerprint.inputs.scenes)."""
+    from navplan.envs.data import sources
+    from navplan.envs.data.store import store_metadata
+    from navplan.envs.data.synthetic import SPLIT_VERSION, SplitVersionError
+    from navplan.evaluation.build_store import build_store
+
+    monkeypatch.setattr(sources, "SPLIT_VERSION", SPLIT_VERSION - 1)  # what an older navplan wrote
+    path = build_store("synthetic-mini", tmp_path / "old.npz", limit=2, workers=1, progress=False)
+    monkeypatch.undo()
+    recorded = store_metadata(path)["fingerprint"]["inputs"]["scenes"]
+    assert recorded["split_version"] == SPLIT_VERSION - 1
+    with pytest.raises(SplitVersionError, match=f"split version {SPLIT_VERSION - 1}"):
+        sources.open_source(str(path))
+    current = build_store("synthetic-mini", tmp_path / "new.npz", limit=2, workers=1, progress=False)
+    assert len(sources.open_source(str(current))) == 2

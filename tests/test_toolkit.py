@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from navplan.envs.object_spec import UserCodeError
 from navplan.envs.observation import ObservationConfig
 from navplan.evaluation.benchmark import evaluate
 from navplan.evaluation.cli import main
@@ -195,7 +196,7 @@ def test_the_policy_gets_the_observation_it_asks_for_and_a_failing_scene_is_isol
         True,
         True,
     ]  # the batch replanned scene by scene
-    assert table.column("error").to_pylist()[3] == "RuntimeError: cannot plan this scene"
+    assert table.column("error").to_pylist()[3] == "policy 'policy': plan() raised RuntimeError: cannot plan this scene"
 
 
 def test_a_policy_with_the_wrong_shape_is_recorded_by_name(tmp_path):
@@ -276,7 +277,7 @@ def test_check_data_reports_what_a_folder_holds_and_names_the_first_failure(tmp_
     assert re.search(r"first failure: 7fab2350-\S+: Av2Error: .*no map/log_map_archive_\*\.json", text)
     (tmp_path / "empty").mkdir()
     assert main(["check-data", "--scenes", str(tmp_path / "empty")]) == 1
-    assert f"first failure: {tmp_path / 'empty'}: no json scene files found in it" in capsys.readouterr().out
+    assert f"first failure: {tmp_path / 'empty'}: no data navplan reads" in capsys.readouterr().out
 
 
 def test_check_data_of_navsim_logs_counts_scenes_and_names_missing_maps(tmp_path, capsys, monkeypatch):
@@ -353,7 +354,7 @@ def test_policy_specs_are_refused_by_name(tmp_path, monkeypatch):
     )
     monkeypatch.syspath_prepend(str(tmp_path))
     assert resolve_policy("userspecs:plans_of").plan({"ego_status": np.zeros((2, 8))}).shape == (2, 8, 3)
-    with pytest.raises(TypeError, match="a bug inside"):  # the user's own error, not blamed on the kwargs
+    with pytest.raises(UserCodeError, match="building it raised TypeError: a bug inside"):  # not blamed on kwargs
         resolve_policy("userspecs:broken_factory")
 
 

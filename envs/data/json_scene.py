@@ -18,12 +18,21 @@ from typing import Any
 import numpy as np
 
 from navplan.envs.atomic import atomic_path
-from navplan.envs.constants import AGENT_HISTORY_TIMES, CATEGORIES, KEYFRAME_DT, PLAN_POSES
+from navplan.envs.constants import AGENT_HISTORY_TIMES, CATEGORIES, KEYFRAME_DT
+from navplan.envs.data.json_scene_schema import (
+    EgoState,
+    Map,
+    SceneFile,
+    SchemaError,
+    decode_scene_file,
+    read_json_object,
+)
 from navplan.envs.scene import EGO_FIELDS, Area, Lane, MapData, Roadblock, Scene, SceneError, history_slots
 
 FORMAT = "navsim_ref_scene/1"
 FORMAT_WITH_HISTORY = "navsim_ref_scene/2"
 _AGENT_KEYS = {"track_id", "type", "length", "width", "height", "states"}
+_MODELLED = set(SceneFile.__struct_fields__) - {"log_name", "map_name"}  # those two are carried as they came
 MAX_AGENT_TIME_S = 10.0  # agent states lie on the 0.5 s keyframe grid from 0 to here (NAVSIM's logs: 0 ... 5 s)
 
 
@@ -55,113 +64,86 @@ class JsonSceneError(SceneError):
 def load_json_scene(path: str | os.PathLike) -> JsonScene:
     path = Path(path)
     try:
-        with open(path, encoding="utf-8") as handle:
-            data = json.load(handle)
+        text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise JsonSceneError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise JsonSceneError(f"{path}: a folder, not a scene JSON file") from None
+    except UnicodeDecodeError as error:
+        raise JsonSceneError(
+            f"{path}: not UTF-8 text (byte {error.start}: {error.reason}), so not a scene JSON file"
+        ) from None
+    try:
+        data = read_json_object(text)
     except json.JSONDecodeError as error:
         raise JsonSceneError(f"{path}: not valid JSON ({error})") from None
+    except ValueError as error:  # a duplicate key
+        raise JsonSceneError(f"{path}: {error}") from None
     try:
         return parse_json_scene(data)
-    except JsonSceneError as error:
-        raise JsonSceneError(f"{path}: {error}") from None
     except SceneError as error:
         raise JsonSceneError(f"{path}: {error}") from None
 
 
 def parse_json_scene(data: dict) -> JsonScene:
+    """A scene file's parsed JSON as a `JsonScene`: the schema first (types, ranges, required keys),
+    then what it cannot say (the keyframe grid, increasing times), then `Scene.validate`."""
     _require(isinstance(data, dict), "<root>", "must be an object")
-    formats = (FORMAT, FORMAT_WITH_HISTORY)
-    _require(data.get("format") in formats, "format", f"must be one of {formats}, got {data.get('format')!r}")
-    with_history = data["format"] == FORMAT_WITH_HISTORY
-    name = _get(data, "name", str)
-    ego = _ego_state(_get(data, "ego", dict), "ego")
-    history = _get(data, "ego_history", list, default=[])
-    history_times = [float(_get(state, "t", (int, float), f"ego_history[{i}]")) for i, state in enumerate(history)]
-    history_states = [_ego_state(state, f"ego_history[{i}]") for i, state in enumerate(history)]
-    ego_times = np.array(history_times + [0.0])
-    ego_states = np.array(history_states + [ego]).reshape(-1, 7)
-    previous = data.get("previous_frame_ego")
-    previous_ego = None if previous is None else np.array(_ego_state(previous, "previous_frame_ego"))
+    try:
+        file = decode_scene_file(data)
+    except SchemaError as error:
+        raise JsonSceneError(str(error)) from None
+    with_history = file.format == FORMAT_WITH_HISTORY
+    ego_times = np.array([h.t for h in file.ego_history] + [0.0])
+    ego_states = np.array([_ego_values(h) for h in file.ego_history] + [_ego_values(file.ego)]).reshape(-1, 7)
+    previous = file.previous_frame_ego
+    previous_ego = None if previous is None else np.array(_ego_values(previous))
 
-    agents = _get(data, "agents", list, default=[])
-    times = _agent_times(agents)
-    num_agents, num_times = len(agents), len(times)
+    times = np.arange(max([10, *(_grid(s.t) for a in file.agents for s in a.states if s.t >= 0)]) + 1) * KEYFRAME_DT
+    num_agents, num_times = len(file.agents), len(times)
     poses = np.zeros((num_agents, num_times, 3))
     velocities = np.zeros((num_agents, num_times, 2))
     valid = np.zeros((num_agents, num_times), bool)
     past = len(AGENT_HISTORY_TIMES) if with_history else 0
     past_poses, past_velocities = np.zeros((num_agents, past, 3)), np.zeros((num_agents, past, 2))
     past_valid = np.zeros((num_agents, past), bool)
-    categories = np.zeros(num_agents, np.int64)
-    sizes = np.zeros((num_agents, 3))
-    ids, agent_extra = [], []
-    for i, agent in enumerate(agents):
-        where = f"agents[{i}]"
-        _require(isinstance(agent, dict), where, "must be an object")
-        ids.append(str(_get(agent, "track_id", (str, int), where)))
-        kind = _get(agent, "type", str, where)
-        _require(kind in CATEGORIES, f"{where}.type", f"unknown category {kind!r} (known: {CATEGORIES})")
-        categories[i] = CATEGORIES.index(kind)
-        for key in ("length", "width"):
-            _require(
-                _finite_number(_get(agent, key, (int, float), where), f"{where}.{key}") > 0,
-                f"{where}.{key}",
-                "must be positive",
-            )
-        height = agent.get("height")
-        _require(
-            height is None or (isinstance(height, (int, float)) and not isinstance(height, bool)),
-            f"{where}.height",
-            "must be a number",
-        )
-        sizes[i] = [agent["length"], agent["width"], float("nan") if height is None else height]
-        previous = -past - 1
-        for j, state in enumerate(_get(agent, "states", list, where)):
-            at = f"{where}.states[{j}]"
-            k = _keyframe(_get(state, "t", (int, float), at), f"{at}.t", past)
-            _require(k > previous, f"{at}.t", "must increase from state to state")
-            previous = k
-            pose = [_finite_number(_get(state, key, (int, float), at), f"{at}.{key}") for key in ("x", "y", "heading")]
-            velocity = [
-                _finite_number(_get(state, key, (int, float), at, default=0.0), f"{at}.{key}") for key in ("vx", "vy")
-            ]
+    categories = np.array([CATEGORIES.index(a.type) for a in file.agents], np.int64)
+    sizes = np.array([[a.length, a.width, a.height or 0.0] for a in file.agents]).reshape(num_agents, 3)
+    for i, agent in enumerate(file.agents):
+        previous_k = -past - 1
+        for j, state in enumerate(agent.states):
+            at = f"agents[{i}].states[{j}].t"
+            k = _keyframe(state.t, at, past)
+            _require(k > previous_k, at, "must increase from state to state")
+            previous_k = k
+            pose, velocity = (state.x, state.y, state.heading), (state.vx, state.vy)
             if k < 0:  # a history keyframe
                 past_poses[i, past + k], past_velocities[i, past + k], past_valid[i, past + k] = pose, velocity, True
             else:
                 poses[i, k], velocities[i, k], valid[i, k] = pose, velocity, True
-        _require(valid[i].any(), f"{where}.states", "needs at least one state")
-        agent_extra.append({key: value for key, value in agent.items() if key not in _AGENT_KEYS})
-    sizes[np.isnan(sizes)] = 0.0
+        _require(valid[i].any(), f"agents[{i}].states", "needs at least one state at t >= 0")
+    raw_agents = data.get("agents", [])
+    agent_extra = [{key: value for key, value in raw.items() if key not in _AGENT_KEYS} for raw in raw_agents]
 
-    lights = _get(data, "traffic_lights", list, default=[])
-    light_ids = tuple(
-        str(_get(light, "lane_connector_id", (str, int), f"traffic_lights[{i}]")) for i, light in enumerate(lights)
-    )
-    light_red = np.array([[bool(light.get("red", False))] * num_times for light in lights], bool).reshape(
-        len(lights), num_times
-    )
-
-    human = data.get("human_trajectory")
+    lights = file.traffic_lights
+    light_red = np.array([[light.red] * num_times for light in lights], bool).reshape(len(lights), num_times)
     candidates = tuple(
         Candidate(
-            name=str(_get(c, "name", str, f"candidates[{i}]")),
-            poses=_poses(_get(c, "poses", list, f"candidates[{i}]"), f"candidates[{i}].poses", exactly=PLAN_POSES),
-            previous_poses=None
-            if c.get("previous_frame_poses") is None
-            else _poses(c["previous_frame_poses"], f"candidates[{i}].previous_frame_poses", exactly=PLAN_POSES),
+            c.name,
+            np.array(c.poses, np.float64),
+            None if c.previous_frame_poses is None else np.array(c.previous_frame_poses, np.float64),
         )
-        for i, c in enumerate(_get(data, "candidates", list, default=[]))
+        for c in file.candidates
     )
     scene = Scene(
-        token=name,
-        log_name=str(data.get("log_name", name)),
-        map_name=str(data.get("map_name", "json")),
+        token=file.name,
+        log_name=file.name if file.log_name is None else file.log_name,
+        map_name="json" if file.map_name is None else file.map_name,
         source="json",
-        timestamp_us=int(_get(data, "timestamp_us", int, default=10_000_000)),
+        timestamp_us=file.timestamp_us,
         ego_times=ego_times,
         ego_states=ego_states,
-        agent_ids=tuple(ids),
+        agent_ids=tuple(str(a.track_id) for a in file.agents),
         agent_categories=categories,
         agent_sizes=sizes,
         agent_times=times,
@@ -172,42 +154,20 @@ def parse_json_scene(data: dict) -> JsonScene:
         agent_history_poses=past_poses if with_history else None,
         agent_history_velocities=past_velocities if with_history else None,
         agent_history_valid=past_valid if with_history else None,
-        map=_map(_get(data, "map", dict)),
-        route_roadblock_ids=tuple(str(r) for r in _get(data, "route_roadblock_ids", list)),
-        traffic_light_ids=light_ids,
+        map=_map(file.map),
+        route_roadblock_ids=tuple(str(r) for r in file.route_roadblock_ids),
+        traffic_light_ids=tuple(str(light.lane_connector_id) for light in lights),
         traffic_light_red=light_red,
-        human_future=None if human is None else _poses(human, "human_trajectory", at_least=PLAN_POSES),
+        human_future=None if file.human_trajectory is None else np.array(file.human_trajectory, np.float64),
         previous_ego=previous_ego,
-        tags=tuple(str(t) for t in data.get("tags", [])),
+        tags=tuple(file.tags),
     ).validate()
-    known = {
-        "format",
-        "name",
-        "description",
-        "tags",
-        "timestamp_us",
-        "velocity_frame",
-        "vehicle",
-        "ego",
-        "ego_history",
-        "previous_frame_ego",
-        "candidates",
-        "human_trajectory",
-        "agents",
-        "map",
-        "route_roadblock_ids",
-        "traffic_lights",
-    }
-    extra = {key: value for key, value in data.items() if key not in known}
-    for key in ("velocity_frame", "vehicle"):
-        if key in data:
-            extra[key] = data[key]
+    extra = {key: value for key, value in data.items() if key not in _MODELLED}
+    history = data.get("ego_history", [])
     history_keys = tuple(history[0].keys()) if history else ()
-    flags = any("connector" in lane for lane in data["map"]["lanes"] + data["map"]["roadblocks"])
+    flags = any("connector" in element for element in data["map"]["lanes"] + data["map"]["roadblocks"])
     absent = tuple(key for key in ("description", "tags") if key not in data)
-    return JsonScene(
-        scene, candidates, str(data.get("description", "")), extra, tuple(agent_extra), history_keys, flags, absent
-    )
+    return JsonScene(scene, candidates, file.description, extra, tuple(agent_extra), history_keys, flags, absent)
 
 
 def json_scene_to_dict(item: JsonScene) -> dict:
@@ -285,58 +245,8 @@ def _require(ok: bool, key: str, message: str) -> None:
         raise JsonSceneError(f"key {key!r}: {message}")
 
 
-_MISSING = object()
-
-
-def _get(obj: dict, key: str, kind, where: str = "", default: Any = _MISSING) -> Any:
-    name = f"{where}.{key}" if where else key
-    _require(isinstance(obj, dict), where or "<root>", "must be an object")
-    if key not in obj:
-        _require(default is not _MISSING, name, "is missing")
-        return default
-    value = obj[key]
-    _require(
-        isinstance(value, kind) and not isinstance(value, bool), name, f"has the wrong type {type(value).__name__}"
-    )
-    return value
-
-
-def _ego_state(obj: dict, where: str) -> list[float]:
-    values = [
-        float(_get(obj, key, (int, float), where, default=0.0 if key in ("vy", "ax", "ay") else _MISSING))
-        for key in EGO_FIELDS
-    ]
-    _require(all(np.isfinite(values)), where, "holds NaN or inf")
-    return values
-
-
 def _ego_dict(state: np.ndarray) -> dict:
     return {key: float(value) for key, value in zip(EGO_FIELDS, state, strict=False)}
-
-
-def _poses(value: list, where: str, exactly: int | None = None, at_least: int = 1) -> np.ndarray:
-    """[N, 3] finite poses; a plan has exactly 8 (4 s at 0.5 s), a human trajectory at least 8."""
-    try:
-        poses = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise JsonSceneError(f"key {where!r}: must be a list of [x, y, heading]") from None
-    _require(poses.ndim == 2 and poses.shape[1] == 3, where, f"must be [N, 3], got shape {poses.shape}")
-    if exactly is not None:
-        _require(
-            len(poses) == exactly, where, f"must hold exactly {exactly} poses (0.5 s apart over 4 s), got {len(poses)}"
-        )
-    _require(len(poses) >= at_least, where, f"must hold at least {at_least} poses, got {len(poses)}")
-    _require(bool(np.all(np.isfinite(poses))), where, "holds NaN or inf")
-    return poses
-
-
-def _finite_number(value, where: str = "") -> float:
-    _require(
-        isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value),
-        where or "value",
-        f"must be a finite number, got {value!r}",
-    )
-    return float(value)
 
 
 def _state_dict(t: float, pose: np.ndarray, velocity: np.ndarray) -> dict:
@@ -348,6 +258,14 @@ def _state_dict(t: float, pose: np.ndarray, velocity: np.ndarray) -> dict:
         "vx": float(velocity[0]),
         "vy": float(velocity[1]),
     }
+
+
+def _ego_values(state: EgoState) -> list[float]:
+    return [getattr(state, key) for key in EGO_FIELDS]
+
+
+def _grid(t: float) -> int:
+    return int(round(t / KEYFRAME_DT))
 
 
 def _keyframe(t: float, where: str, past: int = 0) -> int:
@@ -364,94 +282,35 @@ def _keyframe(t: float, where: str, past: int = 0) -> int:
     return k
 
 
-def _agent_times(agents: list) -> np.ndarray:
-    """The keyframe grid up to the latest agent state (at least 5 s); bad times are refused by name later."""
-    last = 0
-    for agent in agents:
-        states = agent.get("states", []) if isinstance(agent, dict) else []
-        for state in states if isinstance(states, list) else []:
-            t = state.get("t") if isinstance(state, dict) else None
-            if isinstance(t, (int, float)) and np.isfinite(t) and 0 <= t <= MAX_AGENT_TIME_S:
-                last = max(last, int(round(t / KEYFRAME_DT)))
-    return np.arange(max(last, 10) + 1) * KEYFRAME_DT
+def _map(file: Map) -> MapData:
+    """The schema's map as navplan's (ids as text; numbers are read as their text)."""
 
+    def ids(values) -> tuple[str, ...]:
+        return tuple(str(v) for v in values)
 
-def _ids(value, where: str) -> tuple[str, ...]:
-    """Connected lane / roadblock ids: a list of ids (numbers are read as their text)."""
-    _require(
-        isinstance(value, list) and all(isinstance(x, (str, int)) and not isinstance(x, bool) for x in value),
-        where,
-        f"must be a list of ids, got {value!r}",
-    )
-    return tuple(str(x) for x in value)
+    def points(values) -> np.ndarray:
+        return np.array(values, np.float64).reshape(-1, 2)
 
-
-def _points(value: list, where: str, at_least: int) -> np.ndarray:
-    """[N, 2] finite points, N >= `at_least` (3 for a polygon ring, 2 for a centreline)."""
-    try:
-        points = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise JsonSceneError(f"key {where!r}: must be a list of [x, y]") from None
-    _require(
-        points.ndim == 2 and points.shape[1] == 2 and len(points) >= at_least,
-        where,
-        f"must be [N>={at_least}, 2], got {points.shape}",
-    )
-    _require(bool(np.all(np.isfinite(points))), where, "holds NaN or inf")
-    return points
-
-
-def _ring(value: list, where: str) -> np.ndarray:
-    return _points(value, where, 3)
-
-
-def _centerline(value: list, where: str) -> np.ndarray:
-    return _points(value, where, 2)
-
-
-def _speed_limit(value, where: str) -> float:
-    _require(_finite_number(value, where) >= 0, where, f"must be a finite number >= 0 (m/s) or null, got {value!r}")
-    return float(value)
-
-
-def _map(obj: dict) -> MapData:
     lanes = tuple(
         Lane(
-            id=str(_get(lane, "id", (str, int), f"map.lanes[{i}]")),
-            roadblock_id=str(_get(lane, "roadblock_id", (str, int), f"map.lanes[{i}]")),
-            polygon=_ring(_get(lane, "polygon", list, f"map.lanes[{i}]"), f"map.lanes[{i}].polygon"),
-            centerline=_centerline(_get(lane, "centerline", list, f"map.lanes[{i}]"), f"map.lanes[{i}].centerline"),
-            speed_limit_mps=None
-            if lane.get("speed_limit_mps") is None
-            else _speed_limit(lane["speed_limit_mps"], f"map.lanes[{i}].speed_limit_mps"),
-            incoming=_ids(lane.get("incoming", []), f"map.lanes[{i}].incoming"),
-            outgoing=_ids(lane.get("outgoing", []), f"map.lanes[{i}].outgoing"),
-            connector=bool(lane.get("connector", False)),
+            str(lane.id),
+            str(lane.roadblock_id),
+            points(lane.polygon),
+            points(lane.centerline),
+            lane.speed_limit_mps,
+            ids(lane.incoming),
+            ids(lane.outgoing),
+            lane.connector,
         )
-        for i, lane in enumerate(_get(obj, "lanes", list, "map"))
+        for lane in file.lanes
     )
     blocks = tuple(
-        Roadblock(
-            id=str(_get(block, "id", (str, int), f"map.roadblocks[{i}]")),
-            polygon=_ring(_get(block, "polygon", list, f"map.roadblocks[{i}]"), f"map.roadblocks[{i}].polygon"),
-            lanes=_ids(block.get("lanes", []), f"map.roadblocks[{i}].lanes"),
-            incoming=_ids(block.get("incoming", []), f"map.roadblocks[{i}].incoming"),
-            outgoing=_ids(block.get("outgoing", []), f"map.roadblocks[{i}].outgoing"),
-            connector=bool(block.get("connector", False)),
-        )
-        for i, block in enumerate(_get(obj, "roadblocks", list, "map"))
+        Roadblock(str(b.id), points(b.polygon), ids(b.lanes), ids(b.incoming), ids(b.outgoing), b.connector)
+        for b in file.roadblocks
     )
-    areas = {
-        key: tuple(
-            Area(
-                str(_get(a, "id", (str, int), f"map.{key}[{i}]")),
-                _ring(_get(a, "polygon", list, f"map.{key}[{i}]"), f"map.{key}[{i}].polygon"),
-            )
-            for i, a in enumerate(_get(obj, key, list, "map", default=[]))
-        )
-        for key in ("intersections", "carpark_areas")
-    }
-    return MapData(lanes, blocks, areas["intersections"], areas["carpark_areas"])
+    intersections = tuple(Area(str(a.id), points(a.polygon)) for a in file.intersections)
+    carparks = tuple(Area(str(a.id), points(a.polygon)) for a in file.carpark_areas)
+    return MapData(lanes, blocks, intersections, carparks)
 
 
 def _map_dict(data: MapData, connector_flags: bool) -> dict:

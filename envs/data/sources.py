@@ -15,8 +15,8 @@ import numpy as np
 
 from navplan.envs.data.synthetic import SPLIT_VERSION, SPLITS, check_split_version, generate_scene, split_size
 from navplan.envs.fingerprint import class_code_digest, digest, file_digest, qualified_name
-from navplan.envs.object_spec import SpecError, UnknownNameError, import_object, is_object_spec
-from navplan.envs.scene import Scene, scene_digest
+from navplan.envs.object_spec import SpecError, UnknownNameError, import_object, is_object_spec, user_call
+from navplan.envs.scene import Scene, SceneError, scene_digest
 
 
 class SceneSourceNotFound(SpecError, FileNotFoundError):
@@ -53,8 +53,11 @@ def source_fingerprint(source: SceneSource) -> dict:
     `fingerprint()` if it has one, else its class, name, size and the digest of its tokens."""
     if callable(getattr(source, "fingerprint", None)):
         return source.fingerprint()
+    return _default_fingerprint(source, type(source))
+
+
+def _default_fingerprint(source: SceneSource, kind: type) -> dict:
     # its code too (an edited reader is another source), not its state: a cache it fills differs by run
-    kind = type(source)
     return {
         "kind": qualified_name(kind),
         "code_sha256": class_code_digest(kind),
@@ -310,15 +313,52 @@ def _user_source(spec: str) -> SceneSource:
     class / zero-argument factory returning one."""
     value: Any = import_object(spec)
     if isinstance(value, type) or (callable(value) and not isinstance(value, SceneSource)):
-        value = value()
+        value = user_call(f"scenes {spec!r}: building the source", value)
     if isinstance(value, SceneSource):
-        return value
+        return GuardedSource(value, spec)
     if isinstance(value, (list, tuple)) and all(isinstance(s, Scene) for s in value):
         return SceneList(value, spec)
     raise SpecError(
         f"scenes {spec!r}: expected a SceneSource (len, token, scene, index_of), a sequence of Scene, or a "
         f"class or factory of one; got {type(value).__name__}"
     )
+
+
+class GuardedSource:
+    """A user's `SceneSource` whose methods, when they fail, fail as one line naming the spec and the
+    method (`UserCodeError`); a scene the source itself refuses (`SceneError`) is left out as any is."""
+
+    def __init__(self, source: SceneSource, spec: str):
+        self.source, self.spec = source, spec
+        self.name = str(user_call(f"scenes {spec!r}: .name", getattr, source, "name"))
+
+    def __len__(self) -> int:
+        return user_call(f"scenes {self.spec!r}: __len__()", len, self.source)
+
+    def token(self, index: int) -> str:
+        return user_call(f"scenes {self.spec!r}: token({index})", self.source.token, index)
+
+    def scene(self, index: int) -> Scene:
+        """The user's scene, through `Scene.validate` as every reader's: a bad one is left out by name."""
+        scene = user_call(f"scenes {self.spec!r}: scene({index})", self.source.scene, index, expected=(SceneError,))
+        if not isinstance(scene, Scene):
+            raise SceneError(f"scenes {self.spec!r}: scene({index}) returned a {type(scene).__name__}, not a Scene")
+        return scene.validate()
+
+    def index_of(self, token: str) -> int:
+        return user_call(
+            f"scenes {self.spec!r}: index_of({token!r})", self.source.index_of, token, expected=(KeyError,)
+        )
+
+    def fingerprint(self) -> dict:
+        if callable(getattr(self.source, "fingerprint", None)):
+            return user_call(f"scenes {self.spec!r}: fingerprint()", self.source.fingerprint)
+        return _default_fingerprint(self, type(self.source))  # its tokens read through the guard
+
+    def __getattr__(self, name: str):  # what else the source offers (a two-stage mapping, say), as it is
+        if name in ("source", "spec"):
+            raise AttributeError(name)
+        return getattr(self.source, name)
 
 
 def _limited(source: SceneSource, limit: int | None) -> SceneSource:

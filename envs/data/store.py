@@ -204,14 +204,28 @@ class StoreReader:
         self.manifest, self._arrays = manifest, arrays
         self._valid_caches = manifest.get("scorer") == SCORER_VERSION
         self._records = manifest["scenes"]
+        if not isinstance(self._records, list):
+            raise StoreError(f"{path}: the manifest's scenes must be a list of records")
         try:  # where each scene's pieces start in every member
             self._starts, cursor = [], dict.fromkeys(arrays, 0)
-            for record in self._records:
+            for i, record in enumerate(self._records):
                 self._starts.append(dict(cursor))
                 for member, size in _record_sizes(record):
+                    if member not in arrays and size:
+                        raise StoreError(f"{path}: scene record {i} reads member {member!r}, which the store lacks")
                     cursor[member] = cursor.get(member, 0) + size
+        except StoreError:
+            raise
         except (KeyError, ValueError, TypeError, AttributeError) as error:
             raise StoreError(f"{path}: malformed scene record ({error})") from None
+        for member, array in arrays.items():  # the records account for every element, no more, no less
+            if member in _WHOLE_MEMBERS:
+                continue
+            if array.ndim != 1 or cursor.get(member, 0) != array.size:
+                raise StoreError(
+                    f"{path}: member {member!r} holds {array.size} values in shape {array.shape}, its scene records "
+                    f"{cursor[member]} (a record's shape does not fit what was written)"
+                )
 
     def __len__(self) -> int:
         return len(self._records)
@@ -242,7 +256,15 @@ def _record_sizes(record: dict):
     """(member, element count) of every piece of one scene record, in the order they were packed."""
 
     def size(shape) -> int:
-        return 0 if shape is None else math.prod(shape)
+        if shape is None:
+            return 0
+        if (
+            not isinstance(shape, list)
+            or len(shape) > 8
+            or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape)
+        ):
+            raise ValueError(f"shape {shape!r} is not a list of non-negative integers")
+        return math.prod(shape)
 
     m = record["map"]
     for lane in m["lanes"]:
@@ -273,12 +295,24 @@ def _open(path: Path):
         raise StoreError(f"{path}: not a readable .npz scene store ({error})") from None
 
 
+_WHOLE_MEMBERS: frozenset[str] = frozenset()  # members read whole, not cut into records (none today)
+MAX_MANIFEST_BYTES = 1 << 30  # a store of a million scenes has a manifest of a few hundred MB
+MAX_MANIFEST_DEPTH = 16  # records nest a map, its lanes and their shapes: a handful of levels
+
+
 def _manifest(archive, path: Path) -> dict:
     try:
+        member = archive.zip.getinfo("manifest.npy")
+        if member.file_size > MAX_MANIFEST_BYTES:
+            raise StoreError(
+                f"{path}: the manifest claims {member.file_size} bytes, more than a store's ({MAX_MANIFEST_BYTES})"
+            )
         text = archive["manifest"].tobytes()
         manifest = json.loads(text.decode())
-    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
-        raise StoreError(f"{path}: manifest missing or unreadable ({error})") from None
+    except (KeyError, ValueError, OSError, EOFError, RecursionError, zipfile.BadZipFile) as error:
+        raise StoreError(f"{path}: manifest missing or unreadable ({type(error).__name__}: {error})") from None
+    if _depth(manifest) > MAX_MANIFEST_DEPTH:
+        raise StoreError(f"{path}: the manifest nests deeper than a store's ({MAX_MANIFEST_DEPTH} levels)")
     if not isinstance(manifest, dict) or manifest.get("format") not in READABLE_FORMATS:
         found = manifest.get("format") if isinstance(manifest, dict) else None
         raise StoreError(
@@ -292,6 +326,14 @@ def _manifest(archive, path: Path) -> dict:
     if hashlib.sha256(text).hexdigest() != recorded:
         raise StoreError(f"{path}: the manifest fails its checksum (file corrupt or edited)")
     return manifest
+
+
+def _depth(value, level: int = 0) -> int:
+    """How deep JSON nests (objects and lists), stopping one level past the bound."""
+    if level > MAX_MANIFEST_DEPTH or not isinstance(value, (dict, list)):
+        return level
+    items = value.values() if isinstance(value, dict) else value
+    return max((_depth(item, level + 1) for item in items), default=level + 1)
 
 
 def _scene_record(scene: Scene, packer: _Packer) -> dict:

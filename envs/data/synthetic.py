@@ -64,8 +64,10 @@ class SplitVersionError(ValueError):
 def check_split_version(metadata: dict, where: str) -> None:
     """Refuse what was built from synthetic scenes of another SPLIT_VERSION (a store's metadata, a
     run's fingerprint): its scenes are not the ones this generator makes under the same names."""
-    scenes = metadata.get("fingerprint", {}).get("scenes", {}) if isinstance(metadata, dict) else {}
-    for part in _synthetic_parts(scenes):  # a split, or one inside a limited or concatenated source
+    fingerprint = metadata.get("fingerprint", {}) if isinstance(metadata, dict) else {}
+    # build-store writes the source under fingerprint.inputs.scenes, older stores under fingerprint.scenes:
+    # any synthetic split named anywhere in it (also inside a limited or concatenated source) is checked
+    for part in _synthetic_parts(fingerprint):
         version = part.get("split_version", 1)
         if version != SPLIT_VERSION:
             raise SplitVersionError(

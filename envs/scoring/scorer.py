@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from navplan.envs.arrays import real_array
 from navplan.envs.constants import PLAN_INTERVAL_S, PLAN_POSES
 from navplan.envs.geometry import ego_boxes
 from navplan.envs.scene import Scene
@@ -81,16 +82,15 @@ class Scores:
 Plans = np.ndarray | list
 
 
-def check_plans(plans: Plans, name: str = "plans") -> np.ndarray:
-    """[K, N, 3] finite float64 plans, or a ValueError naming what is wrong."""
-    try:
-        array = np.asarray(plans, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected numbers shaped [K, {PLAN_POSES}, 3], got {type(plans).__name__}") from None
+def check_plans(plans: Plans, name: str = "plans", poses: int | None = PLAN_POSES) -> np.ndarray:
+    """[K, poses, 3] finite float64 plans (any number of poses if `poses` is None: a vocabulary at
+    10 Hz), or a ValueError naming what is wrong."""
+    array = real_array(plans, name)
     if array.ndim == 2:
         array = array[None]
-    if array.ndim != 3 or array.shape[2] != 3 or array.shape[1] < 1:
-        raise ValueError(f"{name}: expected shape [K, {PLAN_POSES}, 3] (x, y, heading per pose), got {array.shape}")
+    wanted = "N" if poses is None else poses
+    if array.ndim != 3 or array.shape[2] != 3 or array.shape[1] < 1 or poses not in (None, array.shape[1]):
+        raise ValueError(f"{name}: expected shape [K, {wanted}, 3] (x, y, heading per pose), got {array.shape}")
     if not np.all(np.isfinite(array)):
         bad = np.argwhere(~np.isfinite(array))[0]
         raise ValueError(f"{name}: non-finite value (NaN or inf) at index {tuple(int(i) for i in bad)}")

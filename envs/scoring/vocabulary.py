@@ -33,7 +33,7 @@ a batch's states, boxes and point tests stay within a few hundred MB."""
 def check_vocabulary(vocab, name: str = "vocab") -> tuple[np.ndarray, float]:
     """(trajectories [N, T, 3] float64, their interval in s): T poses evenly covering NAVSIM's 4 s,
     e.g. 8 at 0.5 s (NAVSIM's `Trajectory`) or 40 at 0.1 s."""
-    array = check_plans(vocab, name)
+    array = check_plans(vocab, name, poses=None)
     steps = array.shape[1]
     if SIM_STEPS % steps:
         raise ValueError(f"{name}: {steps} poses do not cover 4 s in whole 0.1 s steps (use 8, 10, 20 or 40 poses)")
