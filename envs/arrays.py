@@ -19,4 +19,4 @@ def real_array(value, name: str) -> np.ndarray:
         kinds = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes", "O": "objects"}
         what = kinds.get(raw.dtype.kind, f"dtype {raw.dtype}")
         raise ValueError(f"{name}: expected real numbers, got {what} (dtype {raw.dtype})")
-    return raw.astype(np.float64)
+    return np.asarray(raw, dtype=np.float64)  # no copy where it is float64 already

@@ -28,7 +28,7 @@ from navplan.envs.scoring.scorer import score_batch
 
 
 def _check_group_size(size, num_envs: int) -> int:
-    if not isinstance(size, (int, np.integer)) or size < 1 or num_envs % size:
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1 or num_envs % size:
         raise ValueError(f"group_size must be a positive divisor of num_envs={num_envs}, got {size!r}")
     return int(size)
 
@@ -195,8 +195,7 @@ class NavsimPlanVectorEnv(VectorEnv):
         unknown = sorted(set(options) - {"scene_tokens", "group_size"})
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown}; known: ['group_size', 'scene_tokens']")
-        if "group_size" in options:
-            self.group_size = _check_group_size(options["group_size"], self.num_envs)
+        group_size = _check_group_size(options.get("group_size", self.group_size), self.num_envs)
         if "scene_tokens" in options:
             given = options["scene_tokens"]
             if isinstance(given, (str, bytes)) or not isinstance(given, (list, tuple, np.ndarray)):
@@ -208,7 +207,10 @@ class NavsimPlanVectorEnv(VectorEnv):
                 raise ValueError(
                     f"scene_tokens must list one token per env: expected {self.num_envs}, got {len(tokens)}"
                 )
-            return [self.scenes.source.index_of(token) for token in tokens]
+            indices = [self.scenes.source.index_of(token) for token in tokens]
+            self.group_size = group_size
+            return indices
+        self.group_size = group_size  # only once every option is known to be good
         return self._draw(self.num_envs)
 
     def _draw(self, count: int) -> list[int]:

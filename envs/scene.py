@@ -320,16 +320,17 @@ class Scene:
             _finite(lane.centerline, f"map.lanes[{lane.id}].centerline")
         _check(self.frame_type in FRAME_TYPES, "frame_type", f"must be one of {FRAME_TYPES}, got {self.frame_type!r}")
         self._check_ranges()
-        _check_map(self.map, self.traffic_light_ids)
+        _check_map(self.map)
         if self.scoring_inputs is not None:
             _check_inputs(self.scoring_inputs, self.agent_valid)
         return self
 
 
-def _check_map(data: MapData, light_ids: tuple[str, ...]) -> None:
+def _check_map(data: MapData) -> None:
     """The map's geometry and links: ids unique, rings of positive area, centrelines without repeated
     consecutive points, every link naming an object of the map (a metric cache's lanes do not name
-    their roadblock: an empty roadblock id is not a link)."""
+    their roadblock: an empty roadblock id is not a link). Traffic lights may name connectors beyond
+    a cropped map (NAVSIM's logs list every light of the intersection): they are not links here."""
     lanes, blocks = data.lane_by_id(), data.roadblock_by_id()
     _check(len(lanes) == len(data.lanes), "map.lanes", f"lane ids must be unique, {_repeated(data.lanes)!r} repeats")
     _check(
@@ -366,8 +367,15 @@ def _check_map(data: MapData, light_ids: tuple[str, ...]) -> None:
             _check(lane_id in lanes, where, f"holds lane {lane_id!r}, which the map does not hold")
         for link in (*block.incoming, *block.outgoing):
             _check(link in blocks, where, f"links roadblock {link!r}, which the map does not hold")
-    for light in light_ids:
-        _check(light in lanes, "traffic_light_ids", f"names lane connector {light!r}, which the map does not hold")
+
+
+def without_repeated_points(line: np.ndarray) -> np.ndarray:
+    """A polyline [N, 2] without consecutive repeats: the same line, as `Scene.validate` takes it (map
+    files repeat a vertex now and then; a reader drops the repeat rather than the scene)."""
+    if len(line) < 2:
+        return line
+    keep = np.concatenate([[True], np.any(np.diff(line, axis=0) != 0, axis=1)])
+    return line if keep.all() else line[keep]
 
 
 def _repeated(items) -> str:

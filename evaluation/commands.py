@@ -100,9 +100,10 @@ def execute(name: str, command: Command, args: argparse.Namespace) -> int:
     results_only_on_stdout()
     try:
         return command.run(args)
-    except BrokenPipeError:  # piped into `head`, which has read enough: stop quietly, as Unix tools do
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's last flush must not fail again
+    except BrokenPipeError as error:  # piped into `head`, which has read enough: stop quietly, as Unix tools do
+        if not _stdout_reader_gone():
+            return _fail(name, error, 1)  # another pipe (a worker's) broke: that is an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the interpreter's last flush must not fail
         return 0
     except USAGE_ERRORS as error:
         return _fail(name, error, 2)
@@ -119,6 +120,18 @@ def run_command(command: Command, argv: Sequence[str] | None = None, prog: str |
     except SystemExit as exit_:  # argparse: usage errors (2) and --help (0)
         return int(exit_.code or 0)
     return execute(prog or "command", command, args)
+
+
+def _stdout_reader_gone() -> bool:
+    """Whether stdout is a pipe whose reading end is closed (poll reports an error on its write end)."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poller.poll(0))
+    except (OSError, ValueError, AttributeError):  # no poll, or stdout replaced by something without a file
+        return False
 
 
 def _fail(name: str, error: Exception, code: int) -> int:

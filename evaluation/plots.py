@@ -14,9 +14,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from navplan.envs.atomic import atomic_path  # noqa: E402
-from navplan.envs.bev_raster import EgoCanvas  # noqa: E402
-from navplan.envs.rendering import render_scene  # noqa: E402
+from navplan.envs.rendering import PLAN_COLOURS, drawn_plan, render_scene  # noqa: E402
 from navplan.envs.scoring.cache import ScoringCache  # noqa: E402
+from navplan.envs.scoring.scorer import score  # noqa: E402
 
 PIXELS, METERS_PER_PIXEL = 320, 0.3
 
@@ -29,25 +29,27 @@ def _save(figure, path: str | Path) -> Path:
     return path
 
 
-def case_gallery(cases: Sequence[dict], path: str | Path, columns: int = 4) -> Path:
-    """cases: {"cache": ScoringCache, "plans": {label: [8, 3]}, "title": str}; the human future is
-    drawn by the renderer, each labelled plan in its own colour on top."""
+def case_gallery(cases: Sequence[dict], path: str | Path, columns: int = 4, version: str = "v1") -> Path:
+    """cases: {"cache": ScoringCache, "plans": {label: [8, 3]}, "title": str}. Each plan is drawn by
+    the renderer with its rollout, in its own colour (none red-light red), the human future as rings
+    over the plans, and each panel's legend names every plan's PDMS (EPDMS for v2)."""
     rows = int(np.ceil(len(cases) / columns))
     figure, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.2 * rows), squeeze=False)
-    colours = ["tab:red", "tab:cyan", "tab:green", "tab:purple"]
+    name = "PDMS" if version == "v1" else "EPDMS"
     for ax, case in zip(axes.ravel(), cases, strict=False):
         cache: ScoringCache = case["cache"]
-        ax.imshow(render_scene(cache, pixels=PIXELS, meters_per_pixel=METERS_PER_PIXEL))
-        canvas = EgoCanvas(np.zeros(3), PIXELS, METERS_PER_PIXEL)  # plans are already in the ego frame
-        for colour, (label, plan) in zip(colours, case["plans"].items(), strict=False):
-            cols, rows_px = np.array(canvas.pixels_of(np.asarray(plan)[:, :2])).T
-            ax.plot(cols, rows_px, "o-", color=colour, markersize=3, linewidth=1.5, label=label)
+        drawn = [
+            drawn_plan(label, np.asarray(plan), score(cache, np.asarray(plan)[None], version))
+            for label, plan in case["plans"].items()
+        ]
+        ax.imshow(render_scene(cache, drawn, pixels=PIXELS, meters_per_pixel=METERS_PER_PIXEL, legend=False))
+        for colour, plan in zip(PLAN_COLOURS, drawn, strict=False):
+            ax.plot([], [], "o-", color=np.array(colour) / 255, label=f"{plan.label}: {name} {plan.score:.3f}")
+        ax.legend(fontsize=6, loc="lower left", framealpha=0.8)
         ax.set_title(case.get("title", cache.scene.token), fontsize=8)
         ax.axis("off")
     for ax in axes.ravel()[len(cases) :]:
         ax.axis("off")
-    if cases:
-        axes.ravel()[0].legend(fontsize=7, loc="lower left")
     return _save(figure, path)
 
 

@@ -213,6 +213,12 @@ SCENE_FILES += [  # the schema: strict types (no string read as a boolean or num
     ("ego speed 200 m/s", _set("ego.vx", 200.0), "key 'ego.vx': expected `float` <= 100.0, got 200.0"),
     ("ego acceleration 80 m/s2", _set("ego.ax", 80.0), "key 'ego.ax': expected `float` <= 50.0"),
     ("ego history after now", _set("ego_history.0.t", 0.5), "key 'ego_history[0].t': expected `float` <"),
+    ("ego history without its time", _delete("ego_history.0.t"), "key 'ego_history[0].t': is missing"),
+    (
+        "timestamp in the year 3000",
+        _set("timestamp_us", 32_503_680_000_000_000),
+        "key 'timestamp_us': expected `int` <=",
+    ),
     (
         "previous ego speed a string",
         _set("previous_frame_ego.vx", "3"),
@@ -318,11 +324,6 @@ SCENE_FILES += [  # geometry and links, which no type can say (Scene.validate: e
         _set("map.roadblocks.0.outgoing", ["ghost"]),
         "Scene.map.roadblocks[R0]: links roadblock 'ghost'",
     ),
-    (
-        "light on a missing connector",
-        _set("traffic_lights", [{"lane_connector_id": "ghost", "red": True}]),
-        "Scene.traffic_light_ids: names lane connector 'ghost'",
-    ),
 ]
 
 
@@ -345,8 +346,13 @@ def test_a_bad_scene_file_is_refused_naming_the_file_and_key(case, base_scene, t
 
 @pytest.mark.parametrize(
     "text, message",
-    [("", "not valid JSON"), ('{"format": ', "not valid JSON"), ("[1, 2]", "key '<root>': must be an object")],
-    ids=["empty file", "truncated file", "a list"],
+    [
+        ("", "not valid JSON"),
+        ('{"format": ', "not valid JSON"),
+        ("[1, 2]", "key '<root>': must be an object"),
+        ("[" * 100_000 + "]" * 100_000, "nests deeper than a scene file can"),
+    ],
+    ids=["empty file", "truncated file", "a list", "nested 100,000 deep"],
 )
 def test_an_unreadable_scene_file_is_refused_by_name(text, message, tmp_path):
     path = tmp_path / "broken.json"
@@ -647,6 +653,7 @@ RESET_OPTIONS = [  # (id, vector env?, options, what the message names)
     ("scene_index True", False, {"scene_index": True}, "scene_index must be an integer in [0, 4), got True"),
     ("scene_index 1.0", False, {"scene_index": 1.0}, "scene_index must be an integer in [0, 4), got 1.0"),
     ("an unknown option", False, {"seed": 3}, "unknown reset option(s) ['seed']"),
+    ("group_size True", True, {"group_size": True}, "group_size must be a positive divisor of num_envs=2, got True"),
 ]
 
 
@@ -1408,3 +1415,16 @@ def test_a_users_source_scene_that_breaks_the_checks_is_left_out_by_name(tmp_pat
     assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr[-1500:]
     assert "invalid: s1: SceneError: Scene.map.lanes[" in run.stderr and "has no area" in run.stderr
     assert [r["valid"] for r in pq.read_table(out, columns=["valid"]).to_pylist()] == [True, False]
+
+
+def test_a_refused_reset_leaves_the_vector_env_as_it_was():
+    import gymnasium as gym
+
+    import navplan.envs  # noqa: F401
+
+    config = {"scenes": "synthetic-mini", "scene_limit": 4}
+    env = gym.make_vec("NavsimPlan-v0", num_envs=2, vectorization_mode="vector_entry_point", config=config)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="scene_tokens must hold scene tokens"):
+        env.reset(options={"group_size": 2, "scene_tokens": [1, 2]})
+    assert env.unwrapped.group_size == 1

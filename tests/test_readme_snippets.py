@@ -20,7 +20,8 @@ def test_the_readme_has_its_snippets():
 
 @pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
 def test_a_readme_snippet_runs_verbatim(code, tmp_path):
-    pytest.importorskip("torchrl", reason="one snippet uses the RL extras")
+    if "torchrl" in code or "stable_baselines3" in code:
+        pytest.importorskip("torchrl", reason="this snippet uses the RL extras")
     script = tmp_path / "snippet.py"
     script.write_text(code)
     (tmp_path / "tests").symlink_to(REPO / "tests")  # a root of its own: results/ from earlier runs are not here

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from navplan.envs.scene import Area, Lane, MapData, Roadblock, SceneError
+from navplan.envs.scene import Area, Lane, MapData, Roadblock, SceneError, without_repeated_points
 
 SPEED_LIMIT_MPS = 11.176  # 25 mph: AV2 maps carry no speed limits
 CENTERLINE_SPACING_M = 1.0
@@ -96,7 +96,9 @@ def build_av2_map(raw: dict) -> Av2Map:
         connector = bool(seg["is_intersection"])
         lane_id = ids[sid]
         block_id = ("RC" if connector else "RB") + str(sid)
-        centerline = _xy(seg["centerline"]) if seg.get("centerline") else lane_centerline(left, right)
+        centerline = without_repeated_points(
+            _xy(seg["centerline"]) if seg.get("centerline") else lane_centerline(left, right)
+        )
         ring = _lane_polygon(left, right)
         outgoing = tuple(ids[s] for s in seg.get("successors") or [] if s in ids)
         incoming = tuple(ids[s] for s in seg.get("predecessors") or [] if s in ids)

@@ -79,6 +79,8 @@ def load_json_scene(path: str | os.PathLike) -> JsonScene:
         raise JsonSceneError(f"{path}: not valid JSON ({error})") from None
     except ValueError as error:  # a duplicate key
         raise JsonSceneError(f"{path}: {error}") from None
+    except RecursionError:
+        raise JsonSceneError(f"{path}: nests deeper than a scene file can (Python's recursion limit)") from None
     try:
         return parse_json_scene(data)
     except SceneError as error:

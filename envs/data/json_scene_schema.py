@@ -55,8 +55,8 @@ class EgoState(Struct):
     ay: Acceleration = 0.0
 
 
-class EgoHistoryState(EgoState):
-    t: Annotated[float, Meta(ge=-MAX_HISTORY_S, lt=0.0, description="seconds before now")] = -0.5
+class EgoHistoryState(EgoState, kw_only=True):
+    t: Annotated[float, Meta(ge=-MAX_HISTORY_S, lt=0.0, description="seconds before now")]
 
 
 class PreviousFrameEgo(EgoState):
@@ -134,7 +134,7 @@ class SceneFile(Struct):
     route_roadblock_ids: list[Id]
     description: str = ""
     tags: list[str] = []
-    timestamp_us: Annotated[int, Meta(ge=0)] = 10_000_000
+    timestamp_us: Annotated[int, Meta(ge=0, le=4_000_000_000_000_000)] = 10_000_000  # up to the year 2096
     log_name: str | None = None
     map_name: str | None = None
     ego_history: list[EgoHistoryState] = []

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from navplan.envs.scene import Area, Lane, MapData, Roadblock, SceneError
+from navplan.envs.scene import Area, Lane, MapData, Roadblock, SceneError, without_repeated_points
 
 MAP_VERSION = "nuplan-maps-v1.0"
 LOCATION_ALIASES = {"las_vegas": "us-nv-las-vegas-strip"}
@@ -238,7 +238,7 @@ class NuPlanMap:
                 key = ("lane", _id(lane)) if _id(lane) is not None else ("connector", _id(conn))
                 if key in cache:
                     raise NuPlanMapError(f"{self.path}: more than one baseline path for {key[0]} {key[1]}")
-                cache[key] = np.asarray(shapely.get_coordinates(geometry), dtype=np.float64)
+                cache[key] = without_repeated_points(np.asarray(shapely.get_coordinates(geometry), dtype=np.float64))
             self.__dict__["_baseline_cache"] = cache
         return cache
 

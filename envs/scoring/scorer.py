@@ -104,7 +104,7 @@ def score(
     previous_plans: Plans | None = None,
     human_filter: bool = True,
 ) -> Scores:
-    """Score plans [K, N, 3] (ego frame, 0.5 s apart) on one scene.
+    """Score plans [K, 8, 3] (ego frame, 0.5 s apart: NAVSIM's `Trajectory`) on one scene.
 
     `previous_plans` [K, N, 3] are the plans made at the previous frame, in that frame's ego frame;
     with them v2 computes EC and weighs EPDMS over 16, else EC is NaN and EPDMS is over 14.
