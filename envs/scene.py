@@ -338,35 +338,63 @@ def _check_map(data: MapData) -> None:
         "map.roadblocks",
         f"roadblock ids must be unique, {_repeated(data.roadblocks)!r} repeats",
     )
-    for kind, items in (
-        ("lanes", data.lanes),
-        ("roadblocks", data.roadblocks),
-        ("intersections", data.intersections),
-        ("carpark_areas", data.carpark_areas),
-    ):
-        for item in items:
-            ring = item.polygon
-            if len(ring) == 0 and kind == "lanes":
-                continue  # a metric cache's lane holds no polygon of its own
-            _check(len(ring) >= 3, f"map.{kind}[{item.id}].polygon", f"needs 3 points, got {len(ring)}")
-            x, y = ring[:, 0] - ring[0, 0], ring[:, 1] - ring[0, 1]
-            area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-            _check(area > 1e-6, f"map.{kind}[{item.id}].polygon", f"has no area ({area:.3g} m^2)")
-    for lane in data.lanes:
-        where = f"map.lanes[{lane.id}]"
-        if len(lane.centerline) >= 2:
-            steps = np.hypot(*np.diff(lane.centerline, axis=0).T)
-            _check(bool(np.all(steps > 0)), f"{where}.centerline", "repeats a point (consecutive points must differ)")
+    rings = [
+        (kind, item)
+        for kind, items in (
+            ("lanes", data.lanes),
+            ("roadblocks", data.roadblocks),
+            ("intersections", data.intersections),
+            ("carpark_areas", data.carpark_areas),
+        )
+        for item in items
+        if len(item.polygon) or kind != "lanes"  # a metric cache's lane holds no polygon of its own
+    ]
+    for kind, item in rings:
+        if len(item.polygon) < 3:
+            _check(False, f"map.{kind}[{item.id}].polygon", f"needs 3 points, got {len(item.polygon)}")
+    areas = _ring_areas([item.polygon for _, item in rings])
+    for i in np.flatnonzero(~(areas > 1e-6))[:1]:
+        kind, item = rings[i]
+        _check(False, f"map.{kind}[{item.id}].polygon", f"has no area ({areas[i]:.3g} m^2)")
+    lines = [lane for lane in data.lanes if len(lane.centerline) >= 2]
+    if lines:  # one pass over every centreline: a zero step anywhere but across two lines is a repeat
+        points = np.concatenate([lane.centerline for lane in lines])
+        zero = np.flatnonzero(np.all(np.diff(points, axis=0) == 0, axis=1))
+        ends = np.cumsum([len(lane.centerline) for lane in lines])
+        for step in zero:
+            owner = int(np.searchsorted(ends, step, side="right"))
+            if step + 1 < ends[owner]:  # both points on the same lane
+                _check(
+                    False,
+                    f"map.lanes[{lines[owner].id}].centerline",
+                    "repeats a point (consecutive points must differ)",
+                )
+    for lane in data.lanes:  # messages are built only for what fails: this runs for every scene read
         for link in (*lane.incoming, *lane.outgoing):
-            _check(link in lanes, where, f"links lane {link!r}, which the map does not hold")
-        known = not blocks or lane.roadblock_id in ("", *blocks)  # "": a reader that does not know it
-        _check(known, where, f"names unknown roadblock {lane.roadblock_id!r}")
+            if link not in lanes:
+                _check(False, f"map.lanes[{lane.id}]", f"links lane {link!r}, which the map does not hold")
+        if blocks and lane.roadblock_id and lane.roadblock_id not in blocks:  # "": a reader that does not know it
+            _check(False, f"map.lanes[{lane.id}]", f"names unknown roadblock {lane.roadblock_id!r}")
     for block in data.roadblocks:
-        where = f"map.roadblocks[{block.id}]"
         for lane_id in block.lanes:
-            _check(lane_id in lanes, where, f"holds lane {lane_id!r}, which the map does not hold")
+            if lane_id not in lanes:
+                _check(False, f"map.roadblocks[{block.id}]", f"holds lane {lane_id!r}, which the map does not hold")
         for link in (*block.incoming, *block.outgoing):
-            _check(link in blocks, where, f"links roadblock {link!r}, which the map does not hold")
+            if link not in blocks:
+                _check(False, f"map.roadblocks[{block.id}]", f"links roadblock {link!r}, which the map does not hold")
+
+
+def _ring_areas(rings: list[np.ndarray]) -> np.ndarray:
+    """Shoelace areas of many rings [N_i, 2] at once (each taken relative to its first point)."""
+    if not rings:
+        return np.zeros(0)
+    sizes = np.array([len(r) for r in rings])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    points = np.concatenate(rings) - np.repeat(np.stack([r[0] for r in rings]), sizes, axis=0)
+    following = np.arange(len(points)) + 1
+    following[starts + sizes - 1] = starts  # each ring closes on its first point
+    cross = points[:, 0] * points[following, 1] - points[:, 1] * points[following, 0]
+    return 0.5 * np.abs(np.add.reduceat(cross, starts))
 
 
 def without_repeated_points(line: np.ndarray) -> np.ndarray:

@@ -239,6 +239,8 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
         raise ValueError(f"scene limit must be a positive integer or None, got {limit!r}")
     if isinstance(spec, SceneSource) and not isinstance(spec, (str, Path)):
+        if not type(spec).__module__.startswith("navplan."):  # a user's own object: guarded and validated
+            spec = GuardedSource(spec, f"{type(spec).__module__}:{type(spec).__qualname__}")
         return _limited(spec, limit)
     if isinstance(spec, (list, tuple)) and spec and all(isinstance(s, (str, Path)) for s in spec):
         return _limited(_several(spec), limit)

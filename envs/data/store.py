@@ -311,7 +311,7 @@ def _manifest(archive, path: Path) -> dict:
         manifest = json.loads(text.decode())
     except (KeyError, ValueError, OSError, EOFError, RecursionError, zipfile.BadZipFile) as error:
         raise StoreError(f"{path}: manifest missing or unreadable ({type(error).__name__}: {error})") from None
-    if _depth(manifest) > MAX_MANIFEST_DEPTH:
+    if _bracket_depth(text) > MAX_MANIFEST_DEPTH and _depth(manifest) > MAX_MANIFEST_DEPTH:
         raise StoreError(f"{path}: the manifest nests deeper than a store's ({MAX_MANIFEST_DEPTH} levels)")
     if not isinstance(manifest, dict) or manifest.get("format") not in READABLE_FORMATS:
         found = manifest.get("format") if isinstance(manifest, dict) else None
@@ -326,6 +326,14 @@ def _manifest(archive, path: Path) -> dict:
     if hashlib.sha256(text).hexdigest() != recorded:
         raise StoreError(f"{path}: the manifest fails its checksum (file corrupt or edited)")
     return manifest
+
+
+def _bracket_depth(text: bytes) -> int:
+    """An upper bound of how deep JSON text nests, in one vectorised pass: brackets inside strings
+    count too, so only a text that passes is spared the exact walk (`_depth`)."""
+    codes = np.frombuffer(text, np.uint8)
+    steps = np.isin(codes, (ord("["), ord("{"))).astype(np.int32) - np.isin(codes, (ord("]"), ord("}")))
+    return int(np.cumsum(steps).max(initial=0))
 
 
 def _depth(value, level: int = 0) -> int:
