@@ -4,7 +4,7 @@ A scene is the one object every package shares. It keeps the log's own 2 Hz keyf
 10 Hz interpolation NAVSIM's scorer needs lives in the scoring cache (`envs.scoring.cache`).
 Coordinates are global map metres; the ego reference point is the rear axle; ego velocity and
 acceleration are in the ego body frame; agent boxes are given at their centre with global-frame
-velocity (NAVSIM's conventions, `spec/navsim_data.md`).
+velocity (NAVSIM's conventions: `navsim/common/dataclasses.py` upstream).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`make bench-rl`: RL measured against its controls (issue 24). For both demo branches and 3
+"""`make bench-rl`: RL measured against its controls. For both demo branches and 3
 seeds: the backbone pretrained (`rl.pretrain`), IL to its validation plateau (shared by every arm),
 then each arm from that IL checkpoint:
 

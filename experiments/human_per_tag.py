@@ -1,4 +1,4 @@
-"""The logged human beside the two rule-based references, per scenario tag (issue 24).
+"""The logged human beside the two rule-based references, per scenario tag.
 
 The human of split version 2 acts only on what it could see; a benchmark a planner can win from
 its observation needs that human to drive well wherever the hazard shows itself in the frame, and

@@ -1,4 +1,4 @@
-"""The two demo branches of DESIGN.md, mirroring the paper's pair with the same DiT head and
+"""The two demo branches, mirroring the paper's pair with the same DiT head and
 schedule, differing only in the backbone (the paper's fairness control):
 
 - `fast`: a ResNet-style CNN on the BEV raster (the vision-only branch);

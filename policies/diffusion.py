@@ -1,4 +1,4 @@
-"""The diffusion maths of the ReCogDrive planner (`spec/recogdrive.md` 1.4, 2.1): the iDDPM cosine
+"""The diffusion maths of the ReCogDrive planner (ReCogDrive, arXiv:2506.08052, sections 3.2-3.3): the iDDPM cosine
 schedule, trajectory normalisation, and DDIM steps with eta whose per-step Gaussians are what RL
 needs (sampling and log-prob share one function, so they cannot drift apart).
 """

@@ -1,4 +1,4 @@
-"""The ReCogDrive DiT planner head ("LightningDiT", `spec/recogdrive.md` 1.2-1.3).
+"""The ReCogDrive DiT planner head ("LightningDiT", ReCogDrive, arXiv:2506.08052).
 
 Waypoint tokens = Linear(3 w -> w)[history embedding, mean-pooled backbone tokens, noisy-action
 embedding] + a learned position embedding; AdaLN-zero conditioning from timestep + ego status;

@@ -1,7 +1,7 @@
 """The losses as TorchRL `LossModule`s with named outputs.
 
 - `DiffusionILLoss`: epsilon-MSE of the DDPM forward process on the human plan (`loss_diffusion`).
-- `DiffGRPOLoss`: ReCogDrive's DiffGRPO (`spec/recogdrive.md` 2.1): the chain's per-step log-probs
+- `DiffGRPOLoss`: ReCogDrive's DiffGRPO (ReCogDrive, arXiv:2506.08052): the chain's per-step log-probs
   under the current network, weighted by the group-normalised advantage and the denoising discount
   gamma^(K-1-k), averaged (`loss_policy`; REINFORCE, or PPO-style ratio clipping against the
   sampling log-probs with `clip_epsilon`), plus `bc_coeff` x the negative log-prob of chains the

@@ -1,4 +1,4 @@
-"""Backbone pretraining on a scene-understanding task, the same budget for every branch (issue 24).
+"""Backbone pretraining on a scene-understanding task, the same budget for every branch.
 
 The paper's branches start from pretrained backbones (public image pretraining; a VLM adapted to
 driving). Here each backbone first learns to forecast the agents it is shown: from its tokens, a

@@ -1,5 +1,5 @@
 """RL refinement of a diffusion planner's head with PDMS as the reward: ReCogDrive's DiffGRPO on
-TorchRL (`spec/recogdrive.md` 2.1), readable top to bottom.
+TorchRL (ReCogDrive, arXiv:2506.08052), readable top to bottom.
 
 Each step: a TorchRL collector runs the planning env (`rl.torch_env.PlanningEnv`: B scenes x G envs
 each) with the stochastic DDIM actor (eta = 1, std floor 0.04, noise clip 5); one scorer call per

@@ -1,5 +1,5 @@
 """Writers for test fixtures in the real on-disk formats: nuPlan GeoPackage maps (plain sqlite3, as
-`spec/nuplan_map.md` section 5 describes) and OpenScene log pickles. Written by the tests, never
+nuPlan's map API reads) and OpenScene log pickles. Written by the tests, never
 committed as binaries."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The numpy / shapely code the compiled scorer replaced (issue 25), kept verbatim as the
+"""The numpy / shapely code the compiled scorer replaced, kept verbatim as the
 differential tests' reference: each compiled stage must give what its predecessor gave."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The scorer's sub-scores on 240 synthetic-val scenes x 64 frozen plans (v1 and v2), frozen before
-the scorer was compiled (issue 25): the differential test checks the current scorer against them.
+the scorer was compiled: the differential test checks the current scorer against them.
 
 Rewrite the file only when a score is meant to change (and bump SCORER_VERSION):
 `python -m tests.scorer_frozen` from the repository root.

@@ -1,4 +1,4 @@
-"""The synthetic generator of split version 1, kept verbatim (issue 24) for two tests: the frozen
+"""The synthetic generator of split version 1, kept verbatim for two tests: the frozen
 scorer table was scored on its synthetic-val scenes, and its clairvoyant human is the negative
 control of the causality tests. Not a data source: `navplan.envs.data.synthetic` makes version 2.
 """

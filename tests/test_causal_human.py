@@ -1,4 +1,4 @@
-"""The logged human acts only on what it could see (issue 24): removing an agent from t_s on leaves
+"""The logged human acts only on what it could see: removing an agent from t_s on leaves
 its poses up to t_s + its reaction time unchanged, and so does blanking everything it did not
 perceive; the clairvoyant human of split version 1 (kept in `tests/synthetic_v1.py`) fails both."""
 

@@ -256,7 +256,7 @@ def test_rule_based_scene_policies_follow_envs_planners():
 
 
 def analytic_dit_parameters(w=384, depth=16, head_dim=48, mlp=1024, decision=512, timestep=256, backbone=1536) -> int:
-    """The ReCogDrive small head counted from spec/recogdrive.md 1.2-1.3, layer by layer."""
+    """The ReCogDrive small head counted from ReCogDrive's head (arXiv:2506.08052), layer by layer."""
     linear = lambda i, o: i * o + o  # noqa: E731
     encoders = linear(backbone, w) + 2 * 0  # projector
     encoders += linear(12, mlp) + 2 * mlp + linear(mlp, w)  # history Mlp with LayerNorm

@@ -1,4 +1,4 @@
-"""Known-answer tests: every sub-score NAVSIM's own code gave every candidate in spec/vectors/."""
+"""Known-answer tests: every sub-score NAVSIM's own code gave every candidate in tests/data/vectors/."""
 
 from __future__ import annotations
 

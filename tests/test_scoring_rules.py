@@ -1,4 +1,5 @@
-"""One hand-made scene per rule of spec/pdms.md, answers known by construction."""
+"""One hand-made scene per rule of NAVSIM's PDM score (`pdm_planner/scoring` upstream), answers known by
+construction."""
 
 from __future__ import annotations
 

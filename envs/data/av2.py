@@ -1,7 +1,7 @@
 """Argoverse 2 logs as `Scene`s: sensor-dataset logs (annotations + ego poses + vector map) and
 motion-forecasting scenarios (parquet tracks + map with centrelines).
 
-Sensor logs follow the rules of `spec/vectors/av2/README.md`, so a converted window equals the
+Sensor logs follow the rules of `tests/data/vectors/av2/README.md`, so a converted window equals the
 reference scene of the same log and frame: every 5th annotation timestamp is a 2 Hz frame; a window
 is 4 history + 10 future frames on NAVSIM's nominal 0.5 s grid; the ego is the logged rear-axle pose
 with velocity (acceleration) from a quadratic fit over +-0.15 s (+-0.5 s) of the ~200 Hz poses, in

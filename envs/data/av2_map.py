@@ -1,6 +1,6 @@
 """An Argoverse 2 vector map (`log_map_archive_*.json`) as the nuPlan-style `MapData` the scorer reads.
 
-Rules (those of `spec/vectors/av2/README.md`, so converted windows equal the reference scenes):
+Rules (those of `tests/data/vectors/av2/README.md`, so converted windows equal the reference scenes):
 each VEHICLE lane segment is one lane in its own roadblock (`L<id>` in `RB<id>`); an intersection
 segment is a lane connector in its own roadblock connector (`C<id>` in `RC<id>`); BIKE and BUS
 segments and links to them are left out. The lane polygon is the left boundary followed by the

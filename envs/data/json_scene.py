@@ -1,4 +1,5 @@
-"""Plain-JSON scenes, formats `navsim_ref_scene/1` (`spec/vectors/README.md`) and `/2`, read and written.
+"""Plain-JSON scenes, formats `navsim_ref_scene/1` and `/2`, read and written
+(`tests/data/vectors/README.md`; the schema: `docs/navsim_ref_scene.schema.json`).
 
 Version 2 adds agent history: an agent's `states` may start before now, at -2.0, -1.5, -1.0 and
 -0.5 s. Version 1 files still read, and a scene without agent history is written as version 1.

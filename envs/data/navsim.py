@@ -1,5 +1,5 @@
 """NAVSIM / OpenScene logs (one pickle per log, 2 Hz frames) + nuPlan maps -> `Scene`s, windowed
-with the semantics of NAVSIM's `SceneFilter` (`spec/navsim_data.md`).
+with the semantics of NAVSIM's `SceneFilter` (`navsim/common/dataloader.py` upstream).
 
 Pickles are untrusted: `SafeUnpickler` allows only the builtins and numpy types the format needs
 and refuses any other global before it can run. Paths come from arguments or NAVSIM's usual

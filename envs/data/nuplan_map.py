@@ -1,5 +1,6 @@
 """nuPlan maps (`$NUPLAN_MAPS_ROOT/<location>/<version>/map.gpkg`) read with pyogrio + shapely, cut
-into the `MapData` a scene carries, as NAVSIM's map API would answer it (`spec/nuplan_map.md`).
+into the `MapData` a scene carries, as NAVSIM's map API would answer it
+(nuPlan's `nuplan/common/maps/nuplan_map/nuplan_map.py`).
 
 Ids are the tables' fids as strings; lanes and lane connectors share one id space, roadblocks and
 roadblock connectors another. Lane connectors get their polygon from
