@@ -96,7 +96,7 @@ MAX_STATIC_OBJECTS = 50  # MAX_STATIC_OBJECTS
 
 # --- two-stage aggregation (scene_aggregator.py) -----------------------------------------------
 TWO_STAGE_SIGMA_SQ = 0.1  # sigma^2 of the Gaussian follow-up weights [m^2]
-EC_MAX_FRAME_GAP_S = 0.55
+EC_MAX_FRAME_GAP_S = 0.55  # frames paired for EC lie 0 < dt < 0.55 s apart (also the one-stage run's pairing)
 
 # --- categories --------------------------------------------------------------------------------
 CATEGORIES = ("vehicle", "pedestrian", "bicycle", "traffic_cone", "barrier", "czone_sign", "generic_object")

@@ -349,21 +349,22 @@ def check_output_file(path: str | Path, suffix: str, what: str) -> Path:
 @contextmanager
 def output_lock(path: str | Path) -> Iterator[None]:
     """Hold an exclusive OS-level lock on `<path>.lock` while the block writes `path`; raise
-    `OutputLocked` at once if another live process holds it. The lock file stays (removing it would
-    let a third process lock a new file while a second still holds the old one)."""
+    `OutputLocked` at once if another live process holds it, a ValueError saying why where the place
+    cannot be written at all. The lock file stays (removing it would let a third process lock a new
+    file while a second still holds the old one)."""
     path = Path(path)
     blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
     if blocking is not None:
-        raise OutputLocked(f"{path}: cannot write it, {blocking} is a file, not a folder")
+        raise ValueError(f"{path}: cannot write it, {blocking} is a file, not a folder")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise OutputLocked(f"{path}: cannot create its folder {path.parent} ({error.strerror})") from None
+        raise ValueError(f"{path}: cannot create its folder {path.parent} ({error.strerror})") from None
     lock = FileLock(str(path) + ".lock", timeout=0)
     try:
         lock.acquire()
     except PermissionError as error:
-        raise OutputLocked(f"{path}: cannot write in {path.parent} ({error.strerror or error})") from None
+        raise ValueError(f"{path}: cannot write in {path.parent} ({error.strerror or error})") from None
     except Timeout:
         raise OutputLocked(
             f"{path}: another run is writing it (lock {path}.lock held); wait for it or write elsewhere"

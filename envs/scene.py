@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from navplan.envs.constants import CATEGORIES
+from navplan.envs.constants import CATEGORIES, EC_MAX_FRAME_GAP_S
 from navplan.envs.fingerprint import feed_array
 
 EGO_FIELDS = ("x", "y", "heading", "vx", "vy", "ax", "ay")
@@ -25,7 +25,7 @@ ROADBLOCK, LANE, LANE_CONNECTOR, INTERSECTION, CARPARK_AREA = range(5)
 """The map layers of NAVSIM's drivable-area map (`PDMDrivableMap`), as codes."""
 FRAME_TYPES = ("original", "synthetic")
 """NAVSIM v2's `SceneFrameType`: the human filter applies to original (logged) frames only."""
-PREVIOUS_FRAME_US, MAX_FRAME_GAP_US = 500_000, 550_000  # NAVSIM pairs frames 0 < dt < 0.55 s apart for EC
+PREVIOUS_FRAME_US, MAX_FRAME_GAP_US = 500_000, round(EC_MAX_FRAME_GAP_S * 1e6)  # the frame EC pairs with
 
 # Plausible ranges: a value outside them is a broken file, not a scene (UTM coordinates are ~4e6 m, an
 # articulated bus ~18 m long, a highway ~40 m/s); every reader's scenes and the JSON schema use these.

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from navplan.envs.atomic import strict_json
-from navplan.envs.data.sources import source_kind
+from navplan.envs.data.sources import KNOWN_FORMATS, source_kind
 from navplan.envs.object_spec import SpecError
 from navplan.evaluation.commands import Command
 
@@ -44,11 +44,7 @@ def check_data(path: str | Path, map_root: str | None = None) -> dict:
     return _report(path, kind, items, {})
 
 
-KNOWN = (
-    "no data navplan reads: it looks for scene JSON files (navsim_ref_scene/1 or /2), Argoverse 2 sensor logs or "
-    "scenarios, NAVSIM / OpenScene log pickles, NAVSIM metric caches (metric_cache.pkl, metadata/*.csv) and .npz "
-    "scene stores"
-)
+KNOWN = f"no data navplan reads: it looks for {KNOWN_FORMATS}"
 
 
 def _report(path: Path, kind: str, items: list[dict], maps: dict) -> dict:

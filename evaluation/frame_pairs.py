@@ -12,10 +12,9 @@ import math
 import numpy as np
 import pyarrow as pa
 
+from navplan.envs.constants import EC_MAX_FRAME_GAP_S
 from navplan.envs.scoring.metric_table import aggregate, metric_names
 from navplan.envs.scoring.two_stage import TwoStageError, two_frame_comfort
-
-PAIRING_GAP_S = 0.55
 
 
 def adjacent_frames(rows: list[dict]) -> dict[int, int]:
@@ -28,7 +27,7 @@ def adjacent_frames(rows: list[dict]) -> dict[int, int]:
     for indices in by_log.values():
         indices.sort(key=lambda i: rows[i]["start_time"])
         for before, now in zip(indices[:-1], indices[1:], strict=True):
-            if abs(rows[now]["start_time"] - rows[before]["start_time"]) <= PAIRING_GAP_S:
+            if abs(rows[now]["start_time"] - rows[before]["start_time"]) <= EC_MAX_FRAME_GAP_S:
                 pairs[now] = before
     return pairs
 

@@ -157,12 +157,11 @@ def read_plans(path: str | Path) -> dict[str, list[Candidate]]:
 
 
 def _plan(value, where: str) -> np.ndarray:
-    """One NAVSIM `Trajectory.poses`: exactly 8 finite [x, y, heading], 0.5 s apart, ego frame."""
+    """One NAVSIM `Trajectory.poses`: 8 finite [x, y, heading], 0.5 s apart, ego frame (`check_plans`
+    checks the poses; a list of several plans is not one)."""
     poses = check_plans(value, where)
-    if poses.shape != (1, PLAN_POSES, 3):
-        raise ValueError(
-            f"{where}: expected {PLAN_POSES} poses [x, y, heading] (0.5 s apart), got shape {poses.shape[1:]}"
-        )
+    if len(poses) != 1:
+        raise ValueError(f"{where}: expected one plan of {PLAN_POSES} poses [x, y, heading], got {len(poses)} plans")
     return poses[0]
 
 

@@ -1430,25 +1430,14 @@ def test_a_refused_reset_leaves_the_vector_env_as_it_was():
     assert env.unwrapped.group_size == 1
 
 
-class _TokenlessSource:
-    name = "tokenless"
+def test_a_users_source_object_is_guarded_as_its_spec_would_be(tmp_path, monkeypatch):
+    import importlib
 
-    def __len__(self):
-        return 2
-
-    def token(self, index):
-        raise LookupError(f"no token {index}")
-
-    def scene(self, index):
-        raise AssertionError("never read: the fingerprint needs the tokens first")
-
-    def index_of(self, token):
-        return 0
-
-
-def test_a_users_source_object_is_guarded_as_its_spec_would_be(tmp_path):
     from navplan.envs.object_spec import UserCodeError
     from navplan.evaluation.benchmark import evaluate
 
-    with pytest.raises(UserCodeError, match=r"_TokenlessSource': token\(0\) raised LookupError: no token 0"):
-        evaluate("constant_velocity", _TokenlessSource(), tmp_path / "out.parquet", progress=False)
+    (tmp_path / "user_code.py").write_text(USER_CODE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    source = importlib.import_module("user_code").TokenFails()  # an object, not a spec
+    with pytest.raises(UserCodeError, match=r"user_code:TokenFails': token\(0\) raised LookupError: no token 0"):
+        evaluate("constant_velocity", source, tmp_path / "out.parquet", progress=False)

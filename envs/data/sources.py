@@ -18,6 +18,12 @@ from navplan.envs.fingerprint import class_code_digest, digest, file_digest, qua
 from navplan.envs.object_spec import SpecError, UnknownNameError, import_object, is_object_spec, user_call
 from navplan.envs.scene import Scene, SceneError, scene_digest
 
+KNOWN_FORMATS = (
+    "scene JSON files (navsim_ref_scene/1 or /2), Argoverse 2 sensor logs or scenarios, NAVSIM / OpenScene log "
+    "pickles, NAVSIM metric caches (metric_cache.pkl, metadata/*.csv) and .npz scene stores"
+)
+"""What `open_source` reads, named where a folder holds none of it."""
+
 
 class SceneSourceNotFound(SpecError, FileNotFoundError):
     """A scene source that names no file, folder or known split (a ValueError and a FileNotFoundError)."""
@@ -285,10 +291,7 @@ def open_source(spec: str | Path | SceneSource, limit: int | None = None) -> Sce
     if path.is_dir():
         files = sorted(f for f in path.glob("*.json") if not f.name.endswith(".official.json"))
         if not files:
-            raise SceneSourceNotFound(
-                f"{path}: none of the formats navplan reads is in it: scene JSON files (navsim_ref_scene/1 or /2), "
-                "Argoverse 2 logs, NAVSIM / OpenScene log pickles, NAVSIM metric caches or a .npz scene store"
-            )
+            raise SceneSourceNotFound(f"{path}: none of the formats navplan reads is in it ({KNOWN_FORMATS})")
         return _limited(JsonSceneFiles(files, path.name), limit)
     from navplan.envs.data.json_scene import load_json_scene
 

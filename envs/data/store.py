@@ -219,8 +219,6 @@ class StoreReader:
         except (KeyError, ValueError, TypeError, AttributeError) as error:
             raise StoreError(f"{path}: malformed scene record ({error})") from None
         for member, array in arrays.items():  # the records account for every element, no more, no less
-            if member in _WHOLE_MEMBERS:
-                continue
             if array.ndim != 1 or cursor.get(member, 0) != array.size:
                 raise StoreError(
                     f"{path}: member {member!r} holds {array.size} values in shape {array.shape}, its scene records "
@@ -295,7 +293,6 @@ def _open(path: Path):
         raise StoreError(f"{path}: not a readable .npz scene store ({error})") from None
 
 
-_WHOLE_MEMBERS: frozenset[str] = frozenset()  # members read whole, not cut into records (none today)
 MAX_MANIFEST_BYTES = 1 << 30  # a store of a million scenes has a manifest of a few hundred MB
 MAX_MANIFEST_DEPTH = 16  # records nest a map, its lanes and their shapes: a handful of levels
 

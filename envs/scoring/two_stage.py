@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from navplan.envs.constants import SIM_DT, TWO_STAGE_SIGMA_SQ
+from navplan.envs.constants import EC_MAX_FRAME_GAP_S, SIM_DT, TWO_STAGE_SIGMA_SQ
 from navplan.envs.scoring.extended_comfort import extended_comfort
 from navplan.envs.simulation.state_index import StateIndex as S
 
@@ -54,7 +54,6 @@ SCORE_COLUMNS = SUBSCORES + ("two_frame_extended_comfort", "score")
 """The columns navsim averages: its `PDMResults` sub-scores, the two-frame comfort and the score."""
 EC_SLOT = 4  # WeightedMetricIndex.TWO_FRAME_EXTENDED_COMFORT
 COMFORT_FIELDS = [S.ACCELERATION_X, S.ACCELERATION_Y, S.HEADING]  # what the two-frame comfort reads
-MAX_FRAME_GAP_S = 0.55
 
 
 class TwoStageError(ValueError):
@@ -80,10 +79,10 @@ def two_frame_comfort(current: Mapping, previous: Mapping, interval_s: float = S
     """`SceneAggregator._compute_two_frame_comfort`: EC of a frame's simulated states against the
     previous frame's on the instants both cover."""
     gap = _number(current.get("start_time")) - _number(previous.get("start_time"))
-    if not 0 < gap < MAX_FRAME_GAP_S:
+    if not 0 < gap < EC_MAX_FRAME_GAP_S:
         raise TwoStageError(
             f"frames {current.get('token')!r} and {previous.get('token')!r} start {gap} s apart: navsim asserts "
-            f"0 < dt < {MAX_FRAME_GAP_S} (AssertionError: Invalid interval {gap})"
+            f"0 < dt < {EC_MAX_FRAME_GAP_S} (AssertionError: Invalid interval {gap})"
         )
     overlap = round(gap / interval_s)
     states = [_states(row) for row in (current, previous)]
