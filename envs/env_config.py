@@ -9,6 +9,7 @@ from typing import Any
 
 from navplan.envs.action_space import ACTION_MODES
 from navplan.envs.observation import ObservationConfig
+from navplan.envs.scoring.traffic.parameters import NON_REACTIVE, REACTIVE, check_traffic_agents
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,16 @@ class NavsimPlanConfig:
     """`package.module:Name` of your own per-scene features, joined by scene token (`envs.scene_features`)."""
     mapping: str | None = None
     """"v2-two-stage": navsim's two-stage split file (`*_two_stage.yaml`, or JSON) where the scenes carry none."""
+    traffic_agents: str | None = None
+    """"non_reactive": agents replay their logs; "reactive" (v2): vehicles follow their lanes with IDM and
+    react to the plan (NAVSIM v2.2's policy). None: NAVSIM's default, reactive for "v2-two-stage" only."""
+
+    @property
+    def traffic_policy(self) -> str:
+        """The traffic agents plans are scored among (`traffic_agents`, or NAVSIM's default)."""
+        if self.traffic_agents is not None:
+            return self.traffic_agents
+        return REACTIVE if self.version == "v2-two-stage" else NON_REACTIVE
 
     @property
     def scorer_version(self) -> str:
@@ -49,6 +60,11 @@ class NavsimPlanConfig:
             raise ValueError(
                 f"config mapping is a two-stage split file for version 'v2-two-stage', got {self.mapping!r}"
             )
+        if self.traffic_agents is not None:
+            try:
+                check_traffic_agents(self.traffic_agents, self.scorer_version)
+            except ValueError as error:
+                raise ValueError(f"config {error}") from None
         if self.scene_order not in ("random", "cycle"):
             raise ValueError(f"config scene_order must be 'random' or 'cycle', got {self.scene_order!r}")
         if self.action_mode not in ACTION_MODES:

@@ -176,7 +176,13 @@ class NavsimPlanEnv(gym.Env):
 
     # --- internals ----------------------------------------------------------------------------
     def _score(self, plans: np.ndarray) -> Scores:
-        return score(self._entry.cache, plans, self.config.scorer_version, human_filter=self.config.human_filter)
+        return score(
+            self._entry.cache,
+            plans,
+            self.config.scorer_version,
+            human_filter=self.config.human_filter,
+            traffic_agents=self.config.traffic_policy,
+        )
 
     def _observation(self) -> dict[str, np.ndarray]:
         return {key: value.copy() for key, value in self._entry.observation.items()}

@@ -167,7 +167,7 @@ class NavsimPlanVectorEnv(VectorEnv):
         for i, entry in enumerate(entries):
             groups.setdefault(entry.index, []).append(i)
         batches = [(entries[members[0]].cache, plans[members]) for members in groups.values()]
-        scores, _ = score_batch(batches, self.config.version, self.config.human_filter)
+        scores, _ = score_batch(batches, self.config.version, self.config.human_filter, self.config.traffic_policy)
         rows = np.concatenate([np.asarray(members) for members in groups.values()])  # the batch's order
         rewards[rows] = scores.reward
         rollouts[rows] = scores.states

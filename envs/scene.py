@@ -145,6 +145,10 @@ class ScoringInputs:
     red_light_ids: tuple[str, ...] = ()  # v2: the lane connectors whose red light is on route
     red_light_polygons: Rings = field(default_factory=lambda: Rings.of([]))
     red_light_on: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))  # [L, S]
+    agent_now: np.ndarray | None = None
+    """[A] bool: in the log's current frame (v2's `current_tracked_objects`, what reactive traffic starts
+    from). A track seen in one keyframe only fills every interpolated step, t = 0 included, yet is not
+    in it. None: the agents valid at step 0."""
 
     def previous_frame(self, now_us: int) -> tuple[np.ndarray, int] | None:
         """(state [11], time in us) of the logged frame before `now_us` that NAVSIM pairs with it for EC:
@@ -437,6 +441,8 @@ def _check_inputs(inputs: ScoringInputs, valid: np.ndarray) -> None:
     _check(len(inputs.red_light_polygons) == lights, f"{name}.red_light_polygons", f"must hold {lights} rings")
     if lights:
         _shape(inputs.red_light_on, f"{name}.red_light_on", 2, (lights, steps))
+    if inputs.agent_now is not None:
+        _shape(inputs.agent_now, f"{name}.agent_now", 1, (agents,))
     for field_name in ("initial_state", "pdm_closed_poses", "centerline", "history_states"):
         _finite(getattr(inputs, field_name), f"{name}.{field_name}")
     _finite(inputs.drivable_polygons.vertices, f"{name}.drivable_polygons")

@@ -55,6 +55,12 @@ from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, SceneEntry
 from navplan.envs.scoring.metric_table import score_names
 from navplan.envs.scoring.scorer import SCORER_VERSION, score
+from navplan.envs.scoring.traffic.parameters import (
+    NON_REACTIVE,
+    REACTIVE,
+    check_cache_lanes_available,
+    check_traffic_agents,
+)
 from navplan.evaluation.frame_pairs import with_paired_ec
 from navplan.evaluation.policy_spec import PolicySpec, policy_label, resolve_policy
 from navplan.policies.base import Policy, check_plans_shape, stack_observations
@@ -85,6 +91,7 @@ class Job:
     batch_size: int
     key: str  # the run's fingerprint digest: a worker builds each job once
     two_stage: bool = False
+    traffic_agents: str = NON_REACTIVE
 
 
 _WORKER: dict[str, Any] = {}  # in a worker process: the job's policy and scene cache, built once
@@ -115,6 +122,7 @@ def install_job(job: Job) -> None:
     _WORKER["batch_size"] = job.batch_size
     _WORKER["key"] = job.key
     _WORKER["two_stage"] = job.two_stage
+    _WORKER["traffic_agents"] = job.traffic_agents
 
 
 def run_chunk(indices: list[int], part: str, job: Job | None = None) -> int:
@@ -131,6 +139,7 @@ def run_chunk(indices: list[int], part: str, job: Job | None = None) -> int:
         _WORKER["key"],
         _WORKER["batch_size"],
         _WORKER["two_stage"],
+        _WORKER["traffic_agents"],
     )
 
 
@@ -142,6 +151,7 @@ def write_part(
     fingerprint_digest: str,
     batch_size: int,
     two_stage: bool = False,
+    traffic_agents: str = NON_REACTIVE,
 ) -> int:
     tokens = cache.token_index
     entries, failed = _entries(cache, indices)
@@ -171,7 +181,7 @@ def write_part(
     ):
         previous[j] = plan if error is None else error
     rows = [
-        _row(cache, index, entries[j], plans[j], errors[j], previous.get(j), two_stage)
+        _row(cache, index, entries[j], plans[j], errors[j], previous.get(j), two_stage, traffic_agents)
         for j, index in enumerate(indices)
     ]
     metadata = {FINGERPRINT_KEY: fingerprint_digest.encode()}
@@ -242,6 +252,7 @@ def _row(
     error: Exception | None,
     previous,
     two_stage: bool = False,
+    traffic_agents: str = NON_REACTIVE,
 ) -> dict:
     if entry is None:
         row = {"token": cache.source.token(index), "log_name": "", "tags": "", "valid": True, "error": ""}
@@ -265,7 +276,8 @@ def _row(
                 row.update({f"{n}_{version}": float("nan") for n in names})
                 continue
             prev = None if previous is None or version == "v1" else previous[None]
-            result = score(entry.cache, plan[None], version, previous_plans=prev)
+            traffic = traffic_agents if version == "v2" else NON_REACTIVE  # NAVSIM v1.1 replays logs only
+            result = score(entry.cache, plan[None], version, previous_plans=prev, traffic_agents=traffic)
             row.update({f"{n}_{version}": float(getattr(result, n)[0]) for n in names})
             if two_stage and version == "v2":
                 row.update(_two_stage_fields(entry.cache, plan, result.states[0]))
@@ -354,23 +366,31 @@ def evaluate(
     policy_kwargs: dict | None = None,
     overwrite: bool = False,
     two_stage: bool = False,
+    traffic_agents: str | None = None,
 ) -> pa.Table:
     """Evaluate a policy on a scene source into `out` (.parquet; the tables `write_tables` writes go
     beside it); returns the results table joined with latency. Resumes from `<out>.parts/` if a run
     of the same fingerprint was interrupted; returns the finished file if it already holds this run
     (made by this code). `two_stage` keeps what two-stage EPDMS aggregates (`TWO_STAGE_COLUMNS`), as
-    does a source whose frames are paired by their log for EC (metric caches: `frame_pairs`)."""
+    does a source whose frames are paired by their log for EC (metric caches: `frame_pairs`).
+    `traffic_agents`: the v2 scores' traffic, "non_reactive" or "reactive"; None takes NAVSIM's
+    default (reactive for two-stage, log replay otherwise). v1 scores always replay the logs."""
     for name, value in (("workers", workers), ("batch_size", batch_size)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
         raise ValueError(f"limit must be a positive integer or None, got {limit!r}")
+    traffic = check_traffic_agents(
+        (REACTIVE if two_stage else NON_REACTIVE) if traffic_agents is None else traffic_agents
+    )
     out = check_output_file(out, ".parquet", "the results table, with its tables and latency sidecar beside it")
     with output_lock(out):
         source = open_source(scenes)
         built = resolve_policy(policy, policy_kwargs)
         observation = built.observation_config or ObservationConfig()
         pairs_by_log = bool(getattr(source, "pairs_frames_by_log", False))  # EC from the log's frame order
+        if traffic == REACTIVE and pairs_by_log:
+            check_cache_lanes_available("traffic_agents")
         keep_rollouts = two_stage or pairs_by_log
         fingerprint = make_fingerprint(
             policy=built.fingerprint(),
@@ -380,6 +400,7 @@ def evaluate(
             batch_size=batch_size,
             observation=dataclasses.asdict(observation),
             scorer=SCORER_VERSION,
+            **({"traffic_agents": traffic} if traffic != NON_REACTIVE else {}),
             columns=COLUMNS + ((*TWO_STAGE_COLUMNS, "states_v2") if keep_rollouts else ()),
         )
         if out.exists() and not overwrite:
@@ -406,7 +427,7 @@ def evaluate(
             if ray_address is None and (workers == 1 or len(todo) <= 1):
                 cache = SceneCache(source, observation, size=4096)
                 for k in todo:
-                    bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size, keep_rollouts))
+                    bar.update(write_part(built, cache, chunks[k], parts[k], key, batch_size, keep_rollouts, traffic))
             else:
                 job = Job(
                     worker_ref(policy, "policy"),
@@ -416,6 +437,7 @@ def evaluate(
                     batch_size,
                     key,
                     keep_rollouts,
+                    traffic,
                 )
                 if ray_address is not None:
                     for done in ray_tasks(ray_address, run_chunk, job, [(chunks[k], str(parts[k])) for k in todo]):

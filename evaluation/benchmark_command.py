@@ -15,7 +15,13 @@ from navplan.envs.object_spec import SpecError
 from navplan.envs.scoring.metric_table import score_names
 from navplan.envs.scoring.two_stage import read_mapping
 from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, evaluate, failures, markdown_summary, summary
-from navplan.evaluation.commands import Command, add_scenes_argument, json_object, positive_int
+from navplan.evaluation.commands import (
+    Command,
+    add_scenes_argument,
+    add_traffic_agents_argument,
+    json_object,
+    positive_int,
+)
 from navplan.evaluation.policy_spec import policy_label
 from navplan.evaluation.two_stage_benchmark import markdown_two_stage, two_stage_summary
 
@@ -53,6 +59,7 @@ def _arguments(parser) -> None:
         action="store_true",
         help="also NAVSIM v2's two-stage EPDMS (stage one, stage two, combined; per tag) over the source's mapping",
     )
+    add_traffic_agents_argument(parser, "NAVSIM's default: reactive with --two-stage, else non_reactive")
     parser.add_argument(
         "--mapping",
         default=None,
@@ -76,6 +83,7 @@ def _run(args) -> int:
             policy_kwargs=args.policy_kwargs,
             overwrite=args.overwrite,
             two_stage=args.two_stage,
+            traffic_agents=args.traffic_agents,
         )
 
     mapping = _mapping(args) if args.two_stage else None
@@ -121,7 +129,8 @@ def _run(args) -> int:
         where = f"; tables in {Path(args.out).with_suffix('')}.md, .csv and .json" if args.out else ""
         print(f"{table.num_rows} scenes, {result['invalid']} invalid{where}")
         if staged is not None:
-            print("\ntwo-stage EPDMS (%), traffic replaying its log")
+            reacting = (args.traffic_agents or "reactive") == "reactive"
+            print(f"\ntwo-stage EPDMS (%), traffic {'reacting to the plan' if reacting else 'replaying its log'}")
             print(markdown_two_stage(staged))
     failed = failures(table)
     for line in failed:

@@ -21,6 +21,7 @@ from navplan.envs.atomic import strict_json
 from navplan.envs.data.sources import UnknownSceneError
 from navplan.envs.fingerprint import OutputLocked
 from navplan.envs.object_spec import SpecError, UserCodeError
+from navplan.envs.scoring.traffic.parameters import TRAFFIC_AGENTS
 
 USAGE_ERRORS = (SpecError, FileNotFoundError, UnknownSceneError)
 """Arguments that name nothing that exists (a policy, a path, a scene token) or a config that cannot
@@ -48,6 +49,17 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
+
+
+def add_traffic_agents_argument(parser: argparse.ArgumentParser, default_help: str = "non_reactive") -> None:
+    """`--traffic-agents`: the traffic v2 plans are scored among (NAVSIM v2.2's policies)."""
+    parser.add_argument(
+        "--traffic-agents",
+        choices=TRAFFIC_AGENTS,
+        default=None,
+        help="v2: agents replay their logs (non_reactive) or vehicles follow their lanes with IDM and react to "
+        f"the plan (reactive, NAVSIM v2.2's policy); default: {default_help}",
+    )
 
 
 def json_object(text: str) -> dict:

@@ -26,16 +26,20 @@ from navplan.envs.scene import Scene, SceneError
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.metric_table import metric_names
 from navplan.envs.scoring.scorer import V1_NAMES, check_plans, score
-from navplan.evaluation.commands import Command
+from navplan.envs.scoring.traffic.parameters import NON_REACTIVE, check_traffic_agents
+from navplan.evaluation.commands import Command, add_traffic_agents_argument
 
 
-def score_json_scene(item: JsonScene, versions: Iterable[str]) -> dict:
+def score_json_scene(item: JsonScene, versions: Iterable[str], traffic_agents: str = NON_REACTIVE) -> dict:
     """One object per file, laid out like the `*.official.json` files."""
-    return score_candidates(item.scene, item.candidates, versions)
+    return score_candidates(item.scene, item.candidates, versions, traffic_agents)
 
 
-def score_candidates(scene: Scene, candidates: list[Candidate], versions: Iterable[str]) -> dict:
-    """Named candidate plans on one scene, laid out like the `*.official.json` files."""
+def score_candidates(
+    scene: Scene, candidates: list[Candidate], versions: Iterable[str], traffic_agents: str = NON_REACTIVE
+) -> dict:
+    """Named candidate plans on one scene, laid out like the `*.official.json` files; v2 among the
+    traffic `traffic_agents` names (v1 always replays the logs, as NAVSIM v1.1)."""
     cache = ScoringCache(scene)
     plans = np.stack([c.poses for c in candidates])
     out: dict = {"scene": scene.token}
@@ -47,7 +51,8 @@ def score_candidates(scene: Scene, candidates: list[Candidate], versions: Iterab
             and all(c.previous_poses is not None for c in candidates)
         ):
             previous = np.stack([c.previous_poses for c in candidates])
-        result = score(cache, plans, version, previous_plans=previous)
+        traffic = traffic_agents if version == "v2" else NON_REACTIVE
+        result = score(cache, plans, version, previous_plans=previous, traffic_agents=traffic)
         rows = []
         for i, candidate in enumerate(candidates):
             row = {"name": candidate.name}
@@ -63,13 +68,21 @@ def score_candidates(scene: Scene, candidates: list[Candidate], versions: Iterab
             "navsim": version,
             "scene": scene.token,
             "route_lane_ids": list(cache.route_lane_ids),
+            **({"traffic_agents": traffic} if traffic != NON_REACTIVE else {}),
             "candidates": rows,
         }
     return out
 
 
-def run(paths: list[str], version: str, as_json: bool, plans_path: str | None = None) -> int:
+def run(
+    paths: list[str],
+    version: str,
+    as_json: bool,
+    plans_path: str | None = None,
+    traffic_agents: str | None = None,
+) -> int:
     versions = ("v1", "v2") if version == "both" else (version,)
+    traffic = check_traffic_agents(traffic_agents or NON_REACTIVE, version if version != "both" else None)
     failed = 0
     jobs = _jobs(paths)
     if any(kind == "metric_cache" for kind, _ in jobs) and plans_path is None:
@@ -82,12 +95,12 @@ def run(paths: list[str], version: str, as_json: bool, plans_path: str | None = 
             if kind == "metric_cache":
                 scene = read_metric_cache(path)
                 wanted = tuple(v for v in versions if version != "both" or v == scene.scoring_inputs.version)
-                result = score_candidates(scene, _plans_for(plans, scene.token, plans_path), wanted)
+                result = score_candidates(scene, _plans_for(plans, scene.token, plans_path), wanted, traffic)
             else:
                 item = load_json_scene(path)
                 if not item.candidates:
                     raise SceneError(f"{path}: key 'candidates': no candidate plans to score")
-                result = score_json_scene(item, versions)
+                result = score_json_scene(item, versions, traffic)
         except (SceneError, ValueError) as error:
             failed += 1
             print(f"error: {error}", file=sys.stderr)
@@ -192,10 +205,11 @@ def _arguments(parser) -> None:
     parser.add_argument("--plans", default=None, metavar="PLANS.json", help="the plans to score on metric caches")
     parser.add_argument("--version", choices=("v1", "v2", "both"), default="both", help="PDMS (v1), EPDMS (v2) or both")
     parser.add_argument("--json", action="store_true", help="one JSON object per file, laid out like *.official.json")
+    add_traffic_agents_argument(parser)
 
 
 COMMAND = Command(
     "score the candidates of navsim_ref_scene/1 JSON files, or given plans on NAVSIM metric caches",
     _arguments,
-    lambda args: run(args.files, args.version, args.json, args.plans),
+    lambda args: run(args.files, args.version, args.json, args.plans, args.traffic_agents),
 )

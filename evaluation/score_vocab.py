@@ -46,9 +46,15 @@ from navplan.envs.processes import process_pool
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.metric_table import score_names
 from navplan.envs.scoring.scorer import SCORER_VERSION
+from navplan.envs.scoring.traffic.parameters import (
+    NON_REACTIVE,
+    REACTIVE,
+    check_cache_lanes_available,
+    check_traffic_agents,
+)
 from navplan.envs.scoring.vocabulary import check_vocabulary, score_vocabulary
 from navplan.evaluation.benchmark import from_worker_ref, ray_tasks, worker_ref
-from navplan.evaluation.commands import Command, add_scenes_argument, positive_int
+from navplan.evaluation.commands import Command, add_scenes_argument, add_traffic_agents_argument, positive_int
 
 FORMAT = "navplan_vocab_scores/1"
 CONTINUOUS = frozenset({"EP", "PDMS", "EPDMS"})
@@ -88,6 +94,7 @@ class VocabJob:
     vocab: str
     versions: tuple[str, ...]
     key: str  # the run's fingerprint digest
+    traffic_agents: str = NON_REACTIVE
 
 
 @lru_cache(maxsize=2)
@@ -113,7 +120,8 @@ def score_chunk(indices: list[int], path: str, job: VocabJob) -> int:
             wanted = tuple(v for v in job.versions if v in cache.versions)
             if not wanted:
                 raise ValueError(f"scene {token!r} scores {cache.versions[0]} only (asked for {job.versions})")
-            for version, scores in score_vocabulary(cache, vocab, wanted).items():
+            scored = score_vocabulary(cache, vocab, wanted, traffic_agents=job.traffic_agents)
+            for version, scores in scored.items():
                 for name, values in scores.items():
                     arrays[f"{version}_{name}"][row] = encode(values, name)
         except Exception as error:  # one bad scene is named, its rows undefined; the chunk goes on
@@ -144,8 +152,10 @@ def score_vocab(
     chunk: int = CHUNK_SCENES,
     overwrite: bool = False,
     progress: bool = True,
+    traffic_agents: str = NON_REACTIVE,
 ) -> dict:
-    """Score the vocabulary on every scene of `scenes` into the folder `out`; returns its manifest."""
+    """Score the vocabulary on every scene of `scenes` into the folder `out`; returns its manifest.
+    `traffic_agents`: the v2 scores' traffic (v1 replays the logs)."""
     out, vocab = Path(out), Path(vocab)
     for name, value in (("workers", workers), ("chunk", chunk)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -154,9 +164,12 @@ def score_vocab(
         raise ValueError(f"versions must be v1 and / or v2, got {versions!r}")
     if out.exists() and not out.is_dir():
         raise ValueError(f"out {str(out)!r} is a file: score-vocab writes a folder of chunks")
+    check_traffic_agents(traffic_agents, versions[0] if len(versions) == 1 else None)
     trajectories, interval = _read_vocab(vocab)
     with output_lock(out):
         source = open_source(scenes, limit)
+        if traffic_agents == REACTIVE and getattr(source, "pairs_frames_by_log", False):
+            check_cache_lanes_available("traffic_agents")
         fingerprint = make_fingerprint(
             scenes=source_fingerprint(source),
             vocab={"sha256": hashlib.sha256(trajectories.tobytes()).hexdigest(), "shape": list(trajectories.shape)},
@@ -164,6 +177,7 @@ def score_vocab(
             chunk=chunk,
             scorer=SCORER_VERSION,
             format=FORMAT,
+            **({"traffic_agents": traffic_agents} if traffic_agents != NON_REACTIVE else {}),
         )
         manifest_path = out / "manifest.json"
         if manifest_path.exists() and not overwrite:
@@ -176,7 +190,7 @@ def score_vocab(
         chunks = [list(range(i, min(i + chunk, count))) for i in range(0, count, chunk)]
         paths = [out / f"chunk-{k:05d}.npz" for k in range(len(chunks))]
         todo = [k for k in range(len(chunks)) if not _chunk_ok(paths[k], len(chunks[k]), key)]
-        job = VocabJob(worker_ref(scenes, "scene source"), str(vocab.resolve()), tuple(versions), key)
+        job = VocabJob(worker_ref(scenes, "scene source"), str(vocab.resolve()), tuple(versions), key, traffic_agents)
         done = count - sum(len(chunks[k]) for k in todo)
         with tqdm(total=count, initial=done, unit="scene", desc="score-vocab", disable=not progress) as bar:
             if ray_address is not None:
@@ -276,6 +290,7 @@ def _arguments(parser) -> None:
     parser.add_argument("--limit", type=positive_int, default=None, help="only the first N scenes")
     parser.add_argument("--chunk", type=positive_int, default=CHUNK_SCENES, help="scenes per chunk file")
     parser.add_argument("--overwrite", action="store_true", help="start over where --out holds another run's chunks")
+    add_traffic_agents_argument(parser)
 
 
 def _run(args) -> int:
@@ -290,6 +305,7 @@ def _run(args) -> int:
         args.limit,
         args.chunk,
         args.overwrite,
+        traffic_agents=args.traffic_agents or NON_REACTIVE,
     )
     for failure in manifest["failed"][:10]:
         print(f"error: {failure['token']}: {failure['error']}", file=sys.stderr)

@@ -5,7 +5,8 @@ The bench scene is a synthetic three-lane road with 50 agents within 60 m of the
 are the logged future perturbed so that some collide and some leave the road. Every timed scorer
 call gets a batch of its own, drawn before the clock starts, and nothing that depends on the
 plans is kept between calls (the scene's scoring cache is, as in every use). Rewrite the scene
-with `python -m experiments.bench --write-scene` (and update BENCH_SCENE_SHA256).
+with `python -m experiments.bench --write-scene` (and update BENCH_SCENE_SHA256);
+`--traffic` times only v2 scoring among log-replay and reactive traffic.
 """
 
 from __future__ import annotations
@@ -125,16 +126,19 @@ def plan_pool(scene: Scene, k: int, plans_in_pool: int = 20_000) -> list[np.ndar
     return [bench_plans(scene, k, seed) for seed in range(max(8, min(4096, plans_in_pool // k)))]
 
 
-def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
+def score_bench(version: str, ks=(1, 16, 64, 256), traffic_agents: str = "non_reactive") -> list[dict]:
+    """`score` rows; with reactive traffic each plan also rolls out the scene's IDM vehicles."""
     scene = load_bench_scene()
     cache = ScoringCache(scene)
-    score(cache, bench_plans(scene, 2, seed=10**6), version)  # warm: PDM-Closed, numba
+    score(cache, bench_plans(scene, 2, seed=10**6), version, traffic_agents=traffic_agents)  # warm: PDM-Closed, numba
+    reactive = traffic_agents == "reactive"
     rows = []
     for k in ks:
-        pool = plan_pool(scene, k)
+        pool = plan_pool(scene, k, 2_000 if reactive else 20_000)
 
         def call(plans, k=k):
-            return score(cache, plans, version, previous_plans=plans if version == "v2" else None)
+            previous = plans if version == "v2" else None
+            return score(cache, plans, version, previous_plans=previous, traffic_agents=traffic_agents)
 
         rate = _plans_per_s(call, pool)
         tracemalloc.start()
@@ -147,6 +151,7 @@ def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
                 "version": version,
                 "k": k,
                 "agents": scene.num_agents,
+                **({"traffic_agents": traffic_agents, "idm_vehicles": len(cache.traffic.vehicles)} if reactive else {}),
                 "threads": THREADS,
                 "plans_per_s": round(rate, 1),
                 "windows": WINDOWS,
@@ -154,6 +159,35 @@ def score_bench(version: str, ks=(1, 16, 64, 256)) -> list[dict]:
                 "fresh_batches": len(pool),
             }
         )
+    return rows
+
+
+REFERENCE_SCENES = Path(__file__).resolve().parents[1] / "tests" / "data" / "vectors"
+TRAFFIC_SCENES = ("p13_straight_adjacent", "p28_straight_mixed", "av2/av2_adcf7d18_j11", "av2/av2_7fab2350_j15")
+"""Reference scenes from few to many vehicles: what reactive traffic costs beside the dense bench scene."""
+
+
+def reference_traffic_rows(k: int = 64) -> list[dict]:
+    """v2 `score` at K plans (the scene's candidates, perturbed) among log-replay and reactive traffic."""
+    rows = []
+    for name in TRAFFIC_SCENES:
+        item = load_json_scene(REFERENCE_SCENES / f"{name}.json")
+        cache = ScoringCache(item.scene)
+        base = np.stack([c.poses for c in item.candidates])
+        rng = np.random.default_rng(0)
+        pool = [
+            base[rng.integers(0, len(base), k)] + rng.normal(0, 0.3, (k, 8, 3)) * [1.0, 1.0, 0.02] for _ in range(16)
+        ]
+        for traffic in ("non_reactive", "reactive"):
+
+            def call(plans, traffic=traffic, cache=cache):
+                return score(cache, plans, "v2", traffic_agents=traffic)
+
+            row = {"bench": "score_reference", "scene": Path(name).name, "version": "v2", "k": k}
+            row["traffic_agents"] = traffic
+            if traffic == "reactive":
+                row["idm_vehicles"] = len(cache.traffic.vehicles)
+            rows.append({**row, "threads": THREADS, "plans_per_s": round(_plans_per_s(call, pool), 1)})
     return rows
 
 
@@ -176,15 +210,25 @@ def cpu_model() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    if "--write-scene" in (sys.argv[1:] if argv is None else argv):
+    args = sys.argv[1:] if argv is None else argv
+    if "--write-scene" in args:
         print(write_bench_scene())
         return 0
     load_bench_scene()
     row = {"bench": "bench_scene", "path": "experiments/data/bench_scene.json", "sha256": BENCH_SCENE_SHA256}
     print(json.dumps({**row, "cpu": cpu_model(), "cores": os.cpu_count(), "threads": THREADS}), flush=True)
+    if "--traffic" in args:  # only v2 `score` among log-replay and reactive traffic, in one run
+        for traffic in ("non_reactive", "reactive"):
+            for row in score_bench("v2", (1, 16, 64), traffic):
+                print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+        for row in reference_traffic_rows():
+            print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+        return 0
     for version in ("v1", "v2"):
         for row in score_bench(version):
             print(json.dumps(strict_json(row), allow_nan=False), flush=True)
+    for row in score_bench("v2", (1, 16, 64), "reactive"):
+        print(json.dumps(strict_json(row), allow_nan=False), flush=True)
     for row in score_vocab_rows(load_bench_scene()) + metric_cache_load_rows():
         print(json.dumps(strict_json(row), allow_nan=False), flush=True)
     for rows in (single_env_rows, vector_env_rows, highway_rows, store_load_rows, plan_latency_rows):

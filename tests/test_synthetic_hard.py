@@ -80,7 +80,16 @@ def test_follow_ups_start_beside_and_behind_the_humans_endpoint(source):
 @pytest.fixture(scope="module")
 def human_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("hard") / "human.parquet"
-    table = evaluate("human", "synthetic-hard", out, limit=GROUPS * FRAMES_PER_GROUP, progress=False, two_stage=True)
+    # the split's own consistency: the logged human among the logged traffic (reactive is two-stage's default)
+    table = evaluate(
+        "human",
+        "synthetic-hard",
+        out,
+        limit=GROUPS * FRAMES_PER_GROUP,
+        progress=False,
+        two_stage=True,
+        traffic_agents="non_reactive",
+    )
     return out, table
 
 

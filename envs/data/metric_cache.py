@@ -394,7 +394,7 @@ class _Converter:
         agents = self.agents_v1(observation, steps) if version == "v1" else self.agents_v2(observation, steps)
         lights = self.red_lights(observation, steps) if version == "v2" else ((), [], np.zeros((0, 0), bool))
         history_times, history_states = np.zeros(0, np.int64), np.zeros((0, 11))
-        human, frame_type, map_name, history = None, "original", "unknown", None
+        human, frame_type, map_name, history, agent_now = None, "original", "unknown", None, None
         if version == "v2":
             history_times, history_states = self.trajectory(f["past_human_trajectory"], "past_human_trajectory")
             if history_times[-1] != t0:
@@ -407,6 +407,7 @@ class _Converter:
             parameters = self.record(f["map_parameters"], "map_parameters", "MapParameters")
             map_name = self.text(self.get(parameters, "map_name", "map_parameters"), "map_parameters.map_name")
             history = self.agent_history(f["past_detections_tracks"], agents.ids, t0)
+            agent_now = self.current_agents(f["current_tracked_objects"], agents.ids)
         inputs = ScoringInputs(
             version=version,
             initial_state=ego,
@@ -424,6 +425,7 @@ class _Converter:
             red_light_ids=lights[0],
             red_light_polygons=Rings.of(lights[1]),
             red_light_on=lights[2],
+            agent_now=agent_now,
         )
         ego_times, ego_states = np.zeros(1), ego[None, :7].copy()
         if len(history_times):
@@ -460,6 +462,17 @@ class _Converter:
             return scene.validate()
         except SceneError as error:
             raise MetricCacheError(f"{self.path}: {error}") from None
+
+    def current_agents(self, value, ids: list) -> np.ndarray:
+        """[A] which agents the log's current frame holds (`current_tracked_objects`, one frame)."""
+        frames = self.sequence(value, "current_tracked_objects")
+        if len(frames) != 1:
+            raise self.fail("current_tracked_objects", f"expected one frame, got {len(frames)}")
+        tokens = {obj["token"] for obj in self.frame_objects(frames[0], "current_tracked_objects[0]")}
+        unknown = sorted(tokens - set(ids))
+        if unknown:
+            raise self.fail("current_tracked_objects", f"track {unknown[0]!r} is in no frame of the observation")
+        return np.array([token in tokens for token in ids], dtype=bool)
 
     def layout(self, file_path) -> tuple[str, str]:
         """(log name, scenario type) of `<root>/<log>/<type>/<token>/metric_cache.pkl`: from the path

@@ -255,6 +255,14 @@ def open_map(path: str) -> NuPlanMap:
     return NuPlanMap(Path(path))
 
 
+def nuplan_lanes_near(
+    location: str, center_xy: np.ndarray, map_root: str | os.PathLike | None = None, radius: float = SCENE_MAP_RADIUS
+) -> MapData:
+    """The map objects within `radius` of a point, from `$NUPLAN_MAPS_ROOT` (or `map_root`)."""
+    path = gpkg_path(map_root_from_env(map_root), location)
+    return open_map(str(path)).scene_map(np.asarray(center_xy, dtype=np.float64), [], radius)
+
+
 def _id(value) -> str | None:
     """A link column value (int, float with NaN for NULL, None) as a fid string."""
     if value is None:

@@ -76,6 +76,7 @@ INPUT_ARRAYS = {  # a metric cache's `ScoringInputs`, member `inputs_<name>`
     "red_light_vertices": np.float64,
     "red_light_offsets": np.int64,
     "red_light_on": np.bool_,
+    "agent_now": np.bool_,
 }
 INPUT_TEXT = ("version", "route_lane_ids", "drivable_ids", "red_light_ids")
 
@@ -403,6 +404,7 @@ def _input_arrays(inputs: ScoringInputs) -> dict[str, np.ndarray]:
         "red_light_vertices": inputs.red_light_polygons.vertices,
         "red_light_offsets": inputs.red_light_polygons.offsets,
         "red_light_on": inputs.red_light_on,
+        "agent_now": inputs.agent_now,
     }
 
 
@@ -415,7 +417,7 @@ def _inputs_record(inputs: ScoringInputs, packer: _Packer) -> dict:
 
 
 def _inputs_from_record(record: dict, take) -> ScoringInputs:
-    a = {name: take(f"inputs_{name}", record["shapes"][name]) for name in INPUT_ARRAYS}
+    a = {name: take(f"inputs_{name}", record["shapes"].get(name)) for name in INPUT_ARRAYS}
     return ScoringInputs(
         version=record["version"],
         initial_state=a["initial_state"],
@@ -433,6 +435,7 @@ def _inputs_from_record(record: dict, take) -> ScoringInputs:
         red_light_ids=tuple(record["red_light_ids"]),
         red_light_polygons=Rings(a["red_light_vertices"], a["red_light_offsets"]),
         red_light_on=a["red_light_on"],
+        agent_now=a["agent_now"],
     )
 
 

@@ -22,21 +22,25 @@ from navplan.envs.constants import (
     SIM_STEPS,
     V2_TTC_LAST_STEP,
 )
-from navplan.envs.geometry import ego_corners, principal_value
+from navplan.envs.data.nuplan_map import SCENE_MAP_RADIUS, nuplan_lanes_near
+from navplan.envs.geometry import ego_boxes, ego_corners, principal_value
 from navplan.envs.planning.pdm_closed import (
     ProposalUnroller,
     extend_best,
     make_proposals,
     unroll_proposals,
 )
-from navplan.envs.scene import PREVIOUS_FRAME_US, Scene, SceneError, ScoringInputs
+from navplan.envs.scene import PREVIOUS_FRAME_US, MapData, Scene, SceneError, ScoringInputs
+from navplan.envs.scoring.collisions import no_at_fault_collisions
 from navplan.envs.scoring.drivable_map import DrivableMap, build_drivable_map, drivable_map_of
+from navplan.envs.scoring.ego_area import ego_area
 from navplan.envs.scoring.metric_table import aggregate, multiplier_of
 from navplan.envs.scoring.metrics import MetricContext, plan_metrics
 from navplan.envs.scoring.observation import Observation, build_observation
 from navplan.envs.scoring.pdm_observation import PlannerObservation, planner_observation
 from navplan.envs.scoring.progress import ego_progress
 from navplan.envs.scoring.route import Centerline, RouteGraph
+from navplan.envs.scoring.traffic.reactive import PlanAgents, ReactiveTraffic
 from navplan.envs.scoring.traffic_lights import red_light_polygons
 from navplan.envs.simulation.reference import (
     interpolate_linear,
@@ -60,9 +64,12 @@ class Reference:
 class ScoringCache:
     """Everything `score` needs about a scene, computed lazily and kept."""
 
-    def __init__(self, scene: Scene, pdm_closed: dict[str, np.ndarray] | None = None):
+    def __init__(
+        self, scene: Scene, pdm_closed: dict[str, np.ndarray] | None = None, agent_lanes: MapData | None = None
+    ):
         """`pdm_closed`: PDM-Closed's 5 s poses [51, 3] per version ("v1", "v2") from a scene store,
-        which skips its planning (the cache's one expensive part)."""
+        which skips its planning (the cache's one expensive part). `agent_lanes`: the map whose lanes
+        reactive traffic follows, where it is not the scene's (a metric cache holds none)."""
         self.scene = scene
         self.ego = scene.ego
         self.inputs: ScoringInputs | None = scene.scoring_inputs
@@ -72,6 +79,7 @@ class ScoringCache:
         if self.inputs is not None:
             self.initial_state = self.inputs.initial_state
         self._stored_pdm_closed = dict(pdm_closed or {})
+        self._agent_lanes = agent_lanes
 
     @cached_property
     def graph(self) -> RouteGraph:
@@ -291,6 +299,65 @@ class ScoringCache:
         states = simulate_plans(self.scene.human_future[None, :PLAN_POSES], self.initial_state, self.scene.timestamp_us)
         metrics = plan_metrics(states, self.context("v2", with_history=False), "v2")
         return Reference(self.scene.human_future, states[0], metrics)
+
+    @cached_property
+    def agent_lanes(self) -> MapData:
+        """The lanes reactive traffic follows: the scene's map, or for a metric cache (which keeps only
+        the map's name) the nuPlan map of that name under `NUPLAN_MAPS_ROOT`, as NAVSIM loads it."""
+        if self._agent_lanes is not None:
+            return self._agent_lanes
+        if self.inputs is None:
+            return self.scene.map
+        try:
+            return nuplan_lanes_near(self.scene.map_name, self.ego[:2], radius=self._lane_radius())
+        except SceneError as error:
+            raise SceneError(
+                f"scene {self.scene.token!r}: reactive traffic follows the lanes of nuPlan map "
+                f"{self.scene.map_name!r}, which a metric cache does not hold ({error})"
+            ) from None
+
+    def _lane_radius(self) -> float:
+        """Far enough to hold every agent of the current frame: NAVSIM places each on its lane
+        wherever it is (and removes it at the first step if beyond 100 m)."""
+        scene = self.scene
+        if not scene.num_agents or not scene.agent_valid[:, 0].any():
+            return SCENE_MAP_RADIUS
+        offsets = scene.agent_poses[scene.agent_valid[:, 0], 0, :2] - self.ego[:2]
+        return max(SCENE_MAP_RADIUS, float(np.abs(offsets).max()) + 20.0)
+
+    @cached_property
+    def traffic(self) -> ReactiveTraffic:
+        """NAVSIM v2.2's IDM traffic of the scene, placed once; rolled out against each plan."""
+        return ReactiveTraffic(self.scene, self._agents(4.0), self.agent_lanes, self.ego[:3])
+
+    def reactive_reference_best(self, agents: PlanAgents) -> np.ndarray:
+        """Per plan, PDM-Closed's masked progress against the traffic that reacted to that plan (NAVSIM
+        simulates the agents once, for the candidate, and scores PDM-Closed among them)."""
+        metrics = self.pdm_closed("v2").metrics
+        states, boxes, lateral = self._pdm_closed_v2_boxes
+        k = len(agents)
+        nc = no_at_fault_collisions(
+            np.repeat(boxes, k, axis=0), np.repeat(states, k, axis=0), np.repeat(lateral, k, axis=0), agents
+        )[0]
+        return metrics["raw_progress"][0] * multiplier_of({**metrics, "NC": nc}, "v2")
+
+    @cached_property
+    def _pdm_closed_v2_boxes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """PDM-Closed's v2 rollout [1, 41, 11], its boxes and where a lateral contact is its fault."""
+        states = self.pdm_closed("v2").states[None]
+        coords = ego_boxes(states)
+        area = ego_area(coords, states[..., :2], self.drivable, frozenset(self.route_lane_ids))
+        return states, np.ascontiguousarray(coords[:, :, :4]), area.multiple_lanes | area.non_drivable
+
+    @cached_property
+    def human_reactive(self) -> Reference | None:
+        """The logged human scored alone among traffic that reacted to it (v2's human filter)."""
+        if self.human is None:
+            return None
+        states = self.human.states[None]
+        agents = self.traffic.plan_agents(states)
+        metrics = plan_metrics(states, self.context("v2", with_history=False), "v2", plan_agents=agents)
+        return Reference(self.human.poses, self.human.states, metrics)
 
 
 def proposal_scores(metrics: dict, version: str) -> np.ndarray:

@@ -24,18 +24,20 @@ _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 
 
 def no_at_fault_collisions(ego_corners, ego_states, lateral_at_fault, observation, ego_circles=None):
-    """(NC [K], first at-fault step [K]) of ego boxes [K, S, 4, 2] against the observation's agents
-    (`ego_circles`: their `box_circles` where the caller has them)."""
+    """(NC [K], first at-fault step [K]) of ego boxes [K, S, 4, 2] against the observation's agents,
+    shared by every plan or each plan's own (`PlanAgents`) (`ego_circles`: their `box_circles` where
+    the caller has them)."""
+    corners, circles, centers, valid, windows = observation.grouped(0)
     return _nc(
         ego_corners,
         box_circles(ego_corners) if ego_circles is None else ego_circles,
         ego_states,
         lateral_at_fault,
-        observation.corners,
-        observation.circles,
-        observation.centers,
-        observation.valid,
-        observation.windows(0),
+        corners,
+        circles,
+        centers,
+        valid,
+        windows,
         observation.is_agent,
         observation.is_stopped,
     )
@@ -61,12 +63,13 @@ def _nc(
     Agents whose boxes stay clear of the ego's over a window of CULL_CHUNK steps are skipped there
     (they cannot touch it), as in the TTC test."""
     k_plans, steps = ego_corners.shape[0], ego_corners.shape[1]
-    n_agents = agent_corners.shape[0]
+    n_agents = agent_corners.shape[1]
     scores = np.ones(k_plans)
     times = np.full(k_plans, np.inf)
     segment = np.zeros((2, 2))
     candidates = np.empty(n_agents, np.int64)
     for p in range(k_plans):
+        g = p if agent_corners.shape[0] > 1 else 0  # the plan's own agents, or everyone's
         ignored = np.zeros(n_agents, dtype=np.bool_)
         for k in range(steps):
             if scores[p] == 0.0:
@@ -81,7 +84,7 @@ def _nc(
                 n_candidates = 0
                 for a in range(n_agents):
                     if boxes_overlap(
-                        windows[a, k // CULL_CHUNK],
+                        windows[g, a, k // CULL_CHUNK],
                         xmin - CULL_SLACK,
                         ymin - CULL_SLACK,
                         xmax + CULL_SLACK,
@@ -92,14 +95,14 @@ def _nc(
             ego = ego_corners[p, k]
             for i in range(n_candidates):
                 a = candidates[i]
-                if ignored[a] or not agent_valid[a, k]:
+                if ignored[a] or not agent_valid[g, a, k]:
                     continue
-                reach = ego_circles[p, k, 2] + agent_circles[a, k, 2]
-                if (ego_circles[p, k, 0] - agent_circles[a, k, 0]) ** 2 + (
-                    ego_circles[p, k, 1] - agent_circles[a, k, 1]
+                reach = ego_circles[p, k, 2] + agent_circles[g, a, k, 2]
+                if (ego_circles[p, k, 0] - agent_circles[g, a, k, 0]) ** 2 + (
+                    ego_circles[p, k, 1] - agent_circles[g, a, k, 1]
                 ) ** 2 > reach * reach:
                     continue
-                box = agent_corners[a, k]
+                box = agent_corners[g, a, k]
                 if not convex_intersects(ego, box):
                     continue
                 speed = np.hypot(ego_states[p, k, 3], ego_states[p, k, 4])
@@ -112,8 +115,8 @@ def _nc(
                         ego_states[p, k, 0],
                         ego_states[p, k, 1],
                         ego_states[p, k, 2],
-                        agent_centers[a, k, 0],
-                        agent_centers[a, k, 1],
+                        agent_centers[g, a, k, 0],
+                        agent_centers[g, a, k, 1],
                     )
                     > _BEHIND
                 ):

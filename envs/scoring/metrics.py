@@ -22,6 +22,7 @@ from navplan.envs.scoring.lane_keeping import lane_keeping
 from navplan.envs.scoring.observation import Observation
 from navplan.envs.scoring.progress import raw_progress
 from navplan.envs.scoring.route import Centerline
+from navplan.envs.scoring.traffic.reactive import PlanAgents
 from navplan.envs.scoring.traffic_lights import traffic_light_compliance
 from navplan.envs.scoring.ttc import time_to_collision
 from navplan.envs.simulation.state_index import StateIndex as S
@@ -47,23 +48,28 @@ def plan_metrics(
     comfort: np.ndarray | None = None,
     coords: np.ndarray | None = None,
     area: EgoArea | None = None,
+    plan_agents: PlanAgents | None = None,
 ) -> dict[str, np.ndarray]:
     """states [K, 41, 11] -> raw metric arrays [K] (EP unnormalised as `raw_progress`).
 
     `comfort` (v1's C) and `coords` (`ego_boxes(states)`) where the caller computed them for a
     larger batch: neither needs the scene. `area` where the caller tested the same states on the
-    same map for the other version (v1 and v2 share the map, the route and so the ego area)."""
+    same map for the other version (v1 and v2 share the map, the route and so the ego area).
+    `plan_agents` (`PlanAgents`): each plan's own agents where traffic reacts to the plan (NC and TTC
+    read them), else every plan meets `ctx.observation`."""
     coords = ego_boxes(states) if coords is None else coords
     if area is None:
         area = ego_area(coords, states[..., S.X : S.Y + 1], ctx.drivable, ctx.route_lane_ids)
-    obs = ctx.observation
-    steps = states.shape[1]
     boxes = np.ascontiguousarray(coords[:, :, :4])
     circles = box_circles(boxes)
-    nc, nc_time = no_at_fault_collisions(boxes, states, area.multiple_lanes | area.non_drivable, obs, circles)
-    risky = area.multiple_lanes | area.non_drivable | area.rear_axle_in_intersection
-    last = min(ctx.ttc_last_step, obs.steps - 1 - 9, steps - 1)
-    ttc, ttc_time = time_to_collision(boxes, states, risky, obs, last, circles)
+    at_fault_lateral = area.multiple_lanes | area.non_drivable
+    risky = at_fault_lateral | area.rear_axle_in_intersection
+    agents = ctx.observation if plan_agents is None else plan_agents
+    if plan_agents is not None and len(plan_agents) != len(states):
+        raise ValueError(f"plan_agents: expected the agents of {len(states)} plans, got {len(plan_agents)}")
+    nc, nc_time, ttc, ttc_time = agent_metrics(
+        boxes, circles, states, at_fault_lateral, risky, agents, ctx.ttc_last_step
+    )
     oncoming = area.oncoming if version == "v1" else area.oncoming & ~area.center_in_intersection
     out = {
         "NC": nc,
@@ -85,3 +91,20 @@ def plan_metrics(
         padded = np.concatenate([np.broadcast_to(ctx.history, (len(states),) + ctx.history.shape), states], axis=1)
         out["HC"] = is_comfortable_v2(padded)
     return out
+
+
+def agent_metrics(
+    boxes: np.ndarray,
+    circles: np.ndarray,
+    states: np.ndarray,
+    at_fault_lateral: np.ndarray,
+    risky: np.ndarray,
+    observation: Observation | PlanAgents,
+    ttc_last_step: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(NC, first at-fault step, TTC, first TTC step), each [K], of ego boxes [K, S, 4, 2] against
+    an `Observation` every plan meets or each plan's own `PlanAgents`: the metrics that read agents."""
+    nc, nc_time = no_at_fault_collisions(boxes, states, at_fault_lateral, observation, circles)
+    last = min(ttc_last_step, observation.steps - 1 - 9, states.shape[1] - 1)
+    ttc, ttc_time = time_to_collision(boxes, states, risky, observation, last, circles)
+    return nc, nc_time, ttc, ttc_time

@@ -41,6 +41,11 @@ class Observation:
             cache[reach] = window_boxes(np.ascontiguousarray(self.corners), self.valid, CULL_CHUNK, reach)
         return cache[reach]
 
+    def grouped(self, reach: int) -> tuple[np.ndarray, ...]:
+        """(corners, circles, centers, valid, windows) with a leading plan axis of 1, as the NC and
+        TTC kernels read them: every plan meets these agents."""
+        return self.corners[None], self.circles[None], self.centers[None], self.valid[None], self.windows(reach)[None]
+
     @cached_property
     def circles(self) -> np.ndarray:
         """[A, S, 3] bounding circles of the boxes (the collision tests' cheap reject), built once."""

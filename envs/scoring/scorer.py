@@ -28,6 +28,8 @@ from navplan.envs.scoring.metric_table import (
 )
 from navplan.envs.scoring.metrics import plan_metrics
 from navplan.envs.scoring.progress import ego_progress
+from navplan.envs.scoring.traffic.parameters import NON_REACTIVE, REACTIVE, check_traffic_agents
+from navplan.envs.scoring.traffic.reactive import PlanAgents
 from navplan.envs.simulation.reference import plans_to_reference, plans_to_reference_many
 from navplan.envs.simulation.rollout import simulate_plans, simulate_references
 
@@ -103,38 +105,52 @@ def score(
     version: str = "v1",
     previous_plans: Plans | None = None,
     human_filter: bool = True,
+    traffic_agents: str = NON_REACTIVE,
 ) -> Scores:
     """Score plans [K, 8, 3] (ego frame, 0.5 s apart: NAVSIM's `Trajectory`) on one scene.
 
     `previous_plans` [K, N, 3] are the plans made at the previous frame, in that frame's ego frame;
     with them v2 computes EC and weighs EPDMS over 16, else EC is NaN and EPDMS is over 14.
+    `traffic_agents="reactive"` (v2): vehicles follow their lanes with IDM and react to each plan's
+    own simulated ego, as NAVSIM v2.2's reactive policy; by default agents replay their logs.
     """
     check_version(version)
+    reactive = check_traffic_agents(traffic_agents, version) == REACTIVE
     cache = scene if isinstance(scene, ScoringCache) else ScoringCache(scene)
     plans = check_plans(plans)
     states = simulate_plans(plans, cache.initial_state, cache.scene.timestamp_us)
-    metrics = plan_metrics(states, cache.context(version), version)
+    plan_agents = cache.traffic.plan_agents(states) if reactive else None
+    metrics = plan_metrics(states, cache.context(version), version, plan_agents=plan_agents)
     ec = _extended_comfort(cache, states, previous_plans) if version == "v2" else None
-    return _aggregate([cache], [metrics], states, version, ec, human_filter)
+    return _aggregate(
+        [cache], [metrics], states, version, ec, human_filter, None if plan_agents is None else [plan_agents]
+    )
 
 
 def score_many(
-    groups: Sequence[tuple[Scene | ScoringCache, Plans]], version: str = "v1", human_filter: bool = True
+    groups: Sequence[tuple[Scene | ScoringCache, Plans]],
+    version: str = "v1",
+    human_filter: bool = True,
+    traffic_agents: str = NON_REACTIVE,
 ) -> list[Scores]:
     """Score plans on several scenes: [(scene, plans [K_i, N, 3]), ...] -> one `Scores` per scene,
     equal to `score(scene, plans)` for each (`score_batch`, split by scene)."""
-    scores, bounds = score_batch(groups, version, human_filter)
+    scores, bounds = score_batch(groups, version, human_filter, traffic_agents)
     return [] if scores is None else [_rows(scores, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
 
 
 def score_batch(
-    groups: Sequence[tuple[Scene | ScoringCache, Plans]], version: str = "v1", human_filter: bool = True
+    groups: Sequence[tuple[Scene | ScoringCache, Plans]],
+    version: str = "v1",
+    human_filter: bool = True,
+    traffic_agents: str = NON_REACTIVE,
 ) -> tuple[Scores | None, np.ndarray]:
     """The plans of several scenes scored as one batch: (`Scores` of every plan, scene after scene,
     and the bounds [S + 1] of each scene's rows; None for no scenes). One rollout, one comfort pass
     and one aggregation for all plans: only the metrics that read a scene's map and agents run
     scene by scene (what a vector env over distinct scenes needs)."""
     check_version(version)
+    reactive = check_traffic_agents(traffic_agents, version) == REACTIVE
     caches = [scene if isinstance(scene, ScoringCache) else ScoringCache(scene) for scene, _ in groups]
     plans = [check_plans(p, f"plans of scene {c.scene.token!r}") for c, (_, p) in zip(caches, groups, strict=False)]
     if not plans:
@@ -142,11 +158,20 @@ def score_batch(
     states, bounds = rollout_many(caches, plans)
     comfort = is_comfortable_v1(states) if version == "v1" else None
     coords = ego_boxes(states)
+    spans = list(zip(caches, bounds[:-1], bounds[1:], strict=False))
+    plan_agents = [c.traffic.plan_agents(states[a:b]) for c, a, b in spans] if reactive else None
     metrics = [
-        plan_metrics(states[a:b], c.context(version), version, None if comfort is None else comfort[a:b], coords[a:b])
-        for c, a, b in zip(caches, bounds[:-1], bounds[1:], strict=False)
+        plan_metrics(
+            states[a:b],
+            c.context(version),
+            version,
+            None if comfort is None else comfort[a:b],
+            coords[a:b],
+            plan_agents=None if plan_agents is None else plan_agents[i],
+        )
+        for i, (c, a, b) in enumerate(spans)
     ]
-    return _aggregate(caches, metrics, states, version, None, human_filter), bounds
+    return _aggregate(caches, metrics, states, version, None, human_filter, plan_agents), bounds
 
 
 def scores_of(
@@ -156,11 +181,15 @@ def scores_of(
     version: str,
     ec: np.ndarray | None = None,
     human_filter: bool = True,
+    plan_agents: PlanAgents | None = None,
 ) -> Scores:
     """`Scores` of plans on one scene from their per-plan `metrics` (`plan_metrics`) and rollouts:
     the EP normaliser, the human filter and the aggregation `score` applies, for callers that share
-    a rollout between versions (vocabulary scoring)."""
-    return _aggregate([cache], [metrics], states, version, ec, human_filter)
+    a rollout between versions (vocabulary scoring); `plan_agents`: each plan's own agents where
+    traffic reacts (`PlanAgents`)."""
+    return _aggregate(
+        [cache], [metrics], states, version, ec, human_filter, None if plan_agents is None else [plan_agents]
+    )
 
 
 def _rows(scores: Scores, start: int, stop: int) -> Scores:
@@ -223,31 +252,38 @@ def _aggregate(
     version: str,
     ec: np.ndarray | None,
     human_filter: bool,
+    plan_agents: Sequence[PlanAgents] | None = None,
 ) -> Scores:
     """Scores of the plans of several scenes at once: each plan's EP normaliser pairs it with its
-    own scene's PDM-Closed reference, and v2's human filter is its scene's."""
+    own scene's PDM-Closed reference, and v2's human filter is its scene's. With `plan_agents`
+    (each scene's per-plan reactive traffic) PDM-Closed and the human meet reactive traffic too."""
     counts = [len(m["NC"]) for m in metrics]
     m = (
         {name: np.concatenate([part[name] for part in metrics]) for name in metrics[0]}
         if len(metrics) > 1
         else metrics[0]
     )
-    best = np.repeat([c.reference_best(version) for c in caches], counts)
+    if plan_agents is None:
+        best = np.repeat([c.reference_best(version) for c in caches], counts)
+    else:
+        best = np.concatenate([c.reactive_reference_best(obs) for c, obs in zip(caches, plan_agents, strict=True)])
     if version == "v1":
         return _aggregate_v1(m, best, states)
     human_fails = None
     if human_filter:
-        fails = [_human_fails(c) for c in caches]
+        fails = [_human_fails(c, plan_agents is not None) for c in caches]
         if any(f is not None for f in fails):
             human_fails = {name: np.repeat([f is not None and f[name] for f in fails], counts) for name in FILTERED}
     return _aggregate_v2(m, best, states, _nan(len(states)) if ec is None else ec, human_fails)
 
 
-def _human_fails(cache: ScoringCache) -> dict[str, bool] | None:
-    """Which filtered v2 sub-scores the logged human fails in this scene (None for synthetic frames)."""
-    if cache.human is None:
+def _human_fails(cache: ScoringCache, reactive: bool = False) -> dict[str, bool] | None:
+    """Which filtered v2 sub-scores the logged human fails in this scene (None for synthetic frames),
+    among log-replay or reactive traffic."""
+    reference = cache.human_reactive if reactive else cache.human
+    if reference is None:
         return None
-    human = dict(cache.human.metrics)
+    human = dict(reference.metrics)
     human["EP"] = np.ones(1)  # scored alone, a plan is its own progress normaliser
     return {name: bool(human[name][0] == 0.0) for name in FILTERED}
 

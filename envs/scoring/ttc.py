@@ -34,16 +34,17 @@ _OFFSETS = np.array(TTC_FUTURE_STEPS, dtype=np.int64)
 
 def time_to_collision(ego_corners, ego_states, risky_area, observation, last_step: int, ego_circles=None):
     """(TTC [K], first step of a hit [K]) of ego boxes [K, S, 4, 2] (`ego_circles` as in NC)."""
+    corners, circles, centers, valid, windows = observation.grouped(int(_OFFSETS[-1]))
     return _ttc(
         ego_corners,
         box_circles(ego_corners) if ego_circles is None else ego_circles,
         ego_states,
         risky_area,
-        observation.corners,
-        observation.circles,
-        observation.centers,
-        observation.valid,
-        observation.windows(int(_OFFSETS[-1])),
+        corners,
+        circles,
+        centers,
+        valid,
+        windows,
         _OFFSETS,
         last_step,
     )
@@ -70,7 +71,7 @@ def _ttc(
     the window; it could not be hit there, so the ignore list and the scores are unchanged. A plan
     stops at the end of the step of its first hit, which fixes both its score and its step."""
     k_plans = ego_corners.shape[0]
-    n_agents = agent_corners.shape[0]
+    n_agents = agent_corners.shape[1]
     scores = np.ones(k_plans)
     times = np.full(k_plans, np.inf)
     moved = np.zeros((4, 2))
@@ -78,6 +79,7 @@ def _ttc(
     max_delta = reach * SIM_DT
     candidates = np.empty(n_agents, np.int64)
     for p in range(k_plans):
+        g = p if agent_corners.shape[0] > 1 else 0  # the plan's own agents, or everyone's
         ignored = np.zeros(n_agents, dtype=np.bool_)
         for k0 in range(0, last_step + 1, CULL_CHUNK):
             if scores[p] == 0.0:
@@ -96,7 +98,7 @@ def _ttc(
             xmin, ymin, xmax, ymax = xmin - CULL_SLACK, ymin - CULL_SLACK, xmax + CULL_SLACK, ymax + CULL_SLACK
             n_candidates = 0
             for a in range(n_agents):
-                if boxes_overlap(windows[a, k0 // CULL_CHUNK], xmin, ymin, xmax, ymax):
+                if boxes_overlap(windows[g, a, k0 // CULL_CHUNK], xmin, ymin, xmax, ymax):
                     candidates[n_candidates] = a
                     n_candidates += 1
             if n_candidates == 0:
@@ -121,22 +123,22 @@ def _ttc(
                     er = ego_circles[p, k, 2]
                     for i in range(n_candidates):
                         a = candidates[i]
-                        if ignored[a] or not agent_valid[a, kk]:
+                        if ignored[a] or not agent_valid[g, a, kk]:
                             continue
-                        reach_a = er + agent_circles[a, kk, 2]
-                        if (ecx - agent_circles[a, kk, 0]) ** 2 + (ecy - agent_circles[a, kk, 1]) ** 2 > (
+                        reach_a = er + agent_circles[g, a, kk, 2]
+                        if (ecx - agent_circles[g, a, kk, 0]) ** 2 + (ecy - agent_circles[g, a, kk, 1]) ** 2 > (
                             reach_a * reach_a
                         ):
                             continue
-                        box = agent_corners[a, kk]
+                        box = agent_corners[g, a, kk]
                         if not convex_intersects(moved, box):
                             continue
                         angle = relative_angle(
                             ego_states[p, k, 0],
                             ego_states[p, k, 1],
                             heading,
-                            agent_centers[a, kk, 0],
-                            agent_centers[a, kk, 1],
+                            agent_centers[g, a, kk, 0],
+                            agent_centers[g, a, kk, 1],
                         )
                         if angle < _AHEAD or (risky_area[p, k] and not angle > _BEHIND):
                             scores[p] = 0.0

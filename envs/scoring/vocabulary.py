@@ -22,6 +22,7 @@ from navplan.envs.scoring.ego_area import ego_area
 from navplan.envs.scoring.metric_table import check_version, score_names
 from navplan.envs.scoring.metrics import plan_metrics
 from navplan.envs.scoring.scorer import check_plans, previous_frame_comfort, scores_of
+from navplan.envs.scoring.traffic.parameters import NON_REACTIVE, REACTIVE, check_traffic_agents
 from navplan.envs.simulation.rollout import simulate_plans
 from navplan.envs.simulation.state_index import StateIndex as S
 
@@ -46,14 +47,17 @@ def score_vocabulary(
     versions: tuple[str, ...] | None = None,
     batch: int = BATCH,
     human_filter: bool = True,
+    traffic_agents: str = NON_REACTIVE,
 ) -> dict[str, dict[str, np.ndarray]]:
     """version -> sub-score name -> [N] for the vocabulary [N, T, 3] (ego frame) on one scene;
-    `versions` default to every version the scene scores (a metric cache: its own)."""
+    `versions` default to every version the scene scores (a metric cache: its own). With
+    `traffic_agents="reactive"` v2 scores each plan among traffic reacting to it (v1 replays logs)."""
     plans, interval = check_vocabulary(vocab)
     versions = cache.versions if versions is None else tuple(versions)
     for version in versions:
         check_version(version)
         cache.check_version(version)
+    reactive = check_traffic_agents(traffic_agents, versions[0] if versions == ("v1",) else None) == REACTIVE
     n, t0 = len(plans), cache.scene.timestamp_us
     out = {v: {name: np.empty(n) for name in score_names(v)} for v in versions}
     for start in range(0, n, batch):
@@ -64,9 +68,12 @@ def score_vocabulary(
         ec = None
         if "v2" in versions and cache.previous_frame is not None:
             ec = previous_frame_comfort(cache, states, part, interval)
+        agents = cache.traffic.plan_agents(states) if reactive and "v2" in versions else None
         for version in versions:
-            metrics = plan_metrics(states, cache.context(version), version, coords=coords, area=area)
-            scores = scores_of(cache, metrics, states, version, ec if version == "v2" else None, human_filter)
+            mine = agents if version == "v2" else None
+            metrics = plan_metrics(states, cache.context(version), version, coords=coords, area=area, plan_agents=mine)
+            v2_ec = ec if version == "v2" else None
+            scores = scores_of(cache, metrics, states, version, v2_ec, human_filter, mine)
             for name, values in out[version].items():
                 values[start : start + len(part)] = getattr(scores, name)
     return out
