@@ -198,40 +198,34 @@ def _pieces_meet(verts, counts, a, b):
 
 
 @numba.njit(cache=True)
-def _point_segment(px, py, ax, ay, bx, by):
+def _point_segment_squared(px, py, ax, ay, bx, by):
     dx, dy = bx - ax, by - ay
     denominator = dx * dx + dy * dy
     t = 0.0 if denominator == 0.0 else ((px - ax) * dx + (py - ay) * dy) / denominator
     t = min(max(t, 0.0), 1.0)
     ex, ey = ax + t * dx - px, ay + t * dy - py
-    return np.sqrt(ex * ex + ey * ey)
+    return ex * ex + ey * ey
 
 
 @numba.njit(cache=True)
-def _pieces_distance(verts, counts, a, b):
-    if _pieces_meet(verts, counts, a, b):
+def _point_segment(px, py, ax, ay, bx, by):
+    return np.sqrt(_point_segment_squared(px, py, ax, ay, bx, by))
+
+
+@numba.njit(cache=True)
+def _pieces_distance(verts, counts, boxes, a, b):
+    """Distance between convex pieces a and b: 0 where they meet, else the nearest vertex-edge pair."""
+    if _circles_meet(boxes, a, b) and _pieces_meet(verts, counts, a, b):
         return 0.0
     best = np.inf
     for first, second in ((a, b), (b, a)):
         n1, n2 = counts[first], counts[second]
         for i in range(n1):
             j = i + 1 if i + 1 < n1 else 0
+            ax, ay, bx, by = verts[first, i, 0], verts[first, i, 1], verts[first, j, 0], verts[first, j, 1]
             for v in range(n2):
-                best = min(
-                    best,
-                    _point_segment(
-                        verts[second, v, 0],
-                        verts[second, v, 1],
-                        verts[first, i, 0],
-                        verts[first, i, 1],
-                        verts[first, j, 0],
-                        verts[first, j, 1],
-                    ),
-                )
-    return best
-
-
-# --- occupancy entries: OWN slots each from `own0`, plus a range [first, stop) of path pieces ---
+                best = min(best, _point_segment_squared(verts[second, v, 0], verts[second, v, 1], ax, ay, bx, by))
+    return np.sqrt(best)
 
 
 @numba.njit(cache=True)
@@ -272,7 +266,7 @@ def _corridor_meets(a, b, i, r, path_xy, stride, own0, first, stop, verts, count
 def _entries_distance(a, b, own0, first, stop, verts, counts, boxes, entry_box):
     """shapely's `distance` between entries a and b: bounded first by their boxes' distance, then
     every pair of pieces whose circles lie closer than the best so far."""
-    best = _pieces_distance(verts, counts, own0 + OWN * a, own0 + OWN * b)
+    best = _pieces_distance(verts, counts, boxes, own0 + OWN * a, own0 + OWN * b)
     for s in range(OWN + stop[a] - first[a]):
         if best == 0.0:
             return 0.0
@@ -282,7 +276,7 @@ def _entries_distance(a, b, own0, first, stop, verts, counts, boxes, entry_box):
         for t in range(OWN + stop[b] - first[b]):
             q = _slot(b, t, own0, first)
             if counts[q] and _apart(boxes, p, q) < best:
-                best = min(best, _pieces_distance(verts, counts, p, q))
+                best = min(best, _pieces_distance(verts, counts, boxes, p, q))
     return best
 
 
