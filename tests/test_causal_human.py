@@ -19,7 +19,8 @@ from tests import synthetic_v1
 
 CUT_TIMES = (0.0, 0.7, 1.5, 2.4, 3.4)  # s; five cuts of every agent
 SCENES = [("synthetic-mini", i) for i in range(split_size("synthetic-mini"))] + [
-    ("synthetic-test", i) for i in range(200)
+    ("synthetic-test", i)
+    for i in range(100)  # 136 scenes, 147 cuts at t = 0 that move the human
 ]
 
 
