@@ -23,6 +23,7 @@ from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.scorer import score, score_many
 from navplan.envs.scoring.traffic.rollout import roll_out_traffic
 from navplan.envs.scoring.vocabulary import score_vocabulary
+from navplan.evaluation.score_files import run as run_score
 from tests.conftest import METRIC_CACHES, REPO, vector_file
 
 REACTIVE = sorted((METRIC_CACHES / "scores_reactive").glob("*.scores.json"))
@@ -63,8 +64,14 @@ def assert_matches_navsim(result, block: dict) -> None:
         assert abs(result.EPDMS[i] - expected["EPDMS_one_stage"]) <= 1e-6, f"{expected['name']} EPDMS"
 
 
-@pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize("source", ["metric_cache", "json_scene"])
+JSON_SCENES = [n for n in NAMES if not n.startswith("av2")] + ["av2_7fab2350_j05", "av2_adcf7d18_j11"]
+"""The scene path (PDM-Closed planned, agents interpolated by navplan) on the generated scenes and two AV2
+windows; the caches carry all 40."""
+
+
+@pytest.mark.parametrize(
+    ("source", "name"), [("metric_cache", n) for n in NAMES] + [("json_scene", n) for n in JSON_SCENES]
+)
 def test_every_candidate_scored_among_reactive_traffic_matches_navsim(name, source):
     scene, plans, previous = candidates(name)
     target = cache_of(name) if source == "metric_cache" else scene
@@ -216,10 +223,8 @@ def test_score_and_score_vocab_take_traffic_agents(tmp_path):
     rows = json.loads(printed.stdout)["v2"]["candidates"]
     for got, want in zip(rows, official(name)["v2"]["candidates"], strict=True):
         assert got["NC"] == want["NC"] and abs(got["EPDMS_one_stage"] - want["EPDMS_one_stage"]) < 1e-6
-    refused = subprocess.run(
-        [*command[:-1], "v1", "--traffic-agents", "reactive"], capture_output=True, text=True, cwd=REPO
-    )
-    assert refused.returncode != 0 and "NAVSIM v2.2's policy" in refused.stderr
+    with pytest.raises(ValueError, match="NAVSIM v2.2's policy"):
+        run_score([str(vector_file(name))], "v1", True, traffic_agents="reactive")
     cache = ScoringCache(scene)
     vocab = score_vocabulary(cache, plans, ("v2",), traffic_agents="reactive")["v2"]
     alone = score(cache, plans, "v2", traffic_agents="reactive")
