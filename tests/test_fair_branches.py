@@ -1,4 +1,4 @@
-"""Issue 24's training pieces: the observation's agent history, backbone pretraining on the same
+"""The fair-branch training pieces: the observation's agent history, backbone pretraining on the same
 budget for both branches, IL from it, ratio clipping that acts, combined scene sources and the
 bench's arm summary."""
 
