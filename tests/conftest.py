@@ -31,6 +31,20 @@ def vector_file(name: str) -> Path:
     return path if path.exists() else VECTORS / "av2" / f"{name}.json"
 
 
+def vector_candidates(name: str):
+    """(scene, candidate plans [K, 8, 3], their previous-frame plans or None) of a reference scene."""
+    import numpy as np
+
+    from navplan.envs.data.json_scene import load_json_scene
+
+    item = load_json_scene(vector_file(name))
+    plans = np.stack([c.poses for c in item.candidates])
+    previous = None
+    if all(c.previous_poses is not None for c in item.candidates) and item.scene.previous_ego is not None:
+        previous = np.stack([c.previous_poses for c in item.candidates])
+    return item.scene, plans, previous
+
+
 # tensordict and torchrl attach a logging handler to the stderr of the moment they are first imported;
 # imported inside a test that captures output, it would write to a closed stream in every later test
 for _module in ("tensordict", "torchrl"):

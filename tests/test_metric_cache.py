@@ -28,7 +28,7 @@ from navplan.envs.scene import SceneError
 from navplan.envs.scoring.cache import ScoringCache
 from navplan.envs.scoring.navsim_compat import V1_COLUMNS, V2_COLUMNS, V2_EXTRA, load_metric_cache, pdm_score
 from navplan.envs.scoring.scorer import score
-from tests.conftest import METRIC_CACHES, REPO, vector_file
+from tests.conftest import METRIC_CACHES, REPO, vector_candidates, vector_file
 from tests.metric_cache_fixtures import edited
 
 OFFICIAL = sorted((METRIC_CACHES / "scores").glob("*.scores.json"))
@@ -38,12 +38,7 @@ AGGREGATE = {"v1": ("PDMS", "PDMS"), "v2": ("EPDMS", "EPDMS_one_stage")}
 
 
 def _candidates(name: str):
-    item = load_json_scene(vector_file(name))
-    plans = np.stack([c.poses for c in item.candidates])
-    previous = None
-    if all(c.previous_poses is not None for c in item.candidates) and item.scene.previous_ego is not None:
-        previous = np.stack([c.previous_poses for c in item.candidates])
-    return plans, previous
+    return vector_candidates(name)[1:]
 
 
 @pytest.mark.parametrize("path", OFFICIAL, ids=[p.name.split(".")[0] for p in OFFICIAL])

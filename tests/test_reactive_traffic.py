@@ -24,7 +24,7 @@ from navplan.envs.scoring.scorer import score, score_many
 from navplan.envs.scoring.traffic.rollout import roll_out_traffic
 from navplan.envs.scoring.vocabulary import score_vocabulary
 from navplan.evaluation.score_files import run as run_score
-from tests.conftest import METRIC_CACHES, REPO, vector_file
+from tests.conftest import METRIC_CACHES, REPO, vector_candidates, vector_file
 
 REACTIVE = sorted((METRIC_CACHES / "scores_reactive").glob("*.scores.json"))
 assert len(REACTIVE) == 40, "expected NAVSIM's reactive scores of the 40 reference scenes"
@@ -36,13 +36,7 @@ def official(name: str) -> dict:
     return json.loads((METRIC_CACHES / "scores_reactive" / f"{name}.scores.json").read_text())
 
 
-def candidates(name: str):
-    item = load_json_scene(vector_file(name))
-    plans = np.stack([c.poses for c in item.candidates])
-    previous = None
-    if all(c.previous_poses is not None for c in item.candidates) and item.scene.previous_ego is not None:
-        previous = np.stack([c.previous_poses for c in item.candidates])
-    return item.scene, plans, previous
+candidates = vector_candidates
 
 
 def cache_of(name: str) -> ScoringCache:
