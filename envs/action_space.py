@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from navplan.envs.arrays import real_array
-from navplan.envs.constants import PLAN_POSES
-from navplan.envs.geometry import wrap_angle
+from navplan.core.arrays import real_array
+from navplan.data.constants import PLAN_POSES
+from navplan.data.geometry import wrap_angle
 
 ACTION_MODES = ("poses", "flat_normalized")
 PLAN_LOW = np.array([-50.0, -100.0, -np.pi])  # x, y, heading

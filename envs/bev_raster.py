@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
-from navplan.envs.constants import AGENT_HISTORY_TIMES
-from navplan.envs.geometry import absolute_to_relative, box_corners
-from navplan.envs.scene import Scene, drivable_areas, history_slots
-from navplan.envs.scoring.cache import ScoringCache
+from navplan.data.constants import AGENT_HISTORY_TIMES
+from navplan.data.geometry import absolute_to_relative, box_corners
+from navplan.data.scene import Scene, drivable_areas, history_slots
+from navplan.scoring.cache import ScoringCache
 
 HISTORY_CHANNELS = ("agents_-0.5s", "agents_-1.0s", "agents_-1.5s", "agents_-2.0s")
 """Every visible agent's box at each past keyframe: the motion a single frame cannot show."""

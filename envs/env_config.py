@@ -9,7 +9,7 @@ from typing import Any
 
 from navplan.envs.action_space import ACTION_MODES
 from navplan.envs.observation import ObservationConfig
-from navplan.envs.scoring.traffic.parameters import NON_REACTIVE, REACTIVE, check_traffic_agents
+from navplan.scoring.traffic.parameters import NON_REACTIVE, REACTIVE, check_traffic_agents
 
 
 @dataclass(frozen=True)

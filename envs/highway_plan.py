@@ -1,4 +1,4 @@
-"""`HighwayPlan-v0`: `NavsimPlan-v0` on scenes made with highway-env (`envs.data.highway`).
+"""`HighwayPlan-v0`: `NavsimPlan-v0` on scenes made with highway-env (`sources.highway`).
 
 The scenes (1,000 by default, `config={"scenes": "highway-N"}` for another count) are generated
 once and cached; episodes cycle through them, so an episode costs one scorer call, not a

@@ -21,8 +21,8 @@ from navplan.envs.action_space import action_to_plans, plan_action_space
 from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
 from navplan.envs.rendering import DrawnPlan, drawn_plan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
-from navplan.envs.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
 from navplan.envs.two_stage_episode import TWO_STAGE, TwoStageGroups, two_stage_mapping_of
+from navplan.scoring.scorer import V1_NAMES, V2_NAMES, Scores, check_plans, score
 
 INFO_SCORES = {"v1": V1_NAMES, "v2": tuple(name for name in V2_NAMES if name != "EC")}
 

@@ -24,7 +24,7 @@ from navplan.envs.env_config import NavsimPlanConfig, check_render_mode
 from navplan.envs.navsim_plan import INFO_SCORES, check_reset_options
 from navplan.envs.rendering import DrawnPlan, render_scene
 from navplan.envs.scene_cache import SceneCache, SceneEntry
-from navplan.envs.scoring.scorer import score_batch
+from navplan.scoring.scorer import score_batch
 
 
 def _check_group_size(size, num_envs: int) -> int:

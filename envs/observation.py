@@ -17,7 +17,7 @@ would miss them. Padded entries are zero and flagged 0 in their mask.
 | `map_mask`       | [M]        | 1 for a real polyline                                                    |
 | `route`          | [R, 3]     | x, y, heading of the route centreline ahead, `route_spacing_m` apart     |
 | `bev`            | [C, S, S]  | optional raster in [0, 1] (`envs.bev_raster.CHANNELS`)                   |
-| `features`       | [L, d]     | optional precomputed features of the scene (`envs.feature_cache`)        |
+| `features`       | [L, d]     | optional precomputed features of the scene (`core.feature_cache`)        |
 """
 
 from __future__ import annotations
@@ -27,13 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from navplan.core.feature_cache import open_features
+from navplan.data.constants import AGENT_HISTORY_TIMES, CATEGORIES, OBSERVED_AGENT_RADIUS_M, OBSERVED_AGENTS
+from navplan.data.geometry import absolute_to_relative
+from navplan.data.scene import Scene, history_slots
 from navplan.envs.bev_raster import CHANNELS, rasterize
-from navplan.envs.constants import AGENT_HISTORY_TIMES, CATEGORIES
-from navplan.envs.feature_cache import open_features
-from navplan.envs.geometry import absolute_to_relative
-from navplan.envs.scene import Scene, history_slots
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.simulation.state_index import StateIndex
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.simulation.state_index import StateIndex
 
 OBSERVATION_KEYS = (
     "ego_status",
@@ -63,9 +63,9 @@ FEATURE_BOUND = 1e4  # cached features are clipped into +-1e4
 class ObservationConfig:
     """Sizes of the padded observation arrays."""
 
-    max_agents: int = 32
+    max_agents: int = OBSERVED_AGENTS
     """N: the nearest visible agents at t = 0 within `agent_radius_m`."""
-    agent_radius_m: float = 80.0
+    agent_radius_m: float = OBSERVED_AGENT_RADIUS_M
     max_polylines: int = 48
     """M: the nearest lane / connector centrelines within `map_radius_m`."""
     polyline_points: int = 20

@@ -18,11 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from navplan.envs.atomic import atomic_path
+from navplan.core.atomic import atomic_path
+from navplan.data.geometry import absolute_to_relative, ego_corners
+from navplan.data.scene import drivable_areas
 from navplan.envs.bev_raster import VULNERABLE, EgoCanvas, agent_boxes
-from navplan.envs.geometry import absolute_to_relative, ego_corners
-from navplan.envs.scene import drivable_areas
-from navplan.envs.scoring.cache import ScoringCache
+from navplan.scoring.cache import ScoringCache
 
 BACKGROUND = (32, 36, 40)
 ROAD = (96, 96, 96)

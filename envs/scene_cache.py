@@ -12,11 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
-from navplan.envs.data.sources import SceneSource, open_source
+from navplan.data.scene_source import SceneSource
 from navplan.envs.env_config import NavsimPlanConfig
 from navplan.envs.observation import ObservationConfig, build_observation, observation_space
 from navplan.envs.scene_features import SceneFeatures, load_scene_features
-from navplan.envs.scoring.cache import ScoringCache
+from navplan.scoring.cache import ScoringCache
+from navplan.sources.catalog import open_source
 
 
 @dataclass(frozen=True)

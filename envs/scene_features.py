@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from navplan.envs.object_spec import SpecError, import_object
+from navplan.core.object_spec import SpecError, import_object
 
 
 class SceneFeatures:

@@ -2,7 +2,7 @@
 
 An episode is one group of a two-stage source: the planner first plans the first-stage frame; the
 follow-up it continues on is drawn with NAVSIM's pseudo-simulation weights of where that plan ended
-(`envs.scoring.two_stage.follow_up_weights`: the nearest start almost surely, any of them once all
+(`scoring.two_stage.follow_up_weights`: the nearest start almost surely, any of them once all
 are far); the planner plans that follow-up, and the episode ends with reward S1 x S2, the two frames'
 EPDMS (one stage each, over 14: an episode holds no frame pair for EC). Drawing follow-up i with
 probability w_i makes the expected return S1 x sum_i w_i S2_i: the now side of NAVSIM's group value
@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from navplan.envs.geometry import relative_to_absolute
-from navplan.envs.object_spec import SpecError
+from navplan.core.object_spec import SpecError
+from navplan.data.geometry import relative_to_absolute
 from navplan.envs.scene_cache import SceneCache, SceneEntry
-from navplan.envs.scoring.two_stage import follow_up_weights, read_mapping
+from navplan.scoring.two_stage import follow_up_weights, read_mapping
 
 TWO_STAGE = "v2-two-stage"
 

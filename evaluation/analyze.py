@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation import plots
 from navplan.evaluation.behavior import decisive_wins
 from navplan.evaluation.representation import pca_whitened_cca, permutation_null
@@ -33,6 +32,7 @@ from navplan.evaluation.sae import (
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
+from navplan.scoring.scorer import score_many
 
 NULL_NAMES = {"aligned_energy_x": "cca_aligned_energy_fast", "aligned_energy_y": "cca_aligned_energy_slow"}
 """`permutation_null`'s names for x and y -> the branches' names in `analysis.json`."""

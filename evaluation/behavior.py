@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from navplan.envs.constants import PLAN_INTERVAL_S
+from navplan.data.constants import PLAN_INTERVAL_S
 
 TAUS = (0.2, 0.5, 0.9)
 HARD_BRAKE = -3.0  # m/s^2: a hard-brake segment

@@ -9,7 +9,7 @@ takes. The policy is called on batches of `batch_size` scenes, with the observat
 one bad scene is recorded as invalid (with its error) and the rest are scored.
 
 Rows are written in chunks (one parquet part per chunk, atomically) and merged at the end. The
-parts folder and every part carry the run's fingerprint (`envs.fingerprint`: policy, scenes,
+parts folder and every part carry the run's fingerprint (`core.fingerprint`: policy, scenes,
 limit, batch size, observation, scorer, code), so a killed run resumes only its own unfinished
 chunks and ends with the same file as an uninterrupted one, and a run with other arguments is
 refused (or starts over with `overwrite`). The output is locked while it is written. Latency is
@@ -37,9 +37,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import (
+from navplan.core.atomic import atomic_path, write_json
+from navplan.core.fingerprint import (
     FingerprintMismatch,
     check_fingerprint,
     check_output_file,
@@ -48,22 +47,24 @@ from navplan.envs.fingerprint import (
     make_fingerprint,
     output_lock,
 )
-from navplan.envs.geometry import relative_to_absolute
-from navplan.envs.object_spec import UserCodeError, user_call
+from navplan.core.object_spec import UserCodeError, user_call
+from navplan.core.processes import process_pool
+from navplan.data.geometry import relative_to_absolute
+from navplan.data.scene_source import source_fingerprint
 from navplan.envs.observation import ObservationConfig
-from navplan.envs.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, SceneEntry
-from navplan.envs.scoring.metric_table import score_names
-from navplan.envs.scoring.scorer import SCORER_VERSION, score
-from navplan.envs.scoring.traffic.parameters import (
+from navplan.evaluation.frame_pairs import with_paired_ec
+from navplan.evaluation.policy_spec import PolicySpec, policy_label, resolve_policy
+from navplan.policies.base import Policy, check_plans_shape, stack_observations
+from navplan.scoring.metric_table import score_names
+from navplan.scoring.scorer import SCORER_VERSION, score
+from navplan.scoring.traffic.parameters import (
     NON_REACTIVE,
     REACTIVE,
     check_cache_lanes_available,
     check_traffic_agents,
 )
-from navplan.evaluation.frame_pairs import with_paired_ec
-from navplan.evaluation.policy_spec import PolicySpec, policy_label, resolve_policy
-from navplan.policies.base import Policy, check_plans_shape, stack_observations
+from navplan.sources.catalog import open_source
 
 V1 = score_names("v1")
 V2 = score_names("v2")

@@ -19,9 +19,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from navplan.envs.data.sources import SceneSource, open_source, source_fingerprint
-from navplan.envs.data.store import StoreError, load_store_entries, store_metadata, write_store
-from navplan.envs.fingerprint import (
+from navplan.core.fingerprint import (
     check_fingerprint,
     check_output_file,
     claim_parts,
@@ -29,11 +27,14 @@ from navplan.envs.fingerprint import (
     make_fingerprint,
     output_lock,
 )
-from navplan.envs.processes import process_pool
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.scorer import SCORER_VERSION
-from navplan.evaluation.commands import SCENES_HELP, Command, positive_int
+from navplan.core.processes import process_pool
+from navplan.data.scene import Scene
+from navplan.data.scene_source import SceneSource, source_fingerprint
+from navplan.evaluation.cli.commands import SCENES_HELP, Command, positive_int
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.scorer import SCORER_VERSION
+from navplan.sources.catalog import open_source
+from navplan.sources.store import StoreError, load_store_entries, store_metadata, write_store
 
 CHUNK = 50
 

@@ -14,10 +14,10 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from navplan.envs.atomic import strict_json
-from navplan.envs.data.sources import KNOWN_FORMATS, source_kind
-from navplan.envs.object_spec import SpecError
-from navplan.evaluation.commands import Command
+from navplan.core.atomic import strict_json
+from navplan.core.object_spec import SpecError
+from navplan.evaluation.cli.commands import Command
+from navplan.sources.catalog import KNOWN_FORMATS, source_kind
 
 
 def check_data(path: str | Path, map_root: str | None = None) -> dict:
@@ -74,13 +74,13 @@ def _attempt(item: dict, build: Callable[[], int]) -> dict:
 
 
 def _store(path: Path) -> dict:
-    from navplan.envs.data.store import load_store_entries
+    from navplan.sources.store import load_store_entries
 
     return _attempt({"name": path.name, "kind": "store"}, lambda: len(load_store_entries(path)[0]))
 
 
 def _json_scenes(path: Path) -> list[dict]:
-    from navplan.envs.data.json_scene import load_json_scene
+    from navplan.data.json_scene import load_json_scene
 
     def build(file: Path) -> int:
         load_json_scene(file)
@@ -94,8 +94,8 @@ def _json_scenes(path: Path) -> list[dict]:
 
 def _metric_caches(path: Path) -> list[dict]:
     """One item per NAVSIM metric cache: its token, the NAVSIM version that wrote it, its frame type."""
-    from navplan.envs.data.metric_cache import read_metric_cache
-    from navplan.envs.data.metric_cache_files import find_metric_caches
+    from navplan.data.metric_cache import read_metric_cache
+    from navplan.data.metric_cache_files import find_metric_caches
 
     try:
         files = find_metric_caches(path)
@@ -115,8 +115,8 @@ def _metric_caches(path: Path) -> list[dict]:
 
 
 def _av2(root: Path) -> list[dict]:
-    from navplan.envs.data.av2 import SensorLog, _annotations_path, _map_path
-    from navplan.envs.data.av2_scenario import load_scenario
+    from navplan.data.av2 import SensorLog, _annotations_path, _map_path
+    from navplan.data.av2_scenario import load_scenario
 
     items = []
     for log_dir in sorted({p.parent for p in root.rglob("city_SE3_egovehicle.feather")}):
@@ -152,8 +152,8 @@ def _av2(root: Path) -> list[dict]:
 
 
 def _navsim(root: Path, map_root: str | None) -> tuple[list[dict], dict]:
-    from navplan.envs.data.navsim import NavsimLog, SceneFilter, _window_starts, log_paths, read_log
-    from navplan.envs.data.nuplan_map import MAP_VERSION, NuPlanMapError, gpkg_path
+    from navplan.data.navsim import NavsimLog, SceneFilter, _window_starts, log_paths, read_log
+    from navplan.data.nuplan_map import MAP_VERSION, NuPlanMapError, gpkg_path
 
     map_root = map_root or os.environ.get("NUPLAN_MAPS_ROOT")
     version = os.environ.get("NUPLAN_MAP_VERSION", MAP_VERSION)

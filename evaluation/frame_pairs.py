@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pyarrow as pa
 
-from navplan.envs.constants import EC_MAX_FRAME_GAP_S
-from navplan.envs.scoring.metric_table import aggregate, metric_names
-from navplan.envs.scoring.two_stage import TwoStageError, two_frame_comfort
+from navplan.data.constants import EC_MAX_FRAME_GAP_S
+from navplan.scoring.metric_table import aggregate, metric_names
+from navplan.scoring.two_stage import TwoStageError, two_frame_comfort
 
 
 def adjacent_frames(rows: list[dict]) -> dict[int, int]:

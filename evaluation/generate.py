@@ -7,9 +7,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from navplan.envs.data.json_scene import JsonScene, write_json_scene
-from navplan.envs.data.synthetic import generate_scene, split_size
-from navplan.evaluation.commands import Command, positive_int
+from navplan.data.json_scene import JsonScene, write_json_scene
+from navplan.data.synthetic import generate_scene, split_size
+from navplan.evaluation.cli.commands import Command, positive_int
 
 
 def write_split(split: str, out: str, limit: int | None = None) -> int:

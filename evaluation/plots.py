@@ -13,10 +13,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from navplan.envs.atomic import atomic_path  # noqa: E402
+from navplan.core.atomic import atomic_path  # noqa: E402
 from navplan.envs.rendering import PLAN_COLOURS, drawn_plan, render_scene  # noqa: E402
-from navplan.envs.scoring.cache import ScoringCache  # noqa: E402
-from navplan.envs.scoring.scorer import score  # noqa: E402
+from navplan.scoring.cache import ScoringCache  # noqa: E402
+from navplan.scoring.scorer import score  # noqa: E402
 
 PIXELS, METERS_PER_PIXEL = 320, 0.3
 

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from navplan.envs.object_spec import SpecError, import_object, is_object_spec, user_call
+from navplan.core.object_spec import SpecError, import_object, is_object_spec, user_call
 from navplan.policies.base import CallablePolicy, Policy
 
 PolicySpec = Policy | Callable | str | Path

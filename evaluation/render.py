@@ -7,13 +7,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.envs.data.sources import open_source
-from navplan.envs.object_spec import SpecError
-from navplan.envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
+from navplan.core.object_spec import SpecError
 from navplan.envs.rendering import drawn_plan, render_scene, write_png
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.scorer import score
-from navplan.evaluation.commands import Command, add_scenes_argument
+from navplan.evaluation.cli.commands import Command, add_scenes_argument
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
+from navplan.scoring.scorer import score
+from navplan.sources.catalog import open_source
 
 PLANNERS = ("constant_velocity", "human", "pdm_closed", "none")
 

@@ -16,18 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
-from navplan.envs.atomic import strict_json
-from navplan.envs.constants import PLAN_POSES
-from navplan.envs.data.json_scene import Candidate, JsonScene, load_json_scene
-from navplan.envs.data.metric_cache import read_metric_cache
-from navplan.envs.data.metric_cache_files import find_metric_caches, is_metric_cache_spec
-from navplan.envs.object_spec import SpecError
-from navplan.envs.scene import Scene, SceneError
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.metric_table import metric_names
-from navplan.envs.scoring.scorer import V1_NAMES, check_plans, score
-from navplan.envs.scoring.traffic.parameters import NON_REACTIVE, check_traffic_agents
-from navplan.evaluation.commands import Command, add_traffic_agents_argument
+from navplan.core.atomic import strict_json
+from navplan.core.object_spec import SpecError
+from navplan.data.constants import PLAN_POSES
+from navplan.data.json_scene import Candidate, JsonScene, load_json_scene
+from navplan.data.metric_cache import read_metric_cache
+from navplan.data.metric_cache_files import find_metric_caches, is_metric_cache_spec
+from navplan.data.scene import Scene, SceneError
+from navplan.evaluation.cli.commands import Command, add_traffic_agents_argument
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.metric_table import metric_names
+from navplan.scoring.scorer import V1_NAMES, check_plans, score
+from navplan.scoring.traffic.parameters import NON_REACTIVE, check_traffic_agents
 
 
 def score_json_scene(item: JsonScene, versions: Iterable[str], traffic_agents: str = NON_REACTIVE) -> dict:

@@ -2,7 +2,7 @@
 
 What trajectory scorers of the Hydra-MDP / GTRS family train on: N fixed trajectories (`V.npy`,
 [N, T, 3] in the ego frame, T poses over 4 s: 8 at 0.5 s as NAVSIM's `Trajectory`, or 40 at 0.1 s)
-with every v1 and v2 sub-score on every scene (`envs.scoring.vocabulary`; a metric cache scores its
+with every v1 and v2 sub-score on every scene (`scoring.vocabulary`; a metric cache scores its
 own version, the other is left undefined). The output folder holds:
 
 - `chunk-00000.npz`, ...: `tokens` [S] and, per version and sub-score, `v1_NC` ... `v2_EPDMS` [S, N]:
@@ -31,10 +31,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.data.store import write_npz
-from navplan.envs.fingerprint import (
+from navplan.core.atomic import atomic_path, write_json
+from navplan.core.fingerprint import (
     check_fingerprint,
     claim_parts,
     digest,
@@ -42,19 +40,22 @@ from navplan.envs.fingerprint import (
     output_lock,
     read_fingerprint,
 )
-from navplan.envs.processes import process_pool
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.metric_table import score_names
-from navplan.envs.scoring.scorer import SCORER_VERSION
-from navplan.envs.scoring.traffic.parameters import (
+from navplan.core.processes import process_pool
+from navplan.data.scene_source import source_fingerprint
+from navplan.evaluation.benchmark import from_worker_ref, ray_tasks, worker_ref
+from navplan.evaluation.cli.commands import Command, add_scenes_argument, add_traffic_agents_argument, positive_int
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.metric_table import score_names
+from navplan.scoring.scorer import SCORER_VERSION
+from navplan.scoring.traffic.parameters import (
     NON_REACTIVE,
     REACTIVE,
     check_cache_lanes_available,
     check_traffic_agents,
 )
-from navplan.envs.scoring.vocabulary import check_vocabulary, score_vocabulary
-from navplan.evaluation.benchmark import from_worker_ref, ray_tasks, worker_ref
-from navplan.evaluation.commands import Command, add_scenes_argument, add_traffic_agents_argument, positive_int
+from navplan.scoring.vocabulary import check_vocabulary, score_vocabulary
+from navplan.sources.catalog import open_source
+from navplan.sources.store import write_npz
 
 FORMAT = "navplan_vocab_scores/1"
 CONTINUOUS = frozenset({"EP", "PDMS", "EPDMS"})

@@ -3,7 +3,7 @@
 The benchmark scores every token of the source on its own (v2 one-stage sub-scores, with the human
 filter on original frames) and keeps what NAVSIM's `run_pdm_score` keeps of each: its time, the plan's
 endpoint, the rear axle now and the simulated states. The rows of the tokens the mapping lists then go
-through `envs.scoring.two_stage.aggregate_two_stage`, as navsim v2.2 aggregates navhard; a tag's
+through `scoring.two_stage.aggregate_two_stage`, as navsim v2.2 aggregates navhard; a tag's
 figures are those of the groups whose first-stage frame carries the tag. Traffic replays its log in
 both stages (navsim's two-stage script uses reactive agents there; navplan does not have them yet).
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
-from navplan.envs.scoring.two_stage import SUBSCORES, TwoStageError, aggregate_two_stage
+from navplan.scoring.two_stage import SUBSCORES, TwoStageError, aggregate_two_stage
 
 _NAMES = dict(zip(("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC"), SUBSCORES, strict=True))
 WEIGHTS = [5.0, 5.0, 2.0, 2.0, 2.0]  # pdm_scorer.yaml: EP, TTC, LK, HC, EC

@@ -17,16 +17,16 @@ import sys
 import numpy as np
 
 from experiments.bench_rl import training_configs
-from navplan.envs.atomic import write_json
-from navplan.envs.object_spec import SpecError
+from navplan.core.atomic import write_json
+from navplan.core.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
-from navplan.evaluation.commands import Command, positive_int, print_json, run_command
+from navplan.evaluation.cli.commands import Command, positive_int, print_json, run_command
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.imitation import train_il
 from navplan.rl.pretrain import pretrain_backbone
+from navplan.scoring.scorer import score_many
 
 FAMILIES = {"resnet": "image", "vit": "image", "vector_small": "vector", "vector_large": "vector"}
 CONTROL_BRANCH = {"vit": "fast", "vector_small": "slow"}  # whose observation and IL rule a control takes

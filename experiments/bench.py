@@ -35,13 +35,13 @@ from experiments.bench_env import (
 from experiments.bench_policy import plan_latency_rows
 from experiments.bench_vocab import metric_cache_load_rows, score_vocab_rows
 from experiments.timing import WINDOWS, median_rate
-from navplan.envs.atomic import strict_json
-from navplan.envs.constants import CATEGORIES
-from navplan.envs.data.json_scene import JsonScene, load_json_scene, write_json_scene
-from navplan.envs.data.synthetic import generate_scene
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.scorer import score
+from navplan.core.atomic import strict_json
+from navplan.data.constants import CATEGORIES
+from navplan.data.json_scene import JsonScene, load_json_scene, write_json_scene
+from navplan.data.scene import Scene
+from navplan.data.synthetic import generate_scene
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.scorer import score
 
 BENCH_SCENE = Path(__file__).parent / "data" / "bench_scene.json"
 BENCH_SCENE_SHA256 = "13bf848c28169f353445984e8840208169c79e988f40ddae517aa961ef57e703"

@@ -13,7 +13,7 @@ import numpy as np
 import navplan.envs  # noqa: F401  (registers the envs)
 from experiments.one_thread import THREADS
 from experiments.timing import WINDOWS, median_rate
-from navplan.envs.planning.baselines import constant_velocity_plan
+from navplan.scoring.planning.baselines import constant_velocity_plan
 
 
 def single_env_rows(scenes: int = 64) -> list[dict]:
@@ -151,8 +151,8 @@ def highway_env_row() -> dict:
 
 def store_load_rows(split: str = "synthetic-val") -> list[dict]:
     """Load speed and size of a scene store holding every scene of a split and its scoring cache."""
-    from navplan.envs.data.store import load_store_entries
     from navplan.evaluation.build_store import build_store
+    from navplan.sources.store import load_store_entries
 
     with tempfile.TemporaryDirectory() as folder:
         path = build_store(split, os.path.join(folder, f"{split}.npz"), progress=False)

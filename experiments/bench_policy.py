@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 import navplan.envs  # noqa: F401
-from navplan.envs.feature_cache import write_features
+from navplan.core.feature_cache import write_features
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import BRANCHES, make_branch
 from navplan.policies.dit import PRESETS

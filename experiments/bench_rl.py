@@ -39,14 +39,12 @@ import numpy as np
 import torch
 
 from experiments.speed_scale import scaled_plans
-from navplan.envs.atomic import atomic_path, strict_json
-from navplan.envs.data.sources import open_source
-from navplan.envs.data.store import store_digest, store_metadata
-from navplan.envs.fingerprint import code_identity, weights_digest
-from navplan.envs.processes import process_pool
+from navplan.core.atomic import atomic_path, strict_json
+from navplan.core.fingerprint import code_identity, weights_digest
+from navplan.core.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, scene_cache
 from navplan.evaluation.build_store import VERSIONS, build_store
-from navplan.evaluation.commands import Command, json_object, positive_int, run_command
+from navplan.evaluation.cli.commands import Command, json_object, positive_int, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -54,6 +52,8 @@ from navplan.rl.data import backbone_tokens_of, evaluate_extended_comfort, mean_
 from navplan.rl.imitation import ILConfig, train_il
 from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
+from navplan.sources.catalog import open_source
+from navplan.sources.store import store_digest, store_metadata
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -97,7 +97,7 @@ class BenchArgs:
     `results/branches`): copied in and resumed (a no-op) instead of retrained."""
     summarise: str | None = None
     """A finished bench's output: print its `rl_summary` lines again from its `rl_arm` lines, run nothing."""
-    av2: str = str(REPO / "tests" / "data" / "argoverse2")
+    av2: str = str(REPO / "tests" / "fixtures" / "argoverse2")
     """Consecutive real frames on which EC is measured (44 of the repository's 47 Argoverse 2 windows have
     their predecessor)."""
 

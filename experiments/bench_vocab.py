@@ -13,11 +13,11 @@ import numpy as np
 
 from experiments.one_thread import THREADS
 from experiments.timing import WINDOWS, median_rate
-from navplan.envs.data.metric_cache import read_metric_cache
-from navplan.envs.data.metric_cache_files import find_metric_caches
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.vocabulary import score_vocabulary
+from navplan.data.metric_cache import read_metric_cache
+from navplan.data.metric_cache_files import find_metric_caches
+from navplan.data.scene import Scene
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.vocabulary import score_vocabulary
 
 CACHES = Path(__file__).resolve().parents[1] / "tests" / "data" / "navsim_metric_cache"
 VOCAB_SIZES = (4096, 16384)

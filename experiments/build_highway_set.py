@@ -1,4 +1,4 @@
-"""Rebuild the shipped HighwayPlan-v0 scenes (`envs/data/highway-1000.npz`): episodes 0-999 of
+"""Rebuild the shipped HighwayPlan-v0 scenes (`sources/highway-1000.npz`): episodes 0-999 of
 highway-env (3 lanes, 20 vehicles) with PDM-Closed's plans for v1 and v2, checked scene by scene
 against a fresh generation before the file is replaced.
 
@@ -12,11 +12,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from navplan.envs.atomic import atomic_path
-from navplan.envs.data.highway import GENERATOR_VERSION, SHIPPED_SET, HighwayScenes
-from navplan.envs.data.highway_set import ShippedHighwaySet, write_highway_set
-from navplan.envs.data.store import load_store_entries, scenes_equal
+from navplan.core.atomic import atomic_path
 from navplan.evaluation.build_store import build_store
+from navplan.sources.highway import GENERATOR_VERSION, SHIPPED_SET, HighwayScenes
+from navplan.sources.highway_set import ShippedHighwaySet, write_highway_set
+from navplan.sources.store import load_store_entries, scenes_equal
 
 COUNT, LANES, VEHICLES = 1000, 3, 20
 

@@ -31,17 +31,16 @@ import torch
 
 from experiments.rq3_selection import aggregate, run_selection
 from experiments.stage_progress import StageProgress
-from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.data.synthetic import SPLIT_VERSION, split_size
-from navplan.envs.fingerprint import code_identity, start_over_if_foreign
-from navplan.envs.processes import process_pool
+from navplan.core.atomic import atomic_path, write_json
+from navplan.core.fingerprint import code_identity, start_over_if_foreign
+from navplan.core.processes import process_pool
+from navplan.data.synthetic import SPLIT_VERSION, split_size
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.metric_table import score_names
 from navplan.evaluation import plots
 from navplan.evaluation.analyze import run_analysis
 from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evaluate, summary
 from navplan.evaluation.build_store import build_store
-from navplan.evaluation.commands import Command, run_command
+from navplan.evaluation.cli.commands import Command, run_command
 from navplan.evaluation.sae import SAEConfig
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
@@ -49,6 +48,7 @@ from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.imitation import ILConfig, train_il
 from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
+from navplan.scoring.metric_table import score_names
 
 TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}
 TABLE_COLUMNS = score_names("v1") + ("EPDMS",)

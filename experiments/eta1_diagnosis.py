@@ -19,9 +19,9 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 from navplan.envs.scene_cache import scene_cache
-from navplan.evaluation.commands import Command, pairs, positive_int, print_json, run_command
+from navplan.evaluation.cli.commands import Command, pairs, positive_int, print_json, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION

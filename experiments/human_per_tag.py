@@ -17,12 +17,12 @@ from collections import defaultdict
 import numpy as np
 from tqdm import tqdm
 
-from navplan.envs.atomic import write_json
-from navplan.envs.data.synthetic import SPLIT_VERSION, generate_scene, reaction_time_s, split_size
-from navplan.envs.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.scorer import score
-from navplan.evaluation.commands import Command, positive_int, print_json, run_command
+from navplan.core.atomic import write_json
+from navplan.data.synthetic import SPLIT_VERSION, generate_scene, reaction_time_s, split_size
+from navplan.evaluation.cli.commands import Command, positive_int, print_json, run_command
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
+from navplan.scoring.scorer import score
 
 PLANNERS = ("human", "constant_velocity", "pdm_closed")
 

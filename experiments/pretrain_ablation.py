@@ -11,9 +11,9 @@ import json
 import sys
 from pathlib import Path
 
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 from navplan.envs.scene_cache import scene_cache
-from navplan.evaluation.commands import Command, print_json, run_command
+from navplan.evaluation.cli.commands import Command, print_json, run_command
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.data import evaluate_planner

@@ -17,8 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.envs.atomic import write_json
-from navplan.evaluation.commands import Command, positive_int, print_json, run_command
+from navplan.core.atomic import write_json
+from navplan.evaluation.cli.commands import Command, positive_int, print_json, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.evaluation.representation import permutation_null
 

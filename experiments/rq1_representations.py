@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 from navplan.evaluation.analyze import run_analysis
-from navplan.evaluation.commands import Command, add_scenes_argument, pairs, positive_int, print_json, run_command
+from navplan.evaluation.cli.commands import Command, add_scenes_argument, pairs, positive_int, print_json, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.evaluation.sae import SAEConfig
 

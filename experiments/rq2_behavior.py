@@ -13,14 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.behavior import TAUS, advantage, behavior_statistics, win_table
-from navplan.evaluation.commands import Command, add_scenes_argument, pairs, print_json, run_command
+from navplan.evaluation.cli.commands import Command, add_scenes_argument, pairs, print_json, run_command
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
+from navplan.scoring.scorer import score_many
 from navplan.selection.interaction import interaction_features_numpy
 
 SIMPLE = {"simple_lane_keep"}

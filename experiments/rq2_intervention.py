@@ -24,19 +24,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from navplan.envs.atomic import write_json
-from navplan.envs.feature_cache import write_features
-from navplan.envs.fingerprint import start_over_if_foreign
-from navplan.envs.processes import process_pool
+from navplan.core.atomic import write_json
+from navplan.core.feature_cache import write_features
+from navplan.core.fingerprint import start_over_if_foreign
+from navplan.core.processes import process_pool
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.analyze import extract
-from navplan.evaluation.commands import Command, positive_int, print_json, run_command
+from navplan.evaluation.cli.commands import Command, positive_int, print_json, run_command
 from navplan.evaluation.sae import SAEConfig, train_sae
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.imitation import ILConfig, train_il
+from navplan.scoring.scorer import score_many
 
 VARIANTS = {  # name: (use the fast branch's unique latent, use the slow branch's)
     "shared_only": (False, False),

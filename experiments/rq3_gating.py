@@ -22,17 +22,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from navplan.envs.atomic import write_json
-from navplan.envs.object_spec import SpecError
+from navplan.core.atomic import write_json
+from navplan.core.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
 from navplan.evaluation.analyze import extract
-from navplan.evaluation.commands import Command, run_command
+from navplan.evaluation.cli.commands import Command, run_command
 from navplan.evaluation.paired import seed_spread
 from navplan.evaluation.sae import SAEConfig, energies, train_sae
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
+from navplan.scoring.scorer import score_many
 from navplan.selection import gates
 
 PCA_DIMS = 64

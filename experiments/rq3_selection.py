@@ -32,18 +32,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from navplan.envs.atomic import write_json
-from navplan.envs.data.synthetic import split_size
-from navplan.envs.object_spec import SpecError
+from navplan.core.atomic import write_json
+from navplan.core.object_spec import SpecError
+from navplan.data.synthetic import split_size
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.cache import proposal_scores
-from navplan.envs.scoring.scorer import score_many
-from navplan.evaluation.commands import Command, pairs, positive_int, print_json, run_command
+from navplan.evaluation.cli.commands import Command, pairs, positive_int, print_json, run_command
 from navplan.evaluation.paired import gap_closed_if_any, paired_bootstrap, seed_spread
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.training import stream_seed
+from navplan.scoring.cache import proposal_scores
+from navplan.scoring.scorer import score_many
 from navplan.selection.candidates import candidate_alphas, interpolate
 from navplan.selection.forecast import FORECAST_FEATURES, PROGRESS_SCALE, forecast_features
 from navplan.selection.interaction import interaction_features_numpy

@@ -21,11 +21,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from experiments.bench import BENCH_SCENE_SHA256, cpu_model, load_bench_scene, plan_pool
-from navplan.envs.atomic import write_json
-from navplan.envs.scoring import metrics, scorer
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.simulation import rollout
-from navplan.evaluation.commands import Command, run_command
+from navplan.core.atomic import write_json
+from navplan.evaluation.cli.commands import Command, run_command
+from navplan.scoring import metrics, scorer
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.simulation import rollout
 
 STAGES = {  # stage -> the (module, function) the scorer calls for it
     "interpolation": [(rollout, "plans_to_reference")],

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 from navplan.evaluation.benchmark import latency_path
-from navplan.evaluation.commands import Command, positive_int, print_json, run_command
+from navplan.evaluation.cli.commands import Command, positive_int, print_json, run_command
 from navplan.evaluation.paired import RESAMPLES, gap_closed_if_any, paired_bootstrap
 
 

@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.object_spec import SpecError
+from navplan.core.atomic import atomic_path, write_json
+from navplan.core.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
-from navplan.envs.scoring.scorer import score_many
-from navplan.evaluation.commands import Command, add_scenes_argument, positive_int, print_json, run_command
+from navplan.evaluation.cli.commands import Command, add_scenes_argument, positive_int, print_json, run_command
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.diffusion import comfort_scaled_plans
 from navplan.policies.planner import DiffusionPlanner
+from navplan.scoring.scorer import score_many
 
 SCALES = (0.7, 0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1)
 SCORES = ("PDMS", "NC", "DAC", "EP", "TTC", "C")

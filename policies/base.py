@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from navplan.envs.constants import PLAN_POSES
-from navplan.envs.fingerprint import object_fingerprint
+from navplan.core.fingerprint import object_fingerprint
+from navplan.data.constants import PLAN_POSES
+from navplan.data.scene import Scene
 from navplan.envs.observation import ObservationConfig
-from navplan.envs.scene import Scene
 
 ObsBatch = dict[str, np.ndarray]
 
@@ -33,7 +33,7 @@ class Policy(ABC):
 
     def fingerprint(self) -> dict:
         """What this policy is: its class (with its code, where it is the user's) and a digest of its
-        attributes (`envs.fingerprint.object_fingerprint`). Override it for a steadier one where
+        attributes (`core.fingerprint.object_fingerprint`). Override it for a steadier one where
         the attributes hold run-time state (counters, caches) or random draws."""
         return {**object_fingerprint(type(self)), "state": object_fingerprint(vars(self), depth=1)}
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import torch
 
-from navplan.envs.atomic import atomic_path
+from navplan.core.atomic import atomic_path
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:

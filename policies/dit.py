@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from navplan.envs.constants import PLAN_POSES
+from navplan.data.constants import PLAN_POSES
 from navplan.policies.diffusion import (
     comfort_scaled_plans,
     denormalize_trajectory,

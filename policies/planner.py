@@ -20,10 +20,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.fingerprint import qualified_name, weights_digest
+from navplan.core.atomic import atomic_path, write_json
+from navplan.core.fingerprint import qualified_name, weights_digest
+from navplan.data.scene import Scene
 from navplan.envs.observation import OBSERVATION_VERSION, ObservationConfig
-from navplan.envs.scene import Scene
 from navplan.policies.backbones import make_backbone
 from navplan.policies.base import ObsBatch, Policy, batch_size
 from navplan.policies.diffusion import (

@@ -7,11 +7,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.envs.constants import PLAN_INTERVAL_S, PLAN_POSES
-from navplan.envs.planning.baselines import human_plan, pdm_closed_plan
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.cache import ScoringCache
+from navplan.data.constants import PLAN_INTERVAL_S, PLAN_POSES
+from navplan.data.scene import Scene
 from navplan.policies.base import ObsBatch, Policy, batch_size
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.planning.baselines import human_plan, pdm_closed_plan
 
 
 class ConstantVelocityPolicy(Policy):

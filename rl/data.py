@@ -10,11 +10,11 @@ from tqdm import tqdm
 
 from navplan.envs.observation import OBSERVATION_KEYS
 from navplan.envs.scene_cache import SceneCache
-from navplan.envs.scoring.metric_table import ALL_SCORES
-from navplan.envs.scoring.scorer import score, score_many
 from navplan.policies.base import stack_observations
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.training import stream_seed
+from navplan.scoring.metric_table import ALL_SCORES
+from navplan.scoring.scorer import score, score_many
 
 SCORE_NAMES = tuple(name for name in ALL_SCORES if name != "EC")
 """The scores a planner's evaluation averages (EC needs the previous frame's plan: `evaluate_extended_comfort`)."""

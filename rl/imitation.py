@@ -19,18 +19,19 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from navplan.envs.atomic import write_json
-from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import file_digest, output_lock, read_fingerprint
+from navplan.core.atomic import write_json
+from navplan.core.config_checks import check_positive
+from navplan.core.fingerprint import file_digest, output_lock, read_fingerprint
+from navplan.data.scene_source import source_fingerprint
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import BRANCHES, OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
-from navplan.rl.config_cli import check_positive
 from navplan.rl.data import demonstrations, evaluate_planner, observation_of
 from navplan.rl.losses import DiffusionILLoss
 from navplan.rl.pretrain import WEIGHTS, load_pretrained
 from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
 from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, lr_at, stream_generator
+from navplan.sources.catalog import open_source
 
 
 @dataclass(frozen=True)

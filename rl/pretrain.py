@@ -23,18 +23,19 @@ from tensordict import TensorDict
 from torch import nn
 from tqdm import tqdm
 
-from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import output_lock, read_fingerprint
-from navplan.envs.geometry import absolute_to_relative
+from navplan.core.atomic import atomic_path, write_json
+from navplan.core.config_checks import check_positive
+from navplan.core.fingerprint import output_lock, read_fingerprint
+from navplan.data.geometry import absolute_to_relative
+from navplan.data.scene_source import source_fingerprint
 from navplan.envs.observation import ObservationConfig, observed_agents
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.backbones import BACKBONE_NAMES, make_backbone
 from navplan.policies.backbones.base import Backbone
 from navplan.policies.branches import BRANCHES, OBSERVATION
-from navplan.rl.config_cli import check_positive
 from navplan.rl.run_log import RunLog, claim_run, run_fingerprint
 from navplan.rl.training import lr_at
+from navplan.sources.catalog import open_source
 
 FORECAST_KEYFRAMES = (2, 4, 6)  # agent keyframes 1, 2 and 3 s ahead
 WEIGHTS = "backbone.safetensors"

@@ -24,9 +24,10 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives.llm import MCAdvantage
 from tqdm import tqdm
 
-from navplan.envs.atomic import write_json
-from navplan.envs.data.sources import open_source, source_fingerprint
-from navplan.envs.fingerprint import output_lock, read_fingerprint
+from navplan.core.atomic import write_json
+from navplan.core.config_checks import check_positive
+from navplan.core.fingerprint import output_lock, read_fingerprint
+from navplan.data.scene_source import source_fingerprint
 from navplan.envs.scene_cache import scene_cache
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.diffusion import (
@@ -38,13 +39,13 @@ from navplan.policies.dit import drive_at
 from navplan.policies.exploration import Exploration
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.actor import DiffusionActor
-from navplan.rl.config_cli import check_positive
 from navplan.rl.data import SCORE_NAMES, demonstrations, evaluate_planner, observation_of
 from navplan.rl.losses import DiffGRPOLoss, DiffusionAWRLoss, EvaluatedPlanGRPOLoss
 from navplan.rl.reward import RewardWeights
 from navplan.rl.run_log import RunLog, claim_run, finished_summary, run_fingerprint
 from navplan.rl.torch_env import PlanningEnv
 from navplan.rl.training import BestCheckpoint, TrainingState, WeightAverage, lr_at, stream_generator
+from navplan.sources.catalog import open_source
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navplan.envs.scoring.metric_table import aggregate
+from navplan.scoring.metric_table import aggregate
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,7 @@ class RewardWeights:
     """v2's HC."""
 
     def by_metric(self) -> dict[str, float]:
-        """The weights by metric name, as `envs.scoring.metric_table.aggregate` takes them."""
+        """The weights by metric name, as `scoring.metric_table.aggregate` takes them."""
         return {
             "EP": self.progress,
             "TTC": self.ttc,

@@ -11,8 +11,8 @@ import json
 import shutil
 from pathlib import Path
 
-from navplan.envs.atomic import atomic_path
-from navplan.envs.fingerprint import check_fingerprint, make_fingerprint, read_fingerprint, write_fingerprint
+from navplan.core.atomic import atomic_path
+from navplan.core.fingerprint import check_fingerprint, make_fingerprint, read_fingerprint, write_fingerprint
 
 RUN_FILES = ("checkpoint.pt", "summary.json", "log.csv", "config.json", "fingerprint.json")
 RUN_FOLDERS = ("best", "tensorboard")

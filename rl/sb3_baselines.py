@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 import navplan.envs  # noqa: F401  (registers the envs)
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 
 
 @dataclass(frozen=True)

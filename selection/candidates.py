@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from navplan.envs.geometry import wrap_angle
+from navplan.data.geometry import wrap_angle
 
 ALPHAS = tuple(round(0.1 * k, 1) for k in range(1, 10))
 

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.envs.scene import Scene
+from navplan.data.scene import Scene
 from navplan.policies.base import ObsBatch, Policy
 from navplan.selection.candidates import ALPHAS
 from navplan.selection.hybrid import HybridDrive, hybrid_candidates
@@ -19,7 +19,7 @@ from navplan.selection.scorer import TrajectoryScorer
 class DualDrive(Policy):
     """Plan with the fast branch; where the scorer's meta-score of that plan is below `gamma`, run
     the slow branch too and drive HybridDrive's choice among both (the interpolations included). The
-    slow branch runs only on the scenes that need it (`last_used_slow`), which is the point: its
+    slow branch runs only on the scenes that need it (`last_fallback` marks them), which is the point: its
     cost is paid where the fast plan looks unsafe. A `Policy` over any two base policies."""
 
     def __init__(

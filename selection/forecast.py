@@ -16,15 +16,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.envs.constants import AGENT_CATEGORIES
-from navplan.envs.geometry import relative_to_absolute
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.comfort import is_comfortable_v1
-from navplan.envs.scoring.metric_table import metric_names
-from navplan.envs.scoring.metrics import plan_metrics
-from navplan.envs.scoring.pdm_observation import PlannerObservation, constant_velocity_forecast
-from navplan.envs.scoring.scorer import rollout_many
+from navplan.data.constants import AGENT_CATEGORIES
+from navplan.data.geometry import relative_to_absolute
+from navplan.data.scene import Scene
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.comfort import is_comfortable_v1
+from navplan.scoring.metric_table import metric_names
+from navplan.scoring.metrics import plan_metrics
+from navplan.scoring.pdm_observation import PlannerObservation, constant_velocity_forecast
+from navplan.scoring.scorer import rollout_many
 
 FORECAST_FEATURES = tuple(name for name in metric_names("v1") if name != "EP") + ("progress",)
 """PDM-Closed's metrics of the plan against the forecast, and its raw progress (EP needs a batch)."""

@@ -7,8 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.envs.fingerprint import object_fingerprint
-from navplan.envs.scene import Scene
+from navplan.core.fingerprint import object_fingerprint
+from navplan.data.scene import Scene
 from navplan.policies.base import ObsBatch, Policy, shared_observation_config
 from navplan.selection.candidates import ALPHAS, interpolate
 from navplan.selection.scorer import TrajectoryScorer

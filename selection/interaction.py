@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from navplan.envs.constants import (
+from navplan.data.constants import (
     EGO_HALF_LENGTH,
     EGO_HALF_WIDTH,
     PLAN_INTERVAL_S,

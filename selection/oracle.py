@@ -7,10 +7,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from navplan.envs.scene import Scene
-from navplan.envs.scoring.cache import ScoringCache
-from navplan.envs.scoring.scorer import score_many
+from navplan.data.scene import Scene
 from navplan.policies.base import ObsBatch, Policy
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.scorer import score_many
 
 
 def oracle_select(

@@ -7,7 +7,7 @@ to lanes, kinematics: `selection.interaction`) and of the PDM metrics of the pla
 constant-velocity forecast of the observed agents (`selection.forecast`), into a query; attention from the
 query to the scene tokens gives a plan-conditioned feature; one head
 per sub-score: BCE for the binary / ternary ones (NC, DAC, DDC, TTC, C; soft targets in
-{0, 0.5, 1}), regression for EP. Meta-score: PDMS's own aggregation (`envs.scoring.metric_table.aggregate`,
+{0, 0.5, 1}), regression for EP. Meta-score: PDMS's own aggregation (`scoring.metric_table.aggregate`,
 NC x DAC x (5 EP + 5 TTC + 2 C) / 12) of the predicted probabilities.
 """
 
@@ -24,10 +24,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from navplan.envs.atomic import atomic_path, write_json
-from navplan.envs.scoring.metric_table import aggregate, metric_names
+from navplan.core.atomic import atomic_path, write_json
 from navplan.policies.backbones import make_backbone
 from navplan.policies.diffusion import normalize_trajectory
+from navplan.scoring.metric_table import aggregate, metric_names
 from navplan.selection.forecast import FORECAST_FEATURES, forecast_features
 from navplan.selection.interaction import FEATURES, interaction_features
 

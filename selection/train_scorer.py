@@ -13,12 +13,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from navplan.envs.atomic import write_json
+from navplan.core.atomic import write_json
 from navplan.envs.scene_cache import SceneCache
-from navplan.envs.scoring.metric_table import aggregate
-from navplan.envs.scoring.scorer import score_many
 from navplan.policies.base import Policy, stack_observations
 from navplan.policies.checkpoint import save_checkpoint
+from navplan.scoring.metric_table import aggregate
+from navplan.scoring.scorer import score_many
 from navplan.selection.forecast import forecast_features
 from navplan.selection.hybrid import branch_plans, hybrid_candidates
 from navplan.selection.scorer import HEADS, ScorerConfig, TrajectoryScorer

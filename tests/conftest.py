@@ -1,5 +1,5 @@
 """Shared fixtures: the reference vectors and the real Argoverse 2 logs, both in the repository
-(`tests/data/`, not installed), so a fresh clone tests itself with nothing beside it."""
+(`tests/fixtures/`, not installed), so a fresh clone tests itself with nothing beside it."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ import os
 import tempfile
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
-DATA = REPO / "tests" / "data"
+DATA = REPO / "tests" / "fixtures"
 VECTORS = DATA / "vectors"
 AV2_ROOT = DATA / "argoverse2"
 AV2_LOGS = AV2_ROOT / "sensor_logs"
@@ -35,7 +37,7 @@ def vector_candidates(name: str):
     """(scene, candidate plans [K, 8, 3], their previous-frame plans or None) of a reference scene."""
     import numpy as np
 
-    from navplan.envs.data.json_scene import load_json_scene
+    from navplan.data.json_scene import load_json_scene
 
     item = load_json_scene(vector_file(name))
     plans = np.stack([c.poses for c in item.candidates])
@@ -52,3 +54,55 @@ for _module in ("tensordict", "torchrl"):
         __import__(_module)
     except ImportError:  # the RL extras are optional
         pass
+
+
+TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
+"""The DiT head of the tests' planners: small enough to train in seconds."""
+
+
+def tiny_il_config(out):
+    """Imitation for six steps on 24 scenes: the planner every RL and selection test starts from."""
+    from navplan.rl.imitation import ILConfig
+
+    return ILConfig(
+        branch="fast",
+        head_overrides=TINY_HEAD,
+        train_limit=24,
+        val_limit=8,
+        steps=6,
+        batch_size=8,
+        eval_every=6,
+        out=str(out),
+        progress=False,
+        threads=1,
+    )
+
+
+def tiny_rl_config(il_planner, out, **changes):
+    """An RL run of one step (two scenes of four plans each, on eight scenes) from `il_planner`, written
+    to `out`; `changes` are the fields a test is about."""
+    from navplan.rl.refine import RLConfig
+
+    fields = {
+        "init": str(il_planner),
+        "steps": 1,
+        "scenes_per_step": 2,
+        "group_size": 4,
+        "scene_limit": 8,
+        "val_limit": 4,
+        "eval_every": 1,
+        "out": str(out),
+        "progress": False,
+        "threads": 1,
+    }
+    return RLConfig(**(fields | changes))
+
+
+@pytest.fixture(scope="session")
+def il_planner(tmp_path_factory):
+    """A tiny IL planner's best checkpoint, trained once per test process."""
+    from navplan.rl.imitation import train_il
+
+    out = tmp_path_factory.mktemp("il")
+    train_il(tiny_il_config(out))
+    return out / "best"

@@ -12,7 +12,7 @@ import sys
 import types
 from pathlib import Path
 
-from navplan.envs.data.nuplan_pickle import Record, load_lzma_pickle
+from navplan.data.nuplan_pickle import Record, load_lzma_pickle
 
 
 def read_tree(path: Path) -> Record:

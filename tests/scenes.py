@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from navplan.envs.constants import CATEGORIES
-from navplan.envs.scene import Area, Lane, MapData, Roadblock, Scene
+from navplan.data.constants import CATEGORIES
+from navplan.data.scene import Area, Lane, MapData, Roadblock, Scene
 
 
 def _rect(x0, x1, y0, y1):

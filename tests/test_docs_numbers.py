@@ -87,7 +87,7 @@ def test_the_readme_quotes_navsims_own_scoring_speed_from_the_reference_vectors(
     """Plans/s of NAVSIM's own scorer: one over each reference scene's median time per candidate."""
     import numpy as np
 
-    files = sorted((ROOT / "tests" / "data" / "vectors").rglob("*.official.json"))
+    files = sorted((ROOT / "tests" / "fixtures" / "vectors").rglob("*.official.json"))
     assert len(files) == 40
     text = " ".join((ROOT / "README.md").read_text().split())
     rates = {}

@@ -12,13 +12,13 @@ import zipfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("envs", "policies", "rl", "selection", "evaluation")
+PACKAGES = ("core", "data", "scoring", "sources", "envs", "policies", "rl", "selection", "evaluation")
 SHADOWING = "raise ImportError('the user project\\'s own {name}/ was imported instead of navplan.{name}')\n"
 
 
 def _user_project(folder: Path) -> Path:
-    """A project folder with its own `envs/` and `rl/` packages that fail loudly if imported."""
-    for name in ("envs", "rl"):
+    """A project folder with its own `envs/`, `rl/` and `data/` packages that fail loudly if imported."""
+    for name in ("envs", "rl", "data"):
         (folder / name).mkdir(parents=True)
         (folder / name / "__init__.py").write_text(SHADOWING.format(name=name))
     return folder
@@ -58,7 +58,10 @@ def test_the_wheel_holds_only_navplan_and_runs_from_another_folder(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {name.split("/")[0] for name in names}
     assert tops == {"navplan", wheel.name.split("-py")[0] + ".dist-info"}, tops
-    assert "navplan/envs/data/highway-1000.npz" in names  # HighwayPlan-v0's scenes ship with it
+    rooms = {f"navplan/{name}/__init__.py" for name in PACKAGES}
+    rooms |= {f"navplan/{sub}/__init__.py" for sub in ("scoring/traffic", "scoring/simulation", "evaluation/cli")}
+    assert rooms <= set(names), sorted(rooms - set(names))  # every room and its sub-packages install
+    assert "navplan/sources/highway-1000.npz" in names  # HighwayPlan-v0's scenes ship with it
 
     venv = tmp_path / "venv"  # a new environment: navplan from the wheel, its dependencies from this one
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)

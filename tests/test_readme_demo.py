@@ -9,7 +9,7 @@ import re
 from pathlib import Path
 
 from experiments.demo import README_END, README_START, TABLE_COLUMNS
-from navplan.envs.data.synthetic import SPLIT_VERSION, split_size
+from navplan.data.synthetic import SPLIT_VERSION, split_size
 
 ROOT = Path(__file__).resolve().parents[1]
 

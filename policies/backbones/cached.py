@@ -1,6 +1,6 @@
 """Cached features: hidden states of a VLM (InternVL, Qwen-VL) or any encoder, precomputed per scene
 token and served by the env as the `features` observation (`observation={"features_path": F}`,
-an .npz or .safetensors file, see `envs.feature_cache`). This package never runs the VLM."""
+an .npz or .safetensors file, see `core.feature_cache`). This package never runs the VLM."""
 
 from __future__ import annotations
 

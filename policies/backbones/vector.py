@@ -7,7 +7,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from navplan.envs.constants import AGENT_HISTORY_TIMES
+from navplan.data.constants import AGENT_HISTORY_TIMES
 from navplan.policies.backbones.base import Backbone
 
 HISTORY_FEATURES = len(AGENT_HISTORY_TIMES) * 5  # x, y, cos h, sin h and the mask per past keyframe

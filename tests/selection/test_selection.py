@@ -1,0 +1,533 @@
+"""Selection wrappers: candidates, the learned scorer, HybridDrive, DualDrive, oracles, gates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import navplan.envs  # noqa: F401
+from navplan.envs.scene_cache import scene_cache
+from navplan.policies.base import Policy, stack_observations
+from navplan.policies.branches import OBSERVATION
+from navplan.policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
+from navplan.selection.candidates import candidate_alphas, interpolate
+from navplan.selection.dual import DualDrive
+from navplan.selection.gates import (
+    fast_prior_fallback,
+    indicators,
+    learned_gate,
+    more_unique_wins,
+    pair_features,
+    shared_dominant,
+)
+from navplan.selection.hybrid import HybridDrive, hybrid_candidates
+from navplan.selection.oracle import BestOfN, oracle_select
+from navplan.selection.train_scorer import (
+    ScorerTrainConfig,
+    build_dataset,
+    scorer_quality,
+    train_scorer,
+)
+
+torch.set_num_threads(1)
+
+
+class CountingPolicy(Policy):
+    def __init__(self, inner: Policy, name: str):
+        self.inner, self.name, self.requires_scene, self.calls = inner, name, inner.requires_scene, 0
+
+    def plan(self, obs_batch, scenes=None):
+        self.calls += len(obs_batch["ego_status"])
+        return self.inner.plan(obs_batch, scenes)
+
+
+@pytest.fixture(scope="module")
+def setting(tmp_path_factory):
+    cache = scene_cache("synthetic-mini", OBSERVATION, 12)
+    entries = [cache.get(i) for i in range(len(cache))]
+    obs = stack_observations([e.observation for e in entries])
+    scenes = [e.cache.scene for e in entries]
+    data = build_dataset([ConstantVelocityPolicy(), PDMClosedPolicy()], cache, perturbations=4, progress=False)
+    scorer = train_scorer(
+        data, ScorerTrainConfig(epochs=3, out=str(tmp_path_factory.mktemp("scorer")), progress=False, threads=1)
+    )
+    return {"obs": obs, "scenes": scenes, "scorer": scorer, "data": data}
+
+
+def test_candidates_interpolate_with_both_endpoints_and_circular_headings():
+    a = np.zeros((2, 8, 3))
+    b = np.zeros((2, 8, 3))
+    a[..., 0], b[..., 0] = 10.0, 20.0
+    a[..., 2], b[..., 2] = np.pi - 0.1, -np.pi + 0.1  # across the +-pi seam
+    c = interpolate(a, b)
+    assert c.shape == (2, 11, 8, 3) and list(candidate_alphas()) == [
+        1.0,
+        0.9,
+        0.8,
+        0.7,
+        0.6,
+        0.5,
+        0.4,
+        0.3,
+        0.2,
+        0.1,
+        0.0,
+    ]
+    np.testing.assert_allclose(c[:, 0], a)
+    np.testing.assert_allclose(c[:, -1], b)
+    np.testing.assert_allclose(c[0, 5, 0, 0], 15.0)
+    assert np.all(np.abs(np.cos(c[..., 2]) + 1) < 0.03)  # every heading stays near pi, none swings through 0
+
+
+def test_scorer_predicts_every_subscore_and_a_pdms_shaped_meta_score(setting):
+    out = setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12], setting["scenes"])
+    given = setting["scorer"].score(
+        setting["obs"], setting["data"]["plans"][:12], forecast=setting["data"]["forecast"][:12]
+    )
+    np.testing.assert_allclose(out["meta"], given["meta"], rtol=1e-6)  # features from the scenes = the dataset's
+    with pytest.raises(ValueError, match="pass the scenes"):
+        setting["scorer"].score(setting["obs"], setting["data"]["plans"][:12])
+    assert set(out) == {"NC", "DAC", "DDC", "TTC", "C", "EP", "meta"}
+    assert all(v.shape == (12, setting["data"]["plans"].shape[1]) and np.all((v >= 0) & (v <= 1)) for v in out.values())
+    # float32: 6 roundings
+    np.testing.assert_allclose(
+        out["meta"], out["NC"] * out["DAC"] * (5 * out["EP"] + 5 * out["TTC"] + 2 * out["C"]) / 12, rtol=1e-5
+    )
+    quality = scorer_quality(setting["scorer"], setting["data"])
+    assert "EP_mae" in quality and -1 <= quality["meta_spearman"] <= 1
+
+
+def test_hybriddrive_drives_the_candidate_its_scorer_ranks_best(setting):
+    """The pick is the argmax of the learned scorer's meta-score over the candidates, computed here from
+    the scorer itself, not read from HybridDrive's own bookkeeping."""
+    fast, slow = ConstantVelocityPolicy(), PDMClosedPolicy()
+    plans = HybridDrive([fast, slow], setting["scorer"]).plan(setting["obs"], setting["scenes"])
+    candidates = hybrid_candidates([fast.plan(setting["obs"]), slow.plan(setting["obs"], setting["scenes"])])
+    meta = setting["scorer"].score(setting["obs"], candidates, setting["scenes"])["meta"]  # [B, C]
+    assert plans.shape == (12, 8, 3) and candidates.shape[1] > 2
+    for scene, plan in enumerate(plans):
+        picked = [c for c in range(candidates.shape[1]) if np.array_equal(candidates[scene, c], plan)]
+        assert picked and meta[scene, picked].max() == meta[scene].max(), scene
+    assert len({tuple(np.flatnonzero(row == row.max())) for row in meta}) > 1  # not the same pick everywhere
+
+
+def test_dualdrive_never_calls_slow_above_gamma_and_composes_over_hybrids(setting):
+    scorer = setting["scorer"]
+    fast = CountingPolicy(ConstantVelocityPolicy(), "fast")
+    slow = CountingPolicy(PDMClosedPolicy(), "slow")
+    meta = scorer.score(setting["obs"], fast.inner.plan(setting["obs"])[:, None], setting["scenes"])["meta"][:, 0]
+    never = DualDrive(fast, slow, scorer, gamma=-1.0)
+    np.testing.assert_array_equal(never.plan(setting["obs"], setting["scenes"]), fast.inner.plan(setting["obs"]))
+    assert slow.calls == 0 and never.slow_share == 0.0
+    gamma = float(np.median(meta))
+    dual = DualDrive(fast, slow, scorer, gamma=gamma)
+    dual.plan(setting["obs"], setting["scenes"])
+    assert slow.calls == int(np.sum(meta < gamma)) == dual.slow_calls
+    assert set(dual.last_fallback) == set(np.flatnonzero(meta < gamma))
+    assert np.isfinite(dual.latency_ms()["mean_ms"])
+    nested = DualDrive(
+        HybridDrive([ConstantVelocityPolicy(), LogReplayPolicy()], scorer),
+        HybridDrive([PDMClosedPolicy(), LogReplayPolicy()], scorer),
+        scorer,
+        gamma=1.1,
+    )
+    assert nested.plan(setting["obs"], setting["scenes"]).shape == (12, 8, 3) and nested.slow_share == 1.0
+
+
+def test_forecast_features_judge_plans_against_the_observed_agents_only(setting):
+    from navplan.scoring.scorer import score_many
+    from navplan.selection.forecast import FORECAST_FEATURES, forecast_features
+
+    obs, scenes, plans = setting["obs"], setting["scenes"], setting["data"]["plans"][:12]
+    features = forecast_features(obs, scenes, plans)
+    assert features.shape == (*plans.shape[:2], len(FORECAST_FEATURES))
+    truth = score_many(list(zip(scenes, plans, strict=False)))
+    # the map part is the scorer's own
+    np.testing.assert_array_equal(features[..., 1], np.stack([r.DAC for r in truth]))
+    # an observed agent parked on the first pose of the plan is a collision in the forecast ...
+    i = int(np.flatnonzero(obs["agents_mask"].sum(1) < obs["agents_mask"].shape[1])[0])
+    one = {k: v[i : i + 1].copy() for k, v in obs.items()}
+    slot = int(one["agents_mask"][0].sum())
+    pose = plans[i, 0, 3]  # where the first candidate's plan is at 2 s
+    one["agents"][0, slot, :8] = [pose[0], pose[1], np.cos(pose[2]), np.sin(pose[2]), 0.0, 0.0, 4.8, 2.0]
+    one["agents"][0, slot, 8:] = np.eye(7)[0]
+    one["agents_mask"][0, slot] = 1.0
+    assert forecast_features(one, scenes[i : i + 1], plans[i : i + 1, :1])[0, 0, 0] == 0.0
+    # ... and one the observation does not show changes nothing
+    one["agents_mask"][0, slot] = 0.0
+    np.testing.assert_array_equal(forecast_features(one, scenes[i : i + 1], plans[i : i + 1]), features[i : i + 1])
+    with pytest.raises(ValueError, match="one scene per observation"):
+        forecast_features(obs, scenes[:3], plans)
+
+
+def test_pdm_closeds_rule_picks_the_best_forecast_pdms():
+    from experiments.rq3_selection import forecast_rule_choice
+
+    # NC, DAC, DDC, TTC, C, progress / 50 m for three candidates of one scene
+    features = np.array(
+        [
+            [[1, 1, 1, 1, 1, 0.4], [0, 1, 1, 1, 1, 0.9], [1, 1, 1, 1, 1, 0.6]],
+            [[1, 1, 1, 0, 1, 0.6], [1, 1, 1, 1, 1, 0.5], [1, 0, 1, 1, 1, 0.8]],
+        ],
+        dtype=float,
+    )
+    # scene 0: the farthest plan collides, so the next farthest wins; scene 1: TTC outweighs 5 m of progress
+    assert forecast_rule_choice(features).tolist() == [2, 1]
+
+
+def test_the_oracle_is_the_best_candidate_scored_one_at_a_time(setting):
+    """The oracle's plan and score against each candidate scored alone with `score` (not the batched
+    `score_many` the oracle uses), and the bound it gives HybridDrive on the same candidates."""
+    from navplan.scoring import score
+
+    fast, slow = ConstantVelocityPolicy(), PDMClosedPolicy()
+    candidates = hybrid_candidates([fast.plan(setting["obs"]), slow.plan(setting["obs"], setting["scenes"])])
+    plans, best = oracle_select(setting["scenes"], candidates)
+    alone = np.array(
+        [
+            [score(scene, plan[None], "v1").PDMS[0] for plan in options]
+            for scene, options in zip(setting["scenes"], candidates, strict=True)
+        ]
+    )
+    np.testing.assert_allclose(best, alone.max(axis=1), rtol=0, atol=1e-12)
+    for scene, plan in enumerate(plans):
+        assert score(setting["scenes"][scene], plan[None], "v1").PDMS[0] == pytest.approx(alone[scene].max(), abs=1e-12)
+    chosen = HybridDrive([fast, slow], setting["scorer"]).plan(setting["obs"], setting["scenes"])
+    hybrid = np.array(
+        [score(scene, plan[None], "v1").PDMS[0] for scene, plan in zip(setting["scenes"], chosen, strict=True)]
+    )
+    assert np.all(best >= hybrid - 1e-12) and np.any(alone.max(axis=1) > alone.min(axis=1))
+    oracle = BestOfN(lambda obs, scenes: candidates)
+    assert oracle.requires_scene
+    np.testing.assert_array_equal(oracle.plan(setting["obs"], setting["scenes"]), plans)
+
+
+def test_rule_based_gates_follow_the_papers_formulas():
+    slow = indicators(np.array([4.0, 1.0, 9.0]), np.array([1.0, 4.0, 1.0]))
+    fast = indicators(np.array([1.0, 1.0, 9.0]), np.array([1.0, 1.0, 9.0]))
+    assert more_unique_wins(slow, fast).tolist() == [False, True, False]
+    d_bar = (slow["d"] + fast["d"]) / 2
+    high = shared_dominant(slow, fast, tau=0.0)  # every scene shared-dominant: compare r_s
+    assert high.tolist() == (slow["r_s"] - fast["r_s"] > 0).tolist()
+    assert not fast_prior_fallback(slow, fast, tau=0.7, tau_strong=float(d_bar.max()) + 0.1).any()
+
+
+def test_learned_gates_fit_on_pair_features():
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(80, 6)), rng.normal(size=(80, 6))
+    label = (x[:, 0] - y[:, 0]) > 0
+    features = pair_features(x, y)
+    assert features.shape == (80, 18)
+    for kind in ("random_forest", "gradient_boosting", "mlp"):
+        gate = learned_gate(kind).fit(features[:60], label[:60])
+        assert gate.predict(features[60:]).shape == (20,)
+    with pytest.raises(ValueError, match="unknown gate"):
+        learned_gate("svm")
+
+
+def test_attention_gate_learns_a_token_rule():
+    from navplan.selection.gates import AttentionGate
+
+    rng = np.random.default_rng(1)
+    tokens = rng.normal(size=(120, 5, 8)).astype(np.float32)
+    feature = rng.normal(size=(120, 4)).astype(np.float32)
+    label = tokens[:, :, 0].mean(axis=1) > 0
+    gate = AttentionGate(epochs=150).fit((tokens[:90], feature[:90]), label[:90])
+    assert np.mean(gate.predict((tokens[90:], feature[90:])) == label[90:]) > 0.7
+
+
+def test_selection_experiment_writes_the_table(tmp_path):
+    import json
+
+    from experiments.rq3_selection import run_selection
+    from navplan.rl.imitation import make_planner
+
+    small = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
+    for name in ("fast", "slow"):
+        make_planner(name, "cpu", small, False).save(tmp_path / name)
+    make_planner("fast", "cpu", small, False, backbone="vit").save(tmp_path / "vit")
+    result = run_selection(
+        str(tmp_path / "fast"),
+        str(tmp_path / "slow"),
+        out=str(tmp_path / "selection.json"),
+        train_limit=16,
+        eval_limit=16,
+        scorer_epochs=1,
+        threads=1,
+        controls={"vit": str(tmp_path / "vit")},
+    )
+    rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
+    assert {"fast", "slow", "control_vit", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
+    paired = result["paired"]  # each wrapper against the val-chosen single planner, paired over the test scenes
+    assert paired["val_best_single"] in ("fast", "slow", "control_vit") and result["controls"] == {
+        "vit": str(tmp_path / "vit")
+    }
+    reference = rows[paired["val_best_single"]]["PDMS"]
+    for method in ("hybriddrive", "dualdrive"):
+        against = paired["methods"][method]["against_val_best_single"]
+        assert against["mean"] == pytest.approx(rows[method]["PDMS"] - reference)
+        assert against["low"] <= against["mean"] <= against["high"] and against["scenes"] == 16
+        for single in ("fast", "slow", "control_vit"):  # and against every single planner, the control included
+            difference = paired["methods"][method]["against_single"][single]["mean"]
+            assert difference == pytest.approx(rows[method]["PDMS"] - rows[single]["PDMS"])
+    assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
+    selectors = (
+        "fast",
+        "slow",
+        "trajectory_mean",
+        "rule_based",
+        "forecast_rule",
+        "adaptive_alpha",
+        "scorer_endpoints_only",
+        "hybriddrive",
+        "dualdrive",
+    )
+    # the oracle bounds every selector
+    assert rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12
+    for branch in ("fast", "slow"):
+        assert (
+            rows[branch]["PDMS"]
+            <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12
+            <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
+        )
+    # gamma is fitted on val
+    assert (
+        rows["dualdrive"]["val_slow_share"] <= 0.3
+        and 0 <= rows["dualdrive"]["slow_share"] <= 1
+        and result["scenes"] == 16
+    )
+    assert result["split_sizes"] == {"train": 16, "val": 16, "test": 16}
+    assert (
+        set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"}
+        and result["latency_ms"]["hybrid"] > result["latency_ms"]["fast"]
+    )
+    sweep = result["dualdrive_sweep"]
+    assert sweep[0]["fast_share"] == 1.0 and sweep[-1]["fast_share"] == 0.0
+
+
+def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkeypatch):
+    """A seed measured on other scenes (a split that grew, another limit) is measured again, not
+    averaged into the new table."""
+    import dataclasses
+    import json
+
+    import experiments.rq3_selection as experiment
+    from navplan.selection.scorer import ScorerConfig
+
+    rerun = []
+    monkeypatch.setattr(experiment, "run_selection", lambda *args, **kwargs: rerun.append(args[3]) or {"seed": args[3]})
+    monkeypatch.setattr(experiment, "aggregate", lambda results: {"seeds": [r["seed"] for r in results]})
+    finished = {
+        "seed": 0,
+        "fast_dir": "F",
+        "slow_dir": "S",
+        "scorer_config": dataclasses.asdict(ScorerConfig()),
+        "table_version": experiment.TABLE_VERSION,
+        "split_sizes": experiment.split_sizes(None, 8),
+    }
+    (tmp_path / "selection_seed0.json").write_text(json.dumps(finished))
+    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8)
+    assert rerun == [] and experiment.split_sizes(None, 8)["test"] == 8
+    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=4)
+    assert rerun == [0]
+    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8, controls=[{"vit": "V"}])
+    assert rerun == [0, 0]  # a seed measured without a control asked for now is measured again
+    experiment.run_study([("F", "S2")], out=str(tmp_path / "selection.json"), eval_limit=8)
+    assert rerun == [0, 0, 0]  # and one of another slow branch
+
+
+def test_control_folders_fill_each_seed_and_refuse_what_is_not_there(tmp_path):
+    from experiments.rq3_selection import control_folders
+    from navplan.core.object_spec import SpecError
+
+    for seed in range(2):
+        (tmp_path / f"seed{seed}").mkdir()
+    template = f"vit={tmp_path}/seed{{seed}}"
+    assert control_folders([template], 2) == [{"vit": f"{tmp_path}/seed0"}, {"vit": f"{tmp_path}/seed1"}]
+    with pytest.raises(SpecError, match="seed2"):
+        control_folders([template], 3)
+    with pytest.raises(SpecError, match="given twice"):
+        control_folders([template, template], 2)
+
+
+def test_study_aggregates_seeds_with_spread():
+    from experiments.rq3_selection import aggregate
+
+    def one(seed, fast, hybrid):
+        rows = [
+            {"method": m, "PDMS": v}
+            for m, v in (
+                ("fast", fast),
+                ("slow", 0.5),
+                ("fast_best_of_3", fast),
+                ("fast_best_of_6", fast),
+                ("slow_best_of_3", 0.5),
+                ("slow_best_of_6", 0.5),
+                ("oracle_best_of_2", 0.9),
+                ("oracle_best_of_11", 0.95),
+                ("hybriddrive", hybrid),
+            )
+        ]
+        rows.append({"method": "dualdrive", "PDMS": fast, "slow_share": 0.2, "mean_ms": 10.0, "gamma": 0.5})
+        return {
+            "rows": rows,
+            "seed": seed,
+            "scenes": 4,
+            "scorer_quality": {"NC_auc": 0.8},
+            "dualdrive_sweep": [{"fast_share": 1.0, "PDMS": fast, "mean_ms": 5.0}],
+            "tail_risk": {"hybriddrive": {"0.2": 1, "0.5": 0}},
+            "latency_ms": {"hybrid": 40.0},
+            "candidates": {"ranking_auc": {"all_pairs": {"auc": 0.6 + seed / 10, "pairs": 10}}, "none": None},
+            "paired": {
+                "val_best_single": "slow" if seed == 2 else "fast",
+                "methods": {
+                    "hybriddrive": {"oracle_gap_closed": {"share": seed / 10}},
+                    "dualdrive": {"oracle_gap_closed": None if seed == 1 else {"share": 0.3 + seed / 10}},
+                },
+            },
+        }
+
+    summary = aggregate([one(0, 0.70, 0.80), one(1, 0.72, 0.80), one(2, 0.74, 0.83)])
+    rows = {r["method"]: r for r in summary["rows"]}
+    assert abs(rows["fast"]["PDMS"] - 0.72) < 1e-12 and abs(rows["fast"]["spread"] - 0.02) < 1e-12
+    assert abs(summary["checks"]["hybrid_gain_over_better_branch"] - 0.09) < 1e-12
+    assert summary["checks"]["hybrid_beats_better_branch_by_2_spreads"]  # 0.09 > 2 x max(0.0173, 0.02)
+    assert summary["checks"]["hybrid_gain_exceeds_2_paired_spreads"]  # per-seed gains 0.10, 0.08, 0.09: 0.09 > 2 x 0.01
+    assert (
+        summary["checks"]["dual_latency_vs_hybrid"] == 4.0
+        and summary["checks"]["within_best_of_6_below_cross_best_of_2"]
+    )
+    # against the single planner val chose per seed (seed 2 chose the weaker slow branch: gain 0.33)
+    assert summary["checks"]["hybriddrive_gain_over_val_best_single"] == pytest.approx((0.10 + 0.08 + 0.33) / 3)
+    assert summary["val_best_single"] == ["fast", "fast", "slow"] and len(summary["paired"]) == 3
+    checks = summary["checks"]  # the oracle gap each wrapper closes, over the seeds that have one
+    assert checks["hybriddrive_oracle_gap_closed"] == pytest.approx(0.1)
+    assert checks["hybriddrive_oracle_gap_closed_spread"] == pytest.approx(0.1)
+    assert checks["dualdrive_oracle_gap_closed"] == pytest.approx(0.4)  # seed 1 had no gap to close
+    mean_auc = {"all_pairs": {"auc": pytest.approx(0.7), "pairs": 10.0}}
+    assert summary["candidates"] == {"ranking_auc": mean_auc, "none": None}
+
+
+def test_candidate_diagnostics_read_headroom_calibration_and_ranking():
+    """Why interpolations help or not: hand-made scenes whose headroom, within-scene ranking AUC
+    (ties in the score count half, ties in the truth are not counted) and picks are known."""
+    from experiments.rq3_selection import candidate_diagnostics
+
+    truth = np.array([[0.5, 0.9, 0.6, 0.4], [0.8, 0.7, 0.6, 0.5], [1.0, 1.0, 1.0, 1.0], [0.2, 0.2, 0.2, 0.3]])
+    meta = np.array([[0.5, 0.9, 0.6, 0.4], [0.4, 0.3, 0.1, 0.2], [0.0, 0.0, 0.0, 0.0], [0.7, 0.7, 0.7, 0.7]])
+    out = candidate_diagnostics(truth, meta, np.array([1.0, 0.7, 0.3, 0.0]))
+    assert out["headroom"]["interior_beats_both_endpoints_share"] == 0.25
+    assert out["headroom"]["mean_gain_where_it_does"] == pytest.approx(0.4)
+    assert out["headroom"]["oracle_of_all_minus_oracle_of_endpoints"] == pytest.approx(0.1)
+    auc = out["ranking_auc"]
+    assert auc["all_pairs"] == {"auc": pytest.approx(12.5 / 15), "pairs": 15}
+    assert auc["endpoint_pair"] == {"auc": pytest.approx(2.5 / 3), "pairs": 3}
+    assert auc["interior_with_endpoint"] == {"auc": pytest.approx(0.8), "pairs": 10}
+    assert out["scorer_picks"] == {
+        "interior_share": 0.25,
+        "pdms_of_interior_picks": pytest.approx(0.9),
+        "pdms_of_its_endpoint_pick_there": pytest.approx(0.5),
+    }
+    first = out["per_candidate"][0]
+    assert first["alpha"] == 1.0 and first["true_pdms"] == pytest.approx(0.625)
+    assert first["mae"] == pytest.approx((0 + 0.4 + 1.0 + 0.5) / 4) and first["picked_share"] == 0.75
+    with pytest.raises(ValueError, match="scenes, 4"):
+        candidate_diagnostics(truth[:, :3], meta[:, :3], np.array([1.0, 0.7, 0.3, 0.0]))
+
+
+def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_path):
+    import json
+
+    import pytest
+
+    from experiments.rq3_gating import aggregate_gating
+
+    def seed_file(seed, fast, tau, scenes=4):
+        path = tmp_path / f"gating_seed{seed}_{scenes}.json"
+        path.write_text(
+            json.dumps(
+                {
+                    "seed": seed,
+                    "scenes": scenes,
+                    "rows": [
+                        {"method": "fast", "PDMS": fast},
+                        {"method": "rule_shared_dominant", "PDMS": 0.8, "tau": tau},
+                    ],
+                }
+            )
+        )
+        return path
+
+    summary = aggregate_gating([seed_file(0, 0.70, 0.9), seed_file(1, 0.74, 0.6)], tmp_path / "gating.json")
+    fast, rule = summary["rows"]
+    assert (
+        abs(fast["PDMS"] - 0.72) < 1e-12
+        and abs(fast["spread"] - 0.04 / 2**0.5) < 1e-12
+        and fast["per_seed"] == [0.70, 0.74]
+    )
+    assert rule["tau"] == [0.9, 0.6] and json.loads((tmp_path / "gating.json").read_text())["seeds"] == [0, 1]
+    with pytest.raises(ValueError, match="different test sizes"):
+        aggregate_gating([seed_file(0, 0.7, 0.9), seed_file(1, 0.7, 0.9, scenes=8)])
+
+
+def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
+    import json
+
+    import torch
+
+    from experiments.rq3_gating import run_gating
+    from navplan.evaluation.sae import SAEConfig
+    from navplan.rl.imitation import make_planner
+
+    torch.manual_seed(0)  # the planners' initial weights: the same table every run
+    for name in ("fast", "slow"):
+        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
+    result = run_gating(
+        str(tmp_path / "fast"),
+        str(tmp_path / "slow"),
+        str(tmp_path / "gating.json"),
+        train_limit=40,
+        eval_limit=16,
+        sae=SAEConfig(epochs=3, hidden=16),
+        threads=1,
+    )
+    rows = {r["method"]: r["PDMS"] for r in json.loads((tmp_path / "gating.json").read_text())["rows"]}
+    rules = {
+        "rule_more_unique_wins",
+        "rule_shared_dominant",
+        "rule_smoothed_shared_dominance",
+        "rule_fast_prior_fallback",
+    }
+    assert rules <= set(rows) and result["scenes"] == 16
+    for method, value in rows.items():  # a gate picks one of the two plans per scene: never above best-of-two
+        assert 0.0 <= value <= rows["oracle_best_of_2"] + 1e-12, method
+    assert {r["tau"] for r in result["tau_sweeps"]["rule_shared_dominant"]} == {0.5, 0.6, 0.7, 0.8, 0.9}
+
+
+def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
+    from experiments.backbone_controls import run_controls
+    from navplan.rl.imitation import make_planner
+
+    tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
+    folders = {}
+    for backbone, branch in (("resnet", "fast"), ("vit", "fast"), ("vector_large", "slow")):
+        make_planner(branch, "cpu", tiny, False, backbone=backbone).save(tmp_path / backbone)
+        folders[backbone] = str(tmp_path / backbone)
+    result = run_controls(folders, str(tmp_path / "controls.json"), limit=8)
+    assert len(result["pairs"]) == 3 and set(result["mean_gain"]) == {"within", "across"}
+    within = [p for p in result["pairs"] if p["within_family"]]
+    assert [sorted(p["pair"]) for p in within] == [["resnet", "vit"]]
+    assert all(p["gain_over_better"] >= -1e-12 for p in result["pairs"])
+
+
+def test_rq3_measures_the_wrappers_against_the_single_planner_best_on_val_not_on_test():
+    from experiments.rq3_selection import val_chosen
+
+    singles = {
+        "fast": {"val": np.array([0.5, 0.75]), "test": np.array([0.95, 0.95])},  # best on test
+        "slow": {"val": np.array([0.75, 0.75]), "test": np.array([0.80, 0.80])},  # best on val
+        "control_vit": {"val": np.array([0.5, 1.0]), "test": np.array([0.90, 0.90])},  # ties slow on val, exactly
+    }
+    assert val_chosen(singles) == "slow"
+    assert val_chosen({"fast": singles["fast"], "control_vit": singles["control_vit"]}) == "control_vit"
