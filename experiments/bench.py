@@ -162,7 +162,7 @@ def score_bench(version: str, ks=(1, 16, 64, 256), traffic_agents: str = "non_re
     return rows
 
 
-REFERENCE_SCENES = Path(__file__).resolve().parents[1] / "tests" / "data" / "vectors"
+REFERENCE_SCENES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "vectors"
 TRAFFIC_SCENES = ("p13_straight_adjacent", "p28_straight_mixed", "av2/av2_adcf7d18_j11", "av2/av2_7fab2350_j15")
 """Reference scenes from few to many vehicles: what reactive traffic costs beside the dense bench scene."""
 

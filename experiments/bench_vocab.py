@@ -19,7 +19,7 @@ from navplan.data.scene import Scene
 from navplan.scoring.cache import ScoringCache
 from navplan.scoring.vocabulary import score_vocabulary
 
-CACHES = Path(__file__).resolve().parents[1] / "tests" / "data" / "navsim_metric_cache"
+CACHES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "navsim_metric_cache"
 VOCAB_SIZES = (4096, 16384)
 
 

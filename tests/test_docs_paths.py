@@ -1,7 +1,7 @@
 """Every repository path the README, docs/ or a docstring names in backticks exists: a moved or deleted
 file leaves no pointer behind, and nothing cites a file that does not ship. A path counts as the
 repository's when its first part is a top-level entry of the checkout (`scoring/cache.py`,
-`docs/experiments.md`, `tests/data/`); upstream file names (NAVSIM's `pdm_scorer.yaml`) and a user's
+`docs/experiments.md`, `tests/fixtures/`); upstream file names (NAVSIM's `pdm_scorer.yaml`) and a user's
 own paths are not checked."""
 
 from __future__ import annotations
