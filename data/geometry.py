@@ -2,10 +2,38 @@
 
 from __future__ import annotations
 
+from enum import IntEnum
+
 import numba
 import numpy as np
 
 from navplan.data.constants import EGO_HALF_LENGTH, EGO_HALF_WIDTH, REAR_AXLE_TO_CENTER
+
+
+class PoseIndex(IntEnum):
+    """A pose's numbers [..., 3] (tuplan's `SE2Index`); a point's are its first two."""
+
+    X = 0
+    Y = 1
+    HEADING = 2
+
+
+XY = slice(PoseIndex.X, PoseIndex.Y + 1)
+"""A pose's or a state's position."""
+
+
+class BoxIndex(IntEnum):
+    """The rows of an oriented box [..., 5, 2] (tuplan's `BBCoordsIndex`): four corners, then the centre."""
+
+    FRONT_LEFT = 0
+    REAR_LEFT = 1
+    REAR_RIGHT = 2
+    FRONT_RIGHT = 3
+    CENTER = 4
+
+
+BOX_CORNERS = slice(BoxIndex.FRONT_LEFT, BoxIndex.FRONT_RIGHT + 1)
+"""A box's four corners, in order around it."""
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:

@@ -16,7 +16,6 @@ import sys
 
 import numpy as np
 
-from experiments.bench_rl import training_configs
 from navplan.core.atomic import write_json
 from navplan.core.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
@@ -24,6 +23,7 @@ from navplan.evaluation.cli.commands import Command, positive_int, print_json, r
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.branch_training import training_configs
 from navplan.rl.imitation import train_il
 from navplan.rl.pretrain import pretrain_backbone
 from navplan.scoring.scorer import score_many
@@ -40,7 +40,7 @@ def train_controls(
     pretrain_steps: int = 100,
     backbones: tuple[str, ...] = ("vit", "vector_small"),
 ) -> dict[str, str]:
-    """Train each control planner as `make bench-rl` trains a branch (`bench_rl.training_configs`):
+    """Train each control planner as `make bench-rl` trains a branch (`navplan.rl.branch_training.training_configs`):
     the ViT as the fast branch, the small scene-vector transformer as the slow one. Returns
     {backbone: saved folder}; finished runs are reused."""
     folders = {}

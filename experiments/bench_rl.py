@@ -21,12 +21,10 @@ finished in `--out` are not retrained, only scored again."""
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
 import os
-import shutil
 import sys
 import time
 import traceback
@@ -38,19 +36,26 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from experiments.speed_scale import scaled_plans
-from navplan.core.atomic import atomic_path, strict_json
+from navplan.core.atomic import strict_json
 from navplan.core.fingerprint import code_identity, weights_digest
 from navplan.core.processes import process_pool
 from navplan.envs.scene_cache import SceneCache, scene_cache
 from navplan.evaluation.build_store import VERSIONS, build_store
 from navplan.evaluation.cli.commands import Command, json_object, positive_int, run_command
-from navplan.evaluation.paired import seed_spread
+from navplan.evaluation.rl_tables import (
+    RL_ARMS,
+    plot_val_curves,
+    summarise,
+    summarise_arms,
+    summarise_file,
+)
 from navplan.policies.branches import OBSERVATION
+from navplan.policies.diffusion import scaled_plans
 from navplan.policies.planner import DiffusionPlanner
+from navplan.rl.branch_training import VAL_SCENES, reuse_il_run, seconds_per_step, stored, training_configs
 from navplan.rl.data import backbone_tokens_of, evaluate_extended_comfort, mean_scores, planner_plans
-from navplan.rl.imitation import ILConfig, train_il
-from navplan.rl.pretrain import PretrainConfig, pretrain_backbone
+from navplan.rl.imitation import train_il
+from navplan.rl.pretrain import pretrain_backbone
 from navplan.rl.refine import RECIPES, RLConfig, refine
 from navplan.sources.catalog import open_source
 from navplan.sources.store import store_digest, store_metadata
@@ -58,11 +63,8 @@ from navplan.sources.store import store_digest, store_metadata
 REPO = Path(__file__).resolve().parents[1]
 
 
-RL_ARMS = ("recogdrive", "evaluated-plan")
-CONTROL_ARMS = ("control_speed_scale", "control_more_il")
 SCALE_GRID = tuple(round(0.6 + 0.025 * i, 3) for i in range(21))  # 0.6 ... 1.1
 EASING = 2.0  # m/s^2: the recipe's easing of a speed scale (`speed_decel_limit`)
-VAL_SCENES = 120  # the val scenes every arm is chosen on
 
 
 @dataclass(frozen=True)
@@ -136,63 +138,6 @@ def test_scores(planner: DiffusionPlanner, test, consecutive=None) -> dict:
     return scores
 
 
-def reuse_il_run(source: str, config: ILConfig) -> None:
-    """Copy a finished IL run in; `train_il` then returns it only if its fingerprint is this bench's
-    settings (thread counts may differ), else refuses it by name."""
-    shutil.copytree(source, config.out, ignore=shutil.ignore_patterns("tensorboard"))
-
-
-def seconds_per_step(summary: dict, steps: int) -> float:
-    """A finished IL or RL run's pace: its `wall_s` timed only the `steps_run` of its last segment
-    when it was resumed (older summaries: all `steps`)."""
-    return summary["wall_s"] / max(1, summary.get("steps_run", steps))
-
-
-def training_configs(
-    folder: str,
-    branch: str,
-    seed: int,
-    pretrain_steps: int,
-    il_steps: int,
-    backbone: str | None = None,
-    threads: int = 1,
-    stores: dict[str, str] | None = None,
-) -> tuple[PretrainConfig, ILConfig]:
-    """How the bench trains a planner of `branch`'s kind (its observation and freezing rule): the
-    common pretraining budget, then IL from it, into `folder`/pretrain and `folder`/il; `stores`
-    (split name: store) replaces the splits it reads; `backbone` replaces the branch's (a control
-    planner, `backbone_controls`)."""
-    stores = stores or {}
-    train, val = stores.get("synthetic-train", "synthetic-train"), stores.get("synthetic-val", "synthetic-val")
-    pretrain = PretrainConfig(
-        branch=branch,
-        scenes=train,
-        backbone=backbone,
-        seed=seed,
-        steps=pretrain_steps,
-        batch_size=32,
-        out=f"{folder}/pretrain",
-        progress=False,
-        threads=threads,
-    )
-    il = ILConfig(
-        branch=branch,
-        backbone=backbone,
-        seed=seed,
-        steps=il_steps,
-        freeze_backbone=branch == "slow",
-        backbone_init=pretrain.out,
-        scenes=train,
-        val_scenes=val,
-        val_limit=VAL_SCENES,
-        eval_every=250,
-        out=f"{folder}/il",
-        progress=False,
-        threads=threads,
-    )
-    return pretrain, il
-
-
 def progress(branch: str, seed: int, stage: str, started: float) -> None:
     """One stderr line per finished stage of a run: a 100-minute bench says where it is."""
     print(f"bench-rl {branch} seed {seed}: {stage} ({time.time() - started:.0f} s)", file=sys.stderr, flush=True)
@@ -233,11 +178,6 @@ def scene_stores(args: BenchArgs) -> dict[str, str]:
         if failed := store_metadata(path).get("failed"):
             raise ValueError(f"{path}: {len(failed)} scenes could not be built, the first: {failed[0]}")
     return stores
-
-
-def stored(spec: str, stores: dict[str, str]) -> str:
-    """`spec` with each split name (of `a+b` too) replaced by its store."""
-    return "+".join(stores.get(part, part) for part in spec.split("+"))
 
 
 def il_stage(args: BenchArgs, branch: str, seed: int, stores: dict[str, str], scenes) -> dict:
@@ -459,146 +399,6 @@ def _job(args: BenchArgs, stores: dict[str, str], branch: str, seed: int, stage:
             args, branch, seed, stores, scenes, inputs["il"], [inputs[r]["rl_wall_s"] for r in args.recipes]
         )
     return rl_stage(args, branch, seed, stage, stores, scenes, inputs["il"])
-
-
-def summarise_arms(branch: str, rows: list[dict]) -> dict:
-    """The best RL arm and the best control chosen on val (mean val PDMS over seeds), and the RL arm's
-    gain over the control: the mean per-seed paired test difference (fractions) at eta 0 and eta 1,
-    with the sample std of the per-seed gains; `holds` asks gain >= 0.01 and gain > 2 x spread."""
-    by_arm: dict[str, dict[int, dict]] = {}
-    for row in rows:
-        by_arm.setdefault(row["arm"], {})[row["seed"]] = row
-
-    def best(arms):
-        present = [a for a in arms if a in by_arm]
-        return max(present, key=lambda a: np.mean([r["val_pdms"] for r in by_arm[a].values()])) if present else None
-
-    rl_arm, control = best(RL_ARMS), best(CONTROL_ARMS)
-    summary = {"bench": "rl_summary", "branch": branch, "best_rl_arm": rl_arm, "best_control_arm": control}
-    if rl_arm is None or control is None:
-        return summary
-    seeds = sorted(set(by_arm[rl_arm]) & set(by_arm[control]))
-    for suffix, key in (("", "pdms"), ("_eta1", "pdms_eta1")):
-        gains = [by_arm[rl_arm][s][key] - by_arm[control][s][key] for s in seeds]
-        summary[f"gain_over_control{suffix}"] = float(np.mean(gains))
-        summary[f"gain_spread{suffix}"] = seed_spread(gains)
-        if key == "pdms":
-            summary["per_seed_gains"] = gains
-    summary["seeds"] = len(seeds)
-    summary["holds"] = bool(
-        summary["gain_over_control"] >= 0.01 and summary["gain_over_control"] > 2 * summary["gain_spread"]
-    )
-    summary["arms"] = {
-        arm: {
-            "val_pdms": float(np.mean([r["val_pdms"] for r in runs.values()])),
-            "pdms": float(np.mean([r["pdms"] for r in runs.values()])),
-            "pdms_spread": seed_spread([r["pdms"] for r in runs.values()]),
-            **{
-                key: float(np.mean([r[key] for r in runs.values()]))
-                for key in ("pdms_eta1", "epdms")
-                if all(key in r for r in runs.values())
-            },
-        }
-        for arm, runs in by_arm.items()
-    }
-    return summary
-
-
-def summarise_file(path: str) -> list[dict]:
-    """The `rl_summary` lines of a finished bench's output, from its `rl_arm` lines alone: a summary
-    re-read (or redefined) without retraining or rescoring anything."""
-    rows = []
-    for number, line in enumerate(Path(path).read_text().splitlines(), 1):
-        if line.startswith("{"):
-            try:
-                row = json.loads(line)
-            except ValueError as error:
-                raise ValueError(f"{path}:{number}: not a JSON line ({error})") from None
-            if row.get("bench") == "rl_arm":
-                rows.append(row)
-    if not rows:
-        raise ValueError(f"{path}: holds no rl_arm lines (the output of make bench-rl)")
-    branches = dict.fromkeys(r["branch"] for r in rows)
-    return [summarise_arms(branch, [r for r in rows if r["branch"] == branch]) for branch in branches]
-
-
-def summarise(branch: str, rows: list[dict], av2: str = BenchArgs.av2) -> dict:
-    """Mean IL / RL PDMS, the gain and its spread over seeds (sample std of the per-seed gains), the
-    levels' own spreads, the LK / HC / EC drops; `holds` asks gain >= 1 and gain > 2 x the gain's
-    spread with LK, HC and EC (where measured) within 1 point; `holds_over_level_spread` asks the
-    gain to clear twice the larger spread of the IL and RL levels instead (seed-to-seed differences
-    of IL included)."""
-    gain = np.array([r["pdms_rl"] - r["pdms_il"] for r in rows])
-    gain_spread = seed_spread(gain)
-    level_spread = max(seed_spread([r[f"pdms_{k}"] for r in rows]) for k in ("il", "rl"))
-    lk = float(np.mean([r["lk_il"] - r["lk_rl"] for r in rows]))
-    hc = float(np.mean([r["hc_il"] - r["hc_rl"] for r in rows]))
-    measured = all("ec_il" in r for r in rows)
-    ec = float(np.mean([r["ec_il"] - r["ec_rl"] for r in rows])) if measured else None
-    base = gain.mean() >= 1.0 and lk <= 1.0 and hc <= 1.0 and (ec is None or ec <= 1.0)
-    return {
-        "bench": "rl_summary",
-        "branch": branch,
-        "seeds": len(rows),
-        "pdms_il": float(np.mean([r["pdms_il"] for r in rows])),
-        "pdms_rl": float(np.mean([r["pdms_rl"] for r in rows])),
-        "gain": float(gain.mean()),
-        "gain_spread": gain_spread,
-        "level_spread": level_spread,
-        "lk_drop": lk,
-        "hc_drop": hc,
-        "ec_drop": ec
-        if measured
-        else f"not measured: no Argoverse 2 logs at {av2} (the synthetic scenes are single frames)",
-        "holds": bool(base and gain.mean() > 2 * gain_spread),
-        "holds_over_level_spread": bool(base and gain.mean() > 2 * level_spread),
-    }
-
-
-WINDOW = 25  # steps in the running mean of the training reward (16 scenes a step: a single step's mean is noise)
-
-
-def plot_val_curves(out: str | Path = BenchArgs.out) -> Path:
-    """`<out>/val_curves.png`: each RL run's val PDMS and its training batches' noise-free reward (a 25-step running
-    mean) against the step, one panel per branch, one colour per seed: whether RL climbs on val or only on the scenes
-    it trains on, or wanders within the evaluation noise, is seen here before it is read from the table."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for axis, branch in zip(axes, ("fast", "slow"), strict=False):
-        logs = sorted(Path(out, branch).glob("seed*/rl*/log.csv"))
-        for colour, log in zip(plt.cm.tab10.colors * 3, logs, strict=False):
-            rows = list(csv.DictReader(log.open()))
-            val = [(int(float(r["step"])), 100 * float(r["val_PDMS"])) for r in rows if r.get("val_PDMS")]
-            train = [
-                (int(float(r["step"])), 100 * float(r["reward_deterministic"]))
-                for r in rows
-                if r.get("reward_deterministic")
-            ]
-            if val:
-                axis.plot(*zip(*val, strict=False), "o-", color=colour, label=f"{log.parts[-3]} {log.parts[-2]} val")
-            if len(train) >= WINDOW:
-                steps, reward = zip(*train, strict=False)
-                axis.plot(
-                    steps[WINDOW - 1 :],
-                    np.convolve(reward, np.ones(WINDOW) / WINDOW, "valid"),
-                    ":",
-                    color=colour,
-                    alpha=0.6,
-                    label=f"{log.parts[-3]} {log.parts[-2]} train",
-                )
-        axis.set(title=f"{branch} branch", xlabel="RL step", ylabel="PDMS %")
-        axis.grid(alpha=0.3)
-        axis.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(out, "val_curves.png")
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def bench(args: BenchArgs) -> int:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import torch
 
-from experiments.rq3_selection import aggregate, run_selection
+from experiments.rq3_selection import run_selection
 from experiments.stage_progress import StageProgress
 from navplan.core.atomic import atomic_path, write_json
 from navplan.core.fingerprint import code_identity, start_over_if_foreign
@@ -42,6 +42,7 @@ from navplan.evaluation.benchmark import NAVSIM_V1_TABLE, NAVSIM_V2_TABLE, evalu
 from navplan.evaluation.build_store import build_store
 from navplan.evaluation.cli.commands import Command, run_command
 from navplan.evaluation.sae import SAEConfig
+from navplan.evaluation.selection_tables import aggregate_selection
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -52,6 +53,7 @@ from navplan.scoring.metric_table import score_names
 
 TINY_HEAD = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 64}
 TABLE_COLUMNS = score_names("v1") + ("EPDMS",)
+BRANCHES = ("fast", "slow")
 
 
 @dataclass(frozen=True)
@@ -254,128 +256,91 @@ def _training_steps(work: Path, size: DemoSize) -> str:
     return ", ".join(parts)
 
 
-def run_pipeline(out: str = "results", quick: bool = True, rl: bool = False) -> dict:
-    """The demo; `rl` adds RL at the recipe's benchmarked size to the full demo (the quick one
-    always runs a few RL steps, to exercise them)."""
+def demo_size(quick: bool, rl: bool) -> DemoSize:
+    """The quick or the full sizes; `rl` adds RL at the recipe's benchmarked size to the full demo."""
     size = QUICK if quick else FULL
     if rl and not quick:
         size = replace(
             size, rl_steps=RL_STEPS, expected_s={**size.expected_s, "train": size.expected_s["train"] + RL_EXPECTED_S}
         )
-    root = Path(out)
-    work = root / "demo"
-    started = time.time()
-    stages: dict[str, float] = {}
-    progress = StageProgress("demo quick" if quick else "demo", size.expected_s, every=10 if quick else 30)
+    return size
 
-    def stage(name: str, fn, report: Callable[[], str] = lambda: ""):
-        t = time.time()
-        with progress.stage(name, report):
+
+class Stages:
+    """The demo's stages, each timed and shown as it runs."""
+
+    def __init__(self, size: DemoSize, quick: bool):
+        self.seconds: dict[str, float] = {}
+        self.progress = StageProgress("demo quick" if quick else "demo", size.expected_s, every=10 if quick else 30)
+
+    def run(self, name: str, fn, report: Callable[[], str] = lambda: ""):
+        started = time.time()
+        with self.progress.stage(name, report):
             value = fn()
-        stages[name] = round(time.time() - t, 1)
+        self.seconds[name] = round(time.time() - started, 1)
         return value
 
-    names = ("fast", "slow")
-    # each split generated once, with its PDM-Closed, for every stage and worker that reads it (PDM-Closed once
-    # per scene, not per system)
+
+def scene_stores(work: Path, size: DemoSize) -> dict[str, str]:
+    """Each split generated once with its PDM-Closed, for every stage and worker that reads it (train is
+    scored by v1 alone: the scorer's labels)."""
     limits = {"train": size.train_scenes, "val": size.val_scenes, "test": size.test_scenes}
+    cached = {"train": ("v1",), "val": ("v1", "v2"), "test": ("v1", "v2")}
     stores = {split: str(work / f"synthetic-{split}.npz") for split in limits}
-    cached = {
-        "train": ("v1",),
-        "val": ("v1", "v2"),
-        "test": ("v1", "v2"),
-    }  # train is scored only by v1 (the scorer's labels)
-    stage(
-        "scenes",
-        lambda: [
-            start_over_if_foreign(
-                build_store,
-                f"synthetic-{split}",
-                stores[split],
-                limits[split],
-                size.workers,
-                progress=False,
-                versions=cached[split],
-            )
-            for split in limits
-        ],
-    )
-    test_store = stores["test"]
-    trained = stage(
-        "train",
-        lambda: _run_all([(_branch, (n, size, work / n, stores)) for n in names], size.workers),
-        lambda: _training_steps(work, size),
-    )
-    training = {}
-    branches = {}
-    for name, (il_summary, rl_summary) in zip(names, trained, strict=False):
+    for split in limits:
+        start_over_if_foreign(
+            build_store,
+            f"synthetic-{split}",
+            stores[split],
+            limits[split],
+            size.workers,
+            progress=False,
+            versions=cached[split],
+        )
+    return stores
+
+
+def kept_branches(work: Path, trained: list) -> tuple[dict, dict[str, str]]:
+    """Per branch its training summary and the planner the demo keeps: RL's where RL beat IL on val
+    (the same val scenes, the IL best as its start), else IL's."""
+    training, branches = {}, {}
+    for name, (il_summary, rl_summary) in zip(BRANCHES, trained, strict=True):
         training[name] = {"il_val_pdms": il_summary["best_val_pdms"], "il_wall_s": round(il_summary["wall_s"], 1)}
-        # the same val scenes, the IL best as the start
         improved = rl_summary is not None and rl_summary["best_val"] > il_summary["best_val_pdms"]
         branches[name] = str(work / name / ("rl" if improved else "il") / "best")
         if rl_summary is not None:
             training[name].update(
                 rl_val_pdms=rl_summary["best_val"], rl_wall_s=round(rl_summary["wall_s"], 1), rl_kept=bool(improved)
             )
-    threads = 1 if size.workers > 1 else 2
-    sae = SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {}))
+    return training, branches
+
+
+def plain_systems(work: Path, branches: dict[str, str], size: DemoSize) -> dict[str, str]:
+    """The systems that need no learned scorer: the rule-based ones and the branches (with RL: the IL
+    planner too)."""
     plain = {"human": "human", "constant_velocity": "constant_velocity", "pdm_closed": "pdm_closed"}
-    for name in names:  # with RL: the IL planner and the one val chose (RL's or IL's); without: the IL planner
-        plain.update(
-            {f"{name}_il": str(work / name / "il" / "best"), name: branches[name]}
-            if size.rl_steps > 0
-            else {name: branches[name]}
-        )
-    # the scorer's training and the systems that need no scorer (then the analyses) run side by side
-    (selection, selection_s), (plain_results, plain_s, analysis, analysis_s) = stage(
-        "select_evaluate_analyze",
-        lambda: _run_all(
-            [
-                (
-                    _timed,
-                    (
-                        run_selection,
-                        branches["fast"],
-                        branches["slow"],
-                        str(root / "selection_seed0.json"),
-                        0,
-                        size.selection_train_scenes,
-                        size.scorer_epochs,
-                        threads,
-                        None,
-                        None,
-                        stores,
-                    ),
-                ),
-                (
-                    _evaluate_then_analyze,
-                    (plain, test_store, work, branches, root / "analysis", stores["val"], sae, threads),
-                ),
-            ],
-            size.workers,
-        ),
-    )
-    # the RQ3 table in the study's layout (one seed here: spread 0)
-    write_json(root / "selection.json", aggregate([selection]))
-    scorer = str(root / "scorer")
-    gamma = next(r["gamma"] for r in selection["rows"] if r["method"] == "dualdrive")
-    composed = {
-        "hybriddrive": json.dumps({"hybrid": [branches["fast"], branches["slow"]], "scorer": scorer}),
-        "dualdrive": json.dumps({"dual": [branches["fast"], branches["slow"]], "scorer": scorer, "gamma": gamma}),
+    for name in BRANCHES:
+        if size.rl_steps > 0:
+            plain[f"{name}_il"] = str(work / name / "il" / "best")
+        plain[name] = branches[name]
+    return plain
+
+
+def selectors(branches: dict[str, str], scorer: str, gamma: float) -> dict[str, str]:
+    """HybridDrive and DualDrive over the kept branches, as policy specs."""
+    pair = [branches["fast"], branches["slow"]]
+    return {
+        "hybriddrive": json.dumps({"hybrid": pair, "scorer": scorer}),
+        "dualdrive": json.dumps({"dual": pair, "scorer": scorer, "gamma": gamma}),
     }
-    jobs = [
-        (_evaluate_system, (spec, test_store, work / f"{name}.parquet", threads)) for name, spec in composed.items()
-    ]
-    results = {
-        **plain_results,
-        **dict(zip(composed, stage("evaluate_selectors", lambda: _run_all(jobs, size.workers)), strict=False)),
-    }
-    jobs_s = {"selection": selection_s, "evaluate_plain": plain_s, "analysis": analysis_s}
-    stage("plots", lambda: _plots(root, branches, selection))
-    report = {
+
+
+def summary_report(results, stages: Stages, jobs_s, quick, size, training, gamma, selection, analysis, started) -> dict:
+    """summary.json: every system's scores, where the time went, and the selection and analysis headlines."""
+    return {
         "systems": results,
         "wall_s": round(time.time() - started, 1),
-        "stages": stages,
+        "stages": stages.seconds,
         "jobs_s": jobs_s,
         "quick": quick,
         "test_scenes": size.test_scenes or split_size("synthetic-test"),
@@ -392,6 +357,50 @@ def run_pipeline(out: str = "results", quick: bool = True, rl: bool = False) -> 
             / max(analysis["sae_decision"]["r2_shared_x"], 1e-9),
         },
     }
+
+
+def run_pipeline(out: str = "results", quick: bool = True, rl: bool = False) -> dict:
+    """The demo: scene stores, both branches trained (the quick demo always runs a few RL steps, to
+    exercise them), the selection scorer beside the benchmark and analyses of the other systems, the
+    selectors benchmarked, plots and the summary. `rl` adds RL at the recipe's benchmarked size."""
+    size, root = demo_size(quick, rl), Path(out)
+    work, started, stages = root / "demo", time.time(), Stages(size, quick)
+    stores = stages.run("scenes", lambda: scene_stores(work, size))
+    trained = stages.run(
+        "train",
+        lambda: _run_all([(_branch, (n, size, work / n, stores)) for n in BRANCHES], size.workers),
+        lambda: _training_steps(work, size),
+    )
+    training, branches = kept_branches(work, trained)
+    threads = 1 if size.workers > 1 else 2
+    sae = SAEConfig(epochs=size.sae_epochs, **({"hidden": 32} if quick else {}))
+    plain = plain_systems(work, branches, size)
+    selection_args = (branches["fast"], branches["slow"], str(root / "selection_seed0.json"), 0)
+    selection_args += (size.selection_train_scenes, size.scorer_epochs, threads, None, None, stores)
+    (selection, selection_s), (plain_results, plain_s, analysis, analysis_s) = stages.run(
+        "select_evaluate_analyze",  # the scorer's training beside the systems that need none, then the analyses
+        lambda: _run_all(
+            [
+                (_timed, (run_selection, *selection_args)),
+                (
+                    _evaluate_then_analyze,
+                    (plain, stores["test"], work, branches, root / "analysis", stores["val"], sae, threads),
+                ),
+            ],
+            size.workers,
+        ),
+    )
+    write_json(root / "selection.json", aggregate_selection([selection]))  # the RQ3 layout (one seed: spread 0)
+    gamma = next(r["gamma"] for r in selection["rows"] if r["method"] == "dualdrive")
+    composed = selectors(branches, str(root / "scorer"), gamma)
+    jobs = [
+        (_evaluate_system, (spec, stores["test"], work / f"{name}.parquet", threads)) for name, spec in composed.items()
+    ]
+    scored = stages.run("evaluate_selectors", lambda: _run_all(jobs, size.workers))
+    results = {**plain_results, **dict(zip(composed, scored, strict=True))}
+    stages.run("plots", lambda: _plots(root, branches, selection))
+    jobs_s = {"selection": selection_s, "evaluate_plain": plain_s, "analysis": analysis_s}
+    report = summary_report(results, stages, jobs_s, quick, size, training, gamma, selection, analysis, started)
     write_json(root / "summary.json", report)  # strict JSON: an undefined score (EC here) is null, not NaN
     with atomic_path(root / "report.md") as tmp:
         tmp.write_text(markdown_report(report))

@@ -27,8 +27,8 @@ from navplan.core.object_spec import SpecError
 from navplan.envs.scene_cache import scene_cache
 from navplan.evaluation.analyze import extract
 from navplan.evaluation.cli.commands import Command, run_command
-from navplan.evaluation.paired import seed_spread
 from navplan.evaluation.sae import SAEConfig, energies, train_sae
+from navplan.evaluation.selection_tables import aggregate_gating
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
@@ -57,40 +57,20 @@ def _indicators(model, sx, sy, data) -> tuple[dict, dict]:
     return gates.indicators(e["x_s"], e["x_u"]), gates.indicators(e["y_s"], e["y_u"])
 
 
-def run_gating(
-    fast_dir: str,
-    slow_dir: str,
-    out: str = "results/gating.json",
-    seed: int = 0,
-    train_limit: int | None = None,
-    eval_limit: int | None = None,
-    sae: SAEConfig = SAEConfig(),
-    threads: int = 2,
-) -> dict:
-    from sklearn.decomposition import PCA
+def gated_pdms(data: dict, choose_slow: np.ndarray) -> float:
+    """The mean PDMS of driving the slow branch's plan where `choose_slow`, the fast one's elsewhere."""
+    return float(np.where(choose_slow, data["slow"]["pdms"], data["fast"]["pdms"]).mean())
 
-    torch.set_num_threads(threads)
-    fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
-    train, val, test = (
-        _branch_data(f"synthetic-{s}", train_limit if s == "train" else eval_limit, fast, slow)
-        for s in ("train", "val", "test")
-    )
-    dim = train["fast"]["decision"].shape[1]
-    model, sx, sy = train_sae(
-        train["slow"]["decision"],
-        train["fast"]["decision"],
-        replace(sae, seed=seed, shared_dim=min(sae.shared_dim, dim), unique_dim=min(sae.unique_dim, dim)),
-    )
 
-    def pdms(data, choose_slow):
-        return float(np.where(choose_slow, data["slow"]["pdms"], data["fast"]["pdms"]).mean())
-
-    ind = {name: _indicators(model, sx, sy, data) for name, data in (("val", val), ("test", test))}
+def rule_rows(val: dict, test: dict, ind: dict) -> tuple[list[dict], dict]:
+    """The branches, their oracle and the SAE-energy rules of the paper, each threshold chosen on val;
+    and each threshold rule's sweep over its thresholds."""
+    n = len(test["fast"]["pdms"])
     rows = [
-        {"method": "fast", "PDMS": pdms(test, np.zeros(len(test["fast"]["pdms"]), bool))},
-        {"method": "slow", "PDMS": pdms(test, np.ones(len(test["fast"]["pdms"]), bool))},
+        {"method": "fast", "PDMS": gated_pdms(test, np.zeros(n, bool))},
+        {"method": "slow", "PDMS": gated_pdms(test, np.ones(n, bool))},
         {"method": "oracle_best_of_2", "PDMS": float(np.maximum(test["fast"]["pdms"], test["slow"]["pdms"]).mean())},
-        {"method": "rule_more_unique_wins", "PDMS": pdms(test, gates.more_unique_wins(*ind["test"]))},
+        {"method": "rule_more_unique_wins", "PDMS": gated_pdms(test, gates.more_unique_wins(*ind["test"]))},
     ]
     sweeps = {}
     for name, rule in (
@@ -100,8 +80,8 @@ def run_gating(
         sweeps[name] = [
             {
                 "tau": tau,
-                "val_PDMS": pdms(val, rule(*ind["val"], tau)),
-                "test_PDMS": pdms(test, rule(*ind["test"], tau)),
+                "val_PDMS": gated_pdms(val, rule(*ind["val"], tau)),
+                "test_PDMS": gated_pdms(test, rule(*ind["test"], tau)),
             }
             for tau in gates.TAUS
         ]
@@ -110,20 +90,31 @@ def run_gating(
     tau = next(r["tau"] for r in rows if r["method"] == "rule_smoothed_shared_dominance")
     d_bar_val = (ind["val"][0]["d"] + ind["val"][1]["d"]) / 2
     strong = [
-        (pdms(val, gates.fast_prior_fallback(*ind["val"], tau, float(t))), float(t))
+        (gated_pdms(val, gates.fast_prior_fallback(*ind["val"], tau, float(t))), float(t))
         for t in np.quantile(d_bar_val, np.linspace(0.5, 0.95, 10))
     ]
     tau_strong = max(strong)[1]
     rows.append(
         {
             "method": "rule_fast_prior_fallback",
-            "PDMS": pdms(test, gates.fast_prior_fallback(*ind["test"], tau, tau_strong)),
+            "PDMS": gated_pdms(test, gates.fast_prior_fallback(*ind["test"], tau, tau_strong)),
             "tau": tau,
             "tau_strong": tau_strong,
         }
     )
+    return rows, sweeps
+
+
+def learned_gate_rows(train: dict, test: dict, seed: int) -> list[dict]:
+    """Gates trained on the train scenes where one branch beats the other (PCA of each branch's decision
+    features, then a forest, boosting or an MLP; an attention gate over the tokens): none where a class
+    has fewer than two scenes (the MLP's early stopping holds out a stratified tenth)."""
+    from sklearn.decomposition import PCA
+
     label = train["slow"]["pdms"] > train["fast"]["pdms"]
     decided = train["slow"]["pdms"] != train["fast"]["pdms"]
+    if np.bincount(label[decided].astype(int), minlength=2).min() < 2:
+        return []
     pca = {
         name: PCA(min(PCA_DIMS, decided.sum() - 1, train[name]["decision"].shape[1]), random_state=seed).fit(
             train[name]["decision"]
@@ -136,20 +127,47 @@ def run_gating(
             pca["slow"].transform(data["slow"]["decision"]), pca["fast"].transform(data["fast"]["decision"])
         )
 
-    if np.bincount(label[decided].astype(int), minlength=2).min() >= 2:  # each class twice: the MLP's
-        # early stopping holds out a stratified tenth, which needs two members of a class
-        for kind in ("random_forest", "gradient_boosting", "mlp"):
-            gate = gates.learned_gate(kind, seed).fit(pair(train)[decided], label[decided])
-            rows.append({"method": f"gate_{kind}", "PDMS": pdms(test, gate.predict(pair(test)).astype(bool))})
-        attention = gates.AttentionGate(seed=seed).fit(
-            (train["slow_tokens"][decided], train["fast"]["backbone"][decided]), label[decided]
-        )
-        rows.append(
-            {
-                "method": "gate_attention",
-                "PDMS": pdms(test, attention.predict((test["slow_tokens"], test["fast"]["backbone"]))),
-            }
-        )
+    rows = []
+    for kind in ("random_forest", "gradient_boosting", "mlp"):
+        gate = gates.learned_gate(kind, seed).fit(pair(train)[decided], label[decided])
+        rows.append({"method": f"gate_{kind}", "PDMS": gated_pdms(test, gate.predict(pair(test)).astype(bool))})
+    attention = gates.AttentionGate(seed=seed).fit(
+        (train["slow_tokens"][decided], train["fast"]["backbone"][decided]), label[decided]
+    )
+    prediction = attention.predict((test["slow_tokens"], test["fast"]["backbone"]))
+    rows.append({"method": "gate_attention", "PDMS": gated_pdms(test, prediction)})
+    return rows
+
+
+def run_gating(
+    fast_dir: str,
+    slow_dir: str,
+    out: str = "results/gating.json",
+    seed: int = 0,
+    train_limit: int | None = None,
+    eval_limit: int | None = None,
+    sae: SAEConfig = SAEConfig(),
+    threads: int = 2,
+) -> dict:
+    """One seed of the gating table: an SAE on the train split's decision features, then the rules read
+    from its energies and the learned gates, on test."""
+    torch.set_num_threads(threads)
+    fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
+    train, val, test = (
+        _branch_data(f"synthetic-{s}", train_limit if s == "train" else eval_limit, fast, slow)
+        for s in ("train", "val", "test")
+    )
+    dim = train["fast"]["decision"].shape[1]
+    model, sx, sy = train_sae(
+        train["slow"]["decision"],
+        train["fast"]["decision"],
+        replace(sae, seed=seed, shared_dim=min(sae.shared_dim, dim), unique_dim=min(sae.unique_dim, dim)),
+    )
+    ind = {name: _indicators(model, sx, sy, data) for name, data in (("val", val), ("test", test))}
+    rows, sweeps = rule_rows(val, test, ind)
+    rows += learned_gate_rows(train, test, seed)
+    label = train["slow"]["pdms"] > train["fast"]["pdms"]
+    decided = train["slow"]["pdms"] != train["fast"]["pdms"]
     result = {
         "rows": rows,
         "tau_sweeps": sweeps,
@@ -164,31 +182,6 @@ def run_gating(
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     write_json(out, result)
     return result
-
-
-def aggregate_gating(paths: list[str | Path], out: str | Path | None = None) -> dict:
-    """The table over seeds from finished `run_gating` files: per gate the mean PDMS, its spread
-    (sample std) and the per-seed values (and the chosen thresholds), as the README reports it."""
-    import json
-
-    results = [json.loads(Path(p).read_text()) for p in paths]
-    if len({r["scenes"] for r in results}) != 1:
-        raise ValueError(f"gating files measured on different test sizes: {[r['scenes'] for r in results]}")
-    rows = []
-    for i, first in enumerate(results[0]["rows"]):
-        values = np.array([r["rows"][i]["PDMS"] for r in results])
-        row = {
-            "method": first["method"],
-            "PDMS": float(values.mean()),
-            "spread": seed_spread(values),
-            "per_seed": values.tolist(),
-        }
-        row.update({k: [r["rows"][i][k] for r in results] for k in first if k not in ("method", "PDMS")})
-        rows.append(row)
-    summary = {"rows": rows, "seeds": [r["seed"] for r in results], "scenes": results[0]["scenes"]}
-    if out is not None:
-        write_json(out, summary)
-    return summary
 
 
 def _arguments(parser) -> None:

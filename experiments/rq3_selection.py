@@ -37,16 +37,22 @@ from navplan.core.object_spec import SpecError
 from navplan.data.synthetic import split_size
 from navplan.envs.scene_cache import scene_cache
 from navplan.evaluation.cli.commands import Command, pairs, positive_int, print_json, run_command
-from navplan.evaluation.paired import gap_closed_if_any, paired_bootstrap, seed_spread
+from navplan.evaluation.paired import gap_closed_if_any, paired_bootstrap
+from navplan.evaluation.selection_tables import (
+    MAX_SLOW_SHARE,
+    aggregate_selection,
+    candidate_diagnostics,
+    val_chosen,
+)
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.training import stream_seed
-from navplan.scoring.cache import proposal_scores
 from navplan.scoring.scorer import score_many
 from navplan.selection.candidates import candidate_alphas, interpolate
-from navplan.selection.forecast import FORECAST_FEATURES, PROGRESS_SCALE, forecast_features
+from navplan.selection.forecast import forecast_features
 from navplan.selection.interaction import interaction_features_numpy
+from navplan.selection.rules import forecast_rule_choice, rule_based_choice
 from navplan.selection.scorer import HEADS, ScorerConfig, TrajectoryScorer
 from navplan.selection.train_scorer import (
     ScorerTrainConfig,
@@ -56,7 +62,6 @@ from navplan.selection.train_scorer import (
 )
 
 TABLE_VERSION = 4  # bump when a row is added or redefined: finished seeds of another version are rerun
-MAX_SLOW_SHARE = 0.3
 SAMPLES = 5  # stochastic plans per branch besides the deterministic one: Best-of-n for n <= 6
 LATENCY_SCENES = 24
 TAIL_GAPS = (0.2, 0.5)
@@ -106,35 +111,6 @@ def control_pdms(planner: DiffusionPlanner, val: dict, test: dict) -> dict[str, 
     }
 
 
-def _features(obs: dict, plans: np.ndarray) -> np.ndarray:
-    return interaction_features_numpy(obs, plans)
-
-
-def rule_based_choice(obs: dict, endpoints: np.ndarray) -> np.ndarray:
-    """Index 0 (fast) or 1 (slow) per scene by a hand-made rule on the observation: prefer a plan that
-    keeps a positive clearance to every constant-velocity agent ahead (now and 1 s ahead of itself)
-    and stays within 2.5 m of a lane centreline; between equals, the one reaching further along the
-    route; ties go to the fast plan."""
-    features = _features(obs, endpoints)  # [N, 2, F]
-    per_pose = features[..., :64].reshape(*features.shape[:2], 8, 8)
-    safe = (per_pose[..., 0].min(-1) > 0) & (per_pose[..., 3].min(-1) > 0)
-    on_lane = per_pose[..., 5].max(-1) * 10 < 2.5
-    progress = features[..., 64]
-    rank = 2.0 * safe + 1.0 * on_lane + 0.01 * np.tanh(progress)
-    return np.where(rank[:, 1] > rank[:, 0], 1, 0)
-
-
-def forecast_rule_choice(forecast: np.ndarray) -> np.ndarray:
-    """Candidate index per scene by PDM-Closed's own rule: the best PDMS against the
-    constant-velocity forecast (`selection.forecast` features [N, C, 6]), progress normalised
-    within the scene's candidates; nothing learned."""
-    names = dict(zip(FORECAST_FEATURES, np.moveaxis(forecast, -1, 0), strict=False))
-    names["raw_progress"] = names.pop("progress") * PROGRESS_SCALE
-    return np.array(
-        [int(np.argmax(proposal_scores({k: v[i] for k, v in names.items()}, "v1"))) for i in range(len(forecast))]
-    )
-
-
 def _adaptive_alpha(train: dict, test: dict, seed: int) -> np.ndarray:
     """Candidate index per test scene from a regression of the oracle's best alpha on the endpoints'
     interaction features [fast; slow; fast - slow] (fitted on train)."""
@@ -143,7 +119,7 @@ def _adaptive_alpha(train: dict, test: dict, seed: int) -> np.ndarray:
     alphas = candidate_alphas()
 
     def inputs(split):
-        f = _features(split["obs"], split["candidates"][:, [0, -1]])
+        f = interaction_features_numpy(split["obs"], split["candidates"][:, [0, -1]])
         return np.concatenate([f[:, 0], f[:, 1], f[:, 0] - f[:, 1]], axis=1)
 
     truth = train["truth"]["PDMS"]
@@ -151,73 +127,6 @@ def _adaptive_alpha(train: dict, test: dict, seed: int) -> np.ndarray:
     target = (best * alphas).sum(1) / best.sum(1)  # the mean alpha of the tied best candidates
     model = HistGradientBoostingRegressor(max_iter=200, random_state=seed).fit(inputs(train), target)
     return np.abs(model.predict(inputs(test))[:, None] - alphas[None]).argmin(axis=1)
-
-
-def candidate_diagnostics(truth: np.ndarray, meta: np.ndarray, alphas: np.ndarray, tie: float = 1e-9) -> dict:
-    """Why interpolated candidates help or not, from each scene's true PDMS and the scorer's
-    meta-score of every candidate ([N, C], endpoints first and last):
-
-    - headroom: how often, and by how much, an interior candidate truly beats both endpoints (the
-      most the interpolations can add over a perfect choice between the two plans);
-    - calibration per candidate: mean predicted against mean true PDMS and the mean absolute error;
-    - ranking AUC within scenes: of the candidate pairs whose true PDMS differ, the share the scorer
-      orders rightly (ties in the score count half), over all pairs, the endpoint pair only, and the
-      pairs of an interior candidate with an endpoint;
-    - what the scorer did: how often it picked an interior candidate, and the true PDMS of those picks
-      against its own endpoint pick on the same scenes."""
-    truth, meta = np.asarray(truth, dtype=np.float64), np.asarray(meta, dtype=np.float64)
-    if truth.shape != meta.shape or truth.ndim != 2 or truth.shape[1] != len(alphas) or truth.shape[1] < 3:
-        raise ValueError(f"truth {truth.shape} and meta {meta.shape} must both be [scenes, {len(alphas)}]")
-    n, c = truth.shape
-    interior, ends = truth[:, 1:-1].max(1), np.maximum(truth[:, 0], truth[:, -1])
-    beats = interior > ends + tie
-
-    i, j = np.triu_indices(c, k=1)
-    true_diff, meta_diff = truth[:, i] - truth[:, j], meta[:, i] - meta[:, j]
-    counted = np.abs(true_diff) > tie
-    agree = np.where(np.abs(meta_diff) > 0, (np.sign(meta_diff) == np.sign(true_diff)).astype(float), 0.5)
-
-    def auc(pairs: np.ndarray) -> dict:
-        mask = counted & pairs[None]
-        return {"auc": float(agree[mask].mean()) if mask.any() else None, "pairs": int(mask.sum())}
-
-    endpoint_pair = (i == 0) & (j == c - 1)
-    interior_endpoint = ((i == 0) | (j == c - 1)) & ~endpoint_pair
-    picked = meta.argmax(1)
-    endpoint_pick = np.where(meta[:, 0] >= meta[:, -1], 0, c - 1)
-    rows = np.arange(n)
-    took_interior = (picked > 0) & (picked < c - 1)
-    return {
-        "scenes": n,
-        "headroom": {
-            "interior_beats_both_endpoints_share": float(beats.mean()),
-            "mean_gain_where_it_does": float((interior - ends)[beats].mean()) if beats.any() else 0.0,
-            "oracle_of_all_minus_oracle_of_endpoints": float(truth.max(1).mean() - ends.mean()),
-        },
-        "per_candidate": [
-            {
-                "alpha": float(a),
-                "true_pdms": float(truth[:, k].mean()),
-                "predicted": float(meta[:, k].mean()),
-                "mae": float(np.abs(meta[:, k] - truth[:, k]).mean()),
-                "picked_share": float((picked == k).mean()),
-                "truly_best_share": float((truth[:, k] >= truth.max(1) - tie).mean()),
-            }
-            for k, a in enumerate(alphas)
-        ],
-        "ranking_auc": {
-            "all_pairs": auc(np.ones_like(i, dtype=bool)),
-            "endpoint_pair": auc(endpoint_pair),
-            "interior_with_endpoint": auc(interior_endpoint),
-        },
-        "scorer_picks": {
-            "interior_share": float(took_interior.mean()),
-            "pdms_of_interior_picks": float(truth[rows, picked][took_interior].mean()) if took_interior.any() else None,
-            "pdms_of_its_endpoint_pick_there": float(truth[rows, endpoint_pick][took_interior].mean())
-            if took_interior.any()
-            else None,
-        },
-    }
 
 
 def _median_ms(fn, scenes: int) -> float:
@@ -265,25 +174,9 @@ def split_sizes(train_limit: int | None, eval_limit: int | None) -> dict[str, in
     }
 
 
-def run_selection(
-    fast_dir: str,
-    slow_dir: str,
-    out: str = "results/selection.json",
-    seed: int = 0,
-    train_limit: int | None = None,
-    scorer_epochs: int = 30,
-    threads: int = 2,
-    eval_limit: int | None = None,
-    scorer_out: str | None = None,
-    sources: dict[str, str] | None = None,
-    controls: dict[str, str] | None = None,
-) -> dict:
-    """`sources` may give each split's scenes another way (e.g. a scene store of it, with its
-    stored PDM-Closed): {"train": ..., "val": ..., "test": ...}; by default the generated splits.
-    `controls`: {name: saved planner folder} of single planners beside the branches."""
-    torch.set_num_threads(threads)
-    fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
-    specs = {name: f"synthetic-{name}" for name in ("train", "val", "test")} | dict(sources or {})
+def prepare_splits(fast, slow, specs: dict[str, str], seed: int, train_limit, eval_limit) -> dict[str, dict]:
+    """Each split's branch plans, their 11 candidates (fast first, slow last), the candidates' true
+    sub-scores and their forecast features; test also gets each branch's samples."""
     splits = {
         name: _split(
             scene_cache(specs[name], OBSERVATION, train_limit if name == "train" else eval_limit),
@@ -294,82 +187,74 @@ def run_selection(
         )
         for name in ("train", "val", "test")
     }
-    rng = np.random.default_rng(seed)
     for split in splits.values():
-        split["candidates"] = interpolate(split["fast"], split["slow"])  # [N, 11, 8, 3]: fast first, slow last
+        split["candidates"] = interpolate(split["fast"], split["slow"])  # [N, 11, 8, 3]
         split["truth"] = _true(split["entries"], split["candidates"])
         split["forecast"] = forecast_features(split["obs"], [e.cache for e in split["entries"]], split["candidates"])
-    train = splits["train"]
-    extra = perturbed_pair(train["fast"], train["slow"], 6, rng)
-    plans = np.concatenate([train["candidates"], extra], axis=1)
+    return splits
+
+
+def train_selection_scorer(train: dict, seed: int, epochs: int, out: str, threads: int) -> TrajectoryScorer:
+    """The learned scorer, trained on the train split's candidates and six perturbed pairs per scene."""
+    extra = perturbed_pair(train["fast"], train["slow"], 6, np.random.default_rng(seed))
     extra_truth = _true(train["entries"], extra)
     data = {
         "obs": train["obs"],
-        "plans": plans,
+        "plans": np.concatenate([train["candidates"], extra], axis=1),
         "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS},
         "forecast": np.concatenate(
             [train["forecast"], forecast_features(train["obs"], [e.cache for e in train["entries"]], extra)], axis=1
         ),
     }
-    scorer = train_scorer(
-        data,
-        ScorerTrainConfig(
-            epochs=scorer_epochs,
-            seed=seed,
-            out=scorer_out or str(Path(out).parent / "scorer"),
-            progress=False,
-            threads=threads,
-        ),
-    )
-    for split in splits.values():
-        split["meta"] = scorer.score(split["obs"], split["candidates"], forecast=split["forecast"])["meta"]
-    val, test = splits["val"], splits["test"]
-    singles = {"fast": {split: splits[split]["truth"]["PDMS"][:, 0] for split in ("val", "test")}}
-    singles["slow"] = {split: splits[split]["truth"]["PDMS"][:, 10] for split in ("val", "test")}
-    for name, folder in (controls or {}).items():
-        singles[f"control_{name}"] = control_pdms(DiffusionPlanner.load(folder), val, test)
-    quality = scorer_quality(
-        scorer,
-        {
-            "obs": test["obs"],
-            "plans": test["candidates"],
-            "forecast": test["forecast"],
-            "labels": {n: test["truth"][n] for n in HEADS},
-        },
-    )
-    latency = measure_latency(fast, slow, scorer, test)
+    return train_scorer(data, ScorerTrainConfig(epochs=epochs, seed=seed, out=out, progress=False, threads=threads))
 
-    def pdms_of(split, choice):
-        return float(split["truth"]["PDMS"][np.arange(len(choice)), choice].mean())
 
-    def dual_choice(split, gamma):
-        fast_ok = split["meta"][:, 0] >= gamma
-        return np.where(fast_ok, 0, np.argmax(split["meta"], axis=1)), ~fast_ok
+def single_planners(splits: dict[str, dict], controls: dict[str, str]) -> dict[str, dict[str, np.ndarray]]:
+    """Per single planner (the two branches, then each control) its per-scene PDMS on val and test."""
+    singles = {
+        name: {s: splits[s]["truth"]["PDMS"][:, k] for s in ("val", "test")} for name, k in (("fast", 0), ("slow", 10))
+    }
+    for name, folder in controls.items():
+        singles[f"control_{name}"] = control_pdms(DiffusionPlanner.load(folder), splits["val"], splits["test"])
+    return singles
 
-    def dual_ms(slow_share):
-        return latency["fast"] + latency["scorer_1"] + slow_share * (latency["slow"] + latency["scorer_11"])
 
+def pdms_of(split: dict, choice: np.ndarray) -> float:
+    """The mean true PDMS of one chosen candidate per scene."""
+    return float(split["truth"]["PDMS"][np.arange(len(choice)), choice].mean())
+
+
+def dual_choice(split: dict, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """DualDrive's candidate per scene at threshold `gamma`, and where it called the slow branch."""
+    fast_ok = split["meta"][:, 0] >= gamma
+    return np.where(fast_ok, 0, np.argmax(split["meta"], axis=1)), ~fast_ok
+
+
+def dual_gamma(val: dict) -> float:
+    """The threshold chosen on val: the best PDMS among those calling the slow branch on at most
+    `MAX_SLOW_SHARE` of the scenes (the higher threshold wins a tie)."""
     gammas = np.quantile(val["meta"][:, 0], np.linspace(0.0, 0.5, 26))
     feasible = [
         (pdms_of(val, dual_choice(val, g)[0]), -g, g) for g in gammas if dual_choice(val, g)[1].mean() <= MAX_SLOW_SHARE
     ]
-    gamma = max(feasible)[2]
-    n = len(test["entries"])
-    truth = test["truth"]["PDMS"]
-    sampled = {name: _true(test["entries"], test["samples"][name])["PDMS"] for name in ("fast", "slow")}  # [N, 6]
+    return max(feasible)[2]
+
+
+def table_rows(train, val, test, singles, sampled, gamma, seed, dual_ms) -> list[dict]:
+    """The study's table on test: single planners, best-of-k samples, oracles, the rule-based and
+    learned selectors, HybridDrive and DualDrive."""
+    n, truth = len(test["entries"]), test["truth"]["PDMS"]
     endpoints = np.where(test["meta"][:, 0] >= test["meta"][:, -1], 0, 10)
     rule = np.where(rule_based_choice(test["obs"], test["candidates"][:, [0, -1]]) == 1, 10, 0)
-    hybrid = np.argmax(test["meta"], axis=1)
     dual, slow_calls = dual_choice(test, gamma)
-    oracle_of_two = np.maximum(truth[:, 0], truth[:, 10])
-    rows = [
+    return [
         *({"method": name, "PDMS": float(pdms["test"].mean())} for name, pdms in singles.items()),
         *(
             {"method": f"{name}_best_of_{k}", "PDMS": float(sampled[name][:, :k].max(1).mean())}
             for name in ("fast", "slow")
             for k in (3, 6)
         ),
-        {"method": "oracle_best_of_2", "PDMS": float(oracle_of_two.mean())},
+        {"method": "oracle_best_of_2", "PDMS": float(np.maximum(truth[:, 0], truth[:, 10]).mean())},
         {
             "method": "oracle_best_of_6",
             "PDMS": float(np.concatenate([sampled["fast"][:, :3], sampled["slow"][:, :3]], 1).max(1).mean()),
@@ -380,7 +265,7 @@ def run_selection(
         {"method": "forecast_rule", "PDMS": pdms_of(test, forecast_rule_choice(test["forecast"]))},
         {"method": "adaptive_alpha", "PDMS": pdms_of(test, _adaptive_alpha(train, test, seed))},
         {"method": "scorer_endpoints_only", "PDMS": pdms_of(test, endpoints)},
-        {"method": "hybriddrive", "PDMS": pdms_of(test, hybrid)},
+        {"method": "hybriddrive", "PDMS": pdms_of(test, np.argmax(test["meta"], axis=1))},
         {
             "method": "dualdrive",
             "PDMS": pdms_of(test, dual),
@@ -390,7 +275,11 @@ def run_selection(
             "mean_ms": dual_ms(float(slow_calls.mean())),
         },
     ]
-    sweep = []  # DualDrive's trade-off on test over val-quantile gammas (share of fast plans kept from 1 to ~0)
+
+
+def dual_sweep(val: dict, test: dict, dual_ms) -> list[dict]:
+    """DualDrive's trade-off on test over val-quantile thresholds (share of fast plans kept from 1 to ~0)."""
+    sweep = []
     for g in [-np.inf, *np.quantile(val["meta"][:, 0], np.linspace(0.05, 1.0, 20)), np.inf]:
         choice, calls = dual_choice(test, g)
         sweep.append(
@@ -401,20 +290,25 @@ def run_selection(
                 "mean_ms": dual_ms(float(calls.mean())),
             }
         )
-    scenes = np.arange(n)
-    per_scene = {
+    return sweep
+
+
+def per_scene_pdms(test: dict, singles: dict, gamma: float) -> dict[str, np.ndarray]:
+    """Each single planner's and each selector's true PDMS per test scene (what the intervals pair)."""
+    truth, scenes = test["truth"]["PDMS"], np.arange(len(test["entries"]))
+    endpoints = np.where(test["meta"][:, 0] >= test["meta"][:, -1], 0, 10)
+    return {
         **{name: pdms["test"] for name, pdms in singles.items()},
         "scorer_endpoints_only": truth[scenes, endpoints],
-        "hybriddrive": truth[scenes, hybrid],
-        "dualdrive": truth[scenes, dual],
+        "hybriddrive": truth[scenes, np.argmax(test["meta"], axis=1)],
+        "dualdrive": truth[scenes, dual_choice(test, gamma)[0]],
     }
-    best = truth.max(axis=1)
-    tail = {
-        name: {str(g): int(np.sum(best - per_scene[name] > g)) for g in TAIL_GAPS}
-        for name in ("hybriddrive", "dualdrive", "scorer_endpoints_only")
-    }
-    val_best = val_chosen(singles)
-    paired = {
+
+
+def paired_intervals(per_scene: dict, singles: dict, val_best: str, oracle_of_two: np.ndarray, seed: int) -> dict:
+    """Per wrapper, paired bootstrap intervals over test scenes against the val-chosen single planner,
+    every single planner and the scorer's endpoint pick, and the share of the oracle gap it closes."""
+    return {
         "val_best_single": val_best,
         "methods": {
             method: {
@@ -434,15 +328,61 @@ def run_selection(
             for method in ("hybriddrive", "dualdrive")
         },
     }
+
+
+def run_selection(
+    fast_dir: str,
+    slow_dir: str,
+    out: str = "results/selection.json",
+    seed: int = 0,
+    train_limit: int | None = None,
+    scorer_epochs: int = 30,
+    threads: int = 2,
+    eval_limit: int | None = None,
+    scorer_out: str | None = None,
+    sources: dict[str, str] | None = None,
+    controls: dict[str, str] | None = None,
+) -> dict:
+    """One seed of the study. `sources` may give each split's scenes another way (e.g. a scene store of
+    it, with its stored PDM-Closed): {"train": ..., "val": ..., "test": ...}; by default the generated
+    splits. `controls`: {name: saved planner folder} of single planners beside the branches."""
+    torch.set_num_threads(threads)
+    fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
+    specs = {name: f"synthetic-{name}" for name in ("train", "val", "test")} | dict(sources or {})
+    splits = prepare_splits(fast, slow, specs, seed, train_limit, eval_limit)
+    train, val, test = splits["train"], splits["val"], splits["test"]
+    scorer = train_selection_scorer(train, seed, scorer_epochs, scorer_out or str(Path(out).parent / "scorer"), threads)
+    for split in splits.values():
+        split["meta"] = scorer.score(split["obs"], split["candidates"], forecast=split["forecast"])["meta"]
+    singles = single_planners(splits, controls or {})
+    labelled = {"obs": test["obs"], "plans": test["candidates"], "forecast": test["forecast"]}
+    quality = scorer_quality(scorer, labelled | {"labels": {n: test["truth"][n] for n in HEADS}})
+    latency = measure_latency(fast, slow, scorer, test)
+
+    def dual_ms(slow_share: float) -> float:
+        return latency["fast"] + latency["scorer_1"] + slow_share * (latency["slow"] + latency["scorer_11"])
+
+    gamma = dual_gamma(val)
+    truth = test["truth"]["PDMS"]
+    sampled = {name: _true(test["entries"], test["samples"][name])["PDMS"] for name in ("fast", "slow")}  # [N, 6]
+    rows = table_rows(train, val, test, singles, sampled, gamma, seed, dual_ms)
+    per_scene = per_scene_pdms(test, singles, gamma)
+    best = truth.max(axis=1)
+    tail = {
+        name: {str(g): int(np.sum(best - per_scene[name] > g)) for g in TAIL_GAPS}
+        for name in ("hybriddrive", "dualdrive", "scorer_endpoints_only")
+    }
+    val_best = val_chosen(singles)
+    paired = paired_intervals(per_scene, singles, val_best, np.maximum(truth[:, 0], truth[:, 10]), seed)
     by = {r["method"]: r["PDMS"] for r in rows}
     better = max(by["fast"], by["slow"])
     gap = by["oracle_best_of_11"] - better
     result = {
         "rows": rows,
         "seed": seed,
-        "scenes": n,
+        "scenes": len(test["entries"]),
         "scorer_quality": quality,
-        "dualdrive_sweep": sweep,
+        "dualdrive_sweep": dual_sweep(val, test, dual_ms),
         "tail_risk": tail,
         "hybrid_recovers_oracle_gap": (by["hybriddrive"] - better) / gap if gap > 0 else float("nan"),
         "paired": paired,  # per-scene paired bootstrap intervals: the wrappers against the val-chosen branch
@@ -457,100 +397,6 @@ def run_selection(
     }
     write_json(out, result)
     return result
-
-
-def aggregate(results: Sequence[dict]) -> dict:
-    """Mean and spread (sample std over seeds) of every row, the sweep and the tail counts."""
-    methods = [r["method"] for r in results[0]["rows"]]
-    rows = []
-    for method in methods:
-        values = np.array([next(x["PDMS"] for x in r["rows"] if x["method"] == method) for r in results])
-        row = {
-            "method": method,
-            "PDMS": float(values.mean()),
-            "spread": seed_spread(values),
-            "per_seed": values.tolist(),
-        }
-        if method == "dualdrive":
-            for key in ("slow_share", "mean_ms", "gamma"):
-                row[key] = float(np.mean([next(x[key] for x in r["rows"] if x["method"] == method) for r in results]))
-        rows.append(row)
-    by = {r["method"]: r for r in rows}
-    per_seed_better = np.maximum(by["fast"]["per_seed"], by["slow"]["per_seed"])
-    gain = np.array(by["hybriddrive"]["per_seed"]) - per_seed_better
-    gap = np.array(by["oracle_best_of_11"]["per_seed"]) - per_seed_better
-    sweep = [
-        {k: float(np.mean([r["dualdrive_sweep"][i][k] for r in results])) for k in ("fast_share", "PDMS", "mean_ms")}
-        for i in range(len(results[0]["dualdrive_sweep"]))
-    ]
-    better_branch = "fast" if by["fast"]["PDMS"] >= by["slow"]["PDMS"] else "slow"
-    val_best = [r["paired"]["val_best_single"] for r in results]
-    val_best_pdms = np.array([by[name]["per_seed"][i] for i, name in enumerate(val_best)])
-    hybrid_ms = float(np.mean([r["latency_ms"]["hybrid"] for r in results]))
-    checks = {
-        "hybrid_gain_over_better_branch": float(gain.mean()),
-        "hybrid_gain_spread": seed_spread(gain),
-        "hybrid_beats_better_branch_by_2_spreads": bool(
-            by["hybriddrive"]["PDMS"] - by[better_branch]["PDMS"]
-            > 2 * max(by["hybriddrive"]["spread"], by[better_branch]["spread"])
-        ),
-        "hybrid_gain_exceeds_2_paired_spreads": bool(len(gain) > 1 and gain.mean() > 2 * seed_spread(gain)),
-        "hybrid_recovers_oracle_gap": float(np.mean(gain / np.where(gap > 0, gap, np.nan))),
-        "within_best_of_6_below_cross_best_of_2": bool(
-            max(by["fast_best_of_6"]["PDMS"], by["slow_best_of_6"]["PDMS"]) < by["oracle_best_of_2"]["PDMS"]
-        ),
-        "dual_within_0.3_of_better_branch": bool(by["dualdrive"]["PDMS"] >= by[better_branch]["PDMS"] - 0.003),
-        "dual_slow_share_at_most_0.3": bool(by["dualdrive"]["slow_share"] <= MAX_SLOW_SHARE),
-        "dual_latency_vs_hybrid": hybrid_ms / by["dualdrive"]["mean_ms"],
-    }
-    for method in ("hybriddrive", "dualdrive"):
-        gains = np.array(by[method]["per_seed"]) - val_best_pdms
-        checks[f"{method}_gain_over_val_best_single"] = float(gains.mean())
-        checks[f"{method}_gain_over_val_best_single_spread"] = seed_spread(gains)
-        # the share of the gap from the val-chosen single planner to the oracle of the two branches it
-        # closes, over the seeds with a gap (`hybrid_recovers_oracle_gap` is the older reading: from the
-        # better branch on test to the Best-of-11 oracle)
-        shares = gap_shares(results, method)
-        checks[f"{method}_oracle_gap_closed"] = float(shares.mean()) if len(shares) else None
-        checks[f"{method}_oracle_gap_closed_spread"] = seed_spread(shares)
-    # an AUC needs both classes
-    return {
-        "rows": rows,
-        "seeds": [r["seed"] for r in results],
-        "val_best_single": val_best,
-        "checks": checks,
-        "paired": [r["paired"] for r in results],  # each seed's intervals over scenes
-        "dualdrive_sweep": sweep,
-        "tail_risk": {
-            name: {g: float(np.mean([r["tail_risk"][name][g] for r in results])) for g in results[0]["tail_risk"][name]}
-            for name in results[0]["tail_risk"]
-        },
-        "scorer_quality": {
-            k: float(np.mean([r["scorer_quality"][k] for r in results if k in r["scorer_quality"]]))
-            for k in dict.fromkeys(k for r in results for k in r["scorer_quality"])
-        },
-        "latency_ms": {k: float(np.mean([r["latency_ms"][k] for r in results])) for k in results[0]["latency_ms"]},
-        "candidates": _mean_over_seeds([r["candidates"] for r in results]),
-        "scenes": results[0]["scenes"],
-    }
-
-
-def gap_shares(results: Sequence[dict], method: str) -> np.ndarray:
-    """Each seed's share of the oracle gap the wrapper closes, the seeds without a gap left out."""
-    shares = [r["paired"]["methods"][method]["oracle_gap_closed"] for r in results]
-    return np.array([share["share"] for share in shares if share is not None])
-
-
-def _mean_over_seeds(values: list):
-    """The mean of each number over seeds, nested structure kept (None where any seed has none)."""
-    first = values[0]
-    if isinstance(first, dict):
-        return {k: _mean_over_seeds([v[k] for v in values]) for k in first}
-    if isinstance(first, list):
-        return [_mean_over_seeds([v[i] for v in values]) for i in range(len(first))]
-    if first is None or any(v is None for v in values):
-        return None
-    return float(np.mean(values))
 
 
 def run_study(
@@ -602,15 +448,9 @@ def run_study(
                 controls=seed_controls,
             )
         )
-    summary = aggregate(results)
+    summary = aggregate_selection(results)
     write_json(out, summary)
     return summary
-
-
-def val_chosen(singles: dict[str, dict]) -> str:
-    """The single planner the wrappers are measured against: the one a user would deploy, best mean
-    PDMS on val (`singles[name]["val"]`, per scene), never on test; the first listed wins a tie."""
-    return max(singles, key=lambda name: singles[name]["val"].mean())
 
 
 def control_folders(templates: Sequence[str], seeds: int) -> list[dict[str, str]]:

@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from navplan.core.atomic import atomic_path, write_json
 from navplan.core.object_spec import SpecError
@@ -26,7 +25,7 @@ from navplan.envs.scene_cache import scene_cache
 from navplan.evaluation.cli.commands import Command, add_scenes_argument, positive_int, print_json, run_command
 from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
-from navplan.policies.diffusion import comfort_scaled_plans
+from navplan.policies.diffusion import scaled_plans
 from navplan.policies.planner import DiffusionPlanner
 from navplan.scoring.scorer import score_many
 
@@ -34,30 +33,6 @@ SCALES = (0.7, 0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1)
 SCORES = ("PDMS", "NC", "DAC", "EP", "TTC", "C")
 V2_SCORES = ("HC", "EPDMS")
 """With `v2`: what a slowdown costs outside PDMS (history comfort: the logged past joined to the rollout)."""
-
-
-def scaled_plans(
-    plans: np.ndarray, scale: float, ego_speed: np.ndarray | None = None, decel_limit: float = 0.0
-) -> np.ndarray:
-    """[N, 8, 3] plans with x, y multiplied by `scale` (the ego sits at the origin), headings kept; or,
-    with `decel_limit` > 0, driven along their path at `scale` times their pace, the change eased in
-    within `decel_limit` m/s² of the ego's speed [N] (`policies.diffusion.comfort_scaled_plans`, the
-    eased scale a head can learn)."""
-    if not np.isfinite(scale) or scale < 0:
-        raise ValueError(f"speed scale must be a finite number >= 0, got {scale!r}")
-    if decel_limit > 0:
-        if ego_speed is None:
-            raise ValueError("an eased speed scale starts from the ego's speed: give ego_speed")
-        eased = comfort_scaled_plans(
-            torch.as_tensor(np.asarray(plans, dtype=np.float64)),
-            scale,
-            torch.as_tensor(ego_speed, dtype=torch.float64),
-            decel_limit,
-        )
-        return eased.numpy()
-    out = np.array(plans, dtype=np.float64, copy=True)
-    out[..., :2] *= scale
-    return out
 
 
 def _source(scenes: str, limit: int | None) -> tuple[list, dict]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 TRAJ_LOW = torch.tensor([-1.57, -19.68, -1.67])  # x, y, heading (ReCogDrive's norm_odo)
@@ -200,3 +201,27 @@ def gaussian_log_prob(
     std = torch.as_tensor(std, dtype=x.dtype, device=x.device)
     log_prob = -((x - mean) ** 2) / (2 * std**2) - torch.log(std) - 0.5 * math.log(2 * math.pi)
     return log_prob.clamp(*clamp).mean(dim=(-2, -1))
+
+
+def scaled_plans(
+    plans: np.ndarray, scale: float, ego_speed: np.ndarray | None = None, decel_limit: float = 0.0
+) -> np.ndarray:
+    """[N, 8, 3] plans with x, y multiplied by `scale` (the ego sits at the origin), headings kept; or,
+    with `decel_limit` > 0, driven along their path at `scale` times their pace, the change eased in
+    within `decel_limit` m/s² of the ego's speed [N] (`comfort_scaled_plans`, the eased scale a
+    head can learn)."""
+    if not np.isfinite(scale) or scale < 0:
+        raise ValueError(f"speed scale must be a finite number >= 0, got {scale!r}")
+    if decel_limit > 0:
+        if ego_speed is None:
+            raise ValueError("an eased speed scale starts from the ego's speed: give ego_speed")
+        eased = comfort_scaled_plans(
+            torch.as_tensor(np.asarray(plans, dtype=np.float64)),
+            scale,
+            torch.as_tensor(ego_speed, dtype=torch.float64),
+            decel_limit,
+        )
+        return eased.numpy()
+    out = np.array(plans, dtype=np.float64, copy=True)
+    out[..., :2] *= scale
+    return out

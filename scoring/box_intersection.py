@@ -6,6 +6,8 @@ for convex shapes that is exactly "no separating axis" with closed intervals.
 
 from __future__ import annotations
 
+from enum import IntEnum
+
 import numba
 import numpy as np
 
@@ -54,6 +56,14 @@ def relative_angle(x: float, y: float, heading: float, px: float, py: float) -> 
     return np.arccos(dot) if -1.0 <= dot <= 1.0 else np.nan
 
 
+class Circle(IntEnum):
+    """A bounding circle's numbers [..., 3]."""
+
+    X = 0
+    Y = 1
+    RADIUS = 2
+
+
 @numba.njit(cache=True)
 def box_circles(corners):
     """Bounding circles [..., 3] (cx, cy, r) of boxes [..., 4, 2], for a cheap reject."""
@@ -65,7 +75,7 @@ def box_circles(corners):
         r = 0.0
         for c in range(4):
             r = max(r, (flat[i, c, 0] - cx) ** 2 + (flat[i, c, 1] - cy) ** 2)
-        out[i, 0], out[i, 1], out[i, 2] = cx, cy, np.sqrt(r) + 1e-9
+        out[i, Circle.X], out[i, Circle.Y], out[i, Circle.RADIUS] = cx, cy, np.sqrt(r) + 1e-9
     return out.reshape(corners.shape[:-2] + (3,))
 
 

@@ -11,14 +11,17 @@ import numba
 import numpy as np
 
 from navplan.data.constants import AGENT_BEHIND_DEG, COLLISION_STOPPED_SPEED
+from navplan.data.geometry import BoxIndex, PoseIndex
 from navplan.scoring.box_intersection import (
     CULL_CHUNK,
     CULL_SLACK,
+    Circle,
     box_circles,
     boxes_overlap,
     convex_intersects,
     relative_angle,
 )
+from navplan.scoring.simulation.state_index import StateIndex as S
 
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
 
@@ -79,8 +82,9 @@ def _nc(
                 xmax = ymax = -np.inf
                 for kk in range(k, min(k + CULL_CHUNK, steps)):
                     for c in range(4):
-                        xmin, xmax = min(xmin, ego_corners[p, kk, c, 0]), max(xmax, ego_corners[p, kk, c, 0])
-                        ymin, ymax = min(ymin, ego_corners[p, kk, c, 1]), max(ymax, ego_corners[p, kk, c, 1])
+                        x, y = ego_corners[p, kk, c, PoseIndex.X], ego_corners[p, kk, c, PoseIndex.Y]
+                        xmin, xmax = min(xmin, x), max(xmax, x)
+                        ymin, ymax = min(ymin, y), max(ymax, y)
                 n_candidates = 0
                 for a in range(n_agents):
                     if boxes_overlap(
@@ -97,33 +101,33 @@ def _nc(
                 a = candidates[i]
                 if ignored[a] or not agent_valid[g, a, k]:
                     continue
-                reach = ego_circles[p, k, 2] + agent_circles[g, a, k, 2]
-                if (ego_circles[p, k, 0] - agent_circles[g, a, k, 0]) ** 2 + (
-                    ego_circles[p, k, 1] - agent_circles[g, a, k, 1]
+                reach = ego_circles[p, k, Circle.RADIUS] + agent_circles[g, a, k, Circle.RADIUS]
+                if (ego_circles[p, k, Circle.X] - agent_circles[g, a, k, Circle.X]) ** 2 + (
+                    ego_circles[p, k, Circle.Y] - agent_circles[g, a, k, Circle.Y]
                 ) ** 2 > reach * reach:
                     continue
                 box = agent_corners[g, a, k]
                 if not convex_intersects(ego, box):
                     continue
-                speed = np.hypot(ego_states[p, k, 3], ego_states[p, k, 4])
+                speed = np.hypot(ego_states[p, k, S.VELOCITY_X], ego_states[p, k, S.VELOCITY_Y])
                 if speed <= COLLISION_STOPPED_SPEED:
                     at_fault = False
                 elif is_stopped[a]:
                     at_fault = True
                 elif (
                     relative_angle(
-                        ego_states[p, k, 0],
-                        ego_states[p, k, 1],
-                        ego_states[p, k, 2],
-                        agent_centers[g, a, k, 0],
-                        agent_centers[g, a, k, 1],
+                        ego_states[p, k, S.X],
+                        ego_states[p, k, S.Y],
+                        ego_states[p, k, S.HEADING],
+                        agent_centers[g, a, k, PoseIndex.X],
+                        agent_centers[g, a, k, PoseIndex.Y],
                     )
                     > _BEHIND
                 ):
                     at_fault = False
                 else:
-                    segment[0] = ego[0]
-                    segment[1] = ego[3]
+                    segment[0] = ego[BoxIndex.FRONT_LEFT]  # the ego's front edge
+                    segment[1] = ego[BoxIndex.FRONT_RIGHT]
                     if convex_intersects(segment, box):
                         at_fault = True
                     else:

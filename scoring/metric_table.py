@@ -1,9 +1,12 @@
-"""The one table of NAVSIM's metrics and the one aggregation into PDMS (v1.1) / EPDMS (v2.2).
+"""The one table of NAVSIM's metrics, the registry the scorer is built from, and the one aggregation
+into PDMS (v1.1) / EPDMS (v2.2).
 
-Every list of sub-score names (the `Scores` fields, the env's `info`, the benchmark's columns, the
-learned scorer's heads) is derived from `METRICS`, and every aggregation (the scorer, PDM-Closed's
-proposal scoring, the RL reward with its own weights, the learned meta-score) calls `aggregate`,
-as NAVSIM's `PDMScorer._aggregate_scores` is the one place upstream.
+Each `Metric` names the measure that computes it per plan (`scoring.metrics.MEASURES`, as Waymax's
+metric registry maps a name to its metric object), its role and weight per version, and whether it
+may be undefined. The per-plan metric pass, the `Scores` fields, the env's `info`, the benchmark's
+columns and the learned scorer's heads are all derived from `METRICS`, and every aggregation (the
+scorer, PDM-Closed's proposal scoring, the RL reward with its own weights, the learned meta-score)
+calls `aggregate`, as NAVSIM's `PDMScorer._aggregate_scores` is the one place upstream.
 """
 
 from __future__ import annotations
@@ -38,23 +41,44 @@ class Metric:
     """version -> MULTIPLIER, WEIGHTED or REPORTED; a version not named does not define the metric."""
     weights: Mapping[str, float] = field(default_factory=dict)
     """version -> its weight in the weighted mean, where its role is WEIGHTED."""
+    measure: str | None = None
+    """The measure of `scoring.metrics.MEASURES` that gives its per-plan value in the metric pass, under
+    `per_plan` (EP's is its raw progress, which the aggregation normalises across the plans and
+    PDM-Closed); None where one rollout is not enough (EC compares two frames' plans)."""
     optional: bool = False
     """Undefined (NaN) in some frames; it then leaves the weighted mean with its weight (EC without a
     previous frame: EPDMS over 14 instead of 16)."""
+    per_plan: str = ""
+    """The metric pass's key for it (its name unless given)."""
+
+    @property
+    def key(self) -> str:
+        return self.per_plan or self.name
 
 
 METRICS: tuple[Metric, ...] = (
-    Metric("NC", "no_at_fault_collisions", {"v1": MULTIPLIER, "v2": MULTIPLIER}),
-    Metric("DAC", "drivable_area_compliance", {"v1": MULTIPLIER, "v2": MULTIPLIER}),
-    Metric("DDC", "driving_direction_compliance", {"v1": REPORTED, "v2": MULTIPLIER}),
-    Metric("TLC", "traffic_light_compliance", {"v2": MULTIPLIER}),
-    Metric("EP", "ego_progress", {"v1": WEIGHTED, "v2": WEIGHTED}, {"v1": WEIGHT_PROGRESS, "v2": WEIGHT_PROGRESS}),
+    Metric("NC", "no_at_fault_collisions", {"v1": MULTIPLIER, "v2": MULTIPLIER}, measure="no_at_fault_collisions"),
+    Metric("DAC", "drivable_area_compliance", {"v1": MULTIPLIER, "v2": MULTIPLIER}, measure="drivable_area"),
+    Metric("DDC", "driving_direction_compliance", {"v1": REPORTED, "v2": MULTIPLIER}, measure="driving_direction"),
+    Metric("TLC", "traffic_light_compliance", {"v2": MULTIPLIER}, measure="traffic_lights"),
     Metric(
-        "TTC", "time_to_collision_within_bound", {"v1": WEIGHTED, "v2": WEIGHTED}, {"v1": WEIGHT_TTC, "v2": WEIGHT_TTC}
+        "EP",
+        "ego_progress",
+        {"v1": WEIGHTED, "v2": WEIGHTED},
+        {"v1": WEIGHT_PROGRESS, "v2": WEIGHT_PROGRESS},
+        measure="raw_progress",
+        per_plan="raw_progress",
     ),
-    Metric("C", "comfort", {"v1": WEIGHTED}, {"v1": WEIGHT_COMFORT}),
-    Metric("LK", "lane_keeping", {"v2": WEIGHTED}, {"v2": WEIGHT_LANE_KEEPING}),
-    Metric("HC", "history_comfort", {"v2": WEIGHTED}, {"v2": WEIGHT_HISTORY_COMFORT}),
+    Metric(
+        "TTC",
+        "time_to_collision_within_bound",
+        {"v1": WEIGHTED, "v2": WEIGHTED},
+        {"v1": WEIGHT_TTC, "v2": WEIGHT_TTC},
+        measure="time_to_collision",
+    ),
+    Metric("C", "comfort", {"v1": WEIGHTED}, {"v1": WEIGHT_COMFORT}, measure="comfort"),
+    Metric("LK", "lane_keeping", {"v2": WEIGHTED}, {"v2": WEIGHT_LANE_KEEPING}, measure="lane_keeping"),
+    Metric("HC", "history_comfort", {"v2": WEIGHTED}, {"v2": WEIGHT_HISTORY_COMFORT}, measure="history_comfort"),
     Metric("EC", "two_frame_extended_comfort", {"v2": WEIGHTED}, {"v2": WEIGHT_EXTENDED_COMFORT}, optional=True),
 )
 AGGREGATE = {"v1": "PDMS", "v2": "EPDMS"}
@@ -63,6 +87,10 @@ AGGREGATE = {"v1": "PDMS", "v2": "EPDMS"}
 METRIC_NAMES = tuple(metric.name for metric in METRICS)
 ALL_SCORES = METRIC_NAMES + tuple(AGGREGATE.values())
 """Every sub-score and both aggregates, the fields of `Scores`."""
+MEASURED = {v: tuple(m for m in METRICS if v in m.roles and m.measure is not None) for v in VERSIONS}
+"""Per version, the metrics the per-plan pass computes, in table order."""
+DEFINED = {v: frozenset(m.name for m in METRICS if v in m.roles) for v in VERSIONS}
+"""Per version, the names of the metrics it defines."""
 
 
 _MULTIPLIERS = {v: tuple(m.name for m in METRICS if m.roles.get(v) == MULTIPLIER) for v in VERSIONS}

@@ -13,7 +13,7 @@ import numpy as np
 import shapely
 import shapely.ops
 
-from navplan.data.geometry import ego_corners, wrap_angle
+from navplan.data.geometry import XY, PoseIndex, ego_corners, wrap_angle
 from navplan.data.scene import Lane, MapData, Roadblock
 from navplan.scoring.drivable_map import LANE_LAYERS, DrivableMap
 from navplan.scoring.polyline import (
@@ -48,9 +48,9 @@ class Centerline:
     @classmethod
     def from_states(cls, states: np.ndarray) -> Centerline:
         states = states.copy()
-        states[:, 2] = np.unwrap(states[:, 2], axis=0)
-        progress = np.cumsum(np.append(0.0, np.linalg.norm(np.diff(states[:, :2], axis=0), axis=1)))
-        line = shapely.LineString(states[:, :2])
+        states[:, PoseIndex.HEADING] = np.unwrap(states[:, PoseIndex.HEADING], axis=0)
+        progress = np.cumsum(np.append(0.0, np.linalg.norm(np.diff(states[:, XY], axis=0), axis=1)))
+        line = shapely.LineString(states[:, XY])
         shapely.prepare(line)
         return cls(states, progress, line)
 
@@ -98,14 +98,14 @@ class Centerline:
         lo = hi - 1
         slope = (ys[hi] - ys[lo]) / (xs[hi] - xs[lo])[..., None]
         out = slope * (d - xs[lo])[..., None] + ys[lo]
-        out[..., 2] = wrap_angle(out[..., 2])
+        out[..., PoseIndex.HEADING] = wrap_angle(out[..., PoseIndex.HEADING])
         out[np.isnan(out)] = 0.0
         return out
 
     def substring(self, start: float, end: float) -> shapely.LineString:
         start, end = np.clip(start, 0.0, self.length), np.clip(end, 0.0, self.length)
         inside = (start <= self.progress) & (self.progress <= end)
-        coordinates = self.states[inside, :2]
+        coordinates = self.states[inside, XY]
         if len(coordinates) > 1:
             return shapely.LineString(coordinates)
         return shapely.ops.substring(self.linestring, start, end)
@@ -113,10 +113,10 @@ class Centerline:
 
 def parallel_states(states: np.ndarray, offset: float) -> np.ndarray:
     """NAVSIM `parallel_discrete_path`: shift each pose by `offset` to its left."""
-    theta = states[:, 2] + np.pi / 2
+    theta = states[:, PoseIndex.HEADING] + np.pi / 2
     out = states.copy()
-    out[:, 0] = states[:, 0] + np.cos(theta) * offset
-    out[:, 1] = states[:, 1] + np.sin(theta) * offset
+    out[:, PoseIndex.X] = states[:, PoseIndex.X] + np.cos(theta) * offset
+    out[:, PoseIndex.Y] = states[:, PoseIndex.Y] + np.sin(theta) * offset
     return out
 
 
@@ -169,9 +169,9 @@ class RouteGraph:
             best_disp, best_head = np.inf, np.inf
             for lane_id in self.block_lanes(block_id):
                 baseline = self._baselines[lane_id]
-                distances = ((baseline[:, :2] - pose[None, :2]) ** 2.0).sum(axis=-1) ** 0.5
+                distances = ((baseline[:, XY] - pose[None, XY]) ** 2.0).sum(axis=-1) ** 0.5
                 nearest = int(np.argmin(distances))
-                heading_error = abs(wrap_angle(baseline[nearest, 2] - pose[2]))
+                heading_error = abs(wrap_angle(baseline[nearest, PoseIndex.HEADING] - pose[PoseIndex.HEADING]))
                 displacement = distances[nearest]
                 if displacement < best_disp:
                     best_head, best_disp = heading_error, displacement
@@ -274,8 +274,12 @@ class RouteGraph:
             token = drivable.tokens[row]
             if token in route_set and drivable.polygons[row].intersects(point):
                 baseline = self._baselines[token]
-                distances = ((ego_pose[None, :2] - baseline[:, :2]) ** 2).sum(axis=-1) ** 0.5
-                errors.append(abs(wrap_angle(baseline[int(np.argmin(distances)), 2] - ego_pose[2])))
+                distances = ((ego_pose[None, XY] - baseline[:, XY]) ** 2).sum(axis=-1) ** 0.5
+                errors.append(
+                    abs(
+                        wrap_angle(baseline[int(np.argmin(distances)), PoseIndex.HEADING] - ego_pose[PoseIndex.HEADING])
+                    )
+                )
                 candidates.append(token)
         if candidates:
             return candidates[int(np.argmin(np.abs(errors)))]

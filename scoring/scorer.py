@@ -7,7 +7,7 @@ sets EP's normaliser), so a plan's score does not depend on the other plans it i
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import field, make_dataclass
 
 import numpy as np
 
@@ -19,7 +19,10 @@ from navplan.scoring.cache import ScoringCache
 from navplan.scoring.comfort import is_comfortable_v1
 from navplan.scoring.extended_comfort import extended_comfort
 from navplan.scoring.metric_table import (
+    AGGREGATE,
     ALL_SCORES,
+    DEFINED,
+    MEASURED,
     aggregate,
     check_version,
     metric_names,
@@ -46,39 +49,37 @@ def _nan(k: int) -> np.ndarray:
     return np.full(k, np.nan)
 
 
-@dataclass(frozen=True)
-class Scores:
-    """Sub-scores per plan, fractions in [0, 1]; NaN where the version does not define one
-    (TLC, LK, HC, EC, EPDMS in v1; C, PDMS in v2; EC without a previous plan)."""
-
-    version: str
-    NC: np.ndarray
-    DAC: np.ndarray
-    DDC: np.ndarray
-    TLC: np.ndarray
-    EP: np.ndarray
-    TTC: np.ndarray
-    C: np.ndarray
-    LK: np.ndarray
-    HC: np.ndarray
-    EC: np.ndarray
-    PDMS: np.ndarray
-    EPDMS: np.ndarray
-    raw_progress: np.ndarray = field(repr=False)
-    states: np.ndarray = field(repr=False)  # [K, 41, 11] simulated rollouts
-    # [K] first at-fault collision (10 Hz step), inf if none
-    collision_step: np.ndarray | None = field(default=None, repr=False)
+class _ScoresMethods:
+    """What `Scores` adds to its fields."""
 
     @property
     def reward(self) -> np.ndarray:
         """The headline score of the version: PDMS (v1) or per-frame EPDMS (v2)."""
-        return self.PDMS if self.version == "v1" else self.EPDMS
+        return getattr(self, AGGREGATE[self.version])
 
     def row(self, i: int) -> dict[str, float]:
         return {name: float(getattr(self, name)[i]) for name in SUBSCORES}
 
     def __len__(self) -> int:
-        return len(self.NC)
+        return len(self.raw_progress)
+
+
+Scores = make_dataclass(
+    "Scores",
+    [
+        ("version", str),
+        *((name, np.ndarray) for name in ALL_SCORES),
+        ("raw_progress", np.ndarray, field(repr=False)),
+        ("states", np.ndarray, field(repr=False)),  # [K, 41, 11] simulated rollouts
+        ("collision_step", np.ndarray | None, field(default=None, repr=False)),  # [K] first at-fault step, inf if none
+    ],
+    bases=(_ScoresMethods,),
+    frozen=True,
+)
+Scores.__module__ = __name__  # pickles by name (Ray, worker processes)
+Scores.__doc__ = """Sub-scores per plan, fractions in [0, 1], one field per name of `metric_table.ALL_SCORES` (the
+table's metrics, then PDMS and EPDMS); NaN where the version does not define one (TLC, LK, HC, EC,
+EPDMS in v1; C, PDMS in v2; EC without a previous plan)."""
 
 
 Plans = np.ndarray | list
@@ -267,14 +268,12 @@ def _aggregate(
         best = np.repeat([c.reference_best(version) for c in caches], counts)
     else:
         best = np.concatenate([c.reactive_reference_best(obs) for c, obs in zip(caches, plan_agents, strict=True)])
-    if version == "v1":
-        return _aggregate_v1(m, best, states)
     human_fails = None
-    if human_filter:
+    if human_filter and version == "v2":  # v1.1 has no human filter
         fails = [_human_fails(c, plan_agents is not None) for c in caches]
         if any(f is not None for f in fails):
             human_fails = {name: np.repeat([f is not None and f[name] for f in fails], counts) for name in FILTERED}
-    return _aggregate_v2(m, best, states, _nan(len(states)) if ec is None else ec, human_fails)
+    return _aggregate_version(m, best, states, version, ec, human_fails)
 
 
 def _human_fails(cache: ScoringCache, reactive: bool = False) -> dict[str, bool] | None:
@@ -288,57 +287,27 @@ def _human_fails(cache: ScoringCache, reactive: bool = False) -> dict[str, bool]
     return {name: bool(human[name][0] == 0.0) for name in FILTERED}
 
 
-def _aggregate_v1(m: dict, best: np.ndarray, states: np.ndarray) -> Scores:
-    multiplier = multiplier_of(m, "v1")
-    ep = ego_progress(m["raw_progress"], multiplier, "v1", np.maximum(m["raw_progress"] * multiplier, best))
-    pdms = aggregate({**m, "EP": ep}, "v1", multiplier=multiplier)
-    nan = _nan(len(states))
-    return Scores(
-        version="v1",
-        NC=m["NC"],
-        DAC=m["DAC"],
-        DDC=m["DDC"],
-        TLC=nan,
-        EP=ep,
-        TTC=m["TTC"],
-        C=m["C"],
-        LK=nan,
-        HC=nan,
-        EC=nan,
-        PDMS=pdms,
-        EPDMS=nan,
-        raw_progress=m["raw_progress"],
-        states=states,
-        collision_step=m["collision_step"],
-    )
-
-
-def _aggregate_v2(
-    m: dict, best: np.ndarray, states: np.ndarray, ec: np.ndarray, human_fails: dict[str, np.ndarray] | None
+def _aggregate_version(
+    m: dict, best: np.ndarray, states: np.ndarray, version: str, ec: np.ndarray | None, human_fails: dict | None
 ) -> Scores:
-    """`human_fails`: per filtered sub-score, the plans whose scene's human fails it (those score 1)."""
-    multiplier = multiplier_of(m, "v2")
-    values = {name: m[name].copy() for name in FILTERED if name != "EP"}
-    values["EP"] = ego_progress(m["raw_progress"], multiplier, "v2", np.maximum(m["raw_progress"] * multiplier, best))
+    """`Scores` of one version from the metric pass `m`, built from the table: EP normalised by the
+    best of the plans and PDM-Closed (`best`), v2's `human_fails` (per filtered sub-score, the plans
+    whose scene's human fails it: those score 1), EC from two frames, then the version's aggregate."""
+    multiplier = multiplier_of(m, version)
+    values = {metric.name: m[metric.key] for metric in MEASURED[version]}  # each filtered below is a new array
+    values["EP"] = ego_progress(
+        m["raw_progress"], multiplier, version, np.maximum(m["raw_progress"] * multiplier, best)
+    )
     if human_fails is not None:
         for name in FILTERED:
             values[name] = np.where(human_fails[name], 1.0, values[name])
-    epdms = aggregate({**values, "EC": ec}, "v2")  # over 16, or over 14 where EC is NaN
     nan = _nan(len(states))
+    if "EC" in DEFINED[version]:
+        values["EC"] = nan if ec is None else ec
+    values[AGGREGATE[version]] = aggregate(values, version)  # v2: over 16, or over 14 where EC is NaN
     return Scores(
-        version="v2",
-        NC=values["NC"],
-        DAC=values["DAC"],
-        DDC=values["DDC"],
-        TLC=values["TLC"],
-        EP=values["EP"],
-        TTC=values["TTC"],
-        C=nan,
-        LK=values["LK"],
-        HC=values["HC"],
-        EC=ec,
-        PDMS=nan,
-        EPDMS=epdms,
+        version=version,
+        **{name: values.get(name, nan) for name in ALL_SCORES},
         raw_progress=m["raw_progress"],
         states=states,
         collision_step=m["collision_step"],

@@ -18,14 +18,17 @@ from navplan.data.constants import (
     TTC_FUTURE_STEPS,
     TTC_STOPPED_SPEED,
 )
+from navplan.data.geometry import PoseIndex
 from navplan.scoring.box_intersection import (
     CULL_CHUNK,
     CULL_SLACK,
+    Circle,
     box_circles,
     boxes_overlap,
     convex_intersects,
     relative_angle,
 )
+from navplan.scoring.simulation.state_index import StateIndex as S
 
 _AHEAD = np.deg2rad(AGENT_AHEAD_DEG)
 _BEHIND = np.deg2rad(AGENT_BEHIND_DEG)
@@ -88,11 +91,11 @@ def _ttc(
             xmin = ymin = np.inf
             xmax = ymax = -np.inf
             for k in range(k0, k1):
-                speed = np.hypot(ego_states[p, k, 3], ego_states[p, k, 4])
-                heading = ego_states[p, k, 2]
+                speed = np.hypot(ego_states[p, k, S.VELOCITY_X], ego_states[p, k, S.VELOCITY_Y])
+                heading = ego_states[p, k, S.HEADING]
                 dx, dy = np.cos(heading) * speed * max_delta, np.sin(heading) * speed * max_delta
                 for c in range(4):
-                    x, y = ego_corners[p, k, c, 0], ego_corners[p, k, c, 1]
+                    x, y = ego_corners[p, k, c, PoseIndex.X], ego_corners[p, k, c, PoseIndex.Y]
                     xmin, xmax = min(xmin, x, x + dx), max(xmax, x, x + dx)
                     ymin, ymax = min(ymin, y, y + dy), max(ymax, y, y + dy)
             xmin, ymin, xmax, ymax = xmin - CULL_SLACK, ymin - CULL_SLACK, xmax + CULL_SLACK, ymax + CULL_SLACK
@@ -106,39 +109,39 @@ def _ttc(
             for k in range(k0, k1):
                 if scores[p] == 0.0:
                     break
-                vx, vy = ego_states[p, k, 3], ego_states[p, k, 4]
+                vx, vy = ego_states[p, k, S.VELOCITY_X], ego_states[p, k, S.VELOCITY_Y]
                 speed = np.hypot(vx, vy)
                 if speed < TTC_STOPPED_SPEED:
                     continue
-                heading = ego_states[p, k, 2]
+                heading = ego_states[p, k, S.HEADING]
                 dx, dy = np.cos(heading) * speed, np.sin(heading) * speed
                 for j in range(offsets.shape[0]):
                     delta = offsets[j] * SIM_DT
                     kk = k + offsets[j]
                     for c in range(4):
-                        moved[c, 0] = ego_corners[p, k, c, 0] + dx * delta
-                        moved[c, 1] = ego_corners[p, k, c, 1] + dy * delta
-                    ecx = ego_circles[p, k, 0] + dx * delta
-                    ecy = ego_circles[p, k, 1] + dy * delta
-                    er = ego_circles[p, k, 2]
+                        moved[c, PoseIndex.X] = ego_corners[p, k, c, PoseIndex.X] + dx * delta
+                        moved[c, PoseIndex.Y] = ego_corners[p, k, c, PoseIndex.Y] + dy * delta
+                    ecx = ego_circles[p, k, Circle.X] + dx * delta
+                    ecy = ego_circles[p, k, Circle.Y] + dy * delta
+                    er = ego_circles[p, k, Circle.RADIUS]
                     for i in range(n_candidates):
                         a = candidates[i]
                         if ignored[a] or not agent_valid[g, a, kk]:
                             continue
-                        reach_a = er + agent_circles[g, a, kk, 2]
-                        if (ecx - agent_circles[g, a, kk, 0]) ** 2 + (ecy - agent_circles[g, a, kk, 1]) ** 2 > (
-                            reach_a * reach_a
-                        ):
+                        reach_a = er + agent_circles[g, a, kk, Circle.RADIUS]
+                        if (ecx - agent_circles[g, a, kk, Circle.X]) ** 2 + (
+                            ecy - agent_circles[g, a, kk, Circle.Y]
+                        ) ** 2 > (reach_a * reach_a):
                             continue
                         box = agent_corners[g, a, kk]
                         if not convex_intersects(moved, box):
                             continue
                         angle = relative_angle(
-                            ego_states[p, k, 0],
-                            ego_states[p, k, 1],
+                            ego_states[p, k, S.X],
+                            ego_states[p, k, S.Y],
                             heading,
-                            agent_centers[g, a, kk, 0],
-                            agent_centers[g, a, kk, 1],
+                            agent_centers[g, a, kk, PoseIndex.X],
+                            agent_centers[g, a, kk, PoseIndex.Y],
                         )
                         if angle < _AHEAD or (risky_area[p, k] and not angle > _BEHIND):
                             scores[p] = 0.0

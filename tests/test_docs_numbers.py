@@ -116,7 +116,7 @@ def test_the_readme_quotes_the_heads_parameter_counts():
 def test_the_rl_bench_summary_is_what_its_arm_lines_give():
     """The committed re-summary of the RL bench (`--summarise`) agrees with the summary the bench
     itself printed on every field both hold, and with the arm lines it is derived from."""
-    from experiments.bench_rl import summarise_file
+    from navplan.evaluation.rl_tables import summarise_file
 
     bench = ROOT / "docs" / "results" / "bench_rl_2026-12-21_split2.jsonl"
     printed = {r["branch"]: r for r in map(json.loads, bench.read_text().splitlines()) if r["bench"] == "rl_summary"}

@@ -267,7 +267,7 @@ def test_behavior_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
 
 
 def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
-    from experiments.speed_scale import scaled_plans
+    from navplan.policies.diffusion import scaled_plans
 
     plans = np.random.default_rng(0).normal(size=(4, 8, 3))
     half = scaled_plans(plans, 0.5)

@@ -155,7 +155,7 @@ def test_a_concatenated_source_reads_its_parts_in_order():
 
 
 def test_bench_rl_chooses_arms_on_val_and_pairs_the_gain_by_seed():
-    from experiments.bench_rl import summarise_arms
+    from navplan.evaluation.rl_tables import summarise_arms
 
     def row(arm, seed, val, test):
         return {"arm": arm, "seed": seed, "val_pdms": val, "pdms": test, "pdms_eta1": test - 0.01}
@@ -179,7 +179,8 @@ def test_bench_rl_chooses_arms_on_val_and_pairs_the_gain_by_seed():
 def test_bench_rl_resummarises_a_finished_output_from_its_arm_lines(tmp_path, capsys):
     import json
 
-    from experiments.bench_rl import BenchArgs, bench, summarise_arms
+    from experiments.bench_rl import BenchArgs, bench
+    from navplan.evaluation.rl_tables import summarise_arms
 
     rows = [
         {"bench": "rl_arm", "branch": b, "seed": s, "arm": a, "val_pdms": v, "pdms": v + 0.01 * s, "pdms_eta1": v}
@@ -266,7 +267,7 @@ def test_bench_rl_starts_a_stage_once_its_inputs_are_done_slow_runs_and_later_st
 
 
 def test_bench_rl_reads_split_names_from_their_stores():
-    from experiments.bench_rl import stored, training_configs
+    from navplan.rl.branch_training import stored, training_configs
 
     stores = {"synthetic-train": "s/train.npz", "synthetic-rl": "s/rl.npz", "synthetic-val": "s/val.npz"}
     assert stored("synthetic-train+synthetic-rl", stores) == "s/train.npz+s/rl.npz"

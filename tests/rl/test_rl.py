@@ -619,7 +619,7 @@ def test_a_run_folder_is_reused_only_for_its_own_settings(tmp_path):
 
 
 def test_bench_rl_summary_weighs_the_gain_against_its_seed_spread():
-    from experiments.bench_rl import summarise
+    from navplan.evaluation.rl_tables import summarise
 
     def row(seed, il, rl, lk_rl=100.0):
         return {
@@ -678,7 +678,7 @@ def test_rl_config_rejects_a_misspelt_choice_at_start():
 
 
 def test_bench_rl_plots_val_curves_of_both_baselines(tmp_path):
-    from experiments.bench_rl import WINDOW, plot_val_curves
+    from navplan.evaluation.rl_tables import WINDOW, plot_val_curves
 
     # the deterministic baseline logs the plan's reward
     for branch, extra in (

@@ -162,7 +162,7 @@ def test_forecast_features_judge_plans_against_the_observed_agents_only(setting)
 
 
 def test_pdm_closeds_rule_picks_the_best_forecast_pdms():
-    from experiments.rq3_selection import forecast_rule_choice
+    from navplan.selection.rules import forecast_rule_choice
 
     # NC, DAC, DDC, TTC, C, progress / 50 m for three candidates of one scene
     features = np.array(
@@ -317,7 +317,7 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
 
     rerun = []
     monkeypatch.setattr(experiment, "run_selection", lambda *args, **kwargs: rerun.append(args[3]) or {"seed": args[3]})
-    monkeypatch.setattr(experiment, "aggregate", lambda results: {"seeds": [r["seed"] for r in results]})
+    monkeypatch.setattr(experiment, "aggregate_selection", lambda results: {"seeds": [r["seed"] for r in results]})
     finished = {
         "seed": 0,
         "fast_dir": "F",
@@ -352,7 +352,7 @@ def test_control_folders_fill_each_seed_and_refuse_what_is_not_there(tmp_path):
 
 
 def test_study_aggregates_seeds_with_spread():
-    from experiments.rq3_selection import aggregate
+    from navplan.evaluation.selection_tables import aggregate_selection as aggregate
 
     def one(seed, fast, hybrid):
         rows = [
@@ -412,7 +412,7 @@ def test_study_aggregates_seeds_with_spread():
 def test_candidate_diagnostics_read_headroom_calibration_and_ranking():
     """Why interpolations help or not: hand-made scenes whose headroom, within-scene ranking AUC
     (ties in the score count half, ties in the truth are not counted) and picks are known."""
-    from experiments.rq3_selection import candidate_diagnostics
+    from navplan.evaluation.selection_tables import candidate_diagnostics
 
     truth = np.array([[0.5, 0.9, 0.6, 0.4], [0.8, 0.7, 0.6, 0.5], [1.0, 1.0, 1.0, 1.0], [0.2, 0.2, 0.2, 0.3]])
     meta = np.array([[0.5, 0.9, 0.6, 0.4], [0.4, 0.3, 0.1, 0.2], [0.0, 0.0, 0.0, 0.0], [0.7, 0.7, 0.7, 0.7]])
@@ -441,7 +441,7 @@ def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_pa
 
     import pytest
 
-    from experiments.rq3_gating import aggregate_gating
+    from navplan.evaluation.selection_tables import aggregate_gating
 
     def seed_file(seed, fast, tau, scenes=4):
         path = tmp_path / f"gating_seed{seed}_{scenes}.json"
@@ -522,7 +522,7 @@ def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
 
 
 def test_rq3_measures_the_wrappers_against_the_single_planner_best_on_val_not_on_test():
-    from experiments.rq3_selection import val_chosen
+    from navplan.evaluation.selection_tables import val_chosen
 
     singles = {
         "fast": {"val": np.array([0.5, 0.75]), "test": np.array([0.95, 0.95])},  # best on test

@@ -1,0 +1,70 @@
+"""The metric table is the registry the scorer is built from: each metric's measure is what the per-plan
+pass computes, `Scores` holds exactly the table's names, and a metric's role and weight in the table
+are what the aggregate applies (changed in the table, the score follows)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from navplan.data.synthetic import generate_scene
+from navplan.scoring import Scores, score
+from navplan.scoring import metric_table as table
+from navplan.scoring.cache import ScoringCache
+from navplan.scoring.metrics import MEASURES, plan_metrics
+from navplan.scoring.simulation.rollout import simulate_plans
+
+CACHE = ScoringCache(generate_scene("synthetic-mini", 5))
+PLANS = np.random.default_rng(3).normal(size=(5, 8, 3)).cumsum(axis=1) * [1.8, 0.4, 0.05]
+
+
+def test_every_measure_the_table_names_is_registered_and_every_registered_one_is_named():
+    named = [m.measure for m in table.METRICS if m.measure is not None]
+    assert sorted(named) == sorted(MEASURES) and len(set(named)) == len(named)
+    assert [m.name for m in table.METRICS if m.measure is None] == ["EC"]  # two frames, not one rollout
+
+
+@pytest.mark.parametrize("version", table.VERSIONS)
+def test_the_per_plan_pass_computes_the_tables_metrics_of_the_version(version):
+    states = simulate_plans(PLANS, CACHE.initial_state, CACHE.scene.timestamp_us)
+    out = plan_metrics(states, CACHE.context(version), version)
+    assert set(out) == {m.key for m in table.MEASURED[version]} | {"collision_step", "ttc_step"}
+    assert all(out[key].shape == (len(PLANS),) for key in out)
+
+
+def test_scores_has_one_field_per_name_of_the_table():
+    names = [f.name for f in dataclasses.fields(Scores)]
+    assert names == ["version", *table.ALL_SCORES, "raw_progress", "states", "collision_step"]
+
+
+@pytest.mark.parametrize("version", table.VERSIONS)
+def test_a_version_leaves_the_metrics_it_does_not_define_undefined(version):
+    scores = score(CACHE, PLANS, version)
+    for name in table.METRIC_NAMES:
+        values = getattr(scores, name)
+        undefined = name not in table.metric_names(version) or name == "EC"  # EC: no previous frame given
+        assert np.isnan(values).all() == undefined and (undefined or not np.isnan(values).any()), name
+    assert np.array_equal(scores.reward, getattr(scores, table.AGGREGATE[version]))
+
+
+def test_the_aggregate_follows_a_weight_changed_in_the_table(monkeypatch):
+    """Doubling TTC's v1 weight in the table changes PDMS as the formula says, computed here by hand."""
+    base = score(CACHE, PLANS, "v1")
+    ttc = next(m for m in table.METRICS if m.name == "TTC")
+    heavier = dataclasses.replace(ttc, weights={"v1": 2 * ttc.weights["v1"], "v2": ttc.weights["v2"]})
+    terms = {
+        v: tuple(
+            (m.name, (heavier if m is ttc else m).weights[v], m.optional)
+            for m in table.METRICS
+            if m.roles.get(v) == table.WEIGHTED
+        )
+        for v in table.VERSIONS
+    }
+    monkeypatch.setattr(table, "_TERMS", terms)
+    changed = score(CACHE, PLANS, "v1")
+    weights = {"EP": 5.0, "TTC": 10.0, "C": 2.0}
+    by_hand = base.NC * base.DAC * sum(weights[n] * getattr(base, n) for n in weights) / sum(weights.values())
+    np.testing.assert_allclose(changed.PDMS, by_hand, rtol=0, atol=1e-12)
+    assert not np.allclose(changed.PDMS, base.PDMS)
