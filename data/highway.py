@@ -21,6 +21,8 @@ FUTURE_STEPS = 50  # agents and the human 5 s ahead
 BLOCK_LENGTH = 50.0  # m per roadblock of the cropped map
 MAP_BEHIND, MAP_AHEAD = 100.0, 300.0
 VEHICLE_SIZE = (5.0, 2.0, 1.5)  # highway-env's Vehicle.LENGTH, WIDTH; a height for the box
+GENERATOR_VERSION = 1
+"""Bumped when a change here changes a scene: disk caches and the shipped set carry it."""
 
 
 def make_highway_env(lanes: int, vehicles: int):

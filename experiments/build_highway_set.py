@@ -13,8 +13,9 @@ import tempfile
 from pathlib import Path
 
 from navplan.core.atomic import atomic_path
+from navplan.data.highway import GENERATOR_VERSION
 from navplan.evaluation.build_store import build_store
-from navplan.sources.highway import GENERATOR_VERSION, SHIPPED_SET, HighwayScenes
+from navplan.sources.highway import SHIPPED_SET, HighwayScenes
 from navplan.sources.highway_set import ShippedHighwaySet, write_highway_set
 from navplan.sources.store import load_store_entries, scenes_equal
 

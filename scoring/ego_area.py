@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from navplan.data.geometry import BOX_CORNERS, BoxIndex
 from navplan.scoring.drivable_map import (
     DRIVABLE_LAYERS,
     INTERSECTION,
@@ -65,8 +66,8 @@ def ego_area(coords: np.ndarray, rear_axle: np.ndarray, drivable: DrivableMap, r
     passes = []
     for a in range(0, max(k, 1), PLANS_PER_PASS):
         part = slice(a, a + PLANS_PER_PASS)
-        corners = drivable.points_in_polygons(coords[part, :, :4].reshape(-1, 2), groups[0])
-        centre = drivable.points_in_polygons(coords[part, :, 4].reshape(-1, 2), groups[1])
+        corners = drivable.points_in_polygons(coords[part, :, BOX_CORNERS].reshape(-1, 2), groups[0])
+        centre = drivable.points_in_polygons(coords[part, :, BoxIndex.CENTER].reshape(-1, 2), groups[1])
         axle = drivable.points_in_polygons(rear_axle[part].reshape(-1, 2), groups[2])
         passes.append(
             _fold_flags(corners, roles[groups[0]], centre, roles[groups[1]], axle, centre.shape[1], any_on_route)

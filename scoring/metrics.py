@@ -1,8 +1,8 @@
 """All per-plan metrics of NAVSIM's `PDMScorer` on simulated states, for v1 and v2: one measure per
 metric in `MEASURES`, which the table (`metric_table.METRICS`) names.
 
-This is the stage both the candidate scorer and PDM-Closed's proposal scorer share; the
-normalisation of EP and the aggregation into PDMS / EPDMS live in `scoring.scorer`.
+This is the stage both the candidate scorer and PDM-Closed's proposal scorer share; EP's normalisation
+is `scoring.scorer`'s, the aggregation into PDMS / EPDMS `metric_table.aggregate`.
 """
 
 from __future__ import annotations

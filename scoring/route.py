@@ -13,7 +13,7 @@ import numpy as np
 import shapely
 import shapely.ops
 
-from navplan.data.geometry import XY, PoseIndex, ego_corners, wrap_angle
+from navplan.data.geometry import BOX_CORNERS, XY, BoxIndex, PoseIndex, ego_corners, wrap_angle
 from navplan.data.scene import Lane, MapData, Roadblock
 from navplan.scoring.drivable_map import LANE_LAYERS, DrivableMap
 from navplan.scoring.polyline import (
@@ -61,7 +61,7 @@ class Centerline:
     @cached_property
     def vertices(self) -> np.ndarray:
         """[N, 2] the linestring's coordinates, contiguous, for the compiled measures."""
-        return np.ascontiguousarray(self.states[:, :2], dtype=np.float64)
+        return np.ascontiguousarray(self.states[:, XY], dtype=np.float64)
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Arc length of the nearest point for points [N, 2] (shapely's `line_locate_point`, bit for bit)."""
@@ -153,8 +153,9 @@ class RouteGraph:
 
     # --- route correction ------------------------------------------------------------------
     def _roadblock_candidates(self, pose: np.ndarray, route: list[str]) -> tuple[str, list[str]]:
-        point = shapely.Point(pose[0], pose[1])
-        patch = shapely.box(pose[0] - 1.0, pose[1] - 1.0, pose[0] + 1.0, pose[1] + 1.0)
+        x, y = pose[PoseIndex.X], pose[PoseIndex.Y]
+        point = shapely.Point(x, y)
+        patch = shapely.box(x - 1.0, y - 1.0, x + 1.0, y + 1.0)
         ordered = [b for b in self.map.roadblocks if not b.connector] + [b for b in self.map.roadblocks if b.connector]
         candidates = [b.id for b in ordered if self._block_polygons[b.id].intersects(patch)]
         if not candidates:
@@ -267,7 +268,7 @@ class RouteGraph:
     # --- starting lane and centreline ------------------------------------------------------
     def starting_lane(self, ego_pose: np.ndarray, route_lanes: list[str], drivable: DrivableMap) -> str | None:
         """`_get_starting_lane`: the on-route lane under the rear axle with the least heading error."""
-        point = shapely.Point(ego_pose[0], ego_pose[1])
+        point = shapely.Point(ego_pose[PoseIndex.X], ego_pose[PoseIndex.Y])
         route_set = set(route_lanes)
         candidates, errors = [], []
         for row in np.flatnonzero(np.isin(drivable.layers, LANE_LAYERS)):
@@ -283,9 +284,9 @@ class RouteGraph:
                 candidates.append(token)
         if candidates:
             return candidates[int(np.argmin(np.abs(errors)))]
-        corners = ego_corners(np.array(ego_pose[0]), np.array(ego_pose[1]), np.array(ego_pose[2]))
-        center = shapely.Point(corners[4])
-        footprint = shapely.Polygon(corners[:4])
+        corners = ego_corners(*(np.array(ego_pose[i]) for i in PoseIndex))
+        center = shapely.Point(corners[BoxIndex.CENTER])
+        footprint = shapely.Polygon(corners[BOX_CORNERS])
         best, best_distance = None, np.inf
         for lane_id in route_lanes:
             shape = self._lane_polygons[lane_id]

@@ -22,12 +22,11 @@ import warnings
 from functools import cache
 from pathlib import Path
 
-from navplan.data.highway import generate_highway_scene, make_highway_env
+from navplan.data.highway import GENERATOR_VERSION, generate_highway_scene, make_highway_env
 from navplan.data.scene import Scene
 from navplan.data.scene_source import UnknownSceneError
 from navplan.sources.store import StoreError, load_store, write_store
 
-GENERATOR_VERSION = 1
 SHIPPED_SET = Path(__file__).with_name("highway-1000.npz")
 
 

@@ -106,3 +106,27 @@ def il_planner(tmp_path_factory):
     out = tmp_path_factory.mktemp("il")
     train_il(tiny_il_config(out))
     return out / "best"
+
+
+FEATURES_DIM = 24
+
+
+@pytest.fixture(scope="session")
+def batch(tmp_path_factory):
+    """Three observations of NavsimPlan-v0 with the BEV raster and a user's feature file (`FEATURES_DIM`
+    wide): what every backbone and the DiT head plan from in the policy tests."""
+    import gymnasium as gym
+    import numpy as np
+
+    import navplan.envs  # noqa: F401  (registers the envs)
+    from navplan.core.feature_cache import write_features
+    from navplan.policies.base import stack_observations
+
+    path = tmp_path_factory.mktemp("features") / "vlm.npz"
+    tokens = [f"synthetic-train-{i:05d}" for i in range(3)]
+    write_features(path, tokens, np.random.default_rng(0).normal(size=(3, 6, FEATURES_DIM)).astype(np.float32))
+    env = gym.make(
+        "NavsimPlan-v0", config={"scene_limit": 3, "observation": {"bev": True, "features_path": str(path)}}
+    ).unwrapped
+    obs = [env.reset(options={"scene_index": i})[0] for i in range(3)]
+    return stack_observations(obs)

@@ -59,7 +59,10 @@ def test_the_wheel_holds_only_navplan_and_runs_from_another_folder(tmp_path):
     tops = {name.split("/")[0] for name in names}
     assert tops == {"navplan", wheel.name.split("-py")[0] + ".dist-info"}, tops
     rooms = {f"navplan/{name}/__init__.py" for name in PACKAGES}
-    rooms |= {f"navplan/{sub}/__init__.py" for sub in ("scoring/traffic", "scoring/simulation", "evaluation/cli")}
+    rooms |= {
+        f"navplan/{sub}/__init__.py"
+        for sub in ("scoring/traffic", "scoring/simulation", "scoring/planning", "policies/backbones", "evaluation/cli")
+    }
     assert rooms <= set(names), sorted(rooms - set(names))  # every room and its sub-packages install
     assert "navplan/sources/highway-1000.npz" in names  # HighwayPlan-v0's scenes ship with it
 

@@ -4,6 +4,7 @@ output is locked while written; workers die with their parent; HighwayPlan-v0 ne
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -24,6 +25,7 @@ from navplan.evaluation.benchmark import evaluate, recorded_fingerprint, summary
 from navplan.evaluation.build_store import build_store
 from navplan.evaluation.cli.main import main
 from navplan.sources.store import StoreError, load_store, store_metadata
+from tests.conftest import tiny_il_config
 
 
 def _interrupt_after_first_chunk(monkeypatch, module, name: str):
@@ -193,19 +195,10 @@ def test_an_edited_store_manifest_is_refused_not_loaded_with_a_stale_pdm_closed(
 
 
 def test_training_with_another_config_on_an_existing_run_is_refused(tmp_path, capsys):
-    from navplan.rl.imitation import ILConfig, train_il
+    from navplan.rl.imitation import train_il
 
-    config = ILConfig(
-        branch="fast",
-        head_overrides={"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32},
-        train_limit=16,
-        val_limit=4,
-        steps=2,
-        batch_size=4,
-        eval_every=2,
-        out=str(tmp_path / "il"),
-        progress=False,
-        threads=1,
+    config = dataclasses.replace(
+        tiny_il_config(tmp_path / "il"), train_limit=16, val_limit=4, steps=2, batch_size=4, eval_every=2
     )
     first = train_il(config)
     assert train_il(config) == first  # the same run: its summary, nothing retrained

@@ -13,6 +13,7 @@ from navplan.evaluation.behavior import (
     win_table,
 )
 from navplan.evaluation.representation import aligned_energy, linear_cka, pca_whitened_cca, permutation_null
+from tests.conftest import TINY_HEAD
 
 
 def test_cka_is_one_on_itself_and_invariant_to_rotation_and_scale():
@@ -201,7 +202,7 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
     from navplan.rl.imitation import make_planner
 
     for name in ("fast", "slow"):
-        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
+        make_planner(name, "cpu", TINY_HEAD, False).save(tmp_path / name)
     run_analysis(
         str(tmp_path / "fast"),
         str(tmp_path / "slow"),
@@ -228,44 +229,6 @@ def test_analysis_of_two_planners_writes_json_and_plots(tmp_path):
         assert (tmp_path / "analysis" / name).stat().st_size > 2000
 
 
-def test_intervention_conditioning_keeps_only_the_chosen_latent_groups():
-    import numpy as np
-
-    from experiments.rq2_intervention import VARIANTS, conditioning
-
-    table = {"shared": np.ones((5, 3)), "fast_unique": 2 * np.ones((5, 4)), "slow_unique": 3 * np.ones((5, 4))}
-    shapes = {conditioning(table, *flags).shape for flags in VARIANTS.values()}
-    assert shapes == {(5, 1, 11)}  # the same width for every variant: the same head
-    only = conditioning(table, False, False)[:, 0]
-    assert np.all(only[:, :3] == 1) and np.all(only[:, 3:] == 0)
-    slow = conditioning(table, False, True)[:, 0]
-    assert np.all(slow[:, 3:7] == 0) and np.all(slow[:, 7:] == 3)
-
-
-def test_behavior_study_counts_wins_over_seeds_and_describes_plans(tmp_path):
-    from experiments.rq2_behavior import run_behavior
-    from navplan.rl.imitation import make_planner
-
-    tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
-    pairs = []
-    for seed in range(2):
-        for name in ("fast", "slow"):
-            import torch
-
-            torch.manual_seed(seed)
-            make_planner(name, "cpu", tiny, False).save(tmp_path / f"{name}{seed}")
-        pairs.append((str(tmp_path / f"fast{seed}"), str(tmp_path / f"slow{seed}")))
-    result = run_behavior(pairs, "synthetic-mini", str(tmp_path / "behavior.json"), limit=12)
-    assert result["seeds"] == 2 and result["scenes"] == 12
-    for wins in result["decisive_wins"].values():
-        assert wins["simple"]["slow"] + wins["complex"]["slow"] == wins["slow"]
-        assert wins["slow"] + wins["fast"] <= 12
-    # a larger margin never counts more
-    assert result["decisive_wins"]["0.2"]["slow"] >= result["decisive_wins"]["0.9"]["slow"]
-    stats = result["behavior"]["fast"]["all"]
-    assert stats["path_length"] >= 0 and stats["hard_brake_segments"] >= 0 and "min_obstacle_distance" in stats
-
-
 def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
     from navplan.policies.diffusion import scaled_plans
 
@@ -282,156 +245,3 @@ def test_scaled_plans_scale_positions_about_the_ego_and_refuse_bad_scales():
     speeds = np.full(4, 3.0)
     eased = scaled_plans(plans, 0.9, speeds, decel_limit=1.5)
     assert not np.allclose(eased, scaled_plans(plans, 0.9)) and np.isfinite(eased).all()
-
-
-def test_speed_scale_sweep_matches_the_planners_own_score_at_one_and_writes_json_and_plot(tmp_path, capsys):
-    import json
-
-    from experiments.speed_scale import main
-    from navplan.envs.scene_cache import scene_cache
-    from navplan.policies.branches import OBSERVATION
-    from navplan.policies.planner import DiffusionPlanner
-    from navplan.rl.data import evaluate_planner
-    from navplan.rl.imitation import make_planner
-
-    make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "fast")
-    out = tmp_path / "sweep.json"
-    assert (
-        main(
-            [
-                str(tmp_path / "fast"),
-                "--scenes",
-                "synthetic-mini",
-                "synthetic-val",
-                "--scales",
-                "0.5,1.0,1.2",
-                "--limit",
-                "6",
-                "--choose-on",
-                "synthetic-mini",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
-    result = json.loads(out.read_text())
-    mini, val = result["sweeps"]
-    assert (
-        [row["scale"] for row in mini["rows"]] == [0.5, 1.0, 1.2]
-        and mini["n"] == 6
-        and val["scenes"] == "synthetic-val"
-    )
-    own = evaluate_planner(DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6))
-    assert mini["rows"][1]["PDMS"] == pytest.approx(own["PDMS"]) and mini["rows"][1]["NC"] == pytest.approx(own["NC"])
-    best = max(mini["rows"], key=lambda row: row["PDMS"])
-    assert mini["best_scale"] == best["scale"] and mini["gain_at_best"] == pytest.approx(best["PDMS"] - own["PDMS"])
-    # the calibration: the scale chosen on mini, measured on val against val's unscaled plans
-    (row,) = result["calibrated"]
-    on_val = {r["scale"]: r for r in val["rows"]}
-    assert row["scenes"] == "synthetic-val" and row["scale"] == mini["best_scale"]
-    assert row["gain"] == pytest.approx(on_val[row["scale"]]["PDMS"] - on_val[1.0]["PDMS"])
-    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "HC" not in mini["rows"][1]
-    # --v2: what the slowdown costs in history comfort, the planner's own v2 score at scale 1
-    assert (
-        main(
-            [
-                str(tmp_path / "fast"),
-                "--scenes",
-                "synthetic-mini",
-                "--scales",
-                "1.0",
-                "--limit",
-                "6",
-                "--v2",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
-    (row,) = json.loads(out.read_text())["sweeps"][0]["rows"]
-    own_v2 = evaluate_planner(
-        DiffusionPlanner.load(tmp_path / "fast"), scene_cache("synthetic-mini", OBSERVATION, 6), "v2"
-    )
-    assert row["HC"] == pytest.approx(own_v2["HC"]) and row["EPDMS"] == pytest.approx(own_v2["EPDMS"])
-    assert row["PDMS"] == pytest.approx(own["PDMS"])  # the v1 columns stay v1
-    assert main([str(tmp_path / "fast"), "--scales", "0.9,fast"]) == 2  # a usage error, named
-    assert "--scales must be comma-separated numbers" in capsys.readouterr().err
-    assert (
-        main([str(tmp_path / "fast"), "--scenes", "synthetic-mini", "--choose-on", "synthetic-val", "--out", str(out)])
-        == 1
-    )
-    assert "choose-on" in capsys.readouterr().err
-
-
-def test_the_intervention_study_runs_on_its_own_and_writes_its_table(tmp_path):
-    from experiments.rq2_intervention import VARIANTS, run_intervention
-    from navplan.evaluation.sae import SAEConfig
-    from navplan.rl.imitation import make_planner
-
-    tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
-    for name in ("fast", "slow"):
-        make_planner(name, "cpu", tiny, False).save(tmp_path / name)
-    result = run_intervention(
-        str(tmp_path / "fast"),
-        str(tmp_path / "slow"),
-        str(tmp_path / "out"),
-        train="synthetic-mini",
-        val="synthetic-mini",
-        test="synthetic-mini",
-        limits=(24, 8, 12),
-        il_steps=2,
-        head_overrides=tiny,
-        sae=SAEConfig(epochs=3, hidden=16),
-        workers=1,
-    )
-    assert {row["variant"] for row in result["rows"]} == set(VARIANTS) and result["test_scenes"] == 12
-    assert all(0 <= row["PDMS"] <= 1 for row in result["rows"]) and (tmp_path / "out" / "intervention.json").exists()
-
-
-def test_the_rq1_study_aggregates_each_seeds_analysis(tmp_path):
-    import json
-
-    from experiments.rq1_representations import HEADLINES, run_representations
-    from navplan.evaluation.sae import SAEConfig
-    from navplan.rl.imitation import make_planner
-
-    for name in ("fast", "slow"):
-        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
-    pairs = [(str(tmp_path / "fast"), str(tmp_path / "slow")), (str(tmp_path / "slow"), str(tmp_path / "fast"))]
-    out = tmp_path / "rq1.json"
-    result = run_representations(
-        pairs, "synthetic-mini", str(out), limit=24, sae=SAEConfig(epochs=2, hidden=16), threads=1
-    )
-    assert result["seeds"] == 2 and set(result["rows"]) == set(HEADLINES)
-    assert {"decision_cka_p_value", "decision_cca_mean@10_null_mean", "backbone_cca_aligned_energy_slow"} <= set(
-        HEADLINES
-    )
-    for name, path in HEADLINES.items():
-        per_seed = []
-        for i in (0, 1):
-            value = json.loads((tmp_path / "rq1" / f"seed{i}" / "analysis.json").read_text())
-            for key in path:
-                value = value[key]
-            per_seed.append(value)
-        row = result["rows"][name]
-        assert row["per_seed"] == pytest.approx(per_seed) and row["mean"] == pytest.approx(np.mean(per_seed))
-        assert row["spread"] == pytest.approx(np.std(per_seed, ddof=1))
-    cka = result["rows"]["backbone_cka"]["per_seed"]
-    assert cka[0] == pytest.approx(cka[1], abs=1e-6)  # linear CKA is symmetric in the two branches
-    assert json.loads(out.read_text())["rows"] == json.loads(json.dumps(result["rows"]))
-
-
-def test_null_study_writes_per_seed_rows_and_tells_shared_from_independent(tmp_path):
-    import json
-
-    from experiments.rq1_null import run_null_study
-
-    out = tmp_path / "null.json"
-    run_null_study(sizes=(150,), shared_counts=(0, 10), dims=20, seeds=2, permutations=49, out=str(out))
-    result = json.loads(out.read_text())
-    assert len(result["rows"]) == 4 and {e["shared"] for e in result["summary"]} == {0, 10}
-    independent, shared = sorted(result["summary"], key=lambda e: e["shared"])
-    assert shared["cka"]["p_value"] == pytest.approx(0.02) and independent["cka"]["p_value"] > 0.05

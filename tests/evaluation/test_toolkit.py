@@ -20,7 +20,7 @@ from navplan.evaluation.benchmark import evaluate
 from navplan.evaluation.cli.main import main
 from navplan.evaluation.policy_spec import resolve_policy
 from navplan.policies.base import Policy
-from tests.conftest import AV2_ROOT, REPO
+from tests.conftest import AV2_ROOT, REPO, TINY_HEAD
 
 USER_MODULE = '''
 import numpy as np
@@ -245,9 +245,7 @@ def test_a_saved_planner_folder_and_a_policy_object_score_alike(tmp_path):
     from navplan.policies.planner import DiffusionPlanner
     from navplan.rl.imitation import make_planner
 
-    make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(
-        tmp_path / "planner"
-    )
+    make_planner("fast", "cpu", TINY_HEAD, False).save(tmp_path / "planner")
     folder = evaluate(str(tmp_path / "planner"), "synthetic-mini", tmp_path / "a.parquet", limit=4, progress=False)
     loaded = evaluate(
         DiffusionPlanner.load(tmp_path / "planner"), "synthetic-mini", tmp_path / "b.parquet", limit=4, progress=False

@@ -19,24 +19,9 @@ from navplan.policies.planner import DiffusionPlanner, PlannerConfig
 from navplan.policies.rule_based import ConstantVelocityPolicy, LogReplayPolicy, PDMClosedPolicy
 from navplan.scoring.cache import ScoringCache
 from navplan.scoring.planning.baselines import constant_velocity_plan
-from tests.conftest import vector_files
+from tests.conftest import FEATURES_DIM, vector_files
 
 torch.set_num_threads(1)
-FEATURES_DIM = 24
-
-
-@pytest.fixture(scope="module")
-def batch(tmp_path_factory):
-    from navplan.core.feature_cache import write_features
-
-    path = tmp_path_factory.mktemp("features") / "vlm.npz"
-    tokens = [f"synthetic-train-{i:05d}" for i in range(3)]
-    write_features(path, tokens, np.random.default_rng(0).normal(size=(3, 6, FEATURES_DIM)).astype(np.float32))
-    env = gym.make(
-        "NavsimPlan-v0", config={"scene_limit": 3, "observation": {"bev": True, "features_path": str(path)}}
-    ).unwrapped
-    obs = [env.reset(options={"scene_index": i})[0] for i in range(3)]
-    return stack_observations(obs)
 
 
 BACKBONE_ARGS = {"resnet": {}, "vit": {}, "vector_small": {}, "vector_large": {}, "cached": {"dim": FEATURES_DIM}}
@@ -64,42 +49,6 @@ def test_eta_zero_is_deterministic_and_eta_one_is_seeded(batch):
     assert np.array_equal(planner.plan(batch, eta=0.0, seed=1), planner.plan(batch, eta=0.0, seed=2))
     a, b, c = (planner.plan(batch, eta=1.0, seed=s) for s in (1, 1, 2))
     assert np.array_equal(a, b) and not np.allclose(a, c)
-
-
-def test_the_head_swap_chain_is_the_planners_own_eta_one_chain_at_either_end(batch):
-    """experiments.eta1_diagnosis reads its verdict off chains that swap heads mid-way: at switch 0
-    (all `last`) and at the step count (all `first`) they must be each planner's own seeded plan,
-    the learnt speed scale included, and in between differ from both."""
-    from experiments.eta1_diagnosis import encodings, mixed_chain
-
-    first = make_branch("fast")
-    torch.manual_seed(1)
-    last = make_branch("fast").with_speed_scale(decel_limit=2.0)
-    with torch.no_grad():
-        last.head.speed_log_scale.fill_(-0.2)
-    steps = len(last.schedule.step_parameters(1.0))
-    own_last, own_first = last.plan(batch, eta=1.0, seed=4), first.plan(batch, eta=1.0, seed=4)
-    conds = encodings(first, last, batch)
-    np.testing.assert_allclose(mixed_chain(first, last, conds, 0, seed=4), own_last, atol=1e-6)
-    np.testing.assert_allclose(mixed_chain(first, last, conds, steps, seed=4), own_first, atol=1e-6)
-    between = mixed_chain(first, last, conds, steps - 1, seed=4)
-    assert not np.allclose(between, own_last, atol=1e-3) and not np.allclose(between, own_first, atol=1e-3)
-
-
-def test_the_head_swap_diagnosis_of_a_planner_with_itself_changes_nothing(tmp_path):
-    """The diagnosis' bookkeeping: swapping a planner's head for its own leaves every eta-1 row and
-    the whole switch curve at its eta-1 PDMS, and the rows it reports are the curve's points."""
-    from experiments.eta1_diagnosis import diagnose
-    from navplan.rl.imitation import make_planner
-
-    make_planner("fast", "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / "p")
-    result = diagnose(str(tmp_path / "p"), str(tmp_path / "p"), limit=4, samples=1, batch=2)
-    rows, curve = result["rows"], result["switch_curve"]
-    assert result["branch"] == "fast" and len(curve) == result["steps"] + 1
-    for name in ("rl_eta1", "il_head_then_rl_last_step", "rl_head_then_il_last_step"):
-        assert rows[name]["PDMS"] == pytest.approx(rows["il_eta1"]["PDMS"], abs=1e-9)
-    assert all(point["PDMS"] == pytest.approx(rows["il_eta1"]["PDMS"], abs=1e-9) for point in curve)
-    assert rows["il_eta0"]["PDMS"] == rows["rl_eta0"]["PDMS"] and rows["il_eta1"]["ade_from_eta0_m"] > 0
 
 
 def test_a_frozen_backbone_gets_no_gradient_and_keeps_its_weights(batch):

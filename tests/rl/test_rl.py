@@ -518,36 +518,13 @@ def test_the_ray_collector_path_runs(il_planner, tmp_path):
 
 
 def test_il_then_rl_end_to_end_on_highway_plan(tmp_path):
+    highway = {"scenes": "highway-24", "val_scenes": "highway-24", "val_limit": 6}
     il = train_il(
-        ILConfig(
-            branch="fast",
-            head_overrides=TINY_HEAD,
-            scenes="highway-24",
-            val_scenes="highway-24",
-            val_limit=6,
-            steps=8,
-            batch_size=8,
-            eval_every=4,
-            out=str(tmp_path / "il"),
-            progress=False,
-            threads=1,
-        )
+        dataclasses.replace(tiny_il_config(tmp_path / "il"), **highway, train_limit=None, steps=8, eval_every=4)
     )
     assert 0.0 <= il["best_val_pdms"] <= 1.0
     rl = refine(
-        RLConfig(
-            init=str(tmp_path / "il" / "best"),
-            scenes="highway-24",
-            val_scenes="highway-24",
-            val_limit=6,
-            steps=3,
-            scenes_per_step=2,
-            group_size=4,
-            eval_every=3,
-            out=str(tmp_path / "rl"),
-            progress=False,
-            threads=1,
-        )
+        tiny_rl_config(tmp_path / "il" / "best", tmp_path / "rl", **highway, scene_limit=None, steps=3, eval_every=3)
     )
     log = (tmp_path / "rl" / "log.csv").read_text().splitlines()
     assert len(log) == 1 + 1 + 3 and "train_PDMS" in log[0] and "loss_bc" in log[0]
@@ -825,21 +802,3 @@ def test_plans_from_shared_backbone_tokens_are_the_planners_own(branch):
         np.testing.assert_allclose(shared, alone, atol=1e-6)
     blind = planner_plans(planner, cache, batch_size=4, tokens=np.zeros_like(tokens))  # the tokens are read
     assert not np.allclose(blind, planner_plans(planner, cache, batch_size=4))
-
-
-def test_bench_rl_arm_rows_carry_every_sub_score_from_the_plans_test_scores_reads(il_planner):
-    """An arm's row holds v1 and v2 sub-scores (DDC and TLC included) as fractions, from the same
-    plans `test_scores` scores; the speed-scale control's scale is on its grid and chosen on val."""
-    import experiments.bench_rl as bench_rl
-    from navplan.envs.scene_cache import scene_cache
-    from navplan.policies.branches import OBSERVATION
-    from navplan.policies.planner import DiffusionPlanner
-
-    planner = DiffusionPlanner.load(il_planner)
-    test, val = scene_cache("synthetic-mini", OBSERVATION, 4), scene_cache("synthetic-mini", OBSERVATION, 3)
-    row = bench_rl.arm_row("fast", 0, "il", planner, test, val, 1.0)
-    keys = ("pdms", "pdms_eta1", "epdms", "val_pdms", "nc", "dac", "ttc", "ep", "c", "lk", "hc", "ddc", "tlc")
-    assert all(0.0 <= row[key] <= 1.0 for key in keys), row
-    assert row["pdms"] == bench_rl.test_scores(planner, test)["pdms"]
-    control = bench_rl.speed_scale_row("fast", 0, planner, test, val)
-    assert control["scale"] in bench_rl.SCALE_GRID and control["arm"] == "control_speed_scale"

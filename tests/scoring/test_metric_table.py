@@ -49,22 +49,18 @@ def test_a_version_leaves_the_metrics_it_does_not_define_undefined(version):
     assert np.array_equal(scores.reward, getattr(scores, table.AGGREGATE[version]))
 
 
-def test_the_aggregate_follows_a_weight_changed_in_the_table(monkeypatch):
-    """Doubling TTC's v1 weight in the table changes PDMS as the formula says, computed here by hand."""
-    base = score(CACHE, PLANS, "v1")
-    ttc = next(m for m in table.METRICS if m.name == "TTC")
-    heavier = dataclasses.replace(ttc, weights={"v1": 2 * ttc.weights["v1"], "v2": ttc.weights["v2"]})
-    terms = {
-        v: tuple(
-            (m.name, (heavier if m is ttc else m).weights[v], m.optional)
-            for m in table.METRICS
-            if m.roles.get(v) == table.WEIGHTED
-        )
-        for v in table.VERSIONS
-    }
-    monkeypatch.setattr(table, "_TERMS", terms)
-    changed = score(CACHE, PLANS, "v1")
-    weights = {"EP": 5.0, "TTC": 10.0, "C": 2.0}
-    by_hand = base.NC * base.DAC * sum(weights[n] * getattr(base, n) for n in weights) / sum(weights.values())
-    np.testing.assert_allclose(changed.PDMS, by_hand, rtol=0, atol=1e-12)
-    assert not np.allclose(changed.PDMS, base.PDMS)
+@pytest.mark.parametrize("version", table.VERSIONS)
+def test_the_headline_score_is_the_tables_formula_computed_by_hand(version):
+    """PDMS / EPDMS of real plans against the product of the metrics the table marks as multipliers
+    times the mean of the weighted ones with the table's weights, written out here from `METRICS`."""
+    scores = score(CACHE, PLANS, version)
+    product, numerator, denominator = np.ones(len(PLANS)), np.zeros(len(PLANS)), np.zeros(len(PLANS))
+    for metric in table.METRICS:
+        values = getattr(scores, metric.name)
+        role = metric.roles.get(version)
+        if role == table.MULTIPLIER:
+            product = product * values
+        elif role == table.WEIGHTED and not np.isnan(values).all():
+            numerator, denominator = numerator + metric.weights[version] * values, denominator + metric.weights[version]
+    np.testing.assert_allclose(getattr(scores, table.AGGREGATE[version]), product * numerator / denominator, atol=1e-12)
+    assert len(set(np.round(scores.reward, 6))) > 1  # the plans score differently

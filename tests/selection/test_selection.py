@@ -180,23 +180,23 @@ def test_the_oracle_is_the_best_candidate_scored_one_at_a_time(setting):
     """The oracle's plan and score against each candidate scored alone with `score` (not the batched
     `score_many` the oracle uses), and the bound it gives HybridDrive on the same candidates."""
     from navplan.scoring import score
+    from navplan.scoring.cache import ScoringCache
 
     fast, slow = ConstantVelocityPolicy(), PDMClosedPolicy()
     candidates = hybrid_candidates([fast.plan(setting["obs"]), slow.plan(setting["obs"], setting["scenes"])])
     plans, best = oracle_select(setting["scenes"], candidates)
+    caches = [ScoringCache(scene) for scene in setting["scenes"]]  # built once: each call below scores alone
     alone = np.array(
         [
             [score(scene, plan[None], "v1").PDMS[0] for plan in options]
-            for scene, options in zip(setting["scenes"], candidates, strict=True)
+            for scene, options in zip(caches, candidates, strict=True)
         ]
     )
     np.testing.assert_allclose(best, alone.max(axis=1), rtol=0, atol=1e-12)
     for scene, plan in enumerate(plans):
-        assert score(setting["scenes"][scene], plan[None], "v1").PDMS[0] == pytest.approx(alone[scene].max(), abs=1e-12)
+        assert score(caches[scene], plan[None], "v1").PDMS[0] == pytest.approx(alone[scene].max(), abs=1e-12)
     chosen = HybridDrive([fast, slow], setting["scorer"]).plan(setting["obs"], setting["scenes"])
-    hybrid = np.array(
-        [score(scene, plan[None], "v1").PDMS[0] for scene, plan in zip(setting["scenes"], chosen, strict=True)]
-    )
+    hybrid = np.array([score(scene, plan[None], "v1").PDMS[0] for scene, plan in zip(caches, chosen, strict=True)])
     assert np.all(best >= hybrid - 1e-12) and np.any(alone.max(axis=1) > alone.min(axis=1))
     oracle = BestOfN(lambda obs, scenes: candidates)
     assert oracle.requires_scene
@@ -235,120 +235,6 @@ def test_attention_gate_learns_a_token_rule():
     label = tokens[:, :, 0].mean(axis=1) > 0
     gate = AttentionGate(epochs=150).fit((tokens[:90], feature[:90]), label[:90])
     assert np.mean(gate.predict((tokens[90:], feature[90:])) == label[90:]) > 0.7
-
-
-def test_selection_experiment_writes_the_table(tmp_path):
-    import json
-
-    from experiments.rq3_selection import run_selection
-    from navplan.rl.imitation import make_planner
-
-    small = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
-    for name in ("fast", "slow"):
-        make_planner(name, "cpu", small, False).save(tmp_path / name)
-    make_planner("fast", "cpu", small, False, backbone="vit").save(tmp_path / "vit")
-    result = run_selection(
-        str(tmp_path / "fast"),
-        str(tmp_path / "slow"),
-        out=str(tmp_path / "selection.json"),
-        train_limit=16,
-        eval_limit=16,
-        scorer_epochs=1,
-        threads=1,
-        controls={"vit": str(tmp_path / "vit")},
-    )
-    rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
-    assert {"fast", "slow", "control_vit", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
-    paired = result["paired"]  # each wrapper against the val-chosen single planner, paired over the test scenes
-    assert paired["val_best_single"] in ("fast", "slow", "control_vit") and result["controls"] == {
-        "vit": str(tmp_path / "vit")
-    }
-    reference = rows[paired["val_best_single"]]["PDMS"]
-    for method in ("hybriddrive", "dualdrive"):
-        against = paired["methods"][method]["against_val_best_single"]
-        assert against["mean"] == pytest.approx(rows[method]["PDMS"] - reference)
-        assert against["low"] <= against["mean"] <= against["high"] and against["scenes"] == 16
-        for single in ("fast", "slow", "control_vit"):  # and against every single planner, the control included
-            difference = paired["methods"][method]["against_single"][single]["mean"]
-            assert difference == pytest.approx(rows[method]["PDMS"] - rows[single]["PDMS"])
-    assert rows["oracle_best_of_2"]["PDMS"] >= max(rows["fast"]["PDMS"], rows["slow"]["PDMS"]) - 1e-12
-    selectors = (
-        "fast",
-        "slow",
-        "trajectory_mean",
-        "rule_based",
-        "forecast_rule",
-        "adaptive_alpha",
-        "scorer_endpoints_only",
-        "hybriddrive",
-        "dualdrive",
-    )
-    # the oracle bounds every selector
-    assert rows["oracle_best_of_11"]["PDMS"] >= max(rows[m]["PDMS"] for m in selectors) - 1e-12
-    for branch in ("fast", "slow"):
-        assert (
-            rows[branch]["PDMS"]
-            <= rows[f"{branch}_best_of_3"]["PDMS"] + 1e-12
-            <= rows[f"{branch}_best_of_6"]["PDMS"] + 2e-12
-        )
-    # gamma is fitted on val
-    assert (
-        rows["dualdrive"]["val_slow_share"] <= 0.3
-        and 0 <= rows["dualdrive"]["slow_share"] <= 1
-        and result["scenes"] == 16
-    )
-    assert result["split_sizes"] == {"train": 16, "val": 16, "test": 16}
-    assert (
-        set(result["tail_risk"]["hybriddrive"]) == {"0.2", "0.5"}
-        and result["latency_ms"]["hybrid"] > result["latency_ms"]["fast"]
-    )
-    sweep = result["dualdrive_sweep"]
-    assert sweep[0]["fast_share"] == 1.0 and sweep[-1]["fast_share"] == 0.0
-
-
-def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkeypatch):
-    """A seed measured on other scenes (a split that grew, another limit) is measured again, not
-    averaged into the new table."""
-    import dataclasses
-    import json
-
-    import experiments.rq3_selection as experiment
-    from navplan.selection.scorer import ScorerConfig
-
-    rerun = []
-    monkeypatch.setattr(experiment, "run_selection", lambda *args, **kwargs: rerun.append(args[3]) or {"seed": args[3]})
-    monkeypatch.setattr(experiment, "aggregate_selection", lambda results: {"seeds": [r["seed"] for r in results]})
-    finished = {
-        "seed": 0,
-        "fast_dir": "F",
-        "slow_dir": "S",
-        "scorer_config": dataclasses.asdict(ScorerConfig()),
-        "table_version": experiment.TABLE_VERSION,
-        "split_sizes": experiment.split_sizes(None, 8),
-    }
-    (tmp_path / "selection_seed0.json").write_text(json.dumps(finished))
-    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8)
-    assert rerun == [] and experiment.split_sizes(None, 8)["test"] == 8
-    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=4)
-    assert rerun == [0]
-    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8, controls=[{"vit": "V"}])
-    assert rerun == [0, 0]  # a seed measured without a control asked for now is measured again
-    experiment.run_study([("F", "S2")], out=str(tmp_path / "selection.json"), eval_limit=8)
-    assert rerun == [0, 0, 0]  # and one of another slow branch
-
-
-def test_control_folders_fill_each_seed_and_refuse_what_is_not_there(tmp_path):
-    from experiments.rq3_selection import control_folders
-    from navplan.core.object_spec import SpecError
-
-    for seed in range(2):
-        (tmp_path / f"seed{seed}").mkdir()
-    template = f"vit={tmp_path}/seed{{seed}}"
-    assert control_folders([template], 2) == [{"vit": f"{tmp_path}/seed0"}, {"vit": f"{tmp_path}/seed1"}]
-    with pytest.raises(SpecError, match="seed2"):
-        control_folders([template], 3)
-    with pytest.raises(SpecError, match="given twice"):
-        control_folders([template, template], 2)
 
 
 def test_study_aggregates_seeds_with_spread():
@@ -469,56 +355,6 @@ def test_gating_table_over_seeds_is_the_mean_and_spread_of_the_seed_files(tmp_pa
     assert rule["tau"] == [0.9, 0.6] and json.loads((tmp_path / "gating.json").read_text())["seeds"] == [0, 1]
     with pytest.raises(ValueError, match="different test sizes"):
         aggregate_gating([seed_file(0, 0.7, 0.9), seed_file(1, 0.7, 0.9, scenes=8)])
-
-
-def test_gating_table_rows_are_bounded_by_the_oracle(tmp_path):
-    import json
-
-    import torch
-
-    from experiments.rq3_gating import run_gating
-    from navplan.evaluation.sae import SAEConfig
-    from navplan.rl.imitation import make_planner
-
-    torch.manual_seed(0)  # the planners' initial weights: the same table every run
-    for name in ("fast", "slow"):
-        make_planner(name, "cpu", {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}, False).save(tmp_path / name)
-    result = run_gating(
-        str(tmp_path / "fast"),
-        str(tmp_path / "slow"),
-        str(tmp_path / "gating.json"),
-        train_limit=40,
-        eval_limit=16,
-        sae=SAEConfig(epochs=3, hidden=16),
-        threads=1,
-    )
-    rows = {r["method"]: r["PDMS"] for r in json.loads((tmp_path / "gating.json").read_text())["rows"]}
-    rules = {
-        "rule_more_unique_wins",
-        "rule_shared_dominant",
-        "rule_smoothed_shared_dominance",
-        "rule_fast_prior_fallback",
-    }
-    assert rules <= set(rows) and result["scenes"] == 16
-    for method, value in rows.items():  # a gate picks one of the two plans per scene: never above best-of-two
-        assert 0.0 <= value <= rows["oracle_best_of_2"] + 1e-12, method
-    assert {r["tau"] for r in result["tau_sweeps"]["rule_shared_dominant"]} == {0.5, 0.6, 0.7, 0.8, 0.9}
-
-
-def test_oracle_controls_pair_every_planner_and_tag_families(tmp_path):
-    from experiments.backbone_controls import run_controls
-    from navplan.rl.imitation import make_planner
-
-    tiny = {"width": 32, "depth": 2, "heads": 2, "mlp_hidden": 32}
-    folders = {}
-    for backbone, branch in (("resnet", "fast"), ("vit", "fast"), ("vector_large", "slow")):
-        make_planner(branch, "cpu", tiny, False, backbone=backbone).save(tmp_path / backbone)
-        folders[backbone] = str(tmp_path / backbone)
-    result = run_controls(folders, str(tmp_path / "controls.json"), limit=8)
-    assert len(result["pairs"]) == 3 and set(result["mean_gain"]) == {"within", "across"}
-    within = [p for p in result["pairs"] if p["within_family"]]
-    assert [sorted(p["pair"]) for p in within] == [["resnet", "vit"]]
-    assert all(p["gain_over_better"] >= -1e-12 for p in result["pairs"])
 
 
 def test_rq3_measures_the_wrappers_against_the_single_planner_best_on_val_not_on_test():

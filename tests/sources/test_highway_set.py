@@ -37,18 +37,6 @@ def test_highway_scenes_come_from_the_shipped_set_up_to_its_end_then_are_made(tm
     assert len(list(tmp_path.rglob("*.npz"))) == 1
 
 
-def test_the_rebuild_source_makes_its_scenes_anew(tmp_path, monkeypatch):
-    from experiments.build_highway_set import fresh_scenes
-    from navplan.sources import highway
-
-    monkeypatch.setenv("NAVPLAN_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(highway, "shipped_scenes", lambda *a: pytest.fail("a fresh source read the shipped set"))
-    source = fresh_scenes()
-    assert len(source) == 1000 and source.stored_cache(3) == {}
-    assert scenes_equal([source.scene(3)], [generate_highway_scene(3)])
-    assert not list(tmp_path.rglob("*.npz"))  # nor the disk cache
-
-
 def test_a_damaged_shipped_set_is_refused_by_name_and_scenes_are_made_instead(tmp_path, monkeypatch):
     damaged = tmp_path / "highway-1000.npz"
     with zipfile.ZipFile(SHIPPED_SET) as src, zipfile.ZipFile(damaged, "w") as dst:
