@@ -1,5 +1,5 @@
 """`make bench-rl`: RL measured against its controls. For both demo branches and 3
-seeds: the backbone pretrained (`rl.pretrain`), IL to its validation plateau (shared by every arm),
+seeds: the backbone pretrained (`rl.pretrain`), IL for a fixed number of steps, its best val checkpoint kept (shared by every arm),
 then each arm from that IL checkpoint:
 
 - `recogdrive` and `evaluated-plan`: the two RL recipes (`rl.refine.RECIPES`);
@@ -74,7 +74,8 @@ class BenchArgs:
     pretrain_steps: int = 100
     """Backbone pretraining steps (batch 32) of each run (`rl.pretrain`), the same for both branches."""
     il_steps: int = 1500
-    """IL steps of each run (to the validation plateau), the same for both branches."""
+    """IL steps of each run, the same for both branches (the best val checkpoint is kept; on some runs it is
+    the last, so IL had not plateaued there)."""
     recipes: tuple[str, ...] = RL_ARMS
     """The RL arms (`rl.refine.RECIPES`)."""
     rl_steps: int | None = None

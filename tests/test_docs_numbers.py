@@ -17,6 +17,11 @@ MARKED = re.compile(
     r"(?P<num>-?\d[\d,]*(?:\.\d+)?)<!-- (?P<file>[^:>]+): (?P<key>[^ >]+)(?: \* (?P<scale>[\d.]+))? -->"
 )
 UNMARKED = re.compile(r"(?<![\w.\-/])(\d+\.\d+|\d+(?:\.\d+)? ?%)(?![\w.])")
+SETTING = re.compile(r"(?P<num>\d[\d,]*)<!-- setting -->")
+"""An integer the run was given (a split's size, a step budget), not one it measured."""
+MEASURE_UNITS = r"s|seconds?|min|minutes?|h|hours?|ms|scenes?|steps?|epochs?"
+UNMARKED_INTEGER = re.compile(rf"(?<![\w.\-/,])(\d[\d,]*) ?({MEASURE_UNITS})\b")
+"""An integer with a unit of time or count: a measurement unless marked as a setting."""
 
 
 def lookup(file: str, key: str):
@@ -50,6 +55,16 @@ def unmarked_numbers(text: str) -> list[str]:
     return UNMARKED.findall(text)
 
 
+def unmarked_integers(text: str) -> list[str]:
+    """Integers with a unit of time or count (seconds, minutes, scenes, steps, epochs) that carry neither a
+    file marker nor `<!-- setting -->`: "took 35 minutes" must say which file holds it."""
+    text = re.sub(r"```.*?```", " ", text, flags=re.S)
+    text = SETTING.sub(" ", MARKED.sub(" ", text))
+    text = re.sub(r"`[^`]*`", " ", text)
+    text = re.sub(r"\]\([^)]*\)", "]", text)
+    return [" ".join(match) for match in UNMARKED_INTEGER.findall(text)]
+
+
 def _documents() -> dict[str, str]:
     readme = (ROOT / "README.md").read_text()
     speed = readme.split("## Speed", 1)[1].split("\n## ", 1)[0]
@@ -71,6 +86,17 @@ def test_every_quoted_number_is_what_its_file_holds(name):
 @pytest.mark.parametrize("name", list(_documents()))
 def test_no_decimal_number_or_percentage_goes_unmarked(name):
     assert unmarked_numbers(_documents()[name]) == [], name
+
+
+@pytest.mark.parametrize("name", list(_documents()))
+def test_no_integer_measurement_goes_unmarked(name):
+    assert unmarked_integers(_documents()[name]) == [], name
+
+
+def test_the_integer_check_tells_measurements_from_settings():
+    assert unmarked_integers("the bench took 130 minutes on 1,200 scenes") == ["130 minutes", "1,200 scenes"]
+    assert unmarked_integers("1,200<!-- setting --> scenes, 92<!-- a.json: wall_min --> minutes, `--steps 50`") == []
+    assert unmarked_integers("seeds 0-2, 3 seeds, v1.1, 2026-12-17") == []
 
 
 def test_the_marker_check_catches_a_wrong_or_unmarked_quote():
