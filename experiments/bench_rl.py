@@ -1,5 +1,6 @@
 """`make bench-rl`: RL measured against its controls. For both demo branches and 3
-seeds: the backbone pretrained (`rl.pretrain`), IL for a fixed number of steps, its best val checkpoint kept (shared by every arm),
+seeds: the backbone pretrained (`rl.pretrain`), IL for a fixed number of steps with its best val
+checkpoint kept (shared by every arm),
 then each arm from that IL checkpoint:
 
 - `recogdrive` and `evaluated-plan`: the two RL recipes (`rl.refine.RECIPES`);
