@@ -160,6 +160,38 @@ def perceived_at(
     return out
 
 
+HISTORY_GAP_S = 0.5  # the observation's last history keyframe before now
+
+
+def frame_only_world(world: World, ego_pose: np.ndarray, perception: Perception = Perception()) -> World:
+    """The world as the t = 0 observation shows it, for a human that plans from the frame alone: only
+    the agents seen at t = 0 (the observation's radius, count and line of sight from `ego_pose`), their
+    pasts as logged, and from t = 0 on a forecast instead of their future: along the velocity they
+    have now, vehicles at the acceleration their speed change over the last history keyframe gives
+    (0.5 s; never the acceleration they applied) until they stop, everyone else at constant velocity."""
+    now = world.past_steps
+    corners, occluders = occluder_corners(world)
+    seen = perceived_at(world, now, ego_pose, corners, occluders, perception)
+    gap = round(HISTORY_GAP_S / DT)
+    velocity = world.velocity[:, now]
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    before = np.hypot(*world.velocity[:, now - gap].T) if now >= gap else speed
+    accel = np.where(world.vehicle & ~world.static, (speed - before) / HISTORY_GAP_S, 0.0)
+    direction = np.where(speed[:, None] > 1e-9, velocity / np.maximum(speed, 1e-9)[:, None], 0.0)
+    t = np.arange(1, world.xy.shape[1] - now) * DT  # [F] after now
+    stop = np.where(accel < 0, speed / np.maximum(-accel, 1e-9), np.inf)
+    moving = np.minimum(t[None], stop[:, None])  # [A, F]: time spent moving
+    distance = speed[:, None] * moving + 0.5 * accel[:, None] * moving**2
+    future_speed = np.maximum(speed[:, None] + accel[:, None] * t[None], 0.0)
+    xy, heading, vel, acc = world.xy.copy(), world.heading.copy(), world.velocity.copy(), world.accel.copy()
+    xy[:, now + 1 :] = world.xy[:, now, None] + direction[:, None] * distance[..., None]
+    heading[:, now + 1 :] = world.heading[:, now, None]
+    vel[:, now + 1 :] = direction[:, None] * future_speed[..., None]
+    acc[:, : now + 1] = accel[:, None]  # what the human reads as each agent's acceleration: the estimate
+    acc[:, now + 1 :] = np.where(future_speed > 0, accel[:, None], 0.0)
+    return replace(world, xy=xy, heading=heading, velocity=vel, accel=acc, present=world.present & seen[:, None])
+
+
 @dataclass(frozen=True)
 class ArcPath:
     """A path indexed by arc length: its poses at any arc length, clamped to its ends."""

@@ -29,6 +29,7 @@ from navplan.data.causal_human import (
     Human,
     World,
     eye_of,
+    frame_only_world,
     hidden_from,
     idm,
     interp_path,
@@ -570,6 +571,16 @@ def human_poses(split: str, index: int, cut: tuple[str, float] | None = None) ->
             raise KeyError(f"cut: scene {split}-{index:05d} has no agent {track_id!r}; it has {list(ids)}")
         human = draft.human_in(draft.world.without(ids.index(track_id), cut_sample(t_s)))
     return draft.to_global(human.drive().poses)
+
+
+def frame_only_human_poses(split: str, index: int) -> np.ndarray:
+    """The human's own model driven from the t = 0 observation alone (`causal_human.frame_only_world`:
+    the agents seen now, forecast from their history, never their logged future), global rear-axle
+    poses [51, 3]: the best a planner that reads only the frame could do with this driver's rules.
+    Where it falls short of the logged human is what no planner can win from the frame."""
+    draft = _draft(split, index)
+    now = draft.human.path.at(np.array([draft.s0]))[0]
+    return draft.to_global(draft.human_in(frame_only_world(draft.world, now)).drive().poses)
 
 
 def cut_sample(t_s: float) -> int:

@@ -1,10 +1,14 @@
-"""The logged human beside the two rule-based references, per scenario tag.
+"""The logged human beside the rule-based references and a frame-only expert, per scenario tag.
 
 The human of split version 2 acts only on what it could see; a benchmark a planner can win from
 its observation needs that human to drive well wherever the hazard shows itself in the frame, and
 only there. Scores the human, constant velocity and PDM-Closed (v1 PDMS) on each scene of the given
-splits; reports, per split and tag, the mean PDMS of each, the scene count and the human's DAC,
-with the `unforeseeable` scenes kept apart (`foreseeable` rows leave them out).
+splits, beside two calibrations: the human's own model driven from the t = 0 observation alone
+(`frame_only_human`: the agents seen now, forecast from their history; what separates it from the
+human is what no planner can win from the frame) and PDM-Closed planning against constant-acceleration
+forecasts from the agents' history (`pdm_closed_const_accel`: what its constant-velocity forecast costs
+it). Reports, per split and tag, the mean PDMS of each, the scene count and the human's DAC, with the
+`unforeseeable` scenes kept apart (`foreseeable` rows leave them out).
 
     python -m experiments.human_per_tag --splits synthetic-val synthetic-test --out docs/results/human_per_tag.json
 """
@@ -18,13 +22,14 @@ import numpy as np
 from tqdm import tqdm
 
 from navplan.core.atomic import write_json
-from navplan.data.synthetic import SPLIT_VERSION, generate_scene, reaction_time_s, split_size
+from navplan.data.geometry import absolute_to_relative
+from navplan.data.synthetic import SPLIT_VERSION, frame_only_human_poses, generate_scene, reaction_time_s, split_size
 from navplan.evaluation.cli.commands import Command, positive_int, print_json, run_command
 from navplan.scoring.cache import ScoringCache
 from navplan.scoring.planning.baselines import constant_velocity_plan, human_plan, pdm_closed_plan
 from navplan.scoring.scorer import score
 
-PLANNERS = ("human", "constant_velocity", "pdm_closed")
+PLANNERS = ("human", "constant_velocity", "pdm_closed", "frame_only_human", "pdm_closed_const_accel")
 
 
 def split_rows(split: str, limit: int | None = None) -> list[dict]:
@@ -34,7 +39,16 @@ def split_rows(split: str, limit: int | None = None) -> list[dict]:
     for index in tqdm(range(count), desc=split, unit="scene", leave=False):
         scene = generate_scene(split, index)
         cache = ScoringCache(scene)
-        plans = np.stack([human_plan(scene), constant_velocity_plan(scene), pdm_closed_plan(cache)])
+        frame_only = frame_only_human_poses(split, index)
+        plans = np.stack(
+            [
+                human_plan(scene),
+                constant_velocity_plan(scene),
+                pdm_closed_plan(cache),
+                absolute_to_relative(frame_only[0], frame_only[5:41:5]),
+                pdm_closed_plan(cache, forecast="constant_acceleration"),
+            ]
+        )
         result = score(cache, plans, "v1")
         rows.append(
             {
@@ -88,7 +102,9 @@ def _run(args) -> int:
     return 0
 
 
-COMMAND = Command("The human, constant velocity and PDM-Closed per scenario tag", _arguments, _run)
+COMMAND = Command(
+    "The human, constant velocity, PDM-Closed and the frame-only calibrations per scenario tag", _arguments, _run
+)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -253,19 +253,33 @@ class ScoringCache:
         # the other version is planned: nothing else needs them
         if ("_pdm_v2" if version == "v1" else "_pdm_v1") in self.__dict__:
             del self.__dict__["_pdm_proposals"]
-        ctx = self.forecast_context(observation, version)
-        metrics = plan_metrics(states, ctx, version)
-        scores = proposal_scores(metrics, version)
+        return self._best_proposal(observation, unroller, states, version)
+
+    def _best_proposal(self, observation, unroller, states, version: str) -> np.ndarray:
+        """The proposal PDM-Closed's own scoring against its forecast ranks best, extended to 5 s."""
+        scores = proposal_scores(plan_metrics(states, self.forecast_context(observation, version), version), version)
         return extend_best(unroller, int(np.argmax(scores)))
+
+    def _proposals(self, forecast: str = "constant_velocity") -> tuple:
+        """PDM-Closed's proposals unrolled over 4 s against its forecast and simulated: (observation,
+        unroller, states)."""
+        lane = self.graph.lanes[self.starting_lane]
+        observation = planner_observation(self.scene, self.ego, self.red_lights_now, forecast=forecast)
+        unroller = ProposalUnroller(make_proposals(self.centerline, lane.speed_limit_mps), observation, self.ego)
+        return observation, unroller, simulate_references(unroll_proposals(unroller), self.ego)
 
     @cached_property
     def _pdm_proposals(self) -> tuple:
-        """PDM-Closed's proposals unrolled over 4 s and simulated: (observation, unroller, states), built once
-        for v1 and v2, which differ only in how they score them (most of a plan's cost)."""
-        lane = self.graph.lanes[self.starting_lane]
-        observation = planner_observation(self.scene, self.ego, self.red_lights_now)
-        unroller = ProposalUnroller(make_proposals(self.centerline, lane.speed_limit_mps), observation, self.ego)
-        return observation, unroller, simulate_references(unroll_proposals(unroller), self.ego)
+        """NAVSIM's PDM-Closed proposals, built once for v1 and v2, which differ only in how they score
+        them (most of a plan's cost)."""
+        return self._proposals()
+
+    def pdm_closed_poses_with(self, forecast: str, version: str = "v1") -> np.ndarray:
+        """PDM-Closed's 5 s trajectory [51, 3] planned against another forecast of the agents
+        (`pdm_observation.FORECASTS`): a control of what its constant-velocity forecast costs it; never
+        EP's normaliser."""
+        self.check_version(version)
+        return self._best_proposal(*self._proposals(forecast), version)
 
     @cached_property
     def red_lights_now(self) -> list:

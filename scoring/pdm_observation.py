@@ -35,8 +35,17 @@ class PlannerObservation:
     red_lights: list  # [(token, shapely polygon)]
 
 
-def planner_observation(scene: Scene, ego: np.ndarray, red_lights: list, steps: int = 52) -> PlannerObservation:
+FORECASTS = ("constant_velocity", "constant_acceleration")
+"""How PDM-Closed forecasts what it sees now: NAVSIM's constant velocity, or (a control of this benchmark)
+each agent's acceleration from its last history keyframe held until it stops."""
+
+
+def planner_observation(
+    scene: Scene, ego: np.ndarray, red_lights: list, steps: int = 52, forecast: str = "constant_velocity"
+) -> PlannerObservation:
     """The forecast for `steps` 10 Hz indices (PDM-Closed reads up to index 50)."""
+    if forecast not in FORECASTS:
+        raise ValueError(f"forecast must be one of {FORECASTS}, got {forecast!r}")
     now = scene.agent_valid[:, 0]
     poses, velocities = scene.agent_poses[:, 0], scene.agent_velocities[:, 0]
     ego_center = ego_corners(np.array(ego[0]), np.array(ego[1]), np.array(ego[2]))[4]
@@ -50,6 +59,7 @@ def planner_observation(scene: Scene, ego: np.ndarray, red_lights: list, steps: 
     static = candidates[~is_agent[candidates]]
     static_chosen = list(static[np.argsort(dist[static], kind="stable")][:MAX_STATIC_OBJECTS])
     rows = np.array(static_chosen + chosen, dtype=np.int64)
+    accelerations = history_accelerations(scene)[rows] if forecast == "constant_acceleration" else None
     return constant_velocity_forecast(
         poses[rows],
         velocities[rows],
@@ -59,7 +69,22 @@ def planner_observation(scene: Scene, ego: np.ndarray, red_lights: list, steps: 
         ego,
         red_lights,
         steps,
+        accelerations,
     )
+
+
+def history_accelerations(scene: Scene) -> np.ndarray:
+    """[A] each agent's speed change per second from its last history keyframe to now (0 where the
+    scene has no history or the agent was not seen then): what the frame tells of acceleration."""
+    out = np.zeros(len(scene.agent_ids))
+    if not scene.history_frames:
+        return out
+    dt = -float(scene.agent_history_times[-1])
+    then = np.hypot(*scene.agent_history_velocities[:, -1].T)
+    now = np.hypot(*scene.agent_velocities[:, 0].T)
+    known = scene.agent_history_valid[:, -1] & scene.agent_valid[:, 0]
+    out[known] = (now[known] - then[known]) / dt
+    return out
 
 
 def constant_velocity_forecast(
@@ -71,10 +96,12 @@ def constant_velocity_forecast(
     ego: np.ndarray,
     red_lights: list,
     steps: int = 52,
+    accelerations: np.ndarray | None = None,
 ) -> PlannerObservation:
     """`PDMObjectManager`'s forecast of boxes seen now (global poses [A, 3], velocities [A, 2],
     length / width [A, 2]): agents move along their heading at their current speed, static objects
-    stay; boxes the ego overlaps now and red lights it already stands in are dropped."""
+    stay; boxes the ego overlaps now and red lights it already stands in are dropped. With
+    `accelerations` [A] agents change speed at that rate until they stop (never reversing)."""
     speed = np.hypot(velocities[:, 0], velocities[:, 1])
     heading = poses[:, 2]
     velocity_angle = np.arctan2(velocities[:, 1], velocities[:, 0])
@@ -86,7 +113,15 @@ def constant_velocity_forecast(
     c, s = np.cos(heading), np.sin(heading)
     base = box_corners(poses[:, 0], poses[:, 1], c, s, sizes[:, 0] / 2, sizes[:, 1] / 2)[:, :4]
     sample_time = (np.arange(steps) // PDM_OBSERVATION_RES) * PDM_OBSERVATION_RES * SIM_DT  # [S]
-    corners = base[:, None] + dxy[:, None, None, :] * sample_time[None, :, None, None]
+    if accelerations is None:
+        corners = base[:, None] + dxy[:, None, None, :] * sample_time[None, :, None, None]
+    else:
+        a = np.where(is_agent, accelerations, 0.0)
+        stop = np.where(a < 0, speed / np.maximum(-a, 1e-9), np.inf)
+        moving = np.minimum(sample_time[None], stop[:, None])  # [A, S]
+        distance = speed[:, None] * moving + 0.5 * a[:, None] * moving**2
+        unit = np.where(speed[:, None] > 0, dxy / np.maximum(speed, 1e-12)[:, None], 0.0)
+        corners = base[:, None] + unit[:, None, None, :] * distance[:, :, None, None]
     centers = corners.mean(axis=2)
     valid = np.ones((len(poses), steps), bool)
 

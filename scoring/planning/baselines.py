@@ -26,7 +26,12 @@ def human_plan(scene: Scene) -> np.ndarray:
     return scene.human_future[:PLAN_POSES].copy()
 
 
-def pdm_closed_plan(cache: ScoringCache, version: str = "v1") -> np.ndarray:
-    """PDM-Closed's trajectory at 0.5 s in the ego frame (the poses its metric cache stores)."""
-    poses = cache.pdm_closed(version).poses[5 : 5 * PLAN_POSES + 1 : 5]
-    return absolute_to_relative(cache.ego[:3], poses)
+def pdm_closed_plan(cache: ScoringCache, version: str = "v1", forecast: str = "constant_velocity") -> np.ndarray:
+    """PDM-Closed's trajectory at 0.5 s in the ego frame (the poses its metric cache stores); another
+    `forecast` of the agents (`constant_acceleration`) plans it anew against that."""
+    full = (
+        cache.pdm_closed(version).poses
+        if forecast == "constant_velocity"
+        else cache.pdm_closed_poses_with(forecast, version)
+    )
+    return absolute_to_relative(cache.ego[:3], full[5 : 5 * PLAN_POSES + 1 : 5])

@@ -239,3 +239,69 @@ def test_human_keeps_to_the_road_and_drives_well_on_every_foreseeable_tag():
     assert set(synthetic.TAGS) <= set(common)  # the six families and every hazard tag with 10 scenes or more
     for tag, values in common.items():
         assert np.mean(values) >= 0.85, (tag, np.mean(values))
+
+
+FRAME_ONLY_SCENES = [("synthetic-val", i) for i in range(24)]
+
+
+def _frame_only_inputs(split: str, index: int):
+    from navplan.data.causal_human import frame_only_world
+
+    draft = synthetic._draft(split, index)
+    now = draft.human.path.at(np.array([draft.s0]))[0]
+    return draft, now, frame_only_world(draft.world, now)
+
+
+@pytest.mark.parametrize(("split", "index"), FRAME_ONLY_SCENES[:8])
+def test_the_frame_only_human_never_reads_the_logged_future(split, index):
+    """Any change to every agent's logged states after t = 0 leaves the frame-only world and its
+    human's drive unchanged; removing an agent the observation does not show at t = 0 does too."""
+    from dataclasses import replace
+
+    from navplan.data.causal_human import frame_only_world
+
+    draft, now, world = _frame_only_inputs(split, index)
+    later = slice(draft.world.past_steps + 1, None)
+    xy = draft.world.xy.copy()
+    xy[:, later] += np.random.default_rng(index).normal(scale=5.0, size=xy[:, later].shape)
+    velocity = draft.world.velocity.copy()
+    velocity[:, later] *= -1.0
+    edited = frame_only_world(replace(draft.world, xy=xy, velocity=velocity), now)
+    np.testing.assert_array_equal(edited.xy, world.xy)
+    np.testing.assert_array_equal(draft.human_in(edited).drive().poses, draft.human_in(world).drive().poses)
+    unseen = np.flatnonzero(~world.present[:, draft.world.past_steps])
+    assert not world.present[unseen].any()  # an agent hidden now is absent throughout
+
+
+def test_the_frame_only_forecast_is_the_history_acceleration_until_the_agent_stops():
+    for split, index in FRAME_ONLY_SCENES:
+        draft, now, world = _frame_only_inputs(split, index)
+        n = draft.world.past_steps
+        v_now = np.hypot(*draft.world.velocity[:, n].T)
+        v_then = np.hypot(*draft.world.velocity[:, n - 5].T)
+        moving = world.present[:, n] & draft.world.vehicle & ~draft.world.static & (v_now > 1.0)
+        for a in np.flatnonzero(moving):
+            accel = (v_now[a] - v_then[a]) / 0.5
+            t = 1.0  # 10 samples after now
+            stop = v_now[a] / -accel if accel < 0 else np.inf
+            moved = min(t, stop)
+            expected = v_now[a] * moved + 0.5 * accel * moved**2
+            travelled = np.hypot(*(world.xy[a, n + 10] - world.xy[a, n]))
+            assert travelled == pytest.approx(expected, abs=1e-9)
+            assert world.accel[a, n] == pytest.approx(accel)
+            if abs(accel) > 0.2:
+                return  # a changing speed was checked
+    pytest.fail("no agent changed speed over its last history keyframe in these scenes")
+
+
+def test_the_frame_only_human_drives_as_the_human_where_the_frame_tells_all_and_not_everywhere():
+    same, differ = 0, 0
+    for split, index in FRAME_ONLY_SCENES:
+        frame_only = synthetic.frame_only_human_poses(split, index)
+        logged = human_poses(split, index)
+        assert np.allclose(frame_only[0], logged[0])  # the same start
+        if np.allclose(frame_only, logged):
+            same += 1
+        else:
+            differ += 1
+    assert same > 0 and differ > 0, (same, differ)
