@@ -20,7 +20,8 @@ CONTROL_ARMS = ("control_speed_scale", "control_more_il")
 def summarise_arms(branch: str, rows: list[dict]) -> dict:
     """The best RL arm and the best control chosen on val (mean val PDMS over seeds), and the RL arm's
     gain over the control: the mean per-seed paired test difference (fractions) at eta 0 and eta 1,
-    with the sample std of the per-seed gains; `holds` asks gain >= 0.01 and gain > 2 x spread."""
+    with the sample std of the per-seed gains; `holds` asks gain >= 0.01 and gain > 2 x spread. Every
+    arm's rank on val and on test (1 = best) says whether the val choice is the test winner."""
     by_arm: dict[str, dict[int, dict]] = {}
     for row in rows:
         by_arm.setdefault(row["arm"], {})[row["seed"]] = row
@@ -57,6 +58,10 @@ def summarise_arms(branch: str, rows: list[dict]) -> dict:
         }
         for arm, runs in by_arm.items()
     }
+    for split, key in (("val", "val_pdms"), ("test", "pdms")):  # 1 = best: does val choose what wins on test?
+        order = sorted(summary["arms"], key=lambda arm: -summary["arms"][arm][key])
+        for arm in order:
+            summary["arms"][arm][f"{split}_rank"] = order.index(arm) + 1
     return summary
 
 

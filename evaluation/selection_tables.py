@@ -14,6 +14,7 @@ from navplan.core.atomic import write_json
 from navplan.evaluation.paired import seed_spread
 
 MAX_SLOW_SHARE = 0.3
+DECISIVE_GAP = 0.2  # PDMS: a candidate pair this far apart decides a scene
 
 
 def val_chosen(singles: dict[str, dict]) -> str:
@@ -31,7 +32,8 @@ def candidate_diagnostics(truth: np.ndarray, meta: np.ndarray, alphas: np.ndarra
     - calibration per candidate: mean predicted against mean true PDMS and the mean absolute error;
     - ranking AUC within scenes: of the candidate pairs whose true PDMS differ, the share the scorer
       orders rightly (ties in the score count half), over all pairs, the endpoint pair only, and the
-      pairs of an interior candidate with an endpoint;
+      pairs of an interior candidate with an endpoint, and the decisive pairs (true PDMS more than
+      `DECISIVE_GAP` apart, where picking wrong costs);
     - what the scorer did: how often it picked an interior candidate, and the true PDMS of those picks
       against its own endpoint pick on the same scenes."""
     truth, meta = np.asarray(truth, dtype=np.float64), np.asarray(meta, dtype=np.float64)
@@ -46,8 +48,8 @@ def candidate_diagnostics(truth: np.ndarray, meta: np.ndarray, alphas: np.ndarra
     counted = np.abs(true_diff) > tie
     agree = np.where(np.abs(meta_diff) > 0, (np.sign(meta_diff) == np.sign(true_diff)).astype(float), 0.5)
 
-    def auc(pairs: np.ndarray) -> dict:
-        mask = counted & pairs[None]
+    def auc(pairs: np.ndarray, among: np.ndarray = counted) -> dict:
+        mask = among & pairs[None]
         return {"auc": float(agree[mask].mean()) if mask.any() else None, "pairs": int(mask.sum())}
 
     endpoint_pair = (i == 0) & (j == c - 1)
@@ -78,6 +80,8 @@ def candidate_diagnostics(truth: np.ndarray, meta: np.ndarray, alphas: np.ndarra
             "all_pairs": auc(np.ones_like(i, dtype=bool)),
             "endpoint_pair": auc(endpoint_pair),
             "interior_with_endpoint": auc(interior_endpoint),
+            # the pairs a choice matters for: true PDMS more than DECISIVE_GAP apart
+            "decisive_pairs": auc(np.ones_like(i, dtype=bool), np.abs(true_diff) > DECISIVE_GAP),
         },
         "scorer_picks": {
             "interior_share": float(took_interior.mean()),

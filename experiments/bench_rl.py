@@ -53,7 +53,15 @@ from navplan.evaluation.rl_tables import (
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.diffusion import scaled_plans
 from navplan.policies.planner import DiffusionPlanner
-from navplan.rl.branch_training import VAL_SCENES, reuse_il_run, seconds_per_step, stored, training_configs
+from navplan.rl.branch_training import (
+    EASING,
+    SCALE_GRID,
+    VAL_SCENES,
+    reuse_il_run,
+    seconds_per_step,
+    stored,
+    training_configs,
+)
 from navplan.rl.data import backbone_tokens_of, evaluate_extended_comfort, mean_scores, planner_plans
 from navplan.rl.imitation import train_il
 from navplan.rl.pretrain import pretrain_backbone
@@ -62,10 +70,7 @@ from navplan.sources.catalog import open_source
 from navplan.sources.store import store_digest, store_metadata
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-SCALE_GRID = tuple(round(0.6 + 0.025 * i, 3) for i in range(21))  # 0.6 ... 1.1
-EASING = 2.0  # m/s^2: the recipe's easing of a speed scale (`speed_decel_limit`)
+MORE_IL_EVAL_EVERY = 50  # steps: the more-IL control's fixed evaluation grid
 
 
 @dataclass(frozen=True)
@@ -230,18 +235,24 @@ def rl_stage(args: BenchArgs, branch: str, seed: int, recipe: str, stores: dict[
     return {"rows": rows, "rl_wall_s": rl_config.steps * seconds_per_step(rl, rl_config.steps)}
 
 
+def more_il_steps(args: BenchArgs, batch_size: int) -> int:
+    """The more-IL control's steps: as many labelled plans as the RL arm that scores the most."""
+    plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
+    return max(math.ceil(plans / batch_size), 1)
+
+
 def more_il_stage(
     args: BenchArgs, branch: str, seed: int, stores: dict[str, str], scenes, il: dict, rl_walls: list[float]
 ) -> dict:
-    """IL continued from IL's checkpoint on IL's scenes and then the RL recipes' own, for at least
-    the RL arms' labelled plans and wall time."""
+    """IL continued from IL's checkpoint on IL's scenes and then the RL recipes' own, for as many labelled
+    plans as the RL arm that scores the most (a budget in plans, not wall time: the same on any machine,
+    where a wall-time budget moved its score between identical runs), evaluated every
+    `MORE_IL_EVAL_EVERY` steps with its best val checkpoint kept, as every arm's is."""
     folder = f"{args.out}/{branch}/seed{seed}"
     _, il_config = training_configs(folder, branch, seed, args.pretrain_steps, args.il_steps, stores=stores)
-    plans = max((args.labelled_plans(r) for r in args.recipes), default=0)
     il_scene_count = len(open_source(il_config.scenes, il_config.train_limit))
-    per_step = seconds_per_step(il["il_run"], il_config.steps)
     rl_wall = max(rl_walls, default=0.0)
-    steps = max(math.ceil(plans / il_config.batch_size), math.ceil(rl_wall / max(per_step, 1e-9)), 1)
+    steps = more_il_steps(args, il_config.batch_size)
     more = dataclasses.replace(
         il_config,
         init=f"{folder}/il/best",
@@ -250,7 +261,7 @@ def more_il_stage(
         train_limit=il_scene_count + max((args.scene_draws(r) for r in args.recipes), default=0),
         steps=steps,
         warmup_steps=min(il_config.warmup_steps, steps // 10),
-        eval_every=max(1, steps // 4),
+        eval_every=min(MORE_IL_EVAL_EVERY, steps),
         out=f"{folder}/more_il",
     )
     more_run = train_il(more)  # IL's scenes first, then as many RL scenes as RL drew (or all it has)
@@ -265,7 +276,7 @@ def more_il_stage(
         more_run["wall_s"],
         steps=steps,
         rl_wall_s=round(rl_wall, 1),
-    )  # its wall_s against the RL arms' rl_wall_s: the budget it was given
+    )  # its wall_s beside the RL arms' rl_wall_s: what the same labelled plans cost each
     progress(branch, seed, "more-IL control trained and scored", il["started"])
     return {"rows": [row]}
 

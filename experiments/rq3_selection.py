@@ -48,6 +48,7 @@ from navplan.policies.base import stack_observations
 from navplan.policies.branches import OBSERVATION
 from navplan.policies.planner import DiffusionPlanner
 from navplan.rl.training import stream_seed
+from navplan.scoring.pdm_observation import FORECASTS
 from navplan.scoring.scorer import score_many
 from navplan.selection.candidates import candidate_alphas, interpolate
 from navplan.selection.forecast import forecast_features
@@ -165,16 +166,32 @@ def measure_latency(
     return parts
 
 
-def split_sizes(train_limit: int | None, eval_limit: int | None) -> dict[str, int]:
+def split_sizes(
+    train_limit: int | None, eval_limit: int | None, train_scenes: str = "synthetic-train"
+) -> dict[str, int]:
     """Scenes of train / val / test a run with these limits uses: a finished seed is reused only at
     the same sizes (a split that grows, or another limit, makes its table another measurement)."""
+    splits = {"train": train_scenes, "val": "synthetic-val", "test": "synthetic-test"}
     return {
-        name: min(limit, split_size(f"synthetic-{name}")) if limit else split_size(f"synthetic-{name}")
+        name: min(limit, split_size(splits[name])) if limit else split_size(splits[name])
         for name, limit in (("train", train_limit), ("val", eval_limit), ("test", eval_limit))
     }
 
 
-def prepare_splits(fast, slow, specs: dict[str, str], seed: int, train_limit, eval_limit) -> dict[str, dict]:
+@dataclasses.dataclass(frozen=True)
+class ScorerDesign:
+    """How the selection scorer is made: the scenes it trains on (the RL split is one no branch
+    imitated), how its forecast features forecast the observed agents, and the weight of its
+    within-scene ranking loss."""
+
+    train_scenes: str = "synthetic-train"
+    forecast_model: str = "constant_velocity"
+    pairwise_weight: float = 0.0
+
+
+def prepare_splits(
+    fast, slow, specs: dict[str, str], seed: int, train_limit, eval_limit, forecast_model: str = "constant_velocity"
+) -> dict[str, dict]:
     """Each split's branch plans, their 11 candidates (fast first, slow last), the candidates' true
     sub-scores and their forecast features; test also gets each branch's samples."""
     splits = {
@@ -190,11 +207,14 @@ def prepare_splits(fast, slow, specs: dict[str, str], seed: int, train_limit, ev
     for split in splits.values():
         split["candidates"] = interpolate(split["fast"], split["slow"])  # [N, 11, 8, 3]
         split["truth"] = _true(split["entries"], split["candidates"])
-        split["forecast"] = forecast_features(split["obs"], [e.cache for e in split["entries"]], split["candidates"])
+        caches = [e.cache for e in split["entries"]]
+        split["forecast"] = forecast_features(split["obs"], caches, split["candidates"], forecast_model)
     return splits
 
 
-def train_selection_scorer(train: dict, seed: int, epochs: int, out: str, threads: int) -> TrajectoryScorer:
+def train_selection_scorer(
+    train: dict, seed: int, epochs: int, out: str, threads: int, design: ScorerDesign = ScorerDesign()
+) -> TrajectoryScorer:
     """The learned scorer, trained on the train split's candidates and six perturbed pairs per scene."""
     extra = perturbed_pair(train["fast"], train["slow"], 6, np.random.default_rng(seed))
     extra_truth = _true(train["entries"], extra)
@@ -203,10 +223,17 @@ def train_selection_scorer(train: dict, seed: int, epochs: int, out: str, thread
         "plans": np.concatenate([train["candidates"], extra], axis=1),
         "labels": {n: np.concatenate([train["truth"][n], extra_truth[n]], axis=1) for n in HEADS},
         "forecast": np.concatenate(
-            [train["forecast"], forecast_features(train["obs"], [e.cache for e in train["entries"]], extra)], axis=1
+            [
+                train["forecast"],
+                forecast_features(train["obs"], [e.cache for e in train["entries"]], extra, design.forecast_model),
+            ],
+            axis=1,
         ),
     }
-    return train_scorer(data, ScorerTrainConfig(epochs=epochs, seed=seed, out=out, progress=False, threads=threads))
+    training = ScorerTrainConfig(
+        epochs=epochs, seed=seed, out=out, progress=False, threads=threads, pairwise_weight=design.pairwise_weight
+    )
+    return train_scorer(data, training, ScorerConfig(forecast_model=design.forecast_model))
 
 
 def single_planners(splits: dict[str, dict], controls: dict[str, str]) -> dict[str, dict[str, np.ndarray]]:
@@ -342,16 +369,20 @@ def run_selection(
     scorer_out: str | None = None,
     sources: dict[str, str] | None = None,
     controls: dict[str, str] | None = None,
+    design: ScorerDesign = ScorerDesign(),
 ) -> dict:
     """One seed of the study. `sources` may give each split's scenes another way (e.g. a scene store of
     it, with its stored PDM-Closed): {"train": ..., "val": ..., "test": ...}; by default the generated
-    splits. `controls`: {name: saved planner folder} of single planners beside the branches."""
+    splits, the scorer's from `design.train_scenes`. `controls`: {name: saved planner folder} of single
+    planners beside the branches."""
     torch.set_num_threads(threads)
     fast, slow = DiffusionPlanner.load(fast_dir), DiffusionPlanner.load(slow_dir)
-    specs = {name: f"synthetic-{name}" for name in ("train", "val", "test")} | dict(sources or {})
-    splits = prepare_splits(fast, slow, specs, seed, train_limit, eval_limit)
+    specs = {"train": design.train_scenes, "val": "synthetic-val", "test": "synthetic-test"} | dict(sources or {})
+    splits = prepare_splits(fast, slow, specs, seed, train_limit, eval_limit, design.forecast_model)
     train, val, test = splits["train"], splits["val"], splits["test"]
-    scorer = train_selection_scorer(train, seed, scorer_epochs, scorer_out or str(Path(out).parent / "scorer"), threads)
+    scorer = train_selection_scorer(
+        train, seed, scorer_epochs, scorer_out or str(Path(out).parent / "scorer"), threads, design
+    )
     for split in splits.values():
         split["meta"] = scorer.score(split["obs"], split["candidates"], forecast=split["forecast"])["meta"]
     singles = single_planners(splits, controls or {})
@@ -392,6 +423,7 @@ def run_selection(
         "slow_dir": slow_dir,
         "controls": dict(controls or {}),
         "scorer_config": dataclasses.asdict(scorer.config),
+        "scorer_design": dataclasses.asdict(design),
         "table_version": TABLE_VERSION,
         "split_sizes": {name: len(split["entries"]) for name, split in splits.items()},
     }
@@ -407,6 +439,7 @@ def run_study(
     train_limit: int | None = None,
     eval_limit: int | None = None,
     controls: Sequence[dict[str, str]] | None = None,
+    design: ScorerDesign = ScorerDesign(),
 ) -> dict:
     """The table over seeds: one (fast, slow) pair of saved branches per seed (seed = position),
     and each seed's control planners ({name: folder}, e.g. from `control_folders`)."""
@@ -419,10 +452,11 @@ def run_study(
         same = (
             fast_dir,
             slow_dir,
-            dataclasses.asdict(ScorerConfig()),
+            dataclasses.asdict(ScorerConfig(forecast_model=design.forecast_model)),
             TABLE_VERSION,
-            split_sizes(train_limit, eval_limit),
+            split_sizes(train_limit, eval_limit, design.train_scenes),
             seed_controls,
+            dataclasses.asdict(design),
         )
         if (
             done.get("fast_dir"),
@@ -431,6 +465,7 @@ def run_study(
             done.get("table_version"),
             done.get("split_sizes"),
             done.get("controls", {}),
+            done.get("scorer_design", dataclasses.asdict(ScorerDesign())),
         ) == same:
             results.append(done)  # a finished seed (same branches, scorer design, rows and scenes) is not rerun
             continue
@@ -446,6 +481,7 @@ def run_study(
                 eval_limit,
                 scorer_out=str(folder / f"scorer_seed{seed}"),
                 controls=seed_controls,
+                design=design,
             )
         )
     summary = aggregate_selection(results)
@@ -485,6 +521,13 @@ def _arguments(parser) -> None:
     )
     parser.add_argument("--eval-limit", type=positive_int, default=None, help="val / test scenes (default: all)")
     parser.add_argument(
+        "--scorer-scenes",
+        default=ScorerDesign.train_scenes,
+        help="the scorer's training scenes (synthetic-rl: scenes no branch imitated)",
+    )
+    parser.add_argument("--forecast-model", default=ScorerDesign.forecast_model, choices=FORECASTS)
+    parser.add_argument("--pairwise-weight", type=float, default=ScorerDesign.pairwise_weight)
+    parser.add_argument(
         "--control",
         action="append",
         default=[],
@@ -502,6 +545,7 @@ def _run(args) -> int:
         train_limit=args.train_limit,
         eval_limit=args.eval_limit,
         controls=control_folders(args.control, len(branches)),
+        design=ScorerDesign(args.scorer_scenes, args.forecast_model, args.pairwise_weight),
     )
     for row in result["rows"]:
         print(f"{row['method']:>24}  PDMS {100 * row['PDMS']:.1f} +- {100 * row['spread']:.1f}")

@@ -1,6 +1,6 @@
 """How the benches train a branch's planner (`make bench-rl`, the backbone controls): the pretraining
 budget every branch gets, IL from it with the branch's freezing rule, the splits replaced by their scene
-stores, and a finished run's pace."""
+stores, a finished run's pace, and the speed-scale control's grid and easing."""
 
 from __future__ import annotations
 
@@ -8,6 +8,9 @@ import shutil
 
 from navplan.rl.imitation import ILConfig
 from navplan.rl.pretrain import PretrainConfig
+
+SCALE_GRID = tuple(round(0.6 + 0.025 * i, 3) for i in range(21))  # 0.6 ... 1.1
+EASING = 2.0  # m/s^2: the recipe's easing of a speed scale (`speed_decel_limit`)
 
 VAL_SCENES = 120  # the val scenes every arm is chosen on
 

@@ -239,8 +239,9 @@ CHOICES = {
 
 
 RECIPES: dict[str, dict] = {
-    # ReCogDrive's DiffGRPO as coded upstream: chains from noise, group-normalised advantages, BC on sampled chains
-    "recogdrive": {},
+    # ReCogDrive's DiffGRPO as coded upstream: chains from noise, group-normalised advantages, BC on sampled chains;
+    # on the RL split, scenes no IL run imitates (as every recipe)
+    "recogdrive": dict(scenes="synthetic-rl"),
     # group advantages around the evaluated noise-free plan, with a learnt, explored speed scale (docs/experiments.md)
     "evaluated-plan": dict(
         objective="plan",

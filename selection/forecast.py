@@ -1,6 +1,7 @@
 """What the PDM scorer would say about each candidate if the observed agents kept their current
-velocity: the scorer's own metrics (NC, DAC, DDC, TTC, C, progress) on the LQR rollout of the plan,
-against PDM-Closed's constant-velocity forecast of the agents the observation shows.
+velocity (or, `constant_acceleration`, the speed change their history shows): the scorer's own metrics
+(NC, DAC, DDC, TTC, C, progress) on the LQR rollout of the plan, against PDM-Closed's forecast of the
+agents the observation shows.
 
 This is PDM-Closed's way of judging its proposals, given to the learned scorer as input: the
 forecast is built from the observation's agents only (occluded or far agents stay unseen), the
@@ -16,14 +17,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from navplan.data.constants import AGENT_CATEGORIES
+from navplan.data.constants import AGENT_CATEGORIES, AGENT_HISTORY_TIMES
 from navplan.data.geometry import relative_to_absolute
 from navplan.data.scene import Scene
 from navplan.scoring.cache import ScoringCache
 from navplan.scoring.comfort import is_comfortable_v1
 from navplan.scoring.metric_table import metric_names
 from navplan.scoring.metrics import plan_metrics
-from navplan.scoring.pdm_observation import PlannerObservation, constant_velocity_forecast
+from navplan.scoring.pdm_observation import FORECASTS, PlannerObservation, constant_velocity_forecast
 from navplan.scoring.scorer import rollout_many
 
 FORECAST_FEATURES = tuple(name for name in metric_names("v1") if name != "EP") + ("progress",)
@@ -48,8 +49,21 @@ def scoring_cache(scene: Scene | ScoringCache) -> ScoringCache:
     return cache
 
 
-def observed_forecast(cache: ScoringCache, agents: np.ndarray, mask: np.ndarray) -> PlannerObservation:
-    """PDM-Closed's forecast of the observation's agents ([N, 15] ego-frame rows, mask [N])."""
+def observed_accelerations(agents: np.ndarray, history: np.ndarray, history_mask: np.ndarray) -> np.ndarray:
+    """[N] each observed agent's speed change per second from its last two history keyframes (positions
+    only: their mean speed, half-way between them) to its speed now; 0 where either keyframe is missing."""
+    (t0, t1) = AGENT_HISTORY_TIMES[-2:]
+    past = np.hypot(*(history[:, -1, :2] - history[:, -2, :2]).T) / (t1 - t0)
+    now = np.hypot(agents[:, 4], agents[:, 5])
+    known = (history_mask[:, -1] > 0.5) & (history_mask[:, -2] > 0.5)
+    return np.where(known, (now - past) / (0.0 - (t0 + t1) / 2), 0.0)
+
+
+def observed_forecast(
+    cache: ScoringCache, agents: np.ndarray, mask: np.ndarray, accelerations: np.ndarray | None = None
+) -> PlannerObservation:
+    """PDM-Closed's forecast of the observation's agents ([N, 15] ego-frame rows, mask [N]); with
+    `accelerations` [N] (`observed_accelerations`) each changes speed at that rate until it stops."""
     rows = agents[mask > 0.5]
     ego = cache.ego
     heading = np.arctan2(rows[:, 3], rows[:, 2])
@@ -59,11 +73,19 @@ def observed_forecast(cache: ScoringCache, agents: np.ndarray, mask: np.ndarray)
     category = np.argmax(rows[:, 8:], axis=1) if len(rows) else np.zeros(0, int)
     is_agent = np.isin(category, list(AGENT_CATEGORIES))
     ids = tuple(f"observed_{i}" for i in range(len(rows)))
-    return constant_velocity_forecast(poses, velocities, rows[:, 6:8], is_agent, ids, ego, cache.red_lights_now)
+    a = None if accelerations is None else accelerations[mask > 0.5]
+    return constant_velocity_forecast(
+        poses, velocities, rows[:, 6:8], is_agent, ids, ego, cache.red_lights_now, accelerations=a
+    )
 
 
-def forecast_features(obs_batch: dict, scenes: Sequence[Scene | ScoringCache], plans: np.ndarray) -> np.ndarray:
-    """plans [B, C, 8, 3] -> [B, C, 6]: FORECAST_FEATURES of each plan (v1 metrics) on its scene."""
+def forecast_features(
+    obs_batch: dict, scenes: Sequence[Scene | ScoringCache], plans: np.ndarray, model: str = "constant_velocity"
+) -> np.ndarray:
+    """plans [B, C, 8, 3] -> [B, C, 6]: FORECAST_FEATURES of each plan (v1 metrics) on its scene, against
+    the observed agents forecast by `model` (`pdm_observation.FORECASTS`)."""
+    if model not in FORECASTS:
+        raise ValueError(f"forecast model must be one of {FORECASTS}, got {model!r}")
     plans = np.asarray(plans, dtype=np.float64)
     if len(scenes) != len(plans):
         raise ValueError(
@@ -74,7 +96,12 @@ def forecast_features(obs_batch: dict, scenes: Sequence[Scene | ScoringCache], p
     states, bounds = rollout_many(caches, list(plans))  # one rollout and one comfort pass for every plan
     comfort = is_comfortable_v1(states)
     for i, cache in enumerate(caches):
-        forecast = observed_forecast(cache, np.asarray(obs_batch["agents"][i]), np.asarray(obs_batch["agents_mask"][i]))
+        agents, mask = np.asarray(obs_batch["agents"][i]), np.asarray(obs_batch["agents_mask"][i])
+        accelerations = None
+        if model == "constant_acceleration":
+            history, seen = np.asarray(obs_batch["agents_history"][i]), np.asarray(obs_batch["agents_history_mask"][i])
+            accelerations = observed_accelerations(agents, history, seen)
+        forecast = observed_forecast(cache, agents, mask, accelerations)
         rows = slice(bounds[i], bounds[i + 1])
         metrics = plan_metrics(states[rows], cache.forecast_context(forecast, "v1"), "v1", comfort[rows])
         out[i, :, :5] = np.stack([metrics[name] for name in FORECAST_FEATURES[:5]], axis=-1)

@@ -49,6 +49,22 @@ class ScorerConfig:
     """Add the PDM metrics of each plan against a constant-velocity forecast of the observed agents
     (`selection.forecast`). They need each scene's map and route, so a scorer with them needs the
     scenes (`requires_scene`), as HybridDrive and DualDrive over it then do."""
+    forecast_model: str = "constant_velocity"
+    """How those features forecast the observed agents: PDM-Closed's constant velocity, or
+    `constant_acceleration` from the speed change their history shows (`selection.forecast`)."""
+
+
+RANK_SHARPNESS = 10.0  # the meta-score is a fraction: a 0.1 gap in it is a logit of 1
+
+
+def pairwise_rank_loss(meta: torch.Tensor, truth: torch.Tensor, tie: float = 1e-6) -> torch.Tensor:
+    """RankNet's logistic loss over the candidate pairs of each scene whose true PDMS differ (meta and
+    truth [B, C]): low when the meta-score orders them as the truth does; 0 where no pair differs."""
+    dm = meta[:, :, None] - meta[:, None, :]
+    better = (truth[:, :, None] - truth[:, None, :]) > tie  # [B, C, C]: i truly beats j
+    if not better.any():
+        return meta.sum() * 0.0
+    return F.softplus(-RANK_SHARPNESS * dm[better]).mean()
 
 
 def meta_score(parts: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -108,11 +124,18 @@ class TrajectoryScorer(nn.Module):
         plans: torch.Tensor,
         targets: dict[str, torch.Tensor],
         forecast: torch.Tensor | None = None,
+        pairwise: float = 0.0,
     ) -> torch.Tensor:
+        """The heads' fit to the true sub-scores; with `pairwise` > 0 also that weight times the within-scene
+        ranking loss of the meta-score (`pairwise_rank_loss`): what a selector needs is the order."""
         raw = self(obs, plans, forecast)
         bce = sum(F.binary_cross_entropy_with_logits(raw[n], targets[n]) for n in BINARY)
         mse = sum(F.mse_loss(torch.sigmoid(raw[n]), targets[n]) for n in REGRESSION)
-        return bce + 5.0 * mse
+        loss = bce + 5.0 * mse
+        if pairwise > 0:
+            meta = meta_score({n: torch.sigmoid(raw[n]) for n in HEADS})
+            loss = loss + pairwise * pairwise_rank_loss(meta, aggregate(targets, "v1"))
+        return loss
 
     @torch.no_grad()
     def score(
@@ -130,7 +153,7 @@ class TrajectoryScorer(nn.Module):
                 raise ValueError(
                     "this scorer reads forecast features (ScorerConfig.forecast): pass the scenes of the observations"
                 )
-            forecast = forecast_features(obs_batch, scenes, plans)
+            forecast = forecast_features(obs_batch, scenes, plans, self.config.forecast_model)
         obs = {k: torch.as_tensor(np.asarray(v), dtype=torch.float32) for k, v in obs_batch.items()}
         extra = None if forecast is None or not self.config.forecast else torch.as_tensor(forecast, dtype=torch.float32)
         out = self.predict(obs, torch.as_tensor(np.asarray(plans), dtype=torch.float32), extra)

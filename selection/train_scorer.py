@@ -57,9 +57,10 @@ def build_dataset(
     seed: int = 0,
     batch: int = 64,
     progress: bool = True,
+    forecast_model: str = "constant_velocity",
 ) -> dict:
     """obs (numpy, [S, ...]), plans [S, C, 8, 3], labels {sub-score: [S, C]} from the true scorer,
-    forecast [S, C, 6] (the scorer's forecast features)."""
+    forecast [S, C, 6] (the scorer's forecast features, `forecast_model` as the scorer's config says)."""
     rng = np.random.default_rng(seed)
     obs_rows, plan_rows, forecast_rows, labels = [], [], [], {name: [] for name in HEADS}
     for start in tqdm(range(0, len(cache), batch), desc="scorer data", disable=not progress):
@@ -70,7 +71,7 @@ def build_dataset(
         results = score_many([(e.cache, c) for e, c in zip(entries, candidates, strict=False)], "v1")
         obs_rows.append(obs)
         plan_rows.append(candidates)
-        forecast_rows.append(forecast_features(obs, [e.cache for e in entries], candidates))
+        forecast_rows.append(forecast_features(obs, [e.cache for e in entries], candidates, forecast_model))
         for name in HEADS:
             labels[name].append(np.stack([getattr(r, name) for r in results]))
     return {
@@ -90,6 +91,8 @@ class ScorerTrainConfig:
     threads: int = 2
     out: str = "results/scorer"
     progress: bool = True
+    pairwise_weight: float = 0.0
+    """Weight of the within-scene ranking loss of the meta-score beside the heads' fit (0: heads only)."""
 
 
 def train_scorer(
@@ -121,6 +124,7 @@ def train_scorer(
                 plans[idx],
                 {k: v[idx] for k, v in labels.items()},
                 None if forecast is None else forecast[idx],
+                pairwise=config.pairwise_weight,
             )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

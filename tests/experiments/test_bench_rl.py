@@ -111,3 +111,22 @@ def test_bench_rl_arm_rows_carry_every_sub_score_from_the_plans_test_scores_read
     assert row["pdms"] == bench_rl.test_scores(planner, test)["pdms"]
     control = bench_rl.speed_scale_row("fast", 0, planner, test, val)
     assert control["scale"] in bench_rl.SCALE_GRID and control["arm"] == "control_speed_scale"
+
+
+def test_the_more_il_budget_is_the_rl_arms_labelled_plans_whatever_the_wall_time():
+    import experiments.bench_rl as bench_rl
+
+    args = bench_rl.BenchArgs(recipes=("recogdrive", "evaluated-plan"))
+    most = max(args.labelled_plans(r) for r in args.recipes)
+    assert most == 150 * 16 * 16  # evaluated-plan: 150 steps of 16 scenes x 16 plans
+    assert bench_rl.more_il_steps(args, 32) == most // 32
+    assert bench_rl.more_il_steps(bench_rl.BenchArgs(recipes=()), 32) == 1
+    assert bench_rl.MORE_IL_EVAL_EVERY == 50
+
+
+def test_every_rl_recipe_trains_on_scenes_no_il_run_imitates():
+    from navplan.rl.imitation import ILConfig
+    from navplan.rl.refine import RECIPES
+
+    assert {recipe.get("scenes") for recipe in RECIPES.values()} == {"synthetic-rl"}
+    assert ILConfig().scenes != "synthetic-rl"

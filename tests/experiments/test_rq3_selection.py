@@ -13,7 +13,7 @@ torch.set_num_threads(1)
 def test_selection_experiment_writes_the_table(tmp_path):
     import json
 
-    from experiments.rq3_selection import run_selection
+    from experiments.rq3_selection import ScorerDesign, run_selection
     from navplan.rl.imitation import make_planner
 
     small = TINY_HEAD
@@ -29,7 +29,15 @@ def test_selection_experiment_writes_the_table(tmp_path):
         scorer_epochs=1,
         threads=1,
         controls={"vit": str(tmp_path / "vit")},
+        design=ScorerDesign("synthetic-rl", "constant_acceleration", 0.5),  # the demo runs the default one
     )
+    assert result["scorer_design"] == {
+        "train_scenes": "synthetic-rl",
+        "forecast_model": "constant_acceleration",
+        "pairwise_weight": 0.5,
+    }
+    assert result["scorer_config"]["forecast_model"] == "constant_acceleration"
+    assert set(result["candidates"]["ranking_auc"]) >= {"all_pairs", "decisive_pairs"}
     rows = {r["method"]: r for r in json.loads((tmp_path / "selection.json").read_text())["rows"]}
     assert {"fast", "slow", "control_vit", "oracle_best_of_2", "hybriddrive", "dualdrive"} <= set(rows)
     paired = result["paired"]  # each wrapper against the val-chosen single planner, paired over the test scenes
@@ -108,6 +116,9 @@ def test_a_study_reuses_a_finished_seed_only_at_the_same_scenes(tmp_path, monkey
     assert rerun == [0, 0]  # a seed measured without a control asked for now is measured again
     experiment.run_study([("F", "S2")], out=str(tmp_path / "selection.json"), eval_limit=8)
     assert rerun == [0, 0, 0]  # and one of another slow branch
+    design = experiment.ScorerDesign(pairwise_weight=1.0)
+    experiment.run_study([("F", "S")], out=str(tmp_path / "selection.json"), eval_limit=8, design=design)
+    assert rerun == [0, 0, 0, 0]  # and one whose scorer is made another way
 
 
 def test_control_folders_fill_each_seed_and_refuse_what_is_not_there(tmp_path):

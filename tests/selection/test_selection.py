@@ -367,3 +367,59 @@ def test_rq3_measures_the_wrappers_against_the_single_planner_best_on_val_not_on
     }
     assert val_chosen(singles) == "slow"
     assert val_chosen({"fast": singles["fast"], "control_vit": singles["control_vit"]}) == "control_vit"
+
+
+def test_constant_acceleration_forecast_features_read_the_observed_history_only(setting):
+    """The forecast model is a switch: constant velocity unchanged by default; constant acceleration
+    estimated from the observation's own history keyframes, differing where an agent changed speed."""
+    from navplan.selection.forecast import forecast_features, observed_accelerations
+
+    obs, scenes, plans = setting["obs"], setting["scenes"], setting["data"]["plans"][:12, :4]
+    steady = forecast_features(obs, scenes, plans)
+    np.testing.assert_array_equal(forecast_features(obs, scenes, plans, "constant_velocity"), steady)
+    changing = forecast_features(obs, scenes, plans, "constant_acceleration")
+    assert changing.shape == steady.shape
+    accel = [
+        observed_accelerations(obs["agents"][i], obs["agents_history"][i], obs["agents_history_mask"][i])
+        for i in range(len(scenes))
+    ]
+    assert any(np.abs(a).max() > 0.1 for a in accel)
+    still = [i for i, a in enumerate(accel) if not np.any(a[obs["agents_mask"][i] > 0.5])]
+    for i in still:  # nobody changed speed: the two forecasts agree
+        np.testing.assert_array_equal(changing[i], steady[i])
+    history = obs["agents_history"].copy()
+    history[..., :2] += 1.0  # a rigid shift of every past keyframe: speeds, and so accelerations, unchanged
+    shifted = {**obs, "agents_history": history}
+    np.testing.assert_allclose(forecast_features(shifted, scenes, plans, "constant_acceleration"), changing)
+    with pytest.raises(ValueError, match="forecast model must be one of"):
+        forecast_features(obs, scenes, plans, "oracle")
+
+
+def test_the_decisive_pair_auc_counts_only_pairs_whose_true_pdms_differ_by_more_than_the_gap():
+    from navplan.evaluation.selection_tables import candidate_diagnostics
+
+    truth, meta = np.array([[1.0, 0.5, 0.45]]), np.array([[0.2, 0.9, 0.1]])
+    auc = candidate_diagnostics(truth, meta, np.array([1.0, 0.5, 0.0]))["ranking_auc"]
+    assert auc["decisive_pairs"] == {"auc": 0.5, "pairs": 2}  # (0, 1) ranked wrong, (0, 2) right
+    assert auc["all_pairs"] == {"auc": pytest.approx(2 / 3), "pairs": 3}
+
+
+def test_the_pairwise_rank_loss_rewards_the_true_order_within_a_scene_and_ignores_ties():
+    from navplan.selection.scorer import pairwise_rank_loss
+
+    truth = torch.tensor([[0.9, 0.5, 0.1], [0.3, 0.3, 0.3]])
+    right = pairwise_rank_loss(torch.tensor([[0.8, 0.4, 0.0], [0.9, 0.0, 0.5]]), truth)
+    wrong = pairwise_rank_loss(torch.tensor([[0.0, 0.4, 0.8], [0.9, 0.0, 0.5]]), truth)
+    assert right < wrong  # the second scene's ties count in neither
+    assert pairwise_rank_loss(torch.rand(2, 3), torch.full((2, 3), 0.5)) == 0.0
+
+
+def test_a_scorer_trained_with_the_pairwise_loss_saves_its_weight(setting, tmp_path):
+    import json
+
+    scorer = train_scorer(
+        setting["data"],
+        ScorerTrainConfig(epochs=1, out=str(tmp_path / "s"), progress=False, threads=1, pairwise_weight=1.0),
+    )
+    assert json.loads((tmp_path / "s" / "train.json").read_text())["config"]["pairwise_weight"] == 1.0
+    assert np.isfinite(scorer.score(setting["obs"], setting["data"]["plans"][:12], setting["scenes"])["meta"]).all()
