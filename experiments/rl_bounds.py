@@ -7,8 +7,10 @@ the common pretraining budget, then IL; a finished run is reused), then on synth
   beat; the grid and easing of `make bench-rl`);
 - `speed_scale_oracle`: the best scale of the same grid for each test scene (what a per-scene speed
   choice could reach; the control cannot);
-- `best_of_16`: the best of 16 of the planner's own eta-1 samples per scene (what RL's exploration
-  around the planner can find).
+- `best_of_6`, `best_of_16`: the best of the first 6 and of all 16 of the planner's own eta-1 samples per
+  scene (what RL's exploration around the planner can find);
+- `seed_pairs`: the within-family control of complementarity, the best of two seeds of the same branch
+  per scene and the scenes where they differ decisively (|dPDMS| > 0.2), averaged over the seed pairs.
 Means per tag over the seeds with their spread (sample std over seeds), v1 PDMS.
 
     python -m experiments.rl_bounds --out docs/results/rl_bounds_2026-12-25.json
@@ -37,7 +39,8 @@ from navplan.rl.imitation import train_il
 from navplan.rl.pretrain import pretrain_backbone
 from navplan.scoring import score_many
 
-BOUNDS = ("il", "speed_scale_control", "speed_scale_oracle", "best_of_16")
+BOUNDS = ("il", "speed_scale_control", "speed_scale_oracle", "best_of_6", "best_of_16")
+DECISIVE_GAP = 0.2  # PDMS: two plans this far apart decide a scene (as `evaluation.selection_tables`)
 SAMPLES = 16
 
 
@@ -87,6 +90,7 @@ def bounds_of_seed(planner_dir: str, test_limit: int | None) -> dict:
         "il": per_scene_pdms(test, plans).tolist(),
         "speed_scale_control": test_table[chosen].tolist(),
         "speed_scale_oracle": test_table.max(axis=0).tolist(),
+        "best_of_6": samples[:6].max(axis=0).tolist(),
         "best_of_16": samples.max(axis=0).tolist(),
     }
 
@@ -104,6 +108,27 @@ def per_tag(seeds: list[dict]) -> dict:
     return dict(table)
 
 
+def seed_pairs(seeds: list[dict]) -> dict:
+    """{tag: {"single", "best_of_2", "decisive_share"}} averaged over every pair of seeds: the IL planner
+    of one seed, the per-scene best of two seeds' IL planners, and the share of scenes where the two
+    differ by more than DECISIVE_GAP (percent)."""
+    from itertools import combinations
+
+    table = {}
+    tags = sorted({"all", *(t for tags in seeds[0]["tags"] for t in tags)})
+    pairs = list(combinations(range(len(seeds)), 2))
+    for tag in tags:
+        rows = [i for i, scene_tags in enumerate(seeds[0]["tags"]) if tag == "all" or tag in scene_tags]
+        entry = {"single": [], "best_of_2": [], "decisive_share": []}
+        for a, b in pairs:
+            first, second = (np.asarray(seeds[k]["il"])[rows] for k in (a, b))
+            entry["single"].append(100 * float((first.mean() + second.mean()) / 2))
+            entry["best_of_2"].append(100 * float(np.maximum(first, second).mean()))
+            entry["decisive_share"].append(100 * float((np.abs(first - second) > DECISIVE_GAP).mean()))
+        table[tag] = {key: float(np.mean(values)) if values else None for key, values in entry.items()}
+    return table
+
+
 def plot(table: dict, path: Path) -> Path:
     """The bounds per tag, one bar group per tag, error bars the spread over seeds."""
     import matplotlib
@@ -119,8 +144,13 @@ def plot(table: dict, path: Path) -> Path:
         spreads = [table[t][bound]["spread"] for t in tags]
         axis.bar(np.arange(len(tags)) + k * width, means, width, yerr=spreads, label=bound)
     axis.set_xticks(np.arange(len(tags)) + 0.4 - width / 2, tags, rotation=60, ha="right", fontsize=7)
-    axis.set(ylabel="PDMS %", ylim=(0, 100), title="What RL could learn that the speed-scale control cannot")
-    axis.legend(fontsize=7)
+    low = min(table[t][b]["mean"] for t in tags for b in BOUNDS)
+    axis.set(
+        ylabel="PDMS %",
+        ylim=(10 * (low // 10) - 5, 100),
+        title="What RL could learn that the speed-scale control cannot",
+    )
+    axis.legend(fontsize=7, ncol=len(BOUNDS), loc="lower center", bbox_to_anchor=(0.5, 1.08))
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=110)
@@ -148,6 +178,7 @@ def run_study(
         "easing": EASING,
         "val_scales": [s["val_scale"] for s in seeds_out],
         "tags": table,
+        "seed_pairs": seed_pairs(seeds_out),
         "scenes": seeds_out,
     }
     write_json(out, result)

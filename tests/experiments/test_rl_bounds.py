@@ -32,3 +32,12 @@ def test_the_table_is_each_bounds_mean_and_spread_over_seeds():
     assert table["all"]["scenes"] == 3 and table["b"]["scenes"] == 2
     assert table["b"]["il"]["per_seed"] == [50.0, 75.0]
     assert table["b"]["il"]["mean"] == 62.5 and abs(table["b"]["il"]["spread"] - np.std([50, 75], ddof=1)) < 1e-9
+
+
+def test_seed_pairs_are_the_best_of_two_seeds_and_their_decisive_share():
+    from experiments.rl_bounds import seed_pairs
+
+    seeds = [{"tags": [["a"], ["a"]], "il": [1.0, 0.5]}, {"tags": [["a"], ["a"]], "il": [0.5, 0.6]}]
+    table = seed_pairs(seeds)
+    assert table["a"]["best_of_2"] == 80.0 and table["a"]["single"] == 65.0
+    assert table["a"]["decisive_share"] == 50.0  # the first scene differs by 0.5, the second by 0.1
