@@ -122,8 +122,9 @@ def test_the_deterministic_baseline_leader_plays_the_evaluated_plan(il_planner):
     obs = {k: data[k] for k in actor.in_keys}
     with torch.no_grad():
         evaluated = planner.sample(planner.encode(obs, data["scene_index"]), eta=0.0)["plans"].float()
-    torch.testing.assert_close(actions[::4], evaluated[::4])
-    assert not torch.allclose(actions[1::4], evaluated[1::4])
+    # float32 plans in metres from two batchings of the same forward (threads vary by worker): 0.1 mm
+    torch.testing.assert_close(actions[::4], evaluated[::4], rtol=1e-5, atol=1e-4)
+    assert not torch.allclose(actions[1::4], evaluated[1::4], rtol=1e-5, atol=1e-2)  # explored: std 5 cm
 
 
 def test_an_rl_step_around_the_evaluated_plan_changes_the_head(il_planner, tmp_path):
